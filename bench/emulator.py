@@ -5,7 +5,7 @@ pattern p> once per (sequence, patterns) and reuses it for every pattern clock:
 
     I[n] = flux · Σ_k W[n, k] · G[k, p(n)]            (bench.pmt.ideal)
 
-with W the exact ns overlaps of pattern slot n with projector frame k (bench.timeline).
+with W the exact ns overlaps of pattern slot n with projector frame k (contracts.timeline).
 
 With a ``config`` (bench.config.BenchConfig), the bench runs exactly the effect stages that
 bench.effects.plan(sequence, config) lists (optics, contrast leakage, clock drift and jitter,
@@ -30,7 +30,7 @@ from bench.effects.integration import InnerProductStage
 from bench.effects.pipeline import EffectPipeline
 from bench.pattern_dmd import pattern_schedule
 from bench.pmt import IdealPMT
-from bench.timeline import Clock, overlap_weights, time_average
+from contracts.timeline import Clock, overlap_weights, time_average
 
 # G per (sequence object, patterns digest, backend); dropped with the sequence.
 _INNER_CACHE: dict[int, dict] = {}

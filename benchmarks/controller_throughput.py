@@ -38,10 +38,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.pattern_dmd import moment_patterns  # noqa: E402
-from controller.drivers import open_hardware  # noqa: E402
 from controller.firmware import Controller  # noqa: E402
 from controller.run_file import RunWriter  # noqa: E402
-from controller.selftest import known_scene  # noqa: E402
+from dmdbench.hardware import open_hardware  # noqa: E402
+from dmdbench.selftest import known_scene  # noqa: E402
 from sequences.sequence_file import Sequence  # noqa: E402
 
 PATTERN_PERIOD_NS = 45_000

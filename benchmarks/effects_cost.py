@@ -41,7 +41,7 @@ from bench.emulator import EmulatedBench  # noqa: E402
 from bench.optics import AffineMapping, ProjectionBlur  # noqa: E402
 from bench.pattern_dmd import moment_patterns  # noqa: E402
 from bench.pmt import stages as pmt  # noqa: E402
-from bench.timeline import Clock  # noqa: E402
+from contracts.timeline import Clock  # noqa: E402
 from sequences import Sequence, load_sequence  # noqa: E402
 
 STAGE_CLASSES = {

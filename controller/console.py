@@ -1,10 +1,10 @@
 """The controller as an instrument: a firmware-style console on a serial line.
 
-Same conventions and framing as the instruments' protocol (controller.protocol.spec and
+Same conventions and framing as the instruments' protocol (contracts.protocol.spec and
 .framing, docs/protocol.md): one command per line, exactly one reply per command — a query
 answers its value, a command answers ``OK``, either may answer ``ERR <code>,"<message>"`` (also
 queued for ``SYST:ERR?``), and binary replies are definite-length blocks followed by their
-CRC-32. So the host's ``controller.protocol.client.ProtocolClient`` drives this console too.
+CRC-32. So the host's ``contracts.protocol.client.ProtocolClient`` drives this console too.
 
     *IDN?                 dmdbench,controller-firmware,<serial>,<version>;protocol=1
     *RST                  abort any run, reset the devices, forget the configuration
@@ -35,10 +35,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from controller.firmware import Controller, ControllerFault, IllegalTransition, State
-from controller.hal import HardwareError
-from controller.protocol.error_queue import ErrorQueue
-from controller.protocol.framing import (
+from contracts.ports import HardwareError
+from contracts.protocol.error_queue import ErrorQueue
+from contracts.protocol.framing import (
     Incomplete,
     ProtocolError,
     encode_block,
@@ -46,7 +45,8 @@ from controller.protocol.framing import (
     encode_line,
     parse_command,
 )
-from controller.protocol.spec import MAX_LINE_BYTES, PROTOCOL_VERSION
+from contracts.protocol.spec import MAX_LINE_BYTES, PROTOCOL_VERSION
+from controller.firmware import Controller, ControllerFault, IllegalTransition, State
 
 FIRMWARE_VERSION = "1.0"
 ASCII_FETCH_MAX = 128  # centroids per ASCII reply (~30 bytes each); FORM REAL has no limit
@@ -232,7 +232,7 @@ class ControllerConsole:
 
     def _pattern_set(self):
         if self._patterns is None:
-            from bench.pattern_dmd import moment_patterns
+            from contracts.patterns import moment_patterns
 
             self._patterns = moment_patterns()
         return self._patterns
@@ -297,28 +297,3 @@ class ConsoleEndpoint:
 
     def discard_partial(self) -> None:
         self._buf = b""
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m controller.console --port URL [--hardware SPEC]``: serve the console."""
-    import argparse
-
-    import serial
-
-    from controller.drivers import open_hardware
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--port", required=True, help="pyserial URL the host talks to")
-    parser.add_argument("--hardware", default="emulated://", help="the instruments' spec")
-    args = parser.parse_args(argv)
-    console = ControllerConsole(Controller(open_hardware(args.hardware)))
-    with serial.serial_for_url(args.port, timeout=0.1) as port:
-        try:
-            serve(port, console)
-        except KeyboardInterrupt:
-            return 0
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from bench.pmt.stages import first_order_inverse
+from contracts.timeline import slot_gaps_ns, slot_lengths_ns
 
 
 @dataclass(frozen=True)
@@ -179,3 +179,32 @@ class StreamingDeconvolution:
             out[s:e], self._y = first_order_inverse(x[s:e], lengths, self.tau_ns, y0)
             self._next_n = int(n[e - 1]) + 1
         return out
+
+
+def first_order_inverse(values, slot_ns, tau_ns: float, y0: float | None = None
+                        ) -> tuple[np.ndarray, float | None]:
+    """(X, y_end): the slot charges X_n that gave the first-order outputs Y_n (the inverse of
+    the bench's ``FirstOrderLowPass.apply``), and the output rate y after the last slot's gap.
+
+    From Y_n = u_n·T_n + (y_n − u_n)·τ·(1 − a_n), with L_n = τ·(1 − a_n):
+
+        u_n = (Y_n − y_n·L_n) / (T_n − L_n),   X_n = u_n·T_n,
+        y_{n+1} = (u_n + (y_n − u_n)·a_n) · exp(−g_n/τ)
+
+    ``y0`` is the output rate at the first slot's start; None means settled at that slot's own
+    rate (y_0 = Y_0/T_0, as ``apply`` starts). Feeding y_end back as the next call's ``y0``
+    makes block-wise calls equal one call over the whole run, bit for bit.
+    """
+    yv = np.asarray(values, dtype=np.float64)
+    t = slot_lengths_ns(slot_ns).astype(np.float64)
+    if len(yv) == 0:
+        return yv.copy(), y0
+    a, keep = np.exp(-t / tau_ns), np.exp(-slot_gaps_ns(slot_ns) / tau_ns)
+    leak = tau_ns * (1.0 - a)
+    out = np.empty_like(yv)
+    y = yv[0] / t[0] if y0 is None else float(y0)
+    for n in range(len(yv)):  # a linear recurrence: sequential by nature, O(n)
+        u = (yv[n] - y * leak[n]) / (t[n] - leak[n])
+        out[n] = u * t[n]
+        y = (u + (y - u) * a[n]) * keep[n]
+    return out, float(y)

@@ -3,7 +3,7 @@
 Frames are a sequence's stored form: (F, 768, 128) uint8 packed ALP_DATA_BINARY_TOPDOWN
 (``packing = "alp_binary_topdown"``) or (F, 768, 1024) uint8 grey (``packing = "uint8"``).
 
-The centroid is bench.geometry.centroid_of_frame's, computed on each frame's lit box only (the
+The centroid is contracts.geometry.centroid_of_frame's, computed on each frame's lit box only (the
 rest of the frame is dark, so it adds nothing): the same exact integer sums with
 geometry.moment_axes_thirds, then the same division, so the result is identical to the bit.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench import geometry
+from contracts import geometry
 
 PACKINGS = ("alp_binary_topdown", "uint8")
 _CHUNK_BYTES = 16 << 20

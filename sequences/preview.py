@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from contracts import geometry
 from sequences.sequence_file import Sequence
 
 _MIN_TILE_MIRRORS = 48

@@ -1,7 +1,7 @@
 """Render a Scene into the frames DMD 1 shows, with the ground truth measured from them.
 
 Frame k shows every object where it stands at the frame's mid time t_k = (k + 0.5)·period.
-Each object's centre goes moment → mirror through bench.geometry.moment_to_mirror (1 px = 3
+Each object's centre goes moment → mirror through contracts.geometry.moment_to_mirror (1 px = 3
 mirrors) and the object is rasterised only inside a box around it, the same size in every
 frame (the largest the object needs), placed per frame and clamped inside the DMD, so parts
 off the DMD are clipped. Coverage of mirror m is the fraction of its s × s subsamples
@@ -13,7 +13,7 @@ off the DMD are clipped. Coverage of mirror m is the fraction of its s × s subs
 Convex shapes count each mirror's subsamples from the span the shape cuts out of each
 subsample row (the same count as testing every subsample, s times less work); sprites test
 each subsample. Objects combine by the maximum (light does not occlude). Binary boxes are
-8-column aligned and packed with bench.geometry.pack_binary, so the whole sequence is rendered
+8-column aligned and packed with contracts.geometry.pack_binary, so the whole sequence is rendered
 packed ((F, 768, 128) uint8); vectorised over frames in chunks of bounded memory.
 """
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench import geometry
+from contracts import geometry
 from sequences import measure
 from sequences.scene import Scene, SceneError, SceneObject, load_scene
 from sequences.sequence_file import Sequence

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contracts.limits import MAX_SEQUENCE_BYTES
 from sequences import shapes, trajectory
 from sequences.shapes import Shape
 from sequences.trajectory import Trajectory, Vibration
@@ -46,7 +47,6 @@ ENCODINGS = ("binary", "uint8")
 SHAPES = ("disk", "rectangle", "ellipse", "sprite")
 KINDS = ("static", "linear", "circle", "lissajous", "polyline", "spline", "random_walk")
 SPLINE_BC = ("not-a-knot", "natural", "clamped", "periodic")
-MAX_SEQUENCE_BYTES = 8 << 30
 MAX_SIZE_PX = 10_000
 """Largest shape size (px): ~40 fields across, far beyond any use, well below overflow."""
 _BYTES_PER_FRAME = {"binary": 768 * 128, "uint8": 768 * 1024}

@@ -28,7 +28,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from bench import geometry
+from contracts import geometry
 from sequences import measure
 
 FORMAT = "dmdbench.sequence"

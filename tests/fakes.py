@@ -1,4 +1,4 @@
-"""Small in-memory instruments for firmware unit tests (controller.hal ports), with faults.
+"""Small in-memory instruments for firmware unit tests (contracts.ports ports), with faults.
 
 ``FakeDetector`` plays a given array of slot intensities as the detector would deliver them:
 per-slot (one integrated sample per slot) or sampled (``samples_per_slot`` samples per slot),
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock
 from controller.firmware import pattern_crc
-from controller.hal import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock
 
 
 class FakeClock:
@@ -248,7 +248,7 @@ class FakeWorldDetector(FakeDetector):
 
     def start_playing(self) -> None:
         from bench.emulator import EmulatedBench
-        from bench.timeline import Clock
+        from contracts.timeline import Clock
 
         period, phase = self.world.pattern_dmd.timing()
         bench = EmulatedBench(self.world.projector.sequence, self.world.pattern_dmd.patterns,

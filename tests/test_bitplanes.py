@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench import geometry as geo
-from bench.pattern_dmd import moment_patterns
-from bench.pattern_dmd.bitplanes import (
+from contracts import geometry as geo
+from contracts.patterns import moment_patterns
+from contracts.patterns.bitplanes import (
     bit_planes,
     check_plane_time,
     encoding_for,
@@ -15,7 +15,7 @@ from bench.pattern_dmd.bitplanes import (
     plane_schedule,
     quantise,
 )
-from experiments.tradeoff import acquire_encoded, detector_for, evaluate, inner_for
+from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, inner_for
 from sequences.sequence_file import Sequence
 
 T_NS = 44_000

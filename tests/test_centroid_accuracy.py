@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from bench import geometry as geo
 from bench.compute import InnerProducts
-from bench.pattern_dmd import moment_patterns
+from contracts import geometry as geo
+from contracts.patterns import moment_patterns
 from controller.dsp import triple_centroids
 from sequences import parse_scene, render
 

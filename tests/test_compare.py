@@ -10,7 +10,7 @@ import h5py
 import pytest
 
 import bench.emulator
-from experiments import compare
+from dmdbench import compare
 from sequences.sequence_file import load_sequence
 
 RUN_KEYS = {"pattern_time_us", "frame_rate_hz", "frames", "valid_frames", "rmse_px",

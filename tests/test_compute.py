@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from bench.compute import PACKINGS, InnerProducts, inner_products, opencl_device_info
 from bench.compute import opencl as ocl
-from bench.geometry import DMD_COLS, DMD_ROWS, FIELD, moment_axes_thirds
+from contracts.geometry import DMD_COLS, DMD_ROWS, FIELD, moment_axes_thirds
 
 KINDS = ("binary", "integer", "float")
 U = 2.0**-24

@@ -1,6 +1,6 @@
 """Bench configs through the controller path, and the controller's bench corrections.
 
-The emulated instruments model the bench config (controller.drivers.world), so a run through the
+The emulated instruments model the bench config (bench.instruments.world), so a run through the
 firmware equals the direct EmulatedBench acquisition bit for bit for the same seed, in process
 and over ptys; the controller's background subtraction and detector deconvolution are its own
 configuration (controller.firmware, controller.dsp)."""
@@ -14,13 +14,13 @@ import pytest
 
 from bench.config import load_config
 from bench.emulator import EmulatedBench
-from bench.pattern_dmd import moment_patterns
 from bench.pmt.stages import FirstOrderLowPass
-from bench.timeline import Clock
-from controller.dsp import StreamingDeconvolution, triple_centroids
-from controller.hal import HardwareError
+from contracts.patterns import moment_patterns
+from contracts.ports import HardwareError
+from contracts.timeline import Clock
+from controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
 from controller.run_file import read_run
-from experiments.run import bench_config_of, run_emulated, run_with_controller
+from dmdbench.run import bench_config_of, run_emulated, run_with_controller
 from sequences import Sequence, load_sequence, parse_scene, render
 
 NUMPY = "emulated://?backend=numpy"
@@ -132,7 +132,7 @@ def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
 
 
 def test_a_config_is_refused_on_real_instruments_and_where_it_contradicts():
-    from controller.drivers import open_hardware
+    from dmdbench.hardware import open_hardware
 
     real = "projector=/dev/a,pattern_dmd=/dev/b,detector=/dev/c"
     for config in ("paper", load_config("harsh")):
@@ -196,7 +196,7 @@ def test_streaming_deconvolution_equals_the_whole_run_inverse():
     rng = np.random.default_rng(0)
     lowpass = FirstOrderLowPass(20_000.0)
     y = lowpass.apply(rng.uniform(0, 1000, 300), np.full(300, 45_000))
-    whole = lowpass.invert(y, np.full(300, 45_000))
+    whole = first_order_inverse(y, np.full(300, 45_000), lowpass.tau_ns)[0]
     stream = StreamingDeconvolution(lowpass.tau_ns, 45_000)
     cuts = [0, 1, 2, 50, 51, 177, 300]
     parts = [stream.push(y[a:b], np.arange(a, b) + 9) for a, b in zip(cuts, cuts[1:],
@@ -205,7 +205,8 @@ def test_streaming_deconvolution_equals_the_whole_run_inverse():
     restarted = StreamingDeconvolution(lowpass.tau_ns, 45_000)
     out = restarted.push(y, np.concatenate([np.arange(100), np.arange(101, 301)]))
     np.testing.assert_array_equal(out[:100], whole[:100])
-    np.testing.assert_array_equal(out[100:], lowpass.invert(y[100:], np.full(200, 45_000)))
+    tail = first_order_inverse(y[100:], np.full(200, 45_000), lowpass.tau_ns)[0]
+    np.testing.assert_array_equal(out[100:], tail)
 
 
 def test_the_controller_deconvolves_block_wise_as_the_whole_run(fig5_head):
@@ -214,8 +215,8 @@ def test_the_controller_deconvolves_block_wise_as_the_whole_run(fig5_head):
                                detector_tau_ns=tau, median=1,
                                controller_options={"block_samples": 7})
     assert ctrl.controller["leading_slots"] == 0 and ctrl.controller["broken_slots"] == 0
-    corrected = FirstOrderLowPass(20_000.0).invert(ctrl.intensities,
-                                                   np.full(len(ctrl.intensities), 45_000))
+    corrected = first_order_inverse(ctrl.intensities, np.full(len(ctrl.intensities), 45_000),
+                                    tau)[0]
     expect = triple_centroids(corrected.reshape(-1, 3), moment_patterns().binary_scale)
     np.testing.assert_array_equal(ctrl.centroid, np.where(expect.valid[:, None], expect.xy, 0))
 
@@ -224,7 +225,7 @@ def test_the_controller_deconvolves_block_wise_as_the_whole_run(fig5_head):
 
 
 def test_cli_run_with_a_config_records_it_and_the_corrections(tmp_path, capsys):
-    from experiments.cli import main
+    from dmdbench.cli import main
 
     plain, corrected = tmp_path / "paper.h5", tmp_path / "corrected.h5"
     base = ["run", "--sequence", "static-disk", "--backend", "numpy", "--config", "paper",
@@ -246,7 +247,7 @@ def test_cli_run_with_a_config_records_it_and_the_corrections(tmp_path, capsys):
 
 
 def test_cli_refuses_a_config_on_real_instruments_and_auto_without_one(tmp_path, capsys):
-    from experiments.cli import main
+    from dmdbench.cli import main
 
     real = "projector=/dev/a,pattern_dmd=/dev/b,detector=/dev/c"
     out = str(tmp_path / "r.h5")
@@ -260,7 +261,7 @@ def test_cli_refuses_a_config_on_real_instruments_and_auto_without_one(tmp_path,
 
 def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_path):
     import bench.effects.pipeline
-    from experiments import compare
+    from dmdbench import compare
 
     fresh = replace(fig5_head)
     built = []
@@ -287,7 +288,7 @@ def test_serve_and_tradeoff_take_a_config():
     import argparse
 
     from bench.serve import VirtualBench, add_serve_arguments
-    from experiments import tradeoff
+    from dmdbench import tradeoff
 
     args = add_serve_arguments(argparse.ArgumentParser()).parse_args(["--config", "paper"])
     assert args.config == "paper"

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import serial
 
+from contracts.protocol.client import ProtocolClient
+from contracts.protocol.framing import Block, parse_reply
 from controller.console import ControllerConsole, serve
 from controller.firmware import Controller
-from controller.protocol.client import ProtocolClient
-from controller.protocol.framing import Block, parse_reply
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 
 
@@ -193,7 +193,7 @@ def test_dmdbench_console_on_a_pty_runs_a_scene_and_stops_on_sigterm():
     import serial
 
     root = Path(__file__).resolve().parents[1]
-    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "console", "--pty"],
+    proc = subprocess.Popen([sys.executable, "-m", "dmdbench.cli", "console", "--pty"],
                             cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONPATH": str(root)})
     try:

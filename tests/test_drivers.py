@@ -12,14 +12,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench import geometry
 from bench.emulator import EmulatedBench
-from bench.pattern_dmd import moment_patterns
+from bench.instruments.emulated import emulated_devices
 from bench.pmt.ideal import slot_sums
 from bench.pmt.sampling import PiecewiseLight, sampled_light
 from bench.serve import serve
-from bench.timeline import Clock, overlap_weights
-from controller.drivers import (
+from contracts import geometry
+from contracts.patterns import moment_patterns
+from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, patterns_crc32
+from contracts.timeline import Clock, overlap_weights
+from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
+from dmdbench.hardware import (
     DeviceTimeout,
     EmulatedWorld,
     Faults,
@@ -29,10 +32,6 @@ from controller.drivers import (
     open_port,
     parse_hardware_spec,
 )
-from controller.drivers.base import patterns_crc32
-from controller.drivers.emulated import emulated_devices
-from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
-from controller.hal import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector
 from sequences.sequence_file import Sequence
 
 FRAME_NS = 10_000

@@ -13,9 +13,9 @@ from bench.effects.integration import InnerProductStage, LitRows, TemporalIntegr
 from bench.effects.pipeline import EffectPipeline
 from bench.effects.reference import dark_background
 from bench.emulator import Acquisition, EmulatedBench
-from bench.pattern_dmd import moment_patterns
-from bench.timeline import Clock
-from controller.dsp import triple_centroids
+from contracts.patterns import moment_patterns
+from contracts.timeline import Clock
+from controller.dsp import first_order_inverse, triple_centroids
 from sequences import Sequence, load_sequence
 
 N = 256
@@ -333,7 +333,11 @@ def test_detector_leakage_is_undone_by_the_exact_inverse_and_a_matching_dark_ref
     acq = EmulatedBench(seq, patterns.binary, backend="numpy", config=cfg).acquire(clock)
     leaky = _centroids(acq, patterns.binary_scale).xy
     assert np.abs(leaky - ideal).max() > 5.0  # τ = 8 µs against 45 µs slots: a big bias
-    invert = FirstOrderLowPass(20_000.0).invert
+    tau_ns = FirstOrderLowPass(20_000.0).tau_ns
+
+    def invert(values, slot_ns):
+        return first_order_inverse(values, slot_ns, tau_ns)[0]
+
     background = dark_background(seq, patterns.binary, cfg, clock, transform=invert)
     fixed = triple_centroids(invert(acq.intensities, acq.schedule).reshape(-1, 3),
                              patterns.binary_scale, background=background).xy

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from contracts.ports import MARK_FIRST
 from controller.dsp import StreamingMedian, median_filter
 from controller.firmware import (
     LEGAL,
@@ -17,7 +18,6 @@ from controller.firmware import (
     State,
 )
 from controller.firmware.states import StateMachine
-from controller.hal import MARK_FIRST
 from controller.run_file import RunWriter, read_run
 from tests.fakes import (
     FakeClock,
@@ -327,14 +327,14 @@ def test_streaming_median_through_the_controller_equals_the_whole_run_median():
 
 @pytest.fixture(scope="module")
 def scene():
-    from controller.selftest import known_scene
+    from dmdbench.selftest import known_scene
 
     return known_scene(90)  # 30 passes of 45 µs patterns
 
 
 def _emulated_run(scene, tmp_path=None, *, sample_period_ns=0, **faults):
-    drivers = pytest.importorskip("controller.drivers")
-    from bench.pattern_dmd import moment_patterns
+    drivers = pytest.importorskip("dmdbench.hardware")
+    from contracts.patterns import moment_patterns
 
     hw = drivers.open_hardware("emulated://?backend=numpy")
     hw.world.faults = drivers.Faults(**faults)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from bench import geometry as geo
+from contracts import geometry as geo
 
 
 def test_superpixel_centres_fall_on_integer_moment_coordinates():

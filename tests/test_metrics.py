@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from experiments.metrics import error_summary, rmse, tracking_differences, window_mid_ns
+from dmdbench.metrics import error_summary, rmse, tracking_differences, window_mid_ns
 
 
 def test_rmse_of_known_differences():

@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from bench import geometry as geo
-from bench.pattern_dmd import PatternDMD, export_patterns, moment_patterns
-from bench.pattern_dmd.patterns import floyd_steinberg, grid_patterns, upsample
-from bench.timeline import Clock
+from bench.pattern_dmd import PatternDMD, export_patterns
+from contracts import geometry as geo
+from contracts.patterns import moment_patterns
+from contracts.patterns.moments import floyd_steinberg, grid_patterns, upsample
+from contracts.timeline import Clock
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pytest
 
 from bench.config import BenchConfig, ConfigError, list_configs, load_config, parse_config
 from bench.effects import STAGE_ORDER, plan
-from experiments.plan import add_plan_parser
+from dmdbench.plan import add_plan_parser
 
 NOISE_AND_DETECTOR = {"photon_scaling", "background", "shot_noise", "gain_noise",
                       "detector_bandwidth", "digitizer"}

@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench.instruments.emulated import emulated_devices
+from bench.instruments.world import EmulatedWorld
 from bench.serve.endpoint import Endpoint
 from bench.serve.handlers import COMMON, HANDLERS
-from controller.drivers.emulated import emulated_devices
-from controller.drivers.world import EmulatedWorld
-from controller.hal import SampleBlock
-from controller.protocol import (
+from contracts.ports import SampleBlock
+from contracts.protocol import (
     COMMANDS,
     KINDS,
     Block,

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from bench.pattern_dmd import moment_patterns
+from contracts.patterns import moment_patterns
 from controller.run_file import read_run
-from experiments.run import run_emulated, run_with_controller
+from dmdbench.run import run_emulated, run_with_controller
 from sequences.sequence_file import load_sequence
 from tests.fakes import world_hardware
 
@@ -60,8 +60,8 @@ def test_grey_encoding_and_no_output_file(fig5):
 
 
 def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
-    pytest.importorskip("controller.drivers.emulated",
-                        reason="the emulated drivers (controller.drivers) have not landed yet")
+    pytest.importorskip("bench.instruments.emulated",
+                        reason="the emulated drivers (dmdbench.hardware) have not landed yet")
     direct = run_emulated(fig5, 45, tmp_path / "direct.h5")
     ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", hardware="emulated://")
     _assert_same_results(ctrl, direct)
@@ -71,9 +71,9 @@ def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
 
 
 def test_cli_run_goes_through_the_controller(tmp_path, capsys):
-    pytest.importorskip("controller.drivers.emulated",
-                        reason="the emulated drivers (controller.drivers) have not landed yet")
-    from experiments.cli import main
+    pytest.importorskip("bench.instruments.emulated",
+                        reason="the emulated drivers (dmdbench.hardware) have not landed yet")
+    from dmdbench.cli import main
 
     out = tmp_path / "run.h5"
     assert main(["run", "--sequence", "static-disk", "--pattern-time-us", "45", "-o", str(out),
@@ -84,9 +84,9 @@ def test_cli_run_goes_through_the_controller(tmp_path, capsys):
 
 
 def test_cli_refuses_a_bad_hardware_spec(tmp_path, capsys):
-    pytest.importorskip("controller.drivers",
-                        reason="the drivers (controller.drivers) have not landed yet")
-    from experiments.cli import main
+    pytest.importorskip("dmdbench.hardware",
+                        reason="the drivers (dmdbench.hardware) have not landed yet")
+    from dmdbench.cli import main
 
     code = main(["run", "--sequence", "static-disk", "-o", str(tmp_path / "r.h5"),
                  "--hardware", "nonsense://x"])
@@ -102,7 +102,7 @@ def test_patterns_default_is_the_moment_set(fig5):
 def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
     serve = pytest.importorskip("bench.serve", reason="virtual instruments (bench/serve) not "
                                                       "landed yet").serve
-    from controller.selftest import known_scene
+    from dmdbench.selftest import known_scene
 
     scene = known_scene(120)
     direct = run_emulated(scene, 45, tmp_path / "direct.h5", backend="numpy")
@@ -125,7 +125,7 @@ def test_a_bench_config_is_refused_on_real_instruments_and_ideal_is_the_controll
 
 
 def test_run_refuses_pattern_times_below_the_dlp7000_minimum(tmp_path, capsys):
-    from experiments.cli import main
+    from dmdbench.cli import main
 
     out = tmp_path / "fast.h5"
     assert main(["run", "--sequence", "static-disk", "--pattern-time-us", "30", "-o",

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.geometry import pack_binary
 from bench.scene_projector import DARK, SceneProjector
-from bench.timeline.clock import Clock
+from contracts.geometry import pack_binary
+from contracts.timeline.clock import Clock
 from sequences import Sequence
 
 PERIOD_NS = 45_000

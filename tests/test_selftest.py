@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from controller.selftest import Check, format_table, run_selftest
-from experiments.cli import main
+from dmdbench.cli import main
+from dmdbench.selftest import Check, format_table, run_selftest
 from tests.fakes import FakePatternDMD, FakeProjector, world_hardware
 
 NAMES = ["identify projector", "identify pattern_dmd", "identify detector", "timing read-back",
@@ -42,14 +42,14 @@ def test_a_device_of_the_wrong_kind_fails_identification():
 
 
 def test_cli_selftest_on_the_emulated_bench(capsys):
-    pytest.importorskip("controller.drivers.emulated", reason="emulated drivers not landed yet")
+    pytest.importorskip("bench.instruments.emulated", reason="emulated drivers not landed yet")
     assert main(["selftest", "--hardware", "emulated://", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["passed"] and [c["name"] for c in report["checks"]] == NAMES
 
 
 def test_cli_selftest_exits_1_when_a_check_fails(capsys):
-    pytest.importorskip("controller.drivers", reason="drivers not landed yet")
+    pytest.importorskip("dmdbench.hardware", reason="drivers not landed yet")
     spec = "projector=emulated://,pattern_dmd=emulated://,detector=/dev/no-such-tty"
     assert main(["selftest", "--hardware", spec]) == 1
     out = capsys.readouterr().out

@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from bench import geometry
+from contracts import geometry
 from sequences import (
     SceneError,
     Sequence,

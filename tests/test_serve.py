@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from bench.serve import VirtualBench, add_serve_arguments, run_serve, serve, serve_forever
-from controller.drivers import open_hardware
+from dmdbench.hardware import open_hardware
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("projector", "pattern_dmd", "detector")

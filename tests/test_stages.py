@@ -19,9 +19,9 @@ from bench.pmt.stages import (
     GainNoise,
     PhotonScaling,
     ShotNoise,
-    slot_lengths_ns,
 )
-from bench.timeline import Clock
+from contracts.timeline import Clock, slot_lengths_ns
+from controller.dsp import first_order_inverse
 
 DRAWS = 20_000
 Z = 5.0  # tolerance in standard errors
@@ -131,7 +131,7 @@ def test_low_pass_matches_a_fine_integration_and_conserves_charge():
     y_end = _fine_tail(x, lengths, lp.tau_ns)
     assert y.sum() == pytest.approx(x.sum() - lp.tau_ns * (y_end - x[0] / lengths[0]),
                                     rel=1e-12)
-    assert np.allclose(lp.invert(y, lengths), x, rtol=1e-9, atol=1e-9)
+    assert np.allclose(first_order_inverse(y, lengths, lp.tau_ns)[0], x, rtol=1e-9, atol=1e-9)
 
 
 def _fine_tail(x, lengths, tau):

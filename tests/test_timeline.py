@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
+from contracts.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
 
 
 def test_clock_rejects_float_and_nonpositive_periods():

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import bench.emulator
-from bench.pattern_dmd.bitplanes import encoding_for
-from experiments import tradeoff
-from experiments.fidelity import effects_report, fidelity_report
-from experiments.run import run_emulated
+from contracts.patterns.bitplanes import encoding_for
+from dmdbench import tradeoff
+from dmdbench.fidelity import effects_report, fidelity_report
+from dmdbench.run import run_emulated
 from sequences.sequence_file import load_sequence
 
 # The documented budget: 1000 pe per 45-µs S1 slot. Noise favours long patterns, fig5's motion

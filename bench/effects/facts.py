@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench import geometry as geo
+from contracts import geometry as geo
 
 _COMPARE_FRAMES = 64
 ROW_SLACK = 16

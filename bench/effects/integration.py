@@ -9,7 +9,7 @@ import numpy as np
 from bench.compute.inputs import result_dtype
 from bench.effects.facts import RowGroup
 from bench.pmt.ideal import slot_sums
-from bench.timeline import row_sums
+from contracts.timeline import row_sums
 
 CHUNK_FRAMES = 128
 

@@ -30,7 +30,7 @@ from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
 from bench.optics import AffineMapping, ProjectionBlur
 from bench.pattern_dmd import pattern_schedule
 from bench.pmt import stages as pmt
-from bench.timeline import Clock, overlap_weights
+from contracts.timeline import Clock, overlap_weights
 
 DETECTOR_CHAIN = ("photon_scaling", "background", "shot_noise", "gain_noise",
                   "detector_bandwidth", "digitizer")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.timeline import Clock
+from contracts.timeline import Clock
 
 
 def dark_sequence(sequence):

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.timeline import Clock
+from contracts.timeline import Clock
 
 
 @dataclass

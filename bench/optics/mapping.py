@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from bench import geometry as geo
+from contracts import geometry as geo
 
 CENTRE_MIRRORS = ((geo.DMD_ROWS - 1) / 2, (geo.DMD_COLS - 1) / 2)
 """(row, col) of the DMD's centre, about which the mapping scales and rotates."""

@@ -6,10 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.pattern_dmd.patterns import PatternSet
-from bench.timeline import Clock
-
-DEFAULT_PATTERN_PERIOD_NS = 45_000
+from contracts.limits import DEFAULT_PATTERN_PERIOD_NS
+from contracts.patterns.moments import PatternSet
+from contracts.timeline import Clock
 
 
 @dataclass

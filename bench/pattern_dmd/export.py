@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry as geo
-from bench.pattern_dmd.patterns import PatternSet
+from contracts import geometry as geo
+from contracts.patterns.moments import PatternSet
 
 
 def export_patterns(patterns: PatternSet, out_dir: str | Path, *,

@@ -24,7 +24,8 @@ import numpy as np
 def slot_sums(weights, inner: np.ndarray, pattern_index: np.ndarray) -> np.ndarray:
     """Σ_k W[n, k]·G[k, p(n)] for every slot n; exact int64 when G is integer, else float64.
 
-    ``weights`` is the CSR overlap matrix (bench.timeline.overlap_weights), ``inner`` is G (F, P).
+    ``weights`` is the CSR overlap matrix (contracts.timeline.overlap_weights), ``inner``
+    is G (F, P).
     """
     pattern_index = np.asarray(pattern_index, dtype=np.int64)
     n = weights.shape[0]

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.timeline import Clock
+from contracts.timeline import Clock
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class PiecewiseLight:
 def slot_light(schedule: np.ndarray, weights, inner: np.ndarray, frames: Clock,
                flux: float = 1.0) -> PiecewiseLight:
     """The pieces slot ∩ frame of ``schedule`` ((n, 3) [start_ns, end_ns, pattern]), from the
-    CSR overlaps ``weights`` (bench.timeline.overlap_weights, no loop) and G = ``inner`` (F, P).
+    CSR overlaps ``weights`` (contracts.timeline.overlap_weights, no loop) and G = ``inner`` (F, P).
     Exact int64 rates when G is integer and ``flux`` is 1."""
     schedule = np.asarray(schedule, dtype=np.int64)
     rows = np.repeat(np.arange(schedule.shape[0]), np.diff(weights.indptr))

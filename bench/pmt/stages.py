@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.timeline import slot_gaps_ns, slot_lengths_ns
+
 ELEMENTARY_CHARGE_C = 1.602176634e-19
 
 
@@ -30,24 +32,6 @@ def _require_rng(rng, name: str) -> np.random.Generator:
         raise ValueError(f"{name} is random: pass a seeded numpy.random.Generator as rng, "
                          f"got {rng!r}")
     return rng
-
-
-def slot_lengths_ns(slot_ns) -> np.ndarray:
-    """(n,) int64 slot lengths from a schedule (n, 3) or from an (n,) array of lengths."""
-    a = np.asarray(slot_ns)
-    if a.ndim == 2 and a.shape[1] >= 2:
-        return (a[:, 1] - a[:, 0]).astype(np.int64)
-    if a.ndim == 1:
-        return a.astype(np.int64)
-    raise ValueError(f"slot_ns must be a schedule (n, 3) or slot lengths (n,), got {a.shape}")
-
-
-def _gaps_ns(slot_ns) -> np.ndarray:
-    """(n,) dark gap after each slot before the next one starts (0 for back-to-back slots)."""
-    a = np.asarray(slot_ns)
-    if a.ndim == 2 and len(a) > 1:
-        return np.concatenate([a[1:, 0] - a[:-1, 1], [0]]).astype(np.int64)
-    return np.zeros(len(a), dtype=np.int64)
 
 
 @dataclass
@@ -161,7 +145,7 @@ class FirstOrderLowPass:
         t = slot_lengths_ns(slot_ns).astype(np.float64)
         if len(x) == 0:
             return x.copy()
-        u, a, keep = x / t, np.exp(-t / self.tau_ns), np.exp(-_gaps_ns(slot_ns) / self.tau_ns)
+        u, a, keep = x / t, np.exp(-t / self.tau_ns), np.exp(-slot_gaps_ns(slot_ns) / self.tau_ns)
         leak = self.tau_ns * (1.0 - a)
         out = np.empty_like(x)
         y = u[0]
@@ -169,39 +153,6 @@ class FirstOrderLowPass:
             out[n] = u[n] * t[n] + (y - u[n]) * leak[n]
             y = (u[n] + (y - u[n]) * a[n]) * keep[n]
         return out
-
-    def invert(self, values, slot_ns) -> np.ndarray:
-        """The exact inverse of ``apply`` (what a controller that knows τ could undo)."""
-        return first_order_inverse(values, slot_ns, self.tau_ns)[0]
-
-
-def first_order_inverse(values, slot_ns, tau_ns: float, y0: float | None = None
-                        ) -> tuple[np.ndarray, float | None]:
-    """(X, y_end): the slot charges X_n that gave the first-order outputs Y_n (the inverse of
-    ``FirstOrderLowPass.apply``), and the output rate y after the last slot's gap.
-
-    From Y_n = u_n·T_n + (y_n − u_n)·τ·(1 − a_n), with L_n = τ·(1 − a_n):
-
-        u_n = (Y_n − y_n·L_n) / (T_n − L_n),   X_n = u_n·T_n,
-        y_{n+1} = (u_n + (y_n − u_n)·a_n) · exp(−g_n/τ)
-
-    ``y0`` is the output rate at the first slot's start; None means settled at that slot's own
-    rate (y_0 = Y_0/T_0, as ``apply`` starts). Feeding y_end back as the next call's ``y0``
-    makes block-wise calls equal one call over the whole run, bit for bit.
-    """
-    yv = np.asarray(values, dtype=np.float64)
-    t = slot_lengths_ns(slot_ns).astype(np.float64)
-    if len(yv) == 0:
-        return yv.copy(), y0
-    a, keep = np.exp(-t / tau_ns), np.exp(-_gaps_ns(slot_ns) / tau_ns)
-    leak = tau_ns * (1.0 - a)
-    out = np.empty_like(yv)
-    y = yv[0] / t[0] if y0 is None else float(y0)
-    for n in range(len(yv)):  # a linear recurrence: sequential by nature, O(n)
-        u = (yv[n] - y * leak[n]) / (t[n] - leak[n])
-        out[n] = u * t[n]
-        y = (u + (y - u) * a[n]) * keep[n]
-    return out, float(y)
 
 
 @dataclass

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.geometry import DMD_COLS, DMD_ROWS
-from bench.timeline.clock import Clock
+from contracts.geometry import DMD_COLS, DMD_ROWS
+from contracts.timeline.clock import Clock
 
 DARK = -1
 

@@ -31,7 +31,7 @@ from bench.serve.endpoint import Endpoint
 from bench.serve.links import PtyLink, TcpLink
 
 if TYPE_CHECKING:  # the emulated devices bring the whole bench: imported when serving, not
-    from controller.drivers.world import EmulatedWorld  # for ``dmdbench --help``
+    from bench.instruments.world import EmulatedWorld  # for ``dmdbench --help``
 
 __all__ = ["Endpoint", "VirtualBench", "add_serve_arguments", "main", "run_serve", "serve",
            "serve_forever"]
@@ -51,7 +51,7 @@ class VirtualBench:
             raise ValueError(f"kind must be 'pty' or 'tcp', got {kind!r}")
         if world is not None and config is not None:
             raise ValueError("VirtualBench: give a world or a config, not both")
-        from controller.drivers.world import EmulatedWorld
+        from bench.instruments.world import EmulatedWorld
 
         self.kind, self.port = kind, port
         self.world = world if world is not None else EmulatedWorld(backend=backend, seed=seed,
@@ -60,7 +60,7 @@ class VirtualBench:
         self.links: dict = {}
 
     def start(self) -> VirtualBench:
-        from controller.drivers.emulated import emulated_devices
+        from bench.instruments.emulated import emulated_devices
 
         try:
             for i, device in enumerate(emulated_devices(self.world)):

@@ -2,7 +2,7 @@
 
 ``Endpoint(device)`` wraps an emulated device (controller/drivers/emulated.py) and is the
 reference implementation of docs/protocol.md: it buffers a byte stream, parses each command
-(controller.protocol.framing), runs it on the device under the bench's lock and answers exactly
+(contracts.protocol.framing), runs it on the device under the bench's lock and answers exactly
 one reply per command — ``OK``, a value line, a block, or ``ERR <code>,"<message>"`` (also put
 on the SCPI error queue). Garbage gets protocol errors, never an exception out of ``feed``.
 A device that raises DeviceTimeout (an injected stall) gets no reply at all.
@@ -13,10 +13,10 @@ from __future__ import annotations
 import threading
 
 from bench.serve.handlers import COMMON, HANDLERS, CommandError
-from controller.hal import HardwareError
-from controller.protocol.client import DeviceTimeout
-from controller.protocol.error_queue import ErrorQueue
-from controller.protocol.framing import (
+from contracts.ports import HardwareError
+from contracts.protocol.client import DeviceTimeout
+from contracts.protocol.error_queue import ErrorQueue
+from contracts.protocol.framing import (
     Block,
     Incomplete,
     ProtocolError,

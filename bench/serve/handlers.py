@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import re
 
-from controller.protocol.framing import Block, ProtocolError
-from controller.protocol.samples import pack_samples
-from controller.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
+from contracts.protocol.framing import Block, ProtocolError
+from contracts.protocol.samples import pack_samples
+from contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
 
 _INT = re.compile(r"[+-]?\d{1,19}\Z")
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d{1,3})?\Z")

@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.drivers.base import (
-    DetectorDevice,
-    PatternDMDDevice,
-    ProjectorDevice,
+from contracts.ports import (
+    Detector,
+    HardwareError,
+    Identity,
+    PatternDMD,
+    Projector,
+    SampleBlock,
     frames_crc32,
     packed_patterns,
 )
-from controller.hal import HardwareError, Identity, SampleBlock
-from controller.protocol.client import ProtocolClient, parse_identity
-from controller.protocol.samples import unpack_samples
+from contracts.protocol.client import ProtocolClient, parse_identity
+from contracts.protocol.samples import unpack_samples
 
 DEFAULT_SLOW_TIMEOUT_S = 120.0
 _BBOX_CHUNK_FRAMES = 256
@@ -82,7 +84,7 @@ def _hex32(text: str) -> int:
     return int(text, 16)
 
 
-class SerialProjector(_SerialLink, ProjectorDevice):
+class SerialProjector(_SerialLink, Projector):
     """DMD 1 over the protocol (``SEQ:...``, ``CONF:TIM``, ``INIT``/``ABOR``)."""
 
     def _load_sequence_hw(self, sequence) -> None:
@@ -140,7 +142,7 @@ def upload_boxes(frames: np.ndarray, packing: str):
             yield k, r0, b0 * per_byte, r1 - r0, (b1 - b0) * per_byte, data
 
 
-class SerialPatternDMD(_SerialLink, PatternDMDDevice):
+class SerialPatternDMD(_SerialLink, PatternDMD):
     """DMD 2 over the protocol (``PAT:LOAD``, ``PAT:CRC?``, ``CONF:TIM``, ``INIT``/``ABOR``)."""
 
     def _load_patterns_hw(self, binary: np.ndarray) -> int:
@@ -164,7 +166,7 @@ class SerialPatternDMD(_SerialLink, PatternDMDDevice):
         self.client.command("ABOR")
 
 
-class SerialDetector(_SerialLink, DetectorDevice):
+class SerialDetector(_SerialLink, Detector):
     """The PMT over the protocol. ``fetch`` always sends its cursor (``FETC? max,start``), so a
     fetch whose reply was lost or corrupted is asked again without losing samples."""
 

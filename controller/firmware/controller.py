@@ -1,7 +1,7 @@
 """The firmware-style controller: configure the three devices, arm, run, drain.
 
 One code path for emulated and real hardware (DESIGN.md): the controller holds a ``hardware``
-object with ``projector``, ``pattern_dmd`` and ``detector`` (controller.hal ports) and never asks
+object with ``projector``, ``pattern_dmd`` and ``detector`` (contracts.ports ports) and never asks
 which implementation it has. Data flow of a run:
 
     detector.fetch ─► sample ring ─► segmentation (markers) ─► slot ring ─► triples (S1-aligned)
@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bench import geometry
+from contracts import geometry
+from contracts.ports import HardwareError
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
     dark_frames_needed,
@@ -68,7 +69,6 @@ from controller.firmware.states import (
     StateMachine,
 )
 from controller.firmware.triples import TripleAssembler
-from controller.hal import HardwareError
 
 
 def pattern_bytes(patterns: np.ndarray) -> bytes:

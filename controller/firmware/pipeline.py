@@ -12,7 +12,7 @@ measured ones in ``intensities``. The filtered track is
 
 Truth is host-side bookkeeping, not device I/O: the true centroid averaged over the triple's
 window [start of S1, end of S3) with exact ns overlaps of the projector frames
-(``bench.timeline.overlap_weights`` + ``time_average``), when the sequence carries it.
+(``contracts.timeline.overlap_weights`` + ``time_average``), when the sequence carries it.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bench.timeline import Clock, overlap_weights, time_average
+from contracts.timeline import Clock, overlap_weights, time_average
 from controller.dsp import StreamingMedian, triple_centroids
 from controller.firmware.schedule import SlotSchedule
 from controller.firmware.triples import Triples

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.hal import MARK_FIRST, MARK_SLOT
+from contracts.ports import MARK_FIRST, MARK_SLOT
 
 SLOT_FIELDS = {"t_ns": np.int64, "value": np.float64, "saturated": np.bool_,
                "first": np.bool_, "ok": np.bool_, "length": np.int64}

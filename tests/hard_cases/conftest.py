@@ -16,9 +16,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from bench import geometry as geo
 from bench.compute import InnerProducts
-from bench.pattern_dmd import moment_patterns
+from contracts import geometry as geo
+from contracts.patterns import moment_patterns
 from controller.dsp import triple_centroids
 from sequences import Sequence, measure, parse_scene, render
 

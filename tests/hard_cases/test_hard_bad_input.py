@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from controller.run_file import RunFileError, RunWriter, read_run
-from experiments.cli import main as cli
+from dmdbench.cli import main as cli
 from sequences import SceneError, load_scene, load_sequence, read_sequence, write_sequence
 from sequences.sequence_file import SequenceFileError
 
@@ -81,7 +81,7 @@ SCENE_CASES = [
     ("supersample 0", "encoding", "supersample = 0\nencoding", "sequence.supersample",
      ">= 1 and <= 16"),
     ("frames 0", "frames = 3", "frames = 0", "sequence.frames", "an integer >= 1"),
-    ("too many frames", "frames = 3", "frames = 20000000", "sequence.frames", "at most 8 GiB"),
+    ("too many frames", "frames = 3", "frames = 20000000", "sequence.frames", "at most 4 GiB"),
     ("huge radius", "radius_px = 5\n", "radius_px = 1e300\n", "objects[0].radius_px",
      "<= 10000"),
     ("unknown shape", '"disk"', '"star"', "objects[0].shape", '"disk", "rectangle"'),
@@ -161,12 +161,12 @@ def test_cli_author_bad_toml_exits_2_with_one_line(hc, tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(scene_text("frame_period_us = 45", "frame_period_us = -45"))
     out = tmp_path / "x.h5"
-    proc = hc.run_python(["-m", "experiments.cli", "author", str(bad), "-o", str(out)])
+    proc = hc.run_python(["-m", "dmdbench.cli", "author", str(bad), "-o", str(out)])
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr == (f"dmdbench author: error: {bad}: sequence.frame_period_us: must be a "
                            "number > 0, got -45\n")
     assert not out.exists()
-    debug = hc.run_python(["-m", "experiments.cli", "--debug", "author", str(bad), "-o",
+    debug = hc.run_python(["-m", "dmdbench.cli", "--debug", "author", str(bad), "-o",
                            str(out)])
     assert debug.returncode != 0 and debug.stderr.startswith("Traceback")
     assert debug.stderr.rstrip().splitlines()[-1].startswith("sequences.scene.SceneError: ")
@@ -276,7 +276,7 @@ def test_cli_run_with_a_broken_sequence_exits_2_and_writes_nothing(hc, good_sequ
     broken = tmp_path / "broken.h5"
     broken.write_bytes(good_sequence.read_bytes()[:5000])
     out = tmp_path / "run.h5"
-    proc = hc.run_python(["-m", "experiments.cli", "run", "--sequence", str(broken), "-o",
+    proc = hc.run_python(["-m", "dmdbench.cli", "run", "--sequence", str(broken), "-o",
                           str(out)])
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr

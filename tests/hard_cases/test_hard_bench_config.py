@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from bench.config import ConfigError, load_config, parse_config
-from experiments.cli import main as cli
+from dmdbench.cli import main as cli
 
 HUGE = "1" + "0" * 400  # an integer beyond any float
 
@@ -137,11 +137,11 @@ def test_cli_plan_and_run_exit_2_with_one_line(hc, tmp_path, bad):
     out = tmp_path / "run.h5"
     for argv in (["plan", "static-disk", "--config", str(bad)],
                  ["run", "--sequence", "static-disk", "--config", str(bad), "-o", str(out)]):
-        proc = hc.run_python(["-m", "experiments.cli", *argv])
+        proc = hc.run_python(["-m", "dmdbench.cli", *argv])
         assert proc.returncode == 2 and proc.stdout == ""
         assert proc.stderr == f"dmdbench {argv[0]}: error: {bad}: {EXPECTED}\n"
         assert not out.exists()
-    debug = hc.run_python(["-m", "experiments.cli", "--debug", "plan", "static-disk",
+    debug = hc.run_python(["-m", "dmdbench.cli", "--debug", "plan", "static-disk",
                            "--config", str(bad)])
     assert debug.returncode == 1 and debug.stderr.startswith("Traceback")
     assert debug.stderr.rstrip().splitlines()[-1] == f"bench.config.ConfigError: {bad}: {EXPECTED}"
@@ -207,7 +207,7 @@ def test_a_scene_that_is_not_utf8_is_refused_by_name(tmp_path, capsys):
 @pytest.mark.parametrize("command", ["run", "compare", "tradeoff"])
 @pytest.mark.parametrize("bad", ["0", "-3", "five"])
 def test_a_median_length_below_one_is_a_usage_error(tmp_path, capsys, command, bad):
-    from experiments.cli import main
+    from dmdbench.cli import main
 
     argv = [command, "--median", bad, "-o", str(tmp_path / "out")]
     with pytest.raises(SystemExit) as exit_info:

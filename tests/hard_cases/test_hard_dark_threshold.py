@@ -14,7 +14,7 @@ import pytest
 
 from controller.firmware.background import dark_sequence
 from controller.run_file import read_run
-from experiments.run import run_with_controller
+from dmdbench.run import run_with_controller
 from sequences import load_sequence
 
 NUMPY = "emulated://?backend=numpy"

@@ -21,7 +21,7 @@ import pytest
 from bench.serve import serve
 from controller.firmware import ControllerFault, FaultCause
 from controller.run_file import RunFileError, RunWriter, read_run
-from experiments.run import run_with_controller
+from dmdbench.run import run_with_controller
 from sequences import load_sequence
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several
@@ -101,7 +101,7 @@ def test_a_detector_that_disconnects_mid_run_faults_and_keeps_every_block(
 
 
 def test_the_cli_reports_a_disconnect_in_one_line_and_exit_1(monkeypatch, tmp_path, capsys):
-    from experiments.cli import main
+    from dmdbench.cli import main
 
     out = tmp_path / "run.h5"
     with serve("pty", backend="numpy") as bench:
@@ -138,7 +138,7 @@ SMALL_BLOCKS = textwrap.dedent("""
 
     firmware.Controller.__init__ = small_blocks
     run_file.RunWriter.append = append_slowly
-    from experiments.cli import main
+    from dmdbench.cli import main
     sys.exit(main(sys.argv[2:]))
 """)
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from bench import geometry as geo
+from contracts import geometry as geo
 
 N = geo.GRID_N
 RECT = 'shape = "rectangle"\nwidth_px = {w!r}\nheight_px = {h!r}'

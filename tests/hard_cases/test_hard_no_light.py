@@ -11,11 +11,11 @@ import functools
 import numpy as np
 import pytest
 
-import experiments.run as run_module
+import dmdbench.run as run_module
 from bench.emulator import EmulatedBench
 from bench.pmt import IdealPMT
 from controller.run_file import read_run
-from experiments.run import run_emulated
+from dmdbench.run import run_emulated
 
 PACKED_COLS = {"alp_binary_topdown": 128, "uint8": 1024}
 

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from experiments.cli import main as cli
+from dmdbench.cli import main as cli
 
 PRECIOUS = b"precious results"
 COMMANDS = {

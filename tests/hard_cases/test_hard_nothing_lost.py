@@ -1,5 +1,5 @@
 """Nothing already acquired is lost: a writer killed mid-run (real SIGKILL), Ctrl-C (real
-SIGINT, to a RunWriter script and to ``python -m experiments.cli run``), and outputs that are
+SIGINT, to a RunWriter script and to ``python -m dmdbench.cli run``), and outputs that are
 never overwritten without --force.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from controller.run_file import RunWriter, read_run
-from experiments.cli import main as cli
+from dmdbench.cli import main as cli
 
 WRITER = textwrap.dedent("""
     import sys, time
@@ -116,7 +116,7 @@ CLI_SLOWED = textwrap.dedent("""
         time.sleep(60)
 
     run_file.RunWriter.append = append_then_wait
-    from experiments.cli import main
+    from dmdbench.cli import main
     sys.exit(main(sys.argv[1:]))
 """)
 

@@ -23,15 +23,15 @@ import functools
 import numpy as np
 import pytest
 
-import experiments.run as run_module
+import dmdbench.run as run_module
 from bench.config import load_config
 from bench.emulator import EmulatedBench
-from bench.pattern_dmd import moment_patterns
 from bench.pmt import IdealPMT
-from bench.timeline import Clock
+from contracts.patterns import moment_patterns
+from contracts.timeline import Clock
 from controller.dsp import triple_centroids
 from controller.run_file import read_run
-from experiments.run import run_emulated
+from dmdbench.run import run_emulated
 from sequences import Sequence
 
 BUDGETS = (1e-2, 1.0, 1e2, 1e4, 1e6, 1e8, 1e10, 1e12)

@@ -1,6 +1,6 @@
 """The serial protocol under fuzzing: 10^5 generated inputs (10^6 with ``-m slow``) through the
-pure parsers of both sides (controller.protocol.framing: commands, blocks, replies;
-controller.protocol.samples; the client's reply loop) and the server Endpoint's byte stream.
+pure parsers of both sides (contracts.protocol.framing: commands, blocks, replies;
+contracts.protocol.samples; the client's reply loop) and the server Endpoint's byte stream.
 
 Only the documented protocol errors may come out (ProtocolError / CrcError from the parsers,
 HardwareError / DeviceTimeout from the client, nothing at all from ``Endpoint.feed``), every
@@ -27,12 +27,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import controller.drivers.world as world_module
+import bench.instruments.world as world_module
+from bench.instruments.emulated import emulated_devices
+from bench.instruments.world import EmulatedWorld
 from bench.serve.endpoint import Endpoint
-from controller.drivers.emulated import emulated_devices
-from controller.drivers.world import EmulatedWorld
-from controller.hal import HardwareError, SampleBlock
-from controller.protocol import (
+from contracts.ports import HardwareError, SampleBlock
+from contracts.protocol import (
     MAX_BLOCK_BYTES,
     Block,
     Command,

@@ -11,11 +11,11 @@ import pytest
 
 from bench.config import load_config
 from bench.emulator import EmulatedBench
-from bench.pattern_dmd import moment_patterns
 from bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
-from bench.timeline import Clock
+from contracts.patterns import moment_patterns
+from contracts.timeline import Clock
 from controller.run_file import read_run
-from experiments.run import run_emulated, run_with_controller
+from dmdbench.run import run_emulated, run_with_controller
 
 NUMPY = "emulated://?backend=numpy"
 T_NS = 45_000

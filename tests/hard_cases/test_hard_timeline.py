@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bench.pattern_dmd import pattern_schedule
-from bench.timeline import Clock, overlap_weights, row_sums, slots_of
+from contracts.timeline import Clock, overlap_weights, row_sums, slots_of
 
 
 def brute_force_row(s: int, e: int, frames: Clock, n_frames: int, loop: bool = False) -> dict:

@@ -13,16 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from contracts.limits import MAX_BLOCK_BYTES as MAX_BLOCK_BYTES  # the protocol's limits
+from contracts.limits import MAX_FETCH_SAMPLES as MAX_FETCH_SAMPLES
+from contracts.limits import MAX_LINE_BYTES as MAX_LINE_BYTES
+
 PROTOCOL_VERSION = 1
 KINDS = ("projector", "pattern_dmd", "detector")
 ALL = KINDS
 
-MAX_LINE_BYTES = 4096
-"""Longest command or reply line (without a block), terminator included."""
-MAX_BLOCK_BYTES = 8 << 20
-"""Largest definite-length block payload (8 MiB: a (P ≤ 85) pattern set, a full uint8 frame)."""
-MAX_FETCH_SAMPLES = 65536
-"""Most samples one ``FETC?`` returns (18 bytes each: ~1.2 MB)."""
 ERROR_QUEUE_LENGTH = 16
 
 ERRORS = {

@@ -26,7 +26,7 @@ import re
 import zlib
 from dataclasses import dataclass
 
-from controller.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
+from contracts.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
 
 CRC_DIGITS = 8
 _MAX_ERROR_TEXT = 400

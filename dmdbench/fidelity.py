@@ -31,10 +31,10 @@ import time
 import numpy as np
 
 from bench.compute import InnerProducts
-from bench.pattern_dmd import moment_patterns
-from bench.pattern_dmd.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
-from experiments import DEFAULT_MEDIAN
-from experiments.tradeoff import acquire_encoded, detector_for, evaluate
+from contracts.patterns import moment_patterns
+from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
+from dmdbench import DEFAULT_MEDIAN
+from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 DEFAULT_CONFIG = "paper"
@@ -244,9 +244,9 @@ def _effect_row(sequence, name, what, cfg, pattern_times_us, median, seed, backe
     from dataclasses import replace
 
     from bench.emulator import EmulatedBench
-    from bench.timeline import Clock
+    from contracts.timeline import Clock
     from controller.dsp import median_filter, triple_centroids
-    from experiments.metrics import error_summary
+    from dmdbench.metrics import error_summary
 
     t0 = time.perf_counter()
     ps = moment_patterns()

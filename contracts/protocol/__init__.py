@@ -7,7 +7,7 @@
     client    ProtocolClient (timeouts, retries of idempotent queries) and DeviceTimeout
 """
 
-from controller.protocol.client import (
+from contracts.protocol.client import (
     DeviceTimeout,
     ProtocolClient,
     identity_kind,
@@ -15,7 +15,7 @@ from controller.protocol.client import (
     parse_identity,
     protocol_version,
 )
-from controller.protocol.framing import (
+from contracts.protocol.framing import (
     Block,
     Command,
     CrcError,
@@ -31,8 +31,8 @@ from controller.protocol.framing import (
     parse_command,
     parse_reply,
 )
-from controller.protocol.samples import pack_samples, unpack_samples
-from controller.protocol.spec import (
+from contracts.protocol.samples import pack_samples, unpack_samples
+from contracts.protocol.spec import (
     COMMANDS,
     ERRORS,
     KINDS,

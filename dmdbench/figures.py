@@ -1,4 +1,4 @@
-"""Pictures of comparisons and sweeps (matplotlib, Agg): the only module of experiments/ that
+"""Pictures of comparisons and sweeps (matplotlib, Agg): the only module of dmdbench/ that
 draws. Every function takes plain arrays or report dicts and writes one PNG.
 
 Moment-grid coordinates are drawn as they are defined (x = 1..N left to right, y = 1..N bottom

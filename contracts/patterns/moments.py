@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from bench import geometry as geo
+from contracts import geometry as geo
 
 PATTERN_NAMES = ("S1", "S2", "S3")
 _PAD = 24  # super-pixels of linear continuation each side, so the spline edges stay linear

@@ -6,7 +6,7 @@ share the sequence object, so the inner products G (the one expensive pass over 
 computed once and every rate only builds its overlaps W (bench/emulator.py caches G).
 
 Errors against the truth, in moment-grid px, each as RMSE in x, y and radial
-r = sqrt(dx² + dy²), of the median-filtered centroids (experiments/metrics.py):
+r = sqrt(dx² + dy²), of the median-filtered centroids (dmdbench/metrics.py):
 
 (a) tracking error, the headline: the reconstructed trajectory, linearly interpolated between
     the centroids placed at their windows' mid times, against the true centroid of every
@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import DEFAULT_MEDIAN, median_length
-from experiments.corrections import add_correction_arguments
-from experiments.metrics import window_mid_ns
-from experiments.output_files import json_safe, refuse_existing, refuse_non_folder, to_json
-from experiments.plan import add_config_arguments
+from dmdbench import DEFAULT_MEDIAN, median_length
+from dmdbench.corrections import add_correction_arguments
+from dmdbench.metrics import window_mid_ns
+from dmdbench.output_files import json_safe, refuse_existing, refuse_non_folder, to_json
+from dmdbench.plan import add_config_arguments
 
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
 DEFAULT_OUTPUT = "compare-out"
@@ -55,10 +55,10 @@ def output_paths(out, pattern_times_us) -> list[Path]:
 
 def runner_options(hardware: str = "emulated://", config=None, median: int = DEFAULT_MEDIAN,
                    force: bool = False, seed: int = 0, corrections: dict | None = None):
-    """(run function, its keyword options): ``experiments.run.run_with_controller``, the
+    """(run function, its keyword options): ``dmdbench.run.run_with_controller``, the
     firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
     the corrections that are set (None: not applied)."""
-    from experiments.run import run_with_controller  # numpy, scipy, the bench: not for --help
+    from dmdbench.run import run_with_controller  # numpy, scipy, the bench: not for --help
 
     options = {"median": median, "force": force, "hardware": hardware, "seed": int(seed)}
     if config is not None:
@@ -94,7 +94,7 @@ def summary(sequence, results, config=None, seed: int = 0) -> dict:
 
 def tracks(results) -> list:
     """The figures' view of each run: centroid times (ms), raw and filtered xy, valid."""
-    from experiments.figures import Track
+    from dmdbench.figures import Track
 
     out = []
     for r in results:
@@ -107,7 +107,7 @@ def tracks(results) -> list:
 
 def draw(sequence, results, out) -> list[Path]:
     """fig5_trajectory.png and fig5_xy.png in ``out``."""
-    from experiments.figures import fig5_trajectory, fig5_xy
+    from dmdbench.figures import fig5_trajectory, fig5_xy
 
     truth = np.asarray(sequence.truth_centroid_grid)
     t_ms = (np.arange(len(truth)) + 0.5) * sequence.frame_period_ns / 1e6
@@ -216,8 +216,8 @@ def _setup_line(report: dict) -> str:
 
 
 def _check_times(pattern_times_us) -> None:
-    from bench.pattern_dmd.bitplanes import check_plane_time
-    from experiments.run import us_to_ns
+    from contracts.patterns.bitplanes import check_plane_time
+    from dmdbench.run import us_to_ns
 
     if not len(pattern_times_us):
         raise ValueError("--pattern-time-us: give at least one pattern time")

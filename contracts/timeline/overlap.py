@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
-from bench.timeline.clock import Clock
+from contracts.timeline.clock import Clock
 
 
 def slots_of(clock: Clock, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:

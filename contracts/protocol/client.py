@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import serial as pyserial
 
-from controller.hal import HardwareError, Identity
-from controller.protocol.framing import (
+from contracts.ports import HardwareError, Identity
+from contracts.protocol.framing import (
     Block,
     ErrorReply,
     Incomplete,
@@ -24,7 +24,7 @@ from controller.protocol.framing import (
     encode_command,
     parse_reply,
 )
-from controller.protocol.spec import PROTOCOL_VERSION, command_spec
+from contracts.protocol.spec import PROTOCOL_VERSION, command_spec
 
 try:  # pyserial's POSIX ports let termios.error (not an OSError) out of reset_input_buffer
     from termios import error as _TermiosError

@@ -1,26 +1,72 @@
-"""What every driver shares: the public methods of the hal ports validate and convert their
-arguments, then call a ``_..._hw`` hook that does the I/O (python-microscope's pattern).
-Emulated and serial drivers fill in only the hooks, so both refuse bad arguments the same way,
-before anything reaches a device.
+"""The three ports the firmware talks to. Emulated and real drivers fill in the same methods.
+
+Time is integer ns on the projector's axis (t = 0 at the start of projector frame 0). The
+firmware never asks which implementation it has (DESIGN.md, "One code path").
+
+Detector samples come in blocks (``SampleBlock``) with the DMD 2 trigger/marker channel:
+``markers`` bit 0 (``MARK_SLOT``) is set on the first sample of every pattern slot (DMD 2's
+trigger out), bit 1 (``MARK_FIRST``) on the first sample of the first pattern of the set (S1).
+In per-slot integration mode (``sample_period_ns == 0``) every sample is one whole slot.
 """
 
 from __future__ import annotations
 
 import math
 import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
-from controller.hal import Identity, SampleBlock
-from controller.protocol.spec import MAX_FETCH_SAMPLES
+from contracts.limits import (
+    DMD_COLS,
+    DMD_ROWS,
+    MAX_FETCH_SAMPLES,
+    MAX_PERIOD_NS,
+    MAX_PHASE_NS,
+    PACKINGS,
+)
 
-DMD_ROWS, DMD_COLS = 768, 1024
-PACKINGS = {"alp_binary_topdown": DMD_COLS // 8, "uint8": DMD_COLS}
-"""Stored bytes per row for each frame packing (DESIGN.md, "Conventions")."""
-DEFAULT_FRAME_PERIOD_NS = 45_000
-DEFAULT_PATTERN_PERIOD_NS = 45_000
-MAX_PERIOD_NS = 10**12
-MAX_PHASE_NS = 10**15
+MARK_SLOT = 1
+MARK_FIRST = 2
+
+
+@dataclass(frozen=True)
+class Identity:
+    """What ``*IDN?`` answers: manufacturer, model, serial, firmware (and protocol) version."""
+
+    manufacturer: str
+    model: str
+    serial: str
+    firmware: str
+
+    def __str__(self) -> str:
+        return f"{self.manufacturer},{self.model},{self.serial},{self.firmware}"
+
+
+@dataclass(frozen=True)
+class SampleBlock:
+    """Consecutive detector samples. ``values`` float64 (photoelectrons, or ADC codes when the
+    digitiser stage runs); ``markers`` uint8 bit flags; ``t_ns`` int64 start time of each sample;
+    ``saturated`` bool (ADC clipped); ``last`` is True on the final block of a run."""
+
+    values: np.ndarray
+    markers: np.ndarray
+    t_ns: np.ndarray
+    saturated: np.ndarray
+    last: bool = False
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+
+class HardwareError(RuntimeError):
+    """A device answered with an error or not at all: names the device and the command."""
+
+    def __init__(self, device: str, command: str, message: str):
+        self.device, self.command = device, command
+        super().__init__(f"{device}: {command}: {message}")
+
+
 
 
 def check_int(name: str, value, lo: int | None = None, hi: int | None = None) -> int:
@@ -113,10 +159,12 @@ class Device:
         return f"{type(self).__name__}({self.url!r})"
 
 
-class ProjectorDevice(Device):
-    """DMD 1 (hal.Projector). ``load_sequence`` uploads the frames and then sets the frame
-    period to the sequence's own ``frame_period_ns`` (phase and loop kept): call
-    ``set_timing`` after it to play at another rate."""
+class Projector(Device):
+    """DMD 1, the scene projector: plays a sequence of frames on its clock.
+
+    ``load_sequence`` uploads the frames and then sets the frame period to the sequence's own
+    ``frame_period_ns`` (phase and loop kept): call ``set_timing`` after it to play at another
+    rate."""
 
     kind = "projector"
 
@@ -140,8 +188,8 @@ class ProjectorDevice(Device):
         self._stop_hw()
 
 
-class PatternDMDDevice(Device):
-    """DMD 2 (hal.PatternDMD): binary patterns shown in order on the pattern clock."""
+class PatternDMD(Device):
+    """DMD 2: binary patterns shown in order on the pattern clock."""
 
     kind = "pattern_dmd"
 
@@ -164,9 +212,11 @@ class PatternDMDDevice(Device):
         self._stop_hw()
 
 
-class DetectorDevice(Device):
-    """The PMT and digitiser (hal.Detector). ``fetch`` hands out at most
-    ``MAX_FETCH_SAMPLES`` per call on every implementation, so block boundaries agree."""
+class Detector(Device):
+    """The PMT behind its amplifier and digitiser, with DMD 2's trigger on a marker channel.
+
+    ``fetch`` hands out at most ``MAX_FETCH_SAMPLES`` per call on every implementation, so
+    block boundaries agree."""
 
     kind = "detector"
 

@@ -55,18 +55,16 @@ from bench.config import BenchConfig, load_config
 from bench.emulator import EmulatedBench
 from bench.pmt.ideal import IdealPMT
 from bench.pmt.sampling import sampled_light, samples_of_slots
-from bench.timeline import Clock, overlap_weights
-from controller.drivers.base import (
+from contracts.limits import (
     DEFAULT_FRAME_PERIOD_NS,
     DEFAULT_PATTERN_PERIOD_NS,
     DMD_ROWS,
+    MAX_SEQUENCE_BYTES,
     PACKINGS,
-    frames_crc32,
 )
-from controller.hal import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock
-from controller.protocol.client import DeviceTimeout
-
-MAX_SEQUENCE_BYTES = 4 << 30
+from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock, frames_crc32
+from contracts.protocol.client import DeviceTimeout
+from contracts.timeline import Clock, overlap_weights
 
 
 @dataclass

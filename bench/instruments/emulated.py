@@ -17,16 +17,17 @@ import zlib
 
 import numpy as np
 
-from controller.drivers.base import (
+from bench.instruments.world import EmulatedWorld, FrameStore
+from contracts.ports import (
     DMD_COLS,
     DMD_ROWS,
-    DetectorDevice,
-    PatternDMDDevice,
-    ProjectorDevice,
+    Detector,
+    Identity,
+    PatternDMD,
+    Projector,
+    SampleBlock,
 )
-from controller.drivers.world import EmulatedWorld, FrameStore
-from controller.hal import Identity, SampleBlock
-from controller.protocol.client import identity_line, parse_identity
+from contracts.protocol.client import identity_line, parse_identity
 
 FIRMWARE_VERSION = "0.1.0"
 
@@ -44,7 +45,7 @@ class _Emulated:
         self.world.require(self.kind, command, ok, why)
 
 
-class EmulatedProjector(_Emulated, ProjectorDevice):
+class EmulatedProjector(_Emulated, Projector):
     """DMD 1 of the world. Beyond the hal port, the box-wise upload the protocol server uses:
     ``clear_frames``, ``put_frame``, ``frame_count``, ``frames_crc``."""
 
@@ -104,7 +105,7 @@ class EmulatedProjector(_Emulated, ProjectorDevice):
         self._state.state = "loaded" if self._state.source is not None else "idle"
 
 
-class EmulatedPatternDMD(_Emulated, PatternDMDDevice):
+class EmulatedPatternDMD(_Emulated, PatternDMD):
     """DMD 2 of the world; ``load_packed`` takes the ALP bytes the protocol carries."""
 
     @property
@@ -162,7 +163,7 @@ class EmulatedPatternDMD(_Emulated, PatternDMDDevice):
         self._state.state = "loaded" if self._state.binary is not None else "idle"
 
 
-class EmulatedDetector(_Emulated, DetectorDevice):
+class EmulatedDetector(_Emulated, Detector):
     """The world's PMT. ``fetch`` continues from its own cursor; ``fetch_at(start, n)`` is the
     idempotent form the protocol server uses (``FETC? n,start``)."""
 

@@ -11,10 +11,10 @@ import json
 import sys
 from pathlib import Path
 
-from experiments import DEFAULT_MEDIAN, median_length
-from experiments.corrections import add_correction_arguments
-from experiments.output_files import refuse_existing
-from experiments.plan import add_config_arguments
+from dmdbench import DEFAULT_MEDIAN, median_length
+from dmdbench.corrections import add_correction_arguments
+from dmdbench.output_files import refuse_existing
+from dmdbench.plan import add_config_arguments
 
 EXIT_USAGE = 2
 
@@ -54,14 +54,14 @@ def cmd_run(args) -> int:
 
     ``--config`` / ``--seed`` are the emulated bench's physics (refused on real instruments
     unless ``ideal``); ``--background`` and ``--deconvolve-tau-us`` the controller's
-    corrections (experiments.corrections). ``--encoding grey`` (ideal undithered patterns,
+    corrections (dmdbench.corrections). ``--encoding grey`` (ideal undithered patterns,
     which no binary DMD can show) takes the direct emulated path instead, and only with the
     emulated bench and no corrections."""
     from bench.config import load_config
-    from bench.pattern_dmd.bitplanes import check_plane_time
+    from contracts.patterns.bitplanes import check_plane_time
+    from contracts.ports import HardwareError
     from controller.firmware import ControllerFault
-    from controller.hal import HardwareError
-    from experiments.run import emulated_spec, run_emulated, run_with_controller, us_to_ns
+    from dmdbench.run import emulated_spec, run_emulated, run_with_controller, us_to_ns
     from sequences.sequence_file import load_sequence
 
     refuse_existing([args.output], args.force)
@@ -140,7 +140,7 @@ def _add_selftest(sub):
 
 def cmd_selftest(args) -> int:
     """Exit 0 when every check passes, 1 otherwise."""
-    from controller.selftest import format_table, run_selftest
+    from dmdbench.selftest import format_table, run_selftest
 
     checks = run_selftest(args.hardware)
     if args.json:
@@ -183,7 +183,8 @@ def _add_patterns(sub):
 
 
 def cmd_patterns(args) -> int:
-    from bench.pattern_dmd import export_patterns, moment_patterns
+    from bench.pattern_dmd import export_patterns
+    from contracts.patterns import moment_patterns
 
     for path in export_patterns(moment_patterns(), args.output, force=args.force):
         print(path)
@@ -205,13 +206,13 @@ def cmd_presets(args) -> int:
 
 
 def _add_compare(sub):
-    from experiments import compare
+    from dmdbench import compare
 
     compare.add_parser(sub)
 
 
 def _add_tradeoff(sub):
-    from experiments import tradeoff
+    from dmdbench import tradeoff
 
     tradeoff.add_parser(sub)
 
@@ -244,8 +245,8 @@ def cmd_console(args) -> int:
 
     from controller.console import ConsoleEndpoint, ControllerConsole
     from controller.console import serve as serve_port
-    from controller.drivers import open_hardware
     from controller.firmware import Controller
+    from dmdbench.hardware import open_hardware
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
@@ -274,7 +275,7 @@ def cmd_console(args) -> int:
 
 
 def _add_plan(sub):
-    from experiments import plan
+    from dmdbench import plan
 
     plan.add_plan_parser(sub)
 

@@ -31,13 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench import geometry as geo
-from bench.pattern_dmd.patterns import PatternSet, moment_patterns
+from contracts import geometry as geo
+from contracts.limits import DLP7000_MIN_PLANE_NS, MAX_BITS
+from contracts.patterns.moments import PatternSet, moment_patterns
 
-DLP7000_MIN_PLANE_NS = 44_000
-"""Shortest binary plane of the DLP7000 / V7000: the mirrors' global reset and settling take
-~43–44 µs (22.7 kHz binary ceiling)."""
-MAX_BITS = 8
 ENCODING_NAMES = ("dithered", "grey", "bitplanes:k", "bitplanes-equal:k")
 
 

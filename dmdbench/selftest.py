@@ -21,9 +21,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from contracts.protocol.client import identity_kind, protocol_version
+from contracts.protocol.spec import PROTOCOL_VERSION
 from controller.firmware import Controller, pattern_crc
-from controller.protocol.client import identity_kind, protocol_version
-from controller.protocol.spec import PROTOCOL_VERSION
 
 KINDS = ("projector", "pattern_dmd", "detector")
 SCENE = "static-disk"
@@ -52,7 +52,7 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
     except Exception as exc:  # a bad spec, a missing port: the first (and only) row says so
         return [Check("open hardware", False, f"{type(exc).__name__}: {exc}")]
     try:
-        from bench.pattern_dmd import moment_patterns
+        from contracts.patterns import moment_patterns
 
         patterns = patterns or moment_patterns()
         checks = [_checked(f"identify {kind}", lambda k=kind: _identity(hw, k)) for kind in KINDS]
@@ -168,6 +168,6 @@ def known_scene(frames: int = SCENE_FRAMES):
 def _open(hardware):
     if not isinstance(hardware, str):
         return hardware, False
-    from controller.drivers import open_hardware
+    from dmdbench.hardware import open_hardware
 
     return open_hardware(hardware), True

@@ -1,7 +1,7 @@
 """``dmdbench plan SCENE_OR_PRESET [--config BENCH] [--json] [--seed N]``: which effect stages a
 scene and a bench config call for, in order and with their reasons, and which are skipped.
 
-Wire it into experiments/cli.py with ``add_plan_parser(sub)`` (it sets ``func``); other
+Wire it into dmdbench/cli.py with ``add_plan_parser(sub)`` (it sets ``func``); other
 sub-commands that acquire take the same bench choice with ``add_config_arguments(parser)``
 (``--config``, default ``ideal``, and ``--seed``).
 """

@@ -1,7 +1,8 @@
-"""What users launch: the sub-commands of ``dmdbench`` (experiments.cli) and their parts."""
+"""What users launch: the sub-commands of ``dmdbench`` (dmdbench.cli) and their parts."""
 
-DEFAULT_MEDIAN = 5
-"""The median filter length over centroids every sub-command defaults to (1: off)."""
+from contracts.limits import DEFAULT_MEDIAN
+
+__all__ = ["DEFAULT_MEDIAN", "median_length"]
 
 
 def median_length(text: str) -> int:

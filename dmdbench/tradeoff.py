@@ -1,7 +1,7 @@
 """``dmdbench tradeoff``: what tracking accuracy costs in time.
 
 Sweeps the DMD 2 plane time t (>= 44 µs, the DLP7000 binary minimum), the pattern encoding
-(bench.pattern_dmd.bitplanes: ``dithered`` binary as in the paper, or k bit-planes of
+(contracts.patterns.bitplanes: ``dithered`` binary as in the paper, or k bit-planes of
 binary-weighted time, one pattern taking (2^k − 1)·t) and the photon budget, and reports for
 each point the tracking RMSE (a) against the truth, the centroid rate and the emulator's wall
 time. G (inner products with every plane) is computed once per encoding and sequence; each point
@@ -43,15 +43,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments import DEFAULT_MEDIAN, median_length
-from experiments.metrics import error_summary
-from experiments.output_files import refuse_existing, refuse_non_folder, to_json
-from experiments.plan import add_config_arguments
+from dmdbench import DEFAULT_MEDIAN, median_length
+from dmdbench.metrics import error_summary
+from dmdbench.output_files import refuse_existing, refuse_non_folder, to_json
+from dmdbench.plan import add_config_arguments
 
 if TYPE_CHECKING:
     from bench.emulator import Acquisition
-    from bench.pattern_dmd.bitplanes import PlaneEncoding
     from bench.pmt import IdealPMT
+    from contracts.patterns.bitplanes import PlaneEncoding
 
 # The bench (bench.emulator, .pattern_dmd, .pmt, .timeline) and controller.dsp bring scipy and
 # pyopencl: imported where a sweep needs them, so that ``dmdbench --help`` stays quick.
@@ -76,7 +76,7 @@ class Point:
 
 def plane_time_ns(plane_time_us: float) -> int:
     """µs → whole ns, refused below the DLP7000's 44 µs binary minimum."""
-    from bench.pattern_dmd.bitplanes import check_plane_time
+    from contracts.patterns.bitplanes import check_plane_time
 
     value = float(plane_time_us)
     ns = round(value * 1000)
@@ -125,8 +125,8 @@ def acquire_encoded(sequence, encoding: PlaneEncoding, t_ns: int, inner: np.ndar
     of a pattern's planes are then added with their digital gains.
     """
     from bench.emulator import Acquisition
-    from bench.pattern_dmd.bitplanes import gains_of, plane_schedule
-    from bench.timeline import Clock, overlap_weights, time_average
+    from contracts.patterns.bitplanes import gains_of, plane_schedule
+    from contracts.timeline import Clock, overlap_weights, time_average
 
     frames = Clock(int(sequence.frame_period_ns), 0)
     n_frames = len(sequence)
@@ -189,7 +189,7 @@ def acquire_with_config(sequence, encoding: PlaneEncoding, t_ns: int, config, ba
     """One single-plane encoding on a uniform pattern clock of ``t_ns`` through the bench
     config's physics (bench.emulator.EmulatedBench; G' cached per sequence)."""
     from bench.emulator import EmulatedBench
-    from bench.timeline import Clock
+    from contracts.timeline import Clock
 
     bench = EmulatedBench(sequence, encoding.planes, backend=backend, config=config)
     return bench.acquire(Clock(t_ns), rng)
@@ -197,7 +197,7 @@ def acquire_with_config(sequence, encoding: PlaneEncoding, t_ns: int, config, ba
 
 def check_config_encodings(config, encodings) -> None:
     """A bench config (not ideal) runs single-plane encodings only (one uniform clock)."""
-    from bench.pattern_dmd.bitplanes import encoding_for
+    from contracts.patterns.bitplanes import encoding_for
 
     if config is None:
         return
@@ -240,7 +240,7 @@ def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENC
     ``{"sequence", "bench_config", "photon_reference_us", "encodings", "points", "best"}``.
     ``config``: a bench config (BenchConfig, preset name or path; None or ideal: the
     photon-budget detector above)."""
-    from bench.pattern_dmd.bitplanes import encoding_for
+    from contracts.patterns.bitplanes import encoding_for
 
     for t in plane_times_us:
         plane_time_ns(t)  # refuse bad times before any work
@@ -377,7 +377,7 @@ def cmd_tradeoff(args) -> int:
                    progress=lambda line: print(line, file=sys.stderr, flush=True),
                    config=args.config)
     if args.fidelity:
-        from experiments.fidelity import fidelity_report
+        from dmdbench.fidelity import fidelity_report
 
         config = None if args.fidelity_config.lower() == "none" else args.fidelity_config
         report["fidelity"] = fidelity_report(seq, median=args.median, backend=args.backend,
@@ -389,7 +389,7 @@ def cmd_tradeoff(args) -> int:
 
 
 def write_outputs(report: dict, out: Path) -> None:
-    from experiments.figures import tradeoff_figure
+    from dmdbench.figures import tradeoff_figure
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "tradeoff.json").write_text(to_json(report) + "\n")
@@ -407,7 +407,7 @@ def format_report(report: dict, out: Path) -> str:
                      f"{b['pattern_time_us']:>12g}{b['frame_rate_hz']:>10.0f}"
                      f"{b['rmse_px']['r']:>11.3f}{'yes' if b['interior'] else 'no':>10}")
     if "fidelity" in report:
-        from experiments.fidelity import format_fidelity
+        from dmdbench.fidelity import format_fidelity
 
         lines += ["", format_fidelity(report["fidelity"])]
     lines.append(f"\n{out / 'tradeoff.json'}, {out / 'tradeoff.png'}")
@@ -415,7 +415,7 @@ def format_report(report: dict, out: Path) -> str:
 
 
 def _csv(text: str) -> tuple[str, ...]:
-    from bench.pattern_dmd.bitplanes import parse_encoding
+    from contracts.patterns.bitplanes import parse_encoding
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     try:

@@ -3,7 +3,7 @@
 ``run_with_controller`` is the path ``dmdbench run`` takes: ``open_hardware(spec)`` and the
 firmware ``Controller``, so the same code drives the emulated bench (``emulated://``, with any
 bench config and seed) or the real instruments (serial URLs), with the controller's corrections
-(experiments.corrections). ``run_emulated`` is the direct in-process path, kept as the
+(dmdbench.corrections). ``run_emulated`` is the direct in-process path, kept as the
 reference the controller's results are tested against (equal bit for bit).
 """
 
@@ -17,15 +17,15 @@ import numpy as np
 
 from bench.config import load_config
 from bench.emulator import EmulatedBench
-from bench.pattern_dmd import PatternSet, moment_patterns
-from bench.timeline import Clock
+from contracts.patterns import PatternSet, moment_patterns
+from contracts.timeline import Clock
 from controller.dsp import median_filter, triple_centroids
 from controller.firmware import Controller
 from controller.run_file import RunWriter
-from experiments import DEFAULT_MEDIAN
-from experiments.config_text import to_toml
-from experiments.corrections import corrections_table, resolve_tau_ns
-from experiments.metrics import error_summary
+from dmdbench import DEFAULT_MEDIAN
+from dmdbench.config_text import to_toml
+from dmdbench.corrections import corrections_table, resolve_tau_ns
+from dmdbench.metrics import error_summary
 
 _BLOCK_TRIPLES = 4096
 
@@ -173,7 +173,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     instruments are their own physics and refuse a config other than ``ideal``. A hardware
     object must already hold that config (its ``world``).
 
-    Corrections (experiments.corrections): ``background`` None, (b1, b2, b3) or ``"measure"``
+    Corrections (dmdbench.corrections): ``background`` None, (b1, b2, b3) or ``"measure"``
     (a dark run of ``background_passes`` passes first, None: as long as the sequence);
     ``detector_tau_ns`` None, a time constant in ns, or ``"auto"`` (from the emulated bench
     config's detector bandwidth). /config records the bench config and the corrections.
@@ -215,7 +215,7 @@ def _real_spec(hardware) -> bool:
     """True for a hardware spec without any emulated instrument."""
     if not isinstance(hardware, str):
         return False
-    from controller.drivers import parse_hardware_spec
+    from dmdbench.hardware import parse_hardware_spec
 
     return not any(u.startswith("emulated://") for u in parse_hardware_spec(hardware).values())
 
@@ -325,7 +325,7 @@ def _compute_device(hw) -> str:
 def _open_hardware(hardware, config=None, seed: int | None = None):
     """(hardware, owned): open a spec string with the drivers (with the emulated bench's
     ``config`` and ``seed``), or use the object given, which must hold ``config`` already."""
-    from controller.drivers import open_hardware, refuse_config_for_real_instruments
+    from dmdbench.hardware import open_hardware, refuse_config_for_real_instruments
 
     if isinstance(hardware, str):
         return open_hardware(hardware, config=config, seed=seed), True

@@ -18,8 +18,8 @@ import struct
 
 import numpy as np
 
-from controller.hal import SampleBlock
-from controller.protocol.framing import ProtocolError
+from contracts.ports import SampleBlock
+from contracts.protocol.framing import ProtocolError
 
 _HEAD = struct.Struct("<IQB")
 BYTES_PER_SAMPLE = 18

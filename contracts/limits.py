@@ -1,0 +1,33 @@
+"""Every constant the layers share, defined once (DESIGN.md, "Conventions")."""
+
+from __future__ import annotations
+
+DMD_ROWS, DMD_COLS = 768, 1024
+"""DMD 2 (DLP Discovery V7000 / DLP7000): 768 rows × 1024 columns of mirrors."""
+PACKINGS = {"alp_binary_topdown": DMD_COLS // 8, "uint8": DMD_COLS}
+"""Stored bytes per row for each frame packing: ALP_DATA_BINARY_TOPDOWN (rows top first, bit 7
+= leftmost pixel, ``np.packbits(axis=-1)``) or one uint8 grey level per mirror."""
+
+DLP7000_MIN_PLANE_NS = 44_000
+"""The DLP7000's binary pattern minimum (its global reset takes ~43–44 µs): no pattern or
+bit-plane may be shown for less."""
+MAX_BITS = 8
+"""Deepest bit-plane encoding (8-bit grey)."""
+
+DEFAULT_FRAME_PERIOD_NS = 45_000
+DEFAULT_PATTERN_PERIOD_NS = 45_000
+DEFAULT_MEDIAN = 5
+"""Centroids in the default median filter of the tracked path."""
+
+MAX_PERIOD_NS = 10**12
+MAX_PHASE_NS = 10**15
+
+MAX_SEQUENCE_BYTES = 4 << 30
+"""Largest sequence (frames × stored bytes) a scene may render or an instrument may hold."""
+
+MAX_LINE_BYTES = 4096
+"""Longest protocol command or reply line (without a block), terminator included."""
+MAX_BLOCK_BYTES = 8 << 20
+"""Largest definite-length block payload (8 MiB: a (P ≤ 85) pattern set, a full uint8 frame)."""
+MAX_FETCH_SAMPLES = 65536
+"""Most detector samples one fetch returns, on every implementation of the port."""

@@ -1,0 +1,329 @@
+"""The one switch point: a URL picks emulated or serial instruments (DESIGN.md, "One code path").
+
+    with open_hardware("emulated://") as hw:              # in-process, one shared world
+        hw.projector.load_sequence(seq)
+    open_hardware("projector=/dev/pts/5,pattern_dmd=/dev/pts/6,detector=/dev/pts/7")
+    open_hardware("socket://127.0.0.1:5000")               # ports 5000, 5001, 5002
+
+A spec is one URL for all three instruments, or ``projector=URL,pattern_dmd=URL,detector=URL``.
+URL forms:
+
+    emulated://[?backend=opencl|numpy&seed=N&config=NAME]
+                                                in-process EmulatedWorld (shared by all three),
+                                                config a bench config preset or TOML path
+    serial:///dev/ttyUSB0[?baud=115200]         a device path (the serial:// scheme stripped)
+    /dev/pts/5, COM3                            a device path as it is
+    socket://HOST:PORT, rfc2217://HOST:PORT,    any pyserial URL, passed to serial_for_url
+    loop://, spy://..., hwgrep://..., alt://...
+
+A bench config (bench.config: the emulated bench's physics) can also be given as
+``open_hardware(spec, config=cfg, seed=N)``; it must agree with the URL's when both are given.
+Real instruments are their own physics: for them a config other than ``ideal`` is refused.
+
+A single socket:// URL means three consecutive ports (projector, pattern_dmd, detector), as
+``dmdbench serve --tcp PORT`` opens them. Every serial instrument must answer ``*IDN?`` as the
+kind it is wired as, with protocol version 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from urllib.parse import parse_qsl, urlsplit
+
+import serial as _pyserial
+
+from bench.instruments.emulated import (
+    EmulatedDetector,
+    EmulatedPatternDMD,
+    EmulatedProjector,
+)
+from bench.instruments.world import EmulatedWorld, Faults
+from contracts.ports import HardwareError
+from contracts.protocol.client import DeviceTimeout, identity_kind, protocol_version
+from contracts.protocol.spec import KINDS, PROTOCOL_VERSION
+
+DEFAULT_TIMEOUT_S = 1.0
+DEFAULT_BAUD = 115200
+PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
+ALLOWED_FORMS = ("emulated://[?backend=opencl|numpy&seed=N&config=NAME], "
+                 "serial:///dev/ttyX[?baud=N], "
+                 "a device path (/dev/pts/5, COM3), socket://HOST:PORT, rfc2217://HOST:PORT, "
+                 "loop://, spy://...; or projector=URL,pattern_dmd=URL,detector=URL")
+
+__all__ = ["DeviceTimeout", "EmulatedWorld", "Faults", "Hardware", "HardwareError",
+           "open_hardware", "open_port", "parse_hardware_spec"]
+
+
+@dataclass
+class Hardware:
+    """The three instruments, the URL each was opened from, and the EmulatedWorld behind the
+    emulated ones (None for serial instruments; set its ``faults`` to inject faults)."""
+
+    projector: object
+    pattern_dmd: object
+    detector: object
+    urls: dict = field(default_factory=dict)
+    world: EmulatedWorld | None = None
+
+    def devices(self) -> dict:
+        return {"projector": self.projector, "pattern_dmd": self.pattern_dmd,
+                "detector": self.detector}
+
+    def close(self) -> None:
+        for device in self.devices().values():
+            device.close()
+
+    def __enter__(self) -> Hardware:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _spec_error(part: str, why: str) -> ValueError:
+    return ValueError(f"hardware spec {part!r}: {why}; allowed: {ALLOWED_FORMS}")
+
+
+def parse_hardware_spec(spec: str) -> dict[str, str]:
+    """{kind: URL} for the three instruments; ValueError naming the bad part otherwise."""
+    spec = (spec or "emulated://").strip()
+    if not spec.startswith(tuple(f"{k}=" for k in KINDS)):
+        check_url(spec, spec)
+        if spec.startswith("socket://"):
+            return _consecutive_sockets(spec)
+        if not spec.startswith("emulated://"):
+            raise _spec_error(spec, "one serial URL cannot be three instruments: name each "
+                                    "with projector=URL,pattern_dmd=URL,detector=URL")
+        return dict.fromkeys(KINDS, spec)
+    urls = {}
+    for part in spec.split(","):
+        kind, sep, url = part.strip().partition("=")
+        if not sep or kind not in KINDS:
+            raise _spec_error(part, f"each part is KIND=URL with KIND one of {', '.join(KINDS)}")
+        if kind in urls:
+            raise _spec_error(part, f"{kind} given twice")
+        urls[kind] = check_url(url.strip(), part)
+    missing = [k for k in KINDS if k not in urls]
+    if missing:
+        raise _spec_error(spec, f"missing {', '.join(missing)}")
+    return urls
+
+
+def check_url(url: str, part: str) -> str:
+    """``url`` if it has an allowed form, else ValueError naming ``part``."""
+    if not url:
+        raise _spec_error(part, "empty URL")
+    scheme, sep, rest = url.partition("://")
+    if not sep:
+        if url.startswith("/") or url.upper().startswith("COM"):
+            return url
+        raise _spec_error(part, "not a URL or a device path")
+    if scheme == "emulated":
+        _emulated_options(url, part)
+    elif scheme == "serial":
+        _serial_path(url, part)
+    elif scheme not in PYSERIAL_SCHEMES:
+        raise _spec_error(part, f"unknown scheme {scheme!r}")
+    elif scheme in ("socket", "rfc2217"):
+        _host_port(url, part)
+    return url
+
+
+def _host_port(url: str, part: str) -> tuple[str, int]:
+    try:
+        split = urlsplit(url)
+        host, port = split.hostname, split.port
+    except ValueError as exc:
+        raise _spec_error(part, f"bad host:port ({exc})") from None
+    if not host or port is None:
+        raise _spec_error(part, "needs HOST:PORT")
+    return host, port
+
+
+def _consecutive_sockets(url: str) -> dict[str, str]:
+    host, port = _host_port(url, url)
+    if port + len(KINDS) - 1 > 65535:
+        raise _spec_error(url, "port + 2 must be <= 65535")
+    return {kind: f"socket://{host}:{port + i}" for i, kind in enumerate(KINDS)}
+
+
+def _emulated_options(url: str, part: str) -> dict:
+    split = urlsplit(url)
+    if split.netloc or split.path not in ("", "/"):
+        raise _spec_error(part, "emulated:// takes only ?backend=...&seed=...&config=...")
+    options = {}
+    for key, value in parse_qsl(split.query, keep_blank_values=True):
+        if key == "backend" and value in ("opencl", "numpy"):
+            options["backend"] = value
+        elif key == "seed" and value.isdigit():
+            options["seed"] = int(value)
+        elif key == "config" and value:
+            options["config"] = value
+        else:
+            raise _spec_error(part, f"bad option {key}={value!r} (backend=opencl|numpy, "
+                                    "seed=N, config=NAME_OR_FILE)")
+    return options
+
+
+def _serial_path(url: str, part: str) -> tuple[str, dict]:
+    """(device path, serial_for_url keyword options) of a serial:// URL."""
+    path, _, query = url[len("serial://"):].partition("?")
+    if not path:
+        raise _spec_error(part, "serial:// needs a device path, e.g. serial:///dev/ttyUSB0")
+    options = {}
+    for key, value in parse_qsl(query, keep_blank_values=True):
+        if key == "baud" and value.isdigit() and int(value) > 0:
+            options["baudrate"] = int(value)
+        else:
+            raise _spec_error(part, f"bad option {key}={value!r} (baud=N)")
+    return path, options
+
+
+def open_port(url: str, timeout_s: float = DEFAULT_TIMEOUT_S):
+    """A pyserial port for a serial URL: ``timeout`` and ``write_timeout`` set, raw bytes."""
+    options = {"baudrate": DEFAULT_BAUD}
+    target = url
+    if url.startswith("serial://"):
+        target, extra = _serial_path(url, url)
+        options.update(extra)
+    return _pyserial.serial_for_url(target, timeout=timeout_s, write_timeout=timeout_s,
+                                    **options)
+
+
+def open_hardware(spec: str = "emulated://", *, timeout_s: float = DEFAULT_TIMEOUT_S,
+                  retries: int = 2, world: EmulatedWorld | None = None,
+                  slow_timeout_s: float | None = None, config=None,
+                  seed: int | None = None) -> Hardware:
+    """Open the three instruments of ``spec`` (see the module docstring).
+
+    ``timeout_s``: seconds of silence before a serial read gives up (and the write timeout);
+    ``retries``: repeats of idempotent queries; ``world``: the EmulatedWorld for emulated://
+    (made from the URL's options, ``config`` and ``seed`` when None); ``slow_timeout_s``: for
+    INIT and ARM. ``config`` (a bench config: BenchConfig, preset name or TOML path) and
+    ``seed`` are the emulated bench's; ValueError for a config other than ``ideal`` on real
+    instruments, or where they contradict the URL's options or ``world``.
+    """
+    urls = parse_hardware_spec(spec)
+    devices, opened = {}, []
+    if not _any_emulated(urls):
+        refuse_config_for_real_instruments(config, spec)
+    elif world is not None:
+        _check_world(world, config, seed)
+    else:
+        world = _world_for(urls, config, seed)
+    try:
+        for kind, url in urls.items():
+            device = (_emulated(kind, world, url) if url.startswith("emulated://")
+                      else _serial(kind, url, timeout_s, retries, slow_timeout_s))
+            opened.append(device)
+            devices[kind] = device
+    except BaseException:
+        for device in opened:
+            device.close()
+        raise
+    return Hardware(urls=urls, world=world if _any_emulated(urls) else None, **devices)
+
+
+def _any_emulated(urls: dict) -> bool:
+    return any(u.startswith("emulated://") for u in urls.values())
+
+
+def refuse_config_for_real_instruments(config, spec) -> None:
+    """ValueError unless ``config`` is None or ``ideal``: a bench config is the emulated
+    bench's physics, and real instruments are what they are."""
+    if config is None or _is_ideal(config):
+        return
+    name = getattr(config, "name", config)
+    raise ValueError(f"a bench config ({name}) describes the emulated bench's physics; "
+                     f"--hardware {spec} is real instruments: drop --config (or use "
+                     "--config ideal)")
+
+
+def _is_ideal(config) -> bool:
+    from bench.config import load_config
+
+    return load_config(config) == load_config("ideal")
+
+
+def _world_for(urls: dict, config=None, seed: int | None = None) -> EmulatedWorld:
+    options = {_emulated_key(u): u for u in urls.values() if u.startswith("emulated://")}
+    if len(options) > 1:
+        raise _spec_error(",".join(urls.values()), "emulated instruments share one world: give "
+                                                   "them the same options")
+    url = next(iter(options.values()))
+    opts = _emulated_options(url, url)
+    if config is not None:
+        opts["config"] = _agreeing_config(opts.get("config"), config, url)
+    if seed is not None:
+        if "seed" in opts and opts["seed"] != int(seed):
+            raise _spec_error(url, f"seed={opts['seed']} in the URL but seed {seed} given")
+        opts["seed"] = int(seed)
+    return EmulatedWorld(**opts)
+
+
+def _agreeing_config(in_url, given, url: str):
+    """The bench config ``given``, unless the URL names a different one (ValueError)."""
+    from bench.config import load_config
+
+    cfg = load_config(given)
+    if in_url is not None and load_config(in_url) != cfg:
+        raise _spec_error(url, f"config={in_url} in the URL but config {cfg.name} given")
+    return cfg
+
+
+def _check_world(world: EmulatedWorld, config, seed) -> None:
+    """A given world must already be what ``config`` and ``seed`` ask for."""
+    from bench.config import load_config
+
+    if config is not None and load_config(config) != world.config:
+        raise ValueError(f"open_hardware: the world given has bench config "
+                         f"{world.config.name!r}, not {getattr(config, 'name', config)!r}")
+    if seed is not None and int(seed) != world.seed:
+        raise ValueError(f"open_hardware: the world given has seed {world.seed}, not {seed}")
+
+
+def _emulated_key(url: str) -> tuple:
+    return tuple(sorted(_emulated_options(url, url).items()))
+
+
+_EMULATED = {"projector": EmulatedProjector, "pattern_dmd": EmulatedPatternDMD,
+             "detector": EmulatedDetector}
+
+
+def _emulated(kind: str, world: EmulatedWorld, url: str):
+    return _EMULATED[kind](world, url)
+
+
+def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s):
+    from controller.drivers.serial import SerialDetector, SerialPatternDMD, SerialProjector
+
+    classes = {"projector": SerialProjector, "pattern_dmd": SerialPatternDMD,
+               "detector": SerialDetector}
+    try:
+        port = open_port(url, timeout_s)
+    except (OSError, ValueError, _pyserial.SerialException) as exc:
+        raise HardwareError(kind, "open", f"cannot open {url}: {exc}") from exc
+    options = {"url": url, "retries": retries}
+    if slow_timeout_s is not None:
+        options["slow_timeout_s"] = slow_timeout_s
+    device = classes[kind](port, **options)
+    try:
+        _check_identity(kind, url, device)
+    except BaseException:
+        device.close()
+        raise
+    return device
+
+
+def _check_identity(kind: str, url: str, device) -> None:
+    """The instrument on ``url`` must say it is a ``kind`` speaking our protocol version."""
+    identity = device.identify()
+    claimed = identity_kind(identity)
+    if claimed != kind:
+        raise HardwareError(kind, "*IDN?", f"{url} answered as {claimed!r} ({identity}); "
+                                           f"expected a {kind}: check which URL goes to which "
+                                           "instrument")
+    version = protocol_version(identity)
+    if version != PROTOCOL_VERSION:
+        raise HardwareError(kind, "*IDN?", f"{url} speaks protocol {version}, this dmdbench "
+                                           f"speaks {PROTOCOL_VERSION} ({identity})")
