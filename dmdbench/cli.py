@@ -60,8 +60,9 @@ def cmd_run(args) -> int:
     from bench.config import load_config
     from contracts.patterns.bitplanes import check_plane_time
     from contracts.ports import HardwareError
+    from contracts.units import us_to_ns
     from controller.firmware import ControllerFault
-    from dmdbench.run import emulated_spec, run_emulated, run_with_controller, us_to_ns
+    from dmdbench.run import emulated_spec, run_emulated, run_with_controller
     from sequences.sequence_file import load_sequence
 
     refuse_existing([args.output], args.force)

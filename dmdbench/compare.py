@@ -217,7 +217,7 @@ def _setup_line(report: dict) -> str:
 
 def _check_times(pattern_times_us) -> None:
     from contracts.patterns.bitplanes import check_plane_time
-    from dmdbench.run import us_to_ns
+    from contracts.units import us_to_ns
 
     if not len(pattern_times_us):
         raise ValueError("--pattern-time-us: give at least one pattern time")

@@ -34,7 +34,7 @@ from bench.compute import InnerProducts
 from contracts.patterns import moment_patterns
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
 from dmdbench import DEFAULT_MEDIAN
-from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate
+from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, plane_time_ns
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 DEFAULT_CONFIG = "paper"
@@ -118,7 +118,7 @@ def _measure(sequence, v: dict, pattern_times_us, rows, median: int, backend: st
     runs = []
     for t in pattern_times_us:
         t0 = time.perf_counter()
-        acq = acquire_encoded(sequence, enc, round(float(t) * 1000), inner,
+        acq = acquire_encoded(sequence, enc, plane_time_ns(t), inner,
                               detector_for(None, inner))
         res = evaluate(sequence, acq, enc, median)
         runs.append({"pattern_time_us": float(t), "rmse_px": res["rmse_px"],
@@ -254,7 +254,7 @@ def _effect_row(sequence, name, what, cfg, pattern_times_us, median, seed, backe
     bench = EmulatedBench(fresh, ps.binary, backend=backend, config=cfg)
     runs = []
     for t in pattern_times_us:
-        clock = Clock(round(float(t) * 1000))
+        clock = Clock(plane_time_ns(t))
         acq = bench.acquire(clock, rng=np.random.default_rng([seed, clock.period_ns]))
         dark = _dark_levels(sequence, cfg, clock, seed, backend)
         cents = triple_centroids(acq.intensities.reshape(-1, 3), ps.binary_scale,

@@ -19,6 +19,7 @@ from bench.config import load_config
 from bench.emulator import EmulatedBench
 from contracts.patterns import PatternSet, moment_patterns
 from contracts.timeline import Clock
+from contracts.units import us_to_ns
 from controller.dsp import median_filter, triple_centroids
 from controller.firmware import Controller
 from controller.run_file import RunWriter
@@ -28,14 +29,6 @@ from dmdbench.corrections import corrections_table, resolve_tau_ns
 from dmdbench.metrics import error_summary
 
 _BLOCK_TRIPLES = 4096
-
-
-def us_to_ns(value_us: float, what: str) -> int:
-    """µs → integer ns, refusing values that are not a whole number of ns or not positive."""
-    ns = round(float(value_us) * 1000)
-    if not np.isfinite(value_us) or ns <= 0 or abs(ns - float(value_us) * 1000) > 1e-6:
-        raise ValueError(f"{what} = {value_us} µs: must be > 0 and a whole number of ns")
-    return int(ns)
 
 
 @dataclass

@@ -77,12 +77,9 @@ class Point:
 def plane_time_ns(plane_time_us: float) -> int:
     """µs → whole ns, refused below the DLP7000's 44 µs binary minimum."""
     from contracts.patterns.bitplanes import check_plane_time
+    from contracts.units import us_to_ns
 
-    value = float(plane_time_us)
-    ns = round(value * 1000)
-    if not math.isfinite(value) or abs(ns - value * 1000) > 1e-6:
-        raise ValueError(f"pattern time {plane_time_us} µs: must be a whole number of ns")
-    return check_plane_time(ns)
+    return check_plane_time(us_to_ns(plane_time_us, "pattern time"))
 
 
 def inner_for(sequence, encoding: PlaneEncoding, backend: str = "opencl") -> np.ndarray:
