@@ -12,6 +12,12 @@ bench.effects.plan(sequence, config) lists (optics, contrast leakage, clock drif
 transition dark time, photons, background, noise, bandwidth, digitizer) and nothing else; a
 static scene collapses the sum over frames, and a known bbox restricts G to the lit rows.
 With config None or ``ideal`` the results are bit for bit those of the plain bench.
+
+DMD 2 shows its planes by a display program (bench.pattern_dmd: steps of (plane, units of the
+pattern clock's tick)); the default shows each plane once for one tick. Every step is one slot
+of the schedule, ``[start_ns, end_ns, plane_index]``. ``acquire`` gives one value per slot (the
+detector's gated integrator); ``acquire_sampled`` the detector's samples of a fixed period,
+each the exact light integral over its interval (bench.pmt.sampling).
 """
 
 from __future__ import annotations
@@ -28,8 +34,9 @@ from bench.effects import Plan
 from bench.effects import plan as plan_effects
 from bench.effects.integration import InnerProductStage
 from bench.effects.pipeline import EffectPipeline
-from bench.pattern_dmd import pattern_schedule
+from bench.pattern_dmd.dmd import program_schedule
 from bench.pmt import IdealPMT
+from bench.pmt.sampling import sampled_light
 from contracts.timeline import Clock, overlap_weights, time_average
 
 # G per (sequence object, patterns digest, backend); dropped with the sequence.
@@ -44,6 +51,7 @@ class Acquisition:
     intensities: np.ndarray  # (n,) float64
     truth: np.ndarray  # (n // P, 2) float64, true centroid averaged over each triple's window
     saturated: np.ndarray | None = None  # (n,) bool, slots the digitizer clipped; all False
+    t_ns: np.ndarray | None = None  # sampled mode: (m,) start of each detector sample
 
     def __post_init__(self):
         if self.saturated is None:
@@ -70,6 +78,8 @@ class EmulatedBench:
     backend: str = "opencl"
     pmt: IdealPMT = field(default_factory=IdealPMT)
     config: BenchConfig | None = None
+    program: tuple | None = None  # DMD 2's display program ((plane, units), ...); None: each
+    # plane once for one tick
     _device: str = field(default="", repr=False)
     _pipeline: EffectPipeline | None = field(default=None, repr=False)
 
@@ -102,7 +112,14 @@ class EmulatedBench:
 
     @property
     def pattern_count(self) -> int:
-        return int(self.weights.shape[0])
+        """Steps of one pass of the display program (slots per pass)."""
+        return len(self.steps)
+
+    @property
+    def steps(self) -> tuple:
+        if self.program is not None:
+            return tuple(self.program)
+        return tuple((q, 1) for q in range(int(self.weights.shape[0])))
 
     def inner_products(self) -> np.ndarray:
         """G (F, P), computed once per sequence and patterns (exact int64 for binary/uint8
@@ -128,8 +145,8 @@ class EmulatedBench:
         return self._device
 
     def schedule(self, pattern_clock: Clock) -> np.ndarray:
-        """Every whole S1..SP pass that fits inside the sequence, on ``pattern_clock``."""
-        return pattern_schedule(self.pattern_count, pattern_clock, 0, self.duration_ns)
+        """Every whole pass of the display program inside the sequence, on ``pattern_clock``."""
+        return program_schedule(self.steps, pattern_clock, 0, self.duration_ns)
 
     def acquire(self, pattern_clock: Clock, rng: np.random.Generator | None = None
                 ) -> Acquisition:
@@ -144,13 +161,44 @@ class EmulatedBench:
             w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, n_frames)
             intensities = self.pmt.intensities(w, self.inner_products(), schedule[:, 2],
                                                schedule, rng)
-            saturated = None
+            saturated = self.pmt.saturated(intensities)
         else:
+            self._refuse_program_with_config()
             schedule, intensities, saturated = self._effects().acquire(pattern_clock, rng)
+        return Acquisition(schedule, intensities, self.pass_truth(schedule), saturated)
+
+    def acquire_sampled(self, pattern_clock: Clock, sample_period_ns: int,
+                        rng: np.random.Generator | None = None) -> Acquisition:
+        """The detector sampled every ``sample_period_ns`` from the first slot's start until
+        the last slot's end is covered: ``intensities`` and ``t_ns`` per sample, ``schedule``
+        per slot (ideal bench only: a bench config models its detector per slot)."""
+        if self.config is not None:
+            raise ValueError("EmulatedBench: a bench config models the detector per slot; "
+                             "sampled acquisition is for the ideal bench")
+        schedule = self.schedule(pattern_clock)
+        frames = self.projector_clock
+        w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, len(self.sequence))
+        t_ns, light = sampled_light(schedule, w, self.inner_products(), frames,
+                                    sample_period_ns)
+        values = self.pmt.sample_values(light, schedule, t_ns, sample_period_ns, rng)
+        return Acquisition(schedule, values, self.pass_truth(schedule),
+                           self.pmt.saturated(values), t_ns)
+
+    def pass_truth(self, schedule: np.ndarray) -> np.ndarray:
+        """The true centroid averaged over each pass's window [start of step 0, end of the
+        last step), exact ns overlaps with the projector's frames."""
         windows = schedule.reshape(-1, self.pattern_count, 3)
-        w_pass = overlap_weights(windows[:, 0, 0], windows[:, -1, 1], frames, n_frames)
-        truth = time_average(self.sequence.truth_centroid_grid, w_pass)
-        return Acquisition(schedule, intensities, truth, saturated)
+        w_pass = overlap_weights(windows[:, 0, 0], windows[:, -1, 1], self.projector_clock,
+                                 len(self.sequence))
+        return time_average(self.sequence.truth_centroid_grid, w_pass)
+
+    def _refuse_program_with_config(self) -> None:
+        default = tuple((q, 1) for q in range(int(self.weights.shape[0])))
+        if self.steps != default:
+            raise ValueError(f"the bench config {self.config.name!r} acts on one uniform "
+                             "pattern clock showing each plane once: display programs that "
+                             "hold a plane for several ticks (bit-planes) run on the ideal "
+                             "bench only")
 
 
 def _cached_inner(sequence) -> dict:

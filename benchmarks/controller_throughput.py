@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.pattern_dmd import moment_patterns  # noqa: E402
+from contracts.patterns import moment_patterns  # noqa: E402
 from controller.firmware import Controller  # noqa: E402
 from controller.run_file import RunWriter  # noqa: E402
 from dmdbench.hardware import open_hardware  # noqa: E402

@@ -39,8 +39,8 @@ from bench.effects.planner import STAGE_ORDER  # noqa: E402
 from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter  # noqa: E402
 from bench.emulator import EmulatedBench  # noqa: E402
 from bench.optics import AffineMapping, ProjectionBlur  # noqa: E402
-from bench.pattern_dmd import moment_patterns  # noqa: E402
 from bench.pmt import stages as pmt  # noqa: E402
+from contracts.patterns import moment_patterns  # noqa: E402
 from contracts.timeline import Clock  # noqa: E402
 from sequences import Sequence, load_sequence  # noqa: E402
 

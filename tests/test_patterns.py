@@ -6,7 +6,6 @@ from bench.pattern_dmd import PatternDMD, export_patterns
 from contracts import geometry as geo
 from contracts.patterns import moment_patterns
 from contracts.patterns.moments import floyd_steinberg, grid_patterns, upsample
-from contracts.timeline import Clock
 
 
 @pytest.fixture(scope="module")
@@ -70,15 +69,33 @@ def test_centroid_of_the_patterns_themselves(ps):
 
 
 def test_schedule_repeats_s1_s2_s3_on_whole_triples(ps):
-    dmd = PatternDMD(ps, Clock(45_000, 10_000))
+    dmd = PatternDMD(ps.binary, pattern_period_ns=45_000, phase_ns=10_000)
     sched = dmd.schedule(0, 1_000_000)
     assert sched[0].tolist() == [10_000, 55_000, 0]
     assert sched[:, 2].tolist() == [0, 1, 2] * (len(sched) // 3)
     assert (np.diff(sched[:, 0]) == 45_000).all() and sched[-1, 1] <= 1_000_000
     # a phase that puts tick 0 before t0 starts on the next whole S1
-    sched = PatternDMD(ps, Clock(45_000, -50_000)).schedule(0, 1_000_000)
+    sched = PatternDMD(ps.binary, phase_ns=-50_000).schedule(0, 1_000_000)
     assert sched[0, 2] == 0 and sched[0, 0] == -50_000 + 3 * 45_000
     assert dmd.frame_rate_hz == pytest.approx(7407.407, rel=1e-6)
+
+
+def test_a_display_program_holds_each_plane_for_its_units_of_ticks(ps):
+    """Bit-plane style: plane 0 for 3 ticks, plane 2 for 1, plane 1 for 2: U = 6 ticks a pass,
+    steps back to back, passes on whole multiples of U from the first whole one."""
+    dmd = PatternDMD(ps.binary, pattern_period_ns=1_000, phase_ns=-2_500)
+    dmd.program = ((0, 3), (2, 1), (1, 2))
+    sched = dmd.schedule(0, 40_000)
+    u = 6
+    first_tick = -(-2_500 // 1_000)  # ceil(2 500 / 1 000): the first tick starting at t >= 0
+    first_pass = -(-first_tick // u) * u  # the first of those that starts a pass
+    assert sched[0, 0] == -2_500 + first_pass * 1_000
+    assert sched[:, 2].tolist() == [0, 2, 1] * (len(sched) // 3)
+    lengths = (sched[:, 1] - sched[:, 0]).tolist()
+    assert lengths == [3_000, 1_000, 2_000] * (len(sched) // 3)
+    assert np.array_equal(sched[1:, 0], sched[:-1, 1])  # back to back
+    assert sched[-1, 1] <= 40_000 and sched[-1, 1] + u * 1_000 > 40_000
+    assert dmd.frame_rate_hz == pytest.approx(1e9 / 6_000)
 
 
 def test_export_writes_png_npy_and_alp_bytes(ps, tmp_path):

@@ -17,7 +17,8 @@ import zlib
 
 import numpy as np
 
-from bench.instruments.world import EmulatedWorld, FrameStore
+from bench.instruments.world import EmulatedWorld
+from bench.scene_projector import FrameStore
 from contracts.ports import (
     DMD_COLS,
     DMD_ROWS,
@@ -137,9 +138,8 @@ class EmulatedPatternDMD(_Emulated, PatternDMD):
         packed = np.frombuffer(data, np.uint8).reshape(-1, DMD_ROWS, row_bytes)
         binary = np.unpackbits(packed, axis=-1)
         binary.flags.writeable = False
-        s = self._state
-        s.binary, s.crc, s.state = binary, zlib.crc32(data), "loaded"
-        return s.crc
+        self._state.load(binary, zlib.crc32(data))
+        return self._state.crc
 
     def pattern_count(self) -> int:
         return 0 if self._state.binary is None else int(self._state.binary.shape[0])

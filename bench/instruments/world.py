@@ -53,18 +53,14 @@ import numpy as np
 
 from bench.config import BenchConfig, load_config
 from bench.emulator import EmulatedBench
+from bench.pattern_dmd import PatternDMD
+from bench.pmt.device import PMTDevice
 from bench.pmt.ideal import IdealPMT
-from bench.pmt.sampling import sampled_light, samples_of_slots
-from contracts.limits import (
-    DEFAULT_FRAME_PERIOD_NS,
-    DEFAULT_PATTERN_PERIOD_NS,
-    DMD_ROWS,
-    MAX_SEQUENCE_BYTES,
-    PACKINGS,
-)
-from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock, frames_crc32
+from bench.pmt.sampling import samples_of_slots
+from bench.scene_projector import SceneProjector
+from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock
 from contracts.protocol.client import DeviceTimeout
-from contracts.timeline import Clock, overlap_weights
+from contracts.timeline import Clock
 
 
 @dataclass
@@ -78,102 +74,6 @@ class Faults:
     def dropped_slots(self) -> np.ndarray:
         d = self.drop_marker_at
         return np.atleast_1d(np.asarray([] if d is None else d, dtype=np.int64))
-
-
-@dataclass(eq=False)
-class SequenceView:
-    """A sequences.Sequence-like with the attributes EmulatedBench reads."""
-
-    frames: np.ndarray
-    packing: str
-    frame_period_ns: int
-    truth_centroid_grid: np.ndarray
-    bbox: np.ndarray | None = None
-    scene: str | None = None
-    source: str = ""
-
-    def __len__(self) -> int:
-        return int(self.frames.shape[0])
-
-    @property
-    def duration_ns(self) -> int:
-        return len(self) * int(self.frame_period_ns)
-
-
-class FrameStore:
-    """Frames uploaded box by box (``SEQ:FRAME``): frame k is dark outside its box."""
-
-    def __init__(self):
-        self.packing: str | None = None
-        self.count = 0
-        self._boxes: dict[int, tuple[int, int, np.ndarray]] = {}
-        self._frames: np.ndarray | None = None
-        self._views: dict[int, SequenceView] = {}
-
-    def put(self, k: int, r0: int, c0: int, rows: int, cols: int, packing: str,
-            data: bytes) -> None:
-        """Frame k := dark, with stored bytes ``data`` in [r0, r0+rows) × [c0, c0+cols)."""
-        width = _check_box(k, r0, c0, rows, cols, packing, len(data))
-        if self.packing not in (None, packing):
-            raise ValueError(f"packing {packing} differs from the sequence's {self.packing}; "
-                             "SEQ:CLEAR first")
-        if (max(self.count, k + 1)) * DMD_ROWS * PACKINGS[packing] > MAX_SEQUENCE_BYTES:
-            raise ValueError(f"frame {k}: sequence would exceed {MAX_SEQUENCE_BYTES} bytes")
-        box = np.frombuffer(data, np.uint8).reshape(rows, width)
-        self.packing = packing
-        self._boxes[k] = (r0, c0 // 8 if packing == "alp_binary_topdown" else c0, box)
-        self.count = max(self.count, k + 1)
-        self._frames, self._views = None, {}
-
-    def frames(self) -> np.ndarray:
-        """(F, 768, W) uint8, built once per change."""
-        if self._frames is None:
-            out = np.zeros((self.count, DMD_ROWS, PACKINGS[self.packing or "uint8"]), np.uint8)
-            for k, (r0, b0, box) in self._boxes.items():
-                out[k, r0 : r0 + box.shape[0], b0 : b0 + box.shape[1]] = box
-            out.flags.writeable = False
-            self._frames = out
-        return self._frames
-
-    def bbox(self) -> np.ndarray:
-        """(F, 4) int32 ``[row0, row1, col0, col1)`` of each frame's uploaded box (frames are
-        dark outside it; zeros for a frame never sent), so a bench config's planner can sum
-        G over the lit rows only, as it does for the host's own sequence."""
-        out = np.zeros((self.count, 4), dtype=np.int32)
-        per_byte = 8 if self.packing == "alp_binary_topdown" else 1
-        for k, (r0, b0, box) in self._boxes.items():
-            if box.size:
-                out[k] = (r0, r0 + box.shape[0], b0 * per_byte,
-                          (b0 + box.shape[1]) * per_byte)
-        return out
-
-    def sequence(self, frame_period_ns: int) -> SequenceView:
-        """The uploaded frames as a sequence (one object per period, so G stays cached)."""
-        if frame_period_ns not in self._views:
-            frames = self.frames()
-            self._views[frame_period_ns] = SequenceView(
-                frames, self.packing, frame_period_ns, np.full((len(frames), 2), np.nan),
-                self.bbox(), source="uploaded")
-        return self._views[frame_period_ns]
-
-
-def _check_box(k, r0, c0, rows, cols, packing, size) -> int:
-    """Stored bytes per row of an upload box; ValueError naming what does not fit."""
-    if packing not in PACKINGS:
-        raise ValueError(f"packing must be one of {', '.join(PACKINGS)}, got {packing!r}")
-    if k < 0 or r0 < 0 or c0 < 0 or rows < 0 or cols < 0:
-        raise ValueError("frame index and box must be >= 0")
-    if r0 + rows > DMD_ROWS or c0 + cols > 1024:
-        raise ValueError(f"box rows [{r0}, {r0 + rows}) cols [{c0}, {c0 + cols}) exceeds "
-                         "768 x 1024")
-    binary = packing == "alp_binary_topdown"
-    if binary and (c0 % 8 or cols % 8):
-        raise ValueError("alp_binary_topdown boxes start and end on whole bytes: c0 and cols "
-                         "must be multiples of 8")
-    width = cols // 8 if binary else cols
-    if size != rows * width:
-        raise ValueError(f"box of {rows} x {cols} needs {rows * width} bytes, got {size}")
-    return width
 
 
 @dataclass
@@ -190,31 +90,6 @@ class Run:
 
     def __len__(self) -> int:
         return len(self.values)
-
-
-@dataclass
-class _Projector:
-    source: object | None = None  # a Sequence-like, or a FrameStore
-    frame_period_ns: int = DEFAULT_FRAME_PERIOD_NS
-    phase_ns: int = 0
-    loop: bool = False
-    state: str = "idle"
-
-
-@dataclass
-class _PatternDMD:
-    binary: np.ndarray | None = None
-    crc: int = 0
-    pattern_period_ns: int = DEFAULT_PATTERN_PERIOD_NS
-    phase_ns: int = 0
-    state: str = "idle"
-
-
-@dataclass
-class _Detector:
-    gain: float = 1.0
-    sample_period_ns: int = 0
-    state: str = "idle"
 
 
 @dataclass
@@ -239,9 +114,8 @@ class EmulatedWorld:
                              f"{self.config.name!r} both describe the detector: give one")
         if self.rng is None:
             self.rng = np.random.default_rng(self.seed)
-        self.projector, self.pattern, self.detector = _Projector(), _PatternDMD(), _Detector()
+        self.projector, self.pattern, self.detector = SceneProjector(), PatternDMD(), PMTDevice()
         self.run: Run | None = None
-        self._retimed: tuple | None = None
 
     # -- what the instruments were told ------------------------------------------------------
 
@@ -252,26 +126,13 @@ class EmulatedWorld:
 
     def sequence(self):
         """The loaded frames as a sequence whose frame_period_ns is the projector's."""
-        src, period = self.projector.source, self.projector.frame_period_ns
-        if isinstance(src, FrameStore):
-            return src.sequence(period)
-        if int(src.frame_period_ns) == period:
-            return src
-        if self._retimed is None or self._retimed[0] is not src or self._retimed[1] != period:
-            view = SequenceView(src.frames, src.packing, period, src.truth_centroid_grid,
-                                getattr(src, "bbox", None), source=getattr(src, "source", ""))
-            self._retimed = (src, period, view)
-        return self._retimed[2]
+        return self.projector.sequence()
 
     def frame_count(self) -> int:
-        src = self.projector.source
-        return 0 if src is None else (src.count if isinstance(src, FrameStore) else len(src))
+        return self.projector.frames_count
 
     def frames_crc(self) -> int:
-        src = self.projector.source
-        if src is None or self.frame_count() == 0:
-            return 0
-        return frames_crc32(src.frames() if isinstance(src, FrameStore) else src.frames)
+        return self.projector.frames_crc()
 
     @property
     def ideal(self) -> bool:
@@ -299,20 +160,18 @@ class EmulatedWorld:
             self.detector.state = "armed"
 
     def _acquire(self) -> Run:
-        clock = self.pattern_clock()
-        if not self.ideal:
+        clock, period = self.pattern_clock(), self.detector.sample_period_ns
+        if self.ideal:
+            pmt = IdealPMT(flux_pe_per_mirror_ns=self.detector.gain, stages=list(self.stages))
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
-                                  config=self.config)
-            acq = bench.acquire(clock, self.rng)
-            return self._per_slot_run(acq.schedule, acq.intensities, acq.saturated)
-        pmt = IdealPMT(flux_pe_per_mirror_ns=self.detector.gain, stages=list(self.stages))
-        bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
-                              pmt=pmt)
-        if self.detector.sample_period_ns == 0:
-            acq = bench.acquire(clock, self.rng)
-            return self._per_slot_run(acq.schedule, acq.intensities,
-                                      self._saturated(acq.intensities))
-        return self._sampled_run(bench, clock)
+                                  pmt=pmt, program=self.pattern.program)
+        else:
+            bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
+                                  config=self.config, program=self.pattern.program)
+        if period == 0:
+            return self._per_slot_run(bench.acquire(clock, self.rng), bench.pattern_count)
+        return self._sampled_run(bench.acquire_sampled(clock, period, self.rng),
+                                 bench.pattern_count, period)
 
     def refuse_detector_setup(self, gain: float, sample_period_ns: int) -> str | None:
         """Why the bench config cannot model this detector setup (None: it can)."""
@@ -326,52 +185,35 @@ class EmulatedWorld:
                     f"(pmt.gain_e_per_pe): use gain=1")
         return None
 
-    def _per_slot_run(self, schedule: np.ndarray, values: np.ndarray,
-                      saturated: np.ndarray) -> Run:
-        markers = slot_markers(schedule)
+    def _per_slot_run(self, acq, steps_per_pass: int) -> Run:
+        schedule = acq.schedule
+        markers = slot_markers(len(schedule), steps_per_pass)
         markers[self._dropped(len(schedule))] = 0
         first = min(self.faults.skip_slots, len(schedule))
-        saturated = np.asarray(saturated, dtype=bool)
-        return Run(schedule, values[first:], markers[first:], schedule[first:, 0].copy(),
-                   saturated[first:])
+        saturated = np.asarray(acq.saturated, dtype=bool)
+        return Run(schedule, acq.intensities[first:], markers[first:],
+                   schedule[first:, 0].copy(), saturated[first:])
 
-    def _sampled_run(self, bench: EmulatedBench, clock: Clock) -> Run:
-        schedule = bench.schedule(clock)
-        period = self.detector.sample_period_ns
-        frames = bench.projector_clock
-        w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, len(bench.sequence))
-        t_ns, light = sampled_light(schedule, w, bench.inner_products(), frames, period)
-        values = light.astype(np.float64)
-        if self.detector.gain != 1.0:
-            values = values * self.detector.gain
-        if self.stages:
-            slots = sample_slots(schedule, t_ns, period)
-            for stage in self.stages:
-                values = stage.apply(values, slots, self.rng)
+    def _sampled_run(self, acq, steps_per_pass: int, period: int) -> Run:
+        schedule, t_ns = acq.schedule, acq.t_ns
         markers = np.zeros(len(t_ns), np.uint8)
         if len(schedule):
             where = samples_of_slots(schedule, int(t_ns[0]), period)
             keep = np.ones(len(schedule), bool)
             keep[self._dropped(len(schedule))] = False
-            np.bitwise_or.at(markers, where[keep], slot_markers(schedule)[keep])
+            marks = slot_markers(len(schedule), steps_per_pass)
+            np.bitwise_or.at(markers, where[keep], marks[keep])
             skip = self.faults.skip_slots
             first = int(where[skip]) if skip < len(schedule) else len(t_ns)
         else:
             first = 0
-        saturated = self._saturated(values)
-        return Run(schedule, values[first:], markers[first:], t_ns[first:], saturated[first:])
+        saturated = np.asarray(acq.saturated, dtype=bool)
+        return Run(schedule, acq.intensities[first:], markers[first:], t_ns[first:],
+                   saturated[first:])
 
     def _dropped(self, n_slots: int) -> np.ndarray:
         d = self.faults.dropped_slots()
         return d[(d >= 0) & (d < n_slots)]
-
-    def _saturated(self, values: np.ndarray) -> np.ndarray:
-        mask = np.zeros(len(values), bool)
-        for stage in self.stages:
-            flag = getattr(stage, "saturated", None)
-            if callable(flag):
-                mask |= np.asarray(flag(values), bool)
-        return mask
 
     def fetch_at(self, start: int, max_samples: int) -> SampleBlock:
         """Samples [start, start + n) of the run, n <= max_samples; acknowledges (frees) the
@@ -407,19 +249,11 @@ def _ideal_config() -> BenchConfig:
     return load_config("ideal")
 
 
-def slot_markers(schedule: np.ndarray) -> np.ndarray:
-    """MARK_SLOT on every slot, | MARK_FIRST on pattern 0, uint8."""
-    first = np.asarray(schedule)[:, 2] == 0
+def slot_markers(slots: int, steps_per_pass: int) -> np.ndarray:
+    """MARK_SLOT on every slot, | MARK_FIRST on the first step of each pass (S1), uint8: the
+    schedule is whole passes from its first slot."""
+    first = np.arange(slots) % steps_per_pass == 0
     return (MARK_SLOT | np.where(first, MARK_FIRST, 0)).astype(np.uint8)
-
-
-def sample_slots(schedule: np.ndarray, t_ns: np.ndarray, period_ns: int) -> np.ndarray:
-    """(m, 3) [start_ns, end_ns, pattern index of the slot holding the start, or -1] of each
-    sample: the ``slot_ns`` a DetectorStage receives in sampled mode."""
-    slot = np.searchsorted(schedule[:, 0], t_ns, side="right") - 1
-    inside = (slot >= 0) & (t_ns < schedule[np.maximum(slot, 0), 1])
-    pattern = np.where(inside, schedule[np.maximum(slot, 0), 2], -1)
-    return np.stack([t_ns, t_ns + period_ns, pattern], axis=1).astype(np.int64)
 
 
 def empty_block(last: bool) -> SampleBlock:

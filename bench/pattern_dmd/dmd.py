@@ -1,4 +1,11 @@
-"""DMD 2 as a device model: a PatternSet shown on its own clock, repeating S1, S2, S3."""
+"""DMD 2 as a device model: stored binary planes shown by a display program on its own clock.
+
+The clock's tick is the base slot (``pattern_period_ns``). The display program is a list of
+steps (plane index, units): step j shows plane ``order[j]`` for ``units[j]`` ticks, and the
+program repeats. The default program shows each stored plane once for one tick (S1, S2, S3 of
+the moment patterns); a bit-plane encoding (contracts.patterns.bitplanes) holds its planes for
+binary-weighted times. Every step is one trigger out, so one detector slot.
+"""
 
 from __future__ import annotations
 
@@ -7,28 +14,50 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.limits import DEFAULT_PATTERN_PERIOD_NS
-from contracts.patterns.moments import PatternSet
 from contracts.timeline import Clock
 
 
 @dataclass
 class PatternDMD:
-    """Slot n covers clock tick n and shows pattern ``n mod P`` of the set.
+    """The DMD 2 model the emulated pattern DMD holds: ``binary`` (Q, 768, 1024) uint8 0/1 as
+    uploaded (None before), their ``crc``, the clock (``pattern_period_ns``, ``phase_ns``), the
+    display ``program`` ((plane, units), ...) (None: each plane once, one tick) and ``state``
+    (idle | loaded | running)."""
 
-    ``pattern_period_ns`` of 45 000 gives 7407 centroids/s (3 slots each), 166 000 gives 2008/s.
-    """
+    binary: np.ndarray | None = None
+    crc: int = 0
+    pattern_period_ns: int = DEFAULT_PATTERN_PERIOD_NS
+    phase_ns: int = 0
+    program: tuple[tuple[int, int], ...] | None = None
+    state: str = "idle"
 
-    patterns: PatternSet
-    clock: Clock = Clock(DEFAULT_PATTERN_PERIOD_NS)
+    @property
+    def plane_count(self) -> int:
+        return 0 if self.binary is None else int(self.binary.shape[0])
 
-    def schedule(self, t0_ns: int, t1_ns: int) -> np.ndarray:
-        """The slots of whole passes over the set inside [t0, t1): see ``pattern_schedule``."""
-        return pattern_schedule(self.patterns.count, self.clock, t0_ns, t1_ns)
+    @property
+    def clock(self) -> Clock:
+        return Clock(self.pattern_period_ns, self.phase_ns)
 
     @property
     def frame_rate_hz(self) -> float:
-        """Centroids per second: one per full pass over the set."""
-        return 1e9 / (self.clock.period_ns * self.patterns.count)
+        """Passes over the program per second (centroids per second for the moments)."""
+        return 1e9 / (self.pattern_period_ns * program_units(self.steps()))
+
+    def steps(self) -> tuple[tuple[int, int], ...]:
+        """The display program as shown: the default one when none was set."""
+        if self.program is not None:
+            return self.program
+        return tuple((q, 1) for q in range(self.plane_count))
+
+    def load(self, binary: np.ndarray, crc: int) -> None:
+        """New planes: the program goes back to the default (each plane once)."""
+        self.binary, self.crc, self.program, self.state = binary, crc, None, "loaded"
+
+    def schedule(self, t0_ns: int, t1_ns: int, clock: Clock | None = None) -> np.ndarray:
+        """The steps of whole passes of the program inside [t0, t1) (see ``program_schedule``)
+        on ``clock`` (default: the DMD's own clock on its own axis)."""
+        return program_schedule(self.steps(), clock or self.clock, t0_ns, t1_ns)
 
 
 def pattern_schedule(pattern_count: int, clock: Clock, t0_ns: int, t1_ns: int) -> np.ndarray:
@@ -41,3 +70,35 @@ def pattern_schedule(pattern_count: int, clock: Clock, t0_ns: int, t1_ns: int) -
     ticks = ticks[: ticks.size - ticks.size % p]
     start = clock.start_ns(ticks)
     return np.stack([start, start + clock.period_ns, ticks % p], axis=1).astype(np.int64)
+
+
+def program_units(steps) -> int:
+    """Ticks of one pass of the program."""
+    return int(sum(units for _, units in steps))
+
+
+def program_schedule(steps, clock: Clock, t0_ns: int, t1_ns: int) -> np.ndarray:
+    """(n, 3) int64 ``[start_ns, end_ns, plane_index]`` of every step of the whole passes of
+    the program inside [t0, t1): the tick schedule of U = Σ units ticks per pass, grouped."""
+    ticks = pattern_schedule(program_units(steps), clock, t0_ns, t1_ns)
+    return group_ticks(ticks, steps)
+
+
+def group_ticks(ticks: np.ndarray, steps) -> np.ndarray:
+    """Steps from a schedule of ticks (whole passes of U ticks, ``ticks[:, 2]`` = tick mod U,
+    as drifting or jittered clocks give them): step j of a pass starts with its first tick and
+    ends with its last. The identity when every step is one tick."""
+    units = np.array([u for _, u in steps], dtype=np.int64)
+    order = np.array([q for q, _ in steps], dtype=np.int64)
+    u_pass = int(units.sum())
+    if np.all(units == 1):
+        out = ticks.copy()
+        out[:, 2] = order[ticks[:, 2]] if len(ticks) else out[:, 2]
+        return out
+    passes = len(ticks) // u_pass
+    first = np.concatenate([[0], np.cumsum(units)[:-1]])
+    base = (np.arange(passes, dtype=np.int64) * u_pass)[:, None]
+    start = ticks[(base + first).ravel(), 0]
+    end = ticks[(base + first + units - 1).ravel(), 1]
+    plane = np.tile(order, passes)
+    return np.stack([start, end, plane], axis=1).astype(np.int64)

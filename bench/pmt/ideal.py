@@ -20,6 +20,8 @@ from typing import Protocol
 
 import numpy as np
 
+from bench.pmt.sampling import sample_slots
+
 
 def slot_sums(weights, inner: np.ndarray, pattern_index: np.ndarray) -> np.ndarray:
     """Σ_k W[n, k]·G[k, p(n)] for every slot n; exact int64 when G is integer, else float64.
@@ -83,3 +85,25 @@ class IdealPMT:
         for stage in self.stages:
             values = stage.apply(values, schedule, rng)
         return values
+
+    def sample_values(self, light, schedule, t_ns, sample_period_ns: int, rng=None
+                      ) -> np.ndarray:
+        """The detector's samples: flux · light integral of each sample, then the stages,
+        which see each sample as a slot ``[t, t + T, pattern of the slot holding t, or −1]``."""
+        values = np.asarray(light).astype(np.float64)
+        if self.flux_pe_per_mirror_ns != 1.0:
+            values = values * self.flux_pe_per_mirror_ns
+        if self.stages:
+            slots = sample_slots(schedule, np.asarray(t_ns), sample_period_ns)
+            for stage in self.stages:
+                values = stage.apply(values, slots, rng)
+        return values
+
+    def saturated(self, values) -> np.ndarray:
+        """(n,) bool: the values a stage flags as clipped (``stage.saturated(values)``)."""
+        mask = np.zeros(len(values), bool)
+        for stage in self.stages:
+            flag = getattr(stage, "saturated", None)
+            if callable(flag):
+                mask |= np.asarray(flag(values), bool)
+        return mask

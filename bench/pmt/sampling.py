@@ -94,3 +94,12 @@ def sampled_light(schedule: np.ndarray, weights, inner: np.ndarray, frames: Cloc
 def samples_of_slots(schedule: np.ndarray, t0_ns: int, sample_period_ns: int) -> np.ndarray:
     """Index of the sample (grid t0 + j·T) containing each slot's start."""
     return (np.asarray(schedule, dtype=np.int64)[:, 0] - t0_ns) // sample_period_ns
+
+
+def sample_slots(schedule: np.ndarray, t_ns: np.ndarray, period_ns: int) -> np.ndarray:
+    """(m, 3) [start_ns, end_ns, pattern index of the slot holding the start, or -1] of each
+    sample: the ``slot_ns`` a DetectorStage receives in sampled mode."""
+    slot = np.searchsorted(schedule[:, 0], t_ns, side="right") - 1
+    inside = (slot >= 0) & (t_ns < schedule[np.maximum(slot, 0), 1])
+    pattern = np.where(inside, schedule[np.maximum(slot, 0), 2], -1)
+    return np.stack([t_ns, t_ns + period_ns, pattern], axis=1).astype(np.int64)

@@ -1,5 +1,5 @@
-"""DMD 1, the scene projector: plays a sequence's frames on its own clock."""
+"""DMD 1, the scene projector: the device model the emulated projector holds."""
 
-from bench.scene_projector.projector import DARK, SceneProjector
+from bench.scene_projector.projector import DARK, FrameStore, SceneProjector, SequenceView
 
-__all__ = ["DARK", "SceneProjector"]
+__all__ = ["DARK", "FrameStore", "SceneProjector", "SequenceView"]

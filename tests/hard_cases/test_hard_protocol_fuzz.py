@@ -27,7 +27,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import bench.instruments.world as world_module
+import bench.scene_projector.projector as world_module
 from bench.instruments.emulated import emulated_devices
 from bench.instruments.world import EmulatedWorld
 from bench.serve.endpoint import Endpoint
