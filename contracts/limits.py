@@ -19,6 +19,10 @@ DEFAULT_PATTERN_PERIOD_NS = 45_000
 DEFAULT_MEDIAN = 5
 """Centroids in the default median filter of the tracked path."""
 
+MAX_PROGRAM_STEPS = 256
+"""Most steps in DMD 2's display program (an 8-bit bit-plane encoding needs 17)."""
+MAX_PROGRAM_UNITS = 1 << 16
+"""Longest step of a display program, in ticks of the pattern clock."""
 MAX_PERIOD_NS = 10**12
 MAX_PHASE_NS = 10**15
 

@@ -23,6 +23,8 @@ from contracts.limits import (
     MAX_FETCH_SAMPLES,
     MAX_PERIOD_NS,
     MAX_PHASE_NS,
+    MAX_PROGRAM_STEPS,
+    MAX_PROGRAM_UNITS,
     PACKINGS,
 )
 
@@ -120,6 +122,20 @@ def check_patterns(binary) -> np.ndarray:
     return binary.astype(np.uint8, copy=False)
 
 
+def check_program(steps) -> tuple[tuple[int, int], ...]:
+    """1..MAX_PROGRAM_STEPS steps (plane >= 0, 1 <= units <= MAX_PROGRAM_UNITS) as int pairs."""
+    try:
+        pairs = [tuple(step) for step in steps]
+    except TypeError:
+        raise TypeError(f"a display program is a sequence of (plane, units), got {steps!r}"
+                        ) from None
+    if not 1 <= len(pairs) <= MAX_PROGRAM_STEPS or any(len(p) != 2 for p in pairs):
+        raise ValueError(f"a display program is 1..{MAX_PROGRAM_STEPS} (plane, units) pairs, "
+                         f"got {steps!r}")
+    return tuple((check_int("program plane", q, 0),
+                  check_int("program units", u, 1, MAX_PROGRAM_UNITS)) for q, u in pairs)
+
+
 def packed_patterns(binary: np.ndarray) -> bytes:
     """ALP_DATA_BINARY_TOPDOWN bytes of (P, 768, 1024) 0/1 patterns: (P, 768, 128)."""
     return np.packbits(np.asarray(binary, dtype=bool), axis=-1).tobytes()
@@ -201,6 +217,16 @@ class PatternDMD(Device):
 
     def set_timing(self, pattern_period_ns: int, phase_ns: int = 0) -> None:
         self._set_timing_hw(*check_timing("pattern_period_ns", pattern_period_ns, phase_ns))
+
+    def set_program(self, steps) -> None:
+        """The display program: step j shows plane ``steps[j][0]`` for ``steps[j][1]`` ticks
+        of the pattern clock, repeating, one trigger out per step. ``load_patterns`` resets it
+        to each plane once for one tick."""
+        self._set_program_hw(check_program(steps))
+
+    def program(self) -> tuple[tuple[int, int], ...]:
+        """Read back the display program as the device holds it."""
+        return tuple((int(q), int(u)) for q, u in self._program_hw())
 
     def timing(self) -> tuple[int, int]:
         return self._timing_hw()

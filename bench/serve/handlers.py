@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 
+from contracts.limits import MAX_PROGRAM_STEPS
 from contracts.protocol.framing import Block, ProtocolError
 from contracts.protocol.samples import pack_samples
 from contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
@@ -154,6 +155,18 @@ def pattern_tim(ep, cmd):
     ep.device.set_timing(as_int(period, "pattern_period_ns"), as_int(phase, "phase_ns"))
 
 
+def pat_prog(ep, cmd):
+    values = [as_int(v, "program") for v in params(cmd, 2, optional=2 * MAX_PROGRAM_STEPS - 2)]
+    if len(values) % 2:
+        raise CommandError(-109, "the program is pairs <plane>,<units>: one value is missing")
+    ep.device.set_program(tuple(zip(values[::2], values[1::2], strict=True)))
+
+
+def pat_prog_q(ep, cmd):
+    params(cmd, 0)
+    return ",".join(f"{plane},{units}" for plane, units in ep.device.program())
+
+
 def pattern_tim_q(ep, cmd):
     params(cmd, 0)
     period, phase = ep.device.timing()
@@ -212,7 +225,8 @@ HANDLERS = {
                   "SEQ:CRC?": seq_crc, "CONF:TIM": projector_tim, "CONF:TIM?": projector_tim_q,
                   "INIT": init},
     "pattern_dmd": {"PAT:LOAD": pat_load, "PAT:COUNT?": pat_count, "PAT:CRC?": pat_crc,
-                    "CONF:TIM": pattern_tim, "CONF:TIM?": pattern_tim_q, "INIT": init},
+                    "CONF:TIM": pattern_tim, "CONF:TIM?": pattern_tim_q, "PAT:PROG": pat_prog,
+                    "PAT:PROG?": pat_prog_q, "INIT": init},
     "detector": {"CONF:GAIN": conf_gain, "CONF:GAIN?": conf_gain_q, "CONF:SAMP": conf_samp,
                  "CONF:SAMP?": conf_samp_q, "ARM": arm, "FETC?": fetc},
 }

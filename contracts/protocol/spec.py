@@ -89,7 +89,12 @@ COMMANDS: tuple[CommandSpec, ...] = (
     _S("PAT:CRC?", ("pattern_dmd",), "", "<crc32 of the packed patterns, 8 hex>", True,
        "CRC-32 of the pattern bytes as received"),
     _S("CONF:TIM", ("pattern_dmd",), "<pattern_period_ns>,<phase_ns>", "OK", False,
-       "pattern clock: slot n starts at phase_ns + n*pattern_period_ns and shows n mod P"),
+       "pattern clock: tick n starts at phase_ns + n*pattern_period_ns"),
+    _S("PAT:PROG", ("pattern_dmd",), "<plane>,<units>[,<plane>,<units>...]", "OK", False,
+       "display program: step j shows plane j for units ticks, repeating; one trigger out per "
+       "step. PAT:LOAD resets it to each plane once for one tick (slot n shows n mod P)"),
+    _S("PAT:PROG?", ("pattern_dmd",), "", "<plane>,<units>[,<plane>,<units>...]", True,
+       "read back the display program"),
     _S("CONF:TIM?", ("pattern_dmd",), "", "<pattern_period_ns>,<phase_ns>", True,
        "read back the pattern clock"),
     _S("INIT", ("projector", "pattern_dmd"), "", "OK", False, "start playing"),

@@ -78,6 +78,13 @@ def _int_fields(text: str, count: int) -> tuple[int, ...]:
     return tuple(int(f) for f in fields)
 
 
+def _program_steps(text: str) -> tuple[tuple[int, int], ...]:
+    values = _int_fields(text, text.count(",") + 1)
+    if len(values) % 2:
+        raise ValueError(f"a program is pairs plane,units, got {text!r}")
+    return tuple(zip(values[::2], values[1::2], strict=True))
+
+
 def _hex32(text: str) -> int:
     if len(text) != 8:
         raise ValueError("expected 8 hex digits")
@@ -158,6 +165,12 @@ class SerialPatternDMD(_SerialLink, PatternDMD):
     def _timing_hw(self) -> tuple[int, int]:
         period, phase = self._ints("CONF:TIM?", 2)
         return period, phase
+
+    def _set_program_hw(self, steps: tuple[tuple[int, int], ...]) -> None:
+        self.client.command("PAT:PROG", *(v for step in steps for v in step))
+
+    def _program_hw(self) -> tuple[tuple[int, int], ...]:
+        return self._parsed("PAT:PROG?", _program_steps)
 
     def _start_hw(self) -> None:
         self.client.command("INIT", timeout_s=self.slow_timeout_s)
