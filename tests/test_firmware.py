@@ -188,12 +188,20 @@ def test_an_s1_marker_out_of_pattern_order_breaks_the_triple():
     assert 5 not in out["schedule"][::3, 0] // (3 * PERIOD)
 
 
-def test_a_slot_off_its_predicted_time_is_discarded():
-    def late(values, markers, t_ns, saturated):
-        t_ns[3 * 7 + 2] += PERIOD // 3  # beyond the quarter-period tolerance, not a whole slot
+@pytest.mark.parametrize("shift, lost", [(PERIOD // 3, ()), (-PERIOD // 3, ()),
+                                         (PERIOD * 6 // 10, (7, 8)), (-PERIOD * 6 // 10, (7,))])
+def test_a_slot_keeps_its_index_within_half_a_period_and_collides_beyond(shift, lost):
+    # Slots are numbered by the observed clock: a trigger a third of a period off is jitter
+    # (kept); more than half a period off, S3 of pass 7 takes a neighbour's index (S1 of pass 8
+    # late, S2 of pass 7 early) and the passes of both slots that share it are discarded.
+    def moved(values, markers, t_ns, saturated):
+        t_ns[3 * 7 + 2] += shift
 
-    _, report, _ = _run(stream_hardware(triple_values(20), PERIOD, tamper=late))
-    assert report.stats["broken_slots"] == 1 and report.stats["discarded_triples"] == 1
+    _, report, out = _run(stream_hardware(triple_values(20), PERIOD, tamper=moved))
+    assert report.stats["discarded_triples"] == len(lost) and report.centroids == 20 - len(lost)
+    assert report.stats["resyncs"] == (1 if lost else 0)
+    kept = [k for k in range(20) if k not in lost]
+    np.testing.assert_array_equal(out["schedule"][::3, 0], 3 * PERIOD * np.array(kept))
 
 
 def test_sampled_mode_sums_each_slot_exactly():

@@ -4,8 +4,15 @@ One code path for emulated and real hardware (DESIGN.md): the controller holds a
 object with ``projector``, ``pattern_dmd`` and ``detector`` (controller.hal ports) and never asks
 which implementation it has. Data flow of a run:
 
-    detector.fetch ─► sample ring ─► segmentation (markers) ─► slot ring ─► triples (S1-aligned)
+    detector.fetch ─► sample ring ─► segmentation (markers) ─► slot clock (observed times)
+                  ─► slot ring ─► triples (S1-aligned)
                   ─► DSP (centroids, streaming median, truth) ─► on_block / RunWriter.append
+
+Slots are numbered by the clock the controller observes, never by the configured one: DMD 2's
+crystal drifts against DMD 1's and its triggers jitter, so ``SlotClock`` tracks the period and
+phase of the reported slot starts (schedule.py) and the run file's ``/schedule`` holds the slot
+times as they happened. A clock more than 1 % off the configured period is FAULT "pattern
+clock mismatch" with the measured ppm.
 
 Both rings are fixed-size; anything that would not fit is FAULT "ring buffer overflow", never
 silent loss. A device error or a detector silent for ``timeout_ns`` (injected clock) is FAULT
@@ -53,7 +60,7 @@ from controller.firmware.background import (
 )
 from controller.firmware.pipeline import BlockDSP, BlockOutput, TruthTable
 from controller.firmware.ring import RingBuffer, RingOverflow
-from controller.firmware.schedule import SlotSchedule
+from controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
 from controller.firmware.segment import (
     SAMPLE_FIELDS,
     SLOT_FIELDS,
@@ -115,8 +122,10 @@ class RunReport:
 
     ``blocks``/``samples``: non-empty detector blocks and their samples; ``stats``: the
     AlignStats counts (slots, broken_slots, leading_slots, triples, resyncs,
-    discarded_triples); ``stage_ns``: perf-counter ns spent in fetch, segment (segmentation and
-    triple assembly), dsp and write (on_block and the run file); ``block_latency_ns``: from
+    discarded_triples) and the tracked pattern clock (clock_period_ns, clock_ppm against the
+    configured period, clock_jitter_ns_rms of the slot starts about it); ``stage_ns``:
+    perf-counter ns spent in fetch, segment (segmentation, slot clock and triple assembly),
+    dsp and write (on_block and the run file); ``block_latency_ns``: from
     the start of each block's fetch to the end of its write; ``min_m00``/``min_m00_source``:
     the validity threshold the DSP applied (see the module docstring)."""
 
@@ -148,7 +157,8 @@ class Controller:
         self.block_samples, self.timeout_ns, self.poll_ns = block_samples, timeout_ns, poll_ns
         self._sm = StateMachine(clock)
         self._samples = RingBuffer("sample", sample_ring, **SAMPLE_FIELDS)
-        self._slots = RingBuffer("slot", slot_ring, **SLOT_FIELDS, corrected=np.float64)
+        self._slots = RingBuffer("slot", slot_ring, **SLOT_FIELDS, n=np.int64,
+                                 corrected=np.float64)
         self.config: RunConfig | None = None
         self.report: RunReport | None = None
         self._sequence = None
@@ -347,10 +357,8 @@ class Controller:
 
     def _start_pipeline(self) -> None:
         c = self.config
-        # a sampled slot's first sample may start up to one sample period before the slot
-        tolerance = max(c.pattern_period_ns // 4, c.detector_sample_period_ns)
-        self._schedule = SlotSchedule(c.pattern_period_ns, c.phase_ns, c.pattern_count,
-                                      tolerance)
+        self._schedule = SlotSchedule(c.pattern_period_ns, c.phase_ns, c.pattern_count)
+        self._slot_clock = SlotClock(c.pattern_period_ns)
         self._assembler = TripleAssembler(self._schedule)
         truth = TruthTable(getattr(self._sequence, "truth_centroid_grid", None),
                            c.frame_period_ns)
@@ -421,12 +429,16 @@ class Controller:
         if c.detector_sample_period_ns == 0:
             slots, used = segment_per_slot(samples)
         else:
-            per_slot = c.pattern_period_ns / c.detector_sample_period_ns
-            slots, used = segment_sampled(samples, per_slot, final=final)
+            slots, used = segment_sampled(samples, c.detector_sample_period_ns, final=final)
         self._samples.consume(used)
+        try:
+            slots = self._slot_clock.index(slots, final=final)
+        except ClockMismatch as exc:
+            self._raise(FaultCause.CLOCK_MISMATCH, str(exc))
         slots["corrected"] = self._corrected(slots)
         self._guard(lambda: self._slots.push(**slots))
-        triples, used = self._assembler.assemble(self._slots.peek(), final=final)
+        triples, used = self._assembler.assemble(self._slots.peek(), final=final,
+                                                 period_ns=self._slot_clock.period_ns)
         self._slots.consume(used)
         t1 = self._perf()
         out = self._dsp.process(triples)
@@ -438,14 +450,14 @@ class Controller:
         """The slot values after the configured slot corrections (the deconvolution)."""
         if self._deconvolution is None:
             return slots["value"]
-        return self._deconvolution.push(slots["value"], self._schedule.slot_index(slots["t_ns"]))
+        return self._deconvolution.push(slots["value"], slots["n"])
 
     def _emit(self, out: BlockOutput, writer, on_block, fetched_at_ns: int | None = None
               ) -> None:
         """Hand a processed block to ``on_block`` and the writer; record its latency (from
         the start of its fetch to the end of its write) when ``fetched_at_ns`` is given."""
         t0 = self._perf()
-        out.stats = self._assembler.stats.as_dict()
+        out.stats = {**self._assembler.stats.as_dict(), **self._slot_clock.stats()}
         self.report.stats = out.stats
         self.report.centroids += len(out)
         if len(out) or len(out.centroid_filtered):

@@ -10,9 +10,13 @@ detector deconvolved, when the controller is told its time constant); the run fi
 measured ones in ``intensities``. The filtered track is
 ``StreamingMedian(median)`` of (x, y), equal to the whole-run median filter.
 
+The run-file rows ``/schedule`` [start_ns, end_ns, pattern_index] are the slots as they
+happened: each slot's observed start, its end the next slot's observed start (the run's last
+slot: start + the tracked period), pattern_index its place in the triple.
+
 Truth is host-side bookkeeping, not device I/O: the true centroid averaged over the triple's
-window [start of S1, end of S3) with exact ns overlaps of the projector frames
-(``bench.timeline.overlap_weights`` + ``time_average``), when the sequence carries it.
+window [start of S1, end of S3) of those same rows, with exact ns overlaps of the projector
+frames (``bench.timeline.overlap_weights`` + ``time_average``), when the sequence carries it.
 """
 
 from __future__ import annotations
@@ -83,10 +87,10 @@ class BlockDSP:
                                  background=self.background)
         valid = cents.valid & ~triples.saturated.any(axis=1)
         xy = np.where(valid[:, None], cents.xy, 0.0)
-        slot_n = (triples.n0[:, None] + np.arange(p)).ravel()
-        rows = self.schedule.rows(slot_n)
-        start = self.schedule.start_ns(triples.n0)
-        truth = self.truth.window_average(start, start + p * self.schedule.period_ns)
+        k = len(triples.n0)
+        rows = np.stack([triples.start_ns.ravel(), triples.end_ns.ravel(),
+                         np.tile(np.arange(p, dtype=np.int64), k)], axis=1)
+        truth = self.truth.window_average(triples.start_ns[:, 0], triples.end_ns[:, -1])
         return BlockOutput(rows, triples.values.ravel(), triples.saturated.ravel(), xy, valid,
                            truth, self.median.push(xy, valid), triples.corrected.ravel())
 

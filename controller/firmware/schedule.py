@@ -1,55 +1,210 @@
-"""The integer-ns slot schedule that the configured pattern clock predicts.
+"""The pattern clock: as configured, and as the detector observes it (``SlotClock``).
 
-Slot n of DMD 2 covers [phase_ns + n·period_ns, phase_ns + (n+1)·period_ns) on the projector's
-time axis and shows pattern n mod P (S1 on n ≡ 0). The firmware matches each slot the detector
-reports to its n through the slot's start time: the nearest predicted start, so a trigger that
-is a little early or late (or the first sample of a slot in sampled mode, up to one sample
-period late) still lands on its own slot.
+``SlotSchedule`` is what the controller configured: DMD 2's period, phase and pattern count.
+Real crystals drift (tens to hundreds of ppm) and triggers jitter, so the configured clock is
+never used to predict where slots fall over a run: it is only the starting estimate of the
+period and the plausibility bound on it.
+
+``SlotClock`` follows the clock it observes. It numbers the slots the detector reports (n, int64,
+0 for the first one) from their observed start times against a tracked line
+
+    start(n) ≈ t_ref + period · (n − n_ref)
+
+fitted to the recent slots (least squares over the last ``HISTORY`` slots that arrived on time,
+the period shrunk towards the configured one by its prior of ±``MAX_PPM``). Each slot gets the
+index of the nearest predicted start, so the number of slots between two reported slots is
+round(Δt / tracked period) and a slot keeps its index while its trigger is within half a period
+of the tracked line: with jitter σ the index is wrong only past 0.5 / σ standard deviations
+(5σ at a tenth of a slot rms, about 6e-7 per slot). The first ``START_SLOTS`` slots are held
+until they are all in and give the first line together (the period from their step count, the
+phase from their circular mean), so no single jittered slot anchors the run. After that the
+slots are indexed in chunks, each with the line fitted before it; a chunk is as long as the
+line can be extrapolated within ``PREDICTION`` of a period (a few slots at the start under
+heavy jitter, ``MAX_CHUNK`` once the fit is good), and the line is refitted after it. Chunks
+are counted in slots, so the indices never depend on how the stream was cut into blocks.
+
+A clock whose measured rate is off the configured period by more than ``MAX_PPM`` (1 %, beyond
+three standard errors of the fit) is not DMD 2 running as configured: ``ClockMismatch``, which
+the controller turns into FAULT naming the measured ppm. The bench config's drift is bounded
+by the same ±1 % (bench.config, clocks.drift_ppm).
+
+In sampled mode a slot also carries the observed end of its samples (the next marker's sample);
+``index`` then flags a slot that spans two tracked slots (a swallowed missed trigger) by the
+index of its end against the same line, so the tracked length, never the configured one,
+decides.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+MAX_PPM = 10_000.0
+"""The plausibility bound on the observed pattern clock: ±1 % of the configured period."""
+
 
 @dataclass(frozen=True)
 class SlotSchedule:
+    """The configured pattern clock: slot n nominally starts at phase_ns + n·period_ns and shows
+    pattern n mod P. Only the starting estimate of ``SlotClock``, never a prediction."""
+
     period_ns: int
     phase_ns: int = 0
     pattern_count: int = 3
-    tolerance_ns: int = 0  # 0: a quarter of a period
 
     def __post_init__(self):
-        for name in ("period_ns", "phase_ns", "pattern_count", "tolerance_ns"):
+        for name in ("period_ns", "phase_ns", "pattern_count"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise TypeError(f"SlotSchedule.{name} must be an integer, got {value!r}")
         if self.period_ns <= 0 or self.pattern_count <= 0:
             raise ValueError("SlotSchedule needs period_ns > 0 and pattern_count > 0")
-        if self.tolerance_ns == 0:
-            object.__setattr__(self, "tolerance_ns", self.period_ns // 4)
-
-    def slot_index(self, t_ns: np.ndarray) -> np.ndarray:
-        """Index n of the predicted slot whose start is nearest to each time (int64)."""
-        t = np.asarray(t_ns, dtype=np.int64)
-        return (t - self.phase_ns + self.period_ns // 2) // self.period_ns
-
-    def start_ns(self, n: np.ndarray) -> np.ndarray:
-        return self.phase_ns + np.asarray(n, dtype=np.int64) * self.period_ns
-
-    def on_time(self, t_ns: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """True where a reported slot start lies within the tolerance of its predicted start."""
-        return np.abs(np.asarray(t_ns, dtype=np.int64) - self.start_ns(n)) <= self.tolerance_ns
-
-    def rows(self, n: np.ndarray) -> np.ndarray:
-        """(k, 3) int64 ``[start_ns, end_ns, pattern_index]`` of slots n (the run file's rows)."""
-        n = np.asarray(n, dtype=np.int64)
-        start = self.start_ns(n)
-        return np.stack([start, start + self.period_ns, n % self.pattern_count], axis=1)
 
     @property
     def rate_hz(self) -> float:
         """Centroids per second: one per pass over the pattern set."""
         return 1e9 / (self.period_ns * self.pattern_count)
+
+
+class ClockMismatch(RuntimeError):
+    """The observed pattern clock is implausibly far from the configured period."""
+
+
+class SlotClock:
+    """Stateful across blocks: the tracked line, the fit history and the chunk under way."""
+
+    START_SLOTS = 16  # slots held to start the line together
+    MIN_CHUNK, MAX_CHUNK = 8, 2048  # slots indexed with one line
+    HISTORY = 4096  # on-time slots the line is fitted to
+    FIT_WINDOW = 0.35  # |residual| (periods) of a slot that may feed the fit
+    PREDICTION = 0.05  # rms error (periods) allowed when extrapolating the line over a chunk
+
+    def __init__(self, period_ns: int, max_ppm: float = MAX_PPM):
+        self.nominal_ns = int(period_ns)
+        self.max_ppm = float(max_ppm)
+        self.period_ns = float(period_ns)  # the tracked period
+        self.ppm = 0.0  # tracked period against the configured one
+        self.jitter_ns = 0.0  # rms residual of the slot starts about the line
+        self.fit_slots = 0  # slots in the last fit
+        self._t_ref: float | None = None  # predicted start of slot self._n_ref
+        self._n_ref = 0
+        self._left = 0  # slots left in the chunk under way
+        self._held: dict | None = None  # the first slots, until START_SLOTS are in
+        self._hist_n = np.zeros(0, np.int64)
+        self._hist_t = np.zeros(0, np.int64)
+        self._new: list[tuple[np.ndarray, np.ndarray]] = []  # fit data of the chunk under way
+
+    def stats(self) -> dict:
+        return {"clock_period_ns": self.period_ns, "clock_ppm": self.ppm,
+                "clock_jitter_ns_rms": self.jitter_ns}
+
+    def index(self, slots: dict[str, np.ndarray], *, final: bool) -> dict[str, np.ndarray]:
+        """The slots that can be numbered now, oldest first, with ``n`` added and ``ok``
+        cleared where a slot spans other than one tracked slot (``end_ns`` >= 0, sampled mode).
+
+        Until START_SLOTS slots are in (or the run ends) they are held and none is returned."""
+        if self._t_ref is None:
+            if self._held is not None:
+                slots = {k: np.concatenate([self._held[k], v]) for k, v in slots.items()}
+            if len(slots["t_ns"]) < self.START_SLOTS and not final or len(slots["t_ns"]) == 0:
+                self._held = slots
+                return {**{k: v[:0] for k, v in slots.items()}, "n": np.zeros(0, np.int64)}
+            self._held = None
+            self._start(slots["t_ns"][: self.START_SLOTS], slots["ok"][: self.START_SLOTS])
+        n, spans_one = self._number(slots["t_ns"], slots["ok"], slots.get("end_ns"))
+        out = {**slots, "n": n, "ok": slots["ok"] & spans_one}
+        if final and self._new:
+            self._refit()
+        return out
+
+    # -- the line ------------------------------------------------------------------------------
+
+    def _start(self, t: np.ndarray, ok: np.ndarray) -> None:
+        """The first line, from the first slots together: the period from their step count
+        (rounded steps of the configured period, so a grossly wrong clock is measured, not
+        misnumbered), the phase from their circular mean; numbered as one chunk."""
+        use = t[ok] if np.count_nonzero(ok) >= 2 else t
+        steps = np.maximum(np.rint(np.diff(use) / self.nominal_ns), 0)
+        count = float(steps.sum())
+        period = (float(use[-1] - use[0]) / count) if count > 0 else float(self.nominal_ns)
+        turns = (use - use[0]) / period
+        phase = math.atan2(np.sin(2 * np.pi * turns).mean(), np.cos(2 * np.pi * turns).mean())
+        self.period_ns = period
+        self._t_ref = float(use[0]) + phase / (2 * np.pi) * period  # a start near use[0]
+        self._n_ref = -int(np.rint((float(t[0]) - self._t_ref) / period))  # first slot: n = 0
+        self._left = len(t)
+
+    def _number(self, t: np.ndarray, ok: np.ndarray, end: np.ndarray | None):
+        """Indices of the slots (chunk by chunk, refitting after each) and whether each spans
+        exactly one tracked slot."""
+        n = np.empty(len(t), np.int64)
+        spans_one = np.ones(len(t), bool)
+        i = 0
+        while i < len(t):
+            j = min(len(t), i + self._left)
+            u = (t[i:j] - self._t_ref) / self.period_ns
+            k = np.rint(u)
+            n[i:j] = self._n_ref + k.astype(np.int64)
+            if end is not None:
+                e = end[i:j]
+                n_end = self._n_ref + np.rint((e - self._t_ref) / self.period_ns).astype(np.int64)
+                spans_one[i:j] = (e < 0) | (n_end - n[i:j] == 1)
+            fit = ok[i:j] & spans_one[i:j] & (np.abs(u - k) <= self.FIT_WINDOW)
+            self._new.append((n[i:j][fit], t[i:j][fit]))
+            self._left -= j - i
+            if self._left == 0:
+                self._refit()
+            i = j
+        return n, spans_one
+
+    def _refit(self) -> None:
+        """Least-squares line over the history, the slope shrunk towards the configured period
+        by its prior (±max_ppm); sets the line and the length of the next chunk."""
+        self._hist_n = np.concatenate([self._hist_n, *(a for a, _ in self._new)])[-self.HISTORY:]
+        self._hist_t = np.concatenate([self._hist_t, *(b for _, b in self._new)])[-self.HISTORY:]
+        self._new = []
+        nominal, hist_n, hist_t = self.nominal_ns, self._hist_n, self._hist_t
+        count = len(hist_n)
+        prior_var = (self.max_ppm * 1e-6 * nominal) ** 2
+        slope, slope_var, res_var = self.period_ns - nominal, prior_var, self.jitter_ns ** 2
+        if count == 0:
+            self._left = self.MIN_CHUNK
+            return
+        dn = hist_n - hist_n[-1]
+        x = dn.astype(np.float64)
+        y = ((hist_t - hist_t[-1]) - nominal * dn).astype(np.float64)  # off the nominal line
+        xm, ym = x.mean(), y.mean()
+        dx = x - xm
+        sxx = float(dx @ dx)
+        if count >= 3 and sxx > 0:
+            dy = y - ym
+            fitted = float(dx @ dy) / sxx
+            res = dy - fitted * dx
+            res_var = float(res @ res) / (count - 2)
+            fit_var = res_var / sxx
+            self._check(fitted, fit_var, count)
+            shrink = prior_var / (prior_var + fit_var)
+            slope, slope_var = fitted * shrink, fit_var * shrink
+        self.period_ns = nominal + slope
+        self._n_ref, self._t_ref = int(hist_n[-1]), float(hist_t[-1]) + ym - slope * xm
+        self.ppm, self.jitter_ns, self.fit_slots = slope / nominal * 1e6, math.sqrt(res_var), count
+        budget = (self.PREDICTION * nominal) ** 2 - res_var / count
+        if slope_var <= 0:
+            chunk = self.MAX_CHUNK
+        elif budget <= 0:
+            chunk = self.MIN_CHUNK
+        else:
+            chunk = int(math.sqrt(budget / slope_var) + xm)  # xm <= 0: from the centroid on
+        self._left = min(max(chunk, self.MIN_CHUNK), self.MAX_CHUNK)
+
+    def _check(self, slope: float, slope_var: float, count: int) -> None:
+        ppm = slope / self.nominal_ns * 1e6
+        se_ppm = math.sqrt(slope_var) / self.nominal_ns * 1e6
+        if abs(ppm) - 3 * se_ppm > self.max_ppm:
+            raise ClockMismatch(
+                f"DMD 2's pattern clock runs {ppm:+.0f} ppm (± {se_ppm:.0f}) off the configured "
+                f"period of {self.nominal_ns} ns (measured {self.nominal_ns + slope:.1f} ns over "
+                f"{count} slots); the controller follows up to ±{self.max_ppm:.0f} ppm: check "
+                "the pattern DMD's timing")

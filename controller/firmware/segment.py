@@ -1,13 +1,16 @@
 """Segmentation of the detector stream into pattern slots by DMD 2's trigger markers.
 
 Per-slot mode (the detector's gated integrator, sample_period_ns = 0): every sample is one slot;
-a sample without MARK_SLOT was not triggered and its slot is flagged broken.
+a sample without MARK_SLOT was not triggered and its slot is flagged broken. The integrator
+reports only a slot's start (``end_ns`` = −1).
 
 Sampled mode: a slot is the run of samples from one MARK_SLOT sample up to the next; its
 intensity is the sum of those samples (``np.add.reduceat``: exact for integer-valued samples,
-the ideal and ADC cases). The last run of a block stays in the sample ring until the next
-marker closes it (or the run ends). A run whose length is not the expected samples-per-slot
-(a missed trigger makes it twice as long) is flagged broken.
+the ideal and ADC cases), its start the first sample's time and its ``end_ns`` the next
+marker's sample time (the end of its samples for the run's last slot). The last run of a block
+stays in the sample ring until the next marker closes it (or the run ends). Whether a run is
+one slot long or swallowed a missed trigger (twice as long) is judged on the tracked clock, not
+the configured one (schedule.SlotClock, from ``end_ns``).
 
 Each function returns the slots as a dict of arrays (the slot ring's fields) and how many
 samples it used; no per-sample Python loop.
@@ -20,7 +23,7 @@ import numpy as np
 from controller.hal import MARK_FIRST, MARK_SLOT
 
 SLOT_FIELDS = {"t_ns": np.int64, "value": np.float64, "saturated": np.bool_,
-               "first": np.bool_, "ok": np.bool_, "length": np.int64}
+               "first": np.bool_, "ok": np.bool_, "length": np.int64, "end_ns": np.int64}
 SAMPLE_FIELDS = {"values": np.float64, "markers": np.uint8, "t_ns": np.int64,
                  "saturated": np.bool_}
 
@@ -35,11 +38,12 @@ def segment_per_slot(samples: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarr
     slots = {"t_ns": samples["t_ns"], "value": samples["values"],
              "saturated": samples["saturated"], "first": (markers & MARK_FIRST) != 0,
              "ok": (markers & MARK_SLOT) != 0,
-             "length": np.ones(len(markers), dtype=np.int64)}
+             "length": np.ones(len(markers), dtype=np.int64),
+             "end_ns": np.full(len(markers), -1, dtype=np.int64)}
     return slots, len(markers)
 
 
-def segment_sampled(samples: dict[str, np.ndarray], samples_per_slot: float, *,
+def segment_sampled(samples: dict[str, np.ndarray], sample_period_ns: int, *,
                     final: bool) -> tuple[dict[str, np.ndarray], int]:
     """Slots closed by a following MARK_SLOT (and, when ``final``, the last one too).
 
@@ -56,10 +60,14 @@ def segment_sampled(samples: dict[str, np.ndarray], samples_per_slot: float, *,
     starts = starts[: ends.size]
     stop = int(ends[-1])
     length = ends - starts
-    slots = {"t_ns": samples["t_ns"][starts],
+    t = samples["t_ns"]
+    end_ns = t[np.minimum(ends, len(t) - 1)]
+    if final:  # the last slot ends with its last sample
+        end_ns[-1] = t[-1] + sample_period_ns
+    slots = {"t_ns": t[starts],
              "value": np.add.reduceat(samples["values"][:stop], starts),
              "saturated": np.logical_or.reduceat(samples["saturated"][:stop], starts),
              "first": (markers[starts] & MARK_FIRST) != 0,
-             "ok": np.rint(length / samples_per_slot) == 1,
-             "length": length}
+             "ok": np.ones(len(starts), dtype=bool),
+             "length": length, "end_ns": end_ns}
     return slots, stop

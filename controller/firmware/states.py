@@ -36,6 +36,7 @@ class FaultCause(enum.Enum):
     PATTERN_CRC = "pattern CRC mismatch"
     READBACK_MISMATCH = "read-back mismatch"
     RING_OVERFLOW = "ring buffer overflow"
+    CLOCK_MISMATCH = "pattern clock mismatch"
     WRITER_ERROR = "run file error"
     HOST_ERROR = "host error"
     INTERRUPTED = "interrupted"
