@@ -109,17 +109,43 @@ def check_sequence(sequence) -> None:
     check_int("sequence.frame_period_ns", sequence.frame_period_ns, 1, MAX_PERIOD_NS)
 
 
-def check_patterns(binary) -> np.ndarray:
-    """(P >= 1, 768, 1024) 0/1 patterns as uint8."""
-    binary = np.asarray(binary)
-    if binary.ndim != 3 or binary.shape[1:] != (DMD_ROWS, DMD_COLS) or binary.shape[0] < 1:
+def check_patterns(patterns, *, grey: bool = False) -> np.ndarray:
+    """(P >= 1, 768, 1024) patterns: binary 0/1 as uint8, or (``grey``: a device that can show
+    them, the emulator's ideal DMD) non-negative integer weights as they are."""
+    patterns = np.asarray(patterns)
+    if patterns.ndim != 3 or patterns.shape[1:] != (DMD_ROWS, DMD_COLS) or patterns.shape[0] < 1:
         raise ValueError(f"patterns must be (P >= 1, {DMD_ROWS}, {DMD_COLS}) 0/1, got "
-                         f"{binary.shape}")
-    if binary.dtype != bool and not np.issubdtype(binary.dtype, np.integer):
-        raise ValueError(f"patterns must be binary 0/1 (bool or integer), got {binary.dtype}")
-    if binary.dtype != bool and (binary.min() < 0 or binary.max() > 1):
-        raise ValueError("patterns must be binary 0/1; dither grey patterns first")
-    return binary.astype(np.uint8, copy=False)
+                         f"{patterns.shape}")
+    if patterns.dtype != bool and not np.issubdtype(patterns.dtype, np.integer):
+        raise ValueError(f"patterns must be binary 0/1 (bool or integer), got {patterns.dtype}")
+    if patterns.dtype == bool or (patterns.min() >= 0 and patterns.max() <= 1):
+        return patterns.astype(np.uint8, copy=False)
+    if not grey:
+        raise ValueError("patterns must be binary 0/1: a DMD shows binary planes only; dither "
+                         "grey patterns first, or show them as bit-planes")
+    if patterns.min() < 0:
+        raise ValueError("grey pattern weights must be >= 0")
+    return patterns
+
+
+def is_binary(patterns: np.ndarray) -> bool:
+    p = np.asarray(patterns)
+    return p.dtype == np.bool_ or (np.issubdtype(p.dtype, np.integer) and p.min() >= 0
+                                    and p.max() <= 1)
+
+
+def pattern_bytes(patterns: np.ndarray) -> bytes:
+    """The bytes a pattern upload carries: 0/1 patterns packed ALP_DATA_BINARY_TOPDOWN
+    (``np.packbits(axis=-1)``, (P, 768, 128)); grey integer weights as their C-order bytes."""
+    p = np.ascontiguousarray(patterns)
+    if is_binary(p):
+        return np.packbits(p.astype(bool), axis=-1).tobytes()
+    return p.tobytes()
+
+
+def pattern_crc(patterns: np.ndarray) -> int:
+    """CRC-32 of ``pattern_bytes``: what ``PatternDMD.load_patterns`` answers."""
+    return zlib.crc32(pattern_bytes(patterns)) & 0xFFFFFFFF
 
 
 def check_program(steps) -> tuple[tuple[int, int], ...]:
@@ -134,16 +160,6 @@ def check_program(steps) -> tuple[tuple[int, int], ...]:
                          f"got {steps!r}")
     return tuple((check_int("program plane", q, 0),
                   check_int("program units", u, 1, MAX_PROGRAM_UNITS)) for q, u in pairs)
-
-
-def packed_patterns(binary: np.ndarray) -> bytes:
-    """ALP_DATA_BINARY_TOPDOWN bytes of (P, 768, 1024) 0/1 patterns: (P, 768, 128)."""
-    return np.packbits(np.asarray(binary, dtype=bool), axis=-1).tobytes()
-
-
-def patterns_crc32(binary: np.ndarray) -> int:
-    """CRC-32 of the packed patterns, as ``PatternDMD.load_patterns`` returns it."""
-    return zlib.crc32(packed_patterns(binary))
 
 
 def frames_crc32(frames: np.ndarray) -> int:
@@ -209,8 +225,12 @@ class PatternDMD(Device):
 
     kind = "pattern_dmd"
 
+    shows_grey = False
+    """True for a device that can show integer grey weights in one plane (the emulator's ideal
+    DMD only: a real DMD's mirrors are on or off)."""
+
     def load_patterns(self, binary) -> int:
-        return self._load_patterns_hw(check_patterns(binary))
+        return self._load_patterns_hw(check_patterns(binary, grey=self.shows_grey))
 
     def patterns_crc(self) -> int:
         return self._patterns_crc_hw()

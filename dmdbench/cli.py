@@ -62,7 +62,7 @@ def cmd_run(args) -> int:
     from contracts.ports import HardwareError
     from contracts.units import us_to_ns
     from controller.firmware import ControllerFault
-    from dmdbench.run import emulated_spec, run_emulated, run_with_controller
+    from dmdbench.run import emulated_spec, run_with_controller
     from sequences.sequence_file import load_sequence
 
     refuse_existing([args.output], args.force)
@@ -72,23 +72,14 @@ def cmd_run(args) -> int:
     config = load_config(args.config)
     seq = load_sequence(args.sequence)
     try:
-        if args.encoding == "grey":
-            print("dmdbench run: grey patterns: direct emulated path (not the controller)",
-                  file=sys.stderr)
-            result = run_emulated(seq, args.pattern_time_us, args.output, encoding="grey",
-                                  backend=args.backend, phase_ns=args.pattern_phase_ns,
-                                  median=args.median, force=args.force,
-                                  config=None if config == load_config("ideal") else config,
-                                  seed=args.seed or 0)
-        else:
-            result = run_with_controller(
-                seq, args.pattern_time_us, args.output, encoding=args.encoding,
-                hardware=emulated_spec(args.hardware, args.backend),
-                phase_ns=args.pattern_phase_ns, median=args.median, force=args.force,
-                detector_sample_period_ns=args.sample_period_ns, config=config,
-                seed=args.seed, background=args.background,
-                background_passes=args.background_passes,
-                detector_tau_ns=args.detector_tau_ns)
+        result = run_with_controller(
+            seq, args.pattern_time_us, args.output, encoding=args.encoding,
+            hardware=emulated_spec(args.hardware, args.backend),
+            phase_ns=args.pattern_phase_ns, median=args.median, force=args.force,
+            detector_sample_period_ns=args.sample_period_ns, config=config,
+            seed=args.seed, background=args.background,
+            background_passes=args.background_passes,
+            detector_tau_ns=args.detector_tau_ns)
     except (ControllerFault, HardwareError) as exc:
         if args.debug:
             raise
@@ -119,14 +110,10 @@ def _corrections_text(corrections: dict | None) -> str:
 
 
 def _check_grey(args) -> None:
-    """``--encoding grey`` is the direct emulated path: no real instruments, no corrections."""
+    """``--encoding grey`` needs the emulator's ideal DMD: a real one shows binary planes."""
     if not args.hardware.startswith("emulated://"):
         raise ValueError(f"--encoding grey needs --hardware emulated:// (a DMD shows binary "
                          f"patterns only), not {args.hardware!r}; use --encoding dithered")
-    if args.background is not None or args.detector_tau_ns is not None:
-        raise ValueError("--background and --deconvolve-tau-us are the controller's "
-                         "corrections; --encoding grey runs without the controller: use "
-                         "--encoding dithered")
 
 
 def _add_selftest(sub):

@@ -1,34 +1,31 @@
 """One run: sequence → bench → centroids → run file (DESIGN.md "Run").
 
-``run_with_controller`` is the path ``dmdbench run`` takes: ``open_hardware(spec)`` and the
-firmware ``Controller``, so the same code drives the emulated bench (``emulated://``, with any
-bench config and seed) or the real instruments (serial URLs), with the controller's corrections
-(dmdbench.corrections). ``run_emulated`` is the direct in-process path, kept as the
-reference the controller's results are tested against (equal bit for bit).
+``run_with_controller`` is the one path from a sequence to centroids: ``open_hardware(spec)`` and
+the firmware ``Controller``, so the same code drives the emulated bench (``emulated://``, with
+any bench config and seed) or the real instruments (serial URLs), with the controller's
+corrections (dmdbench.corrections). Every command (run, compare, tradeoff, fidelity, selftest)
+takes its light and its centroids from it. The tests compare it with an independent oracle
+(tests/oracle.py), never with a second product path.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from bench.config import load_config
-from bench.emulator import EmulatedBench
 from contracts.patterns import PatternSet, moment_patterns
-from contracts.timeline import Clock
+from contracts.patterns.bitplanes import as_encoding
 from contracts.units import us_to_ns
-from controller.dsp import median_filter, triple_centroids
 from controller.firmware import Controller
 from controller.run_file import RunWriter
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.config_text import to_toml
 from dmdbench.corrections import corrections_table, resolve_tau_ns
 from dmdbench.metrics import error_summary
-
-_BLOCK_TRIPLES = 4096
 
 
 @dataclass
@@ -57,48 +54,6 @@ class RunResult:
                 "run_file": str(self.path) if self.path else None}
 
 
-def run_emulated(sequence, pattern_time_us: float, out: str | Path | None = None, *,
-                 patterns: PatternSet | None = None, encoding: str = "dithered",
-                 backend: str = "opencl", phase_ns: int = 0, median: int = DEFAULT_MEDIAN,
-                 force: bool = False, extra_config: dict | None = None, config=None,
-                 seed: int = 0) -> RunResult:
-    """Acquire every whole triple of the sequence at ``pattern_time_us`` and write the run file.
-
-    ``config``: a bench config (bench.config: a preset name, path or BenchConfig) whose effect
-    stages the bench runs, with noise from ``numpy.random.default_rng(seed)``; a triple with a
-    saturated slot is invalid. None (or "ideal") is the plain, exact bench."""
-    t0 = time.perf_counter()
-    clock = Clock(us_to_ns(pattern_time_us, "pattern_time_us"), phase_ns)
-    patterns = patterns or moment_patterns()
-    weights, scale = patterns.weights(encoding)
-    bench = EmulatedBench(sequence, weights, backend=backend, config=config)
-    acq = bench.acquire(clock, np.random.default_rng(seed) if config is not None else None)
-    cents = triple_centroids(acq.intensities.reshape(-1, 3), scale)
-    saturated = np.asarray(acq.saturated, dtype=bool)
-    clipped = saturated.reshape(-1, 3).any(axis=1)
-    if clipped.any():  # invalid, stored as (0, 0) as every invalid centroid is
-        cents = replace(cents, valid=cents.valid & ~clipped,
-                        xy=np.where(clipped[:, None], 0.0, cents.xy))
-    filtered = median_filter(cents.xy, cents.valid, median)
-    if out is not None:
-        tables = {"run": {"pattern_period_ns": clock.period_ns, "pattern_phase_ns": phase_ns,
-                          "encoding": encoding, "backend": backend,
-                          "median_filter": median},
-                  "sequence": _sequence_table(sequence)}
-        if config is not None:  # everything that shaped the run: the whole bench config
-            tables["run"].update(bench_config=bench.config.name, seed=seed)
-            tables.update(_bench_tables(bench.config))
-        tables.update(extra_config or {})
-        attrs = {"pattern_encoding": encoding, "compute_device": bench.device,
-                 "projector_url": "emulated://", "pattern_dmd_url": "emulated://",
-                 "detector_url": "emulated://", "dmdbench_version": _version()}
-        _write_run(out, attrs, to_toml(tables), patterns.binary, scale, acq, cents, filtered,
-                   force)
-    return _result(sequence, out, pattern_time_us, clock.period_ns * 3, t0,
-                   schedule=acq.schedule, intensities=acq.intensities, centroid=cents.xy,
-                   filtered=filtered, valid=cents.valid, truth=acq.truth, saturated=saturated)
-
-
 def _result(sequence, out, pattern_time_us: float, centroid_period_ns: int, t0: float, *,
             schedule, intensities, centroid, filtered, valid, truth, **extras) -> RunResult:
     """The RunResult of either path: its streams, the error figures against the sequence's
@@ -123,20 +78,6 @@ def _bench_tables(cfg) -> dict:
     return {} if cfg is None else {f"bench.{k}": v for k, v in cfg.to_dict().items()}
 
 
-def _write_run(out, attrs, config_toml, binary, scale, acq, cents, filtered, force):
-    # /patterns/binary is always the dithered set; a grey run's scale is that of the grey weights
-    # (attr pattern_encoding says which one the intensities were measured with).
-    with RunWriter(out, config_toml=config_toml, patterns_binary=binary, patterns_scale=scale,
-                   attrs=attrs, force=force) as writer:
-        for i in range(0, len(cents.valid), _BLOCK_TRIPLES):
-            j = min(i + _BLOCK_TRIPLES, len(cents.valid))
-            writer.append(schedule=acq.schedule[3 * i : 3 * j],
-                          intensities=acq.intensities[3 * i : 3 * j],
-                          saturated=acq.saturated[3 * i : 3 * j],
-                          centroid=cents.xy[i:j], centroid_filtered=filtered[i:j],
-                          valid=cents.valid[i:j], truth=acq.truth[i:j])
-
-
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -158,11 +99,15 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
                         seed: int | None = None) -> RunResult:
     """Acquire the sequence through the firmware controller on ``hardware`` (a spec for
     ``controller.drivers.open_hardware``, or an object with projector, pattern_dmd, detector)
-    and write the run file as it goes. Same RunResult as ``run_emulated``.
+    and write the run file as it goes.
+
+    ``patterns``: a PatternSet shown by ``encoding`` (dithered, grey — emulated instruments
+    only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k) or a PlaneEncoding;
+    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock.
 
     ``config`` (bench.config: a preset name, TOML path or BenchConfig) and ``seed`` are the
     emulated bench's physics: ``emulated://`` instruments are built with them, so with the same
-    seed a run equals ``run_emulated(config=..., seed=...)``'s acquisition bit for bit; real
+    seed a run equals the bench's direct acquisition bit for bit (tests/oracle.py); real
     instruments are their own physics and refuse a config other than ``ideal``. A hardware
     object must already hold that config (its ``world``).
 
@@ -175,7 +120,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     the dark run when ``background="measure"``); /config's [run] records it and its source."""
     t0 = time.perf_counter()
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
-    patterns = patterns or moment_patterns()
+    patterns = as_encoding(patterns or moment_patterns(), encoding)
     cfg = None if config is None else load_config(config)
     if detector_tau_ns == "auto" and _real_spec(hardware):
         resolve_tau_ns(detector_tau_ns, None)  # refused before any port is opened
@@ -195,7 +140,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
         if owned and hasattr(hw, "close"):
             hw.close()
     streams = {k: np.concatenate(v) for k, v in collected.items()}
-    return _result(sequence, out, pattern_time_us, period_ns * run_config.pattern_count, t0,
+    return _result(sequence, out, pattern_time_us, period_ns * run_config.pass_units, t0,
                    schedule=streams["schedule"], intensities=streams["intensities"],
                    centroid=streams["centroid"], filtered=streams["centroid_filtered"],
                    valid=streams["valid"], truth=streams["truth"],
@@ -249,12 +194,18 @@ def _acquire(controller, out, sequence, patterns, config, hw, force, extra_confi
     if out is None:
         controller.run(on_block=keep)
         return collected
-    _, scale = patterns.weights(config.encoding)
     with RunWriter(out, config_toml=to_toml(_config_tables(sequence, config, hw, extra_config)),
-                   patterns_binary=patterns.binary, patterns_scale=scale,
+                   patterns_binary=_shown_planes(patterns), patterns_scale=patterns.scale,
                    attrs=_run_attrs(config, hw), force=force) as writer:
         controller.run(writer, on_block=keep)
     return collected
+
+
+def _shown_planes(encoding) -> np.ndarray:
+    """/patterns/binary: the binary planes DMD 2 shows; for the emulator's grey weights (no
+    binary plane), the dithered moment patterns they stand in for."""
+    planes = encoding.planes
+    return planes if planes.max() <= 1 else moment_patterns().binary
 
 
 def _config_tables(sequence, config, hw, extra_config) -> dict:
@@ -262,6 +213,7 @@ def _config_tables(sequence, config, hw, extra_config) -> dict:
                       "pattern_phase_ns": config.phase_ns, "encoding": config.encoding,
                       "median_filter": config.median,
                       "detector_sample_period_ns": config.detector_sample_period_ns,
+                      "display_program": [list(step) for step in config.program],
                       "min_m00": config.min_m00, "min_m00_source": config.min_m00_source,
                       "path": "controller",
                       **_bench_run_keys(hw)},
@@ -283,7 +235,7 @@ def _bench_run_keys(hw) -> dict:
 def _run_attrs(config, hw) -> dict:
     urls = _urls(hw)
     attrs = {"pattern_encoding": config.encoding, "compute_device": _compute_device(hw),
-             "dmdbench_version": _version(), "patterns_crc32": f"{config.patterns_crc:08x}"}
+             "dmdbench_version": _version(), "pattern_crc": f"{config.patterns_crc:08x}"}
     for kind in ("projector", "pattern_dmd", "detector"):
         attrs[f"{kind}_url"] = urls.get(kind, "")
         try:

@@ -21,9 +21,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from contracts.ports import pattern_crc
 from contracts.protocol.client import identity_kind, protocol_version
 from contracts.protocol.spec import PROTOCOL_VERSION
-from controller.firmware import Controller, pattern_crc
+from controller.firmware import Controller
 
 KINDS = ("projector", "pattern_dmd", "detector")
 SCENE = "static-disk"

@@ -18,8 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock
-from controller.firmware import pattern_crc
+from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock, pattern_crc
 
 
 class FakeClock:
@@ -100,6 +99,12 @@ class FakePatternDMD(_Device):
 
     def set_timing(self, pattern_period_ns: int, phase_ns: int = 0) -> None:
         self._timing = (int(pattern_period_ns) + self.timing_error, int(phase_ns))
+
+    def set_program(self, steps) -> None:
+        self._program = tuple(tuple(step) for step in steps)
+
+    def program(self):
+        return getattr(self, "_program", ())
 
     def timing(self):
         return self._timing

@@ -20,8 +20,9 @@ from contracts.ports import HardwareError
 from contracts.timeline import Clock
 from controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
 from controller.run_file import read_run
-from dmdbench.run import bench_config_of, run_emulated, run_with_controller
+from dmdbench.run import bench_config_of, run_with_controller
 from sequences import Sequence, load_sequence, parse_scene, render
+from tests.oracle import direct_run
 
 NUMPY = "emulated://?backend=numpy"
 OFF_CENTRE_DISK = """
@@ -87,7 +88,7 @@ def test_paper_through_the_controller_equals_the_direct_bench(fig5, how):
     assert ctrl.intensities.dtype == acq.intensities.dtype
     np.testing.assert_array_equal(ctrl.intensities, acq.intensities)
     assert ctrl.controller["triples"] == len(acq.intensities) // 3 == 536
-    direct = run_emulated(fig5, 45, backend="numpy", config="paper", seed=3)
+    direct = direct_run(fig5, 45, backend="numpy", config="paper", seed=3)
     np.testing.assert_array_equal(ctrl.valid, direct.valid)
     np.testing.assert_array_equal(ctrl.centroid, direct.centroid)
 
@@ -254,9 +255,9 @@ def test_cli_refuses_a_config_on_real_instruments_and_auto_without_one(tmp_path,
     assert main(["run", "--sequence", "static-disk", "--config", "paper", "--hardware", real,
                  "-o", out]) == 2
     assert "real instruments" in capsys.readouterr().err
-    assert main(["run", "--sequence", "static-disk", "--encoding", "grey", "--background",
-                 "measure", "-o", out]) == 2
-    assert "controller" in capsys.readouterr().err
+    assert main(["run", "--sequence", "static-disk", "--encoding", "grey", "--hardware", real,
+                 "-o", out]) == 2
+    assert "binary" in capsys.readouterr().err
 
 
 def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_path):

@@ -19,7 +19,7 @@ from bench.pmt.sampling import PiecewiseLight, sampled_light
 from bench.serve import serve
 from contracts import geometry
 from contracts.patterns import moment_patterns
-from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, patterns_crc32
+from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, pattern_crc
 from contracts.timeline import Clock, overlap_weights
 from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
 from dmdbench.hardware import (
@@ -130,7 +130,7 @@ def test_timing_and_configuration_read_back(hw):
 def test_pattern_upload_crc_round_trip(hw, patterns):
     hardware, _ = hw
     crc = hardware.pattern_dmd.load_patterns(patterns)
-    assert crc == patterns_crc32(patterns) == hardware.pattern_dmd.patterns_crc()
+    assert crc == pattern_crc(patterns) == hardware.pattern_dmd.patterns_crc()
     assert hardware.pattern_dmd.status() == "loaded"
 
 
@@ -415,7 +415,7 @@ def test_a_corrupted_upload_is_refused_by_the_device_and_not_resent(bench, patte
             dmd.load_patterns(patterns)
         assert info.value.device == "pattern_dmd" and info.value.command.startswith("PAT:LOAD")
         assert len(port.sent) == 2
-        assert dmd.load_patterns(patterns) == patterns_crc32(patterns)  # the link is fine after
+        assert dmd.load_patterns(patterns) == pattern_crc(patterns)  # the link is fine after
     finally:
         dmd.close()
 

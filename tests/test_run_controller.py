@@ -5,9 +5,10 @@ import pytest
 
 from contracts.patterns import moment_patterns
 from controller.run_file import read_run
-from dmdbench.run import run_emulated, run_with_controller
+from dmdbench.run import run_with_controller
 from sequences.sequence_file import load_sequence
 from tests.fakes import world_hardware
+from tests.oracle import direct_run
 
 STREAMS = ("schedule", "intensities", "centroid", "centroid_filtered", "valid", "truth")
 RESULT_FIELDS = {"schedule": "schedule", "intensities": "intensities", "centroid": "centroid",
@@ -41,7 +42,7 @@ def _assert_same_files(path_a, path_b):
 
 @pytest.mark.parametrize("pattern_time_us, phase_ns", [(45, 0), (166, 20_000)])
 def test_controller_on_fake_world_equals_direct_path(fig5, tmp_path, pattern_time_us, phase_ns):
-    direct = run_emulated(fig5, pattern_time_us, tmp_path / "direct.h5", phase_ns=phase_ns)
+    direct = direct_run(fig5, pattern_time_us, tmp_path / "direct.h5", phase_ns=phase_ns)
     ctrl = run_with_controller(fig5, pattern_time_us, tmp_path / "ctrl.h5", phase_ns=phase_ns,
                                hardware=world_hardware("opencl"),
                                controller_options={"block_samples": 200})
@@ -53,7 +54,7 @@ def test_controller_on_fake_world_equals_direct_path(fig5, tmp_path, pattern_tim
 
 
 def test_grey_encoding_and_no_output_file(fig5):
-    direct = run_emulated(fig5, 45, encoding="grey")
+    direct = direct_run(fig5, 45, encoding="grey")
     ctrl = run_with_controller(fig5, 45, hardware=world_hardware("opencl"), encoding="grey")
     _assert_same_results(ctrl, direct)
     assert ctrl.path is None and ctrl.summary()["run_file"] is None
@@ -62,7 +63,7 @@ def test_grey_encoding_and_no_output_file(fig5):
 def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
     pytest.importorskip("bench.instruments.emulated",
                         reason="the emulated drivers (dmdbench.hardware) have not landed yet")
-    direct = run_emulated(fig5, 45, tmp_path / "direct.h5")
+    direct = direct_run(fig5, 45, tmp_path / "direct.h5")
     ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", hardware="emulated://")
     _assert_same_results(ctrl, direct)
     run, _ = _assert_same_files(tmp_path / "ctrl.h5", tmp_path / "direct.h5")
@@ -105,7 +106,7 @@ def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
     from dmdbench.selftest import known_scene
 
     scene = known_scene(120)
-    direct = run_emulated(scene, 45, tmp_path / "direct.h5", backend="numpy")
+    direct = direct_run(scene, 45, tmp_path / "direct.h5", backend="numpy")
     with serve("pty", backend="numpy") as bench:
         ctrl = run_with_controller(scene, 45, tmp_path / "ctrl.h5",
                                    hardware=bench.hardware_spec)
@@ -121,7 +122,7 @@ def test_a_bench_config_is_refused_on_real_instruments_and_ideal_is_the_controll
                                                "detector=/dev/c", config="paper")
     ideal = run_with_controller(fig5, 45, hardware=world_hardware("opencl"), config="ideal")
     assert ideal.controller is not None
-    _assert_same_results(ideal, run_emulated(fig5, 45))
+    _assert_same_results(ideal, direct_run(fig5, 45))
 
 
 def test_run_refuses_pattern_times_below_the_dlp7000_minimum(tmp_path, capsys):

@@ -13,8 +13,8 @@ import bench.emulator
 from contracts.patterns.bitplanes import encoding_for
 from dmdbench import tradeoff
 from dmdbench.fidelity import effects_report, fidelity_report
-from dmdbench.run import run_emulated
 from sequences.sequence_file import load_sequence
+from tests.oracle import direct_run
 
 # The documented budget: 1000 pe per 45-µs S1 slot. Noise favours long patterns, fig5's motion
 # short ones, so the dithered curve's best plane time lies strictly inside the default sweep.
@@ -37,7 +37,7 @@ def test_dithered_point_equals_run_emulated_bit_for_bit(fig5):
     enc = encoding_for("dithered")
     inner = tradeoff.inner_for(fig5, enc)
     acq = tradeoff.acquire_encoded(fig5, enc, 45_000, inner, tradeoff.detector_for(None, inner))
-    ref = run_emulated(fig5, 45.0)
+    ref = direct_run(fig5, 45.0)
     np.testing.assert_array_equal(acq.intensities, ref.intensities)
     np.testing.assert_array_equal(acq.schedule, ref.schedule)
     point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None), inner)
@@ -174,7 +174,7 @@ def test_effects_fidelity_turns_each_planned_effect_off_once():
         assert planned.runs(name.removeprefix("no "))
     assert "no detector_bandwidth" in names and "no digitizer" in names
     rows = {v["name"]: v["runs"][0] for v in report["variants"]}
-    plain = run_emulated(seq, 45.0, median=5).errors["rmse_px"]["r"]
+    plain = direct_run(seq, 45.0, median=5).errors["rmse_px"]["r"]
     assert rows["no effects"]["rmse_px"]["r"] == pytest.approx(plain)
     assert abs(rows["no digitizer"]["delta_rmse_px"]) < 0.1  # 8 bits × 40 samples: fine
     assert rows["all effects"]["delta_rmse_px"] == 0.0

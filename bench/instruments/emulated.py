@@ -27,6 +27,9 @@ from contracts.ports import (
     PatternDMD,
     Projector,
     SampleBlock,
+    is_binary,
+    pattern_bytes,
+    pattern_crc,
 )
 from contracts.protocol.client import identity_line, parse_identity
 
@@ -124,9 +127,16 @@ class EmulatedPatternDMD(_Emulated, PatternDMD):
         self._refuse(command, self._state.state != "running", "pattern DMD is playing: stop "
                                                               "it first")
 
-    def _load_patterns_hw(self, binary: np.ndarray) -> int:
-        packed = np.packbits(binary.astype(bool), axis=-1)
-        return self.load_packed(packed.tobytes())
+    shows_grey = True  # the emulator's ideal DMD also shows integer grey weights
+
+    def _load_patterns_hw(self, patterns: np.ndarray) -> int:
+        if is_binary(patterns):
+            return self.load_packed(pattern_bytes(patterns))
+        self._check_stopped("load_patterns")
+        weights = np.array(patterns, copy=True)
+        weights.flags.writeable = False
+        self._state.load(weights, pattern_crc(weights))
+        return self._state.crc
 
     def load_packed(self, data: bytes) -> int:
         """Patterns from (P, 768, 128) ALP_DATA_BINARY_TOPDOWN bytes; returns their CRC-32."""

@@ -65,6 +65,24 @@ class PlaneEncoding:
             raise ValueError(f"encoding {self.name}: patterns of unequal length {sorted(units)}")
         return units.pop()
 
+    @property
+    def steps(self) -> tuple[tuple[int, int], ...]:
+        """DMD 2's display program: (plane index, units of the plane time) in display order,
+        one detector slot each (the pattern DMD port's ``set_program``)."""
+        return tuple((index, units) for planes in self.layout for index, units, _ in planes)
+
+    @property
+    def combine(self) -> np.ndarray:
+        """(P, S) float64, the controller's reconstruction: M_p = Σ_j combine[p, j]·I_j over
+        the S steps of one pass (the digital gains d on the steps of pattern p, 0 elsewhere)."""
+        out = np.zeros((self.pattern_count, len(self.steps)))
+        j = 0
+        for p, planes in enumerate(self.layout):
+            for _, _, gain in planes:
+                out[p, j] = gain
+                j += 1
+        return out
+
     def pattern_time_ns(self, plane_time_ns: int) -> int:
         """Time of one pattern, U · t."""
         return self.pattern_units * int(plane_time_ns)
@@ -144,6 +162,14 @@ def encoding_for(name: str, pattern_set: PatternSet | None = None) -> PlaneEncod
     if kind in ("dithered", "grey"):
         return single_plane_encoding(kind, pattern_set)
     return bitplane_encoding(bits, kind == "bitplanes-equal", pattern_set)
+
+
+def as_encoding(patterns, encoding: str = "dithered") -> PlaneEncoding:
+    """``patterns`` as a PlaneEncoding: a PlaneEncoding as it is, a PatternSet by the encoding
+    called ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k)."""
+    if isinstance(patterns, PlaneEncoding):
+        return patterns
+    return encoding_for(encoding, patterns)
 
 
 def check_plane_time(plane_time_ns: int) -> int:

@@ -22,7 +22,7 @@ from contracts.ports import (
     Projector,
     SampleBlock,
     frames_crc32,
-    packed_patterns,
+    pattern_bytes,
 )
 from contracts.protocol.client import ProtocolClient, parse_identity
 from contracts.protocol.samples import unpack_samples
@@ -153,7 +153,7 @@ class SerialPatternDMD(_SerialLink, PatternDMD):
     """DMD 2 over the protocol (``PAT:LOAD``, ``PAT:CRC?``, ``CONF:TIM``, ``INIT``/``ABOR``)."""
 
     def _load_patterns_hw(self, binary: np.ndarray) -> int:
-        self.client.command("PAT:LOAD", block=packed_patterns(binary))
+        self.client.command("PAT:LOAD", block=pattern_bytes(binary))
         return self._patterns_crc_hw()
 
     def _patterns_crc_hw(self) -> int:

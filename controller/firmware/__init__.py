@@ -5,8 +5,6 @@ from controller.firmware.controller import (
     Controller,
     RunConfig,
     RunReport,
-    pattern_bytes,
-    pattern_crc,
 )
 from controller.firmware.pipeline import BlockOutput
 from controller.firmware.ring import RingBuffer, RingOverflow
@@ -39,6 +37,4 @@ __all__ = [
     "State",
     "Transition",
     "TripleAssembler",
-    "pattern_bytes",
-    "pattern_crc",
 ]

@@ -44,14 +44,13 @@ from __future__ import annotations
 
 import math
 import time
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from contracts import geometry
-from contracts.ports import HardwareError
+from contracts.patterns.bitplanes import as_encoding
+from contracts.ports import HardwareError, pattern_crc
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
     dark_frames_needed,
@@ -78,21 +77,6 @@ from controller.firmware.states import (
 from controller.firmware.triples import TripleAssembler
 
 
-def pattern_bytes(patterns: np.ndarray) -> bytes:
-    """The bytes a pattern upload carries: 0/1 patterns packed ALP_DATA_BINARY_TOPDOWN
-    (``np.packbits(axis=-1)``); other (grey, integer) weights as their C-order bytes."""
-    p = np.ascontiguousarray(patterns)
-    if p.dtype == np.bool_ or (np.issubdtype(p.dtype, np.integer) and p.min() >= 0
-                               and p.max() <= 1):
-        return geometry.pack_binary(p.astype(np.uint8)).tobytes()
-    return p.tobytes()
-
-
-def pattern_crc(patterns: np.ndarray) -> int:
-    """zlib.crc32 of ``pattern_bytes``: what the pattern DMD must answer after an upload."""
-    return zlib.crc32(pattern_bytes(patterns)) & 0xFFFFFFFF
-
-
 @dataclass(frozen=True)
 class RunConfig:
     """Everything ``configure`` set, as the devices confirmed it."""
@@ -114,6 +98,19 @@ class RunConfig:
     background_passes: int | None = None  # passes of the dark run (measured)
     background_std: tuple | None = None  # σ_dark per pattern of the dark run (measured)
     min_m00_source: str = "given"  # given | default (0) | dark (DARK_SIGMAS·a1·σ_dark(S1))
+    program: tuple = ()  # DMD 2's display program ((plane, units), ...): one slot per step
+    combine: tuple | None = None  # (P, S) the moments' readings from a pass's S slots (the
+    # encoding's digital gains); None: one slot per moment (S1, S2, S3)
+
+    @property
+    def pass_units(self) -> int:
+        """Ticks of the pattern clock in one pass of the program."""
+        return sum(units for _, units in self.program) or self.pattern_count
+
+    @property
+    def rate_hz(self) -> float:
+        """Centroids per second: one per pass of the program."""
+        return 1e9 / (self.pattern_period_ns * self.pass_units)
 
 
 @dataclass
@@ -191,6 +188,11 @@ class Controller:
                   background_passes: int | None = None) -> RunConfig:
         """Upload the sequence and patterns, set and read back every timing; → CONFIGURED.
 
+        ``patterns``: a PlaneEncoding (contracts.patterns.bitplanes: the planes, DMD 2's display
+        program and the reconstruction), or a PatternSet shown by the encoding called
+        ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k). ``pattern_period_ns`` is
+        the tick of DMD 2's clock (the plane time): a step of u units lasts u ticks.
+
         ``background``: None, (b1, …, bP) to subtract, or ``"measure"``: run
         ``measure_background`` first (``background_passes`` passes; None: as long as the
         sequence). ``detector_tau_ns``: deconvolve the detector's first-order response.
@@ -200,28 +202,30 @@ class Controller:
         _check_ns(pattern_period_ns=pattern_period_ns, phase_ns=phase_ns,
                   detector_sample_period_ns=detector_sample_period_ns)
         tau = _check_tau(detector_tau_ns)
-        weights, scale = patterns.weights(encoding)
+        plan = as_encoding(patterns, encoding)
+        weights, scale, program = plan.planes, plan.scale, plan.steps
+        _check_program_mode(program, detector_sample_period_ns, tau)
         source, passes, dark_std = _background_source(background), None, None
         threshold = _check_min_m00(min_m00)
         if source == "measured":
             passes = background_passes
             background = self.measure_background(
-                sequence, patterns, pattern_period_ns, phase_ns, encoding=encoding,
+                sequence, plan, pattern_period_ns, phase_ns, encoding=encoding,
                 detector_sample_period_ns=detector_sample_period_ns, detector_tau_ns=tau,
                 passes=passes)
             dark_std = self.background_std
-        background = _check_background(background, int(weights.shape[0]))
+        background = _check_background(background, len(program))
         threshold, threshold_source = _default_min_m00(threshold, dark_std, float(scale[0]))
         frame_period_ns = int(sequence.frame_period_ns)
-        crc = self._guard(lambda: self._upload(sequence, weights))
+        crc = self._guard(lambda: self._upload(sequence, weights, program))
         self._guard(lambda: self._set_timings(frame_period_ns, int(pattern_period_ns),
                                               int(phase_ns), int(detector_sample_period_ns)))
         self._sequence = sequence
         self.config = RunConfig(
-            int(pattern_period_ns), int(phase_ns), encoding, int(detector_sample_period_ns),
+            int(pattern_period_ns), int(phase_ns), plan.name, int(detector_sample_period_ns),
             int(median), threshold, background, tuple(float(a) for a in scale),
-            int(weights.shape[0]), frame_period_ns, len(sequence), crc, tau, source, passes,
-            dark_std, threshold_source)
+            len(program), frame_period_ns, len(sequence), crc, tau, source, passes,
+            dark_std, threshold_source, program, _combine_of(plan))
         self._sm.go(State.CONFIGURED, f"pattern period {pattern_period_ns} ns")
         return self.config
 
@@ -235,9 +239,12 @@ class Controller:
         A complete run of an all-dark sequence of ``passes`` passes over the patterns (None: as
         long as ``sequence``); → IDLE afterwards (its report is ``background_report``, the
         readings' standard deviations σ_dark are ``background_std``)."""
-        p = int(patterns.weights(encoding)[0].shape[0])
-        frames = dark_frames_needed(sequence, passes, p, int(pattern_period_ns), int(phase_ns))
-        self.configure(dark_sequence(sequence, frames), patterns, pattern_period_ns, phase_ns,
+        plan = as_encoding(patterns, encoding)
+        p = len(plan.steps)
+        units = sum(u for _, u in plan.steps)
+        frames = dark_frames_needed(sequence, passes, units, int(pattern_period_ns),
+                                    int(phase_ns))
+        self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, phase_ns,
                        encoding=encoding, detector_sample_period_ns=detector_sample_period_ns,
                        median=1, detector_tau_ns=detector_tau_ns)
         self.arm()
@@ -323,7 +330,7 @@ class Controller:
 
     # -- configuration steps -------------------------------------------------------------------
 
-    def _upload(self, sequence, weights) -> int:
+    def _upload(self, sequence, weights, program) -> int:
         self.hw.projector.load_sequence(sequence)
         host = pattern_crc(weights)
         device = int(self.hw.pattern_dmd.load_patterns(weights)) & 0xFFFFFFFF
@@ -331,6 +338,11 @@ class Controller:
             self._raise(FaultCause.PATTERN_CRC,
                         f"pattern_dmd answered CRC-32 0x{device:08x} for the upload, host "
                         f"computed 0x{host:08x}: the patterns were damaged in transfer")
+        self.hw.pattern_dmd.set_program(program)
+        shown = tuple(tuple(step) for step in self.hw.pattern_dmd.program())
+        if shown != tuple(program):
+            self._raise(FaultCause.READBACK_MISMATCH,
+                        f"pattern_dmd.program: set {list(program)}, read back {list(shown)}")
         return host
 
     def _set_timings(self, frame_period_ns, pattern_period_ns, phase_ns, sample_period_ns):
@@ -359,11 +371,11 @@ class Controller:
         c = self.config
         self._schedule = SlotSchedule(c.pattern_period_ns, c.phase_ns, c.pattern_count)
         self._slot_clock = SlotClock(c.pattern_period_ns)
-        self._assembler = TripleAssembler(self._schedule)
+        self._assembler = TripleAssembler(self._schedule, c.program)
         truth = TruthTable(getattr(self._sequence, "truth_centroid_grid", None),
                            c.frame_period_ns)
         self._dsp = BlockDSP(self._schedule, np.array(c.scale), truth, median=c.median,
-                             min_m00=c.min_m00, background=c.background)
+                             min_m00=c.min_m00, background=c.background, combine=c.combine)
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()
@@ -517,6 +529,27 @@ def _background_source(background) -> str:
                              f"{background!r}")
         return "measured"
     return "given"
+
+
+def _combine_of(plan) -> tuple | None:
+    """The encoding's (P, S) reconstruction as nested tuples; None when it is the identity."""
+    combine = plan.combine
+    if combine.shape[0] == combine.shape[1] and np.array_equal(combine, np.eye(len(combine))):
+        return None
+    return tuple(tuple(float(v) for v in row) for row in combine)
+
+
+def _check_program_mode(program, sample_period_ns: int, tau_ns) -> None:
+    """Steps longer than one tick (bit-planes) need the gated integrator and no deconvolution:
+    both model slots of one tick."""
+    if all(units == 1 for _, units in program):
+        return
+    if sample_period_ns:
+        raise ValueError("a display program with steps of several ticks (bit-planes) needs "
+                         "the detector's gated integrator: detector_sample_period_ns = 0")
+    if tau_ns is not None:
+        raise ValueError("detector deconvolution assumes slots of one tick: it cannot undo a "
+                         "display program with steps of several ticks (bit-planes)")
 
 
 def _check_background(background, pattern_count: int) -> tuple | None:

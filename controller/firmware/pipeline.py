@@ -75,16 +75,22 @@ class BlockDSP:
     """Stateful across blocks only through the streaming median."""
 
     def __init__(self, schedule: SlotSchedule, scale: np.ndarray, truth: TruthTable, *,
-                 median: int = 5, min_m00: float = 0.0, background=None):
+                 median: int = 5, min_m00: float = 0.0, background=None, combine=None):
         self.schedule, self.truth = schedule, truth
+        self.combine = None if combine is None else np.asarray(combine, dtype=np.float64)
         self.scale = np.asarray(scale, dtype=np.float64)
         self.min_m00, self.background = float(min_m00), background
         self.median = StreamingMedian(median)
 
     def process(self, triples: Triples) -> BlockOutput:
         p = self.schedule.pattern_count
-        cents = triple_centroids(triples.corrected, self.scale, min_m00=self.min_m00,
-                                 background=self.background)
+        readings, background = triples.corrected, self.background
+        if self.combine is not None:  # the pass's S slots → the P moments' readings
+            if background is not None:
+                readings = readings - np.asarray(background, dtype=np.float64)
+            readings, background = readings @ self.combine.T, None
+        cents = triple_centroids(readings, self.scale, min_m00=self.min_m00,
+                                 background=background)
         valid = cents.valid & ~triples.saturated.any(axis=1)
         xy = np.where(valid[:, None], cents.xy, 0.0)
         k = len(triples.n0)

@@ -10,6 +10,11 @@ others do not: anything else is discarded and the stream realigns on the next S1
 start (a run that starts mid-triple) and once per break afterwards (counted as a resync, with
 the passes it cost: a gap of g slots between two triples' S1 is ⌈g/P⌉ − 1 passes).
 
+A display program whose steps last several ticks (bit-planes: ``program`` of (plane, units))
+numbers its slots by ticks: the assembler maps a slot's tick n to its step s = pass·S + j from
+the tick of the first S1 seen (the pass phase φ): (n − φ) mod U must be the start of step j
+(U ticks a pass), else the slot is broken. The rest works on steps as on one-tick slots.
+
 Each triple carries its slots' observed start times and ends: a slot ends where the next one
 starts (DMD 2's slots are back to back); the run's very last slot, with no next one, ends one
 tracked period after its start.
@@ -58,11 +63,19 @@ class Triples:
 class TripleAssembler:
     """Stateful across blocks: the last slot index and the last triple's S1 index."""
 
-    def __init__(self, schedule: SlotSchedule):
+    def __init__(self, schedule: SlotSchedule, program=()):
         self.schedule = schedule
         self.stats = AlignStats()
         self._prev_n: int | None = None  # index of the last slot consumed
         self._last_n0: int | None = None
+        units = np.array([u for _, u in program] or [1] * schedule.pattern_count, np.int64)
+        self._units = units  # ticks of each step
+        self._step_of_tick = None  # (U,) step starting at each tick of a pass, −1 inside one
+        if np.any(units != 1):
+            self._step_of_tick = np.full(int(units.sum()), -1, np.int64)
+            self._step_of_tick[np.concatenate([[0], np.cumsum(units)[:-1]])] = np.arange(
+                len(units))
+        self._phase: int | None = None  # tick of an S1 (programs of several ticks a step)
 
     def assemble(self, slots: dict[str, np.ndarray], *, final: bool, period_ns: float
                  ) -> tuple[Triples, int]:
@@ -72,6 +85,8 @@ class TripleAssembler:
         The last slot is held back (unless ``final``) so that a jump after it can be seen, and
         so are the last P − 1 slots that might still begin a triple."""
         p = self.schedule.pattern_count
+        if self._step_of_tick is not None:
+            slots = self._steps(slots)
         n = slots["n"]
         if len(n) == 0:
             return Triples(n, np.zeros((0, p)), np.zeros((0, p), bool)), 0
@@ -84,9 +99,22 @@ class TripleAssembler:
             self._prev_n = int(n[used - 1])
         idx = pos[:, None] + np.arange(p)
         corrected = slots["corrected"][idx] if "corrected" in slots else None
-        start, end = self._times(slots["t_ns"], n, idx, period_ns)
+        start, end = self._times(slots["t_ns"], n, idx, period_ns * self._units[-1])
         return Triples(n[pos], slots["value"][idx], slots["saturated"][idx], corrected, start,
                        end), used
+
+    def _steps(self, slots: dict) -> dict:
+        """Slots numbered by steps instead of ticks (see the module docstring)."""
+        n = slots["n"]
+        if self._phase is None:
+            s1 = np.flatnonzero(slots["first"] & slots["ok"])
+            if s1.size == 0:  # no pass has begun: every slot is before the first S1
+                return {**slots, "ok": np.zeros(len(n), bool)}
+            self._phase = int(n[s1[0]])
+        u, s = len(self._step_of_tick), len(self._units)
+        rel = n - self._phase
+        step = self._step_of_tick[rel % u]
+        return {**slots, "n": (rel // u) * s + np.maximum(step, 0), "ok": slots["ok"] & (step >= 0)}
 
     def _good(self, slots, n) -> np.ndarray:
         good = slots["ok"].copy()

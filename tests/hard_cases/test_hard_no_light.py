@@ -1,21 +1,28 @@
 """No light: empty frames, an object that leaves the pattern field, a zero photon budget.
 
-Every such triple is ``valid = False`` and the run file written by run_emulated holds no NaN or
-inf in any stream (a window without truth is stored as (0, 0) with /truth_valid False).
+Every such triple is ``valid = False`` and the run file the controller writes (on the emulated
+bench) holds no NaN or inf in any stream (a window without truth is stored as (0, 0) with
+/truth_valid False).
 """
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-import dmdbench.run as run_module
-from bench.emulator import EmulatedBench
 from bench.pmt import IdealPMT
+from bench.pmt.stages import PhotonScaling
 from controller.run_file import read_run
-from dmdbench.run import run_emulated
+from dmdbench.hardware import open_hardware
+from dmdbench.run import run_with_controller
+from tests.oracle import direct_run
+
+
+def product_run(seq, out, *, encoding="dithered", median=5, stages=()):
+    """The one product path: the controller on emulated instruments (detector ``stages``)."""
+    hw = open_hardware("emulated://?backend=numpy")
+    hw.world.stages = list(stages)
+    return run_with_controller(seq, 45, out, hardware=hw, encoding=encoding, median=median)
 
 PACKED_COLS = {"alp_binary_topdown": 128, "uint8": 1024}
 
@@ -38,7 +45,7 @@ def test_empty_frames_give_invalid_triples_and_a_finite_run_file(hc, tmp_path, p
     frames = np.zeros((31, 768, PACKED_COLS[packing]), np.uint8)
     seq = hc.sequence_of(frames, packing)
     assert np.isnan(seq.truth_centroid_grid).all()
-    result = run_emulated(seq, 45, tmp_path / "run.h5", encoding=encoding)
+    result = product_run(seq, tmp_path / "run.h5", encoding=encoding)
     run = assert_run_file_finite(tmp_path / "run.h5")
     assert len(run.valid) == 10 and not run.valid.any() and not result.valid.any()
     assert not run.truth_valid.any()
@@ -59,7 +66,7 @@ def test_an_object_leaving_the_field_is_invalid_exactly_while_it_is_out(hc, tmp_
     seq = hc.render_text(text)
     outside = np.isnan(seq.truth_centroid_grid).all(axis=1)
     assert 10 < outside.sum() < 50 and seq.frames[outside].any()  # lit, but off the field
-    run_emulated(seq, 45, tmp_path / "run.h5", encoding=encoding)
+    product_run(seq, tmp_path / "run.h5", encoding=encoding)
     run = assert_run_file_finite(tmp_path / "run.h5")
     lit_in_field = ~outside.reshape(20, 3).all(axis=1)  # 45 µs slots on 45 µs frames
     assert np.array_equal(run.valid, lit_in_field)
@@ -75,7 +82,7 @@ def test_a_dark_gap_mid_run_leaves_the_filtered_track_on_the_object(hc, tmp_path
     frames = seq.frames.copy()
     frames[30:45] = 0  # 15 dark frames = 5 dark triples
     gap = hc.sequence_of(frames, "uint8")
-    run_emulated(gap, 45, tmp_path / "run.h5", encoding="grey", median=5)
+    product_run(gap, tmp_path / "run.h5", encoding="grey", median=5)
     run = assert_run_file_finite(tmp_path / "run.h5")
     assert run.valid.tolist() == [True] * 10 + [False] * 5 + [True] * 15
     np.testing.assert_allclose(run.centroid[run.valid], [[60, 200]] * 25, atol=2e-3)
@@ -84,9 +91,7 @@ def test_a_dark_gap_mid_run_leaves_the_filtered_track_on_the_object(hc, tmp_path
 
 
 def _run_with_flux(monkeypatch, seq, out, flux, encoding):
-    bench = functools.partial(EmulatedBench, pmt=IdealPMT(flux_pe_per_mirror_ns=flux))
-    monkeypatch.setattr(run_module, "EmulatedBench", bench)
-    return run_emulated(seq, 45, out, encoding=encoding)
+    return product_run(seq, out, encoding=encoding, stages=[PhotonScaling(flux)])
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +118,7 @@ def test_a_vanishing_photon_budget_still_gives_the_same_centroid(
     # 2^-1074 is the smallest subnormal double: I = flux·ΣW·G is still exact (an integer
     # multiple of it), only the scale a2 = 1/3 of the grey patterns rounds on the subnormal grid
     # (relative 2^-1074 / (ΣW·G2 / 3 · 2^-1074) ~ 1e-10).
-    reference = run_emulated(static_disk, 45, encoding=encoding)
+    reference = direct_run(static_disk, 45, encoding=encoding)
     result = _run_with_flux(monkeypatch, static_disk, tmp_path / "run.h5", flux, encoding)
     run = assert_run_file_finite(tmp_path / "run.h5")
     assert run.valid.all() and (run.intensities.reshape(-1, 3)[:, 0] > 0).all()

@@ -23,7 +23,7 @@ import functools
 import numpy as np
 import pytest
 
-import dmdbench.run as run_module
+import tests.oracle as oracle_module
 from bench.config import load_config
 from bench.emulator import EmulatedBench
 from bench.pmt import IdealPMT
@@ -31,8 +31,8 @@ from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
 from controller.dsp import triple_centroids
 from controller.run_file import read_run
-from dmdbench.run import run_emulated
 from sequences import Sequence
+from tests.oracle import direct_run
 
 BUDGETS = (1e-2, 1.0, 1e2, 1e4, 1e6, 1e8, 1e10, 1e12)
 EXCESS_NOISE = 1.2
@@ -184,7 +184,7 @@ def test_run_files_of_extreme_budgets_are_finite(tmp_path, disk, noiseless, budg
     sums, _ = noiseless
     config = photon_config(sums, budget, background)
     out = tmp_path / "run.h5"
-    result = run_emulated(disk, 45, out, backend="numpy", config=config, seed=2)
+    result = direct_run(disk, 45, out, backend="numpy", config=config, seed=2)
     run = read_run(out)
     assert run.status == "complete" and len(run.valid) == 300
     for name, values in run.streams.items():
@@ -208,14 +208,14 @@ def test_a_flux_that_overflows_is_refused_before_the_run_file(monkeypatch, tmp_p
                     disk.bbox[:30], None, "10 triples")
     out = tmp_path / "run.h5"
     flux = 1e305  # finite; times ~1.3e8 lit-mirror-ns it is beyond float64 (1.8e308)
-    monkeypatch.setattr(run_module, "EmulatedBench",
+    monkeypatch.setattr(oracle_module, "EmulatedBench",
                         functools.partial(EmulatedBench, pmt=IdealPMT(flux)))
     with pytest.raises(ValueError, match=r"flux_pe_per_mirror_ns = 1e\+305 .* overflows float64"):
-        run_emulated(disk, 45, out, backend="numpy")
+        direct_run(disk, 45, out, backend="numpy")
     assert not out.exists()
     fine = functools.partial(EmulatedBench, pmt=IdealPMT(1e290))  # fits, moments a2·I2 too
-    monkeypatch.setattr(run_module, "EmulatedBench", fine)
-    result = run_emulated(disk, 45, out, backend="numpy")
+    monkeypatch.setattr(oracle_module, "EmulatedBench", fine)
+    result = direct_run(disk, 45, out, backend="numpy")
     run = read_run(out)
     assert np.isfinite(run.intensities).all() and run.valid.all()
     np.testing.assert_allclose(result.centroid, [POSITION] * 10, atol=0.5)

@@ -15,7 +15,8 @@ from bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
 from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
 from controller.run_file import read_run
-from dmdbench.run import run_emulated, run_with_controller
+from dmdbench.run import run_with_controller
+from tests.oracle import direct_run
 
 NUMPY = "emulated://?backend=numpy"
 T_NS = 45_000
@@ -120,12 +121,12 @@ def _direct(seq, config, seed):
     return bench.acquire(Clock(T_NS), np.random.default_rng(seed))
 
 
-@pytest.mark.parametrize("path", ["run_emulated", "controller"])
+@pytest.mark.parametrize("path", ["direct_run", "controller"])
 def test_a_saturated_triple_is_invalid_and_flagged_in_the_run_file(tmp_path, big_then_small,
                                                                    clipping, path):
     out = tmp_path / "run.h5"
-    if path == "run_emulated":
-        result = run_emulated(big_then_small, 45, out, backend="numpy", config=clipping, seed=4)
+    if path == "direct_run":
+        result = direct_run(big_then_small, 45, out, backend="numpy", config=clipping, seed=4)
     else:
         result = run_with_controller(big_then_small, 45, out, hardware=NUMPY, config=clipping,
                                      seed=4)
@@ -152,7 +153,7 @@ def test_a_saturated_triple_is_invalid_and_flagged_in_the_run_file(tmp_path, big
 
 
 def test_both_paths_flag_the_same_slots_bit_for_bit(tmp_path, big_then_small, clipping):
-    direct = run_emulated(big_then_small, 45, tmp_path / "a.h5", backend="numpy",
+    direct = direct_run(big_then_small, 45, tmp_path / "a.h5", backend="numpy",
                           config=clipping, seed=9)
     ctrl = run_with_controller(big_then_small, 45, tmp_path / "b.h5", hardware=NUMPY,
                                config=clipping, seed=9)
