@@ -252,9 +252,9 @@ def _check_streams(path, f, status: str) -> None:
     scale, binary = f["patterns/scale"], f.get("patterns/binary")
     if not isinstance(scale, h5py.Dataset) or scale.ndim != 1 or scale.dtype.kind not in "iuf":
         raise RunFileError(path, "/patterns/scale", "must be a 1-D numeric dataset (P,)")
-    if isinstance(binary, h5py.Dataset) and (binary.ndim != 3 or len(binary) != len(scale)):
-        raise RunFileError(path, "/patterns/binary", f"must be (P = {len(scale)}, rows, cols) "
-                           f"like /patterns/scale, got {binary.shape}")
+    if isinstance(binary, h5py.Dataset) and (binary.ndim != 3 or len(binary) < 1):
+        raise RunFileError(path, "/patterns/binary", f"must be (Q >= 1, rows, cols): the "
+                           f"planes DMD 2 shows, got {binary.shape}")
     if status != "complete":
         return
     for group in _SAME_LENGTH:

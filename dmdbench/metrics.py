@@ -56,7 +56,8 @@ def midtime_differences(xy, valid, mid_ns, truth_frames, frame_period_ns) -> np.
 
 def error_summary(xy, valid, schedule, window_truth, truth_frames, frame_period_ns) -> dict:
     """The three figures (a), (b), (c) and the max radial tracking error, as a dict."""
-    mid = window_mid_ns(schedule)
+    slots = len(schedule) // len(valid) if len(valid) else 3  # slots of one centroid's pass
+    mid = window_mid_ns(schedule, slots)
     track = tracking_differences(xy, valid, mid, truth_frames, frame_period_ns)
     mid_d = midtime_differences(xy, valid, mid, truth_frames, frame_period_ns)
     win_d = np.asarray(xy)[valid] - np.asarray(window_truth)[valid]

@@ -1,0 +1,52 @@
+"""Every encoding goes through the one chain: the controller on emulated instruments equals the
+independent oracle (tests/oracle.py) bit for bit on the ideal bench, bit-planes included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dmdbench.run import run_with_controller
+from sequences.sequence_file import load_sequence
+from tests.oracle import direct_run
+
+
+@pytest.fixture(scope="module")
+def fig5():
+    """The first 400 frames of fig5 (18 ms: every encoding fits two passes or more)."""
+    from dataclasses import replace
+
+    seq = load_sequence("fig5")
+    return replace(seq, frames=seq.frames[:400], truth_centroid_grid=seq.truth_centroid_grid[:400],
+                   bbox=seq.bbox[:400])
+
+
+@pytest.mark.parametrize("encoding", ["dithered", "grey", "bitplanes:2", "bitplanes:4",
+                                      "bitplanes-equal:3", "bitplanes:6"])
+def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding):
+    ctrl = run_with_controller(fig5, 44, hardware="emulated://",
+                               encoding=encoding, median=3)
+    ref = direct_run(fig5, 44, encoding=encoding, median=3)
+    assert len(ctrl.valid) == len(ref.valid) > 0
+    np.testing.assert_array_equal(ctrl.schedule, ref.schedule)
+    np.testing.assert_array_equal(ctrl.intensities, ref.intensities)
+    np.testing.assert_array_equal(ctrl.valid, ref.valid)
+    np.testing.assert_allclose(ctrl.centroid, ref.centroid, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ctrl.truth, ref.truth, rtol=0, atol=1e-9)
+    assert ctrl.controller["broken_slots"] == ctrl.controller["leading_slots"] == 0
+    assert ctrl.frame_rate_hz == pytest.approx(ref.frame_rate_hz)
+
+
+def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
+    from controller.run_file import read_run
+
+    out = tmp_path / "run.h5"
+    result = run_with_controller(fig5, 44, out, hardware="emulated://",
+                                 encoding="bitplanes:2")
+    run = read_run(out)
+    # S1 held 3 ticks, S2 and S3 as 2 planes of 1 and 2 ticks: 5 slots a pass of 9 ticks
+    assert "display_program = [[0, 3], [1, 1], [2, 2], [3, 1], [4, 2]]" in run.config
+    assert len(run.intensities) == 5 * len(run.valid)
+    assert result.frame_rate_hz == pytest.approx(1e9 / (9 * 44_000))
+    lengths = np.diff(run.schedule[:, :2], axis=1).ravel()
+    assert lengths[:5].tolist() == [132_000, 44_000, 88_000, 44_000, 88_000]
