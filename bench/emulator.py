@@ -80,10 +80,17 @@ class EmulatedBench:
     config: BenchConfig | None = None
     program: tuple | None = None  # DMD 2's display program ((plane, units), ...); None: each
     # plane once for one tick
+    compute: str = "exact"  # "float32": G by the compensated float32 path (a device without
+    # fp64), the emulator-fidelity option dmdbench tradeoff --fidelity weighs
     _device: str = field(default="", repr=False)
     _pipeline: EffectPipeline | None = field(default=None, repr=False)
 
     def __post_init__(self):
+        if self.compute not in ("exact", "float32"):
+            raise ValueError(f"EmulatedBench: compute must be 'exact' or 'float32', got "
+                             f"{self.compute!r}")
+        if self.config is not None and self.compute != "exact":
+            raise ValueError("EmulatedBench: compute='float32' is an option of the ideal bench")
         if self.config is not None:
             self.config = load_config(self.config)
             if self.pmt != IdealPMT():
@@ -127,9 +134,13 @@ class EmulatedBench:
         the ideal G over full frames whatever the config (the effects' G' lives in the plan's
         pipeline: static collapse, lit rows, optics, leakage)."""
         per_seq = _cached_inner(self.sequence)
-        key = (weights_digest(self.weights), self.backend)
+        key = (weights_digest(self.weights), self.backend, self.compute)
         if key not in per_seq:
-            engine = InnerProducts(self.weights, backend=self.backend)
+            if self.compute == "float32":
+                engine = InnerProducts(self.weights.astype(np.float32), backend=self.backend,
+                                       **({"fp64": False} if self.backend == "opencl" else {}))
+            else:
+                engine = InnerProducts(self.weights, backend=self.backend)
             inner = InnerProductStage(engine).apply(self.sequence.frames, self.sequence.packing)
             per_seq[key] = (inner, engine.device)
         inner, self._device = per_seq[key]

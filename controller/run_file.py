@@ -250,8 +250,9 @@ def _check_streams(path, f, status: str) -> None:
     if not isinstance(config, h5py.Dataset) or config.shape != () or config.dtype.kind not in "OSU":
         raise RunFileError(path, "/config", "must be one string (the run's TOML text)")
     scale, binary = f["patterns/scale"], f.get("patterns/binary")
-    if not isinstance(scale, h5py.Dataset) or scale.ndim != 1 or scale.dtype.kind not in "iuf":
-        raise RunFileError(path, "/patterns/scale", "must be a 1-D numeric dataset (P,)")
+    if (not isinstance(scale, h5py.Dataset) or scale.ndim != 1 or scale.dtype.kind not in "iuf"
+            or len(scale) < 1):
+        raise RunFileError(path, "/patterns/scale", "must be a 1-D numeric dataset (P,), P >= 1")
     if isinstance(binary, h5py.Dataset) and (binary.ndim != 3 or len(binary) < 1):
         raise RunFileError(path, "/patterns/binary", f"must be (Q >= 1, rows, cols): the "
                            f"planes DMD 2 shows, got {binary.shape}")

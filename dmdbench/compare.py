@@ -98,7 +98,7 @@ def tracks(results) -> list:
 
     out = []
     for r in results:
-        t_ms = window_mid_ns(r.schedule) / 1e6
+        t_ms = window_mid_ns(r.schedule, len(r.schedule) // max(len(r.valid), 1)) / 1e6
         label = f"{r.pattern_time_us:g} µs patterns, {r.frame_rate_hz:.0f} Hz"
         out.append(Track(label, t_ms, np.asarray(r.centroid), np.asarray(r.filtered),
                          np.asarray(r.valid, dtype=bool)))

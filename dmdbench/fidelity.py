@@ -1,5 +1,9 @@
 """Emulator fidelity against cost: what each modelling option changes in the result and in time.
 
+Every run here goes through the one chain (dmdbench.run.run_with_controller: the controller on
+emulated instruments built with the option under test), so a figure is what the controller
+reports on that bench.
+
 The reference is the highest-fidelity emulation available: the dithered binary patterns DMD 2
 really shows, inner products exact in integers (popcount). Each variant changes one option:
 
@@ -31,10 +35,12 @@ import time
 import numpy as np
 
 from bench.compute import InnerProducts
-from contracts.patterns import moment_patterns
+from bench.instruments.world import EmulatedWorld
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
 from dmdbench import DEFAULT_MEDIAN
-from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, plane_time_ns
+from dmdbench.hardware import open_hardware
+from dmdbench.run import run_with_controller
+from dmdbench.tradeoff import plane_time_ns
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 DEFAULT_CONFIG = "paper"
@@ -65,25 +71,19 @@ def timed_inner(sequence, patterns, backend: str, rows, **options) -> tuple[np.n
 
 def variants(backend: str) -> list[dict]:
     """The options compared: name, what it means, the encoding and how G is computed."""
-    ps = moment_patterns()
-    grey_float = PlaneEncoding("grey-float", ps.grey.astype(np.float32),
-                               tuple(((p, 1, 1),) for p in range(ps.count)),
-                               np.array([1.0, ps.n, ps.n]))
     out = [
         {"name": "reference", "what": "dithered binary patterns, exact integer popcount",
-         "encoding": encoding_for("dithered"), "options": {}},
+         "encoding": encoding_for("dithered"), "compute": "exact"},
         {"name": "grey patterns", "what": "ideal grey S2, S3 (exact integer weights)",
-         "encoding": single_plane_encoding("grey"), "options": {}},
+         "encoding": single_plane_encoding("grey"), "compute": "exact"},
     ]
     if backend == "opencl":
-        dithered = encoding_for("dithered")
-        as_float = PlaneEncoding("dithered-float", dithered.planes.astype(np.float32),
-                                 dithered.layout, dithered.scale)
         out += [
             {"name": "float32 compute", "what": "dithered patterns, compensated float32 sums",
-             "encoding": as_float, "options": {"fp64": False}, "twin": "reference"},
-            {"name": "grey patterns, float32", "what": "grey S = x/N in float32, compensated",
-             "encoding": grey_float, "options": {"fp64": False}, "twin": "grey patterns"},
+             "encoding": encoding_for("dithered"), "compute": "float32", "twin": "reference"},
+            {"name": "grey patterns, float32", "what": "grey weights in float32, compensated",
+             "encoding": single_plane_encoding("grey"), "compute": "float32",
+             "twin": "grey patterns"},
         ]
     return out
 
@@ -114,16 +114,18 @@ def fidelity_report(sequence, pattern_times_us=DEFAULT_TIMES_US, *, median: int 
 
 def _measure(sequence, v: dict, pattern_times_us, rows, median: int, backend: str) -> dict:
     enc: PlaneEncoding = v["encoding"]
-    inner, inner_s = timed_inner(sequence, enc.planes, backend, rows, **v["options"])
+    planes = enc.planes.astype(np.float32) if v["compute"] == "float32" else enc.planes
+    options = {"fp64": False} if v["compute"] == "float32" else {}
+    inner, inner_s = timed_inner(sequence, planes, backend, rows, **options)
     runs = []
     for t in pattern_times_us:
         t0 = time.perf_counter()
-        acq = acquire_encoded(sequence, enc, plane_time_ns(t), inner,
-                              detector_for(None, inner))
-        res = evaluate(sequence, acq, enc, median)
-        runs.append({"pattern_time_us": float(t), "rmse_px": res["rmse_px"],
-                     "rmse_window_px": res["rmse_window_px"], "acquire_s":
-                     time.perf_counter() - t0, "_xy": res["xy"]})
+        world = EmulatedWorld(backend=backend, compute=v["compute"])
+        with open_hardware("emulated://", world=world) as hw:
+            res = run_with_controller(sequence, t, hardware=hw, patterns=enc, median=median)
+        runs.append({"pattern_time_us": float(t), "rmse_px": res.errors["rmse_px"],
+                     "rmse_window_px": res.errors["rmse_window_px"], "acquire_s":
+                     time.perf_counter() - t0, "_xy": res.centroid})
     return {"name": v["name"], "what": v["what"], "inner_products_s": inner_s,
             "inner_dtype": str(inner.dtype), "runs": runs}
 
@@ -239,50 +241,24 @@ def effects_report(sequence, config=DEFAULT_CONFIG, pattern_times_us=DEFAULT_TIM
 
 
 def _effect_row(sequence, name, what, cfg, pattern_times_us, median, seed, backend) -> dict:
-    """One config on a fresh copy of the sequence (its own G, so the wall time includes it;
-    the dark calibration runs are included too)."""
+    """One config on a fresh copy of the sequence (its own G, so the wall time includes it),
+    through the controller with a measured background (a dark run of the same config, clock
+    and seed first, as a bench is calibrated; none for the plain bench)."""
     from dataclasses import replace
 
-    from bench.emulator import EmulatedBench
-    from contracts.timeline import Clock
-    from controller.dsp import median_filter, triple_centroids
-    from dmdbench.metrics import error_summary
-
     t0 = time.perf_counter()
-    ps = moment_patterns()
     fresh = replace(sequence)
-    bench = EmulatedBench(fresh, ps.binary, backend=backend, config=cfg)
     runs = []
     for t in pattern_times_us:
-        clock = Clock(plane_time_ns(t))
-        acq = bench.acquire(clock, rng=np.random.default_rng([seed, clock.period_ns]))
-        dark = _dark_levels(sequence, cfg, clock, seed, backend)
-        cents = triple_centroids(acq.intensities.reshape(-1, 3), ps.binary_scale,
-                                 background=dark)
-        filtered = median_filter(cents.xy, cents.valid, median)
-        errors = error_summary(filtered, cents.valid, acq.schedule, acq.truth,
-                               sequence.truth_centroid_grid, sequence.frame_period_ns)
-        runs.append({"pattern_time_us": float(t), "rmse_px": errors["rmse_px"],
-                     "rmse_window_px": errors["rmse_window_px"],
-                     "valid_centroids": int(cents.valid.sum()), "_xy": cents.xy})
+        rng = np.random.default_rng([seed, plane_time_ns(t)])
+        world = EmulatedWorld(backend=backend, config=cfg, rng=rng)
+        with open_hardware("emulated://", world=world) as hw:
+            res = run_with_controller(fresh, t, hardware=hw, median=median,
+                                      background=None if cfg is None else "measure")
+        runs.append({"pattern_time_us": float(t), "rmse_px": res.errors["rmse_px"],
+                     "rmse_window_px": res.errors["rmse_window_px"],
+                     "valid_centroids": int(res.valid.sum()), "_xy": res.centroid})
     return {"name": name, "what": what, "wall_s": time.perf_counter() - t0, "runs": runs}
-
-
-def _dark_levels(sequence, cfg, clock, seed: int, backend: str) -> np.ndarray:
-    """(3,) mean reading per pattern with DMD 1 dark: the background a calibration removes."""
-    from bench.emulator import EmulatedBench
-    from sequences.sequence_file import Sequence
-
-    if cfg is None:
-        return np.zeros(3)
-    frames = np.zeros((1, *sequence.frames.shape[1:]), dtype=sequence.frames.dtype)
-    dark = Sequence(frames, sequence.packing, sequence.duration_ns, np.full((1, 2), np.nan),
-                    np.zeros((1, 4), np.int32), None, "dark")
-    ps = moment_patterns()
-    acq = EmulatedBench(dark, ps.binary, backend=backend, config=cfg).acquire(
-        clock, rng=np.random.default_rng([seed, clock.period_ns, 1]))
-    readings = acq.intensities.reshape(-1, 3)
-    return readings.mean(axis=0) if len(readings) else np.zeros(3)
 
 
 def _describe(change: dict) -> str:

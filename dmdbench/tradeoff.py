@@ -37,20 +37,17 @@ import math
 import sys
 import time
 import zlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dmdbench import DEFAULT_MEDIAN, median_length
-from dmdbench.metrics import error_summary
 from dmdbench.output_files import refuse_existing, refuse_non_folder, to_json
 from dmdbench.plan import add_config_arguments
 
 if TYPE_CHECKING:
-    from bench.emulator import Acquisition
-    from bench.pmt import IdealPMT
     from contracts.patterns.bitplanes import PlaneEncoding
 
 # The bench (bench.emulator, .pattern_dmd, .pmt, .timeline) and controller.dsp bring scipy and
@@ -103,55 +100,7 @@ def flux_for(photons: float | None, inner: np.ndarray) -> float:
     return float(photons) / (lit * PHOTON_REFERENCE_NS)
 
 
-def detector_for(photons: float | None, inner: np.ndarray) -> IdealPMT:
-    """The ideal PMT for ``photons=None``, else the flux-scaled PMT with shot noise."""
-    from bench.pmt import IdealPMT
-    from bench.pmt.stages import ShotNoise
 
-    if photons is None:
-        return IdealPMT()
-
-    return IdealPMT(flux_pe_per_mirror_ns=flux_for(photons, inner), stages=[ShotNoise()])
-
-
-def acquire_encoded(sequence, encoding: PlaneEncoding, t_ns: int, inner: np.ndarray,
-                    pmt: IdealPMT, rng: np.random.Generator | None = None) -> Acquisition:
-    """Pattern-slot readings M_p = Σ_j d_j·I_j of every whole pass inside the sequence.
-
-    Each plane is a slot of its own for the detector (its W row, its noise draw); the readings
-    of a pattern's planes are then added with their digital gains.
-    """
-    from bench.emulator import Acquisition
-    from contracts.patterns.bitplanes import gains_of, plane_schedule
-    from contracts.timeline import Clock, overlap_weights, time_average
-
-    frames = Clock(int(sequence.frame_period_ns), 0)
-    n_frames = len(sequence)
-    slots, planes, owner = plane_schedule(encoding, t_ns, 0, sequence.duration_ns)
-    w = overlap_weights(planes[:, 0], planes[:, 1], frames, n_frames)
-    values = pmt.intensities(w, inner, planes[:, 2], planes, rng)
-    readings = np.bincount(owner, weights=values * gains_of(encoding, planes[:, 2]),
-                           minlength=len(slots))
-    windows = slots.reshape(-1, encoding.pattern_count, 3)
-    w_pass = overlap_weights(windows[:, 0, 0], windows[:, -1, 1], frames, n_frames)
-    truth = time_average(sequence.truth_centroid_grid, w_pass)
-    return Acquisition(slots, readings, truth)
-
-
-def evaluate(sequence, acq: Acquisition, encoding: PlaneEncoding, median: int) -> dict:
-    """Centroids (median-filtered) and the error figures (a), (b), (c) of one acquisition; a
-    triple with a saturated slot is invalid."""
-    from controller.dsp import median_filter, triple_centroids
-
-    p = encoding.pattern_count
-    cents = triple_centroids(acq.intensities.reshape(-1, p), encoding.scale)
-    if np.any(acq.saturated):
-        cents = replace(cents, valid=cents.valid & ~acq.saturated.reshape(-1, p).any(axis=1))
-    filtered = median_filter(cents.xy, cents.valid, median)
-    errors = error_summary(filtered, cents.valid, acq.schedule, acq.truth,
-                           sequence.truth_centroid_grid, sequence.frame_period_ns)
-    return {"centroids": int(len(cents.valid)), "valid_centroids": int(cents.valid.sum()),
-            **errors, "xy": cents.xy, "filtered": filtered, "valid": cents.valid}
 
 
 def point_rng(seed: int, point: Point) -> np.random.Generator:
@@ -181,16 +130,6 @@ def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
                                pmt={"gain_e_per_pe": max(1.0, config.pmt.gain_e_per_pe / factor)})
 
 
-def acquire_with_config(sequence, encoding: PlaneEncoding, t_ns: int, config, backend: str,
-                        rng: np.random.Generator) -> Acquisition:
-    """One single-plane encoding on a uniform pattern clock of ``t_ns`` through the bench
-    config's physics (bench.emulator.EmulatedBench; G' cached per sequence)."""
-    from bench.emulator import EmulatedBench
-    from contracts.timeline import Clock
-
-    bench = EmulatedBench(sequence, encoding.planes, backend=backend, config=config)
-    return bench.acquire(Clock(t_ns), rng)
-
 
 def check_config_encodings(config, encodings) -> None:
     """A bench config (not ideal) runs single-plane encodings only (one uniform clock)."""
@@ -206,28 +145,50 @@ def check_config_encodings(config, encodings) -> None:
                              "encodings (dithered, grey) or --config ideal")
 
 
+def point_hardware(encoding: PlaneEncoding, point: Point, inner: np.ndarray, packing: str, *,
+                   seed: int = 0, config=None, backend: str = "opencl"):
+    """The emulated instruments of one point: the bench config's physics with its flux set to
+    the point's budget (``config_for``), or the ideal bench with the photon-budget detector
+    (photon scaling and shot noise). Noise: ``point_rng(seed, point)`` for a photon budget;
+    at the config's own flux (budget None) ``numpy.random.default_rng(seed)``, as ``dmdbench
+    run`` and ``compare`` seed the same bench, so that every command reports the same figure
+    for the same point."""
+    from bench.instruments.world import EmulatedWorld
+    from bench.pmt.stages import PhotonScaling, ShotNoise
+    from dmdbench.hardware import open_hardware
+
+    rng = np.random.default_rng(seed) if point.photons is None else point_rng(seed, point)
+    if config is not None:
+        world = EmulatedWorld(backend=backend, rng=rng,
+                              config=config_for(config, point.photons, inner, packing))
+    else:
+        stages = ([] if point.photons is None
+                  else [PhotonScaling(flux_for(point.photons, inner)), ShotNoise()])
+        world = EmulatedWorld(backend=backend, rng=rng, stages=stages)
+    return open_hardware("emulated://", world=world)
+
+
 def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray, *,
               seed: int = 0, median: int = DEFAULT_MEDIAN, config=None,
               backend: str = "opencl") -> dict:
-    """One sweep point: acquisition, centroids, errors and wall time (G excluded). ``config``:
-    a BenchConfig other than ideal (see the module docstring), or None."""
+    """One sweep point through the one chain: the controller on the point's emulated
+    instruments (``point_hardware``), its centroids and errors, and its wall time (G, shared by
+    every point of the encoding, excluded). ``config``: a BenchConfig other than ideal, or
+    None."""
+    from dmdbench.run import run_with_controller
+
     t0 = time.perf_counter()
     t_ns = plane_time_ns(point.plane_time_us)
-    if config is not None:
-        cfg = config_for(config, point.photons, inner, sequence.packing)
-        acq = acquire_with_config(sequence, encoding, t_ns, cfg, backend,
-                                  point_rng(seed, point))
-    else:
-        pmt = detector_for(point.photons, inner)
-        rng = point_rng(seed, point) if point.photons is not None else None
-        acq = acquire_encoded(sequence, encoding, t_ns, inner, pmt, rng)
-    result = evaluate(sequence, acq, encoding, median)
+    with point_hardware(encoding, point, inner, sequence.packing, seed=seed, config=config,
+                        backend=backend) as hw:
+        result = run_with_controller(sequence, t_ns / 1000, hardware=hw, patterns=encoding,
+                                     median=median)
     pattern_ns = encoding.pattern_time_ns(t_ns)
-    keep = {k: v for k, v in result.items() if k not in ("xy", "filtered", "valid")}
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
             "encoding": encoding.name, "photons": point.photons,
-            "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count), **keep,
-            "wall_s": time.perf_counter() - t0}
+            "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
+            "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
+            **result.errors, "wall_s": time.perf_counter() - t0}
 
 
 def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENCODINGS,
@@ -437,5 +398,5 @@ def _photons(text: str) -> float | None:
 
 
 __all__ = ["DEFAULT_ENCODINGS", "DEFAULT_PHOTONS", "DEFAULT_PLANE_TIMES_US", "PHOTON_REFERENCE_NS",
-           "Point", "acquire_encoded", "add_parser", "best_points",
-           "detector_for", "evaluate", "flux_for", "inner_for", "run_point", "sweep", "to_json"]
+           "Point", "add_parser", "best_points", "flux_for", "inner_for", "point_hardware",
+           "run_point", "sweep", "to_json"]

@@ -10,20 +10,25 @@ bit on the ideal bench and, with the same seed, under a bench config whose clock
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from bench.emulator import EmulatedBench
+from bench.emulator import Acquisition, EmulatedBench
+from bench.pmt import IdealPMT
+from bench.pmt.stages import ShotNoise
 from contracts.limits import DEFAULT_MEDIAN
 from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import as_encoding
-from contracts.timeline import Clock
+from contracts.patterns.bitplanes import PlaneEncoding, as_encoding
+from contracts.timeline import Clock, overlap_weights, time_average
 from contracts.units import us_to_ns
-from controller.dsp import median_filter
+from controller.dsp import median_filter, triple_centroids
 from controller.run_file import RunWriter
 from dmdbench.config_text import to_toml
+from dmdbench.metrics import error_summary
 from dmdbench.run import _bench_tables, _result, _sequence_table, _version
+from dmdbench.tradeoff import flux_for
 
 _BLOCK_TRIPLES = 4096
 
@@ -89,3 +94,90 @@ def _write_run(out, attrs, config_toml, binary, scale, acq, cents, filtered, for
                           saturated=acq.saturated[s * i : s * j],
                           centroid=cents.xy[i:j], centroid_filtered=filtered[i:j],
                           valid=cents.valid[i:j], truth=acq.truth[i:j])
+
+
+# -- the bit-plane physics, computed plane by plane (the oracle of tradeoff's encodings) --------
+
+def plane_schedule(encoding: PlaneEncoding, plane_time_ns: int, t0_ns: int, t1_ns: int):
+    """Every plane of every whole S1..SP pass inside [t0, t1), back to back from t0.
+
+    Returns (slots, planes, owner): slots (n, 3) int64 [start_ns, end_ns, pattern_index] of the
+    pattern slots, planes (m, 3) int64 [start_ns, end_ns, plane_index] of the planes shown, and
+    owner (m,) int64, the slot each plane belongs to.
+    """
+    t = int(plane_time_ns)
+    pattern_ns = encoding.pattern_time_ns(t)
+    pass_ns = pattern_ns * encoding.pattern_count
+    passes = max(0, (int(t1_ns) - int(t0_ns)) // pass_ns)
+    n = passes * encoding.pattern_count
+    start = int(t0_ns) + np.arange(n, dtype=np.int64) * pattern_ns
+    slots = np.stack([start, start + pattern_ns, np.arange(n) % encoding.pattern_count], axis=1)
+    offset, length, index, slot = one_pass(encoding, t)
+    pass_start = int(t0_ns) + np.arange(passes, dtype=np.int64)[:, None] * pass_ns
+    begin = (pass_start + offset[None, :]).ravel()
+    planes = np.stack([begin, begin + np.tile(length, passes), np.tile(index, passes)], axis=1)
+    owner = (np.arange(passes, dtype=np.int64)[:, None] * encoding.pattern_count
+             + slot[None, :]).ravel()
+    return slots.astype(np.int64), planes.astype(np.int64), owner
+
+
+def gains_of(encoding: PlaneEncoding, plane_index: np.ndarray) -> np.ndarray:
+    """Digital gain d of each shown plane (by plane index; each plane belongs to one pattern)."""
+    gain = np.zeros(encoding.planes.shape[0], dtype=np.float64)
+    for planes in encoding.layout:
+        for index, _, d in planes:
+            gain[index] = d
+    return gain[np.asarray(plane_index, dtype=np.int64)]
+
+
+def one_pass(encoding: PlaneEncoding, t: int):
+    """Start offset (ns from the pass start), length (ns), plane index and pattern slot of every
+    plane of one S1..SP pass, in display order."""
+    rows = [(index, units * t, p) for p, planes in enumerate(encoding.layout)
+            for index, units, _ in planes]
+    index, length, slot = (np.array(c, dtype=np.int64) for c in zip(*rows, strict=True))
+    offset = np.concatenate([[0], np.cumsum(length)[:-1]])
+    return offset, length, index, slot
+
+
+def detector_for(photons: float | None, inner: np.ndarray) -> IdealPMT:
+    """The ideal PMT for ``photons=None``, else the flux-scaled PMT with shot noise."""
+    if photons is None:
+        return IdealPMT()
+
+    return IdealPMT(flux_pe_per_mirror_ns=flux_for(photons, inner), stages=[ShotNoise()])
+
+
+def acquire_encoded(sequence, encoding: PlaneEncoding, t_ns: int, inner: np.ndarray,
+                    pmt: IdealPMT, rng: np.random.Generator | None = None) -> Acquisition:
+    """Pattern-slot readings M_p = Σ_j d_j·I_j of every whole pass inside the sequence.
+
+    Each plane is a slot of its own for the detector (its W row, its noise draw); the readings
+    of a pattern's planes are then added with their digital gains.
+    """
+    frames = Clock(int(sequence.frame_period_ns), 0)
+    n_frames = len(sequence)
+    slots, planes, owner = plane_schedule(encoding, t_ns, 0, sequence.duration_ns)
+    w = overlap_weights(planes[:, 0], planes[:, 1], frames, n_frames)
+    values = pmt.intensities(w, inner, planes[:, 2], planes, rng)
+    readings = np.bincount(owner, weights=values * gains_of(encoding, planes[:, 2]),
+                           minlength=len(slots))
+    windows = slots.reshape(-1, encoding.pattern_count, 3)
+    w_pass = overlap_weights(windows[:, 0, 0], windows[:, -1, 1], frames, n_frames)
+    truth = time_average(sequence.truth_centroid_grid, w_pass)
+    return Acquisition(slots, readings, truth)
+
+
+def evaluate(sequence, acq: Acquisition, encoding: PlaneEncoding, median: int) -> dict:
+    """Centroids (median-filtered) and the error figures (a), (b), (c) of one acquisition; a
+    triple with a saturated slot is invalid."""
+    p = encoding.pattern_count
+    cents = triple_centroids(acq.intensities.reshape(-1, p), encoding.scale)
+    if np.any(acq.saturated):
+        cents = replace(cents, valid=cents.valid & ~acq.saturated.reshape(-1, p).any(axis=1))
+    filtered = median_filter(cents.xy, cents.valid, median)
+    errors = error_summary(filtered, cents.valid, acq.schedule, acq.truth,
+                           sequence.truth_centroid_grid, sequence.frame_period_ns)
+    return {"centroids": int(len(cents.valid)), "valid_centroids": int(cents.valid.sum()),
+            **errors, "xy": cents.xy, "filtered": filtered, "valid": cents.valid}
+

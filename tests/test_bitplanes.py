@@ -12,11 +12,11 @@ from contracts.patterns.bitplanes import (
     check_plane_time,
     encoding_for,
     parse_encoding,
-    plane_schedule,
     quantise,
 )
-from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, inner_for
+from dmdbench.tradeoff import inner_for
 from sequences.sequence_file import Sequence
+from tests.oracle import acquire_encoded, detector_for, evaluate, plane_schedule
 
 T_NS = 44_000
 

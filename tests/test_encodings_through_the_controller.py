@@ -50,3 +50,22 @@ def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
     assert result.frame_rate_hz == pytest.approx(1e9 / (9 * 44_000))
     lengths = np.diff(run.schedule[:, :2], axis=1).ravel()
     assert lengths[:5].tolist() == [132_000, 44_000, 88_000, 44_000, 88_000]
+
+
+@pytest.mark.parametrize("config", [None, "paper", "harsh"])
+def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
+    """One chain: a tradeoff point (dithered, 45 µs, the config's own flux) is the run that
+    compare makes at 45 µs on the same bench config and seed, figure for figure."""
+    from bench.config import load_config
+    from contracts.patterns.bitplanes import encoding_for
+    from dmdbench import tradeoff
+    from dmdbench.compare import run_rates
+
+    cfg = None if config is None else load_config(config)
+    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=3, median=5)
+    enc = encoding_for("dithered")
+    point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None),
+                               tradeoff.inner_for(fig5, enc), seed=3, median=5, config=cfg)
+    assert point["centroids"] == len(ran.valid) and point["valid_centroids"] == ran.valid.sum()
+    assert point["rmse_px"] == ran.errors["rmse_px"]
+    assert point["max_error_px"] == ran.errors["max_error_px"]

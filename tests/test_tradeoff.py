@@ -14,6 +14,7 @@ from contracts.patterns.bitplanes import encoding_for
 from dmdbench import tradeoff
 from dmdbench.fidelity import effects_report, fidelity_report
 from sequences.sequence_file import load_sequence
+from tests import oracle
 from tests.oracle import direct_run
 
 # The documented budget: 1000 pe per 45-µs S1 slot. Noise favours long patterns, fig5's motion
@@ -36,7 +37,7 @@ def cli(argv):
 def test_dithered_point_equals_run_emulated_bit_for_bit(fig5):
     enc = encoding_for("dithered")
     inner = tradeoff.inner_for(fig5, enc)
-    acq = tradeoff.acquire_encoded(fig5, enc, 45_000, inner, tradeoff.detector_for(None, inner))
+    acq = oracle.acquire_encoded(fig5, enc, 45_000, inner, oracle.detector_for(None, inner))
     ref = direct_run(fig5, 45.0)
     np.testing.assert_array_equal(acq.intensities, ref.intensities)
     np.testing.assert_array_equal(acq.schedule, ref.schedule)
@@ -65,8 +66,8 @@ def test_without_noise_the_fastest_patterns_track_best(fig5):
 def test_photon_budget_is_pe_per_45us_s1_slot(fig5):
     enc = encoding_for("dithered")
     inner = tradeoff.inner_for(fig5, enc)
-    pmt = replace(tradeoff.detector_for(BUDGET_PE, inner), stages=[])  # the mean, no noise
-    acq = tradeoff.acquire_encoded(fig5, enc, 45_000, inner, pmt)
+    pmt = replace(oracle.detector_for(BUDGET_PE, inner), stages=[])  # the mean, no noise
+    acq = oracle.acquire_encoded(fig5, enc, 45_000, inner, pmt)
     s1 = acq.intensities[acq.schedule[:, 2] == 0]
     assert s1.mean() == pytest.approx(BUDGET_PE, rel=0.01)
 

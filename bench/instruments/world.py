@@ -106,6 +106,7 @@ class EmulatedWorld:
     faults: Faults = field(default_factory=Faults)
     serial: str = "000001"
     config: BenchConfig | str | None = None
+    compute: str = "exact"  # or "float32": G by the compensated float32 path (ideal bench)
 
     def __post_init__(self):
         self.config = _ideal_config() if self.config is None else load_config(self.config)
@@ -164,7 +165,7 @@ class EmulatedWorld:
         if self.ideal:
             pmt = IdealPMT(flux_pe_per_mirror_ns=self.detector.gain, stages=list(self.stages))
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
-                                  pmt=pmt, program=self.pattern.program)
+                                  pmt=pmt, program=self.pattern.program, compute=self.compute)
         else:
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
                                   config=self.config, program=self.pattern.program)

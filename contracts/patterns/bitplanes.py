@@ -182,46 +182,7 @@ def check_plane_time(plane_time_ns: int) -> int:
     return t
 
 
-def plane_schedule(encoding: PlaneEncoding, plane_time_ns: int, t0_ns: int, t1_ns: int):
-    """Every plane of every whole S1..SP pass inside [t0, t1), back to back from t0.
 
-    Returns (slots, planes, owner): slots (n, 3) int64 [start_ns, end_ns, pattern_index] of the
-    pattern slots, planes (m, 3) int64 [start_ns, end_ns, plane_index] of the planes shown, and
-    owner (m,) int64, the slot each plane belongs to.
-    """
-    t = int(plane_time_ns)
-    pattern_ns = encoding.pattern_time_ns(t)
-    pass_ns = pattern_ns * encoding.pattern_count
-    passes = max(0, (int(t1_ns) - int(t0_ns)) // pass_ns)
-    n = passes * encoding.pattern_count
-    start = int(t0_ns) + np.arange(n, dtype=np.int64) * pattern_ns
-    slots = np.stack([start, start + pattern_ns, np.arange(n) % encoding.pattern_count], axis=1)
-    offset, length, index, slot = _one_pass(encoding, t)
-    pass_start = int(t0_ns) + np.arange(passes, dtype=np.int64)[:, None] * pass_ns
-    begin = (pass_start + offset[None, :]).ravel()
-    planes = np.stack([begin, begin + np.tile(length, passes), np.tile(index, passes)], axis=1)
-    owner = (np.arange(passes, dtype=np.int64)[:, None] * encoding.pattern_count
-             + slot[None, :]).ravel()
-    return slots.astype(np.int64), planes.astype(np.int64), owner
-
-
-def gains_of(encoding: PlaneEncoding, plane_index: np.ndarray) -> np.ndarray:
-    """Digital gain d of each shown plane (by plane index; each plane belongs to one pattern)."""
-    gain = np.zeros(encoding.planes.shape[0], dtype=np.float64)
-    for planes in encoding.layout:
-        for index, _, d in planes:
-            gain[index] = d
-    return gain[np.asarray(plane_index, dtype=np.int64)]
-
-
-def _one_pass(encoding: PlaneEncoding, t: int):
-    """Start offset (ns from the pass start), length (ns), plane index and pattern slot of every
-    plane of one S1..SP pass, in display order."""
-    rows = [(index, units * t, p) for p, planes in enumerate(encoding.layout)
-            for index, units, _ in planes]
-    index, length, slot = (np.array(c, dtype=np.int64) for c in zip(*rows, strict=True))
-    offset = np.concatenate([[0], np.cumsum(length)[:-1]])
-    return offset, length, index, slot
 
 
 def _levels(bits: int) -> int:
