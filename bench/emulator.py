@@ -49,7 +49,9 @@ class Acquisition:
 
     schedule: np.ndarray  # (n, 3) int64 [start_ns, end_ns, pattern_index]
     intensities: np.ndarray  # (n,) float64
-    truth: np.ndarray  # (n // P, 2) float64, true centroid averaged over each triple's window
+    truth: np.ndarray | None  # (n // S, 2) true centroid over each pass's window, when asked
+    # for (``acquire(..., truth=True)``): the instruments never compute it, the controller does,
+    # once, from the slot times it observes
     saturated: np.ndarray | None = None  # (n,) bool, slots the digitizer clipped; all False
     t_ns: np.ndarray | None = None  # sampled mode: (m,) start of each detector sample
 
@@ -159,8 +161,8 @@ class EmulatedBench:
         """Every whole pass of the display program inside the sequence, on ``pattern_clock``."""
         return program_schedule(self.steps, pattern_clock, 0, self.duration_ns)
 
-    def acquire(self, pattern_clock: Clock, rng: np.random.Generator | None = None
-                ) -> Acquisition:
+    def acquire(self, pattern_clock: Clock, rng: np.random.Generator | None = None, *,
+                truth: bool = True) -> Acquisition:
         """Slot intensities of every whole pass of the patterns inside the sequence.
 
         With a config, the schedule is the slots as they happened on the projector's time axis
@@ -176,7 +178,8 @@ class EmulatedBench:
         else:
             self._refuse_program_with_config()
             schedule, intensities, saturated = self._effects().acquire(pattern_clock, rng)
-        return Acquisition(schedule, intensities, self.pass_truth(schedule), saturated)
+        return Acquisition(schedule, intensities, self.pass_truth(schedule) if truth else None,
+                           saturated)
 
     def acquire_sampled(self, pattern_clock: Clock, sample_period_ns: int,
                         rng: np.random.Generator | None = None) -> Acquisition:
@@ -192,8 +195,7 @@ class EmulatedBench:
         t_ns, light = sampled_light(schedule, w, self.inner_products(), frames,
                                     sample_period_ns)
         values = self.pmt.sample_values(light, schedule, t_ns, sample_period_ns, rng)
-        return Acquisition(schedule, values, self.pass_truth(schedule),
-                           self.pmt.saturated(values), t_ns)
+        return Acquisition(schedule, values, None, self.pmt.saturated(values), t_ns)
 
     def pass_truth(self, schedule: np.ndarray) -> np.ndarray:
         """The true centroid averaged over each pass's window [start of step 0, end of the

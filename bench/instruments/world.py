@@ -170,7 +170,8 @@ class EmulatedWorld:
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
                                   config=self.config, program=self.pattern.program)
         if period == 0:
-            return self._per_slot_run(bench.acquire(clock, self.rng), bench.pattern_count)
+            return self._per_slot_run(bench.acquire(clock, self.rng, truth=False),
+                                      bench.pattern_count)
         return self._sampled_run(bench.acquire_sampled(clock, period, self.rng),
                                  bench.pattern_count, period)
 
