@@ -189,11 +189,14 @@ def test_an_s1_marker_out_of_pattern_order_breaks_the_triple():
 
 
 @pytest.mark.parametrize("shift, lost", [(PERIOD // 3, ()), (-PERIOD // 3, ()),
-                                         (PERIOD * 6 // 10, (7, 8)), (-PERIOD * 6 // 10, (7,))])
-def test_a_slot_keeps_its_index_within_half_a_period_and_collides_beyond(shift, lost):
+                                         (PERIOD * 6 // 10, ()), (-PERIOD * 6 // 10, ()),
+                                         (PERIOD * 16 // 10, (7, 8)), (-PERIOD * 16 // 10, (7,)),
+                                         (-PERIOD, (7,))])
+def test_a_slot_keeps_its_index_by_the_observed_clock_or_collides(shift, lost):
     # Slots are numbered by the observed clock: a trigger a third of a period off is jitter
-    # (kept); more than half a period off, S3 of pass 7 takes a neighbour's index (S1 of pass 8
-    # late, S2 of pass 7 early) and the passes of both slots that share it are discarded.
+    # (kept); 0.6 of a period off, S3 of pass 7 would take a neighbour's index, but that
+    # index is taken while its own is free, so it keeps its own. A period and a half off (or
+    # a time stamp repeated from the slot before) it collides and breaks the passes involved.
     def moved(values, markers, t_ns, saturated):
         t_ns[3 * 7 + 2] += shift
 
@@ -202,6 +205,9 @@ def test_a_slot_keeps_its_index_within_half_a_period_and_collides_beyond(shift, 
     assert report.stats["resyncs"] == (1 if lost else 0)
     kept = [k for k in range(20) if k not in lost]
     np.testing.assert_array_equal(out["schedule"][::3, 0], 3 * PERIOD * np.array(kept))
+    if not lost:  # the slot as it happened: S2 ends where the moved S3 starts
+        rows = out["schedule"][3 * 7 : 3 * 8]
+        assert rows[1, 1] == rows[2, 0] == (3 * 7 + 2) * PERIOD + shift
 
 
 def test_sampled_mode_sums_each_slot_exactly():

@@ -32,7 +32,10 @@ then ``EmulatedBench(..., config=config).acquire(clock, rng)``, exactly the effe
 bench.effects.plan lists (clock drift and jitter, leakage, optics, photons, background, noise,
 detector bandwidth, ADC), with the digitizer's clipped slots flagged in SampleBlock.saturated.
 The config models the detector per slot: sampled mode (``sample_period_ns`` > 0) and custom
-``stages`` are for the ideal config only, and the detector refuses them otherwise.
+``stages`` are for the ideal config only, and the detector refuses them otherwise — except that
+sampled mode also runs under a config that is ideal but for its ``[clocks]`` (DMD 2's phase,
+drift and trigger jitter: the schedule changes, the detector stays ideal), so the firmware's
+clock tracking can be tested on the sample stream.
 
 Random effects draw from the world's seeded ``numpy.random.Generator`` (``seed``), which
 advances run after run: the first run of a world with seed s equals the direct
@@ -46,12 +49,14 @@ only) run in order on the values with that Generator; a stage may also define
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
 
 from bench.config import BenchConfig, load_config
+from bench.effects import plan as plan_effects
+from bench.effects.pipeline import EffectPipeline
 from bench.emulator import EmulatedBench
 from bench.pmt.ideal import IdealPMT
 from bench.pmt.sampling import sampled_light, samples_of_slots
@@ -280,6 +285,14 @@ class EmulatedWorld:
         """True when the config turns every effect off (the plain, exact bench)."""
         return self.config == _ideal_config()
 
+    @property
+    def clocks_only(self) -> bool:
+        """True when the config is ideal but for its [clocks]: an ideal detector on DMD 2's
+        drifting, jittering clock (sampled mode can model it)."""
+        ideal = _ideal_config()
+        return replace(self.config, name=ideal.name, description=ideal.description,
+                       clocks=ideal.clocks) == ideal
+
     def pattern_clock(self) -> Clock:
         """DMD 2's clock on the projector's time axis."""
         return Clock(self.pattern.pattern_period_ns,
@@ -302,7 +315,7 @@ class EmulatedWorld:
 
     def _acquire(self) -> Run:
         clock = self.pattern_clock()
-        if not self.ideal:
+        if not self.ideal and not (self.clocks_only and self.detector.sample_period_ns):
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
                                   config=self.config)
             acq = bench.acquire(clock, self.rng)
@@ -318,7 +331,7 @@ class EmulatedWorld:
 
     def refuse_detector_setup(self, gain: float, sample_period_ns: int) -> str | None:
         """Why the bench config cannot model this detector setup (None: it can)."""
-        if self.ideal:
+        if self.ideal or (self.clocks_only and gain == 1.0):
             return None
         if sample_period_ns:
             return (f"the bench config {self.config.name!r} models the detector per slot (its "
@@ -338,7 +351,7 @@ class EmulatedWorld:
                    saturated[first:])
 
     def _sampled_run(self, bench: EmulatedBench, clock: Clock) -> Run:
-        schedule = bench.schedule(clock)
+        schedule = self._slot_schedule(bench, clock)
         period = self.detector.sample_period_ns
         frames = bench.projector_clock
         w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, len(bench.sequence))
@@ -362,6 +375,15 @@ class EmulatedWorld:
             first = 0
         saturated = self._saturated(values)
         return Run(schedule, values[first:], markers[first:], t_ns[first:], saturated[first:])
+
+    def _slot_schedule(self, bench: EmulatedBench, clock: Clock) -> np.ndarray:
+        """The slots as they happen: the ideal pattern clock, or the config's clock stages
+        (phase, drift, jitter: the same stages and draws as the per-slot config path)."""
+        if self.ideal:
+            return bench.schedule(clock)
+        plan = plan_effects(bench.sequence, self.config)
+        return EffectPipeline(bench.sequence, bench.weights, self.backend, plan).schedule(
+            clock, self.rng)
 
     def _dropped(self, n_slots: int) -> np.ndarray:
         d = self.faults.dropped_slots()

@@ -75,10 +75,12 @@ class ClockMismatch(RuntimeError):
 class SlotClock:
     """Stateful across blocks: the tracked line, the fit history and the chunk under way."""
 
-    START_SLOTS = 16  # slots held to start the line together
+    START_SLOTS = 32  # slots held to start the line together
     MIN_CHUNK, MAX_CHUNK = 8, 2048  # slots indexed with one line
     HISTORY = 4096  # on-time slots the line is fitted to
     FIT_WINDOW = 0.35  # |residual| (periods) of a slot that may feed the fit
+    CHECK_SLOTS = 32  # slots in a fit before it may refuse the clock
+    RESCUE = 0.75  # a start up to this far (periods) from a free index may take it
     PREDICTION = 0.05  # rms error (periods) allowed when extrapolating the line over a chunk
 
     def __init__(self, period_ns: int, max_ppm: float = MAX_PPM):
@@ -91,6 +93,7 @@ class SlotClock:
         self._t_ref: float | None = None  # predicted start of slot self._n_ref
         self._n_ref = 0
         self._left = 0  # slots left in the chunk under way
+        self._last_n: int | None = None  # the last slot numbered, by its start alone
         self._held: dict | None = None  # the first slots, until START_SLOTS are in
         self._hist_n = np.zeros(0, np.int64)
         self._hist_t = np.zeros(0, np.int64)
@@ -101,20 +104,37 @@ class SlotClock:
                 "clock_jitter_ns_rms": self.jitter_ns}
 
     def index(self, slots: dict[str, np.ndarray], *, final: bool) -> dict[str, np.ndarray]:
-        """The slots that can be numbered now, oldest first, with ``n`` added and ``ok``
-        cleared where a slot spans other than one tracked slot (``end_ns`` >= 0, sampled mode).
+        """The slots that can be numbered now, oldest first, with ``n`` added.
 
-        Until START_SLOTS slots are in (or the run ends) they are held and none is returned."""
-        if self._t_ref is None:
-            if self._held is not None:
-                slots = {k: np.concatenate([self._held[k], v]) for k, v in slots.items()}
-            if len(slots["t_ns"]) < self.START_SLOTS and not final or len(slots["t_ns"]) == 0:
-                self._held = slots
-                return {**{k: v[:0] for k, v in slots.items()}, "n": np.zeros(0, np.int64)}
+        A slot is numbered once the next slot's start is known: sampled, its ``end_ns`` (the
+        next marker); per slot (``end_ns`` −1) the next slot's own start, so the last one is
+        held until the next block (or the end of the run), as are the first START_SLOTS. The
+        run's last sampled slot has ``ok`` cleared if its samples span other than one tracked
+        slot (the others are judged by the index step to their successor, TripleAssembler)."""
+        if self._held is not None:
+            slots = {k: np.concatenate([self._held[k], v]) for k, v in slots.items()}
             self._held = None
-            self._start(slots["t_ns"][: self.START_SLOTS], slots["ok"][: self.START_SLOTS])
-        n, spans_one = self._number(slots["t_ns"], slots["ok"], slots.get("end_ns"))
-        out = {**slots, "n": n, "ok": slots["ok"] & spans_one}
+        t, end = slots["t_ns"], slots["end_ns"]
+        count = len(t)
+        if not final and count and end[-1] < 0:
+            count -= 1  # the next slot's start is still to come
+        if self._t_ref is None and (count < self.START_SLOTS and not final or count == 0):
+            count = 0
+        if count < len(t):
+            self._held = {k: v[count:] for k, v in slots.items()}
+            slots = {k: v[:count] for k, v in slots.items()}
+            t, end = slots["t_ns"], slots["end_ns"]
+        if count == 0:
+            return {**slots, "n": np.zeros(0, np.int64)}
+        if self._t_ref is None:
+            self._start(t[: self.START_SLOTS], slots["ok"][: self.START_SLOTS])
+        following = np.append(t[1:], self._held["t_ns"][:1] if self._held else -1)
+        n = self._number(t, slots["ok"], np.where(end >= 0, end, following))
+        out = {**slots, "n": n}
+        if final and end[-1] >= 0:  # the run's last sampled slot: its own end
+            span = round((float(end[-1]) - self._t_ref) / self.period_ns) + self._n_ref - n[-1]
+            out["ok"] = slots["ok"].copy()
+            out["ok"][-1] &= span == 1
         if final and self._new:
             self._refit()
         return out
@@ -122,42 +142,64 @@ class SlotClock:
     # -- the line ------------------------------------------------------------------------------
 
     def _start(self, t: np.ndarray, ok: np.ndarray) -> None:
-        """The first line, from the first slots together: the period from their step count
-        (rounded steps of the configured period, so a grossly wrong clock is measured, not
-        misnumbered), the phase from their circular mean; numbered as one chunk."""
+        """The first line, from the first slots together, numbered as one chunk.
+
+        The number K of periods they span is the sum of their rounded steps (right for a clock
+        grossly off the configured period, wrong when jitter puts one step near half a period)
+        or their whole span rounded (right for a plausible clock, however they jitter): of the
+        candidates, the one whose period puts the slot starts in phase (the largest circular
+        mean resultant) wins, and the phase is that circular mean."""
         use = t[ok] if np.count_nonzero(ok) >= 2 else t
-        steps = np.maximum(np.rint(np.diff(use) / self.nominal_ns), 0)
-        count = float(steps.sum())
-        period = (float(use[-1] - use[0]) / count) if count > 0 else float(self.nominal_ns)
-        turns = (use - use[0]) / period
-        phase = math.atan2(np.sin(2 * np.pi * turns).mean(), np.cos(2 * np.pi * turns).mean())
+        span = float(use[-1] - use[0])
+        direct = round(span / self.nominal_ns)
+        steps = int(np.maximum(np.rint(np.diff(use) / self.nominal_ns), 0).sum())
+        best = (-1.0, float(self.nominal_ns), 0.0)
+        for k in sorted({steps, direct - 1, direct, direct + 1}):
+            if k <= 0 or span <= 0:
+                continue
+            period = span / k
+            angle = 2 * np.pi * (use - use[0]) / period
+            c, s = float(np.cos(angle).mean()), float(np.sin(angle).mean())
+            if math.hypot(c, s) > best[0]:
+                best = (math.hypot(c, s), period, math.atan2(s, c))
+        _, period, phase = best
         self.period_ns = period
         self._t_ref = float(use[0]) + phase / (2 * np.pi) * period  # a start near use[0]
         self._n_ref = -int(np.rint((float(t[0]) - self._t_ref) / period))  # first slot: n = 0
         self._left = len(t)
 
-    def _number(self, t: np.ndarray, ok: np.ndarray, end: np.ndarray | None):
-        """Indices of the slots (chunk by chunk, refitting after each) and whether each spans
-        exactly one tracked slot."""
+    def _number(self, t: np.ndarray, ok: np.ndarray, following: np.ndarray) -> np.ndarray:
+        """Indices of the slots, chunk by chunk (refitting after each); ``following``: the next
+        slot's start (−1: none).
+
+        A slot gets the index of the tracked start nearest its own, except where that index
+        collides with a neighbour's while the index on its other side is free and the slot
+        starts within RESCUE of it: then its trigger was more than half a period off and it
+        takes the free index (a late one the lower, an early one the higher), so the
+        neighbours keep theirs. A slot a whole period off (a repeated time stamp) collides."""
         n = np.empty(len(t), np.int64)
-        spans_one = np.ones(len(t), bool)
         i = 0
         while i < len(t):
             j = min(len(t), i + self._left)
             u = (t[i:j] - self._t_ref) / self.period_ns
             k = np.rint(u)
-            n[i:j] = self._n_ref + k.astype(np.int64)
-            if end is not None:
-                e = end[i:j]
-                n_end = self._n_ref + np.rint((e - self._t_ref) / self.period_ns).astype(np.int64)
-                spans_one[i:j] = (e < 0) | (n_end - n[i:j] == 1)
-            fit = ok[i:j] & spans_one[i:j] & (np.abs(u - k) <= self.FIT_WINDOW)
+            nxt = np.where(following[i:j] >= 0,
+                           np.rint((following[i:j] - self._t_ref) / self.period_ns), k + 1)
+            first = k[0] - 1 if self._last_n is None else self._last_n - self._n_ref
+            prev = np.concatenate([[first], k[:-1]])
+            self._last_n = int(k[-1]) + self._n_ref  # as its start alone numbers it
+            late = (k == nxt) & (prev == k - 2) & (u - k < self.RESCUE - 1)
+            early = (k == prev) & (nxt == k + 2) & (u - k > 1 - self.RESCUE)
+            k = k - late + early
+            n[i:j] = k
+            n[i:j] += self._n_ref
+            fit = (np.abs(u - k) <= self.FIT_WINDOW) & ok[i:j]
             self._new.append((n[i:j][fit], t[i:j][fit]))
             self._left -= j - i
             if self._left == 0:
                 self._refit()
             i = j
-        return n, spans_one
+        return n
 
     def _refit(self) -> None:
         """Least-squares line over the history, the slope shrunk towards the configured period
@@ -184,7 +226,8 @@ class SlotClock:
             res = dy - fitted * dx
             res_var = float(res @ res) / (count - 2)
             fit_var = res_var / sxx
-            self._check(fitted, fit_var, count)
+            if count >= self.CHECK_SLOTS:
+                self._check(fitted, fit_var, count)
             shrink = prior_var / (prior_var + fit_var)
             slope, slope_var = fitted * shrink, fit_var * shrink
         self.period_ns = nominal + slope
@@ -202,7 +245,7 @@ class SlotClock:
     def _check(self, slope: float, slope_var: float, count: int) -> None:
         ppm = slope / self.nominal_ns * 1e6
         se_ppm = math.sqrt(slope_var) / self.nominal_ns * 1e6
-        if abs(ppm) - 3 * se_ppm > self.max_ppm:
+        if abs(ppm) - 4 * se_ppm > self.max_ppm:
             raise ClockMismatch(
                 f"DMD 2's pattern clock runs {ppm:+.0f} ppm (± {se_ppm:.0f}) off the configured "
                 f"period of {self.nominal_ns} ns (measured {self.nominal_ns + slope:.1f} ns over "
