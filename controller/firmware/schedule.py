@@ -13,25 +13,30 @@ period and the plausibility bound on it.
 fitted to the recent slots (least squares over the last ``HISTORY`` slots that arrived on time,
 the period shrunk towards the configured one by its prior of ±``MAX_PPM``). Each slot gets the
 index of the nearest predicted start, so the number of slots between two reported slots is
-round(Δt / tracked period) and a slot keeps its index while its trigger is within half a period
-of the tracked line: with jitter σ the index is wrong only past 0.5 / σ standard deviations
-(5σ at a tenth of a slot rms, about 6e-7 per slot). The first ``START_SLOTS`` slots are held
-until they are all in and give the first line together (the period from their step count, the
-phase from their circular mean), so no single jittered slot anchors the run. After that the
-slots are indexed in chunks, each with the line fitted before it; a chunk is as long as the
-line can be extrapolated within ``PREDICTION`` of a period (a few slots at the start under
-heavy jitter, ``MAX_CHUNK`` once the fit is good), and the line is refitted after it. Chunks
-are counted in slots, so the indices never depend on how the stream was cut into blocks.
+round(Δt / tracked period). A slot whose index collides with a neighbour's while the index on
+its other side is free takes the free one (its trigger was more than half a period off, up to
+``RESCUE``): so a slot is misnumbered only when its trigger is off by more than that, or by
+more than half a period next to another fault (at a tenth of a slot rms jitter, 7.5σ or 5σ).
+The first ``START_SLOTS`` slots are held until they are all in and give the first line
+together — the number of periods they span from their rounded steps or their rounded span,
+whichever puts them in phase (circular mean resultant), and the phase from that circular mean
+— so no single jittered slot anchors the run and a grossly wrong clock is measured, not
+aliased. After that the slots are numbered in chunks, each with the line fitted before it; a
+chunk is as long as the line can be extrapolated within ``PREDICTION`` of a period (a few slots
+at the start under heavy jitter, ``MAX_CHUNK`` once the fit is good), and the line is refitted
+after it. Chunks are counted in slots, so the indices never depend on how the stream was cut
+into blocks. A slot is numbered once the next slot's start is known (sampled: its end, the next
+marker; per slot the next sample), so per slot the last slot of a block waits for the next one.
 
-A clock whose measured rate is off the configured period by more than ``MAX_PPM`` (1 %, beyond
-three standard errors of the fit) is not DMD 2 running as configured: ``ClockMismatch``, which
-the controller turns into FAULT naming the measured ppm. The bench config's drift is bounded
-by the same ±1 % (bench.config, clocks.drift_ppm).
+A clock whose measured rate is off the configured period by more than ``MAX_PPM`` (1 %, by four
+standard errors of a fit over at least ``CHECK_SLOTS`` slots) is not DMD 2 running as
+configured: ``ClockMismatch``, which the controller turns into FAULT naming the measured ppm.
+The bench config's drift is bounded by the same ±1 % (bench.config, clocks.drift_ppm).
 
-In sampled mode a slot also carries the observed end of its samples (the next marker's sample);
-``index`` then flags a slot that spans two tracked slots (a swallowed missed trigger) by the
-index of its end against the same line, so the tracked length, never the configured one,
-decides.
+A slot that swallowed a missed trigger (a sampled run of twice the length, or a gap before the
+next per-slot sample) shows as an index step of two to the next slot, on the tracked clock
+(TripleAssembler breaks it); the run's last sampled slot, with no next slot, is judged by the
+index of its own end. The tracked length decides, never the configured one.
 """
 
 from __future__ import annotations
@@ -76,7 +81,7 @@ class SlotClock:
     """Stateful across blocks: the tracked line, the fit history and the chunk under way."""
 
     START_SLOTS = 32  # slots held to start the line together
-    MIN_CHUNK, MAX_CHUNK = 8, 2048  # slots indexed with one line
+    MIN_CHUNK, MAX_CHUNK = 8, 4096  # slots numbered with one line
     HISTORY = 4096  # on-time slots the line is fitted to
     FIT_WINDOW = 0.35  # |residual| (periods) of a slot that may feed the fit
     CHECK_SLOTS = 32  # slots in a fit before it may refuse the clock
@@ -128,8 +133,9 @@ class SlotClock:
             return {**slots, "n": np.zeros(0, np.int64)}
         if self._t_ref is None:
             self._start(t[: self.START_SLOTS], slots["ok"][: self.START_SLOTS])
-        following = np.append(t[1:], self._held["t_ns"][:1] if self._held else -1)
-        n = self._number(t, slots["ok"], np.where(end >= 0, end, following))
+        # the start after the last slot: its end (sampled), the held slot's start, or none
+        after = int(end[-1]) if end[-1] >= 0 else int(self._held["t_ns"][0]) if self._held else -1
+        n = self._number(t, slots["ok"], after)
         out = {**slots, "n": n}
         if final and end[-1] >= 0:  # the run's last sampled slot: its own end
             span = round((float(end[-1]) - self._t_ref) / self.period_ns) + self._n_ref - n[-1]
@@ -168,9 +174,9 @@ class SlotClock:
         self._n_ref = -int(np.rint((float(t[0]) - self._t_ref) / period))  # first slot: n = 0
         self._left = len(t)
 
-    def _number(self, t: np.ndarray, ok: np.ndarray, following: np.ndarray) -> np.ndarray:
-        """Indices of the slots, chunk by chunk (refitting after each); ``following``: the next
-        slot's start (−1: none).
+    def _number(self, t: np.ndarray, ok: np.ndarray, after: int) -> np.ndarray:
+        """Indices of consecutive slots starting at ``t``, chunk by chunk (refitting after
+        each); ``after``: the start of the slot that follows the last one (−1: none).
 
         A slot gets the index of the tracked start nearest its own, except where that index
         collides with a neighbour's while the index on its other side is free and the slot
@@ -181,25 +187,39 @@ class SlotClock:
         i = 0
         while i < len(t):
             j = min(len(t), i + self._left)
-            u = (t[i:j] - self._t_ref) / self.period_ns
+            u = t[i:j] - self._t_ref
+            u /= self.period_ns
             k = np.rint(u)
-            nxt = np.where(following[i:j] >= 0,
-                           np.rint((following[i:j] - self._t_ref) / self.period_ns), k + 1)
+            nxt = t[j] if j < len(t) else after
             first = k[0] - 1 if self._last_n is None else self._last_n - self._n_ref
-            prev = np.concatenate([[first], k[:-1]])
+            last = k[-1] + 1 if nxt < 0 else round((nxt - self._t_ref) / self.period_ns)
             self._last_n = int(k[-1]) + self._n_ref  # as its start alone numbers it
-            late = (k == nxt) & (prev == k - 2) & (u - k < self.RESCUE - 1)
-            early = (k == prev) & (nxt == k + 2) & (u - k > 1 - self.RESCUE)
-            k = k - late + early
+            step = np.diff(k, prepend=first, append=last)  # step[m]: into slot m, m + 1: out
+            u -= k  # the offset from the nearest start
+            hit = np.flatnonzero(step == 0)
+            if hit.size:
+                self._rescue(k, u, step, hit)
             n[i:j] = k
             n[i:j] += self._n_ref
-            fit = (np.abs(u - k) <= self.FIT_WINDOW) & ok[i:j]
+            fit = np.abs(u, out=u) <= self.FIT_WINDOW
+            fit &= ok[i:j]
             self._new.append((n[i:j][fit], t[i:j][fit]))
             self._left -= j - i
             if self._left == 0:
                 self._refit()
             i = j
         return n
+
+    def _rescue(self, k, off, step, hit) -> None:
+        """Move the slots around collisions (``hit``: positions of zero steps) into a free
+        index beside them, where there is one and the slot starts within RESCUE of it."""
+        late = hit[hit >= 1] - 1  # slots that collide with the next one (step out of them 0)
+        late = late[(step[late] == 2) & (off[late] < self.RESCUE - 1)]
+        early = hit[hit < len(k)]  # slots that collide with the one before (step into them 0)
+        early = early[(step[early + 1] == 2) & (off[early] > 1 - self.RESCUE)]
+        for where, move in ((late, -1.0), (early, 1.0)):
+            k[where] += move
+            off[where] -= move
 
     def _refit(self) -> None:
         """Least-squares line over the history, the slope shrunk towards the configured period
@@ -217,7 +237,7 @@ class SlotClock:
         dn = hist_n - hist_n[-1]
         x = dn.astype(np.float64)
         y = ((hist_t - hist_t[-1]) - nominal * dn).astype(np.float64)  # off the nominal line
-        xm, ym = x.mean(), y.mean()
+        xm, ym = float(x.sum()) / count, float(y.sum()) / count
         dx = x - xm
         sxx = float(dx @ dx)
         if count >= 3 and sxx > 0:

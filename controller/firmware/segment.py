@@ -10,7 +10,9 @@ the ideal and ADC cases), its start the first sample's time and its ``end_ns`` t
 marker's sample time (the end of its samples for the run's last slot). The last run of a block
 stays in the sample ring until the next marker closes it (or the run ends). Whether a run is
 one slot long or swallowed a missed trigger (twice as long) is judged on the tracked clock, not
-the configured one (schedule.SlotClock, from ``end_ns``).
+the configured one: by the index step to the next slot (schedule.SlotClock numbers the slots,
+TripleAssembler breaks a step of two), and for the run's last slot by the index of its
+``end_ns``.
 
 Each function returns the slots as a dict of arrays (the slot ring's fields) and how many
 samples it used; no per-sample Python loop.
