@@ -20,7 +20,7 @@ from bench.pattern_dmd import moment_patterns
 from controller.drivers import Faults, open_hardware
 from controller.firmware import Controller, ControllerFault, FaultCause
 from controller.firmware.schedule import ClockMismatch, SlotClock
-from controller.hal import MARK_SLOT
+from controller.hal import MARK_SLOT, HardwareError
 from controller.run_file import RunWriter, read_run
 from sequences import load_sequence, parse_scene, render
 from tests.fakes import FakeSequence, TinyPatterns, stream_hardware, triple_values
@@ -107,8 +107,7 @@ def _slot_times(run, sample_period_ns):
 
 def _max_jitter(schedule):
     """Largest distance of a slot start from the straight line through all of them, in
-    periods: the seed is chosen so that no trigger is past half a period (where a slot can no
-    longer be told from its neighbour, whatever the tracker)."""
+    periods (a quarter-period tolerance about the tracked clock would drop those past 0.25)."""
     n = np.arange(len(schedule))
     line = np.polyval(np.polyfit(n, schedule[:, 0].astype(float), 1), n)
     return float(np.abs(schedule[:, 0] - line).max()) / PERIOD
@@ -124,7 +123,7 @@ def test_drift_and_jitter_keep_every_triple(long_disk, tmp_path, drift_ppm, mode
     cfg = _clock_config(tmp_path, drift_ppm)
     report, run, out = _run(long_disk, cfg, sample_period_ns=sample, path=tmp_path / "run.h5")
     slots = len(run.schedule)
-    assert slots >= 10**5 and _max_jitter(run.schedule) < 0.45
+    assert slots >= 10**5 and _max_jitter(run.schedule) > 0.4  # the tails are in the run
     # a nominal clock would be off by drift × slots = 50 periods at the end of the run
     assert report.status == "complete"
     assert report.centroids == slots // 3 and report.stats["triples"] == slots // 3
@@ -258,6 +257,18 @@ def test_fig5_on_the_harsh_bench_at_45_us_keeps_its_triples():
     np.testing.assert_array_equal(ctrl.intensities, direct.intensities)
     np.testing.assert_array_equal(ctrl.schedule[:-1], direct.schedule[:-1])
     np.testing.assert_array_equal(ctrl.truth[:-1], direct.truth[:-1])
+
+
+def test_sampled_mode_runs_under_a_clocks_only_config_and_nothing_else(tmp_path):
+    clocks = _clock_config(tmp_path, 300.0)
+    with open_hardware("emulated://?backend=numpy", config=clocks) as hw:
+        hw.detector.configure(sample_period_ns=SAMPLE)
+        with pytest.raises(HardwareError, match="gain"):
+            hw.detector.configure(gain=2.0, sample_period_ns=SAMPLE)
+    dark_time = clocks.with_changes(pattern_dmd={"transition_ns": 100})
+    with open_hardware("emulated://?backend=numpy", config=dark_time) as hw:
+        with pytest.raises(HardwareError, match="per slot"):
+            hw.detector.configure(sample_period_ns=SAMPLE)
 
 
 # -- the slot clock on its own ------------------------------------------------------------------

@@ -331,9 +331,9 @@ class EmulatedWorld:
 
     def refuse_detector_setup(self, gain: float, sample_period_ns: int) -> str | None:
         """Why the bench config cannot model this detector setup (None: it can)."""
-        if self.ideal or (self.clocks_only and gain == 1.0):
+        if self.ideal:
             return None
-        if sample_period_ns:
+        if sample_period_ns and not self.clocks_only:
             return (f"the bench config {self.config.name!r} models the detector per slot (its "
                     "digitizer sums each slot's samples): use sample_period_ns=0")
         if gain != 1.0:
