@@ -186,10 +186,15 @@ class EmulatedBench:
         """The detector sampled every ``sample_period_ns`` from the first slot's start until
         the last slot's end is covered: ``intensities`` and ``t_ns`` per sample, ``schedule``
         per slot (ideal bench only: a bench config models its detector per slot)."""
-        if self.config is not None:
+        if self.config is not None and not clocks_only(self.config):
             raise ValueError("EmulatedBench: a bench config models the detector per slot; "
-                             "sampled acquisition is for the ideal bench")
-        schedule = self.schedule(pattern_clock)
+                             "sampled acquisition is for the ideal bench (or one whose only "
+                             "effects are DMD 2's clock)")
+        if self.config is None:
+            schedule = self.schedule(pattern_clock)
+        else:  # the config's clock stages, with the same draws as its per-slot path
+            self._refuse_program_with_config()
+            schedule = self._effects().schedule(pattern_clock, rng)
         frames = self.projector_clock
         w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, len(self.sequence))
         t_ns, light = sampled_light(schedule, w, self.inner_products(), frames,
@@ -212,6 +217,16 @@ class EmulatedBench:
                              "pattern clock showing each plane once: display programs that "
                              "hold a plane for several ticks (bit-planes) run on the ideal "
                              "bench only")
+
+
+def clocks_only(config: BenchConfig) -> bool:
+    """True when the config is ideal but for its [clocks] (DMD 2's phase, drift and trigger
+    jitter): the schedule changes, the detector stays ideal."""
+    from dataclasses import replace
+
+    ideal = load_config("ideal")
+    return replace(config, name=ideal.name, description=ideal.description,
+                   clocks=ideal.clocks) == ideal
 
 
 def _cached_inner(sequence) -> dict:

@@ -34,7 +34,7 @@ def cli(argv):
     return args.func(args)
 
 
-def test_dithered_point_equals_run_emulated_bit_for_bit(fig5):
+def test_dithered_point_equals_the_oracle_bit_for_bit(fig5):
     enc = encoding_for("dithered")
     inner = tradeoff.inner_for(fig5, enc)
     acq = oracle.acquire_encoded(fig5, enc, 45_000, inner, oracle.detector_for(None, inner))

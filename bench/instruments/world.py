@@ -32,7 +32,10 @@ then ``EmulatedBench(..., config=config).acquire(clock, rng)``, exactly the effe
 bench.effects.plan lists (clock drift and jitter, leakage, optics, photons, background, noise,
 detector bandwidth, ADC), with the digitizer's clipped slots flagged in SampleBlock.saturated.
 The config models the detector per slot: sampled mode (``sample_period_ns`` > 0) and custom
-``stages`` are for the ideal config only, and the detector refuses them otherwise.
+``stages`` are for the ideal config only, and the detector refuses them otherwise — except that
+sampled mode also runs under a config that is ideal but for its ``[clocks]`` (DMD 2's phase,
+drift and trigger jitter: the schedule changes, the detector stays ideal), so the firmware's
+clock tracking can be tested on the sample stream.
 
 Random effects draw from the world's seeded ``numpy.random.Generator`` (``seed``), which
 advances run after run: the first run of a world with seed s equals the direct
@@ -52,7 +55,7 @@ from functools import lru_cache
 import numpy as np
 
 from bench.config import BenchConfig, load_config
-from bench.emulator import EmulatedBench
+from bench.emulator import EmulatedBench, clocks_only
 from bench.pattern_dmd import PatternDMD
 from bench.pmt.device import PMTDevice
 from bench.pmt.ideal import IdealPMT
@@ -179,12 +182,12 @@ class EmulatedWorld:
         """Why the bench config cannot model this detector setup (None: it can)."""
         if self.ideal:
             return None
-        if sample_period_ns:
-            return (f"the bench config {self.config.name!r} models the detector per slot (its "
-                    "digitizer sums each slot's samples): use sample_period_ns=0")
         if gain != 1.0:
             return (f"the bench config {self.config.name!r} sets the detector's gain "
                     f"(pmt.gain_e_per_pe): use gain=1")
+        if sample_period_ns and not clocks_only(self.config):
+            return (f"the bench config {self.config.name!r} models the detector per slot (its "
+                    "digitizer sums each slot's samples): use sample_period_ns=0")
         return None
 
     def _per_slot_run(self, acq, steps_per_pass: int) -> Run:
