@@ -20,6 +20,7 @@ Errors raise :class:`ConfigError` naming the file, the dotted field and what is 
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -149,6 +150,12 @@ class BenchConfig:
             lines.extend(f"{key} = {_toml_value(value)}" for key, value in items.items())
             lines.append("")
         return "\n".join(lines)
+
+    @property
+    def is_ideal(self) -> bool:
+        """The ``ideal`` preset's physics: geometry only, every effect off (the plain, exact
+        bench)."""
+        return self == ideal_config()
 
     def with_changes(self, **sections) -> BenchConfig:
         """A copy with some fields of some sections replaced: with_changes(light={...})."""
@@ -304,6 +311,23 @@ def parse_config(text: str, source: str = "<string>") -> BenchConfig:
 def list_configs() -> list[str]:
     """Names of the preset configs in bench/configs/."""
     return sorted(p.stem for p in CONFIGS_DIR.glob("*.toml"))
+
+
+@functools.cache
+def ideal_config() -> BenchConfig:
+    """The ``ideal`` preset, read once per process (a BenchConfig is immutable)."""
+    return load_config("ideal")
+
+
+def given_config(config, what: str = "config") -> BenchConfig | None:
+    """``config`` itself when it is a BenchConfig or None. A preset name or a TOML path is a
+    TypeError: it is loaded once, where it enters (the command line, a script), with
+    ``load_config``, and the object is passed down."""
+    if config is None or isinstance(config, BenchConfig):
+        return config
+    raise TypeError(f"{what} must be a BenchConfig (or None), not {config!r}: load a preset "
+                    "name or a TOML file once with bench.config.load_config and pass the "
+                    "object")
 
 
 def load_config(name_or_path) -> BenchConfig:

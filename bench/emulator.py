@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench.compute import InnerProducts
-from bench.config import BenchConfig, load_config
+from bench.config import BenchConfig, ideal_config, load_config
 from bench.effects import Plan
 from bench.effects import plan as plan_effects
 from bench.effects.integration import InnerProductStage
@@ -87,7 +87,7 @@ class EmulatedBench:
 
     def _effects(self) -> EffectPipeline:
         if self._pipeline is None:
-            p = plan_effects(self.sequence, self.config or load_config("ideal"))
+            p = plan_effects(self.sequence, self.config or ideal_config())
             self._pipeline = EffectPipeline(self.sequence, self.weights, self.backend, p,
                                             cache=_cached_inner(self.sequence))
         return self._pipeline

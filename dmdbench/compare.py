@@ -24,16 +24,13 @@ and filtered, one row per rate).
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from dmdbench import DEFAULT_MEDIAN, median_length
-from dmdbench.corrections import add_correction_arguments
+from dmdbench import DEFAULT_MEDIAN
 from dmdbench.metrics import window_mid_ns
 from dmdbench.output_files import json_safe, refuse_existing, refuse_non_folder, to_json
-from dmdbench.plan import add_config_arguments
 
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
 DEFAULT_OUTPUT = "compare-out"
@@ -123,9 +120,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
             force: bool = False, seed: int = 0, corrections: dict | None = None) -> dict:
     """Run every rate, write the run files, summary.json and the figures; return the summary."""
     out = Path(out)
-    _check_times(pattern_times_us)
-    refuse_non_folder(out)
-    refuse_existing(output_paths(out, pattern_times_us), force)
+    preflight(out, pattern_times_us, force)
     out.mkdir(parents=True, exist_ok=True)
     results = run_rates(sequence, pattern_times_us, out, hardware=hardware, config=config,
                         median=median, force=force, seed=seed, corrections=corrections)
@@ -133,6 +128,14 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     (out / SUMMARY).write_text(to_json(report) + "\n")
     draw(sequence, results, out)
     return report
+
+
+def preflight(out, pattern_times_us, force: bool = False) -> None:
+    """Refuse bad pattern times, an output folder that is a file and existing outputs (unless
+    ``force``), before any work."""
+    _check_times(pattern_times_us)
+    refuse_non_folder(out)
+    refuse_existing(output_paths(out, pattern_times_us), force)
 
 
 def format_table(report: dict) -> str:
@@ -149,70 +152,6 @@ def format_table(report: dict) -> str:
                     f"{a['r']:>7.3f}  {r['max_error_px']:>6.2f} {r['rmse_mid_px']['r']:>8.3f} "
                     f"{r['rmse_window_px']['r']:>8.3f} {r['wall_s']:>6.2f}")
     return "\n".join(rows)
-
-
-# -- command line -------------------------------------------------------------------------------
-
-
-def add_parser(subparsers):
-    """Register ``compare`` with its handler."""
-    p = subparsers.add_parser("compare", help="one sequence at several pattern times against the "
-                                              "same truth (the paper's Fig. 5)")
-    p.add_argument("--sequence", default="fig5",
-                   help="preset name, scene .toml or sequence .h5 (default fig5)")
-    p.add_argument("--pattern-time-us", type=float, nargs="+", default=DEFAULT_PATTERN_TIMES_US,
-                   help="DMD 2 pattern times in µs (>= 44; default 45 166: ~7400 and ~2000 Hz)")
-    p.add_argument("--hardware", default="emulated://",
-                   help='instruments: "emulated://" (default), one serial URL, or '
-                        '"projector=URL,pattern_dmd=URL,detector=URL"')
-    add_config_arguments(p)
-    add_correction_arguments(p)
-    p.add_argument("--median", type=median_length, default=DEFAULT_MEDIAN,
-                   help=f"median filter length over centroids (1: off; default "
-                        f"{DEFAULT_MEDIAN})")
-    p.add_argument("-o", "--output", default=DEFAULT_OUTPUT,
-                   help=f"folder to write into (default {DEFAULT_OUTPUT})")
-    p.add_argument("--json", action="store_true", help="print only the summary JSON on stdout")
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.set_defaults(func=cmd_compare)
-    return p
-
-
-def cmd_compare(args) -> int:
-    """Load the sequence once, run every rate, write the outputs, print the table (or JSON)."""
-    from bench.config import load_config
-    from sequences.sequence_file import load_sequence
-
-    _check_times(args.pattern_time_us)
-    refuse_non_folder(args.output)
-    refuse_existing(output_paths(args.output, args.pattern_time_us), args.force)
-    config = load_config(args.config)  # --config defaults to ideal
-    seq = load_sequence(args.sequence)
-    corrections = {"background": args.background, "background_passes": args.background_passes,
-                   "detector_tau_ns": args.detector_tau_ns}
-    report = compare(seq, args.pattern_time_us, args.output, hardware=args.hardware,
-                     config=config, median=args.median, force=args.force,
-                     seed=args.seed or 0, corrections=corrections)
-    if args.json:
-        print(to_json(report))
-    else:
-        print(format_table(report))
-        print(_setup_line(report))
-        print(f"\n{args.output}: {', '.join(p.name for p in output_paths(args.output, []))}, "
-              f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}", file=sys.stdout)
-    return 0
-
-
-def _setup_line(report: dict) -> str:
-    """"bench config paper, seed 0; background measured, deconvolution auto (τ 7.958 µs)"."""
-    first = report["runs"][0] if report["runs"] else {}
-    text = f"bench config {first.get('bench_config', 'ideal')}, seed {first.get('seed', 0)}"
-    c = first.get("corrections") or {}
-    if c:
-        text += f"; background {c['background']}, deconvolution {c['deconvolution']}"
-        if c.get("detector_tau_ns"):
-            text += f" (τ {c['detector_tau_ns'] / 1000:.3f} µs)"
-    return text
 
 
 def _check_times(pattern_times_us) -> None:

@@ -13,78 +13,16 @@
                                            instruments give TAU (a bench config is refused
                                            there, so ``auto`` has nothing to read).
 
-The controller receives plain numbers (controller.firmware.Controller.configure(background=,
-detector_tau_ns=)): what it corrects is its configuration, never knowledge of the emulator.
+The options are parsed in dmdbench/cli/arguments.py. The controller receives plain numbers
+(controller.firmware.Controller.configure(background=, detector_tau_ns=)): what it corrects is
+its configuration, never knowledge of the emulator.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
-
 NONE = "none"
 AUTO = "auto"
 MEASURE = "measure"
-
-
-def parse_background(text: str):
-    """``measure`` → "measure", ``none`` → None, ``B1,B2,B3`` → a tuple of floats."""
-    value = str(text).strip().lower()
-    if value == MEASURE:
-        return MEASURE
-    if value == NONE:
-        return None
-    try:
-        values = tuple(float(v) for v in value.split(","))
-    except ValueError:
-        values = ()
-    if len(values) < 2 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(
-            f"--background {text!r}: give measure, none or one finite number per pattern "
-            "(B1,B2,B3)")
-    return values
-
-
-def parse_tau_us(text: str):
-    """``auto`` → "auto", ``none`` → None, a number of µs > 0 → float ns."""
-    value = str(text).strip().lower()
-    if value in (AUTO, NONE):
-        return None if value == NONE else AUTO
-    try:
-        tau_us = float(value)
-    except ValueError:
-        tau_us = float("nan")
-    if not math.isfinite(tau_us) or tau_us <= 0:
-        raise argparse.ArgumentTypeError(f"--deconvolve-tau-us {text!r}: give a time constant "
-                                         "in µs > 0, auto or none")
-    return tau_us * 1000.0
-
-
-def add_correction_arguments(parser) -> None:
-    """``--background``, ``--background-passes`` and ``--deconvolve-tau-us`` (see above)."""
-    parser.add_argument("--background", type=parse_background, default=None,
-                        metavar="measure|none|B1,B2,B3",
-                        help="background subtracted before the centroid: measure (a dark run "
-                             "of the same timing first), none (default), or one value per "
-                             "pattern")
-    parser.add_argument("--background-passes", type=_positive_int, default=None, metavar="N",
-                        help="passes over the patterns of the dark run (default: as long as "
-                             "the sequence)")
-    parser.add_argument("--deconvolve-tau-us", type=parse_tau_us, default=None,
-                        dest="detector_tau_ns", metavar="TAU|auto|none",
-                        help="undo the detector's first-order response of time constant TAU "
-                             "µs; auto: from the bench config's pmt.bandwidth_hz (emulated "
-                             "hardware only); none (default)")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give an integer >= 1")
-    return value
 
 
 def tau_ns_of_config(config) -> float | None:

@@ -37,7 +37,6 @@ from dmdbench import DEFAULT_MEDIAN
 from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, plane_time_ns
 
 DEFAULT_TIMES_US = (45.0, 166.0)
-DEFAULT_CONFIG = "paper"
 _CHUNK_FRAMES = 128
 
 
@@ -89,10 +88,11 @@ def variants(backend: str) -> list[dict]:
 
 
 def fidelity_report(sequence, pattern_times_us=DEFAULT_TIMES_US, *, median: int = DEFAULT_MEDIAN,
-                    backend: str = "opencl", config: str | None = DEFAULT_CONFIG, seed: int = 0,
+                    backend: str = "opencl", config=None, seed: int = 0,
                     progress=None) -> dict:
     """``{"reference", "rows", "variants": [{name, what, inner_products_s, runs: [...]}],
-    "effects": {...}}`` (effects: see ``effects_report``; left out when ``config`` is None)."""
+    "effects": {...}}`` (effects: see ``effects_report``, with the BenchConfig ``config``; left
+    out when it is None)."""
     rows = lit_rows(sequence)
     results: dict[str, dict] = {}
     for v in variants(backend):
@@ -204,17 +204,18 @@ noise and photon scaling cannot be turned off alone (the planner ties them to th
 which the digitizer needs); the ``no effects`` row is the bench without any of them."""
 
 
-def effects_report(sequence, config=DEFAULT_CONFIG, pattern_times_us=DEFAULT_TIMES_US, *,
+def effects_report(sequence, config, pattern_times_us=DEFAULT_TIMES_US, *,
                    median: int = DEFAULT_MEDIAN, seed: int = 0, backend: str = "opencl",
                    progress=None) -> dict:
-    """The config's full physics against the same with one effect off, and against none.
+    """The BenchConfig's full physics against the same with one effect off, and against none
+    (``dmdbench tradeoff --fidelity`` uses the ``paper`` preset).
 
     Returns ``{"config", "reference", "variants": [{name, what, wall_s, runs: [...]}],
     "not_planned": [...]}``; each run has rmse_px, delta_rmse_px, centroid_change_px."""
-    from bench.config import load_config
+    from bench.config import given_config
     from bench.effects import plan
 
-    cfg = load_config(config)
+    cfg = given_config(config)
     planned = plan(sequence, cfg)
     cases = [("all effects", f"{cfg.name}: {', '.join(planned.names)}", cfg)]
     for stage, change in EFFECT_OFF.items():

@@ -199,7 +199,7 @@ def open_hardware(spec: str = "emulated://", *, timeout_s: float = DEFAULT_TIMEO
     ``timeout_s``: seconds of silence before a serial read gives up (and the write timeout);
     ``retries``: repeats of idempotent queries; ``world``: the EmulatedWorld for emulated://
     (made from the URL's options, ``config`` and ``seed`` when None); ``slow_timeout_s``: for
-    INIT and ARM. ``config`` (a bench config: BenchConfig, preset name or TOML path) and
+    INIT and ARM. ``config`` (a BenchConfig, bench.config.load_config) and
     ``seed`` are the emulated bench's; ValueError for a config other than ``ideal`` on real
     instruments, or where they contradict the URL's options or ``world``.
     """
@@ -231,18 +231,14 @@ def _any_emulated(urls: dict) -> bool:
 def refuse_config_for_real_instruments(config, spec) -> None:
     """ValueError unless ``config`` is None or ``ideal``: a bench config is the emulated
     bench's physics, and real instruments are what they are."""
-    if config is None or _is_ideal(config):
+    from bench.config import given_config
+
+    config = given_config(config)
+    if config is None or config.is_ideal:
         return
-    name = getattr(config, "name", config)
-    raise ValueError(f"a bench config ({name}) describes the emulated bench's physics; "
+    raise ValueError(f"a bench config ({config.name}) describes the emulated bench's physics; "
                      f"--hardware {spec} is real instruments: drop --config (or use "
                      "--config ideal)")
-
-
-def _is_ideal(config) -> bool:
-    from bench.config import load_config
-
-    return load_config(config) == load_config("ideal")
 
 
 def _world_for(urls: dict, config=None, seed: int | None = None) -> EmulatedWorld:
@@ -252,8 +248,8 @@ def _world_for(urls: dict, config=None, seed: int | None = None) -> EmulatedWorl
                                                    "them the same options")
     url = next(iter(options.values()))
     opts = _emulated_options(url, url)
-    if config is not None:
-        opts["config"] = _agreeing_config(opts.get("config"), config, url)
+    if "config" in opts or config is not None:
+        opts["config"] = _emulated_config(opts.get("config"), config, url)
     if seed is not None:
         if "seed" in opts and opts["seed"] != int(seed):
             raise _spec_error(url, f"seed={opts['seed']} in the URL but seed {seed} given")
@@ -261,21 +257,23 @@ def _world_for(urls: dict, config=None, seed: int | None = None) -> EmulatedWorl
     return EmulatedWorld(**opts)
 
 
-def _agreeing_config(in_url, given, url: str):
-    """The bench config ``given``, unless the URL names a different one (ValueError)."""
-    from bench.config import load_config
+def _emulated_config(in_url: str | None, given, url: str):
+    """The BenchConfig of the emulated world: the one ``given`` (a BenchConfig), or the one the
+    URL names (``config=NAME_OR_FILE``, read here, once); ValueError when they differ."""
+    from bench.config import given_config, load_config
 
-    cfg = load_config(given)
-    if in_url is not None and load_config(in_url) != cfg:
-        raise _spec_error(url, f"config={in_url} in the URL but config {cfg.name} given")
-    return cfg
+    given = given_config(given)
+    named = None if in_url is None else load_config(in_url)
+    if given is not None and named is not None and named != given:
+        raise _spec_error(url, f"config={in_url} in the URL but config {given.name} given")
+    return given if given is not None else named
 
 
 def _check_world(world: EmulatedWorld, config, seed) -> None:
     """A given world must already be what ``config`` and ``seed`` ask for."""
-    from bench.config import load_config
+    from bench.config import given_config
 
-    if config is not None and load_config(config) != world.config:
+    if config is not None and given_config(config) != world.config:
         raise ValueError(f"open_hardware: the world given has bench config "
                          f"{world.config.name!r}, not {getattr(config, 'name', config)!r}")
     if seed is not None and int(seed) != world.seed:

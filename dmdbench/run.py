@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.config import load_config
+from bench.config import given_config
 from bench.emulator import EmulatedBench
 from contracts.patterns import PatternSet, moment_patterns
 from contracts.timeline import Clock
@@ -64,10 +64,11 @@ def run_emulated(sequence, pattern_time_us: float, out: str | Path | None = None
                  seed: int = 0) -> RunResult:
     """Acquire every whole triple of the sequence at ``pattern_time_us`` and write the run file.
 
-    ``config``: a bench config (bench.config: a preset name, path or BenchConfig) whose effect
-    stages the bench runs, with noise from ``numpy.random.default_rng(seed)``; a triple with a
-    saturated slot is invalid. None (or "ideal") is the plain, exact bench."""
+    ``config``: a BenchConfig (bench.config.load_config) whose effect stages the bench runs,
+    with noise from ``numpy.random.default_rng(seed)``; a triple with a saturated slot is
+    invalid. None (or the ideal config) is the plain, exact bench."""
     t0 = time.perf_counter()
+    config = given_config(config)
     clock = Clock(us_to_ns(pattern_time_us, "pattern_time_us"), phase_ns)
     patterns = patterns or moment_patterns()
     weights, scale = patterns.weights(encoding)
@@ -160,7 +161,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     ``controller.drivers.open_hardware``, or an object with projector, pattern_dmd, detector)
     and write the run file as it goes. Same RunResult as ``run_emulated``.
 
-    ``config`` (bench.config: a preset name, TOML path or BenchConfig) and ``seed`` are the
+    ``config`` (a BenchConfig, bench.config.load_config) and ``seed`` are the
     emulated bench's physics: ``emulated://`` instruments are built with them, so with the same
     seed a run equals ``run_emulated(config=..., seed=...)``'s acquisition bit for bit; real
     instruments are their own physics and refuse a config other than ``ideal``. A hardware
@@ -176,7 +177,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     t0 = time.perf_counter()
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
     patterns = patterns or moment_patterns()
-    cfg = None if config is None else load_config(config)
+    cfg = given_config(config)
     if detector_tau_ns == "auto" and _real_spec(hardware):
         resolve_tau_ns(detector_tau_ns, None)  # refused before any port is opened
     hw, owned = _open_hardware(hardware, cfg, seed)

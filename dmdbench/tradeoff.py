@@ -32,9 +32,7 @@ No correction is applied (the controller's background and deconvolution: dmdbenc
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 import zlib
 from dataclasses import dataclass, replace
@@ -43,10 +41,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dmdbench import DEFAULT_MEDIAN, median_length
+from dmdbench import DEFAULT_MEDIAN
 from dmdbench.metrics import error_summary
 from dmdbench.output_files import refuse_existing, refuse_non_folder, to_json
-from dmdbench.plan import add_config_arguments
 
 if TYPE_CHECKING:
     from bench.emulator import Acquisition
@@ -235,8 +232,8 @@ def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENC
           backend: str = "opencl", progress=None, config=None) -> dict:
     """Every (encoding, budget, plane time) point; G once per encoding. Returns the report
     ``{"sequence", "bench_config", "photon_reference_us", "encodings", "points", "best"}``.
-    ``config``: a bench config (BenchConfig, preset name or path; None or ideal: the
-    photon-budget detector above)."""
+    ``config``: a BenchConfig (bench.config.load_config; None or ideal: the photon-budget
+    detector above)."""
     from contracts.patterns.bitplanes import encoding_for
 
     for t in plane_times_us:
@@ -269,12 +266,10 @@ def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENC
 
 def _non_ideal(config):
     """The BenchConfig, or None for None and ``ideal`` (the plain photon-budget path)."""
-    if config is None:
-        return None
-    from bench.config import load_config
+    from bench.config import given_config
 
-    cfg = load_config(config)
-    return None if cfg == load_config("ideal") else cfg
+    cfg = given_config(config)
+    return None if cfg is None or cfg.is_ideal else cfg
 
 
 def curve_key(point: dict) -> tuple:
@@ -319,70 +314,13 @@ def _progress_line(done: int, total: int, row: dict, bench_config: str = "ideal"
             f"RMSE r {r:.3f} px, {row['wall_s']:.2f} s")
 
 
-# -- command line -------------------------------------------------------------------------------
-
-
-def add_parser(subparsers):
-    """Register ``tradeoff`` with its handler."""
-    p = subparsers.add_parser("tradeoff", help="sweep pattern time, encoding and photon budget: "
-                                               "tracking RMSE against centroid rate")
-    p.add_argument("--sequence", default="fig5",
-                   help="preset name, scene .toml or sequence .h5 (default fig5)")
-    p.add_argument("--pattern-times-us", type=float, nargs="+", default=DEFAULT_PLANE_TIMES_US,
-                   help="plane times t in µs (>= 44, the DLP7000 binary minimum); a dithered "
-                        "pattern takes t, a bitplanes:k one (2^k − 1)·t")
-    p.add_argument("--encodings", type=_csv, default=DEFAULT_ENCODINGS,
-                   help="comma-separated: dithered, grey, bitplanes:k, bitplanes-equal:k "
-                        f"(default {','.join(DEFAULT_ENCODINGS)})")
-    p.add_argument("--photons", type=_photons, nargs="+", default=DEFAULT_PHOTONS,
-                   metavar="PE",
-                   help="photon budgets: mean photoelectrons from the object in one 45-µs S1 "
-                        "slot (shot noise); 'ideal' for a noiseless detector "
-                        "(default ideal 1e4 1e3)")
-    add_config_arguments(p)
-    p.add_argument("--median", type=median_length, default=DEFAULT_MEDIAN,
-                   help=f"median filter length over centroids (1: off; default "
-                        f"{DEFAULT_MEDIAN})")
-    p.add_argument("--backend", choices=["opencl", "numpy"], default="opencl",
-                   help="compute backend of the emulated bench (default opencl, both exact)")
-    p.add_argument("--fidelity", action="store_true",
-                   help="also measure what each emulator fidelity option changes and costs "
-                        "(at 45 and 166 µs; adds a 'fidelity' key to the JSON)")
-    p.add_argument("--fidelity-config", default="paper", metavar="NAME_OR_FILE",
-                   help="bench config whose effects --fidelity turns off one at a time "
-                        "(default paper; 'none': skip the effects)")
-    p.add_argument("-o", "--output", default=DEFAULT_OUTPUT,
-                   help=f"folder for tradeoff.json and tradeoff.png (default {DEFAULT_OUTPUT})")
-    p.add_argument("--json", action="store_true", help="print only the report JSON on stdout")
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-    p.set_defaults(func=cmd_tradeoff)
-    return p
-
-
-def cmd_tradeoff(args) -> int:
-    """Run the sweep, write tradeoff.json and tradeoff.png, print the best points."""
-    from sequences.sequence_file import load_sequence
-
-    for t in args.pattern_times_us:
+def preflight(out, plane_times_us, force: bool = False) -> None:
+    """Refuse bad plane times, an output folder that is a file and existing outputs (unless
+    ``force``), before the sweep."""
+    for t in plane_times_us:
         plane_time_ns(t)
-    out = Path(args.output)
-    refuse_non_folder(out)  # before the sweep, not after it
-    refuse_existing([out / name for name in OUTPUT_NAMES], args.force)
-    seq = load_sequence(args.sequence)
-    report = sweep(seq, args.pattern_times_us, args.encodings, args.photons,
-                   seed=args.seed or 0, median=args.median, backend=args.backend,
-                   progress=lambda line: print(line, file=sys.stderr, flush=True),
-                   config=args.config)
-    if args.fidelity:
-        from dmdbench.fidelity import fidelity_report
-
-        config = None if args.fidelity_config.lower() == "none" else args.fidelity_config
-        report["fidelity"] = fidelity_report(seq, median=args.median, backend=args.backend,
-                                             config=config, seed=args.seed or 0,
-                                             progress=lambda s: print(s, file=sys.stderr))
-    write_outputs(report, out)
-    print(to_json(report) if args.json else format_report(report, out))
-    return 0
+    refuse_non_folder(out)
+    refuse_existing([Path(out) / name for name in OUTPUT_NAMES], force)
 
 
 def write_outputs(report: dict, out: Path) -> None:
@@ -411,31 +349,6 @@ def format_report(report: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
-def _csv(text: str) -> tuple[str, ...]:
-    from contracts.patterns.bitplanes import parse_encoding
-
-    names = tuple(s.strip() for s in text.split(",") if s.strip())
-    try:
-        for name in names:
-            parse_encoding(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return names
-
-
-def _photons(text: str) -> float | None:
-    if text.lower() in ("ideal", "none", "inf"):
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0 or not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r}: a photon budget must be a number > 0 "
-                                         "(pe per 45-µs S1 slot) or 'ideal'")
-    return value
-
-
 __all__ = ["DEFAULT_ENCODINGS", "DEFAULT_PHOTONS", "DEFAULT_PLANE_TIMES_US", "PHOTON_REFERENCE_NS",
-           "Point", "acquire_encoded", "add_parser", "best_points",
+           "Point", "acquire_encoded", "best_points",
            "detector_for", "evaluate", "flux_for", "inner_for", "run_point", "sweep", "to_json"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from dataclasses import replace
 
@@ -11,6 +10,7 @@ import pytest
 
 import bench.emulator
 from dmdbench import compare
+from dmdbench.cli import build_parser
 from sequences.sequence_file import load_sequence
 
 RUN_KEYS = {"pattern_time_us", "frame_rate_hz", "frames", "valid_frames", "rmse_px",
@@ -18,9 +18,7 @@ RUN_KEYS = {"pattern_time_us", "frame_rate_hz", "frames", "valid_frames", "rmse_
 
 
 def cli(argv):
-    parser = argparse.ArgumentParser()
-    compare.add_parser(parser.add_subparsers())
-    args = parser.parse_args(["compare", *argv])
+    args = build_parser().parse_args(["compare", *argv])
     return args.func(args)
 
 

@@ -81,13 +81,13 @@ def _bias(result) -> np.ndarray:
 @pytest.mark.parametrize("how", ["url", "keyword"])
 def test_paper_through_the_controller_equals_the_direct_bench(fig5, how):
     hardware, options = ((f"{NUMPY}&config=paper&seed=3", {}) if how == "url"
-                         else (NUMPY, {"config": "paper", "seed": 3}))
+                         else (NUMPY, {"config": load_config("paper"), "seed": 3}))
     ctrl = run_with_controller(fig5, 45, hardware=hardware, **options)
     acq = _direct(fig5, 45_000, load_config("paper"), 3)
     assert ctrl.intensities.dtype == acq.intensities.dtype
     np.testing.assert_array_equal(ctrl.intensities, acq.intensities)
     assert ctrl.controller["triples"] == len(acq.intensities) // 3 == 536
-    direct = run_emulated(fig5, 45, backend="numpy", config="paper", seed=3)
+    direct = run_emulated(fig5, 45, backend="numpy", config=load_config("paper"), seed=3)
     np.testing.assert_array_equal(ctrl.valid, direct.valid)
     np.testing.assert_array_equal(ctrl.centroid, direct.centroid)
 
@@ -114,37 +114,54 @@ def test_over_ptys_the_served_config_equals_the_direct_bench(fig5_head):
                                    detector_tau_ns=FirstOrderLowPass(20_000.0).tau_ns,
                                    **{k: v for k, v in corrections.items()
                                       if k != "detector_tau_ns"})
-    local = run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper", seed=6,
-                                **corrections)
+    local = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("paper"),
+                                seed=6, **corrections)
     assert ctrl.corrections["background_values"] == local.corrections["background_values"]
     np.testing.assert_array_equal(ctrl.centroid, local.centroid)
 
 
 def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
     plain = run_with_controller(fig5_head, 45, hardware=NUMPY)
-    for config in ("ideal", load_config("ideal")):
-        ideal = run_with_controller(fig5_head, 45, hardware=NUMPY, config=config, seed=7)
-        for name in ("intensities", "centroid", "filtered", "valid", "truth", "schedule"):
-            a, b = getattr(ideal, name), getattr(plain, name)
-            assert a.dtype == b.dtype
-            np.testing.assert_array_equal(a, b, err_msg=name)
-        assert ideal.errors == plain.errors
+    ideal = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("ideal"),
+                                seed=7)
+    for name in ("intensities", "centroid", "filtered", "valid", "truth", "schedule"):
+        a, b = getattr(ideal, name), getattr(plain, name)
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert ideal.errors == plain.errors
+
+
+def test_workflows_take_a_loaded_config_not_a_name(fig5_head):
+    """A config is loaded once, where it enters (bench.config.load_config): the workflows
+    refuse a preset name rather than load it again."""
+    from dmdbench import tradeoff
+    from dmdbench.fidelity import effects_report
+    from dmdbench.hardware import open_hardware
+
+    calls = [lambda: run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper"),
+             lambda: run_emulated(fig5_head, 45, backend="numpy", config="paper"),
+             lambda: tradeoff.sweep(fig5_head, (45.0,), ("dithered",), (None,), config="paper"),
+             lambda: effects_report(fig5_head, "paper", (45.0,)),
+             lambda: open_hardware(NUMPY, config="paper")]
+    for call in calls:
+        with pytest.raises(TypeError, match="load_config"):
+            call()
 
 
 def test_a_config_is_refused_on_real_instruments_and_where_it_contradicts():
     from dmdbench.hardware import open_hardware
 
     real = "projector=/dev/a,pattern_dmd=/dev/b,detector=/dev/c"
-    for config in ("paper", load_config("harsh")):
+    for config in (load_config("paper"), load_config("harsh")):
         with pytest.raises(ValueError, match="real instruments"):
             open_hardware(real, config=config)
     with pytest.raises(ValueError, match="config=paper in the URL"):
-        open_hardware(f"{NUMPY}&config=paper", config="harsh")
+        open_hardware(f"{NUMPY}&config=paper", config=load_config("harsh"))
     with pytest.raises(ValueError, match="seed"):
         open_hardware(f"{NUMPY}&seed=1", seed=2)
     with pytest.raises(ValueError, match="real"):
         run_with_controller(None, 45, hardware=real, detector_tau_ns="auto")
-    with open_hardware(f"{NUMPY}&config=paper", config="paper", seed=4) as hw:
+    with open_hardware(f"{NUMPY}&config=paper", config=load_config("paper"), seed=4) as hw:
         assert hw.world.config == load_config("paper") and hw.world.seed == 4
         with pytest.raises(HardwareError, match="per slot"):
             hw.detector.configure(sample_period_ns=1000)
@@ -211,8 +228,8 @@ def test_streaming_deconvolution_equals_the_whole_run_inverse():
 
 def test_the_controller_deconvolves_block_wise_as_the_whole_run(fig5_head):
     tau = FirstOrderLowPass(20_000.0).tau_ns
-    ctrl = run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper", seed=1,
-                               detector_tau_ns=tau, median=1,
+    ctrl = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("paper"),
+                               seed=1, detector_tau_ns=tau, median=1,
                                controller_options={"block_samples": 7})
     assert ctrl.controller["leading_slots"] == 0 and ctrl.controller["broken_slots"] == 0
     corrected = first_order_inverse(ctrl.intensities, np.full(len(ctrl.intensities), 45_000),
@@ -285,17 +302,16 @@ def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_
 
 
 def test_serve_and_tradeoff_take_a_config():
-    import argparse
-
-    from bench.serve import VirtualBench, add_serve_arguments
+    from bench.serve import VirtualBench
     from dmdbench import tradeoff
+    from dmdbench.cli import build_parser
 
-    args = add_serve_arguments(argparse.ArgumentParser()).parse_args(["--config", "paper"])
+    args = build_parser().parse_args(["serve", "--config", "paper"])
     assert args.config == "paper"
     assert VirtualBench(config="paper").world.config == load_config("paper")
     seq = load_sequence("static-disk")
-    report = tradeoff.sweep(seq, (45.0, 90.0), ("dithered",), (None,), config="paper", seed=1,
-                            backend="numpy")
+    report = tradeoff.sweep(seq, (45.0, 90.0), ("dithered",), (None,),
+                            config=load_config("paper"), seed=1, backend="numpy")
     assert report["bench_config"] == "paper" and len(report["points"]) == 2
     with pytest.raises(ValueError, match="uniform pattern clock"):
-        tradeoff.sweep(seq, (45.0,), ("bitplanes:2",), (None,), config="paper")
+        tradeoff.sweep(seq, (45.0,), ("bitplanes:2",), (None,), config=load_config("paper"))

@@ -1,13 +1,12 @@
 """The planner's output, the ``dmdbench plan`` sub-command, and strict BenchConfig parsing."""
 
-import argparse
 import json
 
 import pytest
 
 from bench.config import BenchConfig, ConfigError, list_configs, load_config, parse_config
 from bench.effects import STAGE_ORDER, plan
-from dmdbench.plan import add_plan_parser
+from dmdbench.cli import build_parser
 
 NOISE_AND_DETECTOR = {"photon_scaling", "background", "shot_noise", "gain_noise",
                       "detector_bandwidth", "digitizer"}
@@ -55,9 +54,7 @@ def test_plan_takes_a_scene_object_and_defaults_to_ideal():
 
 
 def _run_cli(argv, capsys):
-    parser = argparse.ArgumentParser(prog="dmdbench")
-    add_plan_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     assert args.func(args) == 0
     return capsys.readouterr().out
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from bench.config import load_config
 from contracts.patterns import moment_patterns
 from controller.run_file import read_run
 from dmdbench.run import run_emulated, run_with_controller
@@ -118,8 +119,9 @@ def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
 def test_a_bench_config_is_refused_on_real_instruments_and_ideal_is_the_controller_path(fig5):
     with pytest.raises(ValueError, match="real instruments"):
         run_with_controller(fig5, 45, hardware="projector=/dev/a,pattern_dmd=/dev/b,"
-                                               "detector=/dev/c", config="paper")
-    ideal = run_with_controller(fig5, 45, hardware=world_hardware("opencl"), config="ideal")
+                                               "detector=/dev/c", config=load_config("paper"))
+    ideal = run_with_controller(fig5, 45, hardware=world_hardware("opencl"),
+                                config=load_config("ideal"))
     assert ideal.controller is not None
     _assert_same_results(ideal, run_emulated(fig5, 45))
 

@@ -1,4 +1,4 @@
-"""The virtual instruments: served in a thread (pty and TCP), and as ``python -m bench.serve``."""
+"""The virtual instruments: served in a thread (pty and TCP), and as ``dmdbench serve``."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from bench.serve import VirtualBench, add_serve_arguments, run_serve, serve, serve_forever
+from bench.serve import VirtualBench, serve, serve_forever
+from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,9 +128,7 @@ def test_run_serve_refuses_a_busy_port(capsys):
         busy.bind(("127.0.0.1", 0))
         busy.listen(1)
         port = busy.getsockname()[1]
-        args = add_serve_arguments(__import__("argparse").ArgumentParser()).parse_args(
-            ["--tcp", str(port), "--backend", "numpy"])
-        assert run_serve(args) == 2
+        assert cli(["serve", "--tcp", str(port), "--backend", "numpy"]) == 2
     assert "cannot open the tcp links" in capsys.readouterr().err
 
 
@@ -147,10 +146,11 @@ def _read_lines(proc, n, timeout_s=20.0) -> list[str]:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_python_m_bench_serve_prints_its_lines_and_exits_cleanly(sig):
+def test_dmdbench_serve_prints_its_lines_and_exits_cleanly(sig):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "bench.serve", "--pty", "--backend", "numpy"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, "-m", "dmdbench.cli", "serve", "--pty", "--backend",
+                             "numpy"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
     try:
         lines = _read_lines(proc, 4)
         assert len(lines) == 4, (lines, proc.poll())

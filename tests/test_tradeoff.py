@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from dataclasses import replace
 
@@ -10,8 +9,10 @@ import numpy as np
 import pytest
 
 import bench.emulator
+from bench.config import load_config
 from contracts.patterns.bitplanes import encoding_for
 from dmdbench import tradeoff
+from dmdbench.cli import build_parser
 from dmdbench.fidelity import effects_report, fidelity_report
 from dmdbench.run import run_emulated
 from sequences.sequence_file import load_sequence
@@ -27,9 +28,7 @@ def fig5():
 
 
 def cli(argv):
-    parser = argparse.ArgumentParser()
-    tradeoff.add_parser(parser.add_subparsers())
-    args = parser.parse_args(["tradeoff", *argv])
+    args = build_parser().parse_args(["tradeoff", *argv])
     return args.func(args)
 
 
@@ -166,7 +165,7 @@ def test_effects_fidelity_turns_each_planned_effect_off_once():
     from bench.effects import plan
 
     seq = load_sequence("static-disk")
-    report = effects_report(seq, "paper", (45.0,))
+    report = effects_report(seq, load_config("paper"), (45.0,))
     names = [v["name"] for v in report["variants"]]
     assert names[0] == "all effects" and names[-1] == "no effects"
     planned = plan(seq, "paper")

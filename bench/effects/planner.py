@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bench.config import BenchConfig, load_config
+from bench.config import BenchConfig, ideal_config, load_config
 from bench.effects.facts import SceneFacts, scene_facts
 
 STAGE_ORDER = (
@@ -198,7 +198,7 @@ def _as_sequence(sequence_or_scene):
 def plan(sequence_or_scene, config: BenchConfig | str | None = None) -> Plan:
     """The Plan for a sequence (or a Scene, preset name or path) under a bench config (a
     BenchConfig, a preset name or a TOML path; None means ``ideal``)."""
-    cfg = load_config("ideal" if config is None else config)
+    cfg = ideal_config() if config is None else load_config(config)
     facts = scene_facts(_as_sequence(sequence_or_scene))
     runs, skipped = [], []
     for name in STAGE_ORDER:

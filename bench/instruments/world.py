@@ -47,11 +47,10 @@ only) run in order on the values with that Generator; a stage may also define
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
-from bench.config import BenchConfig, load_config
+from bench.config import BenchConfig, ideal_config, load_config
 from bench.emulator import EmulatedBench
 from bench.pmt.ideal import IdealPMT
 from bench.pmt.sampling import sampled_light, samples_of_slots
@@ -233,7 +232,7 @@ class EmulatedWorld:
     config: BenchConfig | str | None = None
 
     def __post_init__(self):
-        self.config = _ideal_config() if self.config is None else load_config(self.config)
+        self.config = ideal_config() if self.config is None else load_config(self.config)
         if self.stages and not self.ideal:
             raise ValueError(f"EmulatedWorld: custom detector stages and the bench config "
                              f"{self.config.name!r} both describe the detector: give one")
@@ -276,7 +275,7 @@ class EmulatedWorld:
     @property
     def ideal(self) -> bool:
         """True when the config turns every effect off (the plain, exact bench)."""
-        return self.config == _ideal_config()
+        return self.config.is_ideal
 
     def pattern_clock(self) -> Clock:
         """DMD 2's clock on the projector's time axis."""
@@ -400,11 +399,6 @@ class EmulatedWorld:
         self.detector.state = "done"
         if self.projector.state == "running" and not self.projector.loop:
             self.projector.state = "done"
-
-
-@lru_cache(maxsize=1)
-def _ideal_config() -> BenchConfig:
-    return load_config("ideal")
 
 
 def slot_markers(schedule: np.ndarray) -> np.ndarray:

@@ -5,9 +5,10 @@
 
 The three instruments share one EmulatedWorld (the same classes as ``emulated://``), each
 wrapped in a protocol Endpoint (the reference implementation of docs/protocol.md) on its own
-link. From the command line (``dmdbench serve`` or ``python -m bench.serve``)::
+link. From the command line (``dmdbench serve``, dmdbench/cli/serve.py, which calls
+``serve_forever``)::
 
-    $ python -m bench.serve --pty
+    $ dmdbench serve --pty
     projector serial:///dev/pts/5
     pattern_dmd serial:///dev/pts/6
     detector serial:///dev/pts/7
@@ -20,21 +21,17 @@ instruments answer with that bench config's physics (bench.config), the same num
 
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
 import threading
 from typing import TYPE_CHECKING
 
-from bench.config import load_config
 from bench.serve.endpoint import Endpoint
 from bench.serve.links import PtyLink, TcpLink
 
 if TYPE_CHECKING:  # the emulated devices bring the whole bench: imported when serving, not
     from bench.instruments.world import EmulatedWorld  # for ``dmdbench --help``
 
-__all__ = ["Endpoint", "VirtualBench", "add_serve_arguments", "main", "run_serve", "serve",
-           "serve_forever"]
+__all__ = ["Endpoint", "VirtualBench", "serve", "serve_forever"]
 
 
 class VirtualBench:
@@ -122,54 +119,3 @@ def serve_forever(kind: str = "pty", port: int | None = None, *, stop_event=None
     finally:
         bench.stop()
     return 0
-
-
-def add_serve_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of ``dmdbench serve``."""
-    link = parser.add_mutually_exclusive_group()
-    link.add_argument("--pty", action="store_true",
-                      help="one pseudo-terminal per instrument (the default)")
-    link.add_argument("--tcp", type=int, metavar="PORT",
-                      help="TCP ports PORT, PORT+1, PORT+2 on 127.0.0.1 (0: any free ports)")
-    parser.add_argument("--backend", choices=["opencl", "numpy"], default="opencl",
-                        help="engine of the inner products (both exact)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of the bench config's random effects (noise, jitter)")
-    parser.add_argument("--config", default="ideal", metavar="NAME_OR_FILE",
-                        help="bench config the instruments emulate: a preset (ideal, paper, "
-                             "harsh) or a TOML file (default ideal: geometry only, exact)")
-    return parser
-
-
-def run_serve(args) -> int:
-    """Run ``dmdbench serve`` with parsed ``args``; SIGINT / SIGTERM end it with status 0."""
-    try:
-        config = load_config(getattr(args, "config", None) or "ideal")
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"dmdbench serve: --config: {exc}", file=sys.stderr)
-        return 2
-    kind, port = ("tcp", args.tcp) if args.tcp is not None else ("pty", None)
-    if port is not None and not 0 <= port <= 65533:
-        print(f"dmdbench serve: --tcp {port}: the port must be in [0, 65533]", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            handlers[sig] = signal.signal(sig, lambda *_: stop.set())
-    try:
-        return serve_forever(kind, port, stop_event=stop, backend=args.backend, seed=args.seed,
-                             config=config)
-    except OSError as exc:
-        print(f"dmdbench serve: cannot open the {kind} links: {exc}; try another --tcp PORT",
-              file=sys.stderr)
-        return 2
-    finally:
-        for sig, previous in handlers.items():
-            signal.signal(sig, previous)
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.serve",
-                                     description="virtual dmdbench instruments on serial links")
-    return run_serve(add_serve_arguments(parser).parse_args(argv))

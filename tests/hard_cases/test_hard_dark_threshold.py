@@ -12,6 +12,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from bench.config import load_config
 from controller.firmware.background import dark_sequence
 from controller.run_file import read_run
 from dmdbench.run import run_with_controller
@@ -31,8 +32,8 @@ def dark(disk):
 
 
 def run(sequence, out=None, **options):
-    return run_with_controller(sequence, 45, out, hardware=NUMPY, config="paper", seed=3,
-                               median=1, **options)
+    return run_with_controller(sequence, 45, out, hardware=NUMPY, config=load_config("paper"),
+                               seed=3, median=1, **options)
 
 
 def test_without_a_threshold_background_light_alone_gives_valid_centroids(dark):

@@ -1,0 +1,49 @@
+"""``dmdbench``: the command line, one module per sub-command.
+
+Each module of this package (``run``, ``compare``, ``tradeoff``, ...) has ``add_parser(sub)``,
+which registers its options (the shared ones come from ``dmdbench.cli.arguments``, defined
+once), and ``main(args)``, which only turns the options into the workflow's inputs (a bench
+config is loaded once, here at the edge), calls the workflow and prints; it returns the exit
+status. The workflows and the bench are imported inside ``main``, so that ``dmdbench --help``
+stays quick.
+
+Errors a user can fix (bad TOML, bad files, existing outputs) print one line naming the file,
+the field and the fix, and exit with status 2; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+EXIT_USAGE = 2
+COMMANDS = ("compare", "run", "tradeoff", "plan", "author", "patterns", "presets", "serve",
+            "console", "selftest")
+"""The sub-commands, in the order ``dmdbench --help`` lists them; each is dmdbench.cli.<name>."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dmdbench",
+        description="Emulated two-DMD single-pixel tracking bench (Zha et al. 2021).")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"{__name__}.{name}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("dmdbench: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileExistsError, FileNotFoundError, KeyError, OSError) as exc:
+        if args.debug:
+            raise
+        print(f"dmdbench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE

@@ -1,0 +1,186 @@
+"""Every option that several sub-commands share, defined once, with its argparse type.
+
+Each ``add_*`` function adds one option (or one group that always travels together) to a
+sub-command's parser; where commands differ in what the option means for them (the default of
+``-o``, what ``--json`` prints) that part is a parameter. The types turn text into values or
+raise ``argparse.ArgumentTypeError`` (a usage error: exit status 2 with the usage line).
+
+Nothing here imports numpy or the bench: ``dmdbench --help`` builds every parser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from contracts.limits import DEFAULT_MEDIAN
+
+DEFAULT_SEQUENCE = "fig5"
+DEFAULT_HARDWARE = "emulated://"
+DEFAULT_CONFIG = "ideal"
+BACKENDS = ("opencl", "numpy")
+HARDWARE_HELP = ('instruments: "emulated://" (default), one serial URL, or '
+                 '"projector=URL,pattern_dmd=URL,detector=URL"')
+
+# -- types --------------------------------------------------------------------------------------
+
+
+def median_length(text: str) -> int:
+    """``--median``: a window length >= 1 (1 turns the filter off)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 (1 turns the filter off), got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give an integer >= 1")
+    return value
+
+
+def background(text: str):
+    """``--background``: ``measure`` → "measure", ``none`` → None, ``B1,B2,B3`` → floats."""
+    from dmdbench.corrections import MEASURE, NONE
+
+    value = str(text).strip().lower()
+    if value == MEASURE:
+        return MEASURE
+    if value == NONE:
+        return None
+    try:
+        values = tuple(float(v) for v in value.split(","))
+    except ValueError:
+        values = ()
+    if len(values) < 2 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(
+            f"--background {text!r}: give measure, none or one finite number per pattern "
+            "(B1,B2,B3)")
+    return values
+
+
+def tau_us(text: str):
+    """``--deconvolve-tau-us``: ``auto`` → "auto", ``none`` → None, µs > 0 → float ns."""
+    from dmdbench.corrections import AUTO, NONE
+
+    value = str(text).strip().lower()
+    if value in (AUTO, NONE):
+        return None if value == NONE else AUTO
+    try:
+        tau = float(value)
+    except ValueError:
+        tau = float("nan")
+    if not math.isfinite(tau) or tau <= 0:
+        raise argparse.ArgumentTypeError(f"--deconvolve-tau-us {text!r}: give a time constant "
+                                         "in µs > 0, auto or none")
+    return tau * 1000.0
+
+
+# -- options ------------------------------------------------------------------------------------
+
+
+def add_sequence(parser) -> None:
+    parser.add_argument("--sequence", default=DEFAULT_SEQUENCE,
+                        help=f"preset name, scene .toml or sequence .h5 (default "
+                             f"{DEFAULT_SEQUENCE})")
+
+
+def add_pattern_time(parser, *, default, several: bool = False, help: str) -> None:
+    """``--pattern-time-us``: DMD 2's pattern period in µs (checked by the workflow: >= 44,
+    a whole number of ns); ``several``: one or more of them."""
+    parser.add_argument("--pattern-time-us", type=float, default=default,
+                        nargs="+" if several else None, help=help)
+
+
+def add_hardware(parser) -> None:
+    parser.add_argument("--hardware", default=DEFAULT_HARDWARE, help=HARDWARE_HELP)
+
+
+def add_backend(parser) -> None:
+    parser.add_argument("--backend", choices=BACKENDS, default=BACKENDS[0],
+                        help="compute backend of the emulated instruments (default opencl, "
+                             "both exact)")
+
+
+def add_median(parser) -> None:
+    parser.add_argument("--median", type=median_length, default=DEFAULT_MEDIAN,
+                        help=f"median filter length over centroids (1: off; default "
+                             f"{DEFAULT_MEDIAN})")
+
+
+def add_config(parser) -> None:
+    """``--config NAME_OR_FILE`` (bench config preset or TOML; default ideal) and ``--seed N``:
+    the emulated bench's physics. The sub-command loads it once with ``bench_config``."""
+    from bench.config import list_configs
+
+    parser.add_argument("--config", default=DEFAULT_CONFIG, metavar="NAME_OR_FILE",
+                        help=f"bench config: a preset ({', '.join(list_configs())}) or a TOML "
+                             f"file (default {DEFAULT_CONFIG}: geometry only, exact)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of the random stages (noise, jitter) of the bench "
+                             "config (default 0)")
+
+
+def add_corrections(parser) -> None:
+    """``--background``, ``--background-passes`` and ``--deconvolve-tau-us``: the controller's
+    corrections (dmdbench.corrections)."""
+    parser.add_argument("--background", type=background, default=None,
+                        metavar="measure|none|B1,B2,B3",
+                        help="background subtracted before the centroid: measure (a dark run "
+                             "of the same timing first), none (default), or one value per "
+                             "pattern")
+    parser.add_argument("--background-passes", type=positive_int, default=None, metavar="N",
+                        help="passes over the patterns of the dark run (default: as long as "
+                             "the sequence)")
+    parser.add_argument("--deconvolve-tau-us", type=tau_us, default=None,
+                        dest="detector_tau_ns", metavar="TAU|auto|none",
+                        help="undo the detector's first-order response of time constant TAU "
+                             "µs; auto: from the bench config's pmt.bandwidth_hz (emulated "
+                             "hardware only); none (default)")
+
+
+def add_output(parser, help: str, default: str | None = None) -> None:
+    """``-o/--output``: required unless there is a ``default`` (named in the help)."""
+    if default is None:
+        parser.add_argument("-o", "--output", required=True, help=help)
+    else:
+        parser.add_argument("-o", "--output", default=default,
+                            help=f"{help} (default {default})")
+
+
+def add_force(parser) -> None:
+    parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
+
+
+def add_json(parser, help: str) -> None:
+    parser.add_argument("--json", action="store_true", help=help)
+
+
+# -- values -------------------------------------------------------------------------------------
+
+
+def bench_config(args):
+    """The BenchConfig of ``--config``, loaded once here at the edge; the workflows get the
+    object."""
+    from bench.config import load_config
+
+    return load_config(args.config)
+
+
+def seed(args) -> int:
+    """``--seed`` (0 when not given)."""
+    return args.seed or 0
+
+
+def corrections(args) -> dict:
+    """The correction options as run_with_controller's keyword arguments."""
+    return {"background": args.background, "background_passes": args.background_passes,
+            "detector_tau_ns": args.detector_tau_ns}

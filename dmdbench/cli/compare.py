@@ -1,0 +1,57 @@
+"""``dmdbench compare``: one sequence at several pattern times against one truth (Fig. 5)."""
+
+from __future__ import annotations
+
+from dmdbench.cli import arguments
+from dmdbench.compare import DEFAULT_OUTPUT, DEFAULT_PATTERN_TIMES_US
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("compare", help="one sequence at several pattern times against the "
+                                       "same truth (the paper's Fig. 5)")
+    arguments.add_sequence(p)
+    arguments.add_pattern_time(p, default=DEFAULT_PATTERN_TIMES_US, several=True,
+                               help="DMD 2 pattern times in µs (>= 44; default 45 166: ~7400 "
+                                    "and ~2000 Hz)")
+    arguments.add_hardware(p)
+    arguments.add_config(p)
+    arguments.add_corrections(p)
+    arguments.add_median(p)
+    arguments.add_output(p, "folder to write into", DEFAULT_OUTPUT)
+    arguments.add_json(p, "print only the summary JSON on stdout")
+    arguments.add_force(p)
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    """Load the sequence once, run every rate, write the outputs, print the table (or JSON)."""
+    from dmdbench.compare import compare, format_table, output_paths, preflight, run_file_name
+    from dmdbench.output_files import to_json
+    from sequences.sequence_file import load_sequence
+
+    preflight(args.output, args.pattern_time_us, args.force)
+    config = arguments.bench_config(args)
+    seq = load_sequence(args.sequence)
+    report = compare(seq, args.pattern_time_us, args.output, hardware=args.hardware,
+                     config=config, median=args.median, force=args.force,
+                     seed=arguments.seed(args), corrections=arguments.corrections(args))
+    if args.json:
+        print(to_json(report))
+    else:
+        print(format_table(report))
+        print(_setup_line(report))
+        print(f"\n{args.output}: {', '.join(p.name for p in output_paths(args.output, []))}, "
+              f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}")
+    return 0
+
+
+def _setup_line(report: dict) -> str:
+    """"bench config paper, seed 0; background measured, deconvolution auto (τ 7.958 µs)"."""
+    first = report["runs"][0] if report["runs"] else {}
+    text = f"bench config {first.get('bench_config', 'ideal')}, seed {first.get('seed', 0)}"
+    c = first.get("corrections") or {}
+    if c:
+        text += f"; background {c['background']}, deconvolution {c['deconvolution']}"
+        if c.get("detector_tau_ns"):
+            text += f" (τ {c['detector_tau_ns'] / 1000:.3f} µs)"
+    return text

@@ -1,0 +1,109 @@
+"""``dmdbench run``: one run of a sequence on the bench, written to a run file."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from dmdbench.cli import arguments
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="one run of a sequence on the bench, written to a run file")
+    arguments.add_sequence(p)
+    arguments.add_pattern_time(p, default=45.0,
+                               help="DMD 2 pattern period in µs (45 → ~7400 Hz, 166 → ~2000 Hz)")
+    p.add_argument("--pattern-phase-ns", type=int, default=0,
+                   help="start of the first pattern slot in ns on the projector's time axis "
+                        "(default 0: with frame 0)")
+    p.add_argument("--encoding", choices=["dithered", "grey"], default="dithered",
+                   help="binary dithered patterns (as on the DMD) or ideal grey ones")
+    arguments.add_backend(p)
+    arguments.add_median(p)
+    arguments.add_hardware(p)
+    p.add_argument("--sample-period-ns", type=int, default=0,
+                   help="detector sampling (0: one integrated sample per pattern slot)")
+    arguments.add_config(p)
+    arguments.add_corrections(p)
+    arguments.add_output(p, "run file to write (HDF5)")
+    arguments.add_force(p)
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    """A run through the firmware controller on ``--hardware``; exit 1 on a FAULT (the run
+    file keeps every block acquired before it, marked aborted with the cause).
+
+    ``--config`` / ``--seed`` are the emulated bench's physics (refused on real instruments
+    unless ``ideal``); ``--background`` and ``--deconvolve-tau-us`` the controller's
+    corrections (dmdbench.corrections). ``--encoding grey`` (ideal undithered patterns,
+    which no binary DMD can show) takes the direct emulated path instead, and only with the
+    emulated bench and no corrections."""
+    from contracts.patterns.bitplanes import check_plane_time
+    from contracts.ports import HardwareError
+    from contracts.units import us_to_ns
+    from controller.firmware import ControllerFault
+    from dmdbench.output_files import refuse_existing
+    from dmdbench.run import emulated_spec, run_emulated, run_with_controller
+    from sequences.sequence_file import load_sequence
+
+    refuse_existing([args.output], args.force)
+    check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
+    if args.encoding == "grey":
+        _check_grey(args)
+    config = arguments.bench_config(args)
+    seq = load_sequence(args.sequence)
+    try:
+        if args.encoding == "grey":
+            print("dmdbench run: grey patterns: direct emulated path (not the controller)",
+                  file=sys.stderr)
+            result = run_emulated(seq, args.pattern_time_us, args.output, encoding="grey",
+                                  backend=args.backend, phase_ns=args.pattern_phase_ns,
+                                  median=args.median, force=args.force,
+                                  config=None if config.is_ideal else config,
+                                  seed=arguments.seed(args))
+        else:
+            result = run_with_controller(
+                seq, args.pattern_time_us, args.output, encoding=args.encoding,
+                hardware=emulated_spec(args.hardware, args.backend),
+                phase_ns=args.pattern_phase_ns, median=args.median, force=args.force,
+                detector_sample_period_ns=args.sample_period_ns, config=config,
+                seed=args.seed, **arguments.corrections(args))
+    except (ControllerFault, HardwareError) as exc:
+        if args.debug:
+            raise
+        kept = (f"; {args.output} keeps every block before it, marked aborted"
+                if Path(args.output).exists() else "")
+        print(f"dmdbench run: {exc}{kept}", file=sys.stderr)
+        return 1
+    s = result.summary()
+    print(f"{args.output}: {s['frames']} centroids ({s['valid_frames']} valid) at "
+          f"{s['frame_rate_hz']:.0f} Hz; tracking RMSE r = {s['rmse_px']['r']:.3f} px, "
+          f"window RMSE r = {s['rmse_window_px']['r']:.3f} px; {s['wall_s']:.2f} s")
+    print(f"bench config {config.name}{_corrections_text(result.corrections)}")
+    return 0
+
+
+def _corrections_text(corrections: dict | None) -> str:
+    """"; background measured (b = …), deconvolved (τ = … µs)" for the run's summary line."""
+    if not corrections:
+        return ""
+    parts = []
+    if corrections["background"] != "none":
+        values = ", ".join(f"{b:.4g}" for b in corrections["background_values"])
+        parts.append(f"background {corrections['background']} ({values})")
+    if "detector_tau_ns" in corrections:
+        parts.append(f"deconvolved (τ = {corrections['detector_tau_ns'] / 1000:.3f} µs, "
+                     f"{corrections['deconvolution']})")
+    return "; " + ", ".join(parts) if parts else "; no corrections"
+
+
+def _check_grey(args) -> None:
+    """``--encoding grey`` is the direct emulated path: no real instruments, no corrections."""
+    if not args.hardware.startswith("emulated://"):
+        raise ValueError(f"--encoding grey needs --hardware emulated:// (a DMD shows binary "
+                         f"patterns only), not {args.hardware!r}; use --encoding dithered")
+    if args.background is not None or args.detector_tau_ns is not None:
+        raise ValueError("--background and --deconvolve-tau-us are the controller's "
+                         "corrections; --encoding grey runs without the controller: use "
+                         "--encoding dithered")

@@ -1,0 +1,103 @@
+"""``dmdbench tradeoff``: sweep pattern time, encoding and photon budget (dmdbench.tradeoff)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from dmdbench.cli import arguments
+from dmdbench.tradeoff import (
+    DEFAULT_ENCODINGS,
+    DEFAULT_OUTPUT,
+    DEFAULT_PHOTONS,
+    DEFAULT_PLANE_TIMES_US,
+)
+
+DEFAULT_FIDELITY_CONFIG = "paper"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("tradeoff", help="sweep pattern time, encoding and photon budget: "
+                                        "tracking RMSE against centroid rate")
+    arguments.add_sequence(p)
+    p.add_argument("--pattern-times-us", type=float, nargs="+", default=DEFAULT_PLANE_TIMES_US,
+                   help="plane times t in µs (>= 44, the DLP7000 binary minimum); a dithered "
+                        "pattern takes t, a bitplanes:k one (2^k − 1)·t")
+    p.add_argument("--encodings", type=encodings, default=DEFAULT_ENCODINGS,
+                   help="comma-separated: dithered, grey, bitplanes:k, bitplanes-equal:k "
+                        f"(default {','.join(DEFAULT_ENCODINGS)})")
+    p.add_argument("--photons", type=photons, nargs="+", default=DEFAULT_PHOTONS,
+                   metavar="PE",
+                   help="photon budgets: mean photoelectrons from the object in one 45-µs S1 "
+                        "slot (shot noise); 'ideal' for a noiseless detector "
+                        "(default ideal 1e4 1e3)")
+    arguments.add_config(p)
+    arguments.add_median(p)
+    arguments.add_backend(p)
+    p.add_argument("--fidelity", action="store_true",
+                   help="also measure what each emulator fidelity option changes and costs "
+                        "(at 45 and 166 µs; adds a 'fidelity' key to the JSON)")
+    p.add_argument("--fidelity-config", default=DEFAULT_FIDELITY_CONFIG, metavar="NAME_OR_FILE",
+                   help="bench config whose effects --fidelity turns off one at a time "
+                        f"(default {DEFAULT_FIDELITY_CONFIG}; 'none': skip the effects)")
+    arguments.add_output(p, "folder for tradeoff.json and tradeoff.png", DEFAULT_OUTPUT)
+    arguments.add_json(p, "print only the report JSON on stdout")
+    arguments.add_force(p)
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    """Run the sweep, write tradeoff.json and tradeoff.png, print the best points."""
+    from bench.config import load_config
+    from dmdbench.output_files import to_json
+    from dmdbench.tradeoff import format_report, preflight, sweep, write_outputs
+    from sequences.sequence_file import load_sequence
+
+    out = Path(args.output)
+    preflight(out, args.pattern_times_us, args.force)  # before the sweep, not after it
+    config = arguments.bench_config(args)
+    fidelity_config = (None if not args.fidelity or args.fidelity_config.lower() == "none"
+                       else load_config(args.fidelity_config))
+    seq = load_sequence(args.sequence)
+    report = sweep(seq, args.pattern_times_us, args.encodings, args.photons,
+                   seed=arguments.seed(args), median=args.median, backend=args.backend,
+                   progress=lambda line: print(line, file=sys.stderr, flush=True),
+                   config=config)
+    if args.fidelity:
+        from dmdbench.fidelity import fidelity_report
+
+        report["fidelity"] = fidelity_report(seq, median=args.median, backend=args.backend,
+                                             config=fidelity_config, seed=arguments.seed(args),
+                                             progress=lambda s: print(s, file=sys.stderr))
+    write_outputs(report, out)
+    print(to_json(report) if args.json else format_report(report, out))
+    return 0
+
+
+def encodings(text: str) -> tuple[str, ...]:
+    """``--encodings``: comma-separated encoding names, each checked."""
+    from contracts.patterns.bitplanes import parse_encoding
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    try:
+        for name in names:
+            parse_encoding(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return names
+
+
+def photons(text: str) -> float | None:
+    """``--photons``: a budget > 0 (pe per 45-µs S1 slot), or ``ideal`` (None)."""
+    if text.lower() in ("ideal", "none", "inf"):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r}: a photon budget must be a number > 0 "
+                                         "(pe per 45-µs S1 slot) or 'ideal'")
+    return value
