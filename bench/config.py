@@ -22,24 +22,32 @@ from __future__ import annotations
 
 import functools
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
+from contracts.strict_toml import (
+    NONE,
+    Kind,
+    Number,
+    Numbers,
+    Table,
+    TomlError,
+    bounds_text,
+    parse,
+    read_text,
+)
+
 CONFIGS_DIR = Path(__file__).parent / "configs"
-NONE = "none"
 PAPER_DESCRIPTION = (
     "Zha et al. 2021: ViALUX STAR-07 + V7000 (DLP7000), Thorlabs PMM02, Spectrum M4i")
 
 
-class ConfigError(ValueError):
+class ConfigError(TomlError):
     """A bench config that cannot be used: ``file``, dotted ``field`` and ``message``."""
 
-    def __init__(self, file, field: str, message: str):
-        self.file = str(file)
-        self.field = field
-        self.message = message
-        super().__init__(f"{self.file}: {field}: {message}")
+
+CONFIG = Kind(ConfigError, "the bench config", "a bench config")
+"""How contracts.strict_toml names a bench config's errors."""
 
 
 @dataclass(frozen=True)
@@ -168,30 +176,31 @@ _SECTIONS = {"light": LightConfig, "pmt": PMTConfig, "digitizer": DigitizerConfi
              "projector": ProjectorConfig, "pattern_dmd": PatternDMDConfig,
              "clocks": ClockConfig, "optics": OpticsConfig}
 
-# (kind, bounds) of every field: kind is "number", "integer", "optional_number",
-# "optional_integer", "contrast" (number >= 1 or inf) or "pair" (two numbers).
+# The rule of every field (contracts.strict_toml): a number within bounds, an integer, "none"
+# for the optional ones, inf for a contrast ratio, a pair of numbers.
 _RULES = {
-    "light.flux_pe_per_mirror_us": ("optional_number", dict(gt=0, le=1e9)),
-    "light.collection_efficiency": ("number", dict(gt=0, le=1)),
-    "light.ambient_background_pe_per_us": ("number", dict(ge=0, le=1e12)),
-    "pmt.gain_e_per_pe": ("number", dict(ge=1, le=1e10)),
-    "pmt.excess_noise_factor": ("number", dict(ge=1, le=10)),
-    "pmt.dark_count_rate_hz": ("number", dict(ge=0, le=1e12)),
-    "pmt.bandwidth_hz": ("optional_number", dict(gt=0, le=1e12)),
-    "pmt.transimpedance_v_per_a": ("number", dict(gt=0, le=1e12)),
-    "digitizer.bits": ("optional_integer", dict(ge=1, le=24)),
-    "digitizer.input_range_v": ("number", dict(gt=0, le=1e3)),
-    "digitizer.samples_per_slot": ("integer", dict(ge=1, le=10**7)),
-    "projector.contrast_ratio": ("contrast", dict(ge=1)),
-    "pattern_dmd.contrast_ratio": ("contrast", dict(ge=1)),
-    "pattern_dmd.transition_ns": ("integer", dict(ge=0, le=10**9)),
-    "clocks.phase_ns": ("integer", dict(ge=-(10**12), le=10**12)),
-    "clocks.drift_ppm": ("number", dict(ge=-1e4, le=1e4)),
-    "clocks.trigger_jitter_ns_rms": ("number", dict(ge=0, le=1e9)),
-    "optics.scale": ("number", dict(gt=0.1, le=10)),
-    "optics.rotation_deg": ("number", dict(ge=-180, le=180)),
-    "optics.offset_mirrors": ("pair", dict(ge=-1024, le=1024)),
-    "optics.blur_sigma_mirrors": ("number", dict(ge=0, le=100)),
+    "light.flux_pe_per_mirror_us": Number(gt=0, le=1e9, optional=True),
+    "light.collection_efficiency": Number(gt=0, le=1),
+    "light.ambient_background_pe_per_us": Number(ge=0, le=1e12),
+    "pmt.gain_e_per_pe": Number(ge=1, le=1e10),
+    "pmt.excess_noise_factor": Number(ge=1, le=10),
+    "pmt.dark_count_rate_hz": Number(ge=0, le=1e12),
+    "pmt.bandwidth_hz": Number(gt=0, le=1e12, optional=True),
+    "pmt.transimpedance_v_per_a": Number(gt=0, le=1e12),
+    "digitizer.bits": Number(ge=1, le=24, integer=True, optional=True),
+    "digitizer.input_range_v": Number(gt=0, le=1e3),
+    "digitizer.samples_per_slot": Number(ge=1, le=10**7, integer=True),
+    "projector.contrast_ratio": Number(ge=1, inf=True),
+    "pattern_dmd.contrast_ratio": Number(ge=1, inf=True),
+    "pattern_dmd.transition_ns": Number(ge=0, le=10**9, integer=True),
+    "clocks.phase_ns": Number(ge=-(10**12), le=10**12, integer=True),
+    "clocks.drift_ppm": Number(ge=-1e4, le=1e4),
+    "clocks.trigger_jitter_ns_rms": Number(ge=0, le=1e9),
+    "optics.scale": Number(gt=0.1, le=10),
+    "optics.rotation_deg": Number(ge=-180, le=180),
+    "optics.offset_mirrors": Numbers(2, Number(ge=-1024, le=1024), what=bounds_text(
+        "a list of two numbers [row, col]", ge=-1024, le=1024)),
+    "optics.blur_sigma_mirrors": Number(ge=0, le=100),
 }
 
 
@@ -208,70 +217,20 @@ def _toml_value(v) -> str:
     return f'"{escaped}"'
 
 
-def _bounds_text(ge=None, gt=None, le=None) -> str:
-    parts = [f">= {ge:g}" if ge is not None else "", f"> {gt:g}" if gt is not None else "",
-             f"<= {le:g}" if le is not None else ""]
-    return " and ".join(p for p in parts if p)
-
-
-def _check_value(file, name: str, value, kind: str, bounds: dict):
-    """One field's value, converted (float, int, None or a tuple), or ConfigError."""
-    optional = kind.startswith("optional_")
-    base = kind.removeprefix("optional_")
-    allowed = {"number": "a number", "integer": "an integer", "contrast": "a number or inf",
-               "pair": "a list of two numbers [row, col]"}[base]
-    allowed = f"{allowed} {_bounds_text(**bounds)}".strip()
-    if optional:
-        allowed += ' or "none"'
-        if value == NONE:
-            return None
-    if base == "pair":
-        if not isinstance(value, list) or len(value) != 2:
-            raise ConfigError(file, name, f"must be {allowed}, got {value!r}")
-        return tuple(_check_value(file, f"{name}[{i}]", v, "number", bounds)
-                     for i, v in enumerate(value))
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(file, name, f"must be {allowed}, got {value!r}")
-    if isinstance(value, int) and value.bit_length() > 1000:  # beyond any float: no inf, no crash
-        raise ConfigError(file, name, f"must be {allowed}, got an integer of "
-                                      f"{value.bit_length()} bits")
-    if base == "integer" and not isinstance(value, int):
-        raise ConfigError(file, name, f"must be {allowed} (no decimal point), got {value!r}")
-    if math.isnan(value) or (math.isinf(value) and not (base == "contrast" and value > 0)):
-        raise ConfigError(file, name, f"must be {allowed}, got {value}")
-    lo, lo_open, hi = bounds.get("ge"), bounds.get("gt"), bounds.get("le")
-    if ((lo is not None and value < lo) or (lo_open is not None and value <= lo_open)
-            or (hi is not None and value > hi)):
-        raise ConfigError(file, name, f"must be {allowed}, got {value:g}")
-    return int(value) if base == "integer" else float(value)
-
-
-def _check_table(file, section: str, table, known: list[str]) -> None:
-    """ConfigError unless ``table`` is a TOML table whose keys are all in ``known``."""
-    if not isinstance(table, dict):
-        raise ConfigError(file, section, f"must be a table ([{section}]), got {table!r}")
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ConfigError(file, f"{section}.{unknown[0]}",
-                          f"unknown key; allowed in [{section}]: {', '.join(known)}")
-
-
-def _parse_section(file, section: str, table) -> object:
+def _parse_section(root: Table, section: str) -> object:
     cls = _SECTIONS[section]
-    _check_table(file, section, table, [f.name for f in fields(cls)])
-    values = {}
-    for key, value in table.items():
-        kind, bounds = _RULES[f"{section}.{key}"]
-        values[key] = _check_value(file, f"{section}.{key}", value, kind, bounds)
+    table = root.table(section)
+    table.finish([f.name for f in fields(cls)], where=f" in [{section}]")
+    values = {key: table.get(key, _RULES[f"{section}.{key}"]) for key in table.data}
     return cls(**values)
 
 
-def _parse_meta(file, table) -> dict:
-    _check_table(file, "bench", table, ["name", "description"])
-    for key, value in table.items():
-        if not isinstance(value, str):
-            raise ConfigError(file, f"bench.{key}", f"must be a string, got {value!r}")
-    return dict(table)
+def _parse_meta(root: Table) -> dict:
+    table = root.table("bench")
+    if table is None:
+        return {}
+    table.finish(["name", "description"], where=" in [bench]")
+    return {key: table.string(key) for key in table.data}
 
 
 def _check_consistency(file, cfg: BenchConfig) -> None:
@@ -291,17 +250,10 @@ def _check_consistency(file, cfg: BenchConfig) -> None:
 
 def parse_config(text: str, source: str = "<string>") -> BenchConfig:
     """A BenchConfig from TOML text; ``source`` names the file in errors."""
-    try:
-        data = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer of > 4300 digits
-        raise ConfigError(source, "file", f"not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - set(_SECTIONS) - {"bench"})
-    if unknown:
-        raise ConfigError(source, unknown[0], "unknown table; allowed: bench, "
-                                              + ", ".join(_SECTIONS))
-    meta = _parse_meta(source, data.get("bench", {}))
-    sections = {name: _parse_section(source, name, data[name])
-                for name in _SECTIONS if name in data}
+    root = Table(parse(text, source, CONFIG), "", source, CONFIG)
+    root.finish(["bench", *_SECTIONS], noun="table", where="")
+    meta = _parse_meta(root)
+    sections = {name: _parse_section(root, name) for name in _SECTIONS if name in root.data}
     cfg = BenchConfig(name=meta.get("name", Path(source).stem), source=source,
                       description=meta.get("description", ""), **sections)
     _check_consistency(source, cfg)
@@ -340,13 +292,4 @@ def load_config(name_or_path) -> BenchConfig:
         raise FileNotFoundError(f"{text}: no such bench config; presets: "
                                 f"{', '.join(list_configs())}, or give a .toml file")
     source = text if path.parent == CONFIGS_DIR else str(path)
-    try:
-        content = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(source, "file", f"not UTF-8 text (byte {exc.object[exc.start]:#04x} "
-                                          f"at offset {exc.start}): a bench config is a TOML "
-                                          "file") from None
-    except OSError as exc:
-        raise ConfigError(source, "file", f"cannot read the bench config: "
-                                          f"{exc.strerror or exc}") from None
-    return parse_config(content, source)
+    return parse_config(read_text(path, CONFIG, source), source)

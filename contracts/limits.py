@@ -31,3 +31,6 @@ MAX_BLOCK_BYTES = 8 << 20
 """Largest definite-length block payload (8 MiB: a (P ≤ 85) pattern set, a full uint8 frame)."""
 MAX_FETCH_SAMPLES = 65536
 """Most detector samples one fetch returns, on every implementation of the port."""
+
+MAX_TOML_BYTES = 16 << 20
+"""Largest scene spec or bench config file read (16 MiB: far beyond any hand-written TOML)."""

@@ -30,14 +30,13 @@ Errors raise :class:`SceneError` naming the file, the dotted field and what is a
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from contracts.limits import MAX_SEQUENCE_BYTES
+from contracts.strict_toml import REQUIRED, Kind, Table, TomlError, parse, read_text
 from sequences import shapes, trajectory
 from sequences.shapes import Shape
 from sequences.trajectory import Trajectory, Vibration
@@ -50,17 +49,15 @@ SPLINE_BC = ("not-a-knot", "natural", "clamped", "periodic")
 MAX_SIZE_PX = 10_000
 """Largest shape size (px): ~40 fields across, far beyond any use, well below overflow."""
 _BYTES_PER_FRAME = {"binary": 768 * 128, "uint8": 768 * 1024}
-_REQUIRED = object()
 
 
-class SceneError(ValueError):
+class SceneError(TomlError):
     """A scene spec that cannot be rendered: ``file``, dotted ``field`` and ``message``."""
 
-    def __init__(self, file, field: str, message: str):
-        self.file = str(file)
-        self.field = field
-        self.message = message
-        super().__init__(f"{self.file}: {field}: {message}")
+
+SCENE = Kind(SceneError, "the scene file", "a scene", file_field="<file>", toml_field="<toml>",
+             say_finite=True)
+"""How contracts.strict_toml names a scene's errors."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,126 +104,7 @@ class Scene:
         return (np.arange(self.frames, dtype=np.float64) + 0.5) * (self.frame_period_ns / 1000.0)
 
 
-class _Table:
-    """One TOML table under validation: typed getters that record which keys are known."""
-
-    def __init__(self, data, path: str, file: str):
-        self.data, self.path, self.file = data, path, file
-        self.known: list[str] = []
-
-    def field(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def error(self, key: str, message: str) -> SceneError:
-        return SceneError(self.file, self.field(key), message)
-
-    def has(self, key: str) -> bool:
-        self.known.append(key)
-        return key in self.data
-
-    def _get(self, key, default, what):
-        self.known.append(key)
-        if key in self.data:
-            return self.data[key]
-        if default is _REQUIRED:
-            raise self.error(key, f"required key is missing ({what})")
-        return default
-
-    def number(self, key, default=_REQUIRED, *, gt=None, ge=None, le=None) -> float:
-        what = _bounds_text("a number", gt, ge, le)
-        return _check_number(self._get(key, default, what), self.file, self.field(key),
-                             what, gt, ge, le)
-
-    def integer(self, key, default=_REQUIRED, *, ge=None, le=None) -> int:
-        what = _bounds_text("an integer", None, ge, le)
-        value = self._get(key, default, what)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"must be {what}, got {value!r}")
-        if value.bit_length() > 63:  # later arithmetic is int64 / float: refuse it here
-            raise self.error(key, f"must be {what}, got an integer of {value.bit_length()} bits")
-        if (ge is not None and value < ge) or (le is not None and value > le):
-            raise self.error(key, f"must be {what}, got {value}")
-        return value
-
-    def choice(self, key, choices, default=_REQUIRED) -> str:
-        what = "one of " + ", ".join(f'"{c}"' for c in choices)
-        value = self._get(key, default, what)
-        if value not in choices or not isinstance(value, str):
-            raise self.error(key, f"must be {what}, got {value!r}")
-        return value
-
-    def string(self, key, default=_REQUIRED) -> str:
-        value = self._get(key, default, "a string")
-        if not isinstance(value, str):
-            raise self.error(key, f"must be a string, got {value!r}")
-        return value
-
-    def vector(self, key, n, default=_REQUIRED, *, gt=None, ge=None) -> tuple[float, ...]:
-        bounds = _bounds_text("", gt, ge, None)
-        what = f"a list of {n} numbers" + (f", each {bounds}" if bounds else "")
-        value = self._get(key, default, what)
-        if value is None and default is None and key not in self.data:
-            return None  # an optional vector left out (e.g. random_walk.bounds_px)
-        if not isinstance(value, list | tuple) or len(value) != n:
-            raise self.error(key, f"must be {what}, got {value!r}")
-        return tuple(_check_number(v, self.file, f"{self.field(key)}[{i}]", "a number", gt, ge,
-                                   None) for i, v in enumerate(value))
-
-    def points(self, key, min_count) -> tuple[tuple[float, float], ...]:
-        what = f"a list of at least {min_count} [x, y] points"
-        value = self._get(key, _REQUIRED, what)
-        if not isinstance(value, list) or len(value) < min_count:
-            raise self.error(key, f"must be {what}, got {value!r}")
-        out = []
-        for i, p in enumerate(value):
-            if not isinstance(p, list) or len(p) != 2:
-                raise self.error(f"{key}[{i}]", f"must be an [x, y] pair of numbers, got {p!r}")
-            out.append(tuple(_check_number(c, self.file, f"{self.field(key)}[{i}][{j}]",
-                                           "a number", None, None, None)
-                             for j, c in enumerate(p)))
-        return tuple(out)
-
-    def table(self, key, required: bool) -> _Table | None:
-        value = self._get(key, _REQUIRED if required else None, "a table")
-        if value is None:
-            return None
-        if not isinstance(value, dict):
-            raise self.error(key, f"must be a table ([{self.field(key)}]), got {value!r}")
-        return _Table(value, self.field(key), self.file)
-
-    def finish(self) -> None:
-        """Reject keys no getter asked for."""
-        unknown = sorted(set(self.data) - set(self.known))
-        if unknown:
-            allowed = ", ".join(sorted(set(self.known))) or "none"
-            raise self.error(unknown[0], f"unknown key; allowed here: {allowed}")
-
-
-def _bounds_text(what, gt, ge, le) -> str:
-    parts = [f"> {gt}" if gt is not None else "", f">= {ge}" if ge is not None else "",
-             f"<= {le}" if le is not None else ""]
-    bounds = " and ".join(p for p in parts if p)
-    return f"{what} {bounds}".strip() if bounds else what
-
-
-def _check_number(value, file, field, what, gt, ge, le) -> float:
-    """A finite int or float within bounds, as float."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SceneError(file, field, f"must be {what}, got {value!r}")
-    if isinstance(value, int) and value.bit_length() > 1000:  # float() would overflow
-        raise SceneError(file, field, f"must be a finite number ({what}), got an integer of "
-                                      f"{value.bit_length()} bits")
-    value = float(value)
-    if not math.isfinite(value):
-        raise SceneError(file, field, f"must be a finite number ({what}), got {value}")
-    if ((gt is not None and not value > gt) or (ge is not None and not value >= ge)
-            or (le is not None and not value <= le)):
-        raise SceneError(file, field, f"must be {_bounds_text('a number', gt, ge, le)}, "
-                                      f"got {value:g}")
-    return value
-
-
-def _frame_period_ns(t: _Table) -> int:
+def _frame_period_ns(t: Table) -> int:
     """frame_period_ns (integer) or frame_period_us (number giving an integer ns)."""
     has_us, has_ns = t.has("frame_period_us"), t.has("frame_period_ns")
     if has_us and has_ns:
@@ -241,7 +119,7 @@ def _frame_period_ns(t: _Table) -> int:
     return period_ns
 
 
-def _waypoint_times_us(t: _Table, points) -> tuple[float, ...]:
+def _waypoint_times_us(t: Table, points) -> tuple[float, ...]:
     """Times of the waypoints: given (times_us) or from a constant speed_px_per_ms."""
     has_times, has_speed = t.has("times_us"), t.has("speed_px_per_ms")
     if has_times == has_speed:
@@ -260,7 +138,7 @@ def _waypoint_times_us(t: _Table, points) -> tuple[float, ...]:
     return tuple(float(v) for v in np.concatenate([[0.0], np.cumsum(seg_px)]) / speed * 1000.0)
 
 
-def _parse_spline(t: _Table) -> trajectory.Spline:
+def _parse_spline(t: Table) -> trajectory.Spline:
     points = t.points("waypoints_px", 2)
     times = _waypoint_times_us(t, points)
     bc = t.choice("bc_type", SPLINE_BC, "not-a-knot")
@@ -275,7 +153,7 @@ def _parse_spline(t: _Table) -> trajectory.Spline:
     return spline
 
 
-def _parse_random_walk(t: _Table, frame_period_us: float) -> trajectory.RandomWalk:
+def _parse_random_walk(t: Table, frame_period_us: float) -> trajectory.RandomWalk:
     start = t.vector("start_px", 2)
     bounds = t.vector("bounds_px", 4, None)
     if bounds is not None and not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
@@ -286,7 +164,7 @@ def _parse_random_walk(t: _Table, frame_period_us: float) -> trajectory.RandomWa
                                  t.integer("seed", ge=0), bounds)
 
 
-def _parse_trajectory(t: _Table, frame_period_us: float) -> Trajectory:
+def _parse_trajectory(t: Table, frame_period_us: float) -> Trajectory:
     """One [objects.trajectory] table, by kind."""
     kind = t.choice("kind", KINDS)
     if kind == "static":
@@ -335,7 +213,7 @@ def _load_sprite_image(path: Path) -> np.ndarray:
     return image
 
 
-def _parse_shape(t: _Table, base_dir: Path) -> Shape:
+def _parse_shape(t: Table, base_dir: Path) -> Shape:
     """The shape keys of one [[objects]] table."""
     kind = t.choice("shape", SHAPES)
     size = {"gt": 0, "le": MAX_SIZE_PX}
@@ -355,7 +233,7 @@ def _parse_shape(t: _Table, base_dir: Path) -> Shape:
     return shapes.Sprite(image, scale, str(path))
 
 
-def _parse_vibration(t: _Table | None) -> Vibration | None:
+def _parse_vibration(t: Table | None) -> Vibration | None:
     if t is None:
         return None
     vib = Vibration(t.number("amplitude_px", ge=0), t.number("period_us", gt=0),
@@ -364,7 +242,7 @@ def _parse_vibration(t: _Table | None) -> Vibration | None:
     return vib
 
 
-def _parse_object(t: _Table, encoding: str, frame_period_us: float, base_dir: Path):
+def _parse_object(t: Table, encoding: str, frame_period_us: float, base_dir: Path):
     """One [[objects]] table."""
     shape = _parse_shape(t, base_dir)
     brightness = t.number("brightness", 1.0, ge=0, le=1)
@@ -388,11 +266,7 @@ def _parse_object(t: _Table, encoding: str, frame_period_us: float, base_dir: Pa
 def parse_scene(text: str, source: str = "<string>", base_dir=None) -> Scene:
     """Validate scene TOML ``text``; ``source`` names it in errors, ``base_dir`` (default the
     working directory) resolves sprite files."""
-    try:
-        data = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer of > 4300 digits
-        raise SceneError(source, "<toml>", f"not valid TOML: {exc}") from None
-    root = _Table(data, "", source)
+    root = Table(parse(text, source, SCENE), "", source, SCENE)
     seq = root.table("sequence", True)
     frames = seq.integer("frames", ge=1)
     period_ns = _frame_period_ns(seq)
@@ -404,11 +278,11 @@ def parse_scene(text: str, source: str = "<string>", base_dir=None) -> Scene:
         raise seq.error("frames", f"{frames} {encoding} frames need "
                                   f"{frames * _BYTES_PER_FRAME[encoding] / 2**30:.1f} GiB; "
                                   f"at most {MAX_SEQUENCE_BYTES >> 30} GiB")
-    items = root._get("objects", _REQUIRED, "an array of [[objects]] tables")
+    items = root.raw("objects", REQUIRED, "an array of [[objects]] tables")
     if not isinstance(items, list) or not items or not all(isinstance(o, dict) for o in items):
         raise root.error("objects", "must be one or more [[objects]] tables")
     base = Path(base_dir) if base_dir is not None else Path.cwd()
-    objects = tuple(_parse_object(_Table(o, f"objects[{i}]", source), encoding,
+    objects = tuple(_parse_object(Table(o, f"objects[{i}]", source, SCENE), encoding,
                                   period_ns / 1000.0, base) for i, o in enumerate(items))
     root.finish()
     return Scene(frames, period_ns, objects, encoding, supersample, description, text, source)
@@ -417,11 +291,4 @@ def parse_scene(text: str, source: str = "<string>", base_dir=None) -> Scene:
 def load_scene(path) -> Scene:
     """Read and validate a scene TOML file (sprites resolve relative to it)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(path, "<file>", f"cannot read the scene file: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SceneError(path, "<file>", f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
-                                         f"offset {exc.start}): a scene is a TOML file") from None
-    return parse_scene(text, str(path), path.parent)
+    return parse_scene(read_text(path, SCENE), str(path), path.parent)
