@@ -23,6 +23,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from contracts.files import atomic_path
+
 FORMAT = "dmdbench.run"
 FORMAT_VERSION = 1
 _STATUS_LEN = 16
@@ -63,17 +65,10 @@ class RunWriter:
     def __init__(self, path, *, config_toml: str, patterns_binary: np.ndarray,
                  patterns_scale: np.ndarray, attrs: dict | None = None, force: bool = False):
         self.path = Path(path)
-        if self.path.exists() and not force:
-            raise FileExistsError(f"{self.path} exists; pass --force to overwrite it")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".creating")
-        try:
-            with h5py.File(tmp, "w", libver="latest") as f:
-                self._create(f, config_toml, patterns_binary, patterns_scale, attrs or {})
-            os.replace(tmp, self.path)  # the file appears whole, with its patterns, or not at all
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        # the file appears whole, with its patterns, or not at all; then it grows in place
+        with atomic_path(self.path, force) as tmp, h5py.File(tmp, "x", libver="latest") as f:
+            self._create(f, config_toml, patterns_binary, patterns_scale, attrs or {})
         self._file = h5py.File(self.path, "r+", libver="latest")
         self._file.swmr_mode = True
         self._closed = False

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from contracts.files import refuse_existing, refuse_non_folder
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.metrics import window_mid_ns
-from dmdbench.output_files import json_safe, refuse_existing, refuse_non_folder, to_json
+from dmdbench.output_files import json_safe, write_json
 
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
 DEFAULT_OUTPUT = "compare-out"
@@ -125,7 +126,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     results = run_rates(sequence, pattern_times_us, out, hardware=hardware, config=config,
                         median=median, force=force, seed=seed, corrections=corrections)
     report = summary(sequence, results, config, seed)
-    (out / SUMMARY).write_text(to_json(report) + "\n")
+    write_json(out / SUMMARY, report, force)
     draw(sequence, results, out)
     return report
 

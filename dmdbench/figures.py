@@ -17,6 +17,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import ticker  # noqa: E402
 
+from contracts.files import atomic_path  # noqa: E402
+
 _DPI = 130
 _TRUTH = {"color": "black", "lw": 1.0, "label": "truth"}
 
@@ -180,9 +182,11 @@ def _budget(photons, bench_config: str = "ideal") -> str:
 
 
 def _save(fig, path) -> Path:
+    """The figure as PNG, replacing ``path`` atomically (contracts.files)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI, bbox_inches="tight")
+    with atomic_path(path, force=True) as tmp:
+        fig.savefig(tmp, dpi=_DPI, bbox_inches="tight", format="png")
     plt.close(fig)
     return path

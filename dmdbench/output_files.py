@@ -1,6 +1,5 @@
-"""What every sub-command does with its outputs: refuse to overwrite, and write strict JSON.
-
-Refusals come before any work, so a long run never ends in an error about its output.
+"""What the sub-commands do with their outputs besides refusing to overwrite them
+(contracts.files): strict JSON, written atomically.
 """
 
 from __future__ import annotations
@@ -11,20 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def refuse_existing(paths, force: bool) -> None:
-    """Raise FileExistsError naming the first existing path, unless ``force`` (None paths are
-    skipped: an optional output not asked for)."""
-    for path in paths:
-        if path and Path(path).exists() and not force:
-            raise FileExistsError(f"{path} exists; pass --force to overwrite it")
-
-
-def refuse_non_folder(out) -> None:
-    """Raise FileExistsError when the output folder ``out`` exists as something else (a
-    file), before any work is done; --force never replaces it."""
-    if Path(out).exists() and not Path(out).is_dir():
-        raise FileExistsError(f"{out} exists and is not a folder: give -o a folder")
+from contracts.files import write_bytes
 
 
 def json_safe(obj):
@@ -44,3 +30,8 @@ def json_safe(obj):
 def to_json(obj) -> str:
     """Strict JSON (NaN and inf as null), indented one space."""
     return json.dumps(json_safe(obj), indent=1, allow_nan=False)
+
+
+def write_json(path, obj, force: bool = False) -> Path:
+    """``to_json(obj)`` and a line end to ``path``, atomically (contracts.files)."""
+    return write_bytes(path, (to_json(obj) + "\n").encode(), force)

@@ -41,9 +41,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from contracts.files import refuse_existing, refuse_non_folder
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.metrics import error_summary
-from dmdbench.output_files import refuse_existing, refuse_non_folder, to_json
+from dmdbench.output_files import to_json, write_json
 
 if TYPE_CHECKING:
     from bench.emulator import Acquisition
@@ -327,7 +328,7 @@ def write_outputs(report: dict, out: Path) -> None:
     from dmdbench.figures import tradeoff_figure
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "tradeoff.json").write_text(to_json(report) + "\n")
+    write_json(out / "tradeoff.json", report, force=True)
     tradeoff_figure(report, out / "tradeoff.png")
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from contracts import geometry
+from contracts.files import atomic_path
 from sequences.sequence_file import Sequence
 
 _MIN_TILE_MIRRORS = 48
@@ -87,5 +88,6 @@ def write_preview(seq: Sequence, png_path, n_frames: int = 12) -> Path:
     fig.suptitle(f"{seq.source or 'sequence'}: {len(seq)} frames × "
                  f"{seq.frame_period_ns / 1000:g} µs ({seq.packing})", fontsize=9)
     png_path = Path(png_path)
-    fig.savefig(png_path)
+    with atomic_path(png_path, force=True) as tmp:  # the caller refused an existing file
+        fig.savefig(tmp, format="png")
     return png_path

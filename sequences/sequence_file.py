@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import functools
 import os
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import h5py
 import numpy as np
 
 from contracts import geometry
+from contracts.files import atomic_path, refuse_existing
 from sequences import measure
 
 FORMAT = "dmdbench.sequence"
@@ -104,24 +104,14 @@ class Sequence:
 
 
 def write_sequence(path, seq: Sequence, *, force: bool = False) -> Path:
-    """Write ``seq`` to ``path`` atomically (temp file in the same directory, then os.replace).
+    """Write ``seq`` to ``path`` atomically (contracts.files.atomic_path).
 
     Refuses to replace an existing file unless ``force``. Returns the path written."""
     path = Path(path)
-    if path.exists() and not force:
-        raise FileExistsError(f"{path} exists; pass force=True (--force) to overwrite it")
+    refuse_existing([path], force)
     bbox = seq.bbox if seq.bbox is not None else measure.lit_bbox(seq.frames, seq.packing)
-    # Not mkstemp: its 0600 mode would outlive os.replace; "x" still refuses to clobber.
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with h5py.File(tmp, "x") as f:
-            _write_contents(f, seq, bbox)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, force) as tmp, h5py.File(tmp, "x") as f:
+        _write_contents(f, seq, bbox)
     return path
 
 

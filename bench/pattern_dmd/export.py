@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from contracts import geometry as geo
+from contracts.files import atomic_path, refuse_existing, refuse_non_folder, write_bytes
 from contracts.patterns.moments import PatternSet
 
 
@@ -18,26 +18,16 @@ def export_patterns(patterns: PatternSet, out_dir: str | Path, *,
     import matplotlib.image
 
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out} exists and is not a folder: give -o a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    refuse_non_folder(out)
     targets = [out / f"{name}.png" for name in patterns.names]
     targets += [out / "patterns.npy", out / "patterns.alp.bin"]
-    existing = [str(p) for p in targets if p.exists()]
-    if existing and not force:
-        raise FileExistsError(f"{', '.join(existing)} exist; pass --force to overwrite")
+    refuse_existing(targets, force)
+    out.mkdir(parents=True, exist_ok=True)
     for pattern, path in zip(patterns.binary, targets, strict=False):
-        _atomic(path, lambda fh, p=pattern: matplotlib.image.imsave(
-            fh, p * np.uint8(255), cmap="gray", vmin=0, vmax=255, format="png"))
-    _atomic(targets[-2], lambda fh: np.save(fh, patterns.binary))
-    _atomic(targets[-1], lambda fh: fh.write(geo.pack_binary(patterns.binary).tobytes()))
+        with atomic_path(path, force) as tmp:
+            matplotlib.image.imsave(tmp, pattern * np.uint8(255), cmap="gray", vmin=0,
+                                    vmax=255, format="png")
+    with atomic_path(targets[-2], force) as tmp, open(tmp, "xb") as fh:
+        np.save(fh, patterns.binary)
+    write_bytes(targets[-1], geo.pack_binary(patterns.binary).tobytes(), force)
     return targets
-
-
-def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as fh:
-        write(fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from dmdbench.output_files import refuse_existing
+    from contracts.files import refuse_existing
     from sequences.preview import write_preview
     from sequences.sequence_file import load_sequence, write_sequence
 

@@ -39,11 +39,11 @@ def main(args) -> int:
     corrections (dmdbench.corrections). ``--encoding grey`` (ideal undithered patterns,
     which no binary DMD can show) takes the direct emulated path instead, and only with the
     emulated bench and no corrections."""
+    from contracts.files import refuse_existing
     from contracts.patterns.bitplanes import check_plane_time
     from contracts.ports import HardwareError
     from contracts.units import us_to_ns
     from controller.firmware import ControllerFault
-    from dmdbench.output_files import refuse_existing
     from dmdbench.run import emulated_spec, run_emulated, run_with_controller
     from sequences.sequence_file import load_sequence
 
