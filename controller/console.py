@@ -23,8 +23,10 @@ CRC-32. So the host's ``contracts.protocol.client.ProtocolClient`` drives this c
     FORM ASC|REAL         reply format of FETC:CENT? (FORM? reads it)
     ABOR                  stop a run at the next block
 
-``ControllerConsole.handle_line`` is pure I/O-free logic (bytes in, bytes out); ``serve`` is the
-loop over a pyserial port object.
+``ControllerConsole.handle_line`` is pure I/O-free logic (bytes in, bytes out), and
+``ConsoleEndpoint`` the same over a byte stream: both are the instruments' line-protocol server
+(contracts.protocol.server) with the console's command table; ``serve`` is the loop over a
+pyserial port object.
 """
 
 from __future__ import annotations
@@ -37,27 +39,22 @@ import numpy as np
 
 from contracts.ports import HardwareError
 from contracts.protocol.error_queue import ErrorQueue
-from contracts.protocol.framing import (
-    Incomplete,
-    ProtocolError,
-    encode_block,
-    encode_error,
-    encode_line,
-    parse_command,
-)
-from contracts.protocol.spec import MAX_LINE_BYTES, PROTOCOL_VERSION
+from contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_command
+from contracts.protocol.server import Server
+from contracts.protocol.spec import PROTOCOL_VERSION
 from controller.firmware import Controller, ControllerFault, IllegalTransition, State
 
 FIRMWARE_VERSION = "1.0"
 ASCII_FETCH_MAX = 128  # centroids per ASCII reply (~30 bytes each); FORM REAL has no limit
+REFUSALS = ((IllegalTransition, -221),
+            ((ControllerFault, HardwareError, TimeoutError, OSError), -240),
+            (ValueError, -222))  # a bad sequence file or preset name
+"""The SCPI code of each exception a console command may raise (the first that matches)."""
+EMPTY = (-102, "empty or incomplete command")
 
 
-class ConsoleError(Exception):
-    """A command refused with its SCPI code."""
-
-    def __init__(self, code: int, message: str):
-        self.code = code
-        super().__init__(message)
+class ConsoleError(ProtocolError):
+    """A command refused with its SCPI code: ``ConsoleError(code, message)``."""
 
 
 class ControllerConsole:
@@ -69,7 +66,7 @@ class ControllerConsole:
         self.controller, self.serial = controller, serial
         self._patterns, self._load_sequence = patterns, load_sequence
         self.run_in_thread = run_in_thread
-        self._errors = ErrorQueue()
+        self.errors = ErrorQueue()
         self._centroids: collections.deque = collections.deque()
         self._settings = {"sequence": None, "pattern_period_ns": 45_000, "median": 5,
                           "sample_period_ns": 0}
@@ -77,7 +74,7 @@ class ControllerConsole:
         self._produced = 0
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
-        self._commands = {
+        commands = {
             "*IDN?": self._idn, "*RST": self._rst, "*CLS": self._cls, "STAT?": self._stat,
             "SYST:ERR?": self._err, "CONF:SEQ": self._conf_seq,
             "CONF:PAT:TIME": self._conf_time, "CONF:PAT:TIME?": self._conf_time_q,
@@ -85,6 +82,8 @@ class ControllerConsole:
             "INIT": self._init, "FETC:CENT?": self._fetch, "FETC:COUN?": self._count,
             "FORM": self._form, "FORM?": lambda arg: self._format, "ABOR": self._abort,
         }
+        self.handlers = {name: _with_argument(command) for name, command in commands.items()}
+        self._server = ConsoleEndpoint(self)
 
     # -- the line protocol ---------------------------------------------------------------------
 
@@ -92,29 +91,11 @@ class ControllerConsole:
         """One command line (terminator optional) → its one reply, terminator included."""
         try:
             command, _ = parse_command(bytes(line).rstrip(b"\r\n") + b"\n")
-            if command is None or isinstance(command, Incomplete):
-                raise ConsoleError(-102, "empty or incomplete command")
-            handler = self._commands.get(command.name)
-            if handler is None:
-                raise ConsoleError(-113, f"{command.name} is not a controller command")
-            reply = handler(",".join(command.args))
         except ProtocolError as exc:
-            return self._error(exc.code, exc.message)
-        except ConsoleError as exc:
-            return self._error(exc.code, str(exc))
-        except IllegalTransition as exc:
-            return self._error(-221, str(exc))
-        except (ControllerFault, HardwareError, TimeoutError, OSError) as exc:
-            return self._error(-240, str(exc))
-        except ValueError as exc:  # a bad sequence file or preset name
-            return self._error(-222, str(exc))
-        if isinstance(reply, bytes):
-            return encode_block(reply) + b"\n"
-        return encode_line("OK" if reply is None else str(reply))
-
-    def _error(self, code: int, message: str) -> bytes:
-        self._errors.push(code, message)
-        return encode_error(code, message)
+            return self._server.error(exc.code, exc.message)
+        if isinstance(command, Incomplete):
+            return self._server.error(*EMPTY)
+        return self._server.handle(command)
 
     # -- commands ------------------------------------------------------------------------------
 
@@ -132,13 +113,13 @@ class ControllerConsole:
         self._format = "ASC"
 
     def _cls(self, arg):
-        self._errors.clear()
+        self.errors.clear()
 
     def _stat(self, arg):
         return self.controller.state.value
 
     def _err(self, arg):
-        return self._errors.pop()
+        return self.errors.pop()
 
     def _conf_seq(self, arg):
         if not arg:
@@ -183,7 +164,7 @@ class ControllerConsole:
         except (ControllerFault, HardwareError, OSError) as exc:
             if not self.run_in_thread:
                 raise  # handle_line answers it
-            self._errors.push(-240, str(exc))
+            self.errors.push(-240, str(exc))
 
     def _keep(self, block):
         rows = np.column_stack([block.centroid, block.valid.astype(np.float64)])
@@ -200,7 +181,7 @@ class ControllerConsole:
             rows = np.array([self._centroids.popleft() for _ in range(n)], np.float64)
         rows = rows.reshape(-1, 3)
         if self._format == "REAL":
-            return rows.astype("<f8").tobytes()
+            return Block(rows.astype("<f8").tobytes())
         values = ",".join(f"{x:.6f},{y:.6f},{int(v)}" for x, y, v in rows)
         return f"{n},{values}" if n else "0"
 
@@ -270,30 +251,19 @@ def serve(port, console: ControllerConsole, stop: threading.Event | None = None)
             port.flush()
 
 
-class ConsoleEndpoint:
+class ConsoleEndpoint(Server):
     """The console as a link endpoint (``feed`` bytes → replies), the interface of
     ``bench.serve.links``' PtyLink/TcpLink, so the controller can sit on a pty like an
-    instrument. Lines longer than MAX_LINE_BYTES are refused as ``serve`` refuses them."""
-
-    kind = "controller"
+    instrument: the instruments' server (contracts.protocol.server) with the console's
+    commands and error queue; an empty line is answered -102."""
 
     def __init__(self, console: ControllerConsole):
         self.console = console
-        self._buf = b""
+        super().__init__(console.handlers, kind="controller", errors=console.errors,
+                         refusals=REFUSALS, empty=EMPTY)
 
-    def feed(self, data: bytes) -> bytes:
-        self._buf += data
-        out = []
-        while b"\n" in self._buf:
-            line, self._buf = self._buf.split(b"\n", 1)
-            out.append(self.console.handle_line(line.rstrip(b"\r")))
-        if len(self._buf) > MAX_LINE_BYTES:
-            self._buf = b""
-            out.append(self.console._error(-363, f"no line end within {MAX_LINE_BYTES} bytes"))
-        return b"".join(out)
 
-    def pending(self) -> bool:
-        return bool(self._buf)
-
-    def discard_partial(self) -> None:
-        self._buf = b""
+def _with_argument(command: Callable) -> Callable:
+    """A console command (it takes its arguments as one comma-separated string) as a server
+    handler (it takes the parsed Command)."""
+    return lambda parsed: command(",".join(parsed.args))

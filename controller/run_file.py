@@ -66,11 +66,19 @@ class RunWriter:
                  patterns_scale: np.ndarray, attrs: dict | None = None, force: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        # the file appears whole, with its patterns, or not at all; then it grows in place
-        with atomic_path(self.path, force) as tmp, h5py.File(tmp, "x", libver="latest") as f:
-            self._create(f, config_toml, patterns_binary, patterns_scale, attrs or {})
-        self._file = h5py.File(self.path, "r+", libver="latest")
-        self._file.swmr_mode = True
+        # The file appears whole, with its patterns, or not at all, and already held open for
+        # SWMR writing (so no reader can come between); then it grows in place.
+        self._file = None
+        try:
+            with atomic_path(self.path, force) as tmp:
+                with h5py.File(tmp, "x", libver="latest") as f:
+                    self._create(f, config_toml, patterns_binary, patterns_scale, attrs or {})
+                self._file = h5py.File(tmp, "r+", libver="latest")
+                self._file.swmr_mode = True
+        except BaseException:
+            if self._file is not None:
+                self._file.close()
+            raise
         self._closed = False
         self.counts = dict.fromkeys(STREAMS, 0)
 

@@ -221,3 +221,30 @@ def test_dmdbench_console_on_a_pty_runs_a_scene_and_stops_on_sigterm():
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_console_endpoint_is_the_instruments_stream_server():
+    """ConsoleEndpoint assembles messages as the instruments do (contracts.protocol.server):
+    a line split across reads, CR LF, an empty line (-102), an overrun (-363, once), one
+    error queue with the console's line interface."""
+    from contracts.protocol.spec import MAX_LINE_BYTES
+    from controller.console import ConsoleEndpoint
+
+    c = _console()
+    ep = ConsoleEndpoint(c)
+    assert ep.feed(b"*ID") == b"" and ep.pending()
+    assert ep.feed(b"N?\r\nSTAT?\n").split(b"\n")[1] == b"IDLE"
+    assert ep.feed(b"\n").startswith(b"ERR -102,")
+    assert ep.feed(b"X" * MAX_LINE_BYTES).startswith(b"ERR -363,") and not ep.pending()
+    assert _ask(c, "SYST:ERR?").startswith("-102,") and _ask(c, "SYST:ERR?").startswith("-363,")
+
+
+def test_an_unexpected_exception_in_a_command_is_answered_not_raised():
+    c = _console()
+
+    def broken(name):
+        raise ZeroDivisionError("bug")
+
+    c._load_sequence = broken
+    assert _ask(c, "CONF:SEQ tiny").startswith('ERR -240,"Hardware error; ZeroDivisionError: bug')
+    assert _ask(c, "STAT?") == "IDLE"
