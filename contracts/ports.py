@@ -125,11 +125,6 @@ def packed_patterns(binary: np.ndarray) -> bytes:
     return np.packbits(np.asarray(binary, dtype=bool), axis=-1).tobytes()
 
 
-def patterns_crc32(binary: np.ndarray) -> int:
-    """CRC-32 of the packed patterns, as ``PatternDMD.load_patterns`` returns it."""
-    return zlib.crc32(packed_patterns(binary))
-
-
 def frames_crc32(frames: np.ndarray) -> int:
     """CRC-32 of the (F, 768, W) stored frame bytes, C order, as ``SEQ:CRC?`` answers."""
     return zlib.crc32(np.ascontiguousarray(frames, dtype=np.uint8))

@@ -137,7 +137,7 @@ class RunWriter:
     def __enter__(self):
         return self
 
-    def __exit__(self, exc_type, exc, tb):
+    def __exit__(self, exc_type, exc, _traceback):
         if exc_type is None:
             self.close("complete")
         else:

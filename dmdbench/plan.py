@@ -10,11 +10,12 @@ def plan_report(scene, config, seed: int | None = None) -> dict:
     stages' reasons name the seed (None: not given, runs use 0)."""
     from bench.effects import RANDOM_STAGES, plan
 
-    p = plan(scene, config)
+    report = plan(scene, config).to_dict()
     note = "no --seed given: runs use seed 0" if seed is None else f"seed {seed}"
-    return {"stages": [{"name": n, "reason": f"{r} [{note}]" if n in RANDOM_STAGES else r}
-                       for n, r in p.stages],
-            "skipped": [{"name": n, "why": w} for n, w in p.skipped]}
+    for stage in report["stages"]:
+        if stage["name"] in RANDOM_STAGES:
+            stage["reason"] += f" [{note}]"
+    return report
 
 
 def format_plan(report: dict, scene, config) -> str:

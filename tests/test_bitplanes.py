@@ -18,6 +18,16 @@ from contracts.patterns.bitplanes import (
 from dmdbench.tradeoff import acquire_encoded, detector_for, evaluate, inner_for
 from sequences.sequence_file import Sequence
 
+
+def grey_equivalent(enc) -> np.ndarray:
+    """(P, 768, 1024) int64 Σ_j d·u·b_j: what each pattern of ``enc`` integrates, in
+    t · mirrors."""
+    out = np.zeros((enc.pattern_count, *enc.planes.shape[1:]), dtype=np.int64)
+    for p, planes in enumerate(enc.layout):
+        for index, units, gain in planes:
+            out[p] += gain * units * enc.planes[index].astype(np.int64)
+    return out
+
 T_NS = 44_000
 
 
@@ -55,7 +65,7 @@ def test_quantised_ramp_is_rounded_x_over_n():
 def test_grey_equivalent_is_time_weighted_plane_sum(name, s1_units):
     enc = encoding_for(name)
     q = quantise(moment_patterns(), 4)
-    g = enc.grey_equivalent()
+    g = grey_equivalent(enc)
     np.testing.assert_array_equal(g[0], s1_units * moment_patterns().grey_weights[0])
     np.testing.assert_array_equal(g[1:], q[1:])
     assert enc.pattern_units == s1_units
@@ -79,7 +89,7 @@ def test_static_readings_are_exact_integer_plane_sums():
     inner = inner_for(seq, enc, "numpy")
     acq = acquire_encoded(seq, enc, T_NS, inner, detector_for(None, inner))
     frame = seq.frame(0).astype(np.int64)
-    expect = T_NS * np.einsum("rc,prc->p", frame, enc.grey_equivalent())
+    expect = T_NS * np.einsum("rc,prc->p", frame, grey_equivalent(enc))
     np.testing.assert_array_equal(acq.intensities[:3], expect.astype(np.float64))
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import time
 import tty
+import zlib
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from bench.pmt.sampling import PiecewiseLight, sampled_light
 from bench.serve import serve
 from contracts import geometry
 from contracts.patterns import moment_patterns
-from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, patterns_crc32
+from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, packed_patterns
 from contracts.timeline import Clock, overlap_weights
 from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
 from dmdbench.hardware import (
@@ -33,6 +34,12 @@ from dmdbench.hardware import (
     parse_hardware_spec,
 )
 from sequences.sequence_file import Sequence
+
+
+def patterns_crc32(binary) -> int:
+    """CRC-32 of the packed patterns, as ``PatternDMD.load_patterns`` returns it."""
+    return zlib.crc32(packed_patterns(binary))
+
 
 FRAME_NS = 10_000
 PATTERN_NS = 7_000

@@ -246,11 +246,18 @@ def test_mapping_adjoint_equals_imaging_the_frame():
     assert np.allclose(direct, adjoint, rtol=1e-12)
 
 
+def map_point(mapping, row, col):
+    """Where DMD 1 point (row, col) lands on DMD 2, as (row, col)."""
+    a, o = mapping.matrix_offset()
+    q = a @ np.array([row, col], np.float64) + o
+    return q[0], q[1]
+
+
 def test_mapping_geometry_rotates_counter_clockwise_about_the_centre():
     m = AffineMapping(rotation_deg=90.0)
-    r, c = m.map_point(383.5, 511.5 + 10)  # 10 mirrors right of the centre
+    r, c = map_point(m, 383.5, 511.5 + 10)  # 10 mirrors right of the centre
     assert (r, c) == (pytest.approx(383.5 - 10), pytest.approx(511.5))  # → 10 mirrors up
-    r, c = AffineMapping(scale=2.0).map_point(383.5 + 1, 511.5)
+    r, c = map_point(AffineMapping(scale=2.0), 383.5 + 1, 511.5)
     assert (r, c) == (pytest.approx(385.5), pytest.approx(511.5))
 
 

@@ -51,12 +51,6 @@ class Plan:
         return {"stages": [{"name": n, "reason": r} for n, r in self.stages],
                 "skipped": [{"name": n, "why": w} for n, w in self.skipped]}
 
-    def to_text(self) -> str:
-        width = max(len(n) for n in STAGE_ORDER)
-        lines = ["runs:"] + [f"  {n:<{width}}  {r}" for n, r in self.stages]
-        lines += ["skipped:"] + [f"  {n:<{width}}  {w}" for n, w in self.skipped]
-        return "\n".join(lines)
-
 
 def _inv(ratio: float) -> float:
     return 0.0 if math.isinf(ratio) else 1.0 / ratio

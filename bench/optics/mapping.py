@@ -47,10 +47,3 @@ class AffineMapping:
         p = np.asarray(patterns, dtype=np.float64)
         return np.stack([ndimage.affine_transform(q, a, offset=o, output_shape=q.shape, order=1,
                                                   mode="constant", cval=0.0) for q in p])
-
-    def map_point(self, row, col):
-        """Where DMD 1 point(s) (row, col) land on DMD 2, as (row, col)."""
-        a, o = self.matrix_offset()
-        x = np.stack([np.asarray(row, np.float64), np.asarray(col, np.float64)])
-        q = np.tensordot(a, x, axes=1) + o.reshape((2,) + (1,) * (x.ndim - 1))
-        return q[0], q[1]

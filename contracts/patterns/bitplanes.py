@@ -7,7 +7,7 @@ of each plane; the controller adds the readings:
 
     M_p = Σ_j d_{p,j} · I_{p,j},    I_{p,j} = ∫_{plane j} <frame(τ), b_{p,j}> dτ
 
-so for a static frame M_p = t · <frame, Σ_j d_{p,j} u_{p,j} b_{p,j}> (``grey_equivalent``) and
+so for a static frame M_p = t · <frame, Σ_j d_{p,j} u_{p,j} b_{p,j}> (its grey equivalent) and
 moment_p = scale_p · M_p / t. Every pattern of an encoding takes the same time U·t.
 
 Encodings (``encoding_for(name)``):
@@ -68,14 +68,6 @@ class PlaneEncoding:
     def pattern_time_ns(self, plane_time_ns: int) -> int:
         """Time of one pattern, U · t."""
         return self.pattern_units * int(plane_time_ns)
-
-    def grey_equivalent(self) -> np.ndarray:
-        """(P, 768, 1024) int64 Σ_j d·u·b_j: what each pattern integrates, in t · mirrors."""
-        out = np.zeros((self.pattern_count, *self.planes.shape[1:]), dtype=np.int64)
-        for p, planes in enumerate(self.layout):
-            for index, units, gain in planes:
-                out[p] += gain * units * self.planes[index].astype(np.int64)
-        return out
 
 
 def quantise(pattern_set: PatternSet, bits: int) -> np.ndarray:

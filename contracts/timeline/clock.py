@@ -25,10 +25,6 @@ class Clock:
         object.__setattr__(self, "period_ns", int(self.period_ns))
         object.__setattr__(self, "phase_ns", int(self.phase_ns))
 
-    @property
-    def rate_hz(self) -> float:
-        return 1e9 / self.period_ns
-
     def start_ns(self, n):
         """Start of tick(s) n, int64."""
         return self.phase_ns + np.asarray(n, dtype=np.int64) * self.period_ns
