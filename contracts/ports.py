@@ -131,7 +131,8 @@ def frames_crc32(frames: np.ndarray) -> int:
 
 
 class Device:
-    """Common to the three ports: identify, reset, status; ``close`` releases the link."""
+    """Common to the three ports: identify, reset, status, stop; ``close`` releases the
+    link."""
 
     kind = ""
 
@@ -147,6 +148,10 @@ class Device:
     def status(self) -> str:
         return self._status_hw()
 
+    def stop(self) -> None:
+        """Stop playing (a DMD) or acquiring (the detector)."""
+        self._stop_hw()
+
     def close(self) -> None:
         """Release the link (nothing to do for in-process devices)."""
 
@@ -154,7 +159,18 @@ class Device:
         return f"{type(self).__name__}({self.url!r})"
 
 
-class Projector(Device):
+class Player(Device):
+    """A DMD: plays on its own clock from ``start`` until ``stop``; ``timing`` reads the clock
+    back as it was set."""
+
+    def timing(self) -> tuple:
+        return self._timing_hw()
+
+    def start(self) -> None:
+        self._start_hw()
+
+
+class Projector(Player):
     """DMD 1, the scene projector: plays a sequence of frames on its clock.
 
     ``load_sequence`` uploads the frames and then sets the frame period to the sequence's own
@@ -174,16 +190,11 @@ class Projector(Device):
         self._set_timing_hw(period, phase, check_bool("loop", loop))
 
     def timing(self) -> tuple[int, int, bool]:
+        """(frame_period_ns, phase_ns, loop)."""
         return self._timing_hw()
 
-    def start(self) -> None:
-        self._start_hw()
 
-    def stop(self) -> None:
-        self._stop_hw()
-
-
-class PatternDMD(Device):
+class PatternDMD(Player):
     """DMD 2: binary patterns shown in order on the pattern clock."""
 
     kind = "pattern_dmd"
@@ -196,15 +207,6 @@ class PatternDMD(Device):
 
     def set_timing(self, pattern_period_ns: int, phase_ns: int = 0) -> None:
         self._set_timing_hw(*check_timing("pattern_period_ns", pattern_period_ns, phase_ns))
-
-    def timing(self) -> tuple[int, int]:
-        return self._timing_hw()
-
-    def start(self) -> None:
-        self._start_hw()
-
-    def stop(self) -> None:
-        self._stop_hw()
 
 
 class Detector(Device):
@@ -233,6 +235,3 @@ class Detector(Device):
     def fetch(self, max_samples: int) -> SampleBlock:
         n = check_int("max_samples", max_samples, 1)
         return self._fetch_hw(min(n, MAX_FETCH_SAMPLES))
-
-    def stop(self) -> None:
-        self._stop_hw()

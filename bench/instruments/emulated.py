@@ -33,10 +33,29 @@ FIRMWARE_VERSION = "0.1.0"
 
 
 class _Emulated:
-    """identify / status over the world; ``url`` is "emulated://"."""
+    """identify / status / reset over the world, whose attribute ``_slot`` holds this device's
+    state; ``url`` is "emulated://"."""
+
+    _slot = ""
+    _label = ""  # how a refusal names the device
 
     def __init__(self, world: EmulatedWorld, url: str = "emulated://"):
         self.world, self.url = world, url
+
+    @property
+    def _state(self):
+        return getattr(self.world, self._slot)
+
+    def _status_hw(self) -> str:
+        return self._state.state
+
+    def _reset_hw(self) -> None:
+        setattr(self.world, self._slot, type(self._state)())
+        self.world.cancel_run()
+
+    def _check_stopped(self, command: str) -> None:
+        self._refuse(command, self._state.state != "running", f"{self._label} is playing: "
+                                                              "stop it first")
 
     def _identify_hw(self) -> Identity:
         return parse_identity(identity_line(self.kind, self.world.serial, FIRMWARE_VERSION))
@@ -49,20 +68,7 @@ class EmulatedProjector(_Emulated, Projector):
     """DMD 1 of the world. Beyond the hal port, the box-wise upload the protocol server uses:
     ``clear_frames``, ``put_frame``, ``frame_count``, ``frames_crc``."""
 
-    @property
-    def _state(self):
-        return self.world.projector
-
-    def _status_hw(self) -> str:
-        return self._state.state
-
-    def _reset_hw(self) -> None:
-        self.world.projector = type(self._state)()
-        self.world.cancel_run()
-
-    def _check_stopped(self, command: str) -> None:
-        self._refuse(command, self._state.state != "running", "projector is playing: stop it "
-                                                              "first")
+    _slot, _label = "projector", "projector"
 
     def _load_sequence_hw(self, sequence) -> None:
         self._check_stopped("load_sequence")
@@ -108,20 +114,7 @@ class EmulatedProjector(_Emulated, Projector):
 class EmulatedPatternDMD(_Emulated, PatternDMD):
     """DMD 2 of the world; ``load_packed`` takes the ALP bytes the protocol carries."""
 
-    @property
-    def _state(self):
-        return self.world.pattern
-
-    def _status_hw(self) -> str:
-        return self._state.state
-
-    def _reset_hw(self) -> None:
-        self.world.pattern = type(self._state)()
-        self.world.cancel_run()
-
-    def _check_stopped(self, command: str) -> None:
-        self._refuse(command, self._state.state != "running", "pattern DMD is playing: stop "
-                                                              "it first")
+    _slot, _label = "pattern", "pattern DMD"
 
     def _load_patterns_hw(self, binary: np.ndarray) -> int:
         packed = np.packbits(binary.astype(bool), axis=-1)
@@ -167,15 +160,10 @@ class EmulatedDetector(_Emulated, Detector):
     """The world's PMT. ``fetch`` continues from its own cursor; ``fetch_at(start, n)`` is the
     idempotent form the protocol server uses (``FETC? n,start``)."""
 
-    @property
-    def _state(self):
-        return self.world.detector
-
-    def _status_hw(self) -> str:
-        return self._state.state
+    _slot, _label = "detector", "detector"
 
     def _reset_hw(self) -> None:
-        self.world.detector = type(self._state)()
+        setattr(self.world, self._slot, type(self._state)())
         self.world.run = None
 
     def _configure_hw(self, gain: float, sample_period_ns: int) -> None:

@@ -1,9 +1,10 @@
-"""Command handlers of the virtual instruments, one small function per command.
+"""Command handlers of the virtual instruments, one per command (those without parameters
+made by ``_query`` and ``_command``).
 
 A handler takes the Endpoint and the parsed Command and returns None (reply ``OK``), a str
 (one reply line) or a framing.Block (one binary reply). It raises CommandError for bad
 parameters; the device's own ValueError / HardwareError become ERR replies in the Endpoint.
-The tables at the end list every command; they must match controller/protocol/spec.py.
+The tables at the end list every command; they must match contracts/protocol/spec.py.
 """
 
 from __future__ import annotations
@@ -54,53 +55,39 @@ def as_flag(text: str, name: str) -> bool:
     return text == "1"
 
 
+def _query(answer):
+    """The handler of a query without parameters: ``answer(ep)`` as its reply line."""
+    def handler(ep, cmd):
+        params(cmd, 0)
+        return str(answer(ep))
+    return handler
+
+
+def _command(action):
+    """The handler of a command without parameters: ``action(ep)``, then ``OK``."""
+    def handler(ep, cmd):
+        params(cmd, 0)
+        action(ep)
+    return handler
+
+
 # -- every instrument ------------------------------------------------------------------------
 
-def idn(ep, cmd):
-    params(cmd, 0)
-    return str(ep.device.identify())
-
-
-def rst(ep, cmd):
-    params(cmd, 0)
-    ep.device.reset()
-
-
-def cls(ep, cmd):
-    params(cmd, 0)
-    ep.errors.clear()
-
-
-def syst_err(ep, cmd):
-    params(cmd, 0)
-    return ep.errors.pop()
-
-
-def stat(ep, cmd):
-    params(cmd, 0)
-    return ep.device.status()
-
-
-def prot_vers(ep, cmd):
-    params(cmd, 0)
-    return str(PROTOCOL_VERSION)
-
-
-def init(ep, cmd):
-    params(cmd, 0)
-    ep.device.start()
-
-
-def abor(ep, cmd):
-    params(cmd, 0)
-    ep.device.stop()
+idn = _query(lambda ep: ep.device.identify())
+rst = _command(lambda ep: ep.device.reset())
+cls = _command(lambda ep: ep.errors.clear())
+syst_err = _query(lambda ep: ep.errors.pop())
+stat = _query(lambda ep: ep.device.status())
+prot_vers = _query(lambda ep: PROTOCOL_VERSION)
+init = _command(lambda ep: ep.device.start())
+abor = _command(lambda ep: ep.device.stop())
 
 
 # -- projector --------------------------------------------------------------------------------
 
-def seq_clear(ep, cmd):
-    params(cmd, 0)
-    ep.device.clear_frames()
+seq_clear = _command(lambda ep: ep.device.clear_frames())
+seq_count = _query(lambda ep: ep.device.frame_count())
+seq_crc = _query(lambda ep: f"{ep.device.frames_crc():08X}")
 
 
 def seq_frame(ep, cmd):
@@ -110,43 +97,30 @@ def seq_frame(ep, cmd):
     ep.device.put_frame(*ints, packing, cmd.block)
 
 
-def seq_count(ep, cmd):
-    params(cmd, 0)
-    return str(ep.device.frame_count())
-
-
-def seq_crc(ep, cmd):
-    params(cmd, 0)
-    return f"{ep.device.frames_crc():08X}"
-
-
 def projector_tim(ep, cmd):
     period, phase, loop = params(cmd, 3)
     ep.device.set_timing(as_int(period, "frame_period_ns"), as_int(phase, "phase_ns"),
                          as_flag(loop, "loop"))
 
 
-def projector_tim_q(ep, cmd):
-    params(cmd, 0)
+def _projector_timing(ep) -> str:
     period, phase, loop = ep.device.timing()
     return f"{period},{phase},{int(loop)}"
 
 
+projector_tim_q = _query(_projector_timing)
+
+
 # -- pattern DMD ------------------------------------------------------------------------------
+
+pat_count = _query(lambda ep: ep.device.pattern_count())
+pat_crc = _query(lambda ep: f"{ep.device.patterns_crc():08X}")
+pattern_tim_q = _query(lambda ep: ",".join(map(str, ep.device.timing())))
+
 
 def pat_load(ep, cmd):
     params(cmd, 0, block=True)
     ep.device.load_packed(cmd.block)
-
-
-def pat_count(ep, cmd):
-    params(cmd, 0)
-    return str(ep.device.pattern_count())
-
-
-def pat_crc(ep, cmd):
-    params(cmd, 0)
-    return f"{ep.device.patterns_crc():08X}"
 
 
 def pattern_tim(ep, cmd):
@@ -154,13 +128,12 @@ def pattern_tim(ep, cmd):
     ep.device.set_timing(as_int(period, "pattern_period_ns"), as_int(phase, "phase_ns"))
 
 
-def pattern_tim_q(ep, cmd):
-    params(cmd, 0)
-    period, phase = ep.device.timing()
-    return f"{period},{phase}"
-
-
 # -- detector ---------------------------------------------------------------------------------
+
+conf_gain_q = _query(lambda ep: repr(float(ep.device.configuration()["gain"])))
+conf_samp_q = _query(lambda ep: ep.device.configuration()["sample_period_ns"])
+arm = _command(lambda ep: ep.device.arm())
+
 
 def conf_gain(ep, cmd):
     (gain,) = params(cmd, 1)
@@ -168,26 +141,11 @@ def conf_gain(ep, cmd):
     ep.device.configure(gain=as_float(gain, "gain"), sample_period_ns=config["sample_period_ns"])
 
 
-def conf_gain_q(ep, cmd):
-    params(cmd, 0)
-    return repr(float(ep.device.configuration()["gain"]))
-
-
 def conf_samp(ep, cmd):
     (period,) = params(cmd, 1)
     config = ep.device.configuration()
     ep.device.configure(gain=config["gain"],
                         sample_period_ns=as_int(period, "sample_period_ns"))
-
-
-def conf_samp_q(ep, cmd):
-    params(cmd, 0)
-    return str(ep.device.configuration()["sample_period_ns"])
-
-
-def arm(ep, cmd):
-    params(cmd, 0)
-    ep.device.arm()
 
 
 def fetc(ep, cmd):

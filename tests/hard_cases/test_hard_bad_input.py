@@ -241,13 +241,19 @@ SEQUENCE_CASES = {
 }
 
 
+def broken_copy(good, tmp_path, edit):
+    """A copy of the HDF5 file ``good`` changed by ``edit(h5py.File)``."""
+    path = tmp_path / "broken.h5"
+    shutil.copy(good, path)
+    with h5py.File(path, "r+") as f:
+        edit(f)
+    return path
+
+
 @pytest.mark.parametrize("case", sorted(SEQUENCE_CASES))
 def test_sequence_file_errors_name_the_file_and_the_field(good_sequence, tmp_path, case):
     edit, field, words = SEQUENCE_CASES[case]
-    path = tmp_path / "broken.h5"
-    shutil.copy(good_sequence, path)
-    with h5py.File(path, "r+") as f:
-        edit(f)
+    path = broken_copy(good_sequence, tmp_path, edit)
     for reader in (read_sequence, load_sequence):
         with pytest.raises(SequenceFileError) as info:
             reader(path)
@@ -342,10 +348,7 @@ RUN_CASES = {
 @pytest.mark.parametrize("case", sorted(RUN_CASES))
 def test_run_file_errors_name_the_file_and_the_field(good_run, tmp_path, case):
     edit, field, words = RUN_CASES[case]
-    path = tmp_path / "broken.h5"
-    shutil.copy(good_run, path)
-    with h5py.File(path, "r+") as f:
-        edit(f)
+    path = broken_copy(good_run, tmp_path, edit)
     with pytest.raises(RunFileError) as info:
         read_run(path)
     assert (info.value.path, info.value.field) == (str(path), field)
