@@ -57,3 +57,15 @@ def test_the_firmware_is_written_against_the_ports_only():
     """controller/ never reaches into bench physics (nor bench into the controller)."""
     for path in (ROOT / "controller").rglob("*.py"):
         assert all(top != "bench" for _, top in _imported_packages(path)), path
+
+
+def test_only_the_five_layers_are_installed():
+    """pyproject's package list: contracts, sequences, bench, controller, dmdbench and their
+    sub-packages, never benchmarks/ or tests/ (a wheel built from it holds only those)."""
+    import tomllib
+
+    find_packages = pytest.importorskip("setuptools").find_packages
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    packages = find_packages(str(ROOT), include=config["packages"]["find"]["include"])
+    assert {p.split(".")[0] for p in packages} == set(ALLOWED)
+    assert {"dmdbench.cli", "contracts.protocol", "bench.serve"} <= set(packages)
