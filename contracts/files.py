@@ -30,7 +30,7 @@ def refuse_existing(paths, force: bool) -> None:
             continue
         try:
             mode = os.lstat(path).st_mode
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):
             continue
         if not stat.S_ISREG(mode):
             raise FileExistsError(f"{path} exists and is not a regular file; it is never "
