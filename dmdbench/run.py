@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.config import load_config
+from bench.config import given_config
 from contracts.patterns import PatternSet, moment_patterns
 from contracts.patterns.bitplanes import as_encoding
 from contracts.units import us_to_ns
@@ -105,7 +105,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k) or a PlaneEncoding;
     ``pattern_time_us`` is the plane time, the tick of DMD 2's clock.
 
-    ``config`` (bench.config: a preset name, TOML path or BenchConfig) and ``seed`` are the
+    ``config`` (a BenchConfig, bench.config.load_config) and ``seed`` are the
     emulated bench's physics: ``emulated://`` instruments are built with them, so with the same
     seed a run equals the bench's direct acquisition bit for bit (tests/oracle.py); real
     instruments are their own physics and refuse a config other than ``ideal``. A hardware
@@ -121,7 +121,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     t0 = time.perf_counter()
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
     patterns = as_encoding(patterns or moment_patterns(), encoding)
-    cfg = None if config is None else load_config(config)
+    cfg = given_config(config)
     if detector_tau_ns == "auto" and _real_spec(hardware):
         resolve_tau_ns(detector_tau_ns, None)  # refused before any port is opened
     hw, owned = _open_hardware(hardware, cfg, seed)

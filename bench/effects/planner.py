@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bench.config import BenchConfig, load_config
+from bench.config import BenchConfig, ideal_config, load_config
 from bench.effects.facts import SceneFacts, scene_facts
 
 STAGE_ORDER = (
@@ -50,12 +50,6 @@ class Plan:
     def to_dict(self) -> dict:
         return {"stages": [{"name": n, "reason": r} for n, r in self.stages],
                 "skipped": [{"name": n, "why": w} for n, w in self.skipped]}
-
-    def to_text(self) -> str:
-        width = max(len(n) for n in STAGE_ORDER)
-        lines = ["runs:"] + [f"  {n:<{width}}  {r}" for n, r in self.stages]
-        lines += ["skipped:"] + [f"  {n:<{width}}  {w}" for n, w in self.skipped]
-        return "\n".join(lines)
 
 
 def _inv(ratio: float) -> float:
@@ -198,7 +192,7 @@ def _as_sequence(sequence_or_scene):
 def plan(sequence_or_scene, config: BenchConfig | str | None = None) -> Plan:
     """The Plan for a sequence (or a Scene, preset name or path) under a bench config (a
     BenchConfig, a preset name or a TOML path; None means ``ideal``)."""
-    cfg = load_config("ideal" if config is None else config)
+    cfg = ideal_config() if config is None else load_config(config)
     facts = scene_facts(_as_sequence(sequence_or_scene))
     runs, skipped = [], []
     for name in STAGE_ORDER:
