@@ -249,8 +249,9 @@ def test_fig5_on_the_harsh_bench_at_45_us_keeps_its_triples():
     from tests.oracle import direct_run
 
     fig5 = load_sequence("fig5")
-    direct = direct_run(fig5, 45, backend="numpy", config="harsh", seed=0)
-    ctrl = run_with_controller(fig5, 45, hardware="emulated://?backend=numpy", config=load_config("harsh"),
+    harsh = load_config("harsh")
+    direct = direct_run(fig5, 45, backend="numpy", config=harsh, seed=0)
+    ctrl = run_with_controller(fig5, 45, hardware="emulated://?backend=numpy", config=harsh,
                                seed=0)
     passes = len(direct.valid)
     assert passes == 536 and len(ctrl.valid) >= 530

@@ -1,14 +1,13 @@
 """DMD 1, the scene projector: plays a sequence's frames on its clock.
 
 Frame k is shown during clock tick k, [phase_ns + k·period_ns, phase_ns + (k + 1)·period_ns)
-on the projector's time axis (t = 0 at the start of frame 0 for the default clock). Before tick
-0, and after the last frame unless ``loop``, the projector is dark (index −1, a black frame).
-With ``loop`` tick k shows frame k mod F.
+on the projector's time axis (t = 0 at the start of frame 0 for the default clock); before tick
+0 and after the last frame the projector is dark (a run never wraps: ``loop`` is held and read
+back). The bench integrates the frames over each pattern slot exactly (contracts.timeline).
 
 ``SceneProjector`` is the device model the emulated projector instrument holds: what was loaded
 (a sequence, or frames uploaded box by box into a ``FrameStore``), its clock, loop flag and
-state. The schedule queries (frame_index_at, frame_at) describe a started playback and do not
-depend on the start()/stop() state.
+state.
 """
 
 from __future__ import annotations
@@ -20,15 +19,12 @@ import numpy as np
 from contracts.geometry import unpack_binary
 from contracts.limits import (
     DEFAULT_FRAME_PERIOD_NS,
-    DMD_COLS,
     DMD_ROWS,
     MAX_SEQUENCE_BYTES,
     PACKINGS,
 )
 from contracts.ports import frames_crc32
 from contracts.timeline.clock import Clock
-
-DARK = -1
 
 
 class SceneProjector:
@@ -61,10 +57,6 @@ class SceneProjector:
         """Length of one pass through the sequence."""
         return self.frames_count * self.frame_period_ns
 
-    @property
-    def running(self) -> bool:
-        return self.state == "running"
-
     def start(self) -> None:
         self.state = "running"
 
@@ -91,21 +83,6 @@ class SceneProjector:
             return 0
         return frames_crc32(src.frames() if isinstance(src, FrameStore) else src.frames)
 
-    def frame_index_at(self, t_ns):
-        """Index of the frame shown at t_ns (int64, same shape as t_ns); −1 where dark."""
-        tick = self.clock.tick_at(t_ns)
-        if self.loop:
-            index = np.where(tick >= 0, tick % self.frames_count, DARK)
-        else:
-            index = np.where((tick >= 0) & (tick < self.frames_count), tick, DARK)
-        return index.astype(np.int64)
-
-    def frame_at(self, t_ns: int) -> np.ndarray:
-        """The (768, 1024) uint8 frame shown at one time t_ns; zeros when dark."""
-        k = int(self.frame_index_at(t_ns))
-        if k == DARK:
-            return np.zeros((DMD_ROWS, DMD_COLS), dtype=np.uint8)
-        return self.sequence().frame(k)
 
 
 @dataclass(eq=False)
