@@ -1,4 +1,5 @@
-"""Centroid accuracy of the ideal bench: grey patterns are exact, dithered ones are measured."""
+"""Centroid accuracy of the ideal bench: grey patterns are exact, dithered ones lie within the
+error-diffusion bound derived in tests/dither_bound.py."""
 
 import numpy as np
 import pytest
@@ -9,12 +10,12 @@ from bench.compute import InnerProducts
 from bench.pattern_dmd import moment_patterns
 from controller.dsp import triple_centroids
 from sequences import parse_scene, render
+from tests.dither_bound import centroid_error_bound_px
 
-# Max radial error of the dithered patterns over 24 seeded sub-pixel positions per radius, as
-# measured: 4.45 / 1.45 / 0.42 / 0.19 px (rms 2.71 / 0.66 / 0.23 / 0.12 px) for radius 2 / 5 /
-# 10 / 25 px. One mirror of dither error moves x by N / (lit mirrors), hence the 1/r² trend.
-# Each bound is the measured maximum plus ~25 %.
-DITHER_BOUND_PX = {2: 5.5, 5: 1.8, 10: 0.55, 25: 0.25}
+# The dithered centroid's error, per axis, is at most N·ε·B(f)/(lit mirrors): one mirror of
+# dither error moves x by N / (lit mirrors), and the error diffusion can leave at most ε·B(f)
+# mirrors of error, B(f) counting the mirrors at the frame's edges (tests/dither_bound.py).
+# (Measured, for comparison: max radial 4.45 / 1.45 / 0.42 / 0.19 px for r = 2 / 5 / 10 / 25.)
 
 
 def _scene_at(positions, radius_px, encoding="uint8"):
@@ -62,11 +63,16 @@ def test_grey_patterns_match_center_of_mass(disks):
 def test_dithered_pattern_error_by_radius(disks):
     r, seq, truth = disks
     c = _centroids(seq, "dithered")
+    exact = _centroids(seq, "grey").xy
     err = np.hypot(*(c.xy - truth).T)
+    bound = np.array([centroid_error_bound_px(seq.frames[k], seq.packing)
+                      for k in range(len(seq))])
     print(f"dithered centroid error, radius {r} px: max {err.max():.3f} px, "
-          f"rms {np.sqrt(np.mean(err ** 2)):.3f} px")
-    assert err.max() < DITHER_BOUND_PX[r]
-    assert err.max() > DITHER_BOUND_PX[r] / 20  # the dithering is really in the loop
+          f"rms {np.sqrt(np.mean(err ** 2)):.3f} px; derived bound per axis >= "
+          f"{bound.min():.3f} px")
+    assert c.valid.all()
+    assert np.all(np.abs(c.xy - exact) <= bound[:, None])
+    assert np.abs(c.xy - exact).max() > 0  # the dithering is really in the loop
 
 
 def test_binary_frames_grey_patterns_exact():

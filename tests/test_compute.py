@@ -164,7 +164,7 @@ def test_chunking_and_staging(zero_copy, packing):
 
 
 def test_h5py_dataset_read_in_chunks(tmp_path):
-    h5py = pytest.importorskip("h5py")
+    import h5py
     rng = np.random.default_rng(5)
     patterns = make_patterns(rng, "binary", (3, 8, 64))
     frames = make_frames(rng, "uint8", 9, 8, 64)
@@ -284,3 +284,24 @@ def test_bad_frames_and_arguments(backend):
         engine(ok, "uint8", rows=(0.5, 2))
     with pytest.raises(ValueError, match="backend: 'cuda' not allowed"):
         InnerProducts(np.ones((1, 1, 1)), backend="cuda")
+
+
+@pytest.mark.parametrize("vectors", [255, 256, 257, 258, 300, 511, 512, 513, 1027])
+def test_uint8_lanes_are_flushed_before_16_bits_overflow(vectors):
+    """rows_u8_bits adds each 16-pixel vector of a row into 16 ushort lanes: one lane holds at
+    most 65535 // 255 = 257 values of 255, so rows of more than 257 vectors of bright pixels
+    under set pattern bits overflow unless the lanes are flushed in time. Expected sums: int64
+    numpy of the unpacked values (no lanes at all)."""
+    w = 16 * vectors
+    frames = np.full((2, 3, w), 255, dtype=np.uint8)
+    frames[1, 1, ::7] = 254
+    patterns = np.ones((4, 3, w), dtype=np.uint8)
+    patterns[1, :, 5::3] = 0
+    patterns[2, :2] = 0
+    patterns[3, :, : w // 2] = 0
+    expected = np.einsum("krc,prc->kp", frames.astype(np.int64), patterns.astype(np.int64))
+    assert expected.max() == 255 * 3 * w > 3 * 65535
+    for engine in (InnerProducts(patterns), InnerProducts(patterns, backend="numpy")):
+        g = engine(frames, "uint8")
+        assert g.dtype == np.int64
+        np.testing.assert_array_equal(g, expected)

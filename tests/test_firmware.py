@@ -333,7 +333,7 @@ def scene():
 
 
 def _emulated_run(scene, tmp_path=None, *, sample_period_ns=0, **faults):
-    drivers = pytest.importorskip("controller.drivers")
+    import controller.drivers as drivers
     from bench.pattern_dmd import moment_patterns
 
     hw = drivers.open_hardware("emulated://?backend=numpy")

@@ -60,8 +60,6 @@ def test_grey_encoding_and_no_output_file(fig5):
 
 
 def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
-    pytest.importorskip("controller.drivers.emulated",
-                        reason="the emulated drivers (controller.drivers) have not landed yet")
     direct = run_emulated(fig5, 45, tmp_path / "direct.h5")
     ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", hardware="emulated://")
     _assert_same_results(ctrl, direct)
@@ -71,8 +69,6 @@ def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
 
 
 def test_cli_run_goes_through_the_controller(tmp_path, capsys):
-    pytest.importorskip("controller.drivers.emulated",
-                        reason="the emulated drivers (controller.drivers) have not landed yet")
     from experiments.cli import main
 
     out = tmp_path / "run.h5"
@@ -84,8 +80,6 @@ def test_cli_run_goes_through_the_controller(tmp_path, capsys):
 
 
 def test_cli_refuses_a_bad_hardware_spec(tmp_path, capsys):
-    pytest.importorskip("controller.drivers",
-                        reason="the drivers (controller.drivers) have not landed yet")
     from experiments.cli import main
 
     code = main(["run", "--sequence", "static-disk", "-o", str(tmp_path / "r.h5"),
@@ -100,8 +94,7 @@ def test_patterns_default_is_the_moment_set(fig5):
 
 
 def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
-    serve = pytest.importorskip("bench.serve", reason="virtual instruments (bench/serve) not "
-                                                      "landed yet").serve
+    from bench.serve import serve
     from controller.selftest import known_scene
 
     scene = known_scene(120)

@@ -2,8 +2,6 @@
 
 import json
 
-import pytest
-
 from controller.selftest import Check, format_table, run_selftest
 from experiments.cli import main
 from tests.fakes import FakePatternDMD, FakeProjector, world_hardware
@@ -42,14 +40,12 @@ def test_a_device_of_the_wrong_kind_fails_identification():
 
 
 def test_cli_selftest_on_the_emulated_bench(capsys):
-    pytest.importorskip("controller.drivers.emulated", reason="emulated drivers not landed yet")
     assert main(["selftest", "--hardware", "emulated://", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["passed"] and [c["name"] for c in report["checks"]] == NAMES
 
 
 def test_cli_selftest_exits_1_when_a_check_fails(capsys):
-    pytest.importorskip("controller.drivers", reason="drivers not landed yet")
     spec = "projector=emulated://,pattern_dmd=emulated://,detector=/dev/no-such-tty"
     assert main(["selftest", "--hardware", spec]) == 1
     out = capsys.readouterr().out
@@ -57,8 +53,7 @@ def test_cli_selftest_exits_1_when_a_check_fails(capsys):
 
 
 def test_selftest_over_ptys_to_the_virtual_instruments():
-    serve = pytest.importorskip("bench.serve", reason="virtual instruments (bench/serve) not "
-                                                      "landed yet").serve
+    from bench.serve import serve
     with serve("pty", backend="numpy") as bench:
         checks = run_selftest(bench.hardware_spec)
     assert all(c.passed for c in checks), format_table(checks)

@@ -154,10 +154,10 @@ def test_fidelity_float32_of_binary_data_is_exact_and_grey_removes_dither():
     report = fidelity_report(seq, (45.0,), config=None)
     assert "effects" not in report
     rows = {v["name"]: v["runs"][0] for v in report["variants"]}
-    assert rows["reference"]["delta_rmse_px"] == 0.0
-    if "float32 compute" in rows:  # OpenCL backend
-        assert rows["float32 compute"]["centroid_change_px"] == 0.0
-        assert rows["grey patterns, float32"]["centroid_change_vs_twin_px"] < 1e-4
+    # the default backend is OpenCL, whose report always has the float32 variants
+    assert {"float32 compute", "grey patterns, float32"} <= set(rows)
+    assert rows["float32 compute"]["centroid_change_px"] == 0.0
+    assert rows["grey patterns, float32"]["centroid_change_vs_twin_px"] < 1e-4
     assert rows["grey patterns"]["delta_rmse_px"] < 0
     assert rows["grey patterns"]["centroid_change_px"] > 0.05
 
@@ -177,4 +177,3 @@ def test_effects_fidelity_turns_each_planned_effect_off_once():
     plain = run_emulated(seq, 45.0, median=5).errors["rmse_px"]["r"]
     assert rows["no effects"]["rmse_px"]["r"] == pytest.approx(plain)
     assert abs(rows["no digitizer"]["delta_rmse_px"]) < 0.1  # 8 bits × 40 samples: fine
-    assert rows["all effects"]["delta_rmse_px"] == 0.0

@@ -25,6 +25,15 @@ from experiments.run import run_with_controller
 from sequences import load_sequence
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several
+
+
+def triples_final_after(blocks: int) -> int:
+    """Triples a run has written after ``blocks`` whole detector blocks, from the schedule:
+    per-slot mode, one sample per slot, the run aligned on S1 (slot 0). A triple is final
+    once the slot after its S3 has arrived (a jump there would mean a missed trigger), so
+    after b·B slots (0 .. b·B − 1) the triples whose S3 is at most slot b·B − 2 are written:
+    floor((b·B − 1) / 3)."""
+    return (blocks * BLOCK_SAMPLES - 1) // 3
 STREAMS = ("schedule", "intensities", "saturated", "centroid", "valid", "truth")
 
 
@@ -95,7 +104,8 @@ def test_a_detector_that_disconnects_mid_run_faults_and_keeps_every_block(
     assert str(info.value).startswith("FAULT device error: HardwareError: detector: FETC?")
     run = read_run(out)
     assert run.status == "aborted" and run.attrs["status_reason"] == str(info.value)
-    assert len(blocks) == 2 and sum(blocks) == 39  # held-back slots: 19 + 20 triples
+    assert len(blocks) == 2 and sum(blocks) == triples_final_after(2)
+    assert blocks[0] == triples_final_after(1)
     check_prefix(run, reference, sum(blocks))
     assert run.attrs["detector_url"] == spec.split("detector=")[1]
 
@@ -117,7 +127,8 @@ def test_the_cli_reports_a_disconnect_in_one_line_and_exit_1(monkeypatch, tmp_pa
     assert code == 1 and err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("dmdbench run: FAULT device error: HardwareError: detector: FETC? ")
     assert err.rstrip().endswith(f"{out} keeps every block before it, marked aborted")
-    assert read_run(out).status == "aborted" and len(read_run(out).valid) == 19
+    assert read_run(out).status == "aborted"
+    assert len(read_run(out).valid) == triples_final_after(1)
 
 
 # -- SIGKILL of the real CLI run -----------------------------------------------------------------

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import struct
 import time
 import zlib
 
@@ -214,20 +215,38 @@ def check_block(data: bytes) -> None:
 
 
 def check_samples(payload: bytes) -> None:
+    """A payload unpacks iff its 13-byte header's count matches its length and its flags are
+    only the last-block bit; otherwise error -161."""
+    fits = len(payload) >= 13
+    if fits:
+        count, _, flags = struct.unpack_from("<IQB", payload)  # count, start, flags
+        fits = len(payload) == 13 + 18 * count and not flags & ~1
     try:
         block, start = unpack_samples(payload)
-    except ProtocolError:
+    except ProtocolError as exc:
+        assert not fits and exc.code == -161, (payload[:40], exc)
         return
+    assert fits
     n = len(block)
     assert len(payload) == 13 + 18 * n and start >= 0
     assert len(block.markers) == len(block.t_ns) == len(block.saturated) == n
 
 
 def check_identity(data: bytes) -> None:
+    """An identity has exactly four non-blank comma-separated fields, returned stripped, and
+    prints back to a line that parses to itself; anything else is error -102."""
+    text = data.decode("ascii", "replace")
+    fields = text.split(",")
+    well_formed = len(fields) == 4 and all(f.strip() for f in fields)
     try:
-        parse_identity(data.decode("ascii", "replace"))
-    except ProtocolError:
-        pass
+        identity = parse_identity(text)
+    except ProtocolError as exc:
+        assert not well_formed and exc.code == -102, (text, exc)
+        return
+    assert well_formed, text
+    assert [identity.manufacturer, identity.model, identity.serial,
+            identity.firmware] == [f.strip() for f in fields]
+    assert parse_identity(str(identity)) == identity
 
 
 def replies_are_valid(out: bytes) -> None:
@@ -351,6 +370,20 @@ def test_fuzz_1e6_inputs_through_both_sides_of_the_protocol(endpoints):
         stats = fuzz(SLOW_INPUTS, endpoints, seed=1)
     print(f"\nprotocol fuzz: {stats['inputs']} inputs in {stats['wall_s']:.1f} s "
           f"({stats['inputs_per_s']:.0f} inputs/s)")
+
+
+@pytest.mark.parametrize("line, ok", [
+    ("dmdbench,detector-emulator,000001,0.1.0;protocol=1", True),
+    (" a , b ,c,d ", True), ("a,b,c", False), ("a,b,c,d,e", False), ("a,,c,d", False),
+    ("", False), ("a,b,c, ", False)])
+def test_check_identity_accepts_exactly_the_four_field_lines(line, ok):
+    check_identity(line.encode())  # the property itself holds
+    try:
+        parse_identity(line)
+    except ProtocolError:
+        assert not ok
+    else:
+        assert ok
 
 
 def test_the_generator_is_reproducible_and_covers_every_kind():

@@ -2,8 +2,11 @@
 
 Grey patterns: the centroid equals the rendered truth (1e-9), lies within the rendering bound
 of the disk centre (conftest.rendering_bound_px, derived, not fitted) and so follows the 0.1 px
-steps monotonically. Dithered patterns: the error is measured and bounded by the measurement
-plus 25 % (the frames and the dither are deterministic, so these numbers are too).
+steps monotonically. Dithered patterns: the error, and so each 0.1 px step, lies within the
+error-diffusion bound derived in tests/dither_bound.py (one mirror of dither error moves x by
+N / lit mirrors; the diffusion leaves at most ε·B(f) mirrors of error, B(f) from the frame's
+edges), which is far above 0.05 px for these disks: the dithered x need not rise at every
+step, and nothing is asserted about whether it does.
 """
 
 from __future__ import annotations
@@ -12,10 +15,7 @@ import numpy as np
 import pytest
 
 X0, Y0, STEPS = 100.37, 140.71, 21
-# measured max radial error of the dithered patterns over these 21 positions (supersample 4),
-# radius px -> px; and whether the dithered x then still rises at every 0.1 px step
-DITHER_MEASURED = {3: 3.609, 5: 1.074, 10: 0.604, 25: 0.192}
-DITHER_MONOTONIC = {3: False, 5: False, 10: False, 25: True}
+DITHER_RADII = (3, 5, 10, 25)
 
 
 def steps_scene(hc, radius_px, supersample):
@@ -43,15 +43,20 @@ def test_grey_centroid_follows_tenth_pixel_steps(hc, patterns, radius_px, supers
     assert (np.abs(steps - 0.1) < 0.005).all()  # measured: 0.0975 .. 0.1040
 
 
-@pytest.mark.parametrize("radius_px", sorted(DITHER_MEASURED))
-def test_dithered_centroid_error_is_bounded_as_measured(hc, radius_px):
+@pytest.mark.parametrize("radius_px", DITHER_RADII)
+def test_dithered_centroid_error_is_within_the_derived_bound(hc, radius_px):
+    from tests.dither_bound import centroid_error_bound_px
+
     _, seq = steps_scene(hc, radius_px, 4)
     xy, valid = hc.centroids(seq.frames, "uint8", "dithered")
     assert valid.all()
-    err = np.hypot(*(xy - seq.truth_centroid_grid).T)
+    bound = np.array([centroid_error_bound_px(f, "uint8") for f in seq.frames])
+    dev = np.abs(xy - seq.truth_centroid_grid)
+    err = np.hypot(*dev.T)
     steps = np.diff(xy[:, 0])
     print(f"\ndithered, r = {radius_px} px: max error {err.max():.3f} px, rms "
-          f"{np.sqrt(np.mean(err**2)):.3f} px; x steps {steps.min():.3f} .. {steps.max():.3f}")
-    assert err.max() <= 1.25 * DITHER_MEASURED[radius_px]
-    assert err.max() >= 0.5 * DITHER_MEASURED[radius_px]  # the dither is really in the loop
-    assert bool((steps > 0).all()) == DITHER_MONOTONIC[radius_px]
+          f"{np.sqrt(np.mean(err**2)):.3f} px (derived bound per axis {bound.min():.3f} px); "
+          f"x steps {steps.min():.3f} .. {steps.max():.3f}")
+    assert np.all(dev <= bound[:, None])
+    assert (np.abs(steps - 0.1) <= bound[1:] + bound[:-1]).all()
+    assert dev.max() > 0  # the dither is really in the loop

@@ -1,0 +1,183 @@
+"""Centroids of the moment patterns against expectations that do not come from the code:
+scipy.ndimage.center_of_mass for the grey patterns (exact), and the Floyd–Steinberg error bound
+of tests/dither_bound.py for the dithered ones (derived from the algorithm). Large frames make
+that bound smaller than one part in N of the centroid, so the scale of S2 and S3 is checked to
+better than N vs N + 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from bench.compute import InnerProducts
+from bench.pattern_dmd import moment_patterns
+from bench.pattern_dmd.patterns import grid_patterns, upsample
+from controller.dsp import triple_centroids
+from tests.dither_bound import (
+    SPLINE_ERROR,
+    centroid_error_bound_px,
+    field_values,
+    moment_error_bound,
+)
+
+N, ROWS, COLS, COL0 = 256, 768, 1024, 128  # the moment grid and the DMD, as documented
+
+
+def moment_coordinates(row, col):
+    """docs/DESIGN.md: x = (col − 128 + 0.5)/3 + 0.5, y = N + 0.5 − (row + 0.5)/3."""
+    return (np.asarray(col) - COL0 + 0.5) / 3 + 0.5, N + 0.5 - (np.asarray(row) + 0.5) / 3
+
+
+def _frame(mask) -> np.ndarray:
+    frame = np.zeros((ROWS, COLS), np.uint8)
+    frame[mask] = 255
+    return frame
+
+
+def _disk(cx, cy, r) -> np.ndarray:
+    rows, cols = np.indices((ROWS, COLS))
+    x, y = moment_coordinates(rows, cols)
+    return _frame((x - cx) ** 2 + (y - cy) ** 2 <= r * r)
+
+
+def _band(rows=slice(0, ROWS), cols=slice(COL0, COL0 + 768)) -> np.ndarray:
+    mask = np.zeros((ROWS, COLS), bool)
+    mask[rows, cols] = True
+    return _frame(mask)
+
+
+FRAMES = {
+    "full field": _band(),
+    "top quarter": _band(rows=slice(0, 192)),
+    "top-right quadrant": _band(rows=slice(0, 384), cols=slice(COL0 + 384, COL0 + 768)),
+    "disk r=100 high": _disk(150.2, 150.7, 100),
+    "disk r=25": _disk(200.4, 60.1, 25),
+    "disk r=10": _disk(30.3, 220.8, 10),
+    "disk r=3": _disk(128.1, 128.9, 3),
+}
+
+
+def _moments(frame, packing="uint8"):
+    ps = moment_patterns()
+    frames = frame[None]
+    binary = InnerProducts(ps.binary)(frames, packing)[0]
+    grey = InnerProducts(ps.grey_weights)(frames, packing)[0]
+    return binary / 255.0, grey / 255.0  # in mirrors: every lit mirror is 255
+
+
+def test_the_dithered_grey_patterns_are_the_exact_ramps_to_the_spline_error():
+    # the premise of the bound: floyd_steinberg dithers the bicubic ramps, which equal the
+    # exact S = 3x/(3N), 3y/(3N) (the grey weights) to 1e-6
+    ps = moment_patterns()
+    for p, grid in enumerate(grid_patterns()):
+        exact = ps.grey.astype(np.float64)[p][:, COL0 : COL0 + 768]
+        assert np.abs(upsample(grid) - exact).max() <= SPLINE_ERROR
+
+
+@pytest.mark.parametrize("name", sorted(FRAMES))
+def test_dithered_moments_are_within_the_error_diffusion_bound(name):
+    frame = FRAMES[name]
+    binary, grey = _moments(frame)
+    f = field_values(frame, "uint8")
+    lit = f.sum()
+    assert binary[0] == grey[0] == lit  # S1 is all ones on the field, dithered or not
+    bound = moment_error_bound(f)
+    s = grey[1:] / (3 * N)  # <f, S2>, <f, S3> in mirrors
+    err = np.abs(binary[1:] - s)
+    print(f"\n{name}: |<f, b - S>| = {err} mirrors, bound {bound:.1f}")
+    assert np.all(err <= bound)
+
+
+@pytest.mark.parametrize("name", sorted(FRAMES))
+def test_dithered_centroid_is_within_the_derived_bound_of_the_true_one(name):
+    frame = FRAMES[name]
+    ps = moment_patterns()
+    binary, grey = _moments(frame)
+    xy_dithered = triple_centroids(binary[None], ps.binary_scale).xy[0]
+    xy_grey = triple_centroids(grey[None], ps.grey_scale).xy[0]
+    rows, cols = np.nonzero(frame)
+    truth = np.array([moment_coordinates(rows, cols)[0].mean(),
+                      moment_coordinates(rows, cols)[1].mean()])
+    np.testing.assert_allclose(xy_grey, truth, rtol=0, atol=1e-9)
+    bound = centroid_error_bound_px(frame, "uint8")
+    assert np.all(np.abs(xy_dithered - truth) <= bound), (xy_dithered - truth, bound)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_dithered_scale_is_n_to_better_than_one_part_in_n(axis):
+    # the full field (all 768 x 768 mirrors lit): the grey centroid is (N + 1)/2 on both axes,
+    # and the derived bound of the dithered one is below (N + 1)/(4N) px, so a scale of N ± 1
+    # (which moves it by (N + 1)/(2N) px) cannot pass
+    frame = FRAMES["full field"]
+    ps = moment_patterns()
+    binary, grey = _moments(frame)
+    truth = (N + 1) / 2
+    assert triple_centroids(grey[None], ps.grey_scale).xy[0][axis] == truth
+    bound = centroid_error_bound_px(frame, "uint8")
+    assert bound < truth / (2 * N + 2)
+    xy = triple_centroids(binary[None], ps.binary_scale).xy[0]
+    assert abs(xy[axis] - truth) <= bound
+    for wrong in (N - 1, N + 1):  # the same data with a scale one off fails the same check
+        assert abs(xy[axis] * wrong / N - truth) > bound
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_grey_centroid_equals_center_of_mass_for_any_uint8_frame(seed):
+    rng = np.random.default_rng(seed)
+    frame = np.zeros((ROWS, COLS), np.uint8)
+    r0, c0 = rng.integers(0, 700), rng.integers(COL0, COL0 + 700)
+    h, w = rng.integers(1, 68, size=2)
+    frame[r0 : r0 + h, c0 : c0 + w] = rng.integers(0, 256, (h, w))
+    frame[rng.integers(0, ROWS), rng.integers(COL0, COL0 + 768)] = 255  # a far-off mirror too
+    ps = moment_patterns()
+    g = InnerProducts(ps.grey_weights)(frame[None], "uint8").astype(np.float64)
+    xy = triple_centroids(g, ps.grey_scale).xy[0]
+    r, c = ndimage.center_of_mass(frame.astype(np.float64))
+    np.testing.assert_allclose(xy, moment_coordinates(r, c), rtol=0, atol=1e-9)
+
+
+def reference_floyd_steinberg(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Floyd–Steinberg written from its definition, one pixel at a time: (bits, errors).
+
+    Raster order, threshold 1/2 (v >= 1/2 gives 1); the error goes 7/16 right, 3/16 down-left,
+    5/16 down, 1/16 down-right; what would leave the image is lost."""
+    v = [list(map(float, row)) for row in image]
+    rows, cols = len(v), len(v[0])
+    bits = np.zeros((rows, cols), np.uint8)
+    errors = np.zeros((rows, cols))
+    for r in range(rows):
+        for c in range(cols):
+            b = 1 if v[r][c] >= 0.5 else 0
+            e = v[r][c] - b
+            bits[r, c], errors[r, c] = b, e
+            for dr, dc, w in ((0, 1, 7 / 16), (1, -1, 3 / 16), (1, 0, 5 / 16), (1, 1, 1 / 16)):
+                if 0 <= r + dr < rows and 0 <= c + dc < cols:
+                    v[r + dr][c + dc] += e * w
+    return bits, errors
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_floyd_steinberg_equals_the_reference_loop(seed):
+    from bench.pattern_dmd.patterns import floyd_steinberg
+
+    rng = np.random.default_rng(seed)
+    image = rng.random((17, 23))
+    image[0, 0::2], image[0, 1::2] = 0.5, 7 / 32  # exact ties: v = 1/2, then v = 0 (e = 0)
+    image[5, :7] = 1.0
+    bits, errors = reference_floyd_steinberg(image)
+    np.testing.assert_array_equal(floyd_steinberg(image), bits)
+    assert np.abs(errors).max() <= 0.5  # the ε of tests/dither_bound.py, for inputs in [0, 1]
+
+
+def test_the_moment_patterns_are_the_reference_dither_of_the_ramps():
+    # rows only pass errors down, so the field's first rows are the dither of the ramps' first
+    # rows alone
+    ps = moment_patterns()
+    for p, grid in enumerate(grid_patterns()):
+        top = upsample(grid)[:48]
+        bits, errors = reference_floyd_steinberg(top)
+        np.testing.assert_array_equal(ps.binary[p][:48, COL0 : COL0 + 768], bits)
+        assert np.abs(errors).max() <= 0.5 + 1e-3
+        assert not ps.binary[p][:, :COL0].any() and not ps.binary[p][:, COL0 + 768 :].any()
