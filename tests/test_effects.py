@@ -310,7 +310,12 @@ def test_clock_drift_changes_the_schedule_not_the_light_per_ns(patterns):
 # -- calibration (docs/calibration.md) --------------------------------------------------------
 
 
-def test_paper_preset_static_disk_spread_is_that_of_the_papers_first_experiment(patterns):
+def test_guard_tuned_paper_flux_keeps_the_static_disk_spread_of_the_papers_experiment(patterns):
+    # A guard on a tuned value, not a physics test: light.flux_pe_per_mirror_us of paper.toml
+    # was chosen so that this spread is the paper's 4.5 px (docs/calibration.md); changing the
+    # config or the photon chain moves it. The physics it rests on (spread = shot and gain
+    # noise of the photons a run collects, at any flux) is tested without the tuned value in
+    # tests/test_independent_noise.py.
     seq = _static(4000)
     bench = EmulatedBench(seq, patterns.binary, backend="numpy", config="paper")
     acq = bench.acquire(Clock(185_000), np.random.default_rng(2021))

@@ -140,3 +140,43 @@ def test_centroid_variance_is_that_of_shot_and_gain_noise(disk, excess):
     print(f"\nF = {excess}: s²/σ² = {ratio} (accepted {lo / (PASSES - 1):.4f} .. "
           f"{hi / (PASSES - 1):.4f})")
     assert np.all((lo <= (PASSES - 1) * ratio) & ((PASSES - 1) * ratio <= hi)), ratio
+
+
+def _static_preset(frames: int) -> Sequence:
+    from sequences import load_sequence
+
+    s = load_sequence("static-disk")
+    shape = (frames,) + s.frames.shape[1:]
+    return Sequence(np.broadcast_to(s.frames[0], shape), s.packing, s.frame_period_ns,
+                    np.broadcast_to(s.truth_centroid_grid[0], (frames, 2)),
+                    np.broadcast_to(s.bbox[0], (frames, 4)), s.scene, "static-long")
+
+
+@pytest.mark.parametrize("flux_factor", [0.5, 1.0, 8.0])
+def test_paper_spread_is_the_noise_of_its_own_photon_budget(flux_factor):
+    # The paper bench at any flux (not only the tuned one), its detector bandwidth and
+    # digitizer off (they filter and quantise the counts): every slot count is Poisson photons
+    # (light, leakage, background) times the PMT's gamma gain, Var I_p = F·E[I_p], so the
+    # centroid's variance is F·x²·(1/E I1 + 1/E I2) (module docstring), from the run's own
+    # mean counts; tested at level ALPHA with power MIN_POWER against 1.25× that variance.
+    paper = load_config("paper")
+    cfg = paper.with_changes(
+        light={"flux_pe_per_mirror_us": paper.light.flux_pe_per_mirror_us * flux_factor},
+        pmt={"bandwidth_hz": None}, digitizer={"bits": None})
+    seq = _static_preset(3 * PASSES * 185 // 45 + 10)
+    weights, scale = moment_patterns().weights("dithered")
+    acq = EmulatedBench(seq, weights, backend="numpy", config=cfg).acquire(
+        Clock(185_000), np.random.default_rng(31))
+    counts = acq.intensities.reshape(-1, 3)[:PASSES]
+    assert len(counts) == PASSES
+    cents = triple_centroids(counts, scale)
+    assert cents.valid.all()
+    mean = counts.mean(axis=0)
+    xy = scale[1:] * mean[1:] / (scale[0] * mean[0])
+    f = paper.pmt.excess_noise_factor
+    sigma2 = f * xy**2 * (1 / mean[0] + 1 / mean[1:])
+    ratio = cents.xy.var(axis=0, ddof=1) / sigma2
+    lo, hi = _chi2_bounds(PASSES - 1)
+    print(f"\npaper x {flux_factor}: mean counts {mean.round(0)}, std {np.sqrt(sigma2)} px, "
+          f"s²/σ² = {ratio}")
+    assert np.all((lo <= (PASSES - 1) * ratio) & ((PASSES - 1) * ratio <= hi)), ratio
