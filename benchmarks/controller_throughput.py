@@ -21,6 +21,14 @@ Each rate is triples / stage seconds, the median over ``--repeat`` runs. Block l
 the start of a block's fetch to the end of its write, median and p99 over every block of every
 run, in µs. ratio_to_7407_hz = firmware rate / 7407 (the 45 µs tracker's centroid rate); the
 issue's target is >= 10.
+
+What it timed is checked (``checks`` in the JSON; exit status 1 and a line on stderr naming
+each failed check): every run holds exactly the whole passes the scene's duration gives
+(duration // (3 × 45 µs)), 3 slots of samples per pass, no resync and no discarded triple;
+its run file reads back complete with one row per pass, every centroid valid and equal to the
+static disk's centroid computed directly (N·G2/G1 of the numpy inner products of its frame).
+The speed target is reported (meets_target), not checked: it depends on the machine.
+Quick check: ``--triples 2000 --repeat 1``.
 """
 
 from __future__ import annotations
@@ -37,10 +45,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.compute import InnerProducts  # noqa: E402
 from bench.pattern_dmd import moment_patterns  # noqa: E402
 from controller.drivers import open_hardware  # noqa: E402
 from controller.firmware import Controller  # noqa: E402
-from controller.run_file import RunWriter  # noqa: E402
+from controller.run_file import RunWriter, read_run  # noqa: E402
 from controller.selftest import known_scene  # noqa: E402
 from sequences.sequence_file import Sequence  # noqa: E402
 
@@ -73,9 +82,42 @@ def one_run(sequence, patterns, out: Path, block_samples: int, sample_period_ns:
         report = controller.run(writer)
     wall = time.perf_counter() - t0
     stage_s = {k: v / 1e9 for k, v in report.stage_ns.items()}
+    run = read_run(out, load_patterns=False)
     return {"triples": report.centroids, "blocks": report.blocks, "samples": report.samples,
-            "resyncs": report.stats["resyncs"], "wall_s": wall, "stage_s": stage_s,
-            "latency_ns": list(report.block_latency_ns)}
+            "resyncs": report.stats["resyncs"],
+            "discarded_triples": report.stats["discarded_triples"], "status": run.status,
+            "file_rows": len(run.valid), "file_slots": len(run.intensities),
+            "file_valid": int(run.valid.sum()), "centroids": run.centroid,
+            "wall_s": wall, "stage_s": stage_s, "latency_ns": list(report.block_latency_ns)}
+
+
+def check_runs(runs: list[dict], sequence, patterns, sample_period_ns: int) -> list[str]:
+    """What must hold of every run (module docstring); the failures, as sentences."""
+    passes = sequence.duration_ns // (3 * PATTERN_PERIOD_NS)
+    per_slot = 1 if sample_period_ns == 0 else PATTERN_PERIOD_NS // sample_period_ns
+    g = InnerProducts(patterns.binary, backend="numpy")(sequence.frames[:1], sequence.packing)
+    expected_xy = patterns.binary_scale[1:] * g[0, 1:] / (patterns.binary_scale[0] * g[0, 0])
+    failures = []
+    for i, r in enumerate(runs):
+        def fail(what, got, want, i=i):
+            failures.append(f"run {i}: {what} is {got}, expected {want}")
+
+        if r["triples"] != passes:
+            fail("triples", r["triples"], passes)
+        if r["samples"] != 3 * passes * per_slot:
+            fail("samples", r["samples"], 3 * passes * per_slot)
+        if r["resyncs"] or r["discarded_triples"]:
+            fail("resyncs, discarded triples", (r["resyncs"], r["discarded_triples"]), (0, 0))
+        if r["status"] != "complete":
+            fail("run-file status", r["status"], "complete")
+        if (r["file_rows"], r["file_slots"], r["file_valid"]) != (passes, 3 * passes, passes):
+            fail("run-file rows, slots, valid", (r["file_rows"], r["file_slots"],
+                                                 r["file_valid"]), (passes, 3 * passes, passes))
+        if len(r["centroids"]) and not np.allclose(r["centroids"], expected_xy, rtol=0,
+                                                   atol=1e-9):
+            worst = float(np.abs(r["centroids"] - expected_xy).max())
+            fail("the largest centroid error (px)", worst, "< 1e-9")
+    return failures
 
 
 def summarise(runs: list[dict], args) -> dict:
@@ -124,6 +166,8 @@ def main(argv=None) -> int:
         runs = [one_run(sequence, patterns, Path(tmp) / f"run{i}.h5", args.block_samples,
                         args.sample_period_ns) for i in range(args.repeat)]
     result = summarise(runs, args)
+    failures = check_runs(runs, sequence, patterns, args.sample_period_ns)
+    result["checks"] = {"passed": not failures, "failures": failures}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -134,7 +178,9 @@ def main(argv=None) -> int:
               f"{c['run_file']:.0f}/s); block latency median "
               f"{result['block_latency_us']['median']:.0f} µs, p99 "
               f"{result['block_latency_us']['p99']:.0f} µs")
-    return 0
+    for failure in failures:
+        print(f"controller_throughput: FAILED: {failure}", file=sys.stderr)
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":

@@ -14,6 +14,13 @@ Each round builds a fresh copy of the fig5 sequence (so G is computed again, not
 Reported per stage: the median over rounds of its wall time (s), its share of the ideal run
 (``vs_ideal``), and its calls per round. ``inner_products`` with optics is the float path over
 one more pattern (the all-on one of the contrast leakage), hence dearer than the ideal's.
+
+What it timed is checked every round (``checks`` in the JSON; exit status 1 and a line on
+stderr per failure): the ideal run, cold and warm, gives the same intensities bit for bit,
+exact integers (lit-mirror-ns), one slot per tick of every whole pass (the schedule's slots
+back to back, P = 3 per pass); the effects run called exactly the stages its plan lists (each
+at least once, no other), its intensities are finite, one per slot of its schedule, whole
+passes. Quick check: ``--repeat 1``.
 """
 
 from __future__ import annotations
@@ -84,19 +91,42 @@ def one_round(seq, weights, clock, config, backend, seed) -> dict:
     instrument(timings)
     t0 = time.perf_counter()
     bench = EmulatedBench(fresh(seq), weights, backend=backend, config="ideal")
-    bench.acquire(clock)
+    cold = bench.acquire(clock)
     ideal = time.perf_counter() - t0
     t0 = time.perf_counter()
-    bench.acquire(clock)
+    warm = bench.acquire(clock)
     ideal_warm = time.perf_counter() - t0
     timings.clear()
     t0 = time.perf_counter()
     effects = EmulatedBench(fresh(seq), weights, backend=backend, config=config)
-    effects.acquire(clock, np.random.default_rng(seed))
+    noisy = effects.acquire(clock, np.random.default_rng(seed))
     total = time.perf_counter() - t0
     return {"ideal": ideal, "ideal_warm": ideal_warm, "effects": total,
             "stages": {k: tuple(v) for k, v in timings.items()},
-            "planned": list(effects.plan.names)}
+            "planned": list(effects.plan.names),
+            "failures": check_round(cold, warm, noisy, effects.plan.names, timings, clock)}
+
+
+def check_round(cold, warm, noisy, planned, timings, clock) -> list[str]:
+    """What must hold of one round (module docstring); the failures, as sentences."""
+    failures = []
+    if not np.array_equal(cold.intensities, warm.intensities):
+        failures.append("the warm ideal run differs from the cold one")
+    if not np.array_equal(cold.intensities, np.rint(cold.intensities)):
+        failures.append("the ideal intensities are not exact integers")
+    s = cold.schedule
+    if len(s) % 3 or not np.array_equal(s[:, 1] - s[:, 0], np.full(len(s), clock.period_ns)) \
+            or not np.array_equal(s[1:, 0], s[:-1, 1]) \
+            or not np.array_equal(s[:, 2], np.arange(len(s)) % 3):
+        failures.append("the ideal schedule is not whole passes of back-to-back slots")
+    called = {name for name, (_, calls) in timings.items() if calls > 0}
+    if called != set(planned):
+        failures.append(f"stages called {sorted(called)} != planned {sorted(planned)}")
+    if len(noisy.intensities) != len(noisy.schedule) or len(noisy.schedule) % 3 \
+            or not np.isfinite(noisy.intensities).all():
+        failures.append("the effects run's intensities are not finite, one per slot, in whole "
+                        "passes")
+    return failures
 
 
 def summarise(rounds: list[dict], args) -> dict:
@@ -131,6 +161,8 @@ def main(argv=None) -> int:
     rounds = [one_round(seq, weights, clock, args.config, args.backend, seed)
               for seed in range(args.repeat)]
     result = summarise(rounds, args)
+    failures = [f"round {i}: {f}" for i, r in enumerate(rounds) for f in r["failures"]]
+    result["checks"] = {"passed": not failures, "failures": failures}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -139,7 +171,9 @@ def main(argv=None) -> int:
               f"{result['effects_wall_s']:.3f} s ({result['effects_vs_ideal']:.2f}x)")
         for name, s in result["stages"].items():
             print(f"  {name:<22} {s['wall_s']:9.4f} s  {s['vs_ideal']:7.3f}x ideal")
-    return 0
+    for failure in failures:
+        print(f"effects_cost: FAILED: {failure}", file=sys.stderr)
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ and copy in turn; the fastest runs are reported too, as *_best):
 - copy: ``np.copyto`` of the same frame bytes into a preallocated array (memory bandwidth).
 
 gbps = frame bytes / opencl time; copy_gbps = frame bytes / copy time; exact_match says the
-OpenCL int64 result equals the numpy float64 one (exact integers here).
+OpenCL int64 result of every round equals the numpy float64 one (exact integers here). The
+script exits with status 1, naming the case on stderr, when it does not. Quick check:
+``--frames 20 --repeat 1``.
 """
 
 from __future__ import annotations
@@ -74,8 +76,10 @@ def bench_case(engine, frames, packing: str, patterns_f64, repeat: int) -> dict:
     engine(frames[: min(n, 8)], packing)
     dst = np.empty_like(frames)
     runs = {"opencl": [], "kernel": [], "upload": [], "numpy": [], "copy": []}
+    results = []
     for _ in range(repeat):
         wall, g_cl = timed(lambda: engine(frames, packing))
+        results.append(g_cl)
         runs["opencl"].append(wall)
         runs["kernel"].append(engine.last_timings["kernel_s"])
         runs["upload"].append(engine.last_timings["upload_s"])
@@ -85,7 +89,7 @@ def bench_case(engine, frames, packing: str, patterns_f64, repeat: int) -> dict:
         time.sleep(PAUSE_S)
     med = {key: statistics.median(values) for key, values in runs.items()}
     integral = np.array_equal(g_np, np.round(g_np))
-    exact = bool(integral and np.array_equal(g_cl, g_np.astype(np.int64)))
+    exact = bool(integral and all(np.array_equal(g, g_np.astype(np.int64)) for g in results))
     gbps, copy_gbps = nbytes / med["opencl"] / 1e9, nbytes / med["copy"] / 1e9
     return {
         "frames": n,
@@ -167,8 +171,11 @@ def main(argv=None) -> int:
                 f"{r['gbps']:.2f} GB/s = {r['fraction_of_copy']:.2f} of copy "
                 f"({r['copy_gbps']:.2f} GB/s), exact={r['exact_match']}"
             )
-    ok = report["binary"]["exact_match"] and report["uint8"]["exact_match"]
-    return 0 if ok else 1
+    failed = [case for case in ("binary", "uint8") if not report[case]["exact_match"]]
+    for case in failed:
+        print(f"inner_products: FAILED: {case}: the OpenCL G differs from the numpy one",
+              file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
