@@ -97,3 +97,28 @@ def test_streaming_median_delay_is_the_windows_right_half():
                for i in range(12)]
         assert out == [0] * right + [1] * (12 - right), size
         assert len(stream.flush()) == right
+
+
+@pytest.mark.parametrize("size", SIZES)
+def test_trailing_and_all_invalid_rows_come_out_at_the_flush(size):
+    xy = np.arange(20.0).reshape(10, 2)
+    for valid in (np.array([True] * 6 + [False] * 4), np.zeros(10, bool)):
+        stream = StreamingMedian(size)
+        got = np.concatenate([stream.push(xy[:7], valid[:7]), stream.push(xy[7:], valid[7:]),
+                              stream.flush()])
+        np.testing.assert_array_equal(got, brute_force_median(xy, valid, size))
+        again = stream.flush()  # the stream has ended: nothing more comes out
+        assert again.shape == (0, 2)
+
+
+@pytest.mark.parametrize("size", [1, 2, 5])
+def test_integer_and_list_input_give_float64_rows(size):
+    xy = np.array([[3, 4], [5, 6], [7, 8], [1, 2]], dtype=np.int32)
+    valid = [1, 1, 0, 1]
+    whole = median_filter(xy, np.array(valid, bool), size)
+    assert whole.dtype == np.float64
+    stream = StreamingMedian(size)
+    parts = [stream.push(xy[:2].tolist(), np.array(valid[:2]).reshape(2, 1)),
+             stream.push(xy[2:], valid[2:]), stream.flush()]
+    assert all(p.dtype == np.float64 for p in parts)
+    np.testing.assert_array_equal(np.concatenate(parts), whole)
