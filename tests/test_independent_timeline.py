@@ -125,3 +125,11 @@ def test_clock_accepts_numpy_integers_and_refuses_bools():
             Clock(45_000, bad)
     with pytest.raises(ValueError):
         Clock(-45_000)
+
+
+def test_one_ns_of_a_frame_is_enough_for_an_average():
+    w = overlap_weights(np.array([9, 0]), np.array([11, 10]), Clock(10), 2)
+    values = np.array([[np.nan, np.nan], [4.0, 5.0]])
+    out = time_average(values, w)
+    assert out[0].tolist() == [4.0, 5.0]  # 1 ns of frame 1, and frame 0 has no value
+    assert np.isnan(out[1]).all()
