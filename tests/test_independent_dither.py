@@ -181,3 +181,63 @@ def test_the_moment_patterns_are_the_reference_dither_of_the_ramps():
         np.testing.assert_array_equal(ps.binary[p][:48, COL0 : COL0 + 768], bits)
         assert np.abs(errors).max() <= 0.5 + 1e-3
         assert not ps.binary[p][:, :COL0].any() and not ps.binary[p][:, COL0 + 768 :].any()
+
+
+def test_grid_patterns_are_the_paper_definitions():
+    from bench.pattern_dmd.patterns import grid_patterns as grids
+
+    for n in (4, 256):
+        g = grids(n)
+        assert g.shape == (3, n, n) and g.dtype == np.float64
+        assert (g[0] == 1).all()
+        assert g[1][0].tolist() == [(j + 1) / n for j in range(n)]  # x = j + 1, left to right
+        assert g[2][:, 0].tolist() == [(n - i) / n for i in range(n)]  # y = N − i, top down
+        assert (g[1] == g[1][0]).all() and (g[2] == g[2][:, :1]).all()
+
+
+@pytest.mark.parametrize("pad", [20, 24])  # the spline's edge error decays 0.27× a sample
+def test_upsampling_any_plane_is_the_plane_on_the_mirror_grid(pad):
+    from bench.pattern_dmd.patterns import upsample as up
+
+    n = 20
+    i, j = np.indices((n, n), dtype=np.float64)
+    plane = 0.3 + 0.02 * i - 0.05 * j
+    fine = up(plane, 3, pad)
+    assert fine.shape == (3 * n, 3 * n)
+    fi, fj = np.indices(fine.shape, dtype=np.float64)
+    # mirror m of super-pixel s sits at s + (m − 1)/3: fine index k is at (k − 1)/3
+    np.testing.assert_allclose(fine, 0.3 + 0.02 * (fi - 1) / 3 - 0.05 * (fj - 1) / 3,
+                               rtol=0, atol=1e-9)
+
+
+def test_pattern_set_views():
+    ps = moment_patterns()
+    assert ps.count == 3 and ps.names == ("S1", "S2", "S3") and ps.n == N
+    grey = ps.grey
+    assert grey.dtype == np.float64
+    np.testing.assert_array_equal(grey[0], ps.grey_weights[0])
+    np.testing.assert_allclose(grey[1:], ps.grey_weights[1:] / (3 * N), rtol=0, atol=0)
+    assert grey[1].max() == 769 / 768 and grey[1][:, :COL0].max() == 0
+    from bench import geometry as geo
+
+    np.testing.assert_array_equal(ps.packed(), geo.pack_binary(ps.binary))
+    assert ps.packed().shape == (3, 768, 128)
+    assert ps.weights("dithered")[0] is ps.binary and ps.weights("grey")[0] is ps.grey_weights
+    np.testing.assert_array_equal(ps.binary_scale, [1.0, N, N])
+    np.testing.assert_array_equal(ps.grey_scale, [1.0, 1 / 3, 1 / 3])
+    with pytest.raises(ValueError, match="'dithered' or 'grey'"):
+        ps.weights("bitplanes:8")
+    with pytest.raises(ValueError, match="N = 256"):
+        moment_patterns(128)
+    assert not ps.binary.flags.writeable and not ps.grey_weights.flags.writeable
+
+
+def test_place_on_dmd_centres_the_field_in_the_dark():
+    from bench.pattern_dmd.patterns import place_on_dmd
+
+    field = np.arange(768 * 768, dtype=np.int32).reshape(768, 768)
+    frame = place_on_dmd(field)
+    assert frame.shape == (768, 1024) and frame.dtype == np.int32
+    np.testing.assert_array_equal(frame[:, COL0 : COL0 + 768], field)
+    assert not frame[:, :COL0].any() and not frame[:, COL0 + 768 :].any()
+    assert place_on_dmd(field > 5, np.uint8).dtype == np.uint8
