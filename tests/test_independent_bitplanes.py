@@ -102,7 +102,7 @@ def test_patterns_of_unequal_length_are_refused():
     enc = PlaneEncoding("odd", np.zeros((2, 1, 1), np.uint8), (((0, 1, 1),), ((1, 2, 1),)),
                         np.ones(2))
     with pytest.raises(ValueError, match="unequal length"):
-        enc.pattern_units
+        enc.pattern_units  # noqa: B018 (a property that raises)
 
 
 @pytest.mark.parametrize("text, parsed", [("dithered", ("dithered", 1)), ("grey", ("grey", 1)),
