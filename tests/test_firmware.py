@@ -347,7 +347,7 @@ def scene():
 
 
 def _emulated_run(scene, tmp_path=None, *, sample_period_ns=0, **faults):
-    drivers = pytest.importorskip("dmdbench.hardware")
+    import dmdbench.hardware as drivers
     from contracts.patterns import moment_patterns
 
     hw = drivers.open_hardware("emulated://?backend=numpy")

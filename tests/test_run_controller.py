@@ -62,8 +62,6 @@ def test_grey_encoding_and_no_output_file(fig5):
 
 
 def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
-    pytest.importorskip("bench.instruments.emulated",
-                        reason="the emulated drivers (dmdbench.hardware) have not landed yet")
     direct = direct_run(fig5, 45, tmp_path / "direct.h5")
     ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", hardware="emulated://")
     _assert_same_results(ctrl, direct)
@@ -73,8 +71,6 @@ def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
 
 
 def test_cli_run_goes_through_the_controller(tmp_path, capsys):
-    pytest.importorskip("bench.instruments.emulated",
-                        reason="the emulated drivers (dmdbench.hardware) have not landed yet")
     from dmdbench.cli import main
 
     out = tmp_path / "run.h5"
@@ -86,8 +82,6 @@ def test_cli_run_goes_through_the_controller(tmp_path, capsys):
 
 
 def test_cli_refuses_a_bad_hardware_spec(tmp_path, capsys):
-    pytest.importorskip("dmdbench.hardware",
-                        reason="the drivers (dmdbench.hardware) have not landed yet")
     from dmdbench.cli import main
 
     code = main(["run", "--sequence", "static-disk", "-o", str(tmp_path / "r.h5"),
@@ -102,8 +96,7 @@ def test_patterns_default_is_the_moment_set(fig5):
 
 
 def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
-    serve = pytest.importorskip("bench.serve", reason="virtual instruments (bench/serve) not "
-                                                      "landed yet").serve
+    from bench.serve import serve
     from dmdbench.selftest import known_scene
 
     scene = known_scene(120)
