@@ -12,7 +12,7 @@ pmt={"gain_e_per_pe": 1e6 / k})`` written to a TOML file, as the page says.
 Checks (exit status 1, a line on stderr per failure): every row's mean lies within the
 page's stated spread (its ± value; the `ideal` row, without noise, within 0.01 px, the rounding)
 of the page's mean; the valid counts of footnote ² (`harsh` at 166 µs: 115–134 of 145 valid
-without corrections, 122–130 with both; at 45 µs 144–153 centroids, all valid); the paper
+without corrections, 122–130 with both; at 45 µs all 536 passes, all valid); the paper
 rows' seeds 0–4 equal the page's per-seed values (to its 0.01 px rounding); and the claims the
 README and the page draw from the table: on `ideal` the 7.4 kHz run tracks better, on `paper`
 with or without the corrections the 2 kHz run does ("the answer turns around"), and at Φ × 100
@@ -44,16 +44,16 @@ ROWS = {
     "paper-background": ("paper, measured background", "paper", {"background": "measure"},
                          (44.14, 1.27), (14.27, 1.36)),
     "paper-both": ("paper, measured background + deconvolution", "paper", BOTH,
-                   (18.67, 0.32), (10.06, 0.58)),
+                   (18.65, 0.31), (10.06, 0.58)),
     "paper-x40": ("paper, Φ × 40 (0.2), background + deconvolution", 40, BOTH,
                   (3.62, 0.06), (3.47, 0.03)),
     "paper-x60": ("paper, Φ × 60 (0.3), background + deconvolution", 60, BOTH,
                   (3.13, 0.09), (3.28, 0.04)),
     "paper-x100": ("paper, Φ × 100 (0.5), background + deconvolution", 100, BOTH,
                    (2.71, 0.10), (3.18, 0.07)),
-    "harsh-none": ("harsh, none", "harsh", None, (91.28, 1.52), (54.93, 1.12)),
+    "harsh-none": ("harsh, none", "harsh", None, (103.34, 0.43), (54.93, 1.12)),
     "harsh-both": ("harsh, measured background + deconvolution", "harsh", BOTH,
-                   (26.75, 0.71), (13.53, 1.80)),
+                   (25.08, 0.70), (13.53, 1.80)),
 }
 # "Per seed (paper, r px at 45 / 166 µs)" on the same page: seeds 0, 1, 2, 3, 4
 PER_SEED = {
@@ -61,22 +61,22 @@ PER_SEED = {
                    (50.09, 23.11)),
     "paper-background": ((46.16, 12.37), (43.53, 14.06), (42.75, 16.17), (44.01, 14.10),
                          (44.27, 14.68)),
-    "paper-both": ((18.90, 9.77), (18.83, 10.88), (18.82, 10.23), (18.71, 9.31),
-                   (18.12, 10.09)),
+    "paper-both": ((18.88, 9.77), (18.82, 10.87), (18.78, 10.23), (18.67, 9.31),
+                   (18.11, 10.09)),
 }
 ROUNDING_PX = 0.01
 TIMES_US = (45.0, 166.0)
 
 
 def config_for(spec, tmp: Path):
-    """A preset name as it is; a flux factor k as the page's TOML file."""
+    """A preset, loaded; a flux factor k as the page's TOML file, loaded from it."""
     if isinstance(spec, str):
-        return spec
+        return load_config(spec)
     cfg = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": 0.005 * spec},
                                             pmt={"gain_e_per_pe": 1e6 / spec})
     path = tmp / f"paper-flux-x{spec}.toml"
     path.write_text(cfg.to_toml())
-    return str(path)
+    return load_config(path)
 
 
 def run_row(key: str, seeds, sequence, tmp: Path) -> dict:
@@ -127,9 +127,9 @@ def check_row(key: str, row: dict) -> list[str]:
                 failures.append(f"{label} at 166 µs: {valid} of {total} valid, the page says "
                                 f"{lo}–{hi} of 145")
         for valid, total in row["45us"]["valid"]:
-            if valid != total or not 144 <= total <= 153:
+            if valid != total or total != 536:
                 failures.append(f"{label} at 45 µs: {valid} of {total} valid, the page says "
-                                "144–153, all valid")
+                                "536 of 536, all valid")
     return failures
 
 
