@@ -181,3 +181,32 @@ def evaluate(sequence, acq: Acquisition, encoding: PlaneEncoding, median: int) -
     return {"centroids": int(len(cents.valid)), "valid_centroids": int(cents.valid.sum()),
             **errors, "xy": cents.xy, "filtered": filtered, "valid": cents.valid}
 
+
+# -- dark references: what the bench reads with DMD 1 dark (the background a controller
+# subtracts), computed straight from the bench for tests that check the controller's own -------
+
+def dark_sequence(sequence):
+    """A copy of ``sequence`` with every frame dark (one shared zero frame, read-only)."""
+    from sequences import Sequence
+
+    frames = np.broadcast_to(np.zeros_like(sequence.frames[0]), sequence.frames.shape)
+    truth = np.full((len(sequence), 2), np.nan)
+    bbox = np.zeros((len(sequence), 4), dtype=np.int32)
+    return Sequence(frames, sequence.packing, int(sequence.frame_period_ns), truth, bbox,
+                    None, f"dark({getattr(sequence, 'source', '')})")
+
+
+def dark_background(sequence, weights, config, pattern_clock: Clock,
+                    rng: np.random.Generator | None = None, backend: str = "numpy",
+                    transform=None) -> np.ndarray:
+    """(P,) mean slot value of each pattern with DMD 1 dark, same config and pattern clock.
+
+    ``transform(values, schedule) -> values`` is what the controller does to the slot values
+    before the centroid (e.g. FirstOrderLowPass(...).invert): the background must be measured
+    the same way, since the dark run's slots leak into each other through the detector too."""
+    from bench.emulator import EmulatedBench
+
+    bench = EmulatedBench(dark_sequence(sequence), weights, backend=backend, config=config)
+    acq = bench.acquire(pattern_clock, rng)
+    values = acq.intensities if transform is None else transform(acq.intensities, acq.schedule)
+    return np.asarray(values).reshape(-1, bench.pattern_count).mean(axis=0)

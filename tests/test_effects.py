@@ -11,7 +11,7 @@ from bench.config import load_config
 from bench.effects import STAGE_ORDER, plan
 from bench.effects.integration import InnerProductStage, LitRows, TemporalIntegration
 from bench.effects.pipeline import EffectPipeline
-from bench.effects.reference import dark_background
+from tests.oracle import dark_background
 from bench.emulator import Acquisition, EmulatedBench
 from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
