@@ -11,12 +11,12 @@ from bench.config import load_config
 from bench.effects import STAGE_ORDER, plan
 from bench.effects.integration import InnerProductStage, LitRows, TemporalIntegration
 from bench.effects.pipeline import EffectPipeline
-from tests.oracle import dark_background
 from bench.emulator import Acquisition, EmulatedBench
 from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
 from controller.dsp import first_order_inverse, triple_centroids
 from sequences import Sequence, load_sequence
+from tests.oracle import dark_background
 
 N = 256
 Z = 5.0
