@@ -28,11 +28,16 @@ class Centroids:
 
 def triple_centroids(triples: np.ndarray, scale: np.ndarray, *, min_m00: float = 0.0,
                      background: np.ndarray | None = None) -> Centroids:
-    """Centroids of (m, 3) intensities. ``background`` (3,) is subtracted from each triple first.
+    """Centroids of (m, P) intensities (P >= 3, the first three m00, m10, m01's readings).
+    ``background`` (P,) is subtracted from each row first.
 
     ``valid`` is False where m00 <= min_m00 or any value is not finite; those rows get xy = 0.
     """
-    t = np.asarray(triples, dtype=np.float64).reshape(-1, 3)
+    scale = np.asarray(scale, dtype=np.float64)
+    t = np.asarray(triples, dtype=np.float64).reshape(-1, len(scale))[:, :3]
+    scale = scale[:3]
+    if background is not None:
+        background = np.asarray(background, dtype=np.float64)[:3]
     if background is not None:
         t = t - np.asarray(background, dtype=np.float64)
     moments = t * np.asarray(scale, dtype=np.float64)
@@ -42,6 +47,83 @@ def triple_centroids(triples: np.ndarray, scale: np.ndarray, *, min_m00: float =
     safe = np.where(valid, m00, 1.0)
     xy = np.where(valid[:, None], moments[:, 1:] / safe[:, None], 0.0)
     return Centroids(xy=xy, valid=valid, m00=np.where(finite, m00, 0.0))
+
+
+ANISOTROPY_MIN = 0.02
+"""Orientation is reported only where (λ1 − λ2)/(λ1 + λ2) > ANISOTROPY_MIN: below it the
+object is round to within the dithering and noise, and its long axis is undefined."""
+MIN_VARIANCE_PX2 = 1e-6
+"""The minor variance λ2 must exceed this (px²) for the moment matrix to count as positive
+definite: a one-mirror object (λ = 0) or noise can give λ2 <= 0."""
+
+
+@dataclass(frozen=True)
+class SecondMoments:
+    """Per pass: the equivalent ellipse of the central second moments (NaN where not valid)."""
+
+    orientation_deg: np.ndarray  # (m,) long axis, degrees CCW from +x (y up), in (−90, 90]
+    axes_px: np.ndarray  # (m, 2) major, minor semi-axes (2·sqrt(λ)), moment-grid px
+    covariance: np.ndarray  # (m, 3) var_x, var_y, cov_xy (px²); NaN where not valid
+    axes_valid: np.ndarray  # (m,) bool: the matrix is positive definite (and the pass valid)
+    orientation_valid: np.ndarray  # (m,) bool: axes_valid and not round
+
+
+def central_from_origin(mean_xy: np.ndarray, about_c: np.ndarray, centre: float
+                        ) -> np.ndarray:
+    """(m, 3) var_x, var_y, cov from the means (x, y) and the normalised moments about
+    (centre, centre): E[(x − c)²], E[(y − c)²], E[(x − c)(y − c)]."""
+    dx, dy = mean_xy[:, 0] - centre, mean_xy[:, 1] - centre
+    return np.stack([about_c[:, 0] - dx * dx, about_c[:, 1] - dy * dy,
+                     about_c[:, 2] - dx * dy], axis=1)
+
+
+def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
+                   valid: np.ndarray | None = None) -> SecondMoments:
+    """Orientation and semi-axes from (m, 6) moments (m00, m10, m01, a20, a02, a11), the a's
+    about (centre, centre) in px², and the passes' centroids.
+
+    The central moments μ = a/m00 − (mean − c)² (var_x, var_y, cov) give the ellipse:
+    λ1,2 = (var_x + var_y)/2 ± sqrt(((var_x − var_y)/2)² + cov²), semi-axes 2·sqrt(λ) (a
+    uniform ellipse of semi-axis a has variance a²/4 along it), θ = ½·atan2(2·cov, var_x −
+    var_y). Guarded: a pass that is invalid, not finite, or whose λ2 <= MIN_VARIANCE_PX2 (not
+    positive definite) has NaN axes and orientation and axes_valid False; a round one
+    (anisotropy <= ANISOTROPY_MIN) keeps its axes, orientation NaN, orientation_valid False.
+    """
+    m = np.asarray(moments, dtype=np.float64).reshape(-1, 6)
+    ok = cents.valid.copy() if valid is None else np.asarray(valid, bool).copy()
+    safe = np.where(ok, cents.m00, 1.0)
+    about = m[:, 3:6] / safe[:, None]
+    cov = central_from_origin(cents.xy, about, centre)
+    ok &= np.all(np.isfinite(cov), axis=1)
+    cov = np.where(ok[:, None], cov, 0.0)
+    half_sum = (cov[:, 0] + cov[:, 1]) / 2
+    root = np.hypot((cov[:, 0] - cov[:, 1]) / 2, cov[:, 2])
+    lam1, lam2 = half_sum + root, half_sum - root
+    axes_ok = ok & (lam2 > MIN_VARIANCE_PX2)
+    round_ = 2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)
+    orient_ok = axes_ok & ~round_
+    theta = np.degrees(0.5 * np.arctan2(2 * cov[:, 2], cov[:, 0] - cov[:, 1]))
+    theta = np.where(theta <= -90.0, theta + 180.0, theta)
+    axes = 2 * np.sqrt(np.stack([np.where(axes_ok, lam1, 0.0), np.where(axes_ok, lam2, 0.0)],
+                                axis=1))
+    nan = np.nan
+    return SecondMoments(
+        orientation_deg=np.where(orient_ok, theta, nan),
+        axes_px=np.where(axes_ok[:, None], axes, nan),
+        covariance=np.where(axes_ok[:, None], cov, nan),
+        axes_valid=axes_ok, orientation_valid=orient_ok)
+
+
+def orientation_of(covariance: np.ndarray) -> np.ndarray:
+    """(m,) the long axis (degrees, (−90, 90]) of (m, 3) var_x, var_y, cov (NaN stays NaN)."""
+    c = np.asarray(covariance, dtype=np.float64).reshape(-1, 3)
+    theta = np.degrees(0.5 * np.arctan2(2 * c[:, 2], c[:, 0] - c[:, 1]))
+    return np.where(theta <= -90.0, theta + 180.0, theta)
+
+
+def angle_difference_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a − b for axis angles (period 180°), wrapped into [−90, 90)."""
+    return (np.asarray(a, dtype=np.float64) - b + 90.0) % 180.0 - 90.0
 
 
 def median_filter(xy: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:

@@ -40,11 +40,17 @@ STREAMS = {
     "valid": ((), bool),
     "truth": ((2,), np.float64),
     "truth_valid": ((), bool),
+    # pattern strategy moments2 (contracts.patterns.strategies); empty for the others
+    "orientation_deg": ((), np.float64),
+    "axes_px": ((2,), np.float64),
+    "orientation_valid": ((), bool),
+    "truth_orientation_deg": ((), np.float64),
 }
 REQUIRED = ("config", "patterns/scale", "schedule", "intensities", "centroid", "valid")
 STATUSES = ("running", "complete", "aborted")
 _SAME_LENGTH = (("schedule", "intensities", "saturated"),
-                ("centroid", "valid", "truth", "truth_valid", "centroid_filtered"))
+                ("centroid", "valid", "truth", "truth_valid", "centroid_filtered",
+                 "orientation_deg", "axes_px", "orientation_valid", "truth_orientation_deg"))
 
 
 class RunFileError(ValueError):

@@ -64,3 +64,15 @@ def error_summary(xy, valid, schedule, window_truth, truth_frames, frame_period_
     r = np.sqrt(np.sum(track**2, axis=1)) if len(track) else np.array([np.nan])
     return {"rmse_px": rmse(track), "rmse_mid_px": rmse(mid_d), "rmse_window_px": rmse(win_d),
             "max_error_px": float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")}
+
+
+def orientation_errors(second_order: dict) -> dict:
+    """moments2: the orientation's RMS error (degrees, axis angles wrapped to ±90°) of the valid
+    passes against the truth averaged over each pass's window, and how many passes had one."""
+    est = np.asarray(second_order["orientation_deg"], dtype=np.float64)
+    truth = np.asarray(second_order["truth_orientation_deg"], dtype=np.float64)
+    ok = np.asarray(second_order["orientation_valid"], bool) & np.isfinite(truth) \
+        & np.isfinite(est)
+    d = (est[ok] - truth[ok] + 90.0) % 180.0 - 90.0
+    return {"orientation_rmse_deg": float(np.sqrt(np.mean(d**2))) if d.size else float("nan"),
+            "orientation_valid_frames": int(ok.sum())}

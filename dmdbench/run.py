@@ -18,14 +18,16 @@ import numpy as np
 
 from bench.config import given_config
 from contracts.patterns import PatternSet, moment_patterns
-from contracts.patterns.bitplanes import as_encoding
+from contracts.patterns.bitplanes import PlaneEncoding, as_encoding
+from contracts.patterns.strategies import strategy_encoding
 from contracts.units import us_to_ns
 from controller.firmware import Controller
+from controller.firmware.pipeline import SECOND_ORDER_STREAMS
 from controller.run_file import RunWriter
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.config_text import to_toml
 from dmdbench.corrections import corrections_table, resolve_tau_ns
-from dmdbench.metrics import error_summary
+from dmdbench.metrics import error_summary, orientation_errors
 
 
 @dataclass
@@ -46,6 +48,9 @@ class RunResult:
     controller: dict | None = None  # the controller's RunReport (alignment counts, timings)
     corrections: dict | None = None  # background and deconvolution the controller applied
     saturated: np.ndarray | None = None  # (n,) bool per slot: the digitizer clipped it
+    strategy: str = "moments1"  # the pattern strategy (contracts.patterns.strategies)
+    second_order: dict | None = None  # moments2: orientation_deg, axes_px, orientation_valid,
+    # truth_orientation_deg (the run file's streams)
 
     def summary(self) -> dict:
         return {"pattern_time_us": self.pattern_time_us, "frame_rate_hz": self.frame_rate_hz,
@@ -60,6 +65,8 @@ def _result(sequence, out, pattern_time_us: float, centroid_period_ns: int, t0: 
     truth and the wall time since ``t0``."""
     errors = error_summary(filtered, valid, schedule, truth, sequence.truth_centroid_grid,
                            sequence.frame_period_ns)
+    if extras.get("second_order"):
+        errors.update(orientation_errors(extras["second_order"]))
     return RunResult(Path(out) if out else None, float(pattern_time_us),
                      1e9 / centroid_period_ns, schedule, intensities, centroid, filtered, valid,
                      truth, errors, time.perf_counter() - t0, **extras)
@@ -96,14 +103,17 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
                         background_passes: int | None = None,
                         extra_config: dict | None = None,
                         controller_options: dict | None = None, config=None,
-                        seed: int | None = None) -> RunResult:
+                        seed: int | None = None, strategy: str = "moments1") -> RunResult:
     """Acquire the sequence through the firmware controller on ``hardware`` (a spec for
     ``controller.drivers.open_hardware``, or an object with projector, pattern_dmd, detector)
     and write the run file as it goes.
 
     ``patterns``: a PatternSet shown by ``encoding`` (dithered, grey — emulated instruments
     only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k) or a PlaneEncoding;
-    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock.
+    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock. ``strategy``
+    (moments1, moments2, complementary: contracts.patterns.strategies) picks the pattern set
+    and its reconstruction, shown by ``encoding`` (moments2 and complementary: dithered or
+    grey); a PlaneEncoding given as ``patterns`` carries its own.
 
     ``config`` (a BenchConfig, bench.config.load_config) and ``seed`` are the
     emulated bench's physics: ``emulated://`` instruments are built with them, so with the same
@@ -120,6 +130,8 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     the dark run when ``background="measure"``); /config's [run] records it and its source."""
     t0 = time.perf_counter()
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
+    if strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
+        patterns = strategy_encoding(strategy, encoding)
     patterns = as_encoding(patterns or moment_patterns(), encoding)
     cfg = given_config(config)
     if detector_tau_ns == "auto" and _real_spec(hardware):
@@ -140,7 +152,10 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
         if owned and hasattr(hw, "close"):
             hw.close()
     streams = {k: np.concatenate(v) for k, v in collected.items()}
+    second = ({k: streams[k] for k in SECOND_ORDER_STREAMS}
+              if run_config.strategy == "moments2" else None)
     return _result(sequence, out, pattern_time_us, period_ns * run_config.pass_units, t0,
+                   strategy=run_config.strategy, second_order=second,
                    schedule=streams["schedule"], intensities=streams["intensities"],
                    centroid=streams["centroid"], filtered=streams["centroid_filtered"],
                    valid=streams["valid"], truth=streams["truth"],
@@ -178,8 +193,11 @@ def bench_config_of(config_toml: str):
 _COLLECTED = {"schedule": ((3,), np.int64), "intensities": ((), np.float64),
               "saturated": ((), bool), "centroid": ((2,), np.float64),
               "centroid_filtered": ((2,), np.float64), "valid": ((), bool),
-              "truth": ((2,), np.float64)}
-"""Every stream a controller run collects: (shape of one row, dtype), for an empty run too."""
+              "truth": ((2,), np.float64), "orientation_deg": ((), np.float64),
+              "axes_px": ((2,), np.float64), "orientation_valid": ((), bool),
+              "truth_orientation_deg": ((), np.float64)}
+"""Every stream a controller run collects: (shape of one row, dtype), for an empty run too
+(the second-order ones only from a moments2 run's blocks)."""
 
 
 def _acquire(controller, out, sequence, patterns, config, hw, force, extra_config) -> dict:
@@ -188,7 +206,8 @@ def _acquire(controller, out, sequence, patterns, config, hw, force, extra_confi
 
     def keep(block):
         for key in _COLLECTED:
-            collected[key].append(getattr(block, key))
+            if getattr(block, key) is not None:
+                collected[key].append(getattr(block, key))
 
     controller.arm()
     if out is None:

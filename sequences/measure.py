@@ -75,3 +75,32 @@ def truth_centroids(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.nd
         out[k, 0] = (crop.sum(axis=0) * x3[c0:c1]).sum() / (geometry.SUPER * total)
         out[k, 1] = (crop.sum(axis=1) * y3[r0:r1]).sum() / (geometry.SUPER * total)
     return out
+
+
+def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:
+    """(F, 3) float64 central second moments (var_x, var_y, cov_xy) of each frame over the
+    moment field, in moment-grid px², from the mirror centres' moment coordinates (as the
+    centroid: the lit box only, exact integer sums of 3x, 3y); NaN where dark in the field."""
+    x3, y3 = geometry.moment_axes_thirds()
+    rows, cols = geometry.FIELD
+    out = np.full((frames.shape[0], 3), np.nan)
+    for k, (r0, r1, c0, c1) in enumerate(np.asarray(bbox, dtype=np.int64)):
+        r0, r1 = max(r0, rows.start), min(r1, rows.stop)
+        c0, c1 = max(c0, cols.start), min(c1, cols.stop)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        crop = _crop(frames[k], packing, r0, r1, c0, c1)
+        total = crop.sum()
+        if total <= 0:
+            continue
+        x, y = x3[c0:c1], y3[r0:r1]
+        by_col, by_row = crop.sum(axis=0), crop.sum(axis=1)
+        n = int(total)  # Python ints below: N·Σx² overflows int64 for large grey frames
+        sx, sy = int((by_col * x).sum()), int((by_row * y).sum())
+        sxx, syy = int((by_col * x * x).sum()), int((by_row * y * y).sum())
+        sxy = int(((crop @ x) * y).sum())
+        # central moments from exact integer sums: N·Σx² − (Σx)² over (3N)²
+        norm = geometry.SUPER**2 * n * n
+        out[k] = ((n * sxx - sx * sx) / norm, (n * syy - sy * sy) / norm,
+                  (n * sxy - sx * sy) / norm)
+    return out

@@ -145,4 +145,5 @@ def render(scene) -> Sequence:
     bbox = measure.lit_bbox(frames, packing)
     truth = measure.truth_centroids(frames, packing, bbox)
     return Sequence(frames=frames, packing=packing, frame_period_ns=scene.frame_period_ns,
-                    truth_centroid_grid=truth, bbox=bbox, scene=scene.text, source=scene.source)
+                    truth_centroid_grid=truth, bbox=bbox, scene=scene.text, source=scene.source,
+                    truth_second_moments=measure.truth_second_moments(frames, packing, bbox))

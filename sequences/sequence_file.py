@@ -75,6 +75,7 @@ class Sequence:
     bbox: np.ndarray | None
     scene: str | None
     source: str = ""
+    truth_second_moments: np.ndarray | None = None  # (F, 3) var_x, var_y, cov (px²), optional
 
     def __post_init__(self):
         problem = _frames_shape_error(self.frames, self.packing)
@@ -84,6 +85,15 @@ class Sequence:
         if self.truth_centroid_grid.shape != (len(self), 2):
             raise ValueError(f"truth_centroid_grid must be ({len(self)}, 2), "
                              f"got {self.truth_centroid_grid.shape}")
+        if self.truth_second_moments is not None:
+            self.truth_second_moments = np.asarray(self.truth_second_moments, dtype=np.float64)
+            if self.truth_second_moments.ndim == 2 and len(self.truth_second_moments) != len(self):
+                # frames sliced (dataclasses.replace) without their second moments: these no
+                # longer describe the frames, and the truth is optional
+                self.truth_second_moments = None
+            elif self.truth_second_moments.shape != (len(self), 3):
+                raise ValueError(f"truth_second_moments must be ({len(self)}, 3), "
+                                 f"got {self.truth_second_moments.shape}")
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])
@@ -128,6 +138,9 @@ def _write_contents(f: h5py.File, seq: Sequence, bbox: np.ndarray) -> None:
     f.create_dataset("bbox", data=np.asarray(bbox, dtype=np.int32))
     f.create_dataset("truth/centroid_grid",
                      data=np.asarray(seq.truth_centroid_grid, dtype=np.float64))
+    if seq.truth_second_moments is not None:
+        f.create_dataset("truth/second_moments",
+                         data=np.asarray(seq.truth_second_moments, dtype=np.float64))
 
 
 def _open_h5(path: Path) -> h5py.File:
@@ -236,6 +249,7 @@ def read_sequence(path) -> Sequence:
             n = frames.shape[0]
             bbox = _read_optional(path, f, "bbox", (n, 4), np.int32)
             truth = _read_optional(path, f, "truth/centroid_grid", (n, 2), np.float64)
+            second = _read_optional(path, f, "truth/second_moments", (n, 3), np.float64)
             scene = _text_attr(f.attrs.get("scene"))
         except OSError as exc:
             raise SequenceFileError(path, "file", f"cannot be read (truncated or damaged?): "
@@ -251,7 +265,9 @@ def read_sequence(path) -> Sequence:
         raise SequenceFileError(path, "/truth/centroid_grid", f"frame {k} is infinite: "
                                 "(x, y) must be finite, or NaN for a frame dark in the field; "
                                 "remove it to have it recomputed from the frames")
-    return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path))
+    if second is None:
+        second = measure.truth_second_moments(frames, packing, bbox)
+    return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second)
 
 
 
@@ -266,7 +282,7 @@ def _render_preset(name: str) -> Sequence:
     from sequences.renderer import render
 
     seq = render(PRESETS_DIR / f"{name}.toml")
-    for array in (seq.frames, seq.truth_centroid_grid, seq.bbox):
+    for array in (seq.frames, seq.truth_centroid_grid, seq.bbox, seq.truth_second_moments):
         array.flags.writeable = False
     seq.source = name
     return seq

@@ -52,6 +52,7 @@ class PlaneEncoding:
     layout: tuple[tuple[tuple[int, int, int], ...], ...]
     scale: np.ndarray
     bits: int = 1
+    combine_matrix: np.ndarray | None = None  # (P, S), when not the layout's digital gains
 
     @property
     def pattern_count(self) -> int:
@@ -74,7 +75,10 @@ class PlaneEncoding:
     @property
     def combine(self) -> np.ndarray:
         """(P, S) float64, the controller's reconstruction: M_p = Σ_j combine[p, j]·I_j over
-        the S steps of one pass (the digital gains d on the steps of pattern p, 0 elsewhere)."""
+        the S steps of one pass (the digital gains d on the steps of pattern p, 0 elsewhere,
+        unless the encoding gives its own: contracts.patterns.strategies)."""
+        if self.combine_matrix is not None:
+            return np.array(self.combine_matrix, dtype=np.float64)
         out = np.zeros((self.pattern_count, len(self.steps)))
         j = 0
         for p, planes in enumerate(self.layout):
@@ -158,9 +162,14 @@ def encoding_for(name: str, pattern_set: PatternSet | None = None) -> PlaneEncod
 
 def as_encoding(patterns, encoding: str = "dithered") -> PlaneEncoding:
     """``patterns`` as a PlaneEncoding: a PlaneEncoding as it is, a PatternSet by the encoding
-    called ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k)."""
+    called ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k, or a pattern
+    strategy's ``<strategy>+<encoding>``: contracts.patterns.strategies)."""
     if isinstance(patterns, PlaneEncoding):
         return patterns
+    if "+" in str(encoding):
+        from contracts.patterns.strategies import plan_for
+
+        return plan_for(encoding)
     return encoding_for(encoding, patterns)
 
 

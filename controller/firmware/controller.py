@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contracts.patterns.bitplanes import as_encoding
+from contracts.patterns.strategies import CENTRE, strategy_of
 from contracts.ports import HardwareError, pattern_crc
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
@@ -101,6 +102,7 @@ class RunConfig:
     program: tuple = ()  # DMD 2's display program ((plane, units), ...): one slot per step
     combine: tuple | None = None  # (P, S) the moments' readings from a pass's S slots (the
     # encoding's digital gains); None: one slot per moment (S1, S2, S3)
+    strategy: str = "moments1"  # the pattern strategy (contracts.patterns.strategies)
 
     @property
     def pass_units(self) -> int:
@@ -225,7 +227,7 @@ class Controller:
             int(pattern_period_ns), int(phase_ns), plan.name, int(detector_sample_period_ns),
             int(median), threshold, background, tuple(float(a) for a in scale),
             len(program), frame_period_ns, len(sequence), crc, tau, source, passes,
-            dark_std, threshold_source, program, _combine_of(plan))
+            dark_std, threshold_source, program, _combine_of(plan), strategy_of(plan))
         self._sm.go(State.CONFIGURED, f"pattern period {pattern_period_ns} ns")
         return self.config
 
@@ -373,9 +375,11 @@ class Controller:
         self._slot_clock = SlotClock(c.pattern_period_ns)
         self._assembler = TripleAssembler(self._schedule, c.program)
         truth = TruthTable(getattr(self._sequence, "truth_centroid_grid", None),
-                           c.frame_period_ns)
+                           c.frame_period_ns,
+                           getattr(self._sequence, "truth_second_moments", None))
         self._dsp = BlockDSP(self._schedule, np.array(c.scale), truth, median=c.median,
-                             min_m00=c.min_m00, background=c.background, combine=c.combine)
+                             min_m00=c.min_m00, background=c.background, combine=c.combine,
+                             centre=CENTRE if c.strategy == "moments2" else None)
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()

@@ -26,7 +26,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contracts.timeline import Clock, overlap_weights, time_average
-from controller.dsp import StreamingMedian, triple_centroids
+from controller.dsp import (
+    StreamingMedian,
+    central_from_origin,
+    orientation_of,
+    second_moments,
+    triple_centroids,
+)
 from controller.firmware.schedule import SlotSchedule
 from controller.firmware.triples import Triples
 
@@ -44,25 +50,52 @@ class BlockOutput:
     centroid_filtered: np.ndarray  # (j, 2)
     corrected: np.ndarray | None = None  # (3k,) the intensities the centroids were made of
     stats: dict = field(default_factory=dict)
+    orientation_deg: np.ndarray | None = None  # (k,) moments2 only: NaN where undefined
+    axes_px: np.ndarray | None = None  # (k, 2) major, minor semi-axes; NaN where undefined
+    orientation_valid: np.ndarray | None = None  # (k,)
+    truth_orientation_deg: np.ndarray | None = None  # (k,) NaN where the sequence has none
 
     def __post_init__(self):
         if self.corrected is None:
             self.corrected = self.intensities
 
     def streams(self) -> dict[str, np.ndarray]:
-        return {k: getattr(self, k) for k in ("schedule", "intensities", "saturated",
-                                              "centroid", "centroid_filtered", "valid", "truth")}
+        out = {k: getattr(self, k) for k in ("schedule", "intensities", "saturated",
+                                             "centroid", "centroid_filtered", "valid", "truth")}
+        for k in SECOND_ORDER_STREAMS:
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k)
+        return out
 
     def __len__(self) -> int:
         return len(self.valid)
 
 
+SECOND_ORDER_STREAMS = ("orientation_deg", "axes_px", "orientation_valid",
+                        "truth_orientation_deg")
+
+
 @dataclass
 class TruthTable:
-    """The sequence's per-frame true centroid on the projector's clock (no sequence: NaN)."""
+    """The sequence's per-frame true centroid on the projector's clock (no sequence: NaN), and
+    its central second moments (var_x, var_y, cov) when the sequence carries them."""
 
     centroid_grid: np.ndarray | None
     frame_period_ns: int
+    second_moments: np.ndarray | None = None
+
+    def window_orientation(self, start_ns: np.ndarray, end_ns: np.ndarray,
+                           centre: float) -> np.ndarray:
+        """(k,) the long axis of the frames' time-averaged second moments over each window
+        (the moments about (centre, centre) averaged, then taken about the mean centroid)."""
+        if self.second_moments is None or self.centroid_grid is None or len(start_ns) == 0:
+            return np.full(len(start_ns), np.nan)
+        w = overlap_weights(start_ns, end_ns, Clock(self.frame_period_ns), len(self.centroid_grid))
+        xy, cov = self.centroid_grid, self.second_moments
+        d = xy - centre
+        about = cov + np.stack([d[:, 0] ** 2, d[:, 1] ** 2, d[:, 0] * d[:, 1]], axis=1)
+        return orientation_of(central_from_origin(time_average(xy, w),
+                                                  time_average(about, w), centre))
 
     def window_average(self, start_ns: np.ndarray, end_ns: np.ndarray) -> np.ndarray:
         if self.centroid_grid is None or len(start_ns) == 0:
@@ -75,8 +108,10 @@ class BlockDSP:
     """Stateful across blocks only through the streaming median."""
 
     def __init__(self, schedule: SlotSchedule, scale: np.ndarray, truth: TruthTable, *,
-                 median: int = 5, min_m00: float = 0.0, background=None, combine=None):
+                 median: int = 5, min_m00: float = 0.0, background=None, combine=None,
+                 centre: float | None = None):
         self.schedule, self.truth = schedule, truth
+        self.centre = centre  # moments2: the centre of the second-order patterns (else None)
         self.combine = None if combine is None else np.asarray(combine, dtype=np.float64)
         self.scale = np.asarray(scale, dtype=np.float64)
         self.min_m00, self.background = float(min_m00), background
@@ -97,8 +132,17 @@ class BlockDSP:
         rows = np.stack([triples.start_ns.ravel(), triples.end_ns.ravel(),
                          np.tile(np.arange(p, dtype=np.int64), k)], axis=1)
         truth = self.truth.window_average(triples.start_ns[:, 0], triples.end_ns[:, -1])
-        return BlockOutput(rows, triples.values.ravel(), triples.saturated.ravel(), xy, valid,
-                           truth, self.median.push(xy, valid), triples.corrected.ravel())
+        out = BlockOutput(rows, triples.values.ravel(), triples.saturated.ravel(), xy, valid,
+                          truth, self.median.push(xy, valid), triples.corrected.ravel())
+        if self.centre is not None and len(self.scale) == 6:
+            moments = (np.asarray(readings, dtype=np.float64).reshape(-1, 6)
+                       - (0.0 if background is None else np.asarray(background))) * self.scale
+            sm = second_moments(moments, cents, self.centre, valid)
+            out.orientation_deg, out.axes_px = sm.orientation_deg, sm.axes_px
+            out.orientation_valid = sm.orientation_valid
+            out.truth_orientation_deg = self.truth.window_orientation(
+                triples.start_ns[:, 0], triples.end_ns[:, -1], self.centre)
+        return out
 
     def flush(self) -> BlockOutput:
         """The filtered rows still held back by the median's window, at the end of the run."""

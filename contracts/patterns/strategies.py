@@ -1,0 +1,180 @@
+"""Pattern strategies: which moments a pass measures, and how the controller rebuilds them.
+
+A strategy is a pattern set plus its reconstruction, built as a PlaneEncoding (the planes DMD 2
+stores, its display program and the (P, S) ``combine`` matrix), so the controller and the
+emulated or real DMD run it unchanged:
+
+- ``moments1``: the paper's S1, S2, S3 (m00, m10, m01): the centroid. The default.
+- ``moments2``: S1–S3 and three second-order patterns on centred coordinates
+  u = (x − c)/h, v = (y − c)/h (c = (N + 1)/2, h = N/2, so u, v ∈ [−1, 1] on the field):
+
+      S4 = u²,   S5 = v²,   S6 = ((u + v)/2)²
+
+  (all in [0, 1], so each can be dithered to one binary plane). The controller rebuilds the
+  moments about c, in px²:  a20 = h²·M4,  a02 = h²·M5,  a11 = h²·(2·M6 − (M4 + M5)/2), and
+  from them the
+  central second moments (``controller.dsp.second_moments``): orientation and the equivalent
+  ellipse's semi-axes. Centring the patterns keeps the quantity measured near the quantity
+  wanted: a raw x² pattern would measure E[x²] ≈ x_c² (≈ 16 000 px² mid-field) to get a
+  variance of a few hundred px², and its dithering error would be multiplied by that ratio.
+- ``complementary``: each of S1–S3 followed by its complement 1 − S on the field; the
+  controller uses the differences D_p = I(S_p) − I(1 − S_p):
+
+      m00 = D1,   m10 = N·(D2 + D1)/2,   m01 = N·(D3 + D1)/2
+
+  (since <f, S − (1 − S)> = 2<f, S> − <f, 1>). Every row of ``combine`` sums to zero, so a
+  background b added to every slot cancels, and off-state leakage ε (off mirrors passing ε of
+  the light) only scales every moment by (1 − ε), which the centroid's ratio removes. Twice the
+  slots: half the rate.
+
+Each strategy is shown by the encoding ``dithered`` (Floyd–Steinberg, one binary plane per
+pattern) or ``grey`` (exact integer weights; the emulator's ideal reference). ``moments1``
+also takes the bit-plane encodings (contracts.patterns.bitplanes).
+
+Encoding names: ``moments1`` keeps the plain names (``dithered``, ``grey``, ``bitplanes:k``);
+the others are ``<strategy>+<encoding>``, e.g. ``moments2+dithered``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from contracts import geometry as geo
+from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
+from contracts.patterns.moments import floyd_steinberg, place_on_dmd
+
+STRATEGY_NAMES = ("moments1", "moments2", "complementary")
+DEFAULT_STRATEGY = "moments1"
+STRATEGY_ENCODINGS = ("dithered", "grey")  # what moments2 and complementary are shown by
+MOMENT_COUNTS = {"moments1": 3, "moments2": 6, "complementary": 3}
+CENTRE = (geo.GRID_N + 1) / 2  # c: u = (x − c)/h
+HALF = geo.GRID_N / 2  # h
+
+
+def check_strategy(name) -> str:
+    """``name`` if it is a strategy, else a ValueError naming the choices."""
+    text = str(name).strip()
+    if text not in STRATEGY_NAMES:
+        raise ValueError(f"pattern strategy {text!r} unknown; use one of "
+                         f"{', '.join(STRATEGY_NAMES)} (--patterns)")
+    return text
+
+
+def split_encoding_name(name: str) -> tuple[str, str]:
+    """(strategy, encoding) of an encoding name: ``dithered`` -> (moments1, dithered),
+    ``moments2+grey`` -> (moments2, grey); raises naming the choices."""
+    text = str(name).strip()
+    strategy, plus, base = text.partition("+")
+    if not plus:
+        parse_encoding(text)
+        return DEFAULT_STRATEGY, text
+    check_strategy(strategy)
+    if strategy == DEFAULT_STRATEGY:
+        parse_encoding(base)
+        return strategy, base
+    if base not in STRATEGY_ENCODINGS:
+        raise ValueError(f"pattern strategy {strategy} is shown by the encoding "
+                         f"{' or '.join(STRATEGY_ENCODINGS)}, not {base!r}")
+    return strategy, base
+
+
+def encoding_name(strategy: str, encoding: str = "dithered") -> str:
+    """The encoding name of ``strategy`` shown by ``encoding`` (checked)."""
+    strategy = check_strategy(strategy)
+    name = encoding if strategy == DEFAULT_STRATEGY else f"{strategy}+{encoding}"
+    split_encoding_name(name)
+    return name
+
+
+def strategy_encoding(strategy: str = DEFAULT_STRATEGY, encoding: str = "dithered"
+                      ) -> PlaneEncoding:
+    """The PlaneEncoding of ``strategy`` shown by ``encoding`` (see the module docstring)."""
+    return plan_for(encoding_name(strategy, encoding))
+
+
+def plan_for(name: str) -> PlaneEncoding:
+    """The PlaneEncoding of an encoding name (``dithered``, ``moments2+grey``, ...)."""
+    strategy, base = split_encoding_name(name)
+    if strategy == "moments2":
+        return _moments2(base)
+    if strategy == "complementary":
+        return _complementary(base)
+    return encoding_for(base)
+
+
+def strategy_of(plan) -> str:
+    """The strategy of a PlaneEncoding (by its name)."""
+    return split_encoding_name(getattr(plan, "name", "dithered"))[0]
+
+
+@functools.cache
+def _moments2(base: str) -> PlaneEncoding:
+    first = encoding_for(base)
+    weights, alpha = second_order_patterns(base)
+    planes = np.concatenate([np.asarray(first.planes, dtype=weights.dtype), weights])
+    q = len(first.planes)
+    layout = first.layout + tuple(((q + j, 1, 1),) for j in range(3))
+    # moment = h²/α · reading; uv = 2·((u + v)/2)² − (u² + v²)/2
+    plan = PlaneEncoding(f"moments2+{base}", _frozen(planes), layout,
+                         np.concatenate([first.scale, HALF**2 / alpha]))
+    return _with_combine(plan, {5: {5: 2.0, 3: -0.5, 4: -0.5}})
+
+
+@functools.cache
+def second_order_patterns(base: str) -> tuple[np.ndarray, np.ndarray]:
+    """(3, 768, 1024) S4, S5, S6 shown by ``base``, and α (3,): each plane's weight is
+    α·u², α·v², α·((u + v)/2)² on the field.
+
+    At mirror centres 6·(x − c) is an odd integer k_x (|k_x| < K = 6h = 3N), so u = k_x/K.
+    grey: exact integers k_x², k_y², ((k_x + k_y)/2)² (α = K²); dithered: Floyd–Steinberg of
+    u², v², ((u + v)/2)² (α = 1)."""
+    x3, y3 = geo.moment_axes_thirds()
+    kx = (2 * x3 - geo.SUPER * (geo.GRID_N + 1))[geo.FIELD[1]]
+    ky = (2 * y3 - geo.SUPER * (geo.GRID_N + 1))[geo.FIELD[0]]
+    big = geo.SUPER * geo.GRID_N  # K = 6h
+    shape = (geo.FIELD_ROWS, geo.FIELD_COLS)
+    su = np.broadcast_to(kx[None, :] ** 2, shape)
+    sv = np.broadcast_to(ky[:, None] ** 2, shape)
+    suv = ((ky[:, None] + kx[None, :]) // 2) ** 2  # k_x + k_y is even
+    if base == "grey":
+        weights = np.stack([place_on_dmd(w.astype(np.int32)) for w in (su, sv, suv)])
+        return _frozen(weights), np.full(3, float(big**2))
+    binary = np.stack([place_on_dmd(floyd_steinberg(w / big**2), np.uint8)
+                       for w in (su, sv, suv)])
+    return _frozen(binary), np.ones(3)
+
+
+@functools.cache
+def _complementary(base: str) -> PlaneEncoding:
+    first = encoding_for(base)
+    field = place_on_dmd(np.ones((geo.FIELD_ROWS, geo.FIELD_COLS), np.int64))
+    planes, layout, full = [], [], []
+    for p in range(3):
+        shown = np.asarray(first.planes[p], dtype=np.int64)
+        # the complement on the field in the plane's own units: top − w (binary: 1 − b;
+        # grey: the largest weight, 3·x reaches 3N + 1 at the last mirror column)
+        full.append(int(shown.max()))
+        planes.extend([shown, field * full[-1] - shown])
+        layout.append(((2 * p, 1, 1), (2 * p + 1, 1, -1)))
+    dtype = np.uint8 if base == "dithered" else np.int32
+    stack = _frozen(np.stack(planes).astype(dtype))
+    plan = PlaneEncoding(f"complementary+{base}", stack, tuple(layout), first.scale.copy())
+    # D_p = 2·M_p − top_p·M1 (S1's weight is 1 on the field): M_p = (D_p + top_p·D1)/2
+    return _with_combine(plan, {p: {p: 0.5, 0: 0.5 * full[p]} for p in (1, 2)})
+
+
+def _with_combine(plan: PlaneEncoding, rows: dict) -> PlaneEncoding:
+    """``plan`` with moment p's reading = Σ_q rows[p][q] · (pattern q's own combine row)."""
+    base = plan.combine
+    out = base.copy()
+    for p, terms in rows.items():
+        out[p] = sum(w * base[q] for q, w in terms.items())
+    return PlaneEncoding(plan.name, plan.planes, plan.layout, plan.scale, plan.bits,
+                         combine_matrix=_frozen(out))
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
