@@ -131,12 +131,12 @@ def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
 
 def check_config_encodings(config, encodings) -> None:
     """A bench config (not ideal) runs single-plane encodings only (one uniform clock)."""
-    from contracts.patterns.bitplanes import encoding_for
+    from contracts.patterns.strategies import plan_for
 
     if config is None:
         return
     for name in encodings:
-        enc = encoding_for(name)
+        enc = plan_for(name)
         if enc.planes.shape[0] != enc.pattern_count:
             raise ValueError(f"--encodings {name} with --config {config.name}: the config's "
                              "clock effects act on one uniform pattern clock; use single-plane "
@@ -183,7 +183,7 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
                                      median=median)
     pattern_ns = encoding.pattern_time_ns(t_ns)
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
-            "encoding": encoding.name, "photons": point.photons,
+            "encoding": encoding.name, "strategy": result.strategy, "photons": point.photons,
             "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
             "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
             **result.errors, "wall_s": time.perf_counter() - t0}
@@ -191,18 +191,27 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
 
 def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENCODINGS,
           photons=DEFAULT_PHOTONS, *, seed: int = 0, median: int = DEFAULT_MEDIAN,
-          backend: str = "opencl", progress=None, config=None) -> dict:
-    """Every (encoding, budget, plane time) point; G once per encoding. Returns the report
+          backend: str = "opencl", progress=None, config=None,
+          strategies=("moments1",)) -> dict:
+    """Every (strategy × encoding, budget, plane time) point; G once per encoding. The
+    strategies other than moments1 take the single-plane encodings only (dithered, grey: the
+    others are skipped for them); their points carry ``strategy`` and, for moments2,
+    ``orientation_rmse_deg``. Returns the report
     ``{"sequence", "bench_config", "photon_reference_us", "encodings", "points", "best"}``.
     ``config``: a BenchConfig (bench.config.load_config; None or ideal: the photon-budget
     detector above)."""
-    from contracts.patterns.bitplanes import encoding_for
+    from contracts.patterns.strategies import STRATEGY_ENCODINGS, encoding_name, plan_for
 
     for t in plane_times_us:
         plane_time_ns(t)  # refuse bad times before any work
     config = _non_ideal(config)
     check_config_encodings(config, encodings)
-    encs = [encoding_for(name) for name in encodings]
+    names = [encoding_name(s, e) for s in strategies for e in encodings
+             if s == "moments1" or e in STRATEGY_ENCODINGS]
+    if not names:
+        raise ValueError(f"--patterns {','.join(strategies)} are shown dithered or grey: add "
+                         "one of those to --encodings")
+    encs = [plan_for(name) for name in names]
     points, info = [], {}
     total, done = len(encs) * len(photons) * len(plane_times_us), 0
     for enc in encs:
@@ -259,8 +268,9 @@ def best_points(points: list[dict]) -> dict:
 
 
 def _brief(p: dict) -> dict:
-    keys = ("pattern_time_us", "plane_time_us", "frame_rate_hz", "rmse_px", "wall_s")
-    return {k: p[k] for k in keys}
+    keys = ("pattern_time_us", "plane_time_us", "frame_rate_hz", "rmse_px", "wall_s",
+            "orientation_rmse_deg")
+    return {k: p[k] for k in keys if k in p}
 
 
 def _finite(value) -> bool:
@@ -302,7 +312,9 @@ def format_report(report: dict, out: Path) -> str:
         budget = default if b["photons"] is None else f"{b['photons']:.0e}"
         lines.append(f"{b['encoding']:<18}{budget:>9}{b['plane_time_us']:>10g}"
                      f"{b['pattern_time_us']:>12g}{b['frame_rate_hz']:>10.0f}"
-                     f"{b['rmse_px']['r']:>11.3f}{'yes' if b['interior'] else 'no':>10}")
+                     f"{b['rmse_px']['r']:>11.3f}{'yes' if b['interior'] else 'no':>10}"
+                     + (f"  orientation RMSE {b['orientation_rmse_deg']:.2f}°"
+                        if "orientation_rmse_deg" in b else ""))
     if "fidelity" in report:
         from dmdbench.fidelity import format_fidelity
 

@@ -184,3 +184,33 @@ def corrections(args) -> dict:
     """The correction options as run_with_controller's keyword arguments."""
     return {"background": args.background, "background_passes": args.background_passes,
             "detector_tau_ns": args.detector_tau_ns}
+
+
+def add_patterns(parser, *, several: bool = False) -> None:
+    """``--patterns``: the pattern strategy (contracts.patterns.strategies), or with
+    ``several`` a comma-separated list of them."""
+    parser.add_argument(
+        "--patterns", type=strategies if several else strategy, default=(
+            ("moments1",) if several else "moments1"),
+        help=("comma-separated pattern strategies: " if several else "pattern strategy: ")
+        + "moments1 (S1-S3, the centroid; default), moments2 (also the second-order moments: "
+          "orientation and axes), complementary (each pattern with its complement: background "
+          "cancels, half the rate)")
+
+
+def strategy(text: str) -> str:
+    """One pattern strategy, checked."""
+    from contracts.patterns.strategies import check_strategy
+
+    try:
+        return check_strategy(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def strategies(text: str) -> tuple[str, ...]:
+    """Comma-separated pattern strategies, each checked."""
+    names = tuple(n.strip() for n in str(text).split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("--patterns: give at least one strategy")
+    return tuple(strategy(n) for n in names)

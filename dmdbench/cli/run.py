@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
     p.add_argument("--encoding", type=encoding_name, default="dithered",
                    help="dithered (binary, as on the DMD; default), grey (ideal, emulator "
                         "only), bitplanes:k or bitplanes-equal:k (k = 1..8)")
+    arguments.add_patterns(p)
     arguments.add_backend(p)
     arguments.add_median(p)
     arguments.add_hardware(p)
@@ -53,11 +54,13 @@ def main(args) -> int:
     check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
     if args.encoding == "grey":
         _check_grey(args)
+    _check_strategy_encoding(args)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
     try:
         result = run_with_controller(
             seq, args.pattern_time_us, args.output, encoding=args.encoding,
+            strategy=args.patterns,
             hardware=emulated_spec(args.hardware, args.backend),
             phase_ns=args.pattern_phase_ns, median=args.median, force=args.force,
             detector_sample_period_ns=args.sample_period_ns, config=config,
@@ -73,6 +76,10 @@ def main(args) -> int:
     print(f"{args.output}: {s['frames']} centroids ({s['valid_frames']} valid) at "
           f"{s['frame_rate_hz']:.0f} Hz; tracking RMSE r = {s['rmse_px']['r']:.3f} px, "
           f"window RMSE r = {s['rmse_window_px']['r']:.3f} px; {s['wall_s']:.2f} s")
+    if "orientation_rmse_deg" in s:
+        print(f"orientation RMSE {s['orientation_rmse_deg']:.3f}° over "
+              f"{s['orientation_valid_frames']} passes with an orientation (--patterns "
+              f"{args.patterns})")
     print(f"bench config {config.name}{_corrections_text(result.corrections)}")
     return 0
 
@@ -109,3 +116,10 @@ def _check_grey(args) -> None:
     if not args.hardware.startswith("emulated://"):
         raise ValueError(f"--encoding grey needs --hardware emulated:// (a DMD shows binary "
                          f"patterns only), not {args.hardware!r}; use --encoding dithered")
+
+
+def _check_strategy_encoding(args) -> None:
+    """``--patterns moments2|complementary`` are shown dithered or grey (one plane each)."""
+    from contracts.patterns.strategies import encoding_name
+
+    encoding_name(args.patterns, args.encoding)

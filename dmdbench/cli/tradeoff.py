@@ -33,6 +33,7 @@ def add_parser(sub) -> None:
                    help="photon budgets: mean photoelectrons from the object in one 45-µs S1 "
                         "slot (shot noise); 'ideal' for a noiseless detector "
                         "(default ideal 1e4 1e3)")
+    arguments.add_patterns(p, several=True)
     arguments.add_config(p)
     arguments.add_median(p)
     arguments.add_backend(p)
@@ -64,7 +65,7 @@ def main(args) -> int:
     report = sweep(seq, args.pattern_times_us, args.encodings, args.photons,
                    seed=arguments.seed(args), median=args.median, backend=args.backend,
                    progress=lambda line: print(line, file=sys.stderr, flush=True),
-                   config=config)
+                   config=config, strategies=args.patterns)
     if args.fidelity:
         from dmdbench.fidelity import fidelity_report
 

@@ -1,0 +1,197 @@
+"""Pattern strategies moments1 | moments2 | complementary (contracts.patterns.strategies):
+their encodings, the guarded second-order DSP, the run-file streams and the cost in rate."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from contracts import geometry as geo
+from contracts.patterns.strategies import (
+    CENTRE,
+    encoding_name,
+    plan_for,
+    split_encoding_name,
+    strategy_encoding,
+)
+from controller.dsp import Centroids, angle_difference_deg, second_moments, triple_centroids
+from dmdbench.run import run_with_controller
+from sequences.measure import lit_bbox, truth_second_moments
+from sequences.renderer import render
+from sequences.scene import parse_scene
+
+BAR = """
+[sequence]
+frames = {frames}
+frame_period_us = 45
+encoding = "binary"
+
+[[objects]]
+name = "bar"
+shape = "rectangle"
+width_px = 47
+height_px = 17
+rotation_deg = 10
+spin_deg_per_ms = 2
+
+[objects.trajectory]
+kind = "linear"
+start_px = [120, 128.5]
+velocity_px_per_ms = [0.3, 0]
+"""
+
+
+def _scene(text):
+    return render(parse_scene(text, "test scene"))
+
+
+@pytest.fixture(scope="module")
+def bar():
+    return _scene(BAR.format(frames=160))
+
+
+def _frame(rows, cols):
+    f = np.zeros((geo.DMD_ROWS, geo.DMD_COLS))
+    f[rows, cols] = 1
+    return f
+
+
+def _moments(plan, frame):
+    readings = np.array([(frame * p).sum() for p in np.asarray(plan.planes, np.float64)])
+    return (plan.combine @ readings) * plan.scale
+
+
+def test_names_and_choices():
+    assert split_encoding_name("dithered") == ("moments1", "dithered")
+    assert split_encoding_name("moments2+grey") == ("moments2", "grey")
+    assert encoding_name("moments1", "bitplanes:2") == "bitplanes:2"
+    with pytest.raises(ValueError, match="moments1, moments2, complementary"):
+        encoding_name("moments3")
+    with pytest.raises(ValueError, match="dithered or grey"):
+        encoding_name("complementary", "bitplanes:2")
+
+
+@pytest.mark.parametrize("name", ["moments2+grey", "complementary+grey"])
+def test_grey_strategies_reconstruct_exact_moments(name):
+    frame = _frame(slice(300, 340), slice(400, 500))
+    x3, y3 = geo.moment_axes_thirds()
+    x, y = (x3 / 3.0)[None, :], (y3 / 3.0)[:, None]
+    want = [frame.sum(), (frame * x).sum(), (frame * y).sum(),
+            (frame * (x - CENTRE) ** 2).sum(), (frame * (y - CENTRE) ** 2).sum(),
+            (frame * (x - CENTRE) * (y - CENTRE)).sum()]
+    got = _moments(plan_for(name), frame)
+    np.testing.assert_allclose(got, want[:len(got)], rtol=1e-12)
+
+
+def test_complementary_cancels_a_background_and_scales_out_leakage():
+    plan = strategy_encoding("complementary", "dithered")
+    assert plan.pattern_count == 3 and len(plan.steps) == 6
+    np.testing.assert_allclose(plan.combine.sum(axis=1), 0.0, atol=1e-12)
+    frame = _frame(slice(200, 260), slice(300, 330))
+    readings = np.array([(frame * p).sum() for p in plan.planes.astype(float)])
+    leak = 0.01
+    leaky = (1 - leak) * readings + leak * frame.sum() + 1234.5  # off mirrors and background
+    a = triple_centroids(plan.combine @ readings, plan.scale).xy
+    b = triple_centroids(plan.combine @ leaky, plan.scale).xy
+    np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def _sm(cov, m00=1000.0, xy=(100.0, 90.0)):
+    """second_moments of one pass with the given central (var_x, var_y, cov)."""
+    dx, dy = xy[0] - CENTRE, xy[1] - CENTRE
+    about = np.array([cov[0] + dx * dx, cov[1] + dy * dy, cov[2] + dx * dy]) * m00
+    moments = np.concatenate([[m00, xy[0] * m00, xy[1] * m00], about])[None]
+    cents = Centroids(np.array([xy]), np.array([True]), np.array([m00]))
+    return second_moments(moments, cents, CENTRE)
+
+
+def test_orientation_axes_and_the_guards():
+    ok = _sm((100.0, 25.0, 0.0))
+    assert ok.orientation_deg[0] == 0.0 and ok.orientation_valid[0]
+    np.testing.assert_allclose(ok.axes_px[0], [20.0, 10.0])
+    vertical = _sm((25.0, 100.0, 0.0))
+    assert vertical.orientation_deg[0] == 90.0  # (−90, 90]
+    diag = _sm((50.0, 50.0, -30.0))
+    np.testing.assert_allclose(diag.orientation_deg[0], -45.0)
+    round_ = _sm((50.0, 50.0, 0.0))  # a disk: orientation undefined, axes known
+    assert np.isnan(round_.orientation_deg[0]) and not round_.orientation_valid[0]
+    assert round_.axes_valid[0] and np.all(np.isfinite(round_.axes_px[0]))
+    point = _sm((0.0, 0.0, 0.0))  # one mirror: no extent
+    assert not point.axes_valid[0] and np.all(np.isnan(point.axes_px[0]))
+    not_pd = _sm((10.0, 10.0, 20.0))  # noise: |cov| > sqrt(var_x var_y)
+    assert not not_pd.axes_valid[0] and np.isnan(not_pd.orientation_deg[0])
+
+
+def test_hard_cases_through_the_grey_patterns():
+    plan = plan_for("moments2+grey")
+    one_mirror = _frame(slice(400, 401), slice(500, 501))
+    disk_rows, disk_cols = np.mgrid[0:geo.DMD_ROWS, 0:geo.DMD_COLS]
+    disk = ((disk_rows - 384.5) ** 2 + (disk_cols - 511.5) ** 2 < 30**2).astype(float)
+    edge = _frame(slice(100, 130), slice(geo.COL0 - 20, geo.COL0 + 40))  # half off the field
+    for frame, axes_ok, orient_ok in ((one_mirror, False, False), (disk, True, False),
+                                      (edge, True, True)):
+        m = _moments(plan, frame)[None]
+        cents = triple_centroids(m, np.ones(6))
+        sm = second_moments(m, cents, CENTRE)
+        assert sm.axes_valid[0] == axes_ok and sm.orientation_valid[0] == orient_ok
+        assert np.isnan(sm.orientation_deg[0]) != orient_ok
+
+
+def test_truth_second_moments_match_the_frames(bar):
+    frames = bar.frames[:3]
+    got = truth_second_moments(frames, bar.packing, lit_bbox(frames, bar.packing))
+    np.testing.assert_array_equal(got, bar.truth_second_moments[:3])
+    x3, y3 = geo.moment_axes_thirds()
+    f = bar.frame(0).astype(float)
+    x, y = (x3 / 3.0)[None, :], (y3 / 3.0)[:, None]
+    xc, yc = (f * x).sum() / f.sum(), (f * y).sum() / f.sum()
+    np.testing.assert_allclose(got[0], [(f * (x - xc) ** 2).sum() / f.sum(),
+                                        (f * (y - yc) ** 2).sum() / f.sum(),
+                                        (f * (x - xc) * (y - yc)).sum() / f.sum()], rtol=1e-9)
+
+
+def test_old_sequence_files_load_and_new_ones_keep_the_second_moments(bar, tmp_path):
+    from sequences.sequence_file import read_sequence, write_sequence
+
+    path = tmp_path / "bar.h5"
+    write_sequence(path, bar)
+    with h5py.File(path, "r") as f:
+        assert f["truth/second_moments"].shape == (len(bar), 3)
+    np.testing.assert_array_equal(read_sequence(path).truth_second_moments,
+                                  bar.truth_second_moments)
+    with h5py.File(path, "r+") as f:
+        del f["truth/second_moments"]  # an old file: measured from the frames
+    np.testing.assert_array_equal(read_sequence(path).truth_second_moments,
+                                  bar.truth_second_moments)
+
+
+def test_moments2_tracks_a_slowly_turning_bar_through_the_controller(bar, tmp_path):
+    out = tmp_path / "m2.h5"
+    r = run_with_controller(bar, 45, out, strategy="moments2", encoding="grey", median=1)
+    assert r.strategy == "moments2" and r.frame_rate_hz == pytest.approx(1e9 / (6 * 45_000))
+    assert r.errors["orientation_rmse_deg"] < 0.5
+    assert r.errors["orientation_valid_frames"] == len(r.valid)
+    with h5py.File(out, "r") as f:
+        m = len(f["centroid"])
+        assert f["orientation_deg"].shape == (m,) and f["axes_px"].shape == (m, 2)
+        assert f["orientation_valid"][()].all()
+        d = angle_difference_deg(f["orientation_deg"][()], f["truth_orientation_deg"][()])
+        assert np.sqrt(np.mean(d**2)) < 0.5
+        assert len(f["schedule"]) == 6 * m
+        np.testing.assert_allclose(np.median(f["axes_px"][()], axis=0), [27.1, 9.8], atol=0.3)
+
+
+def test_moments1_files_keep_their_streams_and_empty_second_order_ones(bar, tmp_path):
+    out = tmp_path / "m1.h5"
+    r = run_with_controller(bar, 45, out, median=1)
+    assert "orientation_rmse_deg" not in r.errors and r.second_order is None
+    with h5py.File(out, "r") as f:
+        assert len(f["orientation_deg"]) == 0 and len(f["centroid"]) == len(r.valid)
+
+
+def test_complementary_halves_the_rate_and_tracks(bar):
+    one = run_with_controller(bar, 45, None, median=1)
+    two = run_with_controller(bar, 45, None, strategy="complementary", median=1)
+    assert two.frame_rate_hz == pytest.approx(one.frame_rate_hz / 2)
+    assert two.errors["rmse_window_px"]["r"] < 0.5
