@@ -195,3 +195,44 @@ def test_complementary_halves_the_rate_and_tracks(bar):
     two = run_with_controller(bar, 45, None, strategy="complementary", median=1)
     assert two.frame_rate_hz == pytest.approx(one.frame_rate_hz / 2)
     assert two.errors["rmse_window_px"]["r"] < 0.5
+
+
+def test_complementary_over_ptys_equals_the_emulated_instruments(bar):
+    from bench.serve import serve
+
+    short = _scene(BAR.format(frames=40))
+    emulated = run_with_controller(short, 45, None, strategy="complementary", median=1)
+    with serve("pty", backend="numpy") as bench:
+        served = run_with_controller(short, 45, None, strategy="complementary", median=1,
+                                     hardware=bench.hardware_spec)
+    assert len(served.valid) == len(emulated.valid) > 0
+    np.testing.assert_allclose(served.centroid, emulated.centroid, rtol=1e-12, atol=1e-12)
+
+
+def _bright_room(tmp_path):
+    """The ideal bench with strong stray light (400 pe/µs) and DMD 2 off-state leakage
+    (contrast 200), object flux 1 pe/mirror/µs, and no correction."""
+    from bench.config import CONFIGS_DIR, load_config
+
+    text = (CONFIGS_DIR / "ideal.toml").read_text()
+    for old, new in (('name = "ideal"', 'name = "bright-room"'),
+                     ('flux_pe_per_mirror_us = "none"', "flux_pe_per_mirror_us = 1.0"),
+                     ("ambient_background_pe_per_us = 0.0", "ambient_background_pe_per_us = 400.0"),
+                     ("[pattern_dmd]\ncontrast_ratio = inf",
+                      "[pattern_dmd]\ncontrast_ratio = 200.0")):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "bright-room.toml"
+    path.write_text(text)
+    return load_config(path)
+
+
+def test_complementary_removes_the_background_bias_that_moments1_shows(bar, tmp_path):
+    cfg = _bright_room(tmp_path)
+    bias = {}
+    for strategy in ("moments1", "complementary"):
+        r = run_with_controller(bar, 45, None, strategy=strategy, config=cfg, seed=3, median=1)
+        d = r.centroid[r.valid] - r.truth[r.valid]
+        bias[strategy] = float(np.hypot(*d.mean(axis=0)))
+    assert bias["moments1"] > 10.0  # pulled towards (N, N) by b in every slot
+    assert bias["complementary"] < 0.05 * bias["moments1"]
