@@ -57,9 +57,14 @@ def _frame(rows, cols):
     return f
 
 
+def _readings(plan, frame):
+    """One pass's slot readings of a static frame, in display order."""
+    return np.array([(frame * plan.planes[plane].astype(np.float64)).sum()
+                     for plane, _ in plan.steps])
+
+
 def _moments(plan, frame):
-    readings = np.array([(frame * p).sum() for p in np.asarray(plan.planes, np.float64)])
-    return (plan.combine @ readings) * plan.scale
+    return (plan.combine @ _readings(plan, frame)) * plan.scale
 
 
 def test_names_and_choices():
@@ -89,7 +94,7 @@ def test_complementary_cancels_a_background_and_scales_out_leakage():
     assert plan.pattern_count == 3 and len(plan.steps) == 6
     np.testing.assert_allclose(plan.combine.sum(axis=1), 0.0, atol=1e-12)
     frame = _frame(slice(200, 260), slice(300, 330))
-    readings = np.array([(frame * p).sum() for p in plan.planes.astype(float)])
+    readings = _readings(plan, frame)
     leak = 0.01
     leaky = (1 - leak) * readings + leak * frame.sum() + 1234.5  # off mirrors and background
     a = triple_centroids(plan.combine @ readings, plan.scale).xy
@@ -169,7 +174,7 @@ def test_old_sequence_files_load_and_new_ones_keep_the_second_moments(bar, tmp_p
 def test_moments2_tracks_a_slowly_turning_bar_through_the_controller(bar, tmp_path):
     out = tmp_path / "m2.h5"
     r = run_with_controller(bar, 45, out, strategy="moments2", encoding="grey", median=1)
-    assert r.strategy == "moments2" and r.frame_rate_hz == pytest.approx(1e9 / (6 * 45_000))
+    assert r.strategy == "moments2" and r.frame_rate_hz == pytest.approx(1e9 / (9 * 45_000))
     assert r.errors["orientation_rmse_deg"] < 0.5
     assert r.errors["orientation_valid_frames"] == len(r.valid)
     with h5py.File(out, "r") as f:
@@ -178,8 +183,23 @@ def test_moments2_tracks_a_slowly_turning_bar_through_the_controller(bar, tmp_pa
         assert f["orientation_valid"][()].all()
         d = angle_difference_deg(f["orientation_deg"][()], f["truth_orientation_deg"][()])
         assert np.sqrt(np.mean(d**2)) < 0.5
-        assert len(f["schedule"]) == 6 * m
+        assert len(f["schedule"]) == 9 * m  # S1-S3 and two planes of each of S4-S6
         np.testing.assert_allclose(np.median(f["axes_px"][()], axis=0), [27.1, 9.8], atol=0.3)
+
+
+def test_moments2_dithered_on_the_turning_bar_at_45_us(bar):
+    """The must-show: dithered (binary) patterns at 45 µs on the ideal bench."""
+    r = run_with_controller(bar, 45, None, strategy="moments2", median=1)
+    assert r.errors["orientation_rmse_deg"] < 1.5
+    assert r.errors["orientation_valid_frames"] == len(r.valid) > 10
+
+
+def test_moments2_program_is_symmetric_about_s1():
+    plan = strategy_encoding("moments2", "dithered")
+    assert len(plan.steps) == 9 and plan.steps[4] == (0, 1) and plan.combine.shape == (6, 9)
+    mid = np.arange(9) - 4
+    for row in plan.combine[3:5]:
+        assert row @ mid == 0  # each pair's mean time is the pass's middle
 
 
 def test_moments1_files_keep_their_streams_and_empty_second_order_ones(bar, tmp_path):

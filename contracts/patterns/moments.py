@@ -106,6 +106,60 @@ def _diffuse_row(values: list[float]) -> tuple[list[int], list[float]]:
     return bits, errors
 
 
+STUCKI = ((8, 4), ((2, 4, 8, 4, 2), (1, 2, 4, 2, 1)), 42)
+"""Stucki's error-diffusion kernel: (ahead +1, +2), (rows below, offsets −2..+2), divisor."""
+
+
+def stucki_serpentine(image: np.ndarray) -> np.ndarray:
+    """Stucki error diffusion of a grey image (values ~[0, 1]) to 0/1 uint8, serpentine
+    (rows alternately left to right and right to left).
+
+    Used for the second-order patterns (contracts.patterns.strategies): their values are
+    near 0 over much of the field, where Floyd–Steinberg in raster order places its sparse
+    dots poorly; a region's dot count then errs by several dots and a second moment by
+    h²/m00 per dot. On a 47 × 17 px bar near the centre serpentine Stucki halves that error
+    (docs/strategies.md). Only the carry along a row is sequential; the rows below get their
+    share of a whole row's errors with numpy."""
+    (a1, a2), below, div = STUCKI
+    work = np.array(image, dtype=np.float64, copy=True)
+    rows, cols = work.shape
+    out = np.zeros((rows, cols), dtype=np.uint8)
+    w1, w2 = a1 / div, a2 / div
+    for r in range(rows):
+        backward = r % 2 == 1
+        values = work[r, ::-1].tolist() if backward else work[r].tolist()
+        bits, errors = _stucki_row(values, w1, w2)
+        e = np.asarray(errors)
+        out[r] = bits[::-1] if backward else bits
+        for k, weights in enumerate(below, 1):
+            if r + k >= rows:
+                break
+            target = work[r + k, ::-1] if backward else work[r + k]  # a view either way
+            for off, wt in zip(range(-2, 3), weights, strict=True):
+                share = e * (wt / div)
+                if off > 0:
+                    target[off:] += share[:-off]
+                elif off < 0:
+                    target[:off] += share[-off:]
+                else:
+                    target += share
+    return out
+
+
+def _stucki_row(values: list[float], w1: float, w2: float) -> tuple[list[int], list[float]]:
+    bits = [0] * len(values)
+    errors = [0.0] * len(values)
+    c1 = c2 = 0.0
+    for i, v in enumerate(values):
+        v += c1
+        b = 1 if v >= 0.5 else 0
+        e = v - b
+        bits[i] = b
+        errors[i] = e
+        c1, c2 = c2 + e * w1, e * w2
+    return bits, errors
+
+
 def place_on_dmd(field_pattern: np.ndarray, dtype=None) -> np.ndarray:
     """Put a (768, 768) field pattern in the centre of a dark (768, 1024) DMD frame."""
     frame = np.zeros((geo.DMD_ROWS, geo.DMD_COLS), dtype=dtype or field_pattern.dtype)

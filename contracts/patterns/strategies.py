@@ -10,7 +10,10 @@ emulated or real DMD run it unchanged:
 
       S4 = u²,   S5 = v²,   S6 = ((u + v)/2)²
 
-  (all in [0, 1], so each can be dithered to one binary plane). The controller rebuilds the
+  (all in [0, 1], so each can be dithered to binary planes). Each is shown as two planes
+  (dithered along the rows and along the columns, whose errors nearly cancel when averaged),
+  placed symmetrically about S1 in the pass (``_moments2``): 9 slots per pass for the 6
+  moments. The controller averages each pair and rebuilds the
   moments about c, in px²:  a20 = h²·M4,  a02 = h²·M5,  a11 = h²·(2·M6 − (M4 + M5)/2), and
   from them the
   central second moments (``controller.dsp.second_moments``): orientation and the equivalent
@@ -43,7 +46,7 @@ import numpy as np
 
 from contracts import geometry as geo
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
-from contracts.patterns.moments import floyd_steinberg, place_on_dmd
+from contracts.patterns.moments import place_on_dmd, stucki_serpentine
 
 STRATEGY_NAMES = ("moments1", "moments2", "complementary")
 DEFAULT_STRATEGY = "moments1"
@@ -111,25 +114,40 @@ def strategy_of(plan) -> str:
 
 @functools.cache
 def _moments2(base: str) -> PlaneEncoding:
+    """S1–S3 of ``base`` and two planes of each of S4, S5, S6, shown in the symmetric order
+    S4a S5a S6a S2 S1 S3 S6b S5b S4b: each pair's mean time, and S1's, is the pass's middle,
+    so a steady motion or turn does not bias the central moments (they mix slots of
+    different frames); the controller averages each pair."""
     first = encoding_for(base)
+    if len(first.planes) != 3 or len(first.steps) != 3:
+        raise ValueError(f"moments2 is shown dithered or grey, not {base!r}")
     weights, alpha = second_order_patterns(base)
     planes = np.concatenate([np.asarray(first.planes, dtype=weights.dtype), weights])
-    q = len(first.planes)
-    layout = first.layout + tuple(((q + j, 1, 1),) for j in range(3))
+    a = {p: 3 + 2 * p for p in range(3)}  # plane of S4a, S5a, S6a (b: the next one)
+    order = [a[0], a[1], a[2], 1, 0, 2, a[2] + 1, a[1] + 1, a[0] + 1]
+    layout = tuple(((plane, 1, 1),) for plane in order)
+    combine = np.zeros((6, len(order)))
+    for slot, plane in enumerate(order):
+        row = plane if plane < 3 else 3 + (plane - 3) // 2
+        combine[row, slot] = 1.0 if plane < 3 else 0.5
     # moment = h²/α · reading; uv = 2·((u + v)/2)² − (u² + v²)/2
-    plan = PlaneEncoding(f"moments2+{base}", _frozen(planes), layout,
-                         np.concatenate([first.scale, HALF**2 / alpha]))
-    return _with_combine(plan, {5: {5: 2.0, 3: -0.5, 4: -0.5}})
+    combine[5] = 2.0 * combine[5] - 0.5 * combine[3] - 0.5 * combine[4]
+    return PlaneEncoding(f"moments2+{base}", _frozen(planes), layout,
+                         np.concatenate([first.scale, HALF**2 / alpha]), first.bits,
+                         combine_matrix=_frozen(combine))
 
 
 @functools.cache
 def second_order_patterns(base: str) -> tuple[np.ndarray, np.ndarray]:
-    """(3, 768, 1024) S4, S5, S6 shown by ``base``, and α (3,): each plane's weight is
+    """The planes of S4, S5, S6 shown by ``base``, and α (3,): each plane's weight is
     α·u², α·v², α·((u + v)/2)² on the field.
 
     At mirror centres 6·(x − c) is an odd integer k_x (|k_x| < K = 6h = 3N), so u = k_x/K.
-    grey: exact integers k_x², k_y², ((k_x + k_y)/2)² (α = K²); dithered: Floyd–Steinberg of
-    u², v², ((u + v)/2)² (α = 1)."""
+    Two planes per pattern, (6, 768, 1024). grey: exact integers k_x², k_y², ((k_x + k_y)/2)²
+    (α = K²), each twice. dithered: two binary planes per pattern, serpentine Stucki error diffusion
+    (contracts.patterns.moments.stucki_serpentine) of u², v², ((u + v)/2)² along the rows and
+    along the columns (α = 1): the controller averages each pair, whose dithering errors are
+    nearly independent (docs/strategies.md)."""
     x3, y3 = geo.moment_axes_thirds()
     kx = (2 * x3 - geo.SUPER * (geo.GRID_N + 1))[geo.FIELD[1]]
     ky = (2 * y3 - geo.SUPER * (geo.GRID_N + 1))[geo.FIELD[0]]
@@ -138,12 +156,15 @@ def second_order_patterns(base: str) -> tuple[np.ndarray, np.ndarray]:
     su = np.broadcast_to(kx[None, :] ** 2, shape)
     sv = np.broadcast_to(ky[:, None] ** 2, shape)
     suv = ((ky[:, None] + kx[None, :]) // 2) ** 2  # k_x + k_y is even
-    if base == "grey":
-        weights = np.stack([place_on_dmd(w.astype(np.int32)) for w in (su, sv, suv)])
+    if base == "grey":  # the same plane twice, so grey has dithered's program and rate
+        weights = np.stack([place_on_dmd(w.astype(np.int32)) for w in (su, su, sv, sv, suv, suv)])
         return _frozen(weights), np.full(3, float(big**2))
-    binary = np.stack([place_on_dmd(floyd_steinberg(w / big**2), np.uint8)
-                       for w in (su, sv, suv)])
-    return _frozen(binary), np.ones(3)
+    planes = []
+    for w in (su, sv, suv):
+        grey = w / big**2
+        planes.append(place_on_dmd(stucki_serpentine(grey), np.uint8))
+        planes.append(place_on_dmd(stucki_serpentine(grey.T).T, np.uint8))
+    return _frozen(np.stack(planes)), np.ones(3)
 
 
 @functools.cache
