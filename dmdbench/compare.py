@@ -36,6 +36,7 @@ from dmdbench.output_files import json_safe, write_json
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
 DEFAULT_OUTPUT = "compare-out"
 FIGURES = ("fig5_trajectory.png", "fig5_xy.png")
+ORIENTATION_FIGURE = "orientation.png"  # --patterns moments2: the angle against time
 SUMMARY = "summary.json"
 
 
@@ -44,21 +45,24 @@ def run_file_name(pattern_time_us: float) -> str:
     return f"run_{float(pattern_time_us):g}us.h5"
 
 
-def output_paths(out, pattern_times_us) -> list[Path]:
+def output_paths(out, pattern_times_us, strategy: str = "moments1") -> list[Path]:
     """Every file a comparison writes into ``out``."""
     out = Path(out)
     runs = [out / run_file_name(t) for t in pattern_times_us]
-    return runs + [out / SUMMARY] + [out / name for name in FIGURES]
+    figures = FIGURES + ((ORIENTATION_FIGURE,) if strategy == "moments2" else ())
+    return runs + [out / SUMMARY] + [out / name for name in figures]
 
 
 def runner_options(hardware: str = "emulated://", config=None, median: int = DEFAULT_MEDIAN,
-                   force: bool = False, seed: int = 0, corrections: dict | None = None):
+                   force: bool = False, seed: int = 0, corrections: dict | None = None,
+                   strategy: str = "moments1"):
     """(run function, its keyword options): ``dmdbench.run.run_with_controller``, the
     firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
     the corrections that are set (None: not applied)."""
     from dmdbench.run import run_with_controller  # numpy, scipy, the bench: not for --help
 
-    options = {"median": median, "force": force, "hardware": hardware, "seed": int(seed)}
+    options = {"median": median, "force": force, "hardware": hardware, "seed": int(seed),
+               "strategy": strategy}
     if config is not None:
         options["config"] = config
     options.update({k: v for k, v in (corrections or {}).items() if v is not None})
@@ -67,13 +71,15 @@ def runner_options(hardware: str = "emulated://", config=None, median: int = DEF
 
 def run_rates(sequence, pattern_times_us, out=None, *, hardware: str = "emulated://",
               config=None, median: int = DEFAULT_MEDIAN, force: bool = False,
-              seed: int = 0, corrections: dict | None = None) -> list:
+              seed: int = 0, corrections: dict | None = None,
+              strategy: str = "moments1") -> list:
     """One RunResult per pattern time, all on the same sequence object (G shared); every rate
     gets the same ``seed`` (used by a bench config's random effects) and the same
     ``corrections`` (``background``, ``background_passes``, ``detector_tau_ns`` of
     run_with_controller)."""
     _check_times(pattern_times_us)
-    run, options = runner_options(hardware, config, median, force, seed, corrections)
+    run, options = runner_options(hardware, config, median, force, seed, corrections,
+                                  strategy)
     results = []
     for t in pattern_times_us:
         path = Path(out) / run_file_name(t) if out is not None else None
@@ -111,32 +117,59 @@ def draw(sequence, results, out) -> list[Path]:
     t_ms = (np.arange(len(truth)) + 0.5) * sequence.frame_period_ns / 1e6
     name = str(getattr(sequence, "source", "")) or "sequence"
     ts = tracks(results)
-    return [fig5_trajectory(truth, ts, Path(out) / FIGURES[0],
-                            f"{name}: (b) true trajectory and filtered reconstructions"),
-            fig5_xy(t_ms, truth, ts, Path(out) / FIGURES[1], f"{name}: x and y against time")]
+    paths = [fig5_trajectory(truth, ts, Path(out) / FIGURES[0],
+                             f"{name}: (b) true trajectory and filtered reconstructions"),
+             fig5_xy(t_ms, truth, ts, Path(out) / FIGURES[1], f"{name}: x and y against time")]
+    if any(getattr(r, "second_order", None) for r in results):
+        paths.append(draw_orientation(sequence, results, Path(out) / ORIENTATION_FIGURE))
+    return paths
+
+
+def draw_orientation(sequence, results, path) -> Path:
+    """orientation.png: each moments2 run's long-axis angle against time, next to the
+    truth of every frame (sequence.truth_second_moments; none: the runs alone)."""
+    from controller.dsp import orientation_of
+    from dmdbench.figures import orientation_figure
+
+    second = getattr(sequence, "truth_second_moments", None)
+    truth = None if second is None else orientation_of(second)
+    t_ms = (np.arange(len(sequence)) + 0.5) * sequence.frame_period_ns / 1e6
+    runs = []
+    for r, track in zip(results, tracks(results), strict=True):
+        so = r.second_order or {}
+        if so:
+            err = r.errors.get("orientation_rmse_deg", float("nan"))
+            runs.append((f"{track.label}, RMSE {err:.2f}°", track.t_ms,
+                         np.asarray(so["orientation_deg"])))
+    name = str(getattr(sequence, "source", "")) or "sequence"
+    return orientation_figure(t_ms, truth, runs, path,
+                              f"{name}: orientation (long axis) against time")
 
 
 def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUTPUT, *,
             hardware: str = "emulated://", config=None, median: int = DEFAULT_MEDIAN,
-            force: bool = False, seed: int = 0, corrections: dict | None = None) -> dict:
-    """Run every rate, write the run files, summary.json and the figures; return the summary."""
+            force: bool = False, seed: int = 0, corrections: dict | None = None,
+            strategy: str = "moments1") -> dict:
+    """Run every rate, write the run files, summary.json and the figures; return the summary.
+    ``strategy`` moments2 adds orientation.png (the angle against time, next to the truth)."""
     out = Path(out)
-    preflight(out, pattern_times_us, force)
+    preflight(out, pattern_times_us, force, strategy)
     out.mkdir(parents=True, exist_ok=True)
     results = run_rates(sequence, pattern_times_us, out, hardware=hardware, config=config,
-                        median=median, force=force, seed=seed, corrections=corrections)
+                        median=median, force=force, seed=seed, corrections=corrections,
+                        strategy=strategy)
     report = summary(sequence, results, config, seed)
     write_json(out / SUMMARY, report, force)
     draw(sequence, results, out)
     return report
 
 
-def preflight(out, pattern_times_us, force: bool = False) -> None:
+def preflight(out, pattern_times_us, force: bool = False, strategy: str = "moments1") -> None:
     """Refuse bad pattern times, an output folder that is a file and existing outputs (unless
     ``force``), before any work."""
     _check_times(pattern_times_us)
     refuse_non_folder(out)
-    refuse_existing(output_paths(out, pattern_times_us), force)
+    refuse_existing(output_paths(out, pattern_times_us, strategy), force)
 
 
 def format_table(report: dict) -> str:
@@ -152,6 +185,11 @@ def format_table(report: dict) -> str:
                     f"{r['valid_frames']:>4}/{r['frames']:<5}  {a['x']:>6.3f} {a['y']:>7.3f} "
                     f"{a['r']:>7.3f}  {r['max_error_px']:>6.2f} {r['rmse_mid_px']['r']:>8.3f} "
                     f"{r['rmse_window_px']['r']:>8.3f} {r['wall_s']:>6.2f}")
+    for r in report["runs"]:
+        if "orientation_rmse_deg" in r:
+            rows.append(f"{r['pattern_time_us']:>8g} µs: orientation RMSE "
+                        f"{r['orientation_rmse_deg']:.3f}° over {r['orientation_valid_frames']} "
+                        "passes with an orientation")
     return "\n".join(rows)
 
 

@@ -84,6 +84,24 @@ def fig5_xy(truth_t_ms: np.ndarray, truth_xy: np.ndarray, tracks: list[Track], p
     return _save(fig, path)
 
 
+def orientation_figure(truth_t_ms: np.ndarray, truth_deg, runs: list, path,
+                       title: str = "") -> Path:
+    """The long axis's angle (degrees CCW from +x, in (−90, 90]) against time: the truth of
+    every frame (None: none) and, for each run, (label, t_ms, angle_deg) with NaN where the
+    orientation is undefined (drawn as gaps)."""
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    if truth_deg is not None:
+        ax.plot(truth_t_ms, truth_deg, **_TRUTH, zorder=3)
+    for i, (label, t_ms, angle) in enumerate(runs):
+        ax.plot(t_ms, angle, ".", ms=3.5, color=f"C{i}", label=label, zorder=2)
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel("orientation (deg, CCW from +x)")
+    ax.set_title(title or "orientation against time", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def _truth_line(ax, t_ms, values) -> None:
     ax.plot(t_ms, values, **_TRUTH, zorder=4)
 

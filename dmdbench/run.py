@@ -230,6 +230,7 @@ def _shown_planes(encoding) -> np.ndarray:
 def _config_tables(sequence, config, hw, extra_config) -> dict:
     tables = {"run": {"pattern_period_ns": config.pattern_period_ns,
                       "pattern_phase_ns": config.phase_ns, "encoding": config.encoding,
+                      "patterns": config.strategy,
                       "median_filter": config.median,
                       "detector_sample_period_ns": config.detector_sample_period_ns,
                       "display_program": [list(step) for step in config.program],

@@ -256,3 +256,28 @@ def test_complementary_removes_the_background_bias_that_moments1_shows(bar, tmp_
         bias[strategy] = float(np.hypot(*d.mean(axis=0)))
     assert bias["moments1"] > 10.0  # pulled towards (N, N) by b in every slot
     assert bias["complementary"] < 0.05 * bias["moments1"]
+
+
+def test_compare_draws_the_angle_against_time_and_records_the_strategy(tmp_path):
+    from dmdbench.cli import main as cli
+
+    scene = tmp_path / "bar.toml"
+    scene.write_text(BAR.format(frames=60))
+    out = tmp_path / "cmp"
+    assert cli(["compare", "--sequence", str(scene), "--patterns", "moments2",
+                "--pattern-time-us", "45", "-o", str(out)]) == 0
+    assert (out / "orientation.png").stat().st_size > 0
+    with h5py.File(out / "run_45us.h5", "r") as f:
+        assert 'patterns = "moments2"' in f["config"][()].decode()
+        assert len(f["orientation_deg"]) == len(f["centroid"]) > 0
+
+
+def test_cli_refuses_an_unknown_strategy_and_a_strategy_encoding_mismatch(tmp_path, capsys):
+    from dmdbench.cli import main as cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli(["run", "--patterns", "moments3", "-o", str(tmp_path / "r.h5")])
+    assert exit_.value.code == 2
+    assert cli(["run", "--patterns", "moments2", "--encoding", "bitplanes:2",
+                "-o", str(tmp_path / "r.h5")]) == 2
+    assert "dithered or grey" in capsys.readouterr().err

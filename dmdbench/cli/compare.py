@@ -13,6 +13,7 @@ def add_parser(sub) -> None:
     arguments.add_pattern_time(p, default=DEFAULT_PATTERN_TIMES_US, several=True,
                                help="DMD 2 pattern times in µs (>= 44; default 45 166: ~7400 "
                                     "and ~2000 Hz)")
+    arguments.add_patterns(p)
     arguments.add_hardware(p)
     arguments.add_config(p)
     arguments.add_corrections(p)
@@ -29,18 +30,20 @@ def main(args) -> int:
     from dmdbench.output_files import to_json
     from sequences.sequence_file import load_sequence
 
-    preflight(args.output, args.pattern_time_us, args.force)
+    preflight(args.output, args.pattern_time_us, args.force, args.patterns)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
     report = compare(seq, args.pattern_time_us, args.output, hardware=args.hardware,
                      config=config, median=args.median, force=args.force,
-                     seed=arguments.seed(args), corrections=arguments.corrections(args))
+                     seed=arguments.seed(args), corrections=arguments.corrections(args),
+                     strategy=args.patterns)
     if args.json:
         print(to_json(report))
     else:
         print(format_table(report))
         print(_setup_line(report))
-        print(f"\n{args.output}: {', '.join(p.name for p in output_paths(args.output, []))}, "
+        names = ", ".join(p.name for p in output_paths(args.output, [], args.patterns))
+        print(f"\n{args.output}: {names}, "
               f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}")
     return 0
 
