@@ -51,7 +51,6 @@ from contracts.patterns.moments import place_on_dmd, stucki_serpentine
 STRATEGY_NAMES = ("moments1", "moments2", "complementary")
 DEFAULT_STRATEGY = "moments1"
 STRATEGY_ENCODINGS = ("dithered", "grey")  # what moments2 and complementary are shown by
-MOMENT_COUNTS = {"moments1": 3, "moments2": 6, "complementary": 3}
 CENTRE = (geo.GRID_N + 1) / 2  # c: u = (x − c)/h
 HALF = geo.GRID_N / 2  # h
 
