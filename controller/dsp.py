@@ -57,6 +57,10 @@ MIN_VARIANCE_PX2 = 1e-6
 definite: a one-mirror object (λ = 0) or noise can give λ2 <= 0."""
 
 
+DITHER_SIGMAS = 4.0
+"""The orientation needs λ1 − λ2 above this many σ of the dithering (``second_moments``)."""
+
+
 @dataclass(frozen=True)
 class SecondMoments:
     """Per pass: the equivalent ellipse of the central second moments (NaN where not valid)."""
@@ -78,7 +82,7 @@ def central_from_origin(mean_xy: np.ndarray, about_c: np.ndarray, centre: float
 
 
 def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
-                   valid: np.ndarray | None = None) -> SecondMoments:
+                   valid: np.ndarray | None = None, dither_px2: float = 0.0) -> SecondMoments:
     """Orientation and semi-axes from (m, 6) moments (m00, m10, m01, a20, a02, a11), the a's
     about (centre, centre) in px², and the passes' centroids.
 
@@ -88,6 +92,12 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     var_y). Guarded: a pass that is invalid, not finite, or whose λ2 <= MIN_VARIANCE_PX2 (not
     positive definite) has NaN axes and orientation and axes_valid False; a round one
     (anisotropy <= ANISOTROPY_MIN) keeps its axes, orientation NaN, orientation_valid False.
+
+    ``dither_px2`` (binary patterns: h², the error one mirror of dithering makes in a second
+    moment times the object's mirror count) sets the resolution: σ = dither_px2 / n, n the
+    mirrors of the equivalent ellipse (9π·4·sqrt(λ1·λ2)). The axes then need λ2 > σ and the
+    orientation λ1 − λ2 > DITHER_SIGMAS·σ, so a small round object whose dithering makes it
+    look elongated gets NaN, not an angle.
     """
     m = np.asarray(moments, dtype=np.float64).reshape(-1, 6)
     ok = cents.valid.copy() if valid is None else np.asarray(valid, bool).copy()
@@ -99,8 +109,12 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     half_sum = (cov[:, 0] + cov[:, 1]) / 2
     root = np.hypot((cov[:, 0] - cov[:, 1]) / 2, cov[:, 2])
     lam1, lam2 = half_sum + root, half_sum - root
-    axes_ok = ok & (lam2 > MIN_VARIANCE_PX2)
-    round_ = 2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)
+    mirrors = 9 * np.pi * 4 * np.sqrt(np.clip(lam1 * lam2, 0.0, None))
+    sigma = float(dither_px2) / np.where(mirrors > 0, mirrors, np.inf) if dither_px2 else 0.0
+    sigma = np.where((mirrors > 0) | (not dither_px2), sigma, np.inf)
+    axes_ok = ok & (lam2 > MIN_VARIANCE_PX2) & (lam2 > sigma)
+    round_ = (2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)) \
+        | (2 * root <= DITHER_SIGMAS * sigma)
     orient_ok = axes_ok & ~round_
     theta = np.degrees(0.5 * np.arctan2(2 * cov[:, 2], cov[:, 0] - cov[:, 1]))
     theta = np.where(theta <= -90.0, theta + 180.0, theta)
@@ -115,10 +129,14 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
 
 
 def orientation_of(covariance: np.ndarray) -> np.ndarray:
-    """(m,) the long axis (degrees, (−90, 90]) of (m, 3) var_x, var_y, cov (NaN stays NaN)."""
+    """(m,) the long axis (degrees, (−90, 90]) of (m, 3) var_x, var_y, cov; NaN where NaN or
+    round (anisotropy <= ANISOTROPY_MIN, as ``second_moments``)."""
     c = np.asarray(covariance, dtype=np.float64).reshape(-1, 3)
     theta = np.degrees(0.5 * np.arctan2(2 * c[:, 2], c[:, 0] - c[:, 1]))
-    return np.where(theta <= -90.0, theta + 180.0, theta)
+    theta = np.where(theta <= -90.0, theta + 180.0, theta)
+    with np.errstate(invalid="ignore"):
+        round_ = np.hypot(c[:, 0] - c[:, 1], 2 * c[:, 2]) <= ANISOTROPY_MIN * (c[:, 0] + c[:, 1])
+    return np.where(round_, np.nan, theta)
 
 
 def angle_difference_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

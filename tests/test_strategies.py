@@ -281,3 +281,33 @@ def test_cli_refuses_an_unknown_strategy_and_a_strategy_encoding_mismatch(tmp_pa
     assert cli(["run", "--patterns", "moments2", "--encoding", "bitplanes:2",
                 "-o", str(tmp_path / "r.h5")]) == 2
     assert "dithered or grey" in capsys.readouterr().err
+
+
+DISK = """
+[sequence]
+frames = 30
+frame_period_us = 45
+encoding = "binary"
+
+[[objects]]
+name = "disk"
+shape = "disk"
+radius_px = 10
+
+[objects.trajectory]
+kind = "static"
+position_px = [128.5, 128.5]
+"""
+
+
+def test_a_small_disk_gets_no_angle_even_where_dithering_makes_it_look_elongated():
+    disk = _scene(DISK)
+    for encoding in ("dithered", "grey"):
+        r = run_with_controller(disk, 45, None, strategy="moments2", encoding=encoding,
+                                median=1)
+        so = r.second_order
+        assert len(r.valid) > 0 and r.valid.all()
+        assert not so["orientation_valid"].any() and np.isnan(so["orientation_deg"]).all()
+        assert np.isnan(so["truth_orientation_deg"]).all()  # the truth is round too
+        assert np.isfinite(so["axes_px"]).all()  # its size is still reported
+    np.testing.assert_allclose(so["axes_px"], 10.0, atol=0.2)  # grey: radius 10 px

@@ -106,6 +106,14 @@ def plan_for(name: str) -> PlaneEncoding:
     return encoding_for(base)
 
 
+def dither_px2_of(name: str) -> float:
+    """The second moments' dithering scale (controller.dsp.second_moments): h² for the binary
+    second-order patterns of ``moments2+dithered`` (one mirror of dithering error moves a
+    moment by h²/n px² for an object of n mirrors), 0 for the exact grey ones and the other
+    strategies."""
+    return float(HALF**2) if str(name) == "moments2+dithered" else 0.0
+
+
 def strategy_of(plan) -> str:
     """The strategy of a PlaneEncoding (by its name)."""
     return split_encoding_name(getattr(plan, "name", "dithered"))[0]

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contracts.patterns.bitplanes import as_encoding
-from contracts.patterns.strategies import CENTRE, strategy_of
+from contracts.patterns.strategies import CENTRE, dither_px2_of, strategy_of
 from contracts.ports import HardwareError, pattern_crc
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
@@ -379,7 +379,8 @@ class Controller:
                            getattr(self._sequence, "truth_second_moments", None))
         self._dsp = BlockDSP(self._schedule, np.array(c.scale), truth, median=c.median,
                              min_m00=c.min_m00, background=c.background, combine=c.combine,
-                             centre=CENTRE if c.strategy == "moments2" else None)
+                             centre=CENTRE if c.strategy == "moments2" else None,
+                             dither_px2=dither_px2_of(c.encoding))
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()

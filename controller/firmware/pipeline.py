@@ -109,9 +109,10 @@ class BlockDSP:
 
     def __init__(self, schedule: SlotSchedule, scale: np.ndarray, truth: TruthTable, *,
                  median: int = 5, min_m00: float = 0.0, background=None, combine=None,
-                 centre: float | None = None):
+                 centre: float | None = None, dither_px2: float = 0.0):
         self.schedule, self.truth = schedule, truth
         self.centre = centre  # moments2: the centre of the second-order patterns (else None)
+        self.dither_px2 = float(dither_px2)  # moments2 dithered: the resolution's scale
         self.combine = None if combine is None else np.asarray(combine, dtype=np.float64)
         self.scale = np.asarray(scale, dtype=np.float64)
         self.min_m00, self.background = float(min_m00), background
@@ -137,7 +138,7 @@ class BlockDSP:
         if self.centre is not None and len(self.scale) == 6:
             moments = (np.asarray(readings, dtype=np.float64).reshape(-1, 6)
                        - (0.0 if background is None else np.asarray(background))) * self.scale
-            sm = second_moments(moments, cents, self.centre, valid)
+            sm = second_moments(moments, cents, self.centre, valid, self.dither_px2)
             out.orientation_deg, out.axes_px = sm.orientation_deg, sm.axes_px
             out.orientation_valid = sm.orientation_valid
             out.truth_orientation_deg = self.truth.window_orientation(
