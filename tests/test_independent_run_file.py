@@ -105,9 +105,9 @@ def test_the_writer_keeps_every_appended_row(tmp_path, sizes):
                 sent[name].append(rows)
         assert w.counts == {name: sum(len(b) for b in sent[name]) for name in STREAMS}
     run = read_run(tmp_path / "run.h5")
-    for name in STREAMS:
-        np.testing.assert_array_equal(run.streams[name], np.concatenate(sent[name]),
-                                      err_msg=name)
+    for name, (row, _) in STREAMS.items():  # a stream no block carried is empty
+        expect = np.concatenate(sent[name]) if sent[name] else np.zeros((0, *row))
+        np.testing.assert_array_equal(run.streams[name], expect, err_msg=name)
 
 
 # -- the file's contract (controller/run_file.py's docstring and DESIGN.md "Run") ---------------
