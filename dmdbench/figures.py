@@ -190,3 +190,34 @@ def _save(fig, path) -> Path:
         fig.savefig(tmp, dpi=_DPI, bbox_inches="tight", format="png")
     plt.close(fig)
     return path
+
+
+def sweep_figure(summary: list[dict], path) -> Path:
+    """A sweep's summary (dmdbench.sweep.summarize): radial tracking RMSE against centroid
+    rate, one panel per (scene, bench config), one curve per (pattern, photons, median), the
+    mean over seeds with a ±1 std band."""
+    panels: dict[tuple, dict[tuple, list[dict]]] = {}
+    for g in summary:
+        if g["rmse_r_mean"] is None or g["frame_rate_hz"] is None:
+            continue
+        curves = panels.setdefault((g["sequence"], g["config"]), {})
+        curves.setdefault((g["pattern"], g["photons"], g["median"]), []).append(g)
+    keys = list(panels) or [("", "")]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(8, 3.6 * len(keys)), squeeze=False)
+    for ax, key in zip(axes[:, 0], keys, strict=True):
+        for j, ((pattern, photons, median), rows) in enumerate(panels.get(key, {}).items()):
+            rows = sorted(rows, key=lambda g: g["frame_rate_hz"])
+            rate = np.array([g["frame_rate_hz"] for g in rows])
+            mean = np.array([g["rmse_r_mean"] for g in rows])
+            std = np.array([g["rmse_r_std"] or 0.0 for g in rows])
+            budget = "no budget" if photons is None else f"{photons:.0e} pe"
+            ax.plot(rate, mean, "o-", ms=3, color=f"C{j % 10}",
+                    label=f"{pattern}, {budget}, median {median}")
+            ax.fill_between(rate, mean - std, mean + std, color=f"C{j % 10}", alpha=0.25)
+        ax.set_title(f"{key[0]} on {key[1]}: mean over seeds ± 1 std", fontsize=10)
+        ax.set_xlabel("centroid rate (Hz)")
+        ax.set_ylabel("tracking RMSE r (px)")
+        ax.grid(alpha=0.3)
+        if panels.get(key):
+            ax.legend(fontsize=7)
+    return _save(fig, path)

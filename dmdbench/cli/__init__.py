@@ -18,7 +18,7 @@ import importlib
 import sys
 
 EXIT_USAGE = 2
-COMMANDS = ("compare", "run", "tradeoff", "plan", "author", "patterns", "presets", "serve",
+COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "patterns", "presets", "serve",
             "console", "selftest")
 """The sub-commands, in the order ``dmdbench --help`` lists them; each is dmdbench.cli.<name>."""
 

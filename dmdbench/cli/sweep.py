@@ -1,0 +1,48 @@
+"""``dmdbench sweep SPEC.toml -o DIR``: the product of a spec's lists on Dask (dmdbench.sweep)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from dmdbench.cli import arguments
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="the full product of a sweep spec's lists, each point one "
+                                     "run through the chain, on Dask (here or on a cluster)")
+    p.add_argument("spec", help="sweep spec TOML: a [sweep] table of lists (sequences, "
+                                "pattern_times_us, configs, photons, patterns, seeds, median)")
+    arguments.add_output(p, "folder for points.jsonl, results.h5, summary.json, summary.png")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=arguments.positive_int, default=None, metavar="N",
+                       help="worker processes of the local cluster (default the core count)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (started "
+                            "with `dask scheduler` and `dask worker ADDRESS`)")
+    arguments.add_backend(p)
+    arguments.add_json(p, 'print only {"points": [...]} as JSON on stdout')
+    p.add_argument("--resume", action="store_true",
+                   help="keep the finished points in DIR and compute only the missing ones")
+    arguments.add_force(p)
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    """Load the spec and its bench configs (once, here), run the sweep, print the summary."""
+    from bench.config import load_config
+    from dmdbench.sweep import format_summary, json_report, load_spec, preflight, run_sweep
+
+    out = Path(args.output)
+    spec = load_spec(args.spec)
+    preflight(spec, out, force=args.force, resume=args.resume)  # before any cluster starts
+    configs = {name: load_config(spec.resolve(name)) for name in spec.configs}
+    result = run_sweep(spec, out, configs=configs, workers=args.workers,
+                       scheduler=args.scheduler, backend=args.backend, resume=args.resume,
+                       force=args.force, progress=None if not args.json else _stderr_line)
+    print(json_report(result) if args.json else format_summary(result, out))
+    return 0
+
+
+def _stderr_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
