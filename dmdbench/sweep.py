@@ -16,7 +16,7 @@ never shipped with a task; bench configs are loaded once on the client (they are
 
 Outputs in DIR:
 
-- ``points.jsonl``: one JSON line per finished point, appended, flushed and fsynced as each
+- ``points.jsonl``: one JSON line per finished point, appended and flushed as each
   arrives: an interrupted sweep (Ctrl-C, a killed client or worker) keeps every finished
   point, and ``--resume`` computes only the points of the spec without a good row there (a torn
   last line is ignored). Failed points are recorded with their error and retried on resume.
@@ -61,7 +61,9 @@ PARAMETERS = ("sequence", "pattern_time_us", "config", "photons", "pattern", "se
 XYR = ("x", "y", "r")
 WRITE_EVERY_S = 10.0
 """results.h5 is rewritten from the journal at most this often while a sweep runs."""
-VOLATILE = ("wall_s", "worker")
+SYNC_EVERY_S = 1.0
+"""The journal is fsynced at most this often (every row is flushed to the kernel at once)."""
+VOLATILE = ("wall_s", "cpu_s", "worker")
 """Row fields that depend on where and when a point ran (everything else is reproducible)."""
 
 
@@ -209,7 +211,7 @@ def _encoding(name: str):
 def compute_point(task: dict) -> dict:
     """One point through the one chain (``tradeoff.point_hardware`` + ``run_with_controller``)
     as a row; an exception becomes the row's ``error`` (the sweep goes on)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     params = task["params"]
     row = {**params, "key": point_key(params), "point_seed": point_seed(params)}
     try:
@@ -218,6 +220,7 @@ def compute_point(task: dict) -> dict:
     except Exception as exc:  # a bad input fails its point, never the sweep
         row.update(failed_figures(f"{type(exc).__name__}: {exc}"))
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
     row["worker"] = _worker_address()
     return row
 
@@ -289,10 +292,11 @@ def tasks_for(spec: SweepSpec, configs: dict, backend: str = "opencl") -> list[d
 
 
 class Journal:
-    """``points.jsonl``: one row per finished point, appended and synced as it arrives."""
+    """``points.jsonl``: one row per finished point, appended and flushed as it arrives."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
+        self._synced = 0.0
 
     def rows(self) -> dict[str, dict]:
         """The last row of each key (a torn or foreign line is skipped)."""
@@ -309,12 +313,22 @@ class Journal:
                     out[row["key"]] = row
         return out
 
+    def end_torn_line(self) -> None:
+        """End a last line cut by a kill, so that the next row starts a line of its own."""
+        if self.path.exists() and self.path.stat().st_size:
+            with open(self.path, "rb+") as fh:
+                fh.seek(-1, os.SEEK_END)
+                if fh.read(1) != b"\n":
+                    fh.write(b"\n")
+
     def append(self, row: dict) -> None:
         line = json.dumps(json_safe(row), allow_nan=False, separators=(",", ":")) + "\n"
         with open(self.path, "a", encoding="utf-8") as fh:
             fh.write(line)
-            fh.flush()
-            os.fsync(fh.fileno())
+            fh.flush()  # in the kernel: a killed client or Ctrl-C loses nothing
+            if time.monotonic() - self._synced > SYNC_EVERY_S:  # and on disk, now and then
+                os.fsync(fh.fileno())
+                self._synced = time.monotonic()
 
 
 def preflight(spec: SweepSpec, out, *, force: bool = False, resume: bool = False) -> None:
@@ -348,7 +362,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None):
         return Client(scheduler, timeout="30s")
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     client = Client(cluster)
     client._dmdbench_cluster = cluster  # closed with the client (close_client)
@@ -381,7 +395,7 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point) -> None:
                 p = params[future.key]
                 row = {**p, "key": point_key(p), "point_seed": point_seed(p),
                        **failed_figures(f"{type(exc).__name__}: {exc}"),
-                       "wall_s": float("nan"), "worker": ""}
+                       "wall_s": float("nan"), "cpu_s": float("nan"), "worker": ""}
             on_row(row)
             future.release()
     finally:
@@ -402,6 +416,7 @@ def run_sweep(spec: SweepSpec, out, *, configs: dict, workers: int | None = None
     if force and not resume:
         for name in OUTPUT_NAMES:
             (out / name).unlink(missing_ok=True)
+    journal.end_torn_line()
     write_bytes(out / SPEC_COPY, spec.text.encode(), force=True)
     wanted = {point_key(t["params"]) for t in tasks}
     done = {k: r for k, r in journal.rows().items() if k in wanted and not r.get("error")}
@@ -482,7 +497,7 @@ class Progress:
 
 COLUMNS = (*PARAMETERS, "pattern_period_us", "frame_rate_hz", "centroids", "valid_centroids",
            *(f"rmse_px_{c}" for c in XYR), *(f"rmse_raw_px_{c}" for c in XYR), "max_error_px",
-           "wall_s", "worker", "error", "key", "point_seed")
+           "wall_s", "cpu_s", "worker", "error", "key", "point_seed")
 """The columns of results.h5's /points: photons NaN = none (the config's own flux, or the ideal
 detector); error "" = the point succeeded."""
 _STRINGS = ("sequence", "config", "pattern", "worker", "error", "key")
@@ -542,8 +557,9 @@ def read_results(path) -> list[dict]:
 
 
 def reproducible(row: dict) -> dict:
-    """A row without the fields that depend on where and when it ran (VOLATILE)."""
-    return {k: v for k, v in row.items() if k not in VOLATILE}
+    """A row without the fields that depend on where and when it ran (VOLATILE), NaN as None
+    (so that two runs of a point compare equal with ==)."""
+    return json_safe({k: v for k, v in row.items() if k not in VOLATILE})
 
 
 def summarize(rows: list[dict]) -> list[dict]:
