@@ -79,6 +79,14 @@ def _local(spec) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """The SMALL spec (16 points of a 40-frame static disk) and its rows computed in this
+    process (the reference), once for the module."""
+    spec = load_spec(_spec(tmp_path_factory.mktemp("small"), SMALL))
+    return spec, [reproducible(r) for r in _local(spec)]
+
+
+@pytest.fixture(scope="module")
 def cluster2():
     from dmdbench.sweep import close_client, open_client
 
@@ -157,11 +165,10 @@ def test_a_point_is_dmdbench_run_with_the_point_seed(tmp_path):
 # -- on the cluster -----------------------------------------------------------------------------
 
 
-def test_identical_results_on_1_and_2_workers_and_in_process(tmp_path, cluster2):
+def test_identical_results_on_1_and_2_workers_and_in_process(tmp_path, cluster2, small):
     from dmdbench.sweep import close_client, open_client
 
-    spec = load_spec(_spec(tmp_path, SMALL))
-    reference = [reproducible(r) for r in _local(spec)]
+    spec, reference = small
     two = run_sweep(spec, tmp_path / "two", configs=_configs(spec), backend="numpy",
                     client=cluster2, progress=lambda _: None)
     one_client = open_client(workers=1)
@@ -220,8 +227,8 @@ def test_a_point_whose_worker_dies_is_retried_elsewhere(tmp_path, cluster2):
     assert reproducible(rows[0]) == reproducible(_local(spec)[0])
 
 
-def test_resume_computes_only_the_missing_points(tmp_path, cluster2):
-    spec = load_spec(_spec(tmp_path, SMALL))
+def test_resume_computes_only_the_missing_points(tmp_path, cluster2, small):
+    spec, reference = small
     out = tmp_path / "out"
     full = run_sweep(spec, out, configs=_configs(spec), backend="numpy", client=cluster2,
                      progress=lambda _: None)
@@ -233,15 +240,16 @@ def test_resume_computes_only_the_missing_points(tmp_path, cluster2):
     resumed = run_sweep(spec, out, configs=_configs(spec), backend="numpy", client=cluster2,
                         resume=True, progress=lambda _: None)
     assert resumed["computed"] == len(lines) - 5
-    assert [reproducible(r) for r in resumed["points"]] == [reproducible(r)
-                                                           for r in full["points"]]
+    assert [reproducible(r) for r in resumed["points"]] == reference
+    assert [reproducible(r) for r in full["points"]] == reference
     assert len(read_results(out / RESULTS)) == len(lines)
 
 
-def test_resume_after_the_client_is_killed(tmp_path):
+def test_resume_after_the_client_is_killed(tmp_path, small):
     """The CLI (its own LocalCluster) killed with SIGKILL once a point is on disk; --resume
     finishes the sweep with the same results as an uninterrupted one."""
-    spec_path = _spec(tmp_path, SMALL)
+    spec, reference = small
+    spec_path = Path(spec.source)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "dmdbench.cli", "sweep", str(spec_path), "-o", str(out),
            "--workers", "1", "--backend", "numpy"]
@@ -263,9 +271,8 @@ def test_resume_after_the_client_is_killed(tmp_path):
                           timeout=CLUSTER_TIMEOUT_S)
     assert done.returncode == 0, done.stderr
     points = json.loads(done.stdout)["points"]
-    spec = load_spec(spec_path)
     assert len(points) == len(spec.points()) and before >= 1
-    assert [reproducible(r) for r in points] == [reproducible(r) for r in _local(spec)]
+    assert [reproducible(r) for r in points] == reference
 
 
 def _journal_lines(out: Path) -> int:
