@@ -278,3 +278,42 @@ def test_resume_after_the_client_is_killed(tmp_path, small):
 def _journal_lines(out: Path) -> int:
     path = out / JOURNAL
     return len(path.read_text().splitlines()) if path.exists() else 0
+
+
+@pytest.mark.slow
+def test_a_scheduler_started_by_hand_gives_the_same_results(tmp_path, small):
+    """``dask scheduler`` + ``dask worker --nworkers 2`` on 127.0.0.1, and ``--scheduler``."""
+    spec, reference = small
+    bindir = Path(sys.executable).parent
+    info = tmp_path / "scheduler.json"
+    common = ["--no-dashboard", "--scheduler-file", str(info)]
+    sched = subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1",
+                              "--port", "0", *common], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+    workers = None
+    try:
+        deadline = time.monotonic() + CLUSTER_TIMEOUT_S
+        while not info.exists() or not info.read_text().strip():
+            assert sched.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        workers = subprocess.Popen([str(bindir / "dask"), "worker", "--nworkers", "2",
+                                    "--nthreads", "1", "--host", "127.0.0.1", *common],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
+        done = subprocess.run([sys.executable, "-m", "dmdbench.cli", "sweep", spec.source,
+                               "-o", str(tmp_path / "out"), "--scheduler", address,
+                               "--backend", "numpy", "--json"],
+                              capture_output=True, text=True, timeout=CLUSTER_TIMEOUT_S)
+        assert done.returncode == 0, done.stderr
+        points = json.loads(done.stdout)["points"]
+        assert [reproducible(r) for r in points] == reference
+    finally:
+        for proc in (workers, sched):
+            if proc is not None:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                proc.wait(timeout=60)
