@@ -61,6 +61,8 @@ PARAMETERS = ("sequence", "pattern_time_us", "config", "photons", "pattern", "se
 XYR = ("x", "y", "r")
 WRITE_EVERY_S = 10.0
 """results.h5 is rewritten from the journal at most this often while a sweep runs."""
+IN_FLIGHT = 2000
+"""Points submitted to the scheduler at a time (more are submitted as they finish)."""
 SYNC_EVERY_S = 1.0
 """The journal is fsynced at most this often (every row is flushed to the kernel at once)."""
 VOLATILE = ("wall_s", "cpu_s", "worker")
@@ -376,19 +378,32 @@ def close_client(client) -> None:
         cluster.close()
 
 
-def execute(client, tasks: list[dict], on_row, fn=compute_point) -> None:
-    """Submit every task, and hand each row to ``on_row`` as its point finishes (in any order).
-    A worker that dies mid-point has its point rescheduled on another by the scheduler (up to
-    distributed's ``allowed-failures``); a point that still cannot finish is a failed row."""
+def execute(client, tasks: list[dict], on_row, fn=compute_point,
+            in_flight: int = IN_FLIGHT) -> None:
+    """Submit the tasks, at most ``in_flight`` at a time (a sweep of 10^5 points is never one
+    graph on the scheduler), and hand each row to ``on_row`` as its point finishes (in any
+    order). A worker that dies mid-point has its point rescheduled on another by the scheduler
+    (up to distributed's ``allowed-failures``); a point that still cannot finish is a failed
+    row."""
     from distributed import as_completed
 
-    if not tasks:
-        return
-    keys = [f"dmdbench-point-{point_key(t['params'])}" for t in tasks]
-    futures = client.map(fn, tasks, key=keys, retries=0)
-    params = {f.key: t["params"] for f, t in zip(futures, tasks, strict=True)}
+    pending = iter(tasks)
+    params: dict[str, dict] = {}
+    live: dict[str, object] = {}  # key -> future, submitted and not yet handed on
+    running = as_completed()
+
+    def submit_next() -> None:
+        task = next(pending, None)
+        if task is not None:
+            key = f"dmdbench-point-{point_key(task['params'])}"
+            params[key] = task["params"]
+            live[key] = client.submit(fn, task, key=key, retries=0)
+            running.add(live[key])
+
+    for _ in range(in_flight):
+        submit_next()
     try:
-        for future in as_completed(futures):
+        for future in running:
             try:
                 row = future.result()
             except Exception as exc:  # KilledWorker, a lost scheduler, an unpicklable task
@@ -396,10 +411,14 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point) -> None:
                 row = {**p, "key": point_key(p), "point_seed": point_seed(p),
                        **failed_figures(f"{type(exc).__name__}: {exc}"),
                        "wall_s": float("nan"), "cpu_s": float("nan"), "worker": ""}
-            on_row(row)
+            del params[future.key], live[future.key]
             future.release()
+            on_row(row)
+            submit_next()
     finally:
-        client.cancel(futures)
+        running.clear()
+        if live:  # interrupted: the points still queued or running stop
+            client.cancel(list(live.values()))
 
 
 def run_sweep(spec: SweepSpec, out, *, configs: dict, workers: int | None = None,

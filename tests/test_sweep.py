@@ -206,6 +206,14 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, cluster2):
     assert again["computed"] == 1  # only the failed point is tried again
 
 
+def test_points_are_submitted_a_few_at_a_time(cluster2, small):
+    spec, reference = small
+    rows = []
+    execute(cluster2, tasks_for(spec, _configs(spec), "numpy"), rows.append, in_flight=3)
+    by_key = {r["key"]: reproducible(r) for r in rows}
+    assert len(rows) == len(reference) and [by_key[r["key"]] for r in reference] == reference
+
+
 def _dies_once(task):
     """A point whose first try kills its worker process (the marker says it did)."""
     marker = Path(task["marker"])
