@@ -210,7 +210,7 @@ def sweep_figure(summary: list[dict], path) -> Path:
             rate = np.array([g["frame_rate_hz"] for g in rows])
             mean = np.array([g["rmse_r_mean"] for g in rows])
             std = np.array([g["rmse_r_std"] or 0.0 for g in rows])
-            budget = "no budget" if photons is None else f"{photons:.0e} pe"
+            budget = "own flux" if photons is None else f"{photons:.0e} pe"
             ax.plot(rate, mean, "o-", ms=3, color=f"C{j % 10}",
                     label=f"{pattern}, {budget}, median {median}")
             ax.fill_between(rate, mean - std, mean + std, color=f"C{j % 10}", alpha=0.25)
