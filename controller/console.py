@@ -6,7 +6,7 @@ answers its value, a command answers ``OK``, either may answer ``ERR <code>,"<me
 queued for ``SYST:ERR?``), and binary replies are definite-length blocks followed by their
 CRC-32. So the host's ``contracts.protocol.client.ProtocolClient`` drives this console too.
 
-    *IDN?                 dmdbench,controller-firmware,<serial>,<version>;protocol=1
+    *IDN?                 dmdbench,controller-firmware,<serial>,<version> protocol=2
     *RST                  abort any run, reset the devices, forget the configuration
     *CLS                  clear the error queue
     STAT?                 state name: IDLE | CONFIGURED | ARMED | RUNNING | DRAINING | FAULT
@@ -100,7 +100,7 @@ class ControllerConsole:
     # -- commands ------------------------------------------------------------------------------
 
     def _idn(self, arg):
-        return (f"dmdbench,controller-firmware,{self.serial},{FIRMWARE_VERSION};"
+        return (f"dmdbench,controller-firmware,{self.serial},{FIRMWARE_VERSION} "
                 f"protocol={PROTOCOL_VERSION}")
 
     def _rst(self, arg):

@@ -306,7 +306,9 @@ def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s)
         options["slow_timeout_s"] = slow_timeout_s
     device = classes[kind](port, **options)
     try:
+        device.synchronise()  # take the instrument as found: line noise, a dead host
         _check_identity(kind, url, device)
+        device.take_over()  # left playing, left configured: ABOR, *RST
     except BaseException:
         device.close()
         raise

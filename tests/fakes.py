@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock, pattern_crc
+from contracts.protocol.spec import PROTOCOL_VERSION
 
 
 class FakeClock:
@@ -44,7 +45,7 @@ class _Device:
         self.calls: list[str] = []
 
     def identify(self) -> Identity:
-        return Identity("dmdbench", f"{self.kind}-fake", "0001", "1.0;protocol=1")
+        return Identity("dmdbench", f"{self.kind}-fake", "0001", f"1.0 protocol={PROTOCOL_VERSION}")
 
     def reset(self) -> None:
         self.calls.append("reset")

@@ -20,6 +20,7 @@ from bench.serve import serve
 from contracts import geometry
 from contracts.patterns import moment_patterns
 from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, pattern_crc
+from contracts.protocol.spec import PROTOCOL_VERSION
 from contracts.timeline import Clock, overlap_weights
 from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
 from dmdbench.hardware import (
@@ -109,7 +110,8 @@ def test_identify_and_ports(hw):
     hardware, _ = hw
     for kind, device in hardware.devices().items():
         identity = device.identify()
-        assert identity.model == f"{kind}-emulator" and identity.firmware.endswith("protocol=1")
+        assert identity.model == f"{kind}-emulator"
+        assert identity.firmware.endswith(f"protocol={PROTOCOL_VERSION}")
         assert str(identity).startswith(f"dmdbench,{kind}-emulator,")
         assert device.status() == "idle"
     assert isinstance(hardware.projector, Projector)
@@ -318,8 +320,8 @@ def test_a_silent_device_times_out_naming_device_and_command():
         t0 = time.monotonic()
         with pytest.raises(DeviceTimeout) as info:
             open_hardware(spec, timeout_s=0.1, retries=1)
-        assert time.monotonic() - t0 < 2.0
-        assert info.value.device == "projector" and info.value.command == "*IDN?"
+        assert time.monotonic() - t0 < 5.0  # two tries, one settling pause between them
+        assert info.value.device == "projector" and info.value.command == "*CLS;*OPC?"
         assert "after 2 tries" in str(info.value)
     finally:
         os.close(master)
@@ -388,8 +390,8 @@ def test_a_corrupted_fetch_is_asked_again_with_the_same_start(bench, sequence, p
         detector.arm()
         blocks = [detector.fetch(20), detector.fetch(1000)]
         assert detector.client.retried == 2
-        assert [p.split(b" ")[1] for p in port.sent if p.startswith(b"FETC?")] == \
-            [b"20,0\n", b"20,0\n", b"1000,20\n", b"1000,20\n"]
+        assert [p.split(b" ")[1].split(b";")[0] for p in port.sent if p.startswith(b"FETC?")] == \
+            [b"20,0", b"20,0", b"1000,20", b"1000,20"]
         acq = EmulatedBench(sequence, patterns, backend="numpy").acquire(Clock(PATTERN_NS))
         assert np.array_equal(joined(blocks, "values"), acq.intensities) and blocks[-1].last
     finally:
@@ -406,7 +408,7 @@ def test_a_garbled_reply_to_a_command_is_an_error_not_a_retry(bench, sequence, p
         detector.close()
 
 
-def test_a_corrupted_upload_is_refused_by_the_device_and_not_resent(bench, patterns):
+def test_a_corrupted_upload_is_caught_by_the_crc_query_and_not_resent(bench, patterns):
     port = CorruptingPort(open_port(bench.urls["pattern_dmd"], 2.0), writes={1: 5000})
     dmd = SerialPatternDMD(port, url="test")
     try:
@@ -414,7 +416,7 @@ def test_a_corrupted_upload_is_refused_by_the_device_and_not_resent(bench, patte
         with pytest.raises(HardwareError, match="-161.*CRC mismatch") as info:
             dmd.load_patterns(patterns)
         assert info.value.device == "pattern_dmd" and info.value.command.startswith("PAT:LOAD")
-        assert len(port.sent) == 2
+        assert len(port.sent) == 3  # *RST, PAT:LOAD, PAT:CRC?
         assert dmd.load_patterns(patterns) == pattern_crc(patterns)  # the link is fine after
     finally:
         dmd.close()

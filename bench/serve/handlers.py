@@ -1,23 +1,29 @@
 """Command handlers of the virtual instruments, one per command (those without parameters
 made by ``_query`` and ``_command``).
 
-A handler takes the Endpoint and the parsed Command and returns None (reply ``OK``), a str
-(one reply line) or a framing.Block (one binary reply). It raises CommandError for bad
-parameters; the device's own ValueError / HardwareError become ERR replies in the Endpoint.
-The tables at the end list every command; they must match contracts/protocol/spec.py.
+A handler takes the Endpoint and the parsed Command and returns None (a command: silent), a
+str (one reply) or a framing.Block (one binary reply). It raises CommandError for bad
+parameters; the device's own ValueError / HardwareError go on the error queue in the Endpoint.
+The tables at the end list every command (the IEEE 488.2 common commands and SYST:ERR? are
+built into contracts.protocol.server); they must match contracts/protocol/spec.py.
+
+Numbers take the SCPI numeric forms (``45000``, ``+45000``, ``45e3``, ``4.5E+4``, ``45000.0``);
+an integer parameter must have an integral value. Flags are ``0``/``1``/``OFF``/``ON``.
 """
 
 from __future__ import annotations
 
 import re
+import zlib
+from decimal import Decimal, InvalidOperation
 
 from contracts.limits import MAX_PROGRAM_STEPS
 from contracts.protocol.framing import Block, ProtocolError
 from contracts.protocol.samples import pack_samples
 from contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
 
-_INT = re.compile(r"[+-]?\d{1,19}\Z")
-_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d{1,3})?\Z")
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)(\s*[eE]\s*[+-]?\d{1,3})?\Z")
+_MAX_INT = 2**63
 
 
 class CommandError(ProtocolError):
@@ -32,28 +38,39 @@ def params(cmd, count: int, *, block: bool = False, optional: int = 0) -> tuple[
     if n > count + optional:
         raise CommandError(-108, f"{cmd.name} takes {count + optional} parameters, got {n}")
     if block and cmd.block is None:
-        raise CommandError(-109, f"{cmd.name} needs a #<n><len><data><crc> block")
+        raise CommandError(-109, f"{cmd.name} needs a #<n><len><data> block")
     if not block and cmd.block is not None:
         raise CommandError(-108, f"{cmd.name} takes no block")
     return cmd.args
 
 
+def _decimal(text: str, name: str) -> Decimal:
+    if len(text) > 64 or not _NUMBER.match(text):
+        raise CommandError(-104, f"{name} must be a number, got {text[:24]!r}")
+    try:
+        return Decimal(text.replace(" ", ""))
+    except InvalidOperation:  # pragma: no cover - the pattern admits only valid numbers
+        raise CommandError(-104, f"{name} must be a number, got {text[:24]!r}") from None
+
+
 def as_int(text: str, name: str) -> int:
-    if not _INT.match(text):
+    """An integer parameter in any SCPI numeric form with an integral value (``45e3``)."""
+    value = _decimal(text, name)
+    if value != value.to_integral_value() or abs(value) >= _MAX_INT:
         raise CommandError(-104, f"{name} must be an integer, got {text[:24]!r}")
-    return int(text)
+    return int(value)
 
 
 def as_float(text: str, name: str) -> float:
-    if not _FLOAT.match(text):
-        raise CommandError(-104, f"{name} must be a decimal number, got {text[:24]!r}")
-    return float(text)
+    _decimal(text, name)
+    return float(text.replace(" ", ""))
 
 
 def as_flag(text: str, name: str) -> bool:
-    if text not in ("0", "1"):
-        raise CommandError(-104, f"{name} must be 0 or 1, got {text[:24]!r}")
-    return text == "1"
+    flag = text.upper()
+    if flag not in ("0", "1", "ON", "OFF"):
+        raise CommandError(-104, f"{name} must be 0, 1, ON or OFF, got {text[:24]!r}")
+    return flag in ("1", "ON")
 
 
 def _query(answer):
@@ -65,7 +82,7 @@ def _query(answer):
 
 
 def _command(action):
-    """The handler of a command without parameters: ``action(ep)``, then ``OK``."""
+    """The handler of a command without parameters: ``action(ep)`` (silent)."""
     def handler(ep, cmd):
         params(cmd, 0)
         action(ep)
@@ -76,8 +93,6 @@ def _command(action):
 
 idn = _query(lambda ep: ep.device.identify())
 rst = _command(lambda ep: ep.device.reset())
-cls = _command(lambda ep: ep.errors.clear())
-syst_err = _query(lambda ep: ep.errors.pop())
 stat = _query(lambda ep: ep.device.status())
 prot_vers = _query(lambda ep: PROTOCOL_VERSION)
 init = _command(lambda ep: ep.device.start())
@@ -159,7 +174,7 @@ def conf_samp(ep, cmd):
                         sample_period_ns=as_int(period, "sample_period_ns"))
 
 
-def fetc(ep, cmd):
+def _fetch_payload(ep, cmd) -> bytes:
     args = params(cmd, 1, optional=1)
     n = as_int(args[0], "max")
     if not 1 <= n <= MAX_FETCH_SAMPLES:
@@ -171,11 +186,19 @@ def fetc(ep, cmd):
         run = ep.device.world.run
         start = run.cursor if run is not None else 0
         block = ep.device.fetch(n)
-    return Block(pack_samples(block, start))
+    return pack_samples(block, start)
 
 
-COMMON = {"*IDN?": idn, "*RST": rst, "*CLS": cls, "SYST:ERR?": syst_err, "STAT?": stat,
-          "PROT:VERS?": prot_vers, "ABOR": abor}
+def fetc(ep, cmd):
+    return Block(_fetch_payload(ep, cmd))
+
+
+def fetc_crc(ep, cmd):
+    params(cmd, 2)  # with its start only: asking for the CRC must not move the cursor
+    return f"{zlib.crc32(_fetch_payload(ep, cmd)):08X}"
+
+
+COMMON = {"*IDN?": idn, "*RST": rst, "STAT?": stat, "PROT:VERS?": prot_vers, "ABOR": abor}
 HANDLERS = {
     "projector": {"SEQ:CLEAR": seq_clear, "SEQ:FRAME": seq_frame, "SEQ:COUNT?": seq_count,
                   "SEQ:CRC?": seq_crc, "CONF:TIM": projector_tim, "CONF:TIM?": projector_tim_q,
@@ -184,5 +207,5 @@ HANDLERS = {
                     "CONF:TIM": pattern_tim, "CONF:TIM?": pattern_tim_q, "PAT:PROG": pat_prog,
                     "PAT:PROG?": pat_prog_q, "INIT": init},
     "detector": {"CONF:GAIN": conf_gain, "CONF:GAIN?": conf_gain_q, "CONF:SAMP": conf_samp,
-                 "CONF:SAMP?": conf_samp_q, "ARM": arm, "FETC?": fetc},
+                 "CONF:SAMP?": conf_samp_q, "ARM": arm, "FETC?": fetc, "FETC:CRC?": fetc_crc},
 }

@@ -1,4 +1,6 @@
-"""The host side of the protocol: one request, one reply, over a pyserial-like port.
+"""The host side of the protocol over a pyserial-like port: commands synchronised with
+``*OPC?`` and checked with ``SYST:ERR?`` in the same message, queries answered with the error
+queue's head (docs/protocol.md, "Host behaviour").
 
 The port (``serial.serial_for_url(...)``, a pty, a socket, or a test fake) needs ``write``,
 ``read(n)`` (returns what arrived within ``port.timeout`` seconds of silence, maybe less than n),
@@ -6,8 +8,12 @@ The port (``serial.serial_for_url(...)``, a pty, a socket, or a test fake) needs
 used when present. pyserial's numeric timeout never raises: a short read is a timeout, and
 ``DeviceTimeout`` (a HardwareError and a TimeoutError) names the device and the command.
 
-Idempotent queries (spec.COMMANDS) are repeated up to ``retries`` times after a timeout, a CRC
-error or a garbled reply; commands are sent once. A device's ``ERR`` reply is never retried.
+Every command goes out as ``<command>;*OPC?;:SYST:ERR?`` (reply ``1;0,"No error"``) and every
+query as ``<query>;:SYST:ERR?`` (reply ``<value>;0,"No error"``, or only the error when the
+query failed), so one round trip both synchronises and checks. A non-zero error raises
+HardwareError with the instrument's ``<code>,"<message>"`` (the queue is then cleared with
+``*CLS``). Idempotent queries (spec.COMMANDS) are repeated up to ``retries`` times after a
+timeout, a CRC mismatch or a garbled reply; commands are sent once; an error is never retried.
 """
 
 from __future__ import annotations
@@ -15,13 +21,19 @@ from __future__ import annotations
 import serial as pyserial
 
 from contracts.ports import HardwareError, Identity
+import time
+import zlib
+
 from contracts.protocol.framing import (
     Block,
+    CrcError,
     ErrorReply,
     Incomplete,
     Line,
     ProtocolError,
+    Reply,
     encode_command,
+    parse_error,
     parse_reply,
 )
 from contracts.protocol.spec import PROTOCOL_VERSION, command_spec
@@ -55,10 +67,8 @@ class ProtocolClient:
 
     def command(self, name: str, *args, block: bytes | None = None,
                 timeout_s: float | None = None) -> None:
-        """Send a command; its reply must be ``OK``."""
-        reply = self.call(name, *args, block=block, timeout_s=timeout_s)
-        if not (isinstance(reply, Line) and reply.text == "OK"):
-            raise self._unexpected(name, args, reply, "OK")
+        """Send a command, wait for it (``*OPC?``) and check the error queue."""
+        self.call(name, *args, block=block, timeout_s=timeout_s)
 
     def query(self, name: str, *args, timeout_s: float | None = None) -> str:
         """A query answered by one line."""
@@ -67,33 +77,94 @@ class ProtocolClient:
             raise self._unexpected(name, args, reply, "a line")
         return reply.text
 
-    def query_block(self, name: str, *args, timeout_s: float | None = None) -> bytes:
-        """A query answered by one block (CRC checked)."""
-        reply = self.call(name, *args, timeout_s=timeout_s)
+    def query_block(self, name: str, *args, timeout_s: float | None = None,
+                    crc: bool = False) -> bytes:
+        """A query answered by one block; with ``crc``, checked against ``<name>:CRC?``
+        asked in the same message (a mismatch is retried like a timeout)."""
+        reply = self.call(name, *args, timeout_s=timeout_s, crc=crc)
         if not isinstance(reply, Block):
             raise self._unexpected(name, args, reply, "a block")
         return reply.payload
 
+    def error_queue(self) -> ErrorReply:
+        """The oldest entry of the instrument's error queue (``SYST:ERR?``)."""
+        reply = self._once("SYST:ERR?", (), None, None, check=False)
+        return parse_error(reply.text)
+
     def call(self, name: str, *args, block: bytes | None = None,
-             timeout_s: float | None = None) -> Line | Block:
-        """Send one message and return its reply; retries idempotent queries."""
+             timeout_s: float | None = None, crc: bool = False) -> Line | Block | None:
+        """Send one message and return its value (None for a command); retries idempotent
+        queries."""
         spec = command_spec(self.device, name)
         attempts = 1 + self.retries if spec is not None and spec.idempotent else 1
-        data = encode_command(name, args, block)
         label = _label(name, args, block)
         for attempt in range(1, attempts + 1):
             try:
-                reply = self._exchange(data, label, timeout_s)
+                return self._once(name, args, block, timeout_s, crc=crc)
             except (DeviceTimeout, ProtocolError) as exc:
                 if attempt < attempts:
                     self.retried += 1
                     continue
                 raise self._failure(exc, label, attempt) from exc
-            if isinstance(reply, ErrorReply):
-                raise HardwareError(self.device, label, f'{reply.code},"{reply.message}"'
-                                                        f"{self._where()}")
-            return reply
         raise AssertionError("unreachable")
+
+    def _once(self, name: str, args, block, timeout_s, *, check: bool = True,
+              crc: bool = False):
+        query = name.endswith("?")
+        then = ([] if query else ["*OPC?"]) + ([f":{name[:-1]}:CRC? {','.join(map(str, args))}"]
+                                              if crc else []) + ([":SYST:ERR?"] if check else [])
+        label = _label(name, args, block)
+        reply = self._exchange(encode_command(name, args, block, then=then), label, timeout_s)
+        units = list(reply.units)
+        if not check:
+            if len(units) != 1 or not isinstance(units[0], Line):
+                raise ProtocolError(-102, f"expected one line, got {reply.text[:60]!r}")
+            return units[0]
+        error = parse_error(_line(units.pop(), reply))
+        if error.code != 0:
+            self._clear_after_error(label)
+            raise HardwareError(self.device, label, f'{error.code},"{error.message}"'
+                                                    f"{self._where()}")
+        if not query:
+            if len(units) != 1 or _line(units[0], reply) != "1":
+                raise ProtocolError(-102, f"*OPC? answered {reply.text[:60]!r}")
+            return None
+        if crc:
+            expected = _line(units.pop(), reply) if len(units) == 2 else ""
+            if len(units) == 1 and isinstance(units[0], Block):
+                if expected.upper() != f"{zlib.crc32(units[0].payload):08X}":
+                    raise CrcError(-161, f"CRC mismatch on a {len(units[0].payload)}-byte "
+                                         "block")
+        if len(units) != 1:
+            raise ProtocolError(-102, f"expected one value, got {reply.text[:60]!r}")
+        return units[0]
+
+    def _clear_after_error(self, label: str) -> None:
+        """Empty the queue (``*CLS``) so the next step's check sees only its own errors."""
+        try:
+            self._write(b"*CLS\n", label)
+        except HardwareError:
+            pass
+
+    def synchronise(self, attempts: int | None = None, settle_s: float = 2.5) -> None:
+        """Bring the link to a known point whatever the last host left: end any partial line
+        (``\\n``), drop stale input, and ask ``*CLS;*OPC?`` until it answers ``1``. An
+        instrument still waiting for a dead host's block discards it after its silence limit,
+        so a failed try waits ``settle_s`` before the next."""
+        last: Exception | None = None
+        attempts = 1 + self.retries if attempts is None else attempts
+        for attempt in range(attempts):
+            try:
+                self._write(b"\n", "*CLS;*OPC?")
+                reply = self._exchange(b"*CLS;*OPC?\n", "*CLS;*OPC?", None)
+                if [getattr(u, "text", None) for u in reply.units] == ["1"]:
+                    return
+                last = ProtocolError(-102, f"*OPC? answered {reply.text[:60]!r}")
+            except (DeviceTimeout, ProtocolError) as exc:
+                last = exc
+            if attempt + 1 < attempts:
+                time.sleep(settle_s)
+        raise self._failure(last, "*CLS;*OPC?", attempts)
 
     def _exchange(self, data: bytes, label: str, timeout_s: float | None):
         saved = self.port.timeout
@@ -164,6 +235,12 @@ class ProtocolClient:
         return f" [{self.url}]" if self.url else ""
 
 
+def _line(unit, reply: Reply) -> str:
+    if not isinstance(unit, Line):
+        raise ProtocolError(-102, f"expected a line, got {reply.text[:60]!r}")
+    return unit.text
+
+
 def _label(name: str, args, block) -> str:
     parts = [str(a) for a in args] + ([f"#<{len(block)} bytes>"] if block is not None else [])
     return f"{name} {','.join(parts)}".strip()[:80]
@@ -171,7 +248,7 @@ def _label(name: str, args, block) -> str:
 
 def identity_line(kind: str, serial: str, firmware: str) -> str:
     """The ``*IDN?`` answer of an emulated instrument of ``kind``."""
-    return f"dmdbench,{kind}-emulator,{serial},{firmware};protocol={PROTOCOL_VERSION}"
+    return f"dmdbench,{kind}-emulator,{serial},{firmware} protocol={PROTOCOL_VERSION}"
 
 
 def parse_identity(text: str) -> Identity:
@@ -189,7 +266,7 @@ def identity_kind(identity: Identity) -> str:
 
 def protocol_version(identity: Identity) -> int | None:
     """The ``protocol=N`` of an identity's firmware field, or None when absent."""
-    for part in identity.firmware.split(";"):
+    for part in identity.firmware.replace(";", " ").split():  # v1 wrote "1.0;protocol=1"
         key, _, value = part.partition("=")
         if key.strip() == "protocol" and value.strip().isdigit():
             return int(value)

@@ -1,23 +1,28 @@
-"""Bytes ↔ messages of the dmdbench line protocol: pure functions, no I/O, no state.
+"""Bytes ↔ messages of the dmdbench SCPI protocol: pure functions, no I/O, no state.
 
-A message is an ASCII line ending ``\\n``. Binary data travels as one IEEE 488.2 definite-length
-block, the last argument of a command or a whole reply, followed by its CRC-32:
+A program message is an ASCII line ending ``\\n``: one or more message units separated by
+``;`` (``*CLS;*OPC?``). A unit is ``[:]HEADER[?][ arg[,arg...]]``; a quoted string (``"..."``
+or ``'...'``) may hold ``,`` ``;`` and ``#``. Binary data travels as IEEE 488.2 definite-length
+blocks with nothing after them but the next ``;`` or the line's ``\\n``::
 
-    #<n><len><payload><crc>        n: one digit 1..9, the number of digits of len;
-                                   len: payload bytes (decimal, n digits);
-                                   crc: zlib.crc32(payload) as 8 hex digits (upper case sent,
-                                   either case accepted)
+    #<n><len><payload>             n: one digit 1..9, the number of digits of len;
+                                   len: payload bytes (decimal, n digits)
 
-then the line's ``\\n``. The parsers take a buffer that may hold a partial message and answer
-``(message, consumed)``, ``(Incomplete(need), 0)``, or raise ``ProtocolError`` (with the bytes
-to skip in ``consumed``, so a stream always makes progress). They never raise anything else
-on any input, and they look at each byte a bounded number of times.
+A response message is the same: the replies of the message's queries joined by ``;``, then
+``\\n``. Integrity is asked for by queries (``PAT:CRC?``, ``SEQ:CRC?``, ``FETC:CRC?``), never
+carried after a block.
+
+The parsers take a buffer that may hold a partial message and answer ``(message, consumed)``,
+``(Incomplete(need), 0)``, or raise ``ProtocolError`` (with the bytes to skip in ``consumed``,
+and ``discard`` True when the rest of the line, up to its ``\\n``, must be dropped as well,
+however many reads it spans: Server does that, with no further error). They never raise
+anything else on any input.
 
 An unparsable line is skipped through its ``\\n``; until that ``\\n`` has arrived (within
 MAX_LINE_BYTES) the parsers answer Incomplete, so a bad line gets one error however the link
-splits it into reads (docs/protocol.md: "each unparsable line or block once"). Only a block
-longer than MAX_BLOCK_BYTES (before its payload arrives) and a line that reaches
-MAX_LINE_BYTES without its end are refused at once.
+splits it into reads. A block header announcing more than MAX_BLOCK_BYTES, a bad block header
+and a line that reaches MAX_LINE_BYTES without its end are refused at once and their line is
+discarded through its terminator (one error).
 """
 
 from __future__ import annotations
@@ -28,25 +33,25 @@ from dataclasses import dataclass
 
 from contracts.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
 
-CRC_DIGITS = 8
 _MAX_ERROR_TEXT = 400
-_HEADER = re.compile(rb"\*?[A-Za-z][A-Za-z0-9]*(?::[A-Za-z][A-Za-z0-9]*)*\??\Z")
+_HEADER = re.compile(rb":?(\*[A-Za-z]+|[A-Za-z][A-Za-z0-9]*(?::[A-Za-z][A-Za-z0-9]*)*)\??\Z")
 _PRINTABLE = re.compile(rb"[\t\x20-\x7e]*\Z")
-_HEX = re.compile(rb"[0-9A-Fa-f]{8}\Z")
-_ERR = re.compile(r"ERR (-?\d{1,6}),\"([^\"]*)\"\Z")
+_SPECIAL = re.compile(rb"[\n;#\"']")
+_ERROR = re.compile(r"(-?\d{1,6}),\"([^\"]*)\"\Z")
 
 
 class ProtocolError(ValueError):
-    """Bytes that are not a valid message: SCPI ``code``, ``message``, and ``consumed`` (how
-    many bytes of the buffer to drop before parsing again)."""
+    """Bytes that are not a valid message: SCPI ``code``, ``message``, ``consumed`` (how many
+    bytes of the buffer to drop before parsing again) and ``discard`` (drop the rest of the
+    line through its ``\\n`` too, silently)."""
 
-    def __init__(self, code: int, message: str, consumed: int = 0):
-        self.code, self.message, self.consumed = code, message, consumed
+    def __init__(self, code: int, message: str, consumed: int = 0, discard: bool = False):
+        self.code, self.message, self.consumed, self.discard = code, message, consumed, discard
         super().__init__(f'{code},"{error_text(code)}; {message}"')
 
 
 class CrcError(ProtocolError):
-    """A complete block whose CRC-32 does not match its payload."""
+    """A block whose CRC-32 query answer does not match its payload."""
 
 
 @dataclass(frozen=True)
@@ -58,17 +63,19 @@ class Incomplete:
 
 @dataclass(frozen=True)
 class Command:
-    """A host → instrument message. ``header`` upper case without ``?``; ``args`` stripped
-    strings; ``block`` the payload of a trailing definite-length block (CRC checked)."""
+    """One message unit. ``header`` upper case, without ``?`` or a leading colon, long forms
+    as sent (spec.canonical maps them); ``args`` stripped strings (quotes kept); ``block`` the
+    payload of a trailing definite-length block; ``absolute`` when sent with a leading colon."""
 
     header: str
     query: bool
     args: tuple[str, ...] = ()
     block: bytes | None = None
+    absolute: bool = False
 
     @property
     def name(self) -> str:
-        """The command as the spec names it, e.g. ``CONF:TIM?``."""
+        """The command as sent, e.g. ``CONF:TIM?``."""
         return self.header + ("?" if self.query else "")
 
     def label(self) -> str:
@@ -80,24 +87,37 @@ class Command:
 
 @dataclass(frozen=True)
 class Line:
-    """A one-line reply (``OK`` or a value)."""
+    """One reply unit that is text (a value)."""
 
     text: str
 
 
 @dataclass(frozen=True)
 class Block:
-    """A reply that is one binary block (CRC checked)."""
+    """One reply unit that is a definite-length block."""
 
     payload: bytes
 
 
 @dataclass(frozen=True)
 class ErrorReply:
-    """``ERR <code>,"<message>"``: the instrument refused the command."""
+    """A ``SYST:ERR?`` answer ``<code>,"<message>"`` (code 0: no error)."""
 
     code: int
     message: str
+
+
+@dataclass(frozen=True)
+class Reply:
+    """A response message: its units (Line or Block) in order."""
+
+    units: tuple
+
+    @property
+    def text(self) -> str:
+        """The whole reply as text (blocks as ``#<len bytes>``), for messages."""
+        return ";".join(u.text if isinstance(u, Line) else f"#<{len(u.payload)} bytes>"
+                        for u in self.units)
 
 
 def crc32_hex(data) -> bytes:
@@ -106,21 +126,27 @@ def crc32_hex(data) -> bytes:
 
 
 def encode_block(payload: bytes) -> bytes:
-    """``#<n><len><payload><crc>`` (no terminator)."""
+    """``#<n><len><payload>`` (no terminator, nothing after it)."""
     size = str(len(payload)).encode()
     if len(payload) > MAX_BLOCK_BYTES:
         raise ValueError(f"block of {len(payload)} bytes exceeds {MAX_BLOCK_BYTES}")
-    return b"#%d%s%s%s" % (len(size), size, payload, crc32_hex(payload))
+    return b"#%d%s%s" % (len(size), size, payload)
 
 
-def encode_command(name: str, args=(), block: bytes | None = None) -> bytes:
-    """One command line: ``NAME a,b,c`` or ``NAME a,b,#<block>``, terminated by ``\\n``."""
+def encode_unit(name: str, args=(), block: bytes | None = None) -> bytes:
+    """One message unit (no terminator): ``NAME a,b,c`` or ``NAME a,b,#<block>``."""
     text = ",".join(str(a) for a in args)
-    line = f"{name} {text}".rstrip().encode("ascii")
+    unit = f"{name} {text}".rstrip().encode("ascii")
     if block is None:
-        return line + b"\n"
-    sep = b"," if text else b" "
-    return line + sep + encode_block(block) + b"\n"
+        return unit
+    return unit + (b"," if text else b" ") + encode_block(block)
+
+
+def encode_command(name: str, args=(), block: bytes | None = None, *, then=()) -> bytes:
+    """One program message: the unit, then the units ``then`` (e.g. ``("*OPC?",)``) after
+    ``;``, terminated by ``\\n``."""
+    units = [encode_unit(name, args, block)] + [u.encode("ascii") for u in then]
+    return b";".join(units) + b"\n"
 
 
 def encode_line(text: str) -> bytes:
@@ -134,9 +160,17 @@ def error_detail(code: int, message: str) -> str:
     return (error_text(code) + (f"; {detail}" if detail else ""))[:_MAX_ERROR_TEXT]
 
 
-def encode_error(code: int, message: str) -> bytes:
-    """``ERR <code>,"<standard text>; <message>"``."""
-    return encode_line(f'ERR {code},"{error_detail(code, message)}"')
+def encode_error(code: int, message: str) -> str:
+    """``<code>,"<standard text>; <message>"``: a ``SYST:ERR?`` answer."""
+    return f'{code},"{error_detail(code, message)}"'
+
+
+def parse_error(text: str) -> ErrorReply:
+    """ErrorReply of a ``SYST:ERR?`` answer; ProtocolError if it is not one."""
+    m = _ERROR.match(text)
+    if not m:
+        raise ProtocolError(-102, f"not an error queue entry: {text[:40]!r}")
+    return ErrorReply(int(m.group(1)), m.group(2))
 
 
 def _skip_line(buf, start: int) -> int:
@@ -145,132 +179,181 @@ def _skip_line(buf, start: int) -> int:
     return len(buf) if nl < 0 else nl + 1
 
 
+def _refuse(buf, start: int, code: int, message: str, error=ProtocolError):
+    """Refuse at once: skip through the next ``\\n`` if it is here, else drop the buffer and
+    have the caller discard the rest of the line as it arrives."""
+    nl = buf.find(b"\n", start)
+    raise error(code, message, len(buf) if nl < 0 else nl + 1, discard=nl < 0)
+
+
 def _bad(buf, start: int, code: int, message: str, line_start: int, error=ProtocolError):
     """Raise ``error`` skipping through the bad line's ``\\n`` (the next one at or after
     ``start``), or return Incomplete while it has not arrived and the line is shorter than
-    MAX_LINE_BYTES (beyond that, skip all of ``buf``, as an overrun would)."""
+    MAX_LINE_BYTES (beyond that, refuse at once and discard the rest of the line)."""
     nl = buf.find(b"\n", start)
     if nl < 0 and len(buf) - line_start < MAX_LINE_BYTES:
         return Incomplete(1)
-    raise error(code, message, len(buf) if nl < 0 else nl + 1)
+    return _refuse(buf, start, code, message, error)
 
 
 def parse_block(buf, pos: int = 0):
     """The block starting at ``buf[pos] == '#'``: ``(payload, end)`` with ``end`` the index after
-    the CRC, or ``Incomplete``. Raises ProtocolError (consumed counted from 0)."""
+    the payload, or ``Incomplete``. Raises ProtocolError (consumed counted from 0)."""
     have = len(buf) - pos
     if have < 2:
         return Incomplete(2 - have)
     n = buf[pos + 1] - 48
     if not 1 <= n <= 9:
-        return _bad(buf, pos + 1, -161, "block header must be #<1-9><length>", pos)
+        return _refuse(buf, pos + 1, -161, "block header must be #<1-9><length>")
     if have < 2 + n:
         return Incomplete(2 + n - have)
     digits = bytes(buf[pos + 2 : pos + 2 + n])
     if not digits.isdigit():
-        return _bad(buf, pos + 2, -161, "block length must be decimal digits", pos)
+        return _refuse(buf, pos + 2, -161, "block length must be decimal digits")
     size = int(digits)
     if size > MAX_BLOCK_BYTES:
-        raise ProtocolError(-223, f"block of {size} bytes exceeds {MAX_BLOCK_BYTES}",
-                            _skip_line(buf, pos + 2 + n))
+        return _refuse(buf, pos + 2 + n, -223, f"block of {size} bytes exceeds "
+                                               f"{MAX_BLOCK_BYTES}")
     start = pos + 2 + n
-    end = start + size + CRC_DIGITS
+    end = start + size
     if len(buf) < end:
         return Incomplete(end - len(buf))
-    payload = bytes(buf[start : start + size])
-    crc = bytes(buf[start + size : end])
-    if not _HEX.match(crc):
-        return _bad(buf, start + size, -161, "block must be followed by its CRC-32 as 8 hex "
-                    "digits", start + size)
-    if int(crc, 16) != zlib.crc32(payload):
-        return _bad(buf, end, -161, f"CRC mismatch on a {size}-byte block", end, CrcError)
-    return payload, end
+    return bytes(buf[start:end]), end
 
 
-def _terminated(buf, end: int):
-    """Index after the ``\\n`` that must follow a block ending at ``end``, or Incomplete."""
-    if len(buf) <= end:
-        return Incomplete(1)
-    if buf[end] != 10:
-        return _bad(buf, end, -102, "a block must end its message", end)
-    return end + 1
+def split_message(buf):
+    """The units of the first message in ``buf``: ``([(text, block | None), ...], consumed)``
+    or ``(Incomplete, 0)``; text is the unit's bytes without its block. Raises ProtocolError."""
+    units, unit_start, i, text_bytes = [], 0, 0, 0
+    while True:
+        m = _SPECIAL.search(buf, i)
+        stop = m.start() if m else len(buf)
+        text_bytes += stop - i
+        if text_bytes >= MAX_LINE_BYTES:
+            _refuse(buf, stop if m else len(buf), -363,
+                    f"no line end within {MAX_LINE_BYTES} bytes")
+        if m is None:
+            return Incomplete(1), 0
+        c = buf[stop]
+        if c == 10:  # '\n'
+            units.append((bytes(buf[unit_start:stop]), None))
+            return units, stop + 1
+        if c == 59:  # ';'
+            units.append((bytes(buf[unit_start:stop]), None))
+            unit_start, i = stop + 1, stop + 1
+            continue
+        if c in (34, 39):  # a quoted string runs to its closing quote, within the line
+            close = stop + 1
+            while True:
+                close = buf.find(bytes((c,)), close)
+                nl = buf.find(b"\n", stop + 1, close if close >= 0 else len(buf))
+                if nl >= 0:
+                    raise ProtocolError(-102, "unterminated string", nl + 1)
+                if close < 0:
+                    if len(buf) - stop >= MAX_LINE_BYTES:
+                        _refuse(buf, len(buf), -363, f"no line end within {MAX_LINE_BYTES} "
+                                                     "bytes")
+                    return Incomplete(1), 0
+                if buf[close + 1 : close + 2] == bytes((c,)):  # a doubled quote is one quote
+                    close += 2
+                    continue
+                break
+            text_bytes += close + 1 - stop
+            i = close + 1
+            continue
+        block = parse_block(buf, stop)  # '#'
+        if isinstance(block, Incomplete):
+            return block, 0
+        payload, end = block
+        if len(buf) <= end:
+            return Incomplete(1), 0
+        if buf[end] not in (10, 59):
+            return _bad(buf, end, -102, "a block must end its message unit", end), 0
+        units.append((bytes(buf[unit_start:stop]), payload))
+        if buf[end] == 10:
+            return units, end + 1
+        unit_start, i = end + 1, end + 1
+
+
+def parse_message(buf):
+    """Parse the first program message in ``buf`` (bytes-like).
+
+    Returns ``(tuple[Command, ...], consumed)`` (empty for an empty line), or
+    ``(Incomplete(need), 0)``. Raises ProtocolError with ``consumed`` > 0 on garbage.
+    """
+    units, consumed = split_message(buf)
+    if isinstance(units, Incomplete):
+        return units, 0
+    if len(units) == 1 and units[0][1] is None and not units[0][0].strip():
+        return (), consumed
+    return tuple(_command_text(raw, block, consumed) for raw, block in units), consumed
 
 
 def parse_command(buf):
-    """Parse the first command in ``buf`` (bytes-like).
-
-    Returns ``(Command, consumed)``, ``(None, consumed)`` for an empty line, or
-    ``(Incomplete(need), 0)``. Raises ProtocolError with ``consumed`` > 0 on garbage.
-    """
-    nl = buf.find(b"\n", 0, MAX_LINE_BYTES)
-    mark = buf.find(b"#", 0, nl if nl >= 0 else MAX_LINE_BYTES)
-    if mark < 0:
-        if nl < 0:
-            if len(buf) >= MAX_LINE_BYTES:
-                raise ProtocolError(-363, f"no line end within {MAX_LINE_BYTES} bytes",
-                                    _skip_line(buf, MAX_LINE_BYTES))
-            return Incomplete(1), 0
-        return _command_text(buf[:nl], None, nl + 1), nl + 1
-    block = _terminated_block(buf, mark)
-    if isinstance(block, Incomplete):
-        return block, 0
-    payload, done = block
-    prefix = bytes(buf[:mark]).rstrip()
-    if prefix.endswith(b","):
-        prefix = prefix[:-1]
-    return _command_text(prefix, payload, done), done
+    """The first message's first unit: ``(Command, consumed)``, ``(None, consumed)`` for an
+    empty line, or ``(Incomplete(need), 0)`` (see parse_message)."""
+    commands, consumed = parse_message(buf)
+    if isinstance(commands, Incomplete):
+        return commands, 0
+    return (commands[0] if commands else None), consumed
 
 
-def _terminated_block(buf, start: int):
-    """The block at ``buf[start]`` and its line end: ``(payload, consumed)`` or Incomplete."""
-    block = parse_block(buf, start)
-    if isinstance(block, Incomplete):
-        return block
-    payload, end = block
-    done = _terminated(buf, end)
-    return done if isinstance(done, Incomplete) else (payload, done)
-
-
-def _command_text(raw, block: bytes | None, consumed: int) -> Command | None:
-    """Header and comma-separated arguments of one command line (without its ``\\n``)."""
+def _command_text(raw, block: bytes | None, consumed: int) -> Command:
+    """Header and comma-separated arguments of one message unit (without its block)."""
     raw = bytes(raw).strip()
-    if not raw and block is None:
-        return None
     if not _PRINTABLE.match(raw):
         raise ProtocolError(-102, "commands are printable ASCII", consumed)
-    header, _, rest = raw.partition(b" ")
+    if not raw:
+        raise ProtocolError(-102, "empty message unit", consumed)
+    header, _, rest = raw.replace(b"\t", b" ").partition(b" ")
     if not _HEADER.match(header):
         raise ProtocolError(-102, f"bad header {header[:24].decode()!r}", consumed)
-    args = tuple(a.strip().decode() for a in rest.split(b",")) if rest.strip() else ()
+    rest = rest.strip()
+    if block is not None:
+        if rest and not rest.endswith(b","):
+            raise ProtocolError(-102, "a block must follow a comma or the header", consumed)
+        rest = rest[:-1]
+    args = tuple(a.strip().decode() for a in _split_args(rest)) if rest.strip() else ()
     if any(not a for a in args):
         raise ProtocolError(-109, "empty parameter", consumed)
     text = header.decode().upper()
-    return Command(text.rstrip("?"), text.endswith("?"), args, block)
+    absolute = text.startswith(":")
+    text = text.lstrip(":")
+    return Command(text.rstrip("?"), text.endswith("?"), args, block, absolute)
+
+
+def _split_args(rest: bytes) -> list[bytes]:
+    """``rest`` split at commas outside quoted strings."""
+    out, start, quote = [], 0, 0
+    for i, c in enumerate(rest):
+        if quote:
+            quote = 0 if c == quote else quote
+        elif c in (34, 39):
+            quote = c
+        elif c == 44:
+            out.append(rest[start:i])
+            start = i + 1
+    out.append(rest[start:])
+    return out
 
 
 def parse_reply(buf):
-    """Parse the first reply in ``buf``: ``(Line | Block | ErrorReply, consumed)`` or
-    ``(Incomplete(need), 0)``. Raises ProtocolError (CrcError for a corrupted block)."""
+    """Parse the first response message in ``buf``: ``(Reply, consumed)`` or
+    ``(Incomplete(need), 0)``. Raises ProtocolError."""
     if not buf:
         return Incomplete(1), 0
-    if buf[0] == 35:  # '#'
-        block = _terminated_block(buf, 0)
-        if isinstance(block, Incomplete):
-            return block, 0
-        payload, done = block
-        return Block(payload), done
-    nl = buf.find(b"\n", 0, MAX_LINE_BYTES)
-    if nl < 0:
-        if len(buf) >= MAX_LINE_BYTES:
-            raise ProtocolError(-363, f"no line end within {MAX_LINE_BYTES} bytes", len(buf))
-        return Incomplete(1), 0
-    raw = bytes(buf[:nl]).rstrip(b"\r")
-    if not _PRINTABLE.match(raw):
-        raise ProtocolError(-102, "reply is not printable ASCII", nl + 1)
-    text = raw.decode()
-    if text.startswith("ERR"):
-        m = _ERR.match(text)
-        if not m:
-            raise ProtocolError(-102, f"malformed error reply {text[:40]!r}", nl + 1)
-        return ErrorReply(int(m.group(1)), m.group(2)), nl + 1
-    return Line(text), nl + 1
+    units, consumed = split_message(buf)
+    if isinstance(units, Incomplete):
+        return units, 0
+    parts = []
+    for raw, block in units:
+        if block is not None:
+            if raw.strip():
+                raise ProtocolError(-102, "text before a block in a reply", consumed)
+            parts.append(Block(block))
+            continue
+        text = raw.rstrip(b"\r")
+        if not _PRINTABLE.match(text):
+            raise ProtocolError(-102, "reply is not printable ASCII", consumed)
+        parts.append(Line(text.decode()))
+    return Reply(tuple(parts)), consumed

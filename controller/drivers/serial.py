@@ -8,9 +8,17 @@ instruments compute the whole run before answering, so they wait ``slow_timeout_
 Frames travel box by box (``SEQ:FRAME``): only each frame's lit bounding box, rounded out to
 whole bytes, so a sequence of mostly dark frames uploads quickly; the upload is verified with
 ``SEQ:COUNT?`` and ``SEQ:CRC?``.
+
+Every command is synchronised with ``*OPC?`` and checked with ``SYST:ERR?`` in the same
+message (contracts.protocol.client); a fetch asks ``FETC:CRC?`` beside its ``FETC?``. On
+connect (``take_over``) the driver takes the instrument as it finds it: ends any partial line,
+drops stale input, ``*CLS``, then (once ``*IDN?`` says it is the right instrument) ``ABOR``
+and ``*RST`` and checks that it is idle with an empty error queue.
 """
 
 from __future__ import annotations
+
+import zlib
 
 import numpy as np
 
@@ -42,12 +50,24 @@ class _SerialLink:
     def close(self) -> None:
         self.port.close()
 
-    def _parsed(self, name: str, parse, *args, block: bool = False):
+    def synchronise(self) -> None:
+        """End what the last host left half-sent, drop stale input, ``*CLS;*OPC?``."""
+        self.client.synchronise()
+
+    def take_over(self) -> None:
+        """Stop whatever the instrument was doing and bring it to its power-on state."""
+        self.client.command("ABOR")
+        self.client.command("*RST", timeout_s=self.slow_timeout_s)
+        error = self.client.error_queue()
+        if error.code != 0:  # pragma: no cover - command() already raised
+            raise HardwareError(self.kind, "SYST:ERR?", f"{error} [{self.url}]")
+
+    def _parsed(self, name: str, parse, *args, block: bool = False, crc: bool = False):
         """``parse(reply)`` of a query; an unparsable reply of an idempotent query is asked
         again (it was garbled on the way), up to the client's retries."""
-        ask = self.client.query_block if block else self.client.query
         for attempt in range(self.client.retries + 1):
-            reply = ask(name, *args)
+            reply = (self.client.query_block(name, *args, crc=crc) if block
+                     else self.client.query(name, *args))
             try:
                 return parse(reply)
             except ValueError as exc:
@@ -153,8 +173,14 @@ class SerialPatternDMD(_SerialLink, PatternDMD):
     """DMD 2 over the protocol (``PAT:LOAD``, ``PAT:CRC?``, ``CONF:TIM``, ``INIT``/``ABOR``)."""
 
     def _load_patterns_hw(self, binary: np.ndarray) -> int:
-        self.client.command("PAT:LOAD", block=pattern_bytes(binary))
-        return self._patterns_crc_hw()
+        data = pattern_bytes(binary)
+        self.client.command("PAT:LOAD", block=data)
+        crc, want = self._patterns_crc_hw(), zlib.crc32(data)
+        if crc != want:  # integrity comes from the query, not from bytes after the block
+            raise HardwareError(self.kind, f"PAT:LOAD #<{len(data)} bytes>",
+                                f'-161,"Invalid block data; CRC mismatch: the device holds '
+                                f'{crc:08X}, {want:08X} was sent" [{self.url}]')
+        return crc
 
     def _patterns_crc_hw(self) -> int:
         return self._parsed("PAT:CRC?", _hex32)
@@ -210,7 +236,7 @@ class SerialDetector(_SerialLink, Detector):
                                  f"{len(block)} from {got}")
             return block
 
-        block = self._parsed("FETC?", parse, max_samples, start, block=True)
+        block = self._parsed("FETC?", parse, max_samples, start, block=True, crc=True)
         self._cursor = start + len(block)
         return block
 
@@ -220,4 +246,8 @@ class SerialDetector(_SerialLink, Detector):
 
     def _reset_hw(self) -> None:
         super()._reset_hw()
+        self._cursor = 0
+
+    def take_over(self) -> None:
+        super().take_over()
         self._cursor = 0
