@@ -1,24 +1,28 @@
 """The controller as an instrument: a firmware-style console on a serial line.
 
 Same conventions and framing as the instruments' protocol (contracts.protocol.spec and
-.framing, docs/protocol.md): one command per line, exactly one reply per command — a query
-answers its value, a command answers ``OK``, either may answer ``ERR <code>,"<message>"`` (also
-queued for ``SYST:ERR?``), and binary replies are definite-length blocks followed by their
-CRC-32. So the host's ``contracts.protocol.client.ProtocolClient`` drives this console too.
+.framing, docs/protocol.md: SCPI-99 / IEEE 488.2): commands are silent, queries answer, errors
+go on the error queue (``SYST:ERR?``) and the event status register, the common commands
+(``*OPC?``, ``*ESR?``, ``*STB?`` ...) are there, and binary replies are definite-length blocks
+with nothing after them. So the host's ``contracts.protocol.client.ProtocolClient`` (and
+pyvisa) drive this console too. Settings are checked by the same functions as the command
+line's (``CONF:PAT:TIME`` by contracts.patterns.bitplanes.check_plane_time: >= 44 µs), with
+the same messages.
 
     *IDN?                 dmdbench,controller-firmware,<serial>,<version> protocol=2
     *RST                  abort any run, reset the devices, forget the configuration
     *CLS                  clear the error queue
     STAT?                 state name: IDLE | CONFIGURED | ARMED | RUNNING | DRAINING | FAULT
     SYST:ERR?             oldest error, 0,"No error" when none
-    CONF:SEQ <name|path>  the sequence (a preset name, a scene .toml or a sequence .h5)
-    CONF:PAT:TIME <ns>    DMD 2 pattern period (integer ns); CONF:PAT:TIME? reads it back
+    CONF:SEQ <name|path>  the sequence (a preset name, a scene .toml or a sequence .h5;
+                          a path may be quoted, "..." or '...')
+    CONF:PAT:TIME <ns>    DMD 2 pattern period (integer ns, >= 44000); CONF:PAT:TIME? reads it
     CONF:MED <n>          median filter length (1: off); CONF:SAMP <ns> detector sampling
     ARM                   configure the devices (upload, timings, read-back) and arm
     INIT                  start the run (in the background; STAT? follows it)
     FETC:CENT? <max>      up to max queued centroids: ASCII "<n>,x,y,valid,…" (at most 128
-                          a reply) or, after FORM REAL, a block #<d><len><payload><crc32>
-                          of n×3 float64 little-endian (x, y, valid)
+                          a reply) or, after FORM REAL, a block #<d><len><payload> of n×3
+                          float64 little-endian (x, y, valid)
     FETC:COUN?            <produced>,<queued>,<resyncs>,<discarded triples>
     FORM ASC|REAL         reply format of FETC:CENT? (FORM? reads it)
     ABOR                  stop a run at the next block
@@ -39,7 +43,8 @@ import numpy as np
 
 from contracts.ports import HardwareError
 from contracts.protocol.error_queue import ErrorQueue
-from contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_command
+from contracts.patterns.bitplanes import check_plane_time
+from contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_message
 from contracts.protocol.server import Server
 from contracts.protocol.spec import PROTOCOL_VERSION
 from controller.firmware import Controller, ControllerFault, IllegalTransition, State
@@ -88,14 +93,17 @@ class ControllerConsole:
     # -- the line protocol ---------------------------------------------------------------------
 
     def handle_line(self, line: bytes) -> bytes:
-        """One command line (terminator optional) → its one reply, terminator included."""
+        """One program message (terminator optional) → its reply line (b"" when it holds no
+        query, or failed: the error is on the queue)."""
         try:
-            command, _ = parse_command(bytes(line).rstrip(b"\r\n") + b"\n")
+            commands, _ = parse_message(bytes(line).rstrip(b"\r\n") + b"\n")
         except ProtocolError as exc:
-            return self._server.error(exc.code, exc.message)
-        if isinstance(command, Incomplete):
-            return self._server.error(*EMPTY)
-        return self._server.handle(command)
+            self._server.error(exc.code, exc.message)
+            return b""
+        if isinstance(commands, Incomplete):
+            self._server.error(*EMPTY)
+            return b""
+        return self._server.run(commands)
 
     # -- commands ------------------------------------------------------------------------------
 
@@ -124,10 +132,15 @@ class ControllerConsole:
     def _conf_seq(self, arg):
         if not arg:
             raise ConsoleError(-109, "CONF:SEQ needs a preset name or a file path")
-        self._settings["sequence"] = self._loader()(arg)
+        self._settings["sequence"] = self._loader()(_unquoted(arg))
 
     def _conf_time(self, arg):
-        self._settings["pattern_period_ns"] = _positive_int(arg, "CONF:PAT:TIME")
+        period = _positive_int(arg, "CONF:PAT:TIME")
+        try:
+            check_plane_time(period)  # the command line's check and message
+        except ValueError as exc:
+            raise ConsoleError(-222, f"CONF:PAT:TIME {period}: {exc}") from None
+        self._settings["pattern_period_ns"] = period
 
     def _conf_time_q(self, arg):
         return self._settings["pattern_period_ns"]
@@ -226,11 +239,24 @@ class ControllerConsole:
         return self._load_sequence
 
 
+def _unquoted(arg: str) -> str:
+    """A SCPI string parameter without its quotes (a doubled quote inside is one quote)."""
+    if len(arg) >= 2 and arg[0] == arg[-1] and arg[0] in "\"'":
+        return arg[1:-1].replace(arg[0] * 2, arg[0])
+    return arg
+
+
 def _positive_int(arg: str, command: str, *, allow_zero: bool = False) -> int:
     try:
         value = int(arg)
     except ValueError:
-        raise ConsoleError(-104, f"{command} takes an integer, got {arg!r}") from None
+        try:  # SCPI numeric forms: 45e3, 45000.0
+            number = float(arg)
+            value = int(number) if number.is_integer() else None
+        except (ValueError, OverflowError):
+            value = None
+        if value is None:
+            raise ConsoleError(-104, f"{command} takes an integer, got {arg!r}") from None
     if value < 0 or (value == 0 and not allow_zero):
         raise ConsoleError(-222, f"{command} {value}: out of range (must be > 0)")
     return value
@@ -255,7 +281,7 @@ class ConsoleEndpoint(Server):
     """The console as a link endpoint (``feed`` bytes → replies), the interface of
     ``bench.serve.links``' PtyLink/TcpLink, so the controller can sit on a pty like an
     instrument: the instruments' server (contracts.protocol.server) with the console's
-    commands and error queue; an empty line is answered -102."""
+    commands and error queue; an empty line is queued as -102."""
 
     def __init__(self, console: ControllerConsole):
         self.console = console

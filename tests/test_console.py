@@ -34,44 +34,72 @@ def _console(values=None, *, run_in_thread=False, **detector):
 
 
 def _ask(console, line: str) -> str:
+    """A query's reply line (empty when it failed: the error is on the queue)."""
     return console.handle_line(line.encode()).decode().rstrip("\n")
+
+
+def _do(console, line: str) -> str:
+    """A command (silent, as SCPI says), then the error queue: "OK" when it stayed empty,
+    else "ERR <code>,..." with the error it popped."""
+    assert console.handle_line(line.encode()) == b""
+    error = _ask(console, "SYST:ERR?")
+    return "OK" if error == '0,"No error"' else f"ERR {error}"
 
 
 def test_identity_state_and_a_whole_run():
     c = _console()
     assert _ask(c, "*IDN?").startswith("dmdbench,controller-firmware,")
     assert _ask(c, "STAT?") == "IDLE"
-    assert _ask(c, "CONF:SEQ tiny") == "OK"
-    assert _ask(c, "CONF:PAT:TIME 45000") == "OK" and _ask(c, "CONF:PAT:TIME?") == "45000"
-    assert _ask(c, "CONF:MED 1") == "OK"
-    assert _ask(c, "ARM") == "OK" and _ask(c, "STAT?") == "ARMED"
-    assert _ask(c, "INIT") == "OK" and _ask(c, "STAT?") == "IDLE"
+    assert _do(c, "CONF:SEQ tiny") == "OK"
+    assert _do(c, "CONF:PAT:TIME 45000") == "OK" and _ask(c, "CONF:PAT:TIME?") == "45000"
+    assert _do(c, "CONF:MED 1") == "OK"
+    assert _do(c, "ARM") == "OK" and _ask(c, "STAT?") == "ARMED"
+    assert _do(c, "INIT") == "OK" and _ask(c, "STAT?") == "IDLE"
     assert _ask(c, "FETC:COUN?") == "20,20,0,0"
     reply = _ask(c, "FETC:CENT? 3").split(",")
     assert reply[0] == "3" and [float(v) for v in reply[1:4]] == [128.0, 64.0, 1.0]
-    assert _ask(c, "FORM REAL") == "OK"
+    assert _do(c, "FORM REAL") == "OK"
     reply, used = parse_reply(c.handle_line(b"FETC:CENT? 100"))
-    assert isinstance(reply, Block) and len(reply.payload) == 17 * 3 * 8  # CRC checked
-    rows = np.frombuffer(reply.payload, "<f8").reshape(-1, 3)
+    (block,) = reply.units
+    assert isinstance(block, Block) and len(block.payload) == 17 * 3 * 8
+    rows = np.frombuffer(block.payload, "<f8").reshape(-1, 3)
     assert rows.shape == (17, 3) and (rows[:, :2] == [128.0, 64.0]).all()
     assert _ask(c, "SYST:ERR?") == '0,"No error"'
 
 
 def test_errors_are_answered_and_queued():
     c = _console()
-    assert _ask(c, "BOGUS").startswith("ERR -113,")
-    assert _ask(c, "ARM").startswith("ERR -221,")  # no sequence yet
-    assert _ask(c, "CONF:PAT:TIME fast").startswith("ERR -104,")
-    assert _ask(c, "CONF:SEQ nowhere").startswith("ERR -222,")
-    assert _ask(c, "INIT").startswith("ERR -221,")
+    assert _do(c, "BOGUS").startswith("ERR -113,")
+    assert _do(c, "ARM").startswith("ERR -221,")  # no sequence yet
+    assert _do(c, "CONF:PAT:TIME fast").startswith("ERR -104,")
+    assert _do(c, "CONF:SEQ nowhere").startswith("ERR -222,")
+    assert _do(c, "INIT").startswith("ERR -221,")
+    c.handle_line(b"BOGUS")
     assert _ask(c, "SYST:ERR?").startswith('-113,"Undefined header; BOGUS is not')
-    assert _ask(c, "*CLS") == "OK" and _ask(c, "SYST:ERR?") == '0,"No error"'
+    c.handle_line(b"BOGUS")
+    assert _do(c, "*CLS") == "OK" and _ask(c, "SYST:ERR?") == '0,"No error"'
+
+
+def test_the_console_checks_settings_as_the_command_line_does():
+    """CONF:PAT:TIME is refused below the DLP7000's 44 µs with the CLI's message, so ARM is
+    refused too; SCPI numbers and quoted paths are taken."""
+    from contracts.patterns.bitplanes import check_plane_time
+
+    c = _console()
+    with pytest.raises(ValueError) as cli:
+        check_plane_time(1)
+    message = str(cli.value).replace("µ", "u")  # the wire is ASCII
+    assert _do(c, "CONF:PAT:TIME 1") == f'ERR -222,"Data out of range; CONF:PAT:TIME 1: {message}"'
+    assert _ask(c, "CONF:PAT:TIME?") == "45000"
+    assert _do(c, "CONF:PAT:TIME 45e3") == "OK" and _ask(c, "CONF:PAT:TIME?") == "45000"
+    assert _do(c, "CONF:SEQ 'tiny'") == "OK" and _do(c, 'CONF:SEQ "tiny"') == "OK"
+    assert _do(c, 'CONF:SEQ "nowhere"').startswith("ERR -222,")
 
 
 def test_a_full_error_queue_keeps_the_oldest_and_ends_in_queue_overflow():
     c = _console()  # docs/protocol.md: 16 entries, the last becomes -350 when full
     for i in range(20):
-        assert _ask(c, f"BOGUS{i}").startswith("ERR -113,")
+        assert _ask(c, f"BOGUS{i}") == ""
     replies = [_ask(c, "SYST:ERR?") for _ in range(17)]
     assert replies[0].startswith('-113,"Undefined header; BOGUS0 is not')
     assert replies[14].startswith('-113,"Undefined header; BOGUS14 is not')
@@ -81,10 +109,12 @@ def test_a_full_error_queue_keeps_the_oldest_and_ends_in_queue_overflow():
 def test_a_fault_shows_in_state_and_error_queue_and_rst_clears_it():
     c = _console(stall_after=10)
     for line in ("CONF:SEQ tiny", "ARM"):
-        assert _ask(c, line) == "OK"
-    assert _ask(c, "INIT").startswith("ERR -240,") and _ask(c, "STAT?") == "FAULT"
-    assert "stopped answering" in _ask(c, "SYST:ERR?")
-    assert _ask(c, "*RST") == "OK" and _ask(c, "STAT?") == "IDLE"
+        assert _do(c, line) == "OK"
+    c.handle_line(b"INIT")
+    assert _ask(c, "STAT?") == "FAULT"
+    error = _ask(c, "SYST:ERR?")
+    assert error.startswith("-240,") and "stopped answering" in error
+    assert _do(c, "*RST") == "OK" and _ask(c, "STAT?") == "IDLE"
 
 
 def test_background_run_and_abort():
@@ -99,9 +129,9 @@ def test_background_run_and_abort():
 
     c._keep = keep_then_wait
     for line in ("CONF:SEQ tiny", "CONF:MED 1", "ARM", "INIT"):
-        assert _ask(c, line) == "OK"
+        assert _do(c, line) == "OK"
     assert inside.wait(5) and _ask(c, "STAT?") == "RUNNING"
-    assert _ask(c, "ABOR") == "OK"
+    assert _do(c, "ABOR") == "OK"
     gate.set()
     assert c.join(5)
     assert _ask(c, "STAT?") == "IDLE"
@@ -139,9 +169,9 @@ def _talk(master, line: bytes, timeout_s=10.0) -> bytes:
 
 def test_console_over_a_real_pty(pty_console):
     assert _talk(pty_console, b"*IDN?\n").startswith(b"dmdbench,controller-firmware,")
-    assert _talk(pty_console, b"CONF:SEQ tiny\r\n") == b"OK\n"
-    assert _talk(pty_console, b"ARM\n") == b"OK\n"
-    assert _talk(pty_console, b"INIT\n") == b"OK\n"
+    assert _talk(pty_console, b"CONF:SEQ tiny;*OPC?\r\n") == b"1\n"
+    assert _talk(pty_console, b"ARM;*OPC?\n") == b"1\n"
+    assert _talk(pty_console, b"INIT;*OPC?;:SYST:ERR?\n") == b'1;0,"No error"\n'
     assert _talk(pty_console, b"STAT?\n") == b"IDLE\n"
     assert _talk(pty_console, b"FETC:CENT? 2\n").startswith(b"2,128.000000,64.000000,1,")
 
@@ -205,9 +235,9 @@ def test_dmdbench_console_on_a_pty_runs_a_scene_and_stops_on_sigterm():
                 return port.readline().decode().strip()
 
             assert ask("*IDN?").startswith("dmdbench,controller-firmware,")
-            assert ask("CONF:SEQ static-disk") == "OK"
-            assert ask("CONF:PAT:TIME 45000") == "OK"
-            assert ask("ARM") == "OK" and ask("INIT") == "OK"
+            assert ask("CONF:SEQ static-disk;*OPC?") == "1"
+            assert ask("CONF:PAT:TIME 45000;*OPC?") == "1"
+            assert ask("ARM;INIT;*OPC?;:SYST:ERR?") == '1;0,"No error"'
             deadline = time.monotonic() + 60
             while ask("STAT?") != "IDLE":
                 assert time.monotonic() < deadline
@@ -225,8 +255,9 @@ def test_dmdbench_console_on_a_pty_runs_a_scene_and_stops_on_sigterm():
 
 def test_the_console_endpoint_is_the_instruments_stream_server():
     """ConsoleEndpoint assembles messages as the instruments do (contracts.protocol.server):
-    a line split across reads, CR LF, an empty line (-102), an overrun (-363, once), one
-    error queue with the console's line interface."""
+    a line split across reads, CR LF, an empty line (-102 on the queue), an overrun (-363,
+    once, the rest of its line discarded), one error queue with the console's line
+    interface."""
     from contracts.protocol.spec import MAX_LINE_BYTES
     from controller.console import ConsoleEndpoint
 
@@ -234,8 +265,9 @@ def test_the_console_endpoint_is_the_instruments_stream_server():
     ep = ConsoleEndpoint(c)
     assert ep.feed(b"*ID") == b"" and ep.pending()
     assert ep.feed(b"N?\r\nSTAT?\n").split(b"\n")[1] == b"IDLE"
-    assert ep.feed(b"\n").startswith(b"ERR -102,")
-    assert ep.feed(b"X" * MAX_LINE_BYTES).startswith(b"ERR -363,") and not ep.pending()
+    assert ep.feed(b"\n") == b""
+    assert ep.feed(b"X" * MAX_LINE_BYTES) == b"" and ep.pending()  # discarding to its end
+    assert ep.feed(b"X" * 100 + b"\n") == b"" and not ep.pending()
     assert _ask(c, "SYST:ERR?").startswith("-102,") and _ask(c, "SYST:ERR?").startswith("-363,")
 
 
@@ -246,5 +278,5 @@ def test_an_unexpected_exception_in_a_command_is_answered_not_raised():
         raise ZeroDivisionError("bug")
 
     c._load_sequence = broken
-    assert _ask(c, "CONF:SEQ tiny").startswith('ERR -240,"Hardware error; ZeroDivisionError: bug')
+    assert _do(c, "CONF:SEQ tiny").startswith('ERR -240,"Hardware error; ZeroDivisionError: bug')
     assert _ask(c, "STAT?") == "IDLE"

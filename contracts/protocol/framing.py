@@ -156,7 +156,7 @@ def encode_line(text: str) -> bytes:
 
 def error_detail(code: int, message: str) -> str:
     """The quoted part of an error: standard text, then ``; message`` (no double quotes)."""
-    detail = message.replace('"', "'").replace("\n", " ")
+    detail = message.replace('"', "'").replace("\n", " ").replace("µ", "u")
     return (error_text(code) + (f"; {detail}" if detail else ""))[:_MAX_ERROR_TEXT]
 
 
