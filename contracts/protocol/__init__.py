@@ -1,4 +1,5 @@
-"""The dmdbench instrument protocol (version 1): SCPI-style lines, CRC-checked binary blocks.
+"""The dmdbench instrument protocol (version 2): SCPI-99 / IEEE 488.2 messages, definite-length
+blocks with nothing after them, errors on the queue (docs/protocol.md).
 
     spec      the commands, error codes and limits, as data (docs/protocol.md is the prose)
     framing   pure parsers and encoders: bytes -> Command / reply, never a crash on garbage
@@ -23,12 +24,15 @@ from contracts.protocol.framing import (
     Incomplete,
     Line,
     ProtocolError,
+    Reply,
     encode_block,
     encode_command,
     encode_error,
     encode_line,
     parse_block,
     parse_command,
+    parse_error,
+    parse_message,
     parse_reply,
 )
 from contracts.protocol.samples import pack_samples, unpack_samples
@@ -41,6 +45,7 @@ from contracts.protocol.spec import (
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
     CommandSpec,
+    canonical,
     command_spec,
     commands_of,
 )
@@ -48,8 +53,9 @@ from contracts.protocol.spec import (
 __all__ = [
     "COMMANDS", "ERRORS", "KINDS", "MAX_BLOCK_BYTES", "MAX_FETCH_SAMPLES", "MAX_LINE_BYTES",
     "PROTOCOL_VERSION", "Block", "Command", "CommandSpec", "CrcError", "DeviceTimeout",
-    "ErrorReply", "Incomplete", "Line", "ProtocolClient", "ProtocolError", "command_spec",
-    "commands_of", "encode_block", "encode_command", "encode_error", "encode_line",
-    "identity_kind", "identity_line", "pack_samples", "parse_block", "parse_command",
-    "parse_identity", "parse_reply", "protocol_version", "unpack_samples",
+    "ErrorReply", "Incomplete", "Line", "ProtocolClient", "ProtocolError", "Reply", "canonical",
+    "command_spec", "commands_of", "encode_block", "encode_command", "encode_error",
+    "encode_line", "identity_kind", "identity_line", "pack_samples", "parse_block",
+    "parse_command", "parse_error", "parse_identity", "parse_message", "parse_reply",
+    "protocol_version", "unpack_samples",
 ]
