@@ -11,8 +11,9 @@ A SIGALRM watchdog turns a hang into a failure.
 
 The inputs come from a seeded numpy Generator (reproducible; the failing input's index and
 bytes are in the assertion message): random bytes, truncations, bit flips, insertions, cut and
-spliced messages, oversize and lying length prefixes, bad CRCs, and sample payloads with wrong
-counts and flags.
+spliced messages, oversize and lying length prefixes, blocks with bytes after them (protocol 1's
+CRC), and sample payloads with wrong counts and flags. Over-long lines and refused block
+headers are discarded through their terminator as one unit, however the reads split them.
 """
 
 from __future__ import annotations
@@ -36,11 +37,11 @@ from contracts.protocol import (
     MAX_BLOCK_BYTES,
     Block,
     Command,
-    ErrorReply,
     Incomplete,
     Line,
     ProtocolClient,
     ProtocolError,
+    Reply,
     encode_block,
     encode_command,
     encode_error,
@@ -73,10 +74,14 @@ COMMANDS = [
     encode_command("PAT:COUNT?"), encode_command("CONF:GAIN", (1.5,)),
     encode_command("CONF:SAMP", (0,)), encode_command("FETC?", (10, 0)),
     encode_command("FETC?", (65536,)), b"conf:gain? \r\n", b"\n", b"   \n",
+    encode_command("PAT:LOAD", (), b";\n#1;", then=("*OPC?", ":SYST:ERR?")),
+    b"*CLS;*ESR?;*STB?\n", b'CONF:SEQ "a;b#"\n', b"SYSTem:ERRor:NEXT?\n", b":conf:samp 45e3\n",
 ]
 REPLIES = [
-    b"OK\n", b"45000,0,1\n", b"dmdbench,detector-emulator,000001,0.1.0;protocol=1\n",
-    encode_error(-113, "FOO is not a detector command"), encode_error(-222, 'say "x"'),
+    b"1\n", b"45000,0,1\n", b"dmdbench,detector-emulator,000001,0.1.0 protocol=2\n",
+    encode_error(-113, "FOO; is not a detector command").encode() + b"\n",
+    encode_error(-222, 'say "x"').encode() + b"\n", b'1;0,"No error"\n',
+    encode_block(b"x;\n") + b';ABCD0123;0,"No error"\n',
     encode_block(b"") + b"\n", encode_block(b"abc\n#12") + b"\n",
     encode_block(_samples(5, True)) + b"\n", encode_block(_samples(0, False)) + b"\n",
     b"0.25\n", b'0,"No error"\n',
@@ -95,6 +100,7 @@ def _oversize(rng) -> bytes:
 
 
 def _bad_crc(rng) -> bytes:
+    """A block followed by bytes (protocol 1's CRC-32): -102, the line skipped."""
     payload = bytes(rng.integers(0, 256, int(rng.integers(0, 64)), dtype=np.uint8))
     crc = zlib.crc32(payload) ^ int(rng.integers(1, 2**32))
     body = b"#%d%d%s%08X\n" % (len(str(len(payload))), len(payload), payload, crc)
@@ -158,42 +164,44 @@ def check_one(parse, data: bytes) -> None:
     elif result is None:  # an empty command line
         assert parse is parse_command and 0 < used <= len(data)
     else:
-        assert isinstance(result, Command | Line | Block | ErrorReply), result
+        assert isinstance(result, Command | Reply), result
         assert 0 < used <= len(data)
 
 
-def drain(parse, data: bytes) -> tuple[list, bytes]:
-    """Parse a whole stream as a link does: (messages and error codes, bytes left waiting).
-    At most len(data) + 1 calls: every call either ends the stream or consumes a byte."""
+def drain(parse, data: bytes, discarding: bool = False):
+    """Parse a whole stream as a link does (contracts.protocol.server): (messages and error
+    codes, bytes left waiting, still discarding a refused line). At most len(data) + 1
+    calls: every call either ends the stream or consumes a byte."""
     buf, out, calls = bytearray(data), [], 0
     while buf:
         calls += 1
         assert calls <= len(data) + 1, "the parser stopped making progress"
+        if discarding:
+            nl = buf.find(b"\n")
+            del buf[: len(buf) if nl < 0 else nl + 1]
+            discarding = nl < 0
+            continue
         try:
             result, used = parse(buf)
         except ProtocolError as exc:
             assert 0 < exc.consumed <= len(buf)
             out.append(("ERR", exc.code))
             del buf[: exc.consumed]
+            discarding = exc.discard
             continue
         if isinstance(result, Incomplete):
             break
         out.append(result)
         del buf[:used]
-    return out, bytes(buf)
-
-
-EARLY_REFUSALS = (-223, -363)  # a block over 8 MiB, a line over 4 KiB: refused as they arrive
+    return out, bytes(buf), discarding
 
 
 def check_split(parse, data: bytes, cut: int) -> None:
-    """The stream parses the same delivered whole or in two reads split at ``cut`` (one
-    error per bad line, docs/protocol.md), unless it holds a block or line too long to
-    buffer, which is refused before its end arrives."""
+    """The stream parses the same delivered whole or in two reads split at ``cut``: one
+    error per bad line (docs/protocol.md), a line refused as it arrives (over 4 KiB, a block
+    over 8 MiB, a bad block header) discarded through its terminator as one unit."""
     whole, chunked = drain(parse, data), drain_chunked(parse, data, [cut])
-    if whole != chunked:
-        codes = {m[1] for m in whole[0] + chunked[0] if isinstance(m, tuple)}
-        assert codes & set(EARLY_REFUSALS), f"split at {cut}: {whole} != {chunked}"
+    assert whole == chunked, f"split at {cut}: {whole} != {chunked}"
 
 
 def check_block(data: bytes) -> None:
@@ -219,7 +227,7 @@ def check_samples(payload: bytes) -> None:
     except ProtocolError:
         return
     n = len(block)
-    assert len(payload) == 13 + 18 * n and start >= 0
+    assert len(payload) == 8 * (3 + 4 * n) and start >= 0
     assert len(block.markers) == len(block.t_ns) == len(block.saturated) == n
 
 
@@ -365,20 +373,20 @@ def test_the_generator_is_reproducible_and_covers_every_kind():
         except ProtocolError as exc:
             outcomes.add(f"{type(exc).__name__} {exc.code}")
     # valid commands, partial ones, empty lines, and each kind of protocol error
-    assert {"Command", "Incomplete", "NoneType", "CrcError -161", "ProtocolError -223",
+    assert {"Command", "Incomplete", "NoneType", "ProtocolError -223",
             "ProtocolError -102", "ProtocolError -161"} <= outcomes, outcomes
 
 
 # -- split at every boundary ---------------------------------------------------------------------
 
 
-def drain_chunked(parse, data: bytes, cuts) -> tuple[list, bytes]:
+def drain_chunked(parse, data: bytes, cuts):
     """``drain`` fed in pieces, as reads from a link deliver them."""
-    buf, out = b"", []
+    buf, out, discarding = b"", [], False
     for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True):
-        msgs, buf = drain(parse, buf + data[a:b])
+        msgs, buf, discarding = drain(parse, buf + data[a:b], discarding)
         out += msgs
-    return out, buf
+    return out, buf, discarding
 
 
 @pytest.mark.parametrize("parse, messages", [(parse_command, COMMANDS),
@@ -388,6 +396,7 @@ def test_valid_streams_split_at_every_boundary_parse_as_whole(parse, messages):
     stream = b"".join(messages)
     whole = drain(parse, stream)
     assert whole[1] == b"" and not any(isinstance(m, tuple) for m in whole[0])
+    assert not whole[2]
     for cut in range(len(stream) + 1):
         assert drain_chunked(parse, stream, [cut]) == whole, cut
 
@@ -396,10 +405,10 @@ def test_the_server_answers_a_stream_split_at_every_boundary_as_whole(endpoints)
     detector = endpoints[2]
     stream = b"".join([b"*CLS\n", encode_command("CONF:GAIN", (1.5,)), b"CONF:GAIN?\n",
                        b"BOGUS 1,2\n", encode_command("FETC?", (10, 0)), b"STAT?\n",
-                       b"CONF:SAMP 0\n", b"*IDN?\n"])
+                       b"CONF:SAMP 0\n", b"*IDN?\n", b"SYST:ERR?\n"])
     whole = detector.feed(stream)
     replies_are_valid(whole)
-    assert whole.count(b"\n") == 8 and b"1.5\n" in whole and b"ERR -113," in whole
+    assert whole.count(b"\n") == 4 and b"1.5\n" in whole and b"\n-113," in whole
     for cut in range(len(stream) + 1):
         assert detector.feed(stream[:cut]) + detector.feed(stream[cut:]) == whole, cut
 
@@ -420,18 +429,55 @@ def test_valid_messages_in_any_chunks_parse_as_whole(picks, cuts):
 def test_the_client_reply_loop_on_arbitrary_bytes(data, chunk):
     check_client(data, chunk)
     # a clean block of any payload arrives whole, however the port splits it
-    assert check_client(encode_block(data) + b"\n", chunk) == Block(data)
+    assert check_client(encode_block(data) + b';0,"No error"\n', chunk) == Block(data)
 
 
-@pytest.mark.parametrize("bad", [b"#x12", b"PAT:LOAD #3abc", encode_block(b"hello")[:-1] + b"0",
-                                 encode_block(b"hello") + b"!!"],
-                         ids=["block header", "length digits", "CRC", "no line end"])
+def _errors(endpoint) -> list[bytes]:
+    """Empty the endpoint's error queue: its entries, oldest first."""
+    out = []
+    while not (entry := endpoint.feed(b"SYST:ERR?\n")).startswith(b"0,"):
+        out.append(entry)
+    return out
+
+
+@pytest.mark.parametrize("bad", [b"#x12", b"PAT:LOAD #3abc", encode_block(b"hello") + b"AF14CAA",
+                                 encode_block(b"hello") + b"!!", b'CONF:SEQ "open'],
+                         ids=["block header", "length digits", "v1 CRC", "no line end",
+                              "open string"])
 def test_a_bad_line_split_across_reads_gets_one_error(endpoints, bad):
     # docs/protocol.md: "each unparsable line or block once". The error used to be raised on
     # the part received so far, and the rest of the line, read later, got an error of its own.
     detector = endpoints[2]
     stream = bad + b"\n*IDN?\n"
+    _errors(detector)
     whole = detector.feed(stream)
-    assert whole.count(b"ERR ") == 1 and whole.endswith(b"protocol=1\n"), whole
+    assert len(_errors(detector)) == 1 and whole.endswith(b"protocol=2\n"), whole
     for cut in range(1, len(bad) + 1):
         assert detector.feed(stream[:cut]) + detector.feed(stream[cut:]) == whole, cut
+        assert len(_errors(detector)) == 1, cut
+
+
+@pytest.mark.parametrize("head", [b"", b"CONF:GAIN 1;", b"PAT:LOAD #9999999999", b"#5", b"#x"],
+                         ids=["text", "after a unit", "block over 8 MiB", "block too short",
+                              "bad block header"])
+@pytest.mark.parametrize("read", [1000, 4096, 4097, 9000])
+def test_an_over_long_or_refused_line_is_one_unit_whatever_the_reads(endpoints, head, read):
+    """issue 16: a line over MAX_LINE_BYTES, or one whose block header is refused, is
+    discarded through its terminator however many reads it spans, with one error; the next
+    line is answered."""
+    from contracts.protocol import MAX_LINE_BYTES
+
+    projector = endpoints[0]
+    _errors(projector)
+    line = head + bytes(np.random.default_rng(len(head) + read).choice(
+        np.frombuffer(b"abc,;:#0123456789\"' ", np.uint8), 3 * MAX_LINE_BYTES)) + b"\n"
+    if head == b"#5":
+        line = b"#5" + b"9" * 5 + line[2:]  # waits for 99999 bytes that include the \n
+    replies = b"".join(projector.feed(line[i : i + read]) for i in range(0, len(line), read))
+    replies += projector.feed(b"*IDN?\n")
+    if head == b"#5":  # a block of 99999 bytes may hold newlines: it ends after its length
+        projector.discard_partial()
+        replies += projector.feed(b"*IDN?\n")
+    assert replies.count(b"protocol=2") >= 1
+    errors = _errors(projector)
+    assert len(errors) <= 2 and errors, errors  # #5: one for the line, one for the discard
