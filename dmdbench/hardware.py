@@ -186,6 +186,8 @@ def open_port(url: str, timeout_s: float = DEFAULT_TIMEOUT_S):
     if url.startswith("serial://"):
         target, extra = _serial_path(url, url)
         options.update(extra)
+    if "://" not in target:  # a device path: one host at a time (flock, pyserial's own)
+        options["exclusive"] = True
     return _pyserial.serial_for_url(target, timeout=timeout_s, write_timeout=timeout_s,
                                     **options)
 

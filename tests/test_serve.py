@@ -87,13 +87,20 @@ def test_tcp_links_on_any_free_ports():
         assert all(url.startswith("socket://127.0.0.1:") for url in bench.urls.values())
         identify_all(spec)
         port = int(bench.urls["detector"].rsplit(":", 1)[1])
-        with socket.create_connection(("127.0.0.1", port)) as old, \
-                socket.create_connection(("127.0.0.1", port)) as new:
-            new.settimeout(2.0)
-            new.sendall(b"*IDN?\n")  # the new connection replaces the old one
-            assert new.recv(200).startswith(b"dmdbench,detector-emulator,")
-            old.settimeout(2.0)
-            assert old.recv(200) == b""  # closed by the instrument
+        with socket.create_connection(("127.0.0.1", port)) as first:
+            first.settimeout(2.0)
+            first.sendall(b"*IDN?\n")
+            assert first.recv(200).startswith(b"dmdbench,detector-emulator,")
+            with socket.create_connection(("127.0.0.1", port)) as second:
+                second.settimeout(2.0)  # one client at a time: a clear refusal, then closed
+                assert second.recv(300).startswith(b"instrument in use: detector on 127.0.0.1:")
+                assert second.recv(200) == b""
+            first.sendall(b"*OPC?\n")  # the first is still served
+            assert first.recv(200) == b"1\n"
+        with socket.create_connection(("127.0.0.1", port)) as after:  # free once it closed
+            after.settimeout(2.0)
+            after.sendall(b"*IDN?\n")
+            assert after.recv(200).startswith(b"dmdbench,detector-emulator,")
 
 
 def _free_consecutive_ports() -> int:

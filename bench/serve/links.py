@@ -2,8 +2,10 @@
 
 ``PtyLink``: ``m, s = os.openpty(); tty.setraw(s)`` at once (else the line discipline turns CR
 into LF), the server owns the master and keeps the slave open, so a host may open and close
-``os.ttyname(s)`` as often as it likes. ``TcpLink``: 127.0.0.1 only; one host at a time, a new
-connection replaces the old one (like plugging a serial cable into another computer).
+``os.ttyname(s)`` as often as it likes (the serial drivers open it with pyserial's
+``exclusive=True``, so a second host of theirs is refused). ``TcpLink``: 127.0.0.1 only; one
+host at a time: while the first is connected, a second connection is answered with one line,
+``REFUSED_LINE``, and closed.
 
 Each link thread waits in select() on its fd and a wake-up pipe; ``stop()`` wakes and joins it.
 A reply the host does not read within ``SEND_TIMEOUT_S`` is dropped; a partial command followed
@@ -23,6 +25,8 @@ POLL_S = 0.25
 SEND_TIMEOUT_S = 2.0
 DISCARD_AFTER_S = 2.0
 _READ_BYTES = 1 << 16
+REFUSED_LINE = "instrument in use: {kind} on 127.0.0.1:{port} serves one client at a time; " \
+               "close the other connection first"
 
 
 class _Link:
@@ -165,11 +169,29 @@ class TcpLink(_Link):
 
     def _accept(self) -> None:
         conn, _ = self.server.accept()
-        self._drop_conn()
+        if self._still_connected():
+            try:
+                conn.settimeout(SEND_TIMEOUT_S)
+                conn.sendall(REFUSED_LINE.format(kind=self.endpoint.kind, port=self.port)
+                             .encode() + b"\n")
+            except OSError:
+                pass
+            conn.close()
+            return
         conn.settimeout(SEND_TIMEOUT_S)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.conn = conn
         self.endpoint.reset_stream()
+
+    def _still_connected(self) -> bool:
+        """Whether the current host is still there: what it sent is served first, so a host
+        that closed just before the next one connected is seen gone."""
+        while self.conn is not None:
+            ready, _, _ = select.select([self.conn], [], [], 0.05)
+            if not ready:
+                return True
+            self._serve_conn()
+        return False
 
     def _serve_conn(self) -> None:
         try:
