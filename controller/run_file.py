@@ -6,6 +6,11 @@ every block flushed so far. Closing re-opens it briefly to set ``status`` (compl
 and ``status_reason``. A file whose writer died without closing still says ``running``;
 ``read_run`` reports it as aborted, naming the writer's pid.
 
+Every HDF5 1.10+ tool reads it: it is written with the library version bounds
+``LIBVER = ("v110", "v110")``, the lowest that allow SWMR (recorded in the ``hdf5_libver``
+attribute), never ``"latest"``. Each stream carries ``units`` and ``description`` attributes
+(``/schedule`` also ``columns``), and ``status`` is a variable-length str at every stage.
+
 A run file holds no NaN or inf: a window without any truth (no light in the field during it)
 has its ``/truth`` row stored as (0, 0) with ``/truth_valid`` False, as an invalid centroid is
 stored as (0, 0) with ``/valid`` False.
@@ -27,8 +32,10 @@ from contracts.files import atomic_path
 
 FORMAT = "dmdbench.run"
 FORMAT_VERSION = 1
-_STATUS_LEN = 16
 _REASON_LEN = 512
+LIBVER = ("v110", "v110")
+"""HDF5 library version bounds of every run file: SWMR needs 1.10's formats, nothing newer
+is written, so HDF5 1.10's h5dump and h5py built on any HDF5 >= 1.10 read it."""
 
 # name -> (row shape, dtype); all grow along axis 0.
 STREAMS = {
@@ -43,6 +50,26 @@ STREAMS = {
 }
 REQUIRED = ("config", "patterns/scale", "schedule", "intensities", "centroid", "valid")
 STATUSES = ("running", "complete", "aborted")
+STREAM_ATTRS = {
+    "schedule": {"units": "ns", "columns": ["start_ns", "end_ns", "plane_index"],
+                 "description": "every pattern slot as it happened on the projector's time axis "
+                                "(t = 0 at the start of frame 0); plane_index has no unit"},
+    "intensities": {"units": "photoelectrons (detector units; ADC codes after a digitiser); "
+                             "lit-mirror-ns on the ideal bench",
+                    "description": "the light measured in each slot of /schedule"},
+    "saturated": {"units": "", "description": "the ADC clipped in that slot of /schedule"},
+    "centroid": {"units": "px (moment grid)", "columns": ["x", "y"],
+                 "description": "centroid of each pass of S slots, x = N*I2/I1, y = N*I3/I1; "
+                                "(0, 0) where /valid is False"},
+    "centroid_filtered": {"units": "px (moment grid)", "columns": ["x", "y"],
+                          "description": "/centroid after the median filter"},
+    "valid": {"units": "", "description": "the centroid of that pass is valid"},
+    "truth": {"units": "px (moment grid)", "columns": ["x", "y"],
+              "description": "time-averaged true centroid over the pass's window; (0, 0) where "
+                             "/truth_valid is False"},
+    "truth_valid": {"units": "", "description": "the window of that pass saw light in the field"},
+}
+"""The attributes each stream dataset carries (units and meaning, for any HDF5 tool)."""
 _SAME_LENGTH = (("schedule", "intensities", "saturated"),
                 ("centroid", "valid", "truth", "truth_valid", "centroid_filtered"))
 
@@ -71,9 +98,9 @@ class RunWriter:
         self._file = None
         try:
             with atomic_path(self.path, force) as tmp:
-                with h5py.File(tmp, "x", libver="latest") as f:
+                with h5py.File(tmp, "x", libver=LIBVER) as f:
                     self._create(f, config_toml, patterns_binary, patterns_scale, attrs or {})
-                self._file = h5py.File(tmp, "r+", libver="latest")
+                self._file = h5py.File(tmp, "r+", libver=LIBVER)
                 self._file.swmr_mode = True
         except BaseException:
             if self._file is not None:
@@ -86,8 +113,9 @@ class RunWriter:
     def _create(f, config_toml, patterns_binary, patterns_scale, attrs):
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = FORMAT_VERSION
-        f.attrs.create("status", "running", dtype=h5py.string_dtype(length=_STATUS_LEN))
-        f.attrs.create("status_reason", "", dtype=h5py.string_dtype(length=_REASON_LEN))
+        f.attrs["status"] = "running"  # variable-length str: str in h5py at every stage
+        f.attrs["status_reason"] = ""
+        f.attrs["hdf5_libver"] = ",".join(LIBVER)
         f.attrs["writer_pid"] = os.getpid()
         f.attrs["writer_host"] = socket.gethostname()
         f.attrs["created_unix_s"] = time.time()
@@ -99,8 +127,10 @@ class RunWriter:
                          compression="gzip", compression_opts=1)
         f.create_dataset("patterns/scale", data=np.asarray(patterns_scale, dtype=np.float64))
         for name, (row, dtype) in STREAMS.items():
-            f.create_dataset(name, shape=(0,) + row, maxshape=(None,) + row, dtype=dtype,
-                             chunks=(4096,) + row)
+            ds = f.create_dataset(name, shape=(0,) + row, maxshape=(None,) + row, dtype=dtype,
+                                  chunks=(4096,) + row)
+            for key, value in STREAM_ATTRS.get(name, {}).items():
+                ds.attrs[key] = value
 
     def append(self, **blocks: np.ndarray) -> None:
         """Append rows to any of the streams (``schedule=..., intensities=..., centroid=...``),
@@ -129,7 +159,7 @@ class RunWriter:
             return
         self._closed = True
         self._file.close()
-        with h5py.File(self.path, "r+", libver="latest") as f:
+        with h5py.File(self.path, "r+", libver=LIBVER) as f:
             f.attrs["status"] = status
             f.attrs["status_reason"] = reason[: _REASON_LEN - 1]
             f.attrs["closed_unix_s"] = time.time()
@@ -188,7 +218,7 @@ def _open(path: Path) -> h5py.File:
     as an SWMR reader. (An SWMR reader skips that check, and on a truncated file it retries
     the missing metadata for ever.)"""
     try:
-        return h5py.File(path, "r", libver="latest")
+        return h5py.File(path, "r")
     except OSError as exc:
         text = str(exc)
         if "truncated file" in text:
@@ -198,7 +228,7 @@ def _open(path: Path) -> h5py.File:
                                "written (a crash leaves it whole): copy it again") from None
         if "already open for write" not in text:
             raise
-    return h5py.File(path, "r", libver="latest", swmr=True)
+    return h5py.File(path, "r", swmr=True)
 
 
 def _read(path, f, load_patterns) -> Run:

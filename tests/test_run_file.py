@@ -86,3 +86,48 @@ def _root():
     from pathlib import Path
 
     return Path(__file__).resolve().parents[1]
+
+
+def test_run_files_keep_to_hdf5_1_10_and_say_what_each_stream_holds(tmp_path):
+    """issue 10: the lowest library bounds that allow SWMR, units and columns on every stream,
+    ``status`` a str while running and after."""
+    from controller.run_file import LIBVER, STREAM_ATTRS
+
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(schedule=np.array([[0, 45, 0]]), intensities=np.array([1.0]), valid=[True],
+             centroid=[[1.0, 2.0]])
+    with h5py.File(path, "r", swmr=True) as live:  # how to follow a live run (README)
+        assert live.attrs["status"] == "running" and isinstance(live.attrs["status"], str)
+        assert live["intensities"].shape == (1,)
+    w.close()
+    with h5py.File(path, "r") as f:
+        assert f.attrs["status"] == "complete" and isinstance(f.attrs["status"], str)
+        assert f.attrs["hdf5_libver"] == ",".join(LIBVER) == "v110,v110"
+        assert f.id.get_access_plist().get_libver_bounds()[0] <= h5py.h5f.LIBVER_V110
+        for name, attrs in STREAM_ATTRS.items():
+            assert set(attrs) <= set(f[name].attrs), name
+        assert list(f["schedule"].attrs["columns"]) == ["start_ns", "end_ns", "plane_index"]
+        assert f["schedule"].attrs["units"] == "ns"
+        assert "px" in f["centroid"].attrs["units"]
+    assert read_run(path).status == "complete"
+
+
+def test_h5dump_reads_a_run_file_header(tmp_path):
+    """``h5dump -H`` (HDF5 1.10's where installed: apt hdf5-tools) reads a run file with no
+    error, during the run and after it."""
+    import shutil
+
+    h5dump = shutil.which("h5dump")
+    if h5dump is None:
+        pytest.skip("h5dump not installed (apt install hdf5-tools)")
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(schedule=np.array([[0, 45, 0]]), intensities=np.array([1.0]), valid=[True],
+             saturated=[False], centroid=[[1.0, 2.0]])
+    w.close()
+    done = subprocess.run([h5dump, "-H", str(path)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "error" not in (done.stdout + done.stderr).lower(), \
+        done.stderr
+    for name in ("/valid", "/saturated", "/patterns", "binary", "units", "status"):
+        assert name.strip("/") in done.stdout
