@@ -41,9 +41,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from contracts.patterns.bitplanes import check_plane_time
 from contracts.ports import HardwareError
 from contracts.protocol.error_queue import ErrorQueue
-from contracts.patterns.bitplanes import check_plane_time
 from contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_message
 from contracts.protocol.server import Server
 from contracts.protocol.spec import PROTOCOL_VERSION

@@ -1,11 +1,12 @@
 """The protocol server of one instrument: bytes in, reply bytes out (no I/O, no threads).
 
 ``Endpoint(device)`` wraps an emulated device (bench/instruments/emulated.py) in the shared
-line-protocol server (contracts.protocol.server: message assembly, one reply per command,
-the SCPI error queue) with the instrument's command handlers (bench/serve/handlers.py); it is
-the reference implementation of docs/protocol.md. Commands run on the device under the bench's
-lock. A device's HardwareError is answered -221, a ValueError or TypeError -222; a device that
-raises DeviceTimeout (an injected stall) gets no reply at all.
+SCPI server (contracts.protocol.server: message assembly, silent commands, answered queries,
+the error queue and the IEEE 488.2 status model) with the instrument's command handlers
+(bench/serve/handlers.py); it is the reference implementation of docs/protocol.md. Commands
+run on the device under the bench's lock. A device's HardwareError is queued as -221, a
+ValueError or TypeError -222; a device that raises DeviceTimeout (an injected stall) gets its
+whole message abandoned: no reply at all.
 """
 
 from __future__ import annotations

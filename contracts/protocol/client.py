@@ -18,12 +18,12 @@ timeout, a CRC mismatch or a garbled reply; commands are sent once; an error is 
 
 from __future__ import annotations
 
-import serial as pyserial
-
-from contracts.ports import HardwareError, Identity
 import time
 import zlib
 
+import serial as pyserial
+
+from contracts.ports import HardwareError, Identity
 from contracts.protocol.framing import (
     Block,
     CrcError,
