@@ -228,24 +228,26 @@ def test_a_stalled_detector_times_out_naming_device_and_command(hw, sequence, pa
 
 
 @pytest.mark.parametrize("sample_period_ns", [0, 1_000, 3_000])
-def test_emulated_and_pty_runs_are_identical_to_the_bit(bench, patterns, sample_period_ns):
+def test_emulated_pty_and_tcp_runs_are_identical_to_the_bit(bench, patterns, sample_period_ns):
     sequence = moving_box(12, "uint8")
     bench.world.faults = Faults()
     runs = []
-    for spec in ("emulated://?backend=numpy", bench.hardware_spec):
-        with open_hardware(spec, timeout_s=2.0) as hardware:
-            for device in hardware.devices().values():
-                device.reset()
-            hardware.detector.configure(gain=1.25)
-            runs.append(acquire(hardware, sequence, patterns, phase_ns=-1234,
-                                sample_period_ns=sample_period_ns, chunk=33))
-    emulated, pty = runs
-    assert len(emulated) == len(pty)
-    for a, b in zip(emulated, pty, strict=True):
-        assert a.last == b.last
-        for field in ("values", "markers", "t_ns", "saturated"):
-            assert np.asarray(getattr(a, field)).tobytes() == \
-                np.asarray(getattr(b, field)).tobytes(), field
+    with serve("tcp", backend="numpy") as tcp:
+        for spec in ("emulated://?backend=numpy", bench.hardware_spec, tcp.hardware_spec):
+            with open_hardware(spec, timeout_s=2.0) as hardware:
+                for device in hardware.devices().values():
+                    device.reset()
+                hardware.detector.configure(gain=1.25)
+                runs.append(acquire(hardware, sequence, patterns, phase_ns=-1234,
+                                    sample_period_ns=sample_period_ns, chunk=33))
+    emulated = runs[0]
+    for other in runs[1:]:
+        assert len(emulated) == len(other)
+        for a, b in zip(emulated, other, strict=True):
+            assert a.last == b.last
+            for field in ("values", "markers", "t_ns", "saturated"):
+                assert np.asarray(getattr(a, field)).tobytes() == \
+                    np.asarray(getattr(b, field)).tobytes(), field
 
 
 def test_g_is_computed_once_for_two_pattern_periods(monkeypatch, patterns):
