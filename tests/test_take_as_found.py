@@ -74,3 +74,10 @@ def test_an_instrument_serves_one_client_at_a_time():
             with pytest.raises(HardwareError):
                 open_hardware(tcp.hardware_spec, timeout_s=0.5, retries=0)
         _passes(tcp.hardware_spec)  # free again once the first host closed
+
+
+def test_a_pty_instrument_is_opened_by_one_host_at_a_time(bench):
+    with open_hardware(bench.hardware_spec, timeout_s=2.0):
+        with pytest.raises(HardwareError, match="cannot open .*exclusively lock"):
+            open_hardware(bench.hardware_spec, timeout_s=0.5, retries=0)
+    _passes(bench.hardware_spec)
