@@ -28,7 +28,6 @@ discarded through its terminator (one error).
 from __future__ import annotations
 
 import re
-import zlib
 from dataclasses import dataclass
 
 from contracts.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
@@ -118,11 +117,6 @@ class Reply:
         """The whole reply as text (blocks as ``#<len bytes>``), for messages."""
         return ";".join(u.text if isinstance(u, Line) else f"#<{len(u.payload)} bytes>"
                         for u in self.units)
-
-
-def crc32_hex(data) -> bytes:
-    """CRC-32 (zlib) of ``data`` as 8 upper-case hex digits."""
-    return b"%08X" % zlib.crc32(data)
 
 
 def encode_block(payload: bytes) -> bytes:

@@ -140,10 +140,6 @@ class Server:
         return b";".join(encode_block(r.payload) if isinstance(r, Block)
                          else str(r).encode("ascii", "replace") for r in replies) + b"\n"
 
-    def handle(self, command: Command | None) -> bytes:
-        """The reply to one parsed unit sent alone (b"" for a command or an error)."""
-        return self.run(() if command is None else (command,))
-
     def _resolve(self, command: Command, path: str) -> tuple[str, str]:
         """(canonical name, the subsystem path for the next unit)."""
         name = canonical(command.name)
