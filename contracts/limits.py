@@ -19,6 +19,18 @@ DEFAULT_PATTERN_PERIOD_NS = 45_000
 DEFAULT_MEDIAN = 5
 """Centroids in the default median filter of the tracked path."""
 
+
+def check_median(text) -> int:
+    """A median filter length (the CLI's ``--median`` and the console's ``CONF:MED``): a whole
+    number >= 1, 1 turning the filter off; ValueError with the one message otherwise."""
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"must be a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise ValueError(f"must be >= 1 (1 turns the filter off), got {value}")
+    return value
+
 MAX_PROGRAM_STEPS = 256
 """Most steps in DMD 2's display program (an 8-bit bit-plane encoding needs 17)."""
 MAX_PROGRAM_UNITS = 1 << 16

@@ -6,8 +6,8 @@ go on the error queue (``SYST:ERR?``) and the event status register, the common 
 (``*OPC?``, ``*ESR?``, ``*STB?`` ...) are there, and binary replies are definite-length blocks
 with nothing after them. So the host's ``contracts.protocol.client.ProtocolClient`` (and
 pyvisa) drive this console too. Settings are checked by the same functions as the command
-line's (``CONF:PAT:TIME`` by contracts.patterns.bitplanes.check_plane_time: >= 44 µs), with
-the same messages.
+line's (``CONF:PAT:TIME`` by contracts.patterns.bitplanes.check_plane_time: >= 44 µs;
+``CONF:MED`` by contracts.limits.check_median: >= 1), with the same messages.
 
     *IDN?                 dmdbench,controller-firmware,<serial>,<version> protocol=2
     *RST                  abort any run, reset the devices, forget the configuration
@@ -41,6 +41,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from contracts.limits import check_median
 from contracts.patterns.bitplanes import check_plane_time
 from contracts.ports import HardwareError
 from contracts.protocol.error_queue import ErrorQueue
@@ -146,7 +147,10 @@ class ControllerConsole:
         return self._settings["pattern_period_ns"]
 
     def _conf_med(self, arg):
-        self._settings["median"] = _positive_int(arg, "CONF:MED")
+        try:
+            self._settings["median"] = check_median(arg)  # the command line's check
+        except ValueError as exc:
+            raise ConsoleError(-222, f"CONF:MED {arg}: {exc}") from None
 
     def _conf_samp(self, arg):
         self._settings["sample_period_ns"] = _positive_int(arg, "CONF:SAMP", allow_zero=True)

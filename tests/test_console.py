@@ -94,6 +94,12 @@ def test_the_console_checks_settings_as_the_command_line_does():
     assert _do(c, "CONF:PAT:TIME 45e3") == "OK" and _ask(c, "CONF:PAT:TIME?") == "45000"
     assert _do(c, "CONF:SEQ 'tiny'") == "OK" and _do(c, 'CONF:SEQ "tiny"') == "OK"
     assert _do(c, 'CONF:SEQ "nowhere"').startswith("ERR -222,")
+    from dmdbench.cli.arguments import median_length
+
+    with pytest.raises(Exception) as cli_median:
+        median_length("0")
+    assert _do(c, "CONF:MED 0") == f'ERR -222,"Data out of range; CONF:MED 0: {cli_median.value}"'
+    assert _do(c, "CONF:MED 3") == "OK"
 
 
 def test_a_full_error_queue_keeps_the_oldest_and_ends_in_queue_overflow():

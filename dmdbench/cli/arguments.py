@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from contracts.limits import DEFAULT_MEDIAN
+from contracts.limits import DEFAULT_MEDIAN, check_median
 
 DEFAULT_SEQUENCE = "fig5"
 DEFAULT_HARDWARE = "emulated://"
@@ -26,14 +26,12 @@ HARDWARE_HELP = ('instruments: "emulated://" (default), one serial URL, or '
 
 
 def median_length(text: str) -> int:
-    """``--median``: a window length >= 1 (1 turns the filter off)."""
+    """``--median``: a window length >= 1 (1 turns the filter off); contracts.limits'
+    check_median, which the console's CONF:MED uses too."""
     try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 (1 turns the filter off), got {value}")
-    return value
+        return check_median(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def positive_int(text: str) -> int:
