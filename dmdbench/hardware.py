@@ -186,6 +186,8 @@ def open_port(url: str, timeout_s: float = DEFAULT_TIMEOUT_S):
     if url.startswith("serial://"):
         target, extra = _serial_path(url, url)
         options.update(extra)
+    if "://" not in target:  # a device path: one host at a time (flock, pyserial's own)
+        options["exclusive"] = True
     return _pyserial.serial_for_url(target, timeout=timeout_s, write_timeout=timeout_s,
                                     **options)
 
@@ -306,7 +308,9 @@ def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s)
         options["slow_timeout_s"] = slow_timeout_s
     device = classes[kind](port, **options)
     try:
+        device.synchronise()  # take the instrument as found: line noise, a dead host
         _check_identity(kind, url, device)
+        device.take_over()  # left playing, left configured: ABOR, *RST
     except BaseException:
         device.close()
         raise
