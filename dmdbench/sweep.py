@@ -115,7 +115,7 @@ class SweepSpec:
 
 def load_spec(path) -> SweepSpec:
     """Read and check a sweep spec (strict: unknown keys, bad types and ranges are errors)."""
-    from contracts.patterns.bitplanes import parse_encoding
+    from contracts.patterns.strategies import pattern_name
     from dmdbench.tradeoff import plane_time_ns
 
     source = str(path)
@@ -135,7 +135,7 @@ def load_spec(path) -> SweepSpec:
     patterns = _strings(table, "patterns", SweepSpec.patterns)
     for i, name in enumerate(patterns):
         try:
-            parse_encoding(name)
+            pattern_name(name)
         except ValueError as exc:
             raise table.error(f"patterns[{i}]", str(exc)) from None
     spec = SweepSpec(
@@ -205,9 +205,10 @@ def _sequence(name_or_path: str):
 
 @functools.lru_cache(maxsize=32)
 def _encoding(name: str):
-    from contracts.patterns.bitplanes import encoding_for
+    """The PlaneEncoding of a pattern choice: an encoding or a strategy (moments2, ...)."""
+    from contracts.patterns.strategies import pattern_name, plan_for
 
-    return encoding_for(name)
+    return plan_for(pattern_name(name))
 
 
 def compute_point(task: dict) -> dict:
@@ -241,7 +242,7 @@ def _measure(task: dict, seed: int) -> dict:
     params, backend, config = task["params"], task["backend"], task["config"]
     seq = _sequence(task["sequence_path"])
     enc = _encoding(params["pattern"])
-    check_config_encodings(config, [params["pattern"]])
+    check_config_encodings(config, [params["pattern"]])  # strategies and encodings alike
     inner = inner_for(seq, enc, backend)
     t_ns = plane_time_ns(params["pattern_time_us"])
     point = Point(enc.name, t_ns / 1000, params["photons"])
@@ -253,7 +254,7 @@ def _measure(task: dict, seed: int) -> dict:
                         seq.truth_centroid_grid, seq.frame_period_ns)
     pattern_ns = enc.pattern_time_ns(t_ns)
     return {"pattern_period_us": pattern_ns / 1000,
-            "frame_rate_hz": 1e9 / (pattern_ns * enc.pattern_count),
+            "frame_rate_hz": result.frame_rate_hz,
             "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
             "rmse_px": result.errors["rmse_px"], "rmse_raw_px": raw["rmse_px"],
             "max_error_px": result.errors["max_error_px"]}

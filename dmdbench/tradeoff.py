@@ -130,14 +130,15 @@ def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
 
 
 def check_config_encodings(config, encodings) -> None:
-    """A bench config (not ideal) runs single-plane encodings only (one uniform clock)."""
-    from contracts.patterns.strategies import plan_for
+    """A bench config (not ideal) runs encodings that show each plane once for one tick (its
+    clock effects act on one uniform pattern clock): not bit-planes."""
+    from contracts.patterns.strategies import pattern_name, plan_for
 
     if config is None:
         return
     for name in encodings:
-        enc = plan_for(name)
-        if enc.planes.shape[0] != enc.pattern_count:
+        enc = plan_for(pattern_name(name))
+        if enc.steps != tuple((q, 1) for q in range(enc.planes.shape[0])):
             raise ValueError(f"--encodings {name} with --config {config.name}: the config's "
                              "clock effects act on one uniform pattern clock; use single-plane "
                              "encodings (dithered, grey) or --config ideal")

@@ -325,3 +325,17 @@ def test_a_scheduler_started_by_hand_gives_the_same_results(tmp_path, small):
                 except ProcessLookupError:
                     pass
                 proc.wait(timeout=60)
+
+
+def test_a_sweep_spec_takes_pattern_strategies(tmp_path):
+    """``patterns`` takes the strategies as well as the encodings; a bad one names the key."""
+    from dmdbench.sweep import _encoding, load_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nsequences = ["static-disk"]\npatterns = ["dithered", "moments2", '
+                    '"complementary+grey", "bitplanes:2"]\n')
+    names = load_spec(spec).patterns
+    assert [len(_encoding(n).steps) for n in names] == [3, 9, 6, 5]
+    spec.write_text('[sweep]\npatterns = ["moments3"]\n')
+    with pytest.raises(ValueError, match=r"patterns\[0\]"):
+        load_spec(spec)

@@ -82,6 +82,17 @@ def split_encoding_name(name: str) -> tuple[str, str]:
     return strategy, base
 
 
+def pattern_name(name: str) -> str:
+    """A sweep's or a script's pattern choice as an encoding name: a strategy alone
+    (``moments2``: shown by dithered patterns) or an encoding name (``dithered``,
+    ``bitplanes:4``, ``complementary+grey``); raises naming the choices."""
+    text = str(name).strip()
+    if text in STRATEGY_NAMES:
+        return encoding_name(text)
+    split_encoding_name(text)
+    return text
+
+
 def encoding_name(strategy: str, encoding: str = "dithered") -> str:
     """The encoding name of ``strategy`` shown by ``encoding`` (checked)."""
     strategy = check_strategy(strategy)
