@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from contracts import geometry
+from contracts.limits import PACKINGS as FRAME_PACKINGS
 
-PACKINGS = ("alp_binary_topdown", "uint8")
+PACKINGS = tuple(FRAME_PACKINGS)  # the frame packings of contracts.limits, in their order
 _CHUNK_BYTES = 16 << 20
 
 

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PACKINGS = ("alp_binary_topdown", "uint8", "float")
+from contracts.limits import PACKINGS as FRAME_PACKINGS
+
+PACKINGS = (*FRAME_PACKINGS, "float")  # the sequence packings, and float frames (optics)
 """Frame packings understood by the engines."""
 
 INT32_MAX = np.iinfo(np.int32).max
