@@ -15,6 +15,16 @@ URL forms:
     /dev/pts/5, COM3                            a device path as it is
     socket://HOST:PORT, rfc2217://HOST:PORT,    any pyserial URL, passed to serial_for_url
     loop://, spy://..., hwgrep://..., alt://...
+    alp://N[?version=4.2&lib=DIR&trigger=internal|in]
+                                                a ViALUX ALP-4 board through alp4lib
+                                                (projector or pattern_dmd; pip install
+                                                'dmdbench[alp]'), controller/drivers/alp.py
+    spcm:///dev/spcm0[?range_mv=500&rate_hz=N]  a Spectrum M4i through spcm (detector; pip
+                                                install 'dmdbench[spcm]'),
+                                                controller/drivers/spcm.py
+
+Vendor instruments (alp://, spcm://) and emulated:// ones do not mix: an emulated detector
+measures the emulated DMDs' light, which a real DMD never shows (docs/hardware.md).
 
 A bench config (bench.config: the emulated bench's physics) can also be given as
 ``open_hardware(spec, config=cfg, seed=N)``; it must agree with the URL's when both are given.
@@ -48,7 +58,9 @@ PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110
 ALLOWED_FORMS = ("emulated://[?backend=opencl|numpy&seed=N&config=NAME], "
                  "serial:///dev/ttyX[?baud=N], "
                  "a device path (/dev/pts/5, COM3), socket://HOST:PORT, rfc2217://HOST:PORT, "
-                 "loop://, spy://...; or projector=URL,pattern_dmd=URL,detector=URL")
+                 "loop://, spy://..., alp://N, spcm:///dev/spcm0; "
+                 "or projector=URL,pattern_dmd=URL,detector=URL")
+VENDOR_SCHEMES = ("alp", "spcm")
 
 __all__ = ["DeviceTimeout", "EmulatedWorld", "Faults", "Hardware", "HardwareError",
            "open_hardware", "open_port", "parse_hardware_spec"]
@@ -106,7 +118,33 @@ def parse_hardware_spec(spec: str) -> dict[str, str]:
     missing = [k for k in KINDS if k not in urls]
     if missing:
         raise _spec_error(spec, f"missing {', '.join(missing)}")
+    _check_vendor_mix(urls, spec)
     return urls
+
+
+def _vendor(url: str) -> bool:
+    return url.partition("://")[0] in VENDOR_SCHEMES
+
+
+def _check_vendor_mix(urls: dict, spec: str) -> None:
+    """Each vendor URL names an instrument of its kind, one board per DMD, and none is mixed
+    with emulated:// instruments."""
+    vendor = {k: u for k, u in urls.items() if _vendor(u)}
+    for kind, url in vendor.items():
+        want = ("projector", "pattern_dmd") if url.startswith("alp://") else ("detector",)
+        if kind not in want:
+            what = ("an ALP board is a DMD" if url.startswith("alp")
+                    else "a Spectrum card is a detector")
+            raise _spec_error(f"{kind}={url}", f"{what}: give it as {' or '.join(want)}")
+    alp = [u.partition("?")[0] for u in vendor.values() if u.startswith("alp://")]
+    if len(alp) != len(set(alp)):
+        raise _spec_error(spec, "one ALP board cannot be both DMDs: give each its own alp://N")
+    emulated = [k for k, u in urls.items() if u.startswith("emulated://")]
+    if vendor and emulated:
+        raise _spec_error(spec, f"{', '.join(emulated)} emulated with {', '.join(vendor)} real: "
+                                "an emulated detector measures the emulated DMDs' light, which "
+                                "a real DMD never shows (and a real detector sees no emulated "
+                                "DMD): make all three real, or all emulated://")
 
 
 def check_url(url: str, part: str) -> str:
@@ -120,6 +158,8 @@ def check_url(url: str, part: str) -> str:
         raise _spec_error(part, "not a URL or a device path")
     if scheme == "emulated":
         _emulated_options(url, part)
+    elif scheme in VENDOR_SCHEMES:
+        _vendor_options(url, part)
     elif scheme == "serial":
         _serial_path(url, part)
     elif scheme not in PYSERIAL_SCHEMES:
@@ -127,6 +167,16 @@ def check_url(url: str, part: str) -> str:
     elif scheme in ("socket", "rfc2217"):
         _host_port(url, part)
     return url
+
+
+def _vendor_options(url: str, part: str) -> dict:
+    from controller.drivers.alp import parse_alp_url
+    from controller.drivers.spcm import parse_spcm_url
+
+    try:
+        return (parse_alp_url if url.startswith("alp://") else parse_spcm_url)(url)
+    except ValueError as exc:
+        raise _spec_error(part, str(exc)) from None
 
 
 def _host_port(url: str, part: str) -> tuple[str, int]:
@@ -204,6 +254,7 @@ def open_hardware(spec: str = "emulated://", *, timeout_s: float = DEFAULT_TIMEO
     instruments, or where they contradict the URL's options or ``world``.
     """
     urls = parse_hardware_spec(spec)
+    require_vendor_libraries(urls)
     devices, opened = {}, []
     if not _any_emulated(urls):
         refuse_config_for_real_instruments(config, spec)
@@ -213,8 +264,12 @@ def open_hardware(spec: str = "emulated://", *, timeout_s: float = DEFAULT_TIMEO
         world = _world_for(urls, config, seed)
     try:
         for kind, url in urls.items():
-            device = (_emulated(kind, world, url) if url.startswith("emulated://")
-                      else _serial(kind, url, timeout_s, retries, slow_timeout_s))
+            if url.startswith("emulated://"):
+                device = _emulated(kind, world, url)
+            elif _vendor(url):
+                device = _vendor_device(kind, url)
+            else:
+                device = _serial(kind, url, timeout_s, retries, slow_timeout_s)
             opened.append(device)
             devices[kind] = device
     except BaseException:
@@ -290,6 +345,37 @@ _EMULATED = {"projector": EmulatedProjector, "pattern_dmd": EmulatedPatternDMD,
 
 def _emulated(kind: str, world: EmulatedWorld, url: str):
     return _EMULATED[kind](world, url)
+
+
+def require_vendor_libraries(urls: dict) -> None:
+    """Before anything is opened: every vendor package the spec needs is importable, or one
+    MissingDriverLibrary naming each missing one and how to install it."""
+    from controller.drivers.alp import import_alp4
+    from controller.drivers.spcm import import_spcm
+    from controller.drivers.vendor import MissingDriverLibrary
+
+    missing = []
+    for scheme, load in (("alp", import_alp4), ("spcm", import_spcm)):
+        needed = [u for u in urls.values() if u.startswith(f"{scheme}://")]
+        if needed:
+            try:
+                load(needed[0])
+            except MissingDriverLibrary as exc:
+                missing.append(str(exc))
+    if missing:
+        raise MissingDriverLibrary("; ".join(missing))
+
+
+def _vendor_device(kind: str, url: str):
+    """An alp:// or spcm:// driver; MissingDriverLibrary (an OSError: one line, exit 2 in the
+    CLI) when the vendor's package or library is not installed."""
+    if url.startswith("alp://"):
+        from controller.drivers.alp import open_alp
+
+        return open_alp(kind, url)
+    from controller.drivers.spcm import open_spcm
+
+    return open_spcm(kind, url)
 
 
 def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s):

@@ -48,8 +48,12 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
                  controller_options: dict | None = None) -> list[Check]:
     """Every check against ``hardware`` (a spec for ``controller.drivers.open_hardware`` or a
     hardware object); never raises for a failing device, only reports it."""
+    from controller.drivers.vendor import MissingDriverLibrary
+
     try:
         hw, owned = _open(hardware)
+    except MissingDriverLibrary:
+        raise  # software missing on this host, not a failing device: the CLI says so, exit 2
     except Exception as exc:  # a bad spec, a missing port: the first (and only) row says so
         return [Check("open hardware", False, f"{type(exc).__name__}: {exc}")]
     try:

@@ -1,0 +1,326 @@
+"""``spcm://...`` driver: the detector port over a Spectrum M4i digitizer (behind the PMM02),
+through Spectrum's ``spcm`` package (which loads their spcm_win64.dll / libspcm_linux.so).
+
+    spcm:///dev/spcm0[?range_mv=500&rate_hz=250000000]
+    spcm://TCPIP::192.168.1.10::inst0::INSTR          (a card in a digitizerNETBOX)
+
+The card samples; it does not integrate. So:
+
+- Acquisition is FIFO (SPC_REC_FIFO_SINGLE), channel 0 (the PMT), input range ``range_mv``
+  (±mV, one of the card's ranges), started by the trigger on EXT0: DMD 1's SYNCH OUT, whose
+  first edge is the start of frame 0, so sample i is at t = i / rate on the projector's axis.
+- Markers come from the multi-purpose lines, set to SPCM_XMODE_DIGIN and recorded with every
+  sample: X0 = DMD 1's SYNCH OUT (every frame; the run ends one frame period after its last
+  edge), X1 = DMD 2's SYNCH OUT 1 (every picture: MARK_SLOT on its rising edge), X2 = DMD 2's
+  SYNCH OUT 2 (the first step: MARK_FIRST). The bit layout of a sample word is in ``decode``.
+- ``configure(sample_period_ns=P > 0)`` samples at 10^9/P Hz and hands out every sample;
+  ``sample_period_ns=0`` (per-slot) samples at ``rate_hz`` and sums each slot's samples on the
+  host (a slot runs from one X1 edge to the next); samples before the first slot are dropped.
+- Data streams through ``DataTransfer`` (a ring buffer, ``notify_samples`` per block).
+- The card has no per-slot gain: ``configure(gain != 1)`` is refused (the PMT's gain is its
+  PMM02 control voltage; the card's range is ``range_mv``), never faked.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from urllib.parse import parse_qsl
+
+import numpy as np
+
+from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, HardwareError, Identity, SampleBlock
+from contracts.protocol.client import DeviceTimeout
+from controller.drivers.vendor import MissingDriverLibrary, vendor_module
+
+DEFAULT_RANGE_MV = 500  # the bench config's default digitizer input range (±0.5 V)
+DEFAULT_RATE_HZ = 250_000_000
+NOTIFY_SAMPLES = 64 * 1024  # a multiple of 4 kiB of 8- or 16-bit samples, as the card needs
+BUFFER_SAMPLES = 16 * NOTIFY_SAMPLES
+X_FRAME, X_SLOT, X_FIRST = 0, 1, 2  # multi-purpose line of each signal
+ANALOG_BITS = 13  # the low bits of a sample word; X0..X2 ride in bits 13..15
+
+__all__ = ["MissingDriverLibrary", "SpcmDetector", "decode", "open_spcm", "parse_spcm_url"]
+
+
+def parse_spcm_url(url: str) -> dict:
+    """{"identifier": str, "range_mv": int, "rate_hz": int} of a ``spcm://ID[?...]`` URL."""
+    if not url.startswith("spcm://"):
+        raise ValueError(f"{url!r}: not a spcm:// URL")
+    ident, _, query = url[len("spcm://"):].partition("?")
+    if not ident:
+        raise ValueError(f"{url!r}: spcm:// needs the card, e.g. spcm:///dev/spcm0 or "
+                         "spcm://TCPIP::HOST::inst0::INSTR")
+    options = {"identifier": ident, "range_mv": DEFAULT_RANGE_MV, "rate_hz": DEFAULT_RATE_HZ}
+    for key, value in parse_qsl(query, keep_blank_values=True):
+        if key in ("range_mv", "rate_hz") and value.isdigit() and int(value) > 0:
+            options[key] = int(value)
+        else:
+            raise ValueError(f"{url!r}: bad option {key}={value!r} (range_mv=N, rate_hz=N)")
+    return options
+
+
+def open_spcm(kind: str, url: str, module=None) -> SpcmDetector:
+    options = parse_spcm_url(url)
+    if kind != "detector":
+        raise ValueError(f"{url!r}: a Spectrum digitizer is the detector, not the {kind}")
+    spcm = module if module is not None else import_spcm(url)
+    return SpcmDetector(spcm, url=url, **options)
+
+
+def import_spcm(url: str):
+    """Spectrum's ``spcm`` module, or MissingDriverLibrary saying how to install it."""
+    return vendor_module("spcm", url=url, package="spcm", extra="spcm",
+                         native="Spectrum's driver (spcm_win64.dll / libspcm_linux.so, from "
+                                "the Spectrum driver installer)")
+
+
+def decode(words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(analog codes int64, X-line bits uint8) of channel-0 sample words: the low
+    ``ANALOG_BITS`` bits are the signed ADC code, bits 13, 14, 15 the lines X0, X1, X2 (the
+    layout the bring-up checks, docs/hardware.md)."""
+    w = np.asarray(words).astype(np.int64) & 0xFFFF
+    analog = w & ((1 << ANALOG_BITS) - 1)
+    analog = np.where(analog >= 1 << (ANALOG_BITS - 1), analog - (1 << ANALOG_BITS), analog)
+    return analog, ((w >> ANALOG_BITS) & 0b111).astype(np.uint8)
+
+
+class SpcmDetector(Detector):
+    """The PMT's voltage on an M4i, with DMD 1 and DMD 2's synch outputs on X0..X2."""
+
+    def __init__(self, spcm, *, url: str, identifier: str, range_mv: int, rate_hz: int):
+        self.url, self.api, self.range_mv, self.rate_hz = url, spcm, range_mv, rate_hz
+        self.card = None
+        try:
+            self.card = spcm.Card(identifier)
+            self.card.open()
+        except spcm.SpcmException as exc:
+            raise HardwareError(self.kind, "open", f"cannot open {identifier}: {exc} "
+                                               f"[{url}]") from exc
+        try:
+            if self.card.function_type() != spcm.SPCM_TYPE_AI:
+                raise HardwareError(self.kind, "open", f"{identifier} is not a digitizer "
+                                    f"({self.card.product_name()}) [{url}]")
+        except BaseException:
+            self.close()
+            raise
+        self._period_ns = 0
+        self._clear()
+
+    def _clear(self) -> None:
+        self.state = "idle"
+        self.transfer = None
+        self._blocks = None
+        self._seen = 0  # samples read from the card
+        self._prev_x = 0  # X bits of the last sample read
+        self._frame_edges: list[int] = []
+        self._slot = None  # per-slot mode: [start, marker, sum, saturated] of the open slot
+        self._out: deque = deque()  # (values, markers, t_ns, saturated) ready to hand out
+        self._end = None  # sample index where the run ends, once known
+
+    def _card_call(self, command: str, fn, *args):
+        try:
+            return fn(*args)
+        except self.api.SpcmTimeout as exc:
+            raise DeviceTimeout(self.kind, command, f"{exc} [{self.url}]") from exc
+        except self.api.SpcmException as exc:
+            raise HardwareError(self.kind, command, f"{exc} [{self.url}]") from exc
+
+    def _refuse(self, command: str, why: str):
+        raise HardwareError(self.kind, command, f"{why} [{self.url}]")
+
+    def _identify_hw(self) -> Identity:
+        name = self._card_call("identify", self.card.product_name)
+        sn = self._card_call("identify", self.card.sn)
+        return Identity("Spectrum", str(name), str(sn), "spcm")
+
+    def _status_hw(self) -> str:
+        return self.state
+
+    def _configure_hw(self, gain: float, sample_period_ns: int) -> None:
+        if self.state in ("armed", "running"):
+            self._refuse("configure", f"detector is {self.state}: stop it first")
+        if gain != 1.0:
+            self._refuse("configure", f"gain {gain}: the M4i has no gain of its own; set the "
+                                      "PMT's gain on the PMM02 and the card's input range with "
+                                      "?range_mv= in the URL, and configure gain=1")
+        if sample_period_ns and 10**9 % sample_period_ns:
+            self._refuse("configure", f"sample_period_ns {sample_period_ns}: the card samples "
+                                      "at whole Hz; use a period that divides 10^9 ns")
+        self._period_ns = sample_period_ns
+
+    def _configuration_hw(self) -> dict:
+        return {"gain": 1.0, "sample_period_ns": self._period_ns}
+
+    def _rate(self) -> int:
+        return 10**9 // self._period_ns if self._period_ns else self.rate_hz
+
+    def _arm_hw(self) -> None:
+        if self.state in ("armed", "running"):
+            self._stop_hw()
+        self._clear()
+        spcm, card, call = self.api, self.card, self._card_call
+        call("card_mode", card.card_mode, spcm.SPC_REC_FIFO_SINGLE)
+        channels = call("channels", spcm.Channels, card, spcm.CHANNEL0)
+        call("amp", channels[0].amp, self.range_mv)
+        clock = call("clock", spcm.Clock, card)
+        call("clock mode", clock.mode, spcm.SPC_CM_INTPLL)
+        got = call("sample_rate", clock.sample_rate, self._rate())
+        if got != self._rate():
+            self._refuse("arm", f"the card samples at {got} Hz, not the {self._rate()} Hz "
+                                "asked: choose a rate it has")
+        trigger = call("trigger", spcm.Trigger, card)
+        call("trigger", trigger.or_mask, spcm.SPC_TMASK_EXT0)
+        call("trigger", trigger.ext0_mode, spcm.SPC_TM_POS)
+        lines = call("multi-purpose I/O", spcm.MultiPurposeIOs, card)
+        for x in (X_FRAME, X_SLOT, X_FIRST):
+            if not call("x_mode", lines[x].avail_modes) & spcm.SPCM_XMODE_DIGIN:
+                self._refuse("arm", f"line X{x} cannot be a digital input on this card: the "
+                                    "markers need X0..X2 as DIGIN (docs/hardware.md)")
+            call("x_mode", lines[x].x_mode, spcm.SPCM_XMODE_DIGIN)
+        self.transfer = call("DataTransfer", spcm.DataTransfer, card)
+        call("allocate_buffer", self.transfer.allocate_buffer, BUFFER_SAMPLES)
+        call("start_buffer_transfer", lambda: self.transfer.start_buffer_transfer(
+            spcm.M2CMD_DATA_STARTDMA, notify_samples=NOTIFY_SAMPLES))
+        call("start", card.start, spcm.M2CMD_CARD_ENABLETRIGGER)
+        self._blocks = iter(self.transfer)
+        self.state = "armed"
+
+    def _fetch_hw(self, max_samples: int) -> SampleBlock:
+        if self.state not in ("armed", "running", "done"):
+            self._refuse("fetch", "the detector is not armed: arm it first")
+        while self._pending() < max_samples and self._end_not_handed_out():
+            self._read_block()
+        return self._hand_out(max_samples)
+
+    def _end_not_handed_out(self) -> bool:
+        return self.state != "done"
+
+    def _pending(self) -> int:
+        return sum(len(v) for v, *_ in self._out)
+
+    def _read_block(self) -> None:
+        try:
+            data = next(self._blocks)
+        except StopIteration:
+            raise DeviceTimeout(self.kind, "fetch", f"no data from the card after "
+                                f"{self._seen} samples: is DMD 1's SYNCH OUT on EXT0? "
+                                f"[{self.url}]") from None
+        except self.api.SpcmException as exc:
+            raise HardwareError(self.kind, "fetch", f"{exc} [{self.url}]") from exc
+        self.state = "running"
+        self._take(np.asarray(data)[0])
+
+    def _take(self, words: np.ndarray) -> None:
+        """Turn one block of sample words into samples or slots (and notice the run's end)."""
+        analog, x = decode(words)
+        n0, n = self._seen, len(words)
+        prev = np.concatenate([[self._prev_x], x[:-1]]).astype(np.uint8)
+        rising = x & ~prev
+        self._seen, self._prev_x = n0 + n, int(x[-1])
+        index = n0 + np.arange(n)
+        self._frame_edges.extend(index[(rising >> X_FRAME) & 1 == 1].tolist())
+        end = self._run_end()
+        keep = slice(None) if end is None else slice(0, max(0, min(n, end - n0)))
+        analog, x, rising, index = analog[keep], x[keep], rising[keep], index[keep]
+        slot_edge = (rising >> X_SLOT) & 1 == 1
+        markers = np.where(slot_edge, MARK_SLOT, 0) | np.where(
+            slot_edge & ((x >> X_FIRST) & 1 == 1), MARK_FIRST, 0)
+        full = int(self._max_code())
+        clipped = (analog >= full) | (analog <= -full - 1)
+        if self._period_ns:
+            self._emit(analog.astype(np.float64), markers.astype(np.uint8),
+                       index * self._period_ns, clipped)
+        else:
+            self._integrate(analog, markers, index, clipped)
+        if end is not None:
+            if not self._period_ns:
+                self._close_slot()
+            self._end = end
+            self._finish()
+
+    def _run_end(self) -> int | None:
+        """One frame period after DMD 1's last SYNCH OUT edge, once it has been silent for
+        two periods (needs two frames to know the period)."""
+        edges = self._frame_edges
+        if len(edges) < 2:
+            return None
+        period = edges[-1] - edges[-2]
+        if self._seen <= edges[-1] + 2 * period:
+            return None
+        return edges[-1] + period
+
+    def _max_code(self) -> int:
+        return (1 << (ANALOG_BITS - 1)) - 1
+
+    def _t_ns(self, index: np.ndarray) -> np.ndarray:
+        return np.asarray(index, np.int64) * 10**9 // self._rate()
+
+    def _integrate(self, analog, markers, index, clipped) -> None:
+        """Per-slot sums on the host: each slot from its X1 edge to the next one."""
+        starts = np.flatnonzero(markers & MARK_SLOT)
+        cuts = [0, *starts.tolist(), len(analog)]
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            if a in starts:
+                self._close_slot()
+                self._slot = [int(index[a]), int(markers[a]), 0, False]
+            if self._slot is not None and b > a:
+                self._slot[2] += int(analog[a:b].sum())
+                self._slot[3] |= bool(clipped[a:b].any())
+
+    def _close_slot(self) -> None:
+        if self._slot is not None:
+            start, marker, total, sat = self._slot
+            self._emit(np.array([float(total)]), np.array([marker], np.uint8),
+                       self._t_ns(np.array([start])), np.array([sat]))
+            self._slot = None
+
+    def _emit(self, values, markers, t_ns, saturated) -> None:
+        if len(values):
+            self._out.append((values, markers, np.asarray(t_ns, np.int64), saturated))
+
+    def _finish(self) -> None:
+        self._card_call("stop", self.card.stop, self.api.M2CMD_DATA_STOPDMA)
+        self.state = "done"
+
+    def _hand_out(self, max_samples: int) -> SampleBlock:
+        parts, count = [], 0
+        while self._out and count < max_samples:
+            v, m, t, s = self._out.popleft()
+            take = max_samples - count
+            if len(v) > take:
+                self._out.appendleft((v[take:], m[take:], t[take:], s[take:]))
+                v, m, t, s = v[:take], m[:take], t[:take], s[:take]
+            parts.append((v, m, t, s))
+            count += len(v)
+        last = self.state == "done" and not self._out
+
+        def cat(i, dtype):
+            return (np.concatenate([p[i] for p in parts]).astype(dtype) if parts
+                    else np.zeros(0, dtype))
+
+        return SampleBlock(cat(0, np.float64), cat(1, np.uint8), cat(2, np.int64),
+                           cat(3, bool), last=last)
+
+    def _stop_hw(self) -> None:
+        if self.state in ("armed", "running"):
+            self._card_call("stop", self.card.stop, self.api.M2CMD_DATA_STOPDMA)
+        self._clear()
+
+    def _reset_hw(self) -> None:
+        self._stop_hw()
+        self._card_call("reset", self.card.reset)
+        self._period_ns = 0
+
+    def close(self) -> None:
+        """Stop the card and release it (after a fault too)."""
+        if self.card is None:
+            return
+        card, self.card = self.card, None
+        try:
+            if self.state in ("armed", "running"):
+                card.stop(self.api.M2CMD_DATA_STOPDMA)
+        except self.api.SpcmException:
+            pass
+        finally:
+            self.state = "idle"
+            card.close()
