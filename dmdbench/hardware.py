@@ -137,8 +137,10 @@ def _check_vendor_mix(urls: dict, spec: str) -> None:
                     else "a Spectrum card is a detector")
             raise _spec_error(f"{kind}={url}", f"{what}: give it as {' or '.join(want)}")
     alp = [u.partition("?")[0] for u in vendor.values() if u.startswith("alp://")]
-    if len(alp) != len(set(alp)):
-        raise _spec_error(spec, "one ALP board cannot be both DMDs: give each its own alp://N")
+    named = [u for u in alp if u != "alp://0"]  # alp://0 (ALP_DEFAULT): the next free board
+    if len(named) != len(set(named)):
+        raise _spec_error(spec, "one ALP board cannot be both DMDs: give each its own serial "
+                                "number (alp://SERIAL), or alp://0 for the next free board")
     emulated = [k for k, u in urls.items() if u.startswith("emulated://")]
     if vendor and emulated:
         raise _spec_error(spec, f"{', '.join(emulated)} emulated with {', '.join(vendor)} real: "

@@ -19,7 +19,7 @@ from bench.pmt.sampling import PiecewiseLight, sampled_light
 from bench.serve import serve
 from contracts import geometry
 from contracts.patterns import moment_patterns
-from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, PatternDMD, Projector, pattern_crc
+from contracts.ports import MARK_FIRST, MARK_SLOT, pattern_crc
 from contracts.timeline import Clock, overlap_weights
 from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
 from dmdbench.hardware import (
@@ -33,6 +33,12 @@ from dmdbench.hardware import (
     parse_hardware_spec,
 )
 from sequences.sequence_file import Sequence
+from tests.port_contract import (
+    check_bad_arguments_refused_before_any_io,
+    check_fetch_before_arm_and_start_before_load_are_refused,
+    check_pattern_upload_crc_round_trip,
+    check_ports,
+)
 
 FRAME_NS = 10_000
 PATTERN_NS = 7_000
@@ -111,10 +117,7 @@ def test_identify_and_ports(hw):
         identity = device.identify()
         assert identity.model == f"{kind}-emulator" and identity.firmware.endswith("protocol=1")
         assert str(identity).startswith(f"dmdbench,{kind}-emulator,")
-        assert device.status() == "idle"
-    assert isinstance(hardware.projector, Projector)
-    assert isinstance(hardware.pattern_dmd, PatternDMD)
-    assert isinstance(hardware.detector, Detector)
+    check_ports(hardware)
 
 
 def test_timing_and_configuration_read_back(hw):
@@ -129,9 +132,7 @@ def test_timing_and_configuration_read_back(hw):
 
 def test_pattern_upload_crc_round_trip(hw, patterns):
     hardware, _ = hw
-    crc = hardware.pattern_dmd.load_patterns(patterns)
-    assert crc == pattern_crc(patterns) == hardware.pattern_dmd.patterns_crc()
-    assert hardware.pattern_dmd.status() == "loaded"
+    check_pattern_upload_crc_round_trip(hardware, patterns)
 
 
 def test_load_sequence_takes_the_sequence_period(hw, sequence):
@@ -145,25 +146,12 @@ def test_load_sequence_takes_the_sequence_period(hw, sequence):
 
 def test_bad_arguments_are_refused_before_any_io(hw):
     hardware, _ = hw
-    with pytest.raises(ValueError, match="frame_period_ns"):
-        hardware.projector.set_timing(0)
-    with pytest.raises(TypeError, match="phase_ns"):
-        hardware.pattern_dmd.set_timing(45_000, 1.5)
-    with pytest.raises(ValueError, match="patterns must be"):
-        hardware.pattern_dmd.load_patterns(np.zeros((3, 10, 10)))
-    with pytest.raises(ValueError, match="gain"):
-        hardware.detector.configure(gain=-1.0)
-    with pytest.raises(ValueError, match="max_samples"):
-        hardware.detector.fetch(0)
+    check_bad_arguments_refused_before_any_io(hardware)
 
 
 def test_device_refusals_are_hardware_errors(hw, sequence, patterns):
     hardware, _ = hw
-    with pytest.raises(HardwareError, match="arm") as info:
-        hardware.detector.fetch(10)
-    assert info.value.device == "detector"
-    with pytest.raises(HardwareError, match="no patterns"):
-        hardware.pattern_dmd.start()
+    check_fetch_before_arm_and_start_before_load_are_refused(hardware)
     acquire(hardware, sequence, patterns)
     with pytest.raises(HardwareError, match="stop it first") as info:
         hardware.pattern_dmd.set_timing(45_000)

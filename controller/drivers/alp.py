@@ -3,7 +3,9 @@ alp4lib (PyPI ``alp4lib``, module ``ALP4``, which loads ViALUX's alpV42 / libalp
 
     alp://N[?version=4.2&lib=DIR&trigger=internal|in]
 
-``N`` is the DeviceNum given to AlpDevAlloc (0 = ALP_DEFAULT, the first free board);
+``N`` is the DeviceNum given to AlpDevAlloc: the board's serial number, or 0 (ALP_DEFAULT) for
+the next free board (the projector is opened first, so ``alp://0`` twice gives DMD 1 the first
+board found and DMD 2 the second);
 ``version`` and ``lib`` go to ``ALP4(version, libDir)``; ``trigger`` (pattern DMD only):
 ``internal`` (default, ALP_MASTER: DMD 2 runs on its own clock) or ``in`` (ALP_SLAVE: every
 picture waits for a rising edge on TRIGGER IN, e.g. DMD 1's SYNCH OUT; the phase becomes the
@@ -54,8 +56,8 @@ def parse_alp_url(url: str) -> dict:
     ``alp://N[?...]`` URL; ValueError naming the bad part."""
     split = urlsplit(url)
     if split.scheme != "alp" or not split.netloc.isdigit() or split.path not in ("", "/"):
-        raise ValueError(f"{url!r}: an ALP URL is alp://N (N the ALP device number, 0 = the "
-                         "first free board)[?version=4.2&lib=DIR&trigger=internal|in]")
+        raise ValueError(f"{url!r}: an ALP URL is alp://N (N the board's serial number, 0 = "
+                         "the next free board)[?version=4.2&lib=DIR&trigger=internal|in]")
     options = {"device": int(split.netloc), "version": "4.2", "lib": None,
                "trigger": "internal"}
     for key, value in parse_qsl(split.query, keep_blank_values=True):

@@ -1,0 +1,286 @@
+"""A fake of Spectrum's ``spcm`` package: ``Card``, ``Channels``, ``Clock``, ``Trigger``,
+``MultiPurposeIOs``, ``DataTransfer``, ``SpcmException``/``SpcmTimeout`` with spcm's names
+and the constants' values from spcm_core, over fake M4i cards that enforce the manual's rules:
+
+- the call order: ``open`` before anything (a closed or unopened card raises
+  ERR_INVALIDHANDLE); the card mode, a channel, the sample rate and the DMA buffer
+  (``allocate_buffer`` then ``start_buffer_transfer(M2CMD_DATA_STARTDMA)``) before
+  ``start`` in FIFO mode (ERR_SEQUENCE); no setup while the card runs (ERR_RUNNING);
+- the ranges: input ranges of an M4i.22xx (±200, 500, 1000, 2500 mV), sample rates in
+  [min, max] (ERR_VALUE), multi-purpose line modes among ``avail_modes`` (ERR_VALUE),
+  ``notify_samples`` a divisor of the buffer and a multiple of 4 kiB (ERR_VALUE);
+- a stalled card: ``DataTransfer`` iteration stops (StopIteration) after its timeouts, as
+  spcm's does when the card produces no data.
+
+What the card records is the test's: ``FakeCard.source(first, n, rate_hz)`` returns the n
+channel-0 sample words from sample ``first`` on (tests/test_vendor_drivers.py wires it to the
+fake ALP boards).
+"""
+
+from __future__ import annotations
+
+import types
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CONSTANTS = {
+    "M2CMD_CARD_START": 0x4, "M2CMD_CARD_ENABLETRIGGER": 0x8, "M2CMD_CARD_STOP": 0x40,
+    "M2CMD_DATA_STARTDMA": 0x10000, "M2CMD_DATA_STOPDMA": 0x40000,
+    "SPCM_TYPE_AI": 0x1, "SPCM_TYPE_AO": 0x2, "SPC_REC_STD_SINGLE": 0x1,
+    "SPC_REC_FIFO_SINGLE": 0x10, "CHANNEL0": 0x1, "CHANNEL1": 0x2, "SPC_CM_INTPLL": 0x1,
+    "SPC_TMASK_SOFTWARE": 0x1, "SPC_TMASK_EXT0": 0x2, "SPC_TM_POS": 0x1, "SPC_TM_NEG": 0x2,
+    "SPCM_XMODE_DIGIN": 0x4, "SPCM_XMODE_TRIGOUT": 0x20,
+}
+C = types.SimpleNamespace(**CONSTANTS)
+ERR_INVALIDHANDLE, ERR_BOARDNOTFOUND, ERR_VALUE, ERR_SEQUENCE, ERR_RUNNING = (
+    0x0009, 0x000A, 0x0101, 0x0103, 0x0120)
+
+
+class SpcmException(Exception):
+    def __init__(self, error=None, register=None, value=None, text=None):
+        self.error, self.register, self.value = error, register, value
+        super().__init__(text or f"Spectrum error 0x{error or 0:04X}")
+
+
+class SpcmTimeout(Exception):  # as in spcm: not an SpcmException
+    pass
+
+
+class SpcmDeviceNotFound(SpcmException):
+    pass
+
+
+@dataclass
+class FakeCard:
+    product: str = "M4i.2211-x8"
+    serial: int = 12345
+    function_type: int = C.SPCM_TYPE_AI
+    ranges_mv: tuple = (200, 500, 1000, 2500)
+    min_rate_hz: int = 1_000
+    max_rate_hz: int = 1_250_000_000
+    x_avail: tuple = (C.SPCM_XMODE_DIGIN | C.SPCM_XMODE_TRIGOUT,) * 3
+    source: object = None  # (first, n, rate_hz) -> int16 words
+    stall_after: int | None = None  # samples after which the card produces nothing
+    opened: bool = False
+    mode: int | None = None
+    channels: int = 0
+    amp_mv: int | None = None
+    rate_hz: int | None = None
+    trigger: dict = field(default_factory=dict)
+    x_modes: dict = field(default_factory=dict)
+    dma: dict | None = None  # buffer_samples, notify_samples, started
+    running: bool = False
+    produced: int = 0
+    calls: list = field(default_factory=list)
+
+
+def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
+    """A module standing for ``spcm`` over ``cards`` (device identifier -> FakeCard)."""
+    module = types.ModuleType("spcm")
+    module.__dict__.update(CONSTANTS)
+    module.SpcmException, module.SpcmTimeout = SpcmException, SpcmTimeout
+    module.SpcmDeviceNotFound, module.cards = SpcmDeviceNotFound, cards
+
+    class Card:
+        def __init__(self, device_identifier="", **kwargs):
+            self.device_identifier, self._state = device_identifier, None
+
+        def _card(self, name, *, setup=False) -> FakeCard:
+            s = self._state
+            if s is None or not s.opened:
+                raise SpcmException(ERR_INVALIDHANDLE, text="no open card handle")
+            if setup and s.running:
+                raise SpcmException(ERR_RUNNING, text=f"{name}: the card is running")
+            s.calls.append(name)
+            return s
+
+        def open(self, device_identifier=None):
+            ident = device_identifier or self.device_identifier
+            if ident not in cards:
+                raise SpcmDeviceNotFound(ERR_BOARDNOTFOUND, text=f"card {ident} not found")
+            if cards[ident].opened:
+                raise SpcmException(0x000B, text=f"card {ident} in use")
+            self._state = cards[ident]
+            self._state.opened = True
+            return self
+
+        def close(self):
+            if self._state is not None:
+                self._state.opened = self._state.running = False
+                self._state.dma = None
+                self._state = None
+
+        def function_type(self):
+            return self._card("function_type").function_type
+
+        def product_name(self):
+            return self._card("product_name").product
+
+        def sn(self):
+            return self._card("sn").serial
+
+        def max_sample_value(self):
+            return 4095
+
+        def card_mode(self, card_mode=None):
+            s = self._card("card_mode", setup=card_mode is not None)
+            if card_mode is not None:
+                if card_mode not in (C.SPC_REC_STD_SINGLE, C.SPC_REC_FIFO_SINGLE):
+                    raise SpcmException(ERR_VALUE, text=f"card mode {card_mode}")
+                s.mode = card_mode
+            return s.mode
+
+        def start(self, *args):
+            s = self._card("start", setup=True)
+            if s.mode is None or not s.channels or s.rate_hz is None or s.amp_mv is None:
+                raise SpcmException(ERR_SEQUENCE, text="start before mode, channels, rate, "
+                                                       "range were set")
+            if s.mode == C.SPC_REC_FIFO_SINGLE and not (s.dma and s.dma["started"]):
+                raise SpcmException(ERR_SEQUENCE, text="FIFO start before the DMA transfer")
+            s.running, s.produced = True, 0
+
+        def stop(self, *args):
+            s = self._card("stop")
+            s.running = False
+            if C.M2CMD_DATA_STOPDMA in args and s.dma:
+                s.dma["started"] = False
+
+        def reset(self):
+            s = self._card("reset")
+            s.mode, s.channels, s.amp_mv, s.rate_hz, s.dma, s.running = (None, 0, None, None,
+                                                                         None, False)
+            s.trigger.clear()
+            s.x_modes.clear()
+
+    class _Channel:
+        def __init__(self, card, index):
+            self.card, self.index = card, index
+
+        def amp(self, value=None, return_unit=None):
+            s = self.card._card("amp", setup=value is not None)
+            if value is not None:
+                if int(value) not in s.ranges_mv:
+                    raise SpcmException(ERR_VALUE, text=f"input range ±{value} mV")
+                s.amp_mv = int(value)
+            return s.amp_mv
+
+    class Channels:
+        def __init__(self, card=None, card_enable=None, stack=None, stack_enable=None):
+            s = card._card("channels_enable", setup=True)
+            if card_enable not in (C.CHANNEL0, C.CHANNEL0 | C.CHANNEL1):
+                raise SpcmException(ERR_VALUE, text=f"channel mask {card_enable}")
+            s.channels, self.card = card_enable, card
+
+        def __getitem__(self, index):
+            return _Channel(self.card, index)
+
+    class Clock:
+        def __init__(self, card, *args, **kwargs):
+            self.card = card
+            card._card("clock")
+
+        def mode(self, mode=None):
+            self.card._card("clock mode", setup=mode is not None)
+            if mode is not None and mode != C.SPC_CM_INTPLL:
+                raise SpcmException(ERR_VALUE, text=f"clock mode {mode}")
+            return C.SPC_CM_INTPLL
+
+        def sample_rate(self, sample_rate=0, max=False, special_clock=False,  # noqa: A002
+                        auto_adjust=False, return_unit=None):
+            s = self.card._card("sample_rate", setup=bool(sample_rate))
+            if sample_rate:
+                if not s.min_rate_hz <= sample_rate <= s.max_rate_hz:
+                    raise SpcmException(ERR_VALUE, text=f"sample rate {sample_rate} Hz")
+                s.rate_hz = int(sample_rate)
+            return s.rate_hz
+
+    class Trigger:
+        def __init__(self, card, **kwargs):
+            self.card = card
+            card._card("trigger")
+
+        def or_mask(self, mask=None):
+            s = self.card._card("or_mask", setup=mask is not None)
+            if mask is not None:
+                s.trigger["or_mask"] = mask
+            return s.trigger.get("or_mask", C.SPC_TMASK_SOFTWARE)
+
+        def ext0_mode(self, mode=None):
+            s = self.card._card("ext0_mode", setup=mode is not None)
+            if mode is not None:
+                if mode not in (C.SPC_TM_POS, C.SPC_TM_NEG):
+                    raise SpcmException(ERR_VALUE, text=f"ext0 mode {mode}")
+                s.trigger["ext0_mode"] = mode
+            return s.trigger.get("ext0_mode")
+
+    class _XLine:
+        def __init__(self, card, x):
+            self.card, self.x_index = card, x
+
+        def avail_modes(self):
+            return self.card._card("avail_modes").x_avail[self.x_index]
+
+        def x_mode(self, mode=None):
+            s = self.card._card("x_mode", setup=mode is not None)
+            if mode is not None:
+                if not mode & s.x_avail[self.x_index]:
+                    raise SpcmException(ERR_VALUE, text=f"X{self.x_index} mode {mode}")
+                s.x_modes[self.x_index] = mode
+            return s.x_modes.get(self.x_index, 0)
+
+    class MultiPurposeIOs:
+        def __init__(self, card, *args, **kwargs):
+            self.card = card
+            self.num_xio_lines = len(card._card("mpio").x_avail)
+
+        def __getitem__(self, x):
+            if not 0 <= x < self.num_xio_lines:
+                raise IndexError(x)
+            return _XLine(self.card, x)
+
+    class DataTransfer:
+        def __init__(self, card, *args, **kwargs):
+            self.card = card
+            card._card("data transfer")
+            self.buffer = None
+            self._max_timeout = 3
+
+        def allocate_buffer(self, num_samples, no_reshape=False):
+            s = self.card._card("allocate_buffer", setup=True)
+            self.buffer = np.zeros((1, int(num_samples)), np.int16)
+            s.dma = {"buffer_samples": int(num_samples), "notify_samples": None,
+                     "started": False}
+
+        def start_buffer_transfer(self, *args, notify_samples=None, **kwargs):
+            s = self.card._card("start_buffer_transfer")
+            if s.dma is None or self.buffer is None:
+                raise SpcmException(ERR_SEQUENCE, text="no buffer allocated")
+            n = int(notify_samples or s.dma["buffer_samples"])
+            if s.dma["buffer_samples"] % n or (2 * n) % 4096:
+                raise SpcmException(ERR_VALUE, text=f"notify size {n} samples")
+            if C.M2CMD_DATA_STARTDMA not in args:
+                raise SpcmException(ERR_SEQUENCE, text="no M2CMD_DATA_STARTDMA")
+            s.dma.update(notify_samples=n, started=True)
+            self._pos = 0
+
+        def __iter__(self):
+            return self
+
+        def __next__(self):
+            s = self.card._card("wait_dma")
+            if not s.running or not (s.dma and s.dma["started"]):
+                raise SpcmException(ERR_SEQUENCE, text="no acquisition running")
+            n = s.dma["notify_samples"]
+            if s.stall_after is not None and s.produced + n > s.stall_after:
+                raise StopIteration  # spcm: SpcmTimeout max_timeout times, then stops
+            words = np.asarray(s.source(s.produced, n, s.rate_hz), np.int16)
+            pos = self._pos
+            self.buffer[0, pos:pos + n] = words
+            self._pos = (pos + n) % s.dma["buffer_samples"]
+            s.produced += n
+            return self.buffer[:, pos:pos + n]
+
+    module.Card, module.Channels, module.Clock, module.Trigger = Card, Channels, Clock, Trigger
+    module.MultiPurposeIOs, module.DataTransfer = MultiPurposeIOs, DataTransfer
+    return module

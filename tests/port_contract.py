@@ -1,0 +1,50 @@
+"""The port contract every driver passes, whatever is behind it: the emulated and serial
+drivers (tests/test_drivers.py) and the vendor drivers over fakes of alp4lib and spcm
+(tests/test_vendor_drivers.py) call these same checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from contracts.ports import Detector, HardwareError, PatternDMD, Projector, pattern_crc
+
+
+def check_ports(hardware) -> None:
+    """Each device is the port it is wired as, identifies itself, and starts idle."""
+    assert isinstance(hardware.projector, Projector)
+    assert isinstance(hardware.pattern_dmd, PatternDMD)
+    assert isinstance(hardware.detector, Detector)
+    for device in hardware.devices().values():
+        identity = device.identify()
+        assert identity.manufacturer and identity.model and identity.serial
+        assert device.status() == "idle"
+
+
+def check_bad_arguments_refused_before_any_io(hardware) -> None:
+    with pytest.raises(ValueError, match="frame_period_ns"):
+        hardware.projector.set_timing(0)
+    with pytest.raises(TypeError, match="phase_ns"):
+        hardware.pattern_dmd.set_timing(45_000, 1.5)
+    with pytest.raises(ValueError, match="patterns must be"):
+        hardware.pattern_dmd.load_patterns(np.zeros((3, 10, 10)))
+    with pytest.raises(ValueError, match="gain"):
+        hardware.detector.configure(gain=-1.0)
+    with pytest.raises(ValueError, match="max_samples"):
+        hardware.detector.fetch(0)
+
+
+def check_pattern_upload_crc_round_trip(hardware, patterns) -> None:
+    crc = hardware.pattern_dmd.load_patterns(patterns)
+    assert crc == pattern_crc(patterns) == hardware.pattern_dmd.patterns_crc()
+    assert hardware.pattern_dmd.status() == "loaded"
+    assert hardware.pattern_dmd.program() == tuple((q, 1) for q in range(len(patterns)))
+
+
+def check_fetch_before_arm_and_start_before_load_are_refused(hardware) -> None:
+    with pytest.raises(HardwareError, match="arm") as info:
+        hardware.detector.fetch(10)
+    assert info.value.device == "detector"
+    with pytest.raises(HardwareError, match="no patterns") as info:
+        hardware.pattern_dmd.start()
+    assert info.value.device == "pattern_dmd"
