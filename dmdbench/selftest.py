@@ -94,11 +94,12 @@ def _checked(name: str, check: Callable[[], tuple[bool, str]]) -> Check:
 
 
 def _identity(hw, kind: str) -> tuple[bool, str]:
-    idn = getattr(hw, kind).identify()
+    device = getattr(hw, kind)
+    idn = device.identify()
     claimed, version = identity_kind(idn), protocol_version(idn)
     if claimed != kind:
         return False, f"{idn}: answers as {claimed!r}, expected a {kind} (swapped URLs?)"
-    if version != PROTOCOL_VERSION:
+    if getattr(device, "speaks_protocol", True) and version != PROTOCOL_VERSION:
         return False, f"{idn}: protocol {version}, expected {PROTOCOL_VERSION}"
     return True, str(idn)
 

@@ -167,7 +167,8 @@ def test_ports_and_identity(hw, fakes):
     assert hw.projector.identify().manufacturer == "ViALUX"
     assert hw.projector.identify().serial == "7001"
     assert hw.pattern_dmd.identify().serial == "7002"
-    assert str(hw.detector.identify()).startswith("Spectrum,M4i.2211-x8,12345")
+    assert str(hw.detector.identify()).startswith("Spectrum,detector-M4i.2211-x8,12345")
+    assert hw.pattern_dmd.identify().model == "pattern_dmd-ALP4"
 
 
 def test_bad_arguments_are_refused_before_any_io(hw, fakes):
@@ -434,6 +435,15 @@ def test_the_controller_runs_unchanged_over_the_vendor_drivers(fakes, tmp_path):
                      triples[:, 2] / triples[:, 0] * scale[2] / scale[0]], axis=1)
     np.testing.assert_allclose(centroid[:passes], want, rtol=1e-9)
     assert result is not None
+
+
+def test_selftest_passes_on_the_fakes(fakes):
+    """dmdbench selftest, every check, through the vendor drivers on the wired fakes."""
+    from dmdbench.selftest import run_selftest
+
+    checks = run_selftest(SPEC)
+    assert [c.name for c in checks if not c.passed] == [], checks
+    assert {c.name for c in checks} >= {"identify projector", "static scene centroid"}
 
 
 @pytest.mark.hardware

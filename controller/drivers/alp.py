@@ -102,6 +102,8 @@ def import_alp4(url: str):
 class _AlpBoard:
     """One allocated ALP device: the calls, their errors, its limits, the sequence it holds."""
 
+    speaks_protocol = False  # a vendor API, not the dmdbench wire protocol (no protocol=N)
+
     def __init__(self, alp4, board, *, url: str, device: int, trigger: str = "internal"):
         self.url, self.api, self.board, self.trigger = url, alp4, board, trigger
         self.sequence = None  # the ALP sequence id this driver allocated, or None
@@ -131,7 +133,7 @@ class _AlpBoard:
     def _identify_hw(self) -> Identity:
         serial = self._call("AlpDevInquire", self.board.DevInquire, self.api.ALP_DEVICE_NUMBER)
         version = self._call("AlpDevInquire", self.board.DevInquire, self.api.ALP_VERSION)
-        return Identity("ViALUX", f"ALP-4 {self.kind}", str(serial), f"ALP version {version}")
+        return Identity("ViALUX", f"{self.kind}-ALP4", str(serial), f"ALP version {version}")
 
     def available_frames(self) -> int:
         """ALP_AVAIL_MEMORY: binary frames the board can still allocate (plus what we hold)."""

@@ -87,6 +87,8 @@ def decode(words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class SpcmDetector(Detector):
     """The PMT's voltage on an M4i, with DMD 1 and DMD 2's synch outputs on X0..X2."""
 
+    speaks_protocol = False  # a vendor API, not the dmdbench wire protocol (no protocol=N)
+
     def __init__(self, spcm, *, url: str, identifier: str, range_mv: int, rate_hz: int):
         self.url, self.api, self.range_mv, self.rate_hz = url, spcm, range_mv, rate_hz
         self.card = None
@@ -131,7 +133,7 @@ class SpcmDetector(Detector):
     def _identify_hw(self) -> Identity:
         name = self._card_call("identify", self.card.product_name)
         sn = self._card_call("identify", self.card.sn)
-        return Identity("Spectrum", str(name), str(sn), "spcm")
+        return Identity("Spectrum", f"{self.kind}-{name}", str(sn), "spcm")
 
     def _status_hw(self) -> str:
         return self.state
