@@ -9,12 +9,14 @@ and the constants' values from spcm_core, over fake M4i cards that enforce the m
 - the ranges: input ranges of an M4i.22xx (±200, 500, 1000, 2500 mV), sample rates in
   [min, max] (ERR_VALUE), multi-purpose line modes among ``avail_modes`` (ERR_VALUE),
   ``notify_samples`` a divisor of the buffer and a multiple of 4 kiB (ERR_VALUE);
+- SPC_DIGMODE0 (which X line replaces bit 15, 14, 13, 12 of channel 0's 16-bit word, one 5-bit
+  field each): the card composes its words so, and only 16-bit cards have it (ERR_FEATURE);
 - a stalled card: ``DataTransfer`` iteration stops (StopIteration) after its timeouts, as
   spcm's does when the card produces no data.
 
-What the card records is the test's: ``FakeCard.source(first, n, rate_hz)`` returns the n
-channel-0 sample words from sample ``first`` on (tests/test_vendor_drivers.py wires it to the
-fake ALP boards).
+What the card records is the test's: ``FakeCard.source(first, n, rate_hz)`` returns the ADC
+codes of channel 0 and the X0..X2 bits of the n samples from sample ``first`` on
+(tests/test_vendor_drivers.py wires it to the fake ALP boards).
 """
 
 from __future__ import annotations
@@ -30,11 +32,14 @@ CONSTANTS = {
     "SPCM_TYPE_AI": 0x1, "SPCM_TYPE_AO": 0x2, "SPC_REC_STD_SINGLE": 0x1,
     "SPC_REC_FIFO_SINGLE": 0x10, "CHANNEL0": 0x1, "CHANNEL1": 0x2, "SPC_CM_INTPLL": 0x1,
     "SPC_TMASK_SOFTWARE": 0x1, "SPC_TMASK_EXT0": 0x2, "SPC_TM_POS": 0x1, "SPC_TM_NEG": 0x2,
-    "SPCM_XMODE_DIGIN": 0x4, "SPCM_XMODE_TRIGOUT": 0x20,
+    "SPCM_XMODE_DIGIN": 0x4, "SPCM_XMODE_TRIGOUT": 0x20, "SPC_DIGMODE0": 47250,
+    "SPCM_DIGMODE_OFF": 0x0, "SPCM_DIGMODE_X0": 0x21084000, "SPCM_DIGMODE_X1": 0x294A5000,
+    "SPCM_DIGMODE_X2": 0x318C6000,
 }
+DIGMODE_SOURCE_X0 = 4  # a 5-bit field's code for line X0 (X1: 5, X2: 6); 0: the analog bit
 C = types.SimpleNamespace(**CONSTANTS)
-ERR_INVALIDHANDLE, ERR_BOARDNOTFOUND, ERR_VALUE, ERR_SEQUENCE, ERR_RUNNING = (
-    0x0009, 0x000A, 0x0101, 0x0103, 0x0120)
+ERR_INVALIDHANDLE, ERR_BOARDNOTFOUND, ERR_VALUE, ERR_FEATURE, ERR_SEQUENCE, ERR_RUNNING = (
+    0x0009, 0x000A, 0x0101, 0x0102, 0x0103, 0x0120)
 
 
 class SpcmException(Exception):
@@ -53,14 +58,16 @@ class SpcmDeviceNotFound(SpcmException):
 
 @dataclass
 class FakeCard:
-    product: str = "M4i.2211-x8"
+    product: str = "M4i.4421-x8"
     serial: int = 12345
     function_type: int = C.SPCM_TYPE_AI
     ranges_mv: tuple = (200, 500, 1000, 2500)
     min_rate_hz: int = 1_000
     max_rate_hz: int = 1_250_000_000
+    sample_bytes: int = 2
     x_avail: tuple = (C.SPCM_XMODE_DIGIN | C.SPCM_XMODE_TRIGOUT,) * 3
-    source: object = None  # (first, n, rate_hz) -> int16 words
+    source: object = None  # (first, n, rate_hz) -> (ADC codes, X0..X2 bits)
+    digmode: dict = field(default_factory=dict)  # word bit -> X line replacing it
     stall_after: int | None = None  # samples after which the card produces nothing
     opened: bool = False
     mode: int | None = None
@@ -120,8 +127,36 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
         def sn(self):
             return self._card("sn").serial
 
-        def max_sample_value(self):
-            return 4095
+        def bytes_per_sample(self):
+            return self._card("bytes_per_sample").sample_bytes
+
+        def set_i(self, register, value):
+            s = self._card("set_i", setup=True)
+            if register != C.SPC_DIGMODE0:
+                raise SpcmException(0x0100, text=f"register {register} (the fake knows only "
+                                                 "SPC_DIGMODE0)")
+            if s.sample_bytes != 2:
+                raise SpcmException(ERR_FEATURE, text="no digital inputs in 8-bit samples")
+            mapping = {}
+            for bit, shift in ((15, 27), (14, 22), (13, 17), (12, 12)):
+                code = (value >> shift) & 0x1F
+                if code and not DIGMODE_SOURCE_X0 <= code < DIGMODE_SOURCE_X0 + 3:
+                    raise SpcmException(ERR_VALUE, text=f"SPC_DIGMODE0 field of bit {bit}")
+                if code:
+                    mapping[bit] = code - DIGMODE_SOURCE_X0
+            if value & 0xFFF:
+                raise SpcmException(ERR_VALUE, text="SPC_DIGMODE0 low bits must be 0")
+            s.digmode = mapping
+
+        def _compose(self, codes, xbits) -> np.ndarray:
+            """The card's words: the ADC code, with bits replaced by X lines in DIGIN mode."""
+            s = self._state
+            word = np.asarray(codes, np.int64) & 0xFFFF
+            for bit, x in s.digmode.items():
+                digin = s.x_modes.get(x) == C.SPCM_XMODE_DIGIN
+                line = (np.asarray(xbits, np.int64) >> x) & 1 if digin else 0
+                word = (word & ~(1 << bit)) | (line << bit)
+            return word.astype(np.uint16).view(np.int16)
 
         def card_mode(self, card_mode=None):
             s = self._card("card_mode", setup=card_mode is not None)
@@ -274,7 +309,7 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
             n = s.dma["notify_samples"]
             if s.stall_after is not None and s.produced + n > s.stall_after:
                 raise StopIteration  # spcm: SpcmTimeout max_timeout times, then stops
-            words = np.asarray(s.source(s.produced, n, s.rate_hz), np.int16)
+            words = self.card._compose(*s.source(s.produced, n, s.rate_hz))
             pos = self._pos
             self.buffer[0, pos:pos + n] = words
             self._pos = (pos + n) % s.dma["buffer_samples"]

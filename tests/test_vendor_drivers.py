@@ -98,8 +98,7 @@ class Bench:
                 code = np.where(on, self.light()[np.minimum(k, seq1.frames - 1), s], 0)
             if t[-1] >= seq1.frames * t1:
                 self.dmd1.finish()
-        word = (np.minimum(code, 4095) | x0 << 13 | x1 << 14 | x2 << 15).astype(np.uint16)
-        return word.view(np.int16)
+        return np.minimum(code, 4095), (x0 | x1 << 1 | x2 << 2).astype(np.uint8)
 
     def expected_slots(self):
         """(t_ns, sums, markers) of every slot that starts before the run ends, from the
@@ -167,7 +166,7 @@ def test_ports_and_identity(hw, fakes):
     assert hw.projector.identify().manufacturer == "ViALUX"
     assert hw.projector.identify().serial == "7001"
     assert hw.pattern_dmd.identify().serial == "7002"
-    assert str(hw.detector.identify()).startswith("Spectrum,detector-M4i.2211-x8,12345")
+    assert str(hw.detector.identify()).startswith("Spectrum,detector-M4i.4421-x8,12345")
     assert hw.pattern_dmd.identify().model == "pattern_dmd-ALP4"
 
 
@@ -280,6 +279,20 @@ def test_a_stalled_card_times_out_naming_device_and_command(hw, fakes, patterns)
     assert info.value.device == "detector" and info.value.command == "fetch"
 
 
+def test_the_card_is_told_to_put_x0_x1_x2_into_bits_13_14_15(hw, fakes, patterns):
+    _, card, _ = fakes
+    acquire(hw, moving_box(3), patterns)
+    assert card.digmode == {13: 0, 14: 1, 15: 2}
+    assert all(card.x_modes[x] == fakes_spcm.C.SPCM_XMODE_DIGIN for x in range(3))
+
+
+def test_markers_missing_from_the_data_are_a_wiring_error_not_an_endless_run(
+        hw, fakes, patterns, monkeypatch):
+    monkeypatch.setattr(spcm_driver, "digmode_word", lambda spcm: spcm.SPCM_DIGMODE_OFF)
+    with pytest.raises(HardwareError, match="no DMD 1 SYNCH OUT edge on X0 in the first 4096"):
+        acquire(hw, moving_box(3), patterns)
+
+
 def test_decode_takes_the_lines_from_the_top_bits():
     words = np.array([0x0001, 0x1FFF, 0x2000 | 5, 0x4000 | 7, 0x8000 | 9], np.uint16)
     analog, x = decode(words.view(np.int16))
@@ -359,6 +372,11 @@ def test_the_card_refuses_what_it_cannot_do(fakes):
             hw.detector.arm()
     with open_hardware(SPEC.replace("range_mv=500", "range_mv=300")) as hw:
         with pytest.raises(HardwareError, match="input range ±300 mV"):
+            hw.detector.arm()
+    card.x_avail = FakeCard().x_avail
+    card.sample_bytes = 1  # an 8-bit M4i.22xx
+    with open_hardware(SPEC) as hw:
+        with pytest.raises(HardwareError, match="1-byte samples: the marker lines"):
             hw.detector.arm()
     with open_hardware(SPEC) as hw:
         with pytest.raises(HardwareError, match="divides 10"):

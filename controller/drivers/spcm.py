@@ -10,9 +10,10 @@ The card samples; it does not integrate. So:
   (±mV, one of the card's ranges), started by the trigger on EXT0: DMD 1's SYNCH OUT, whose
   first edge is the start of frame 0, so sample i is at t = i / rate on the projector's axis.
 - Markers come from the multi-purpose lines, set to SPCM_XMODE_DIGIN and recorded with every
-  sample: X0 = DMD 1's SYNCH OUT (every frame; the run ends one frame period after its last
-  edge), X1 = DMD 2's SYNCH OUT 1 (every picture: MARK_SLOT on its rising edge), X2 = DMD 2's
-  SYNCH OUT 2 (the first step: MARK_FIRST). The bit layout of a sample word is in ``decode``.
+  sample in the top bits of channel 0's 16-bit word (SPC_DIGMODE0; an 8-bit card is refused):
+  X0 = DMD 1's SYNCH OUT (every frame; the run ends one frame period after its last edge),
+  X1 = DMD 2's SYNCH OUT 1 (every picture: MARK_SLOT on its rising edge), X2 = DMD 2's SYNCH
+  OUT 2 (the first step: MARK_FIRST). The bit layout of a sample word is in ``decode``.
 - ``configure(sample_period_ns=P > 0)`` samples at 10^9/P Hz and hands out every sample;
   ``sample_period_ns=0`` (per-slot) samples at ``rate_hz`` and sums each slot's samples on the
   host (a slot runs from one X1 edge to the next); samples before the first slot are dropped.
@@ -38,6 +39,9 @@ NOTIFY_SAMPLES = 64 * 1024  # a multiple of 4 kiB of 8- or 16-bit samples, as th
 BUFFER_SAMPLES = 16 * NOTIFY_SAMPLES
 X_FRAME, X_SLOT, X_FIRST = 0, 1, 2  # multi-purpose line of each signal
 ANALOG_BITS = 13  # the low bits of a sample word; X0..X2 ride in bits 13..15
+# SPC_DIGMODE0: one 5-bit field per replaced bit of channel 0's word, bit 15 in the top field;
+# spcm's SPCM_DIGMODE_Xn hold line n's code in every field, so a mask picks the bit it goes to
+DIGMODE_FIELD = {15: 0xF8000000, 14: 0x07C00000, 13: 0x003E0000}
 
 __all__ = ["MissingDriverLibrary", "SpcmDetector", "decode", "open_spcm", "parse_spcm_url"]
 
@@ -72,6 +76,12 @@ def import_spcm(url: str):
     return vendor_module("spcm", url=url, package="spcm", extra="spcm",
                          native="Spectrum's driver (spcm_win64.dll / libspcm_linux.so, from "
                                 "the Spectrum driver installer)")
+
+
+def digmode_word(spcm) -> int:
+    """The SPC_DIGMODE0 value putting X0, X1, X2 into bits 13, 14, 15 of channel 0."""
+    return ((spcm.SPCM_DIGMODE_X0 & DIGMODE_FIELD[13]) | (spcm.SPCM_DIGMODE_X1 & DIGMODE_FIELD[14])
+            | (spcm.SPCM_DIGMODE_X2 & DIGMODE_FIELD[15]))
 
 
 def decode(words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +189,12 @@ class SpcmDetector(Detector):
                 self._refuse("arm", f"line X{x} cannot be a digital input on this card: the "
                                     "markers need X0..X2 as DIGIN (docs/hardware.md)")
             call("x_mode", lines[x].x_mode, spcm.SPCM_XMODE_DIGIN)
+        size = call("bytes_per_sample", card.bytes_per_sample)
+        if size != 2:
+            self._refuse("arm", f"the card stores {size}-byte samples: the marker lines ride in "
+                                "the top bits of 16-bit samples (SPC_DIGMODE0), which it has "
+                                "not (docs/hardware.md, 'Not done')")
+        call("digital mode", card.set_i, spcm.SPC_DIGMODE0, digmode_word(spcm))
         self.transfer = call("DataTransfer", spcm.DataTransfer, card)
         call("allocate_buffer", self.transfer.allocate_buffer, BUFFER_SAMPLES)
         call("start_buffer_transfer", lambda: self.transfer.start_buffer_transfer(
@@ -192,6 +208,8 @@ class SpcmDetector(Detector):
             self._refuse("fetch", "the detector is not armed: arm it first")
         while self._pending() < max_samples and self._end_not_handed_out():
             self._read_block()
+            if self._pending():
+                break  # hand out what is ready: a stream, not a wait for a full block
         return self._hand_out(max_samples)
 
     def _end_not_handed_out(self) -> bool:
@@ -221,6 +239,10 @@ class SpcmDetector(Detector):
         self._seen, self._prev_x = n0 + n, int(x[-1])
         index = n0 + np.arange(n)
         self._frame_edges.extend(index[(rising >> X_FRAME) & 1 == 1].tolist())
+        if not self._frame_edges:
+            self._refuse("fetch", f"no DMD 1 SYNCH OUT edge on X0 in the first {self._seen} "
+                                  "samples, though it triggered the card: check the wiring and "
+                                  "the card's digital-input layout (docs/hardware.md)")
         end = self._run_end()
         keep = slice(None) if end is None else slice(0, max(0, min(n, end - n0)))
         analog, x, rising, index = analog[keep], x[keep], rising[keep], index[keep]
