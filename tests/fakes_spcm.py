@@ -6,6 +6,8 @@ and the constants' values from spcm_core, over fake M4i cards that enforce the m
   ERR_INVALIDHANDLE); the card mode, a channel, the sample rate and the DMA buffer
   (``allocate_buffer`` then ``start_buffer_transfer(M2CMD_DATA_STARTDMA)``) before
   ``start`` in FIFO mode (ERR_SEQUENCE); no setup while the card runs (ERR_RUNNING);
+- FIFO acquisition with ``loops(0)``; ``pre_trigger`` samples recorded before the trigger (at
+  least, and rounded down to, ``pre_step``): the card's first samples are before t = 0;
 - the ranges: input ranges of an M4i.22xx (±200, 500, 1000, 2500 mV), sample rates in
   [min, max] (ERR_VALUE), multi-purpose line modes among ``avail_modes`` (ERR_VALUE),
   ``notify_samples`` a divisor of the buffer and a multiple of 4 kiB (ERR_VALUE);
@@ -78,6 +80,9 @@ class FakeCard:
     x_modes: dict = field(default_factory=dict)
     dma: dict | None = None  # buffer_samples, notify_samples, started
     running: bool = False
+    loops: int | None = None
+    pre_trigger: int = 16  # samples kept before the trigger (SPC_PRETRIGGER)
+    pre_step: int = 16  # its granularity
     produced: int = 0
     calls: list = field(default_factory=list)
 
@@ -127,6 +132,14 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
         def sn(self):
             return self._card("sn").serial
 
+        def loops(self, loops=None):
+            s = self._card("loops", setup=loops is not None)
+            if loops is not None:
+                if loops < 0:
+                    raise SpcmException(ERR_VALUE, text=f"loops {loops}")
+                s.loops = int(loops)
+            return s.loops
+
         def bytes_per_sample(self):
             return self._card("bytes_per_sample").sample_bytes
 
@@ -173,6 +186,9 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
                                                        "range were set")
             if s.mode == C.SPC_REC_FIFO_SINGLE and not (s.dma and s.dma["started"]):
                 raise SpcmException(ERR_SEQUENCE, text="FIFO start before the DMA transfer")
+            if s.mode == C.SPC_REC_FIFO_SINGLE and s.loops != 0:
+                raise SpcmException(ERR_SEQUENCE, text="FIFO start with loops != 0 (a fixed "
+                                                       "number of segments)")
             s.running, s.produced = True, 0
 
         def stop(self, *args):
@@ -287,6 +303,14 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
             s.dma = {"buffer_samples": int(num_samples), "notify_samples": None,
                      "started": False}
 
+        def pre_trigger(self, num_samples=None):
+            s = self.card._card("pre_trigger", setup=num_samples is not None)
+            if num_samples is not None:
+                if num_samples < s.pre_step:
+                    raise SpcmException(ERR_VALUE, text=f"pre-trigger {num_samples} samples")
+                s.pre_trigger = int(num_samples) // s.pre_step * s.pre_step
+            return s.pre_trigger
+
         def start_buffer_transfer(self, *args, notify_samples=None, **kwargs):
             s = self.card._card("start_buffer_transfer")
             if s.dma is None or self.buffer is None:
@@ -309,7 +333,8 @@ def fake_spcm_module(cards: dict[str, FakeCard]) -> types.ModuleType:
             n = s.dma["notify_samples"]
             if s.stall_after is not None and s.produced + n > s.stall_after:
                 raise StopIteration  # spcm: SpcmTimeout max_timeout times, then stops
-            words = self.card._compose(*s.source(s.produced, n, s.rate_hz))
+            # the first pre_trigger samples precede the trigger: t < 0
+            words = self.card._compose(*s.source(s.produced - s.pre_trigger, n, s.rate_hz))
             pos = self._pos
             self.buffer[0, pos:pos + n] = words
             self._pos = (pos + n) % s.dma["buffer_samples"]

@@ -86,7 +86,7 @@ class Bench:
         if one is not None:
             seq1, t1 = one
             k = t // t1
-            lit = k < seq1.frames
+            lit = (t >= 0) & (k < seq1.frames)
             x0 = lit & (t % t1 < t1 // 2)
             if two is not None:
                 seq2, t2 = two
@@ -283,13 +283,14 @@ def test_the_card_is_told_to_put_x0_x1_x2_into_bits_13_14_15(hw, fakes, patterns
     _, card, _ = fakes
     acquire(hw, moving_box(3), patterns)
     assert card.digmode == {13: 0, 14: 1, 15: 2}
+    assert card.loops == 0 and card.pre_trigger == 32
     assert all(card.x_modes[x] == fakes_spcm.C.SPCM_XMODE_DIGIN for x in range(3))
 
 
 def test_markers_missing_from_the_data_are_a_wiring_error_not_an_endless_run(
         hw, fakes, patterns, monkeypatch):
     monkeypatch.setattr(spcm_driver, "digmode_word", lambda spcm: spcm.SPCM_DIGMODE_OFF)
-    with pytest.raises(HardwareError, match="no DMD 1 SYNCH OUT edge on X0 in the first 4096"):
+    with pytest.raises(HardwareError, match="no DMD 1 SYNCH OUT edge on X0 in the first 4064"):
         acquire(hw, moving_box(3), patterns)
 
 

@@ -37,6 +37,7 @@ DEFAULT_RANGE_MV = 500  # the bench config's default digitizer input range (±0.
 DEFAULT_RATE_HZ = 250_000_000
 NOTIFY_SAMPLES = 64 * 1024  # a multiple of 4 kiB of 8- or 16-bit samples, as the card needs
 BUFFER_SAMPLES = 16 * NOTIFY_SAMPLES
+PRE_TRIGGER_SAMPLES = 32  # asked for; the card's own granularity may change it (read back)
 X_FRAME, X_SLOT, X_FIRST = 0, 1, 2  # multi-purpose line of each signal
 ANALOG_BITS = 13  # the low bits of a sample word; X0..X2 ride in bits 13..15
 # SPC_DIGMODE0: one 5-bit field per replaced bit of channel 0's word, bit 15 in the top field;
@@ -122,7 +123,7 @@ class SpcmDetector(Detector):
         self.state = "idle"
         self.transfer = None
         self._blocks = None
-        self._seen = 0  # samples read from the card
+        self._seen = 0  # samples read from the card, counted from the trigger (t = 0)
         self._prev_x = 0  # X bits of the last sample read
         self._frame_edges: list[int] = []
         self._slot = None  # per-slot mode: [start, marker, sum, saturated] of the open slot
@@ -197,6 +198,10 @@ class SpcmDetector(Detector):
         call("digital mode", card.set_i, spcm.SPC_DIGMODE0, digmode_word(spcm))
         self.transfer = call("DataTransfer", spcm.DataTransfer, card)
         call("allocate_buffer", self.transfer.allocate_buffer, BUFFER_SAMPLES)
+        call("loops", card.loops, 0)  # FIFO until stopped
+        # the card keeps a few samples before the trigger: read back how many, and count
+        # samples from the trigger, so sample 0 is t = 0
+        self._seen = -int(call("pre_trigger", self.transfer.pre_trigger, PRE_TRIGGER_SAMPLES))
         call("start_buffer_transfer", lambda: self.transfer.start_buffer_transfer(
             spcm.M2CMD_DATA_STARTDMA, notify_samples=NOTIFY_SAMPLES))
         call("start", card.start, spcm.M2CMD_CARD_ENABLETRIGGER)
@@ -239,12 +244,14 @@ class SpcmDetector(Detector):
         self._seen, self._prev_x = n0 + n, int(x[-1])
         index = n0 + np.arange(n)
         self._frame_edges.extend(index[(rising >> X_FRAME) & 1 == 1].tolist())
-        if not self._frame_edges:
+        if not self._frame_edges and self._seen > 0:
             self._refuse("fetch", f"no DMD 1 SYNCH OUT edge on X0 in the first {self._seen} "
                                   "samples, though it triggered the card: check the wiring and "
                                   "the card's digital-input layout (docs/hardware.md)")
         end = self._run_end()
-        keep = slice(None) if end is None else slice(0, max(0, min(n, end - n0)))
+        lo = max(0, min(n, -n0))  # the pre-trigger samples are before t = 0: dropped
+        hi = n if end is None else max(lo, min(n, end - n0))
+        keep = slice(lo, hi)
         analog, x, rising, index = analog[keep], x[keep], rising[keep], index[keep]
         slot_edge = (rising >> X_SLOT) & 1 == 1
         markers = np.where(slot_edge, MARK_SLOT, 0) | np.where(
