@@ -3,7 +3,8 @@
 Checks, one row each (name, PASS/FAIL, detail):
 
 - identify <kind>: each device answers ``*IDN?``, is the right kind (its model up to the first
-  '-' names it: projector, pattern_dmd, detector) and speaks protocol version 1;
+  '-' names it: projector, pattern_dmd, detector) and speaks protocol version 1 (drivers of
+  a vendor API, ``speaks_protocol = False``: alp://, spcm://, have no protocol version);
 - timing read-back: every clock set reads back exactly as set;
 - pattern round trip: the CRC-32 the pattern DMD answers for the moment patterns equals the
   host's (``zlib.crc32`` of the packed bytes), on upload and on ``patterns_crc``;
@@ -48,8 +49,12 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
                  controller_options: dict | None = None) -> list[Check]:
     """Every check against ``hardware`` (a spec for ``controller.drivers.open_hardware`` or a
     hardware object); never raises for a failing device, only reports it."""
+    from controller.drivers.vendor import MissingDriverLibrary
+
     try:
         hw, owned = _open(hardware)
+    except MissingDriverLibrary:
+        raise  # software missing on this host, not a failing device: the CLI says so, exit 2
     except Exception as exc:  # a bad spec, a missing port: the first (and only) row says so
         return [Check("open hardware", False, f"{type(exc).__name__}: {exc}")]
     try:
@@ -90,11 +95,12 @@ def _checked(name: str, check: Callable[[], tuple[bool, str]]) -> Check:
 
 
 def _identity(hw, kind: str) -> tuple[bool, str]:
-    idn = getattr(hw, kind).identify()
+    device = getattr(hw, kind)
+    idn = device.identify()
     claimed, version = identity_kind(idn), protocol_version(idn)
     if claimed != kind:
         return False, f"{idn}: answers as {claimed!r}, expected a {kind} (swapped URLs?)"
-    if version != PROTOCOL_VERSION:
+    if getattr(device, "speaks_protocol", True) and version != PROTOCOL_VERSION:
         return False, f"{idn}: protocol {version}, expected {PROTOCOL_VERSION}"
     return True, str(idn)
 
