@@ -62,8 +62,17 @@ def truth_centroids(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.nd
     """(F, 2) float64 (x, y) centroid of each frame over the moment field (NaN if dark there),
     equal to geometry.centroid_of_frame; ``bbox`` is lit_bbox(frames, packing)."""
     x3, y3 = geometry.moment_axes_thirds()
-    rows, cols = geometry.FIELD
     out = np.full((frames.shape[0], 2), np.nan)
+    for k, crop, (r0, r1, c0, c1), total in _lit_field_crops(frames, packing, bbox):
+        out[k, 0] = (crop.sum(axis=0) * x3[c0:c1]).sum() / (geometry.SUPER * total)
+        out[k, 1] = (crop.sum(axis=1) * y3[r0:r1]).sum() / (geometry.SUPER * total)
+    return out
+
+
+def _lit_field_crops(frames: np.ndarray, packing: str, bbox: np.ndarray):
+    """(k, crop, (r0, r1, c0, c1), total) of every frame lit inside the moment field: its lit
+    box clipped to the field, unpacked, and the sum of its levels (> 0)."""
+    rows, cols = geometry.FIELD
     for k, (r0, r1, c0, c1) in enumerate(np.asarray(bbox, dtype=np.int64)):
         r0, r1 = max(r0, rows.start), min(r1, rows.stop)
         c0, c1 = max(c0, cols.start), min(c1, cols.stop)
@@ -71,11 +80,8 @@ def truth_centroids(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.nd
             continue
         crop = _crop(frames[k], packing, r0, r1, c0, c1)
         total = crop.sum()
-        if total <= 0:
-            continue
-        out[k, 0] = (crop.sum(axis=0) * x3[c0:c1]).sum() / (geometry.SUPER * total)
-        out[k, 1] = (crop.sum(axis=1) * y3[r0:r1]).sum() / (geometry.SUPER * total)
-    return out
+        if total > 0:
+            yield k, crop, (r0, r1, c0, c1), total
 
 
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:
@@ -83,17 +89,8 @@ def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> 
     moment field, in moment-grid px², from the mirror centres' moment coordinates (as the
     centroid: the lit box only, exact integer sums of 3x, 3y); NaN where dark in the field."""
     x3, y3 = geometry.moment_axes_thirds()
-    rows, cols = geometry.FIELD
     out = np.full((frames.shape[0], 3), np.nan)
-    for k, (r0, r1, c0, c1) in enumerate(np.asarray(bbox, dtype=np.int64)):
-        r0, r1 = max(r0, rows.start), min(r1, rows.stop)
-        c0, c1 = max(c0, cols.start), min(c1, cols.stop)
-        if r0 >= r1 or c0 >= c1:
-            continue
-        crop = _crop(frames[k], packing, r0, r1, c0, c1)
-        total = crop.sum()
-        if total <= 0:
-            continue
+    for k, crop, (r0, r1, c0, c1), total in _lit_field_crops(frames, packing, bbox):
         x, y = x3[c0:c1], y3[r0:r1]
         by_col, by_row = crop.sum(axis=0), crop.sum(axis=1)
         n = int(total)  # Python ints below: N·Σx² overflows int64 for large grey frames

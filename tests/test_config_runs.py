@@ -23,21 +23,10 @@ from controller.run_file import read_run
 from dmdbench.run import bench_config_of, run_with_controller
 from sequences import Sequence, load_sequence, parse_scene, render
 from tests.oracle import direct_run
+from tests.scenes import static_disk
 
 NUMPY = "emulated://?backend=numpy"
-OFF_CENTRE_DISK = """
-[sequence]
-frames = 400
-frame_period_us = 45
-encoding = "binary"
-[[objects]]
-name = "disk"
-shape = "disk"
-radius_px = 10
-[objects.trajectory]
-kind = "static"
-position_px = [60.5, 190.5]
-"""
+OFF_CENTRE_DISK = static_disk(400, 10, (60.5, 190.5))
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from dmdbench.run import run_with_controller
 from sequences.measure import lit_bbox, truth_second_moments
 from sequences.renderer import render
 from sequences.scene import parse_scene
+from tests.scenes import static_disk
 
 BAR = """
 [sequence]
@@ -283,21 +284,7 @@ def test_cli_refuses_an_unknown_strategy_and_a_strategy_encoding_mismatch(tmp_pa
     assert "dithered or grey" in capsys.readouterr().err
 
 
-DISK = """
-[sequence]
-frames = 30
-frame_period_us = 45
-encoding = "binary"
-
-[[objects]]
-name = "disk"
-shape = "disk"
-radius_px = 10
-
-[objects.trajectory]
-kind = "static"
-position_px = [128.5, 128.5]
-"""
+DISK = static_disk(30, 10, (128.5, 128.5))
 
 
 def test_a_small_disk_gets_no_angle_even_where_dithering_makes_it_look_elongated():

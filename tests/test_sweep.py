@@ -34,22 +34,9 @@ from dmdbench.sweep import (
     tasks_for,
 )
 from sequences.sequence_file import load_sequence
+from tests.scenes import static_disk
 
-SCENE = """
-[sequence]
-frames = 40
-frame_period_us = 45
-encoding = "binary"
-
-[[objects]]
-name = "disk"
-shape = "disk"
-radius_px = 10
-
-[objects.trajectory]
-kind = "static"
-position_px = [120.5, 131.5]
-"""
+SCENE = static_disk(40, 10, (120.5, 131.5))
 CLUSTER_TIMEOUT_S = 180  # generous, bounded: the machine is shared
 
 
