@@ -1,0 +1,60 @@
+"""Inputs that surviving mutants showed untested (benchmarks/mutation.py): integer readings into
+the float stages (no truncation), integer bytes into unpacking, a schedule of two slots with a
+gap, a clock window too short for any tick, and the stage a refusal names.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench import geometry as geo
+from bench.effects.timing import ClockOffset
+from bench.pmt.stages import FirstOrderLowPass, GainNoise
+from bench.timeline import Clock
+
+
+def test_unpacking_takes_bytes_of_any_integer_dtype():
+    packed = np.array([[0x80, 0x01]], dtype=np.int64)
+    out = geo.unpack_binary(packed, 16)
+    assert out.dtype == np.uint8 and out.tolist() == [[1] + [0] * 14 + [1]]
+    assert geo.unpack_binary([[255]], 8).tolist() == [[1] * 8]
+
+
+def test_the_detector_response_takes_integer_charges():
+    lp = FirstOrderLowPass(20_000.0)
+    charges = np.array([900, 0, 451, 1000], dtype=np.int64)
+    lengths = np.full(4, 45_000)
+    out = lp.apply(charges, lengths)
+    assert out.dtype == np.float64
+    np.testing.assert_array_equal(out, lp.apply(charges.astype(float), lengths))
+    assert out[1] != int(out[1])  # the leak into the dark slot is not cut to an integer
+
+
+def test_a_gap_between_two_slots_lets_the_detector_decay():
+    lp = FirstOrderLowPass(20_000.0)
+    tau, t, gap = lp.tau_ns, 45_000, 20_000
+    schedule = np.array([[0, t, 0], [t + gap, 2 * t + gap, 1]])
+    y = lp.apply(np.array([450.0, 0.0]), schedule)
+    a = math.exp(-t / tau)
+    rate_after_gap = 450.0 / t * math.exp(-gap / tau)  # settled at 0.01 pe/ns, then dark
+    assert y[0] == pytest.approx(450.0)
+    assert y[1] == pytest.approx(rate_after_gap * tau * (1 - a), rel=1e-12)
+
+
+def test_gain_noise_takes_integer_counts_and_names_itself():
+    rng = np.random.default_rng(5)
+    counts = np.array([0, 1, 7, 300], dtype=np.int64)
+    out = GainNoise(1.4).apply(counts, None, rng)
+    assert out.dtype == np.float64 and out[0] == 0.0
+    assert np.any(out[1:] != np.rint(out[1:]))  # gamma gains are not whole photoelectrons
+    with pytest.raises(ValueError, match="^gain_noise is random"):
+        GainNoise(1.4).apply(counts, None, None)
+
+
+@pytest.mark.parametrize("t0, t1", [(0, 44_999), (10, 45_009), (5, 5)])
+def test_a_clock_window_shorter_than_a_tick_has_no_slots(t0, t1):
+    s = ClockOffset(0, 0.0).apply(3, Clock(45_000), t0, t1)
+    assert s.shape == (0, 3) and s.dtype == np.int64
