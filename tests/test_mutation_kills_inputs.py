@@ -58,3 +58,10 @@ def test_gain_noise_takes_integer_counts_and_names_itself():
 def test_a_clock_window_shorter_than_a_tick_has_no_slots(t0, t1):
     s = ClockOffset(0, 0.0).apply(3, Clock(45_000), t0, t1)
     assert s.shape == (0, 3) and s.dtype == np.int64
+
+
+def test_shot_noise_names_itself_when_it_has_no_generator():
+    from bench.pmt.stages import ShotNoise
+
+    with pytest.raises(ValueError, match="^shot_noise is random"):
+        ShotNoise().apply(np.ones(2), None, None)
