@@ -65,3 +65,31 @@ def test_shot_noise_names_itself_when_it_has_no_generator():
 
     with pytest.raises(ValueError, match="^shot_noise is random"):
         ShotNoise().apply(np.ones(2), None, None)
+
+
+def test_the_streaming_deconvolution_edges():
+    from controller.dsp import StreamingDeconvolution
+
+    tau = 1e9 / (2 * math.pi * 20_000.0)
+    lp = FirstOrderLowPass(20_000.0)
+    x = np.array([900.0, 100.0, 500.0, 700.0, 0.0, 300.0])
+    y = lp.apply(x, np.full(6, 45_000))
+    d = StreamingDeconvolution(tau, 45_000)
+    assert d.push(np.zeros(0), np.zeros(0, np.int64)).shape == (0,)  # an empty block
+    # integer readings (ADC codes) are not truncated
+    codes = np.rint(y).astype(np.int64)
+    out = StreamingDeconvolution(tau, 45_000).push(codes, np.arange(6))
+    assert out.dtype == np.float64
+    np.testing.assert_array_equal(out, StreamingDeconvolution(tau, 45_000).push(
+        codes.astype(float), np.arange(6)))
+    # one lost slot (indices 0, 1, 2, 4, ...) restarts the inverse, settled on slot 4
+    y_after = lp.apply(x[3:], np.full(3, 45_000))  # the detector as it restarts there
+    got = StreamingDeconvolution(tau, 45_000).push(np.concatenate([y[:3], y_after]),
+                                                   np.array([0, 1, 2, 4, 5, 6]))
+    np.testing.assert_allclose(got, x, rtol=1e-9)
+    # any time constant > 0 is taken, also below a nanosecond
+    fast_detector = FirstOrderLowPass(1e9 / (2 * math.pi * 0.5))  # τ = 0.5 ns
+    fast = StreamingDeconvolution(fast_detector.tau_ns, 45_000)
+    assert fast.tau_ns == pytest.approx(0.5)
+    np.testing.assert_allclose(fast.push(fast_detector.apply(x, np.full(6, 45_000)),
+                                         np.arange(6)), x, rtol=1e-12, atol=1e-9)
