@@ -93,3 +93,26 @@ def test_the_streaming_deconvolution_edges():
     assert fast.tau_ns == pytest.approx(0.5)
     np.testing.assert_allclose(fast.push(fast_detector.apply(x, np.full(6, 45_000)),
                                          np.arange(6)), x, rtol=1e-12, atol=1e-9)
+
+
+def test_times_in_any_integer_or_whole_float_form_give_int64_ticks():
+    clock = Clock(45_000, -7)
+    for n in (np.array([0, 3], np.int32), [0.0, 3.0], (0, 3)):
+        start = clock.start_ns(n)
+        assert start.dtype == np.int64 and start.tolist() == [-7, 134_993]
+    for t in (np.array([-8, 134_993], np.int32), [-8.0, 134_993.0]):
+        tick = clock.tick_at(t)
+        assert tick.dtype == np.int64 and tick.tolist() == [-1, 3]
+
+
+def test_a_frame_of_the_wrong_width_names_what_its_packing_needs():
+    from bench.compute import InnerProducts
+
+    engine = InnerProducts(np.ones((1, 4, 20), np.uint8), backend="numpy")
+    for packing, frames, needs in (("uint8", np.zeros((1, 4, 19), np.uint8), "(F, 4, 20)"),
+                                   ("float", np.zeros((1, 4, 21)), "(F, 4, 20)"),
+                                   ("alp_binary_topdown", np.zeros((1, 4, 2), np.uint8),
+                                    "(F, 4, ceil(20/8) = 3 packed bytes)")):
+        with pytest.raises(ValueError) as info:
+            engine(frames, packing)
+        assert str(info.value).endswith(f"packing {packing!r} needs {needs}")
