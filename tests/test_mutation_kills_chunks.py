@@ -11,8 +11,8 @@ import pytest
 
 from bench.compute import InnerProducts
 from bench.compute import reference as reference_module
-from bench.timeline import Clock, overlap_weights, row_sums
-from bench.timeline import overlap as overlap_module
+from contracts.timeline import Clock, overlap_weights, row_sums
+from contracts.timeline import overlap as overlap_module
 
 
 @pytest.mark.parametrize("limit", [1, 7, 64, 1 << 22])

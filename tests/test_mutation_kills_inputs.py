@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from bench import geometry as geo
 from bench.effects.timing import ClockOffset
 from bench.pmt.stages import FirstOrderLowPass, GainNoise
-from bench.timeline import Clock
+from contracts import geometry as geo
+from contracts.timeline import Clock
 
 
 def test_unpacking_takes_bytes_of_any_integer_dtype():
