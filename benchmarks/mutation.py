@@ -4,9 +4,10 @@
                                          [--max-minutes 60] [--max-children 2] [--no-run]
 
 The modules, the tests run against each mutant and the worker set-up are mutmut's
-``[tool.mutmut]`` table in pyproject.toml (``only_mutate``: bench/geometry.py, bench/timeline/,
-the host code of bench/compute/ and its numpy reference, bench/pattern_dmd/ patterns, dmd
-schedule and bit-planes, the effect stages bench/optics/blur.py, bench/pmt/stages.py,
+``[tool.mutmut]`` table in pyproject.toml (``only_mutate``: contracts/geometry.py,
+contracts/timeline/, the host code of bench/compute/ and its numpy reference,
+contracts/patterns/ (patterns, dithering, bit-planes), bench/pattern_dmd/dmd.py (the DMD 2
+schedule), the effect stages bench/optics/blur.py, bench/pmt/stages.py,
 bench/effects/timing.py, and controller/dsp.py, controller/run_file.py). Not in it, on
 purpose: controller/firmware/{segment,triples,schedule}.py (being rewritten elsewhere), the
 OpenCL C kernels (mutmut mutates Python; tests/test_compute.py checks the kernels against the
