@@ -10,14 +10,11 @@ import dataclasses
 
 import numpy as np
 
-from bench.pattern_dmd import moment_patterns
-from bench.pattern_dmd.bitplanes import (
-    bitplane_encoding,
-    encoding_for,
-    plane_schedule,
-    quantise,
-)
-from bench.pattern_dmd.patterns import floyd_steinberg, upsample
+from contracts.patterns import moment_patterns
+from contracts.patterns.bitplanes import bitplane_encoding, encoding_for, quantise
+from contracts.patterns.moments import floyd_steinberg, upsample
+from tests.oracle import plane_schedule
+from tests.test_bitplanes import grey_equivalent
 
 
 def test_the_dither_returns_uint8_takes_integers_and_leaves_its_input_alone():
@@ -57,8 +54,8 @@ def test_encodings_are_made_of_the_pattern_set_they_are_given():
     q = quantise(swapped, 4)
     for name in ("bitplanes:4", "bitplanes-equal:4"):
         enc = encoding_for(name, swapped)
-        np.testing.assert_array_equal(enc.grey_equivalent()[1:], q[1:])
-        assert not np.array_equal(enc.grey_equivalent()[1:], quantise(ps, 4)[1:])
+        np.testing.assert_array_equal(grey_equivalent(enc)[1:], q[1:])
+        assert not np.array_equal(grey_equivalent(enc)[1:], quantise(ps, 4)[1:])
 
 
 def test_a_window_shorter_than_one_pass_has_no_planes():
