@@ -48,3 +48,26 @@ def check_fetch_before_arm_and_start_before_load_are_refused(hardware) -> None:
     with pytest.raises(HardwareError, match="no patterns") as info:
         hardware.pattern_dmd.start()
     assert info.value.device == "pattern_dmd"
+
+
+def acquire_blocks(hardware, sequence, patterns, *, pattern_ns: int, phase_ns: int = 0,
+                   sample_period_ns: int = 0, chunk: int = 40) -> list:
+    """Drive the three ports by hand through one run (load, time, arm, start, fetch until the
+    last block) and return every SampleBlock: the port sequence the controller follows."""
+    hardware.projector.load_sequence(sequence)
+    hardware.pattern_dmd.load_patterns(patterns)
+    hardware.pattern_dmd.set_timing(pattern_ns, phase_ns)
+    hardware.detector.configure(sample_period_ns=sample_period_ns)
+    hardware.detector.arm()
+    hardware.projector.start()
+    hardware.pattern_dmd.start()
+    blocks = []
+    while not (blocks and blocks[-1].last):
+        blocks.append(hardware.detector.fetch(chunk))
+        assert len(blocks) < 10_000
+    return blocks
+
+
+def joined(blocks, field):
+    """One field of every block, concatenated."""
+    return np.concatenate([np.asarray(getattr(b, field)) for b in blocks])

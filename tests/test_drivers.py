@@ -35,10 +35,12 @@ from dmdbench.hardware import (
 )
 from sequences.sequence_file import Sequence
 from tests.port_contract import (
+    acquire_blocks,
     check_bad_arguments_refused_before_any_io,
     check_fetch_before_arm_and_start_before_load_are_refused,
     check_pattern_upload_crc_round_trip,
     check_ports,
+    joined,
 )
 
 FRAME_NS = 10_000
@@ -91,25 +93,8 @@ def hw(request, bench):
 
 
 def acquire(hardware, sequence, patterns, *, phase_ns=300, sample_period_ns=0, chunk=40):
-    hardware.projector.load_sequence(sequence)
-    hardware.pattern_dmd.load_patterns(patterns)
-    hardware.pattern_dmd.set_timing(PATTERN_NS, phase_ns)
-    hardware.detector.configure(sample_period_ns=sample_period_ns)
-    hardware.detector.arm()
-    hardware.projector.start()
-    hardware.pattern_dmd.start()
-    blocks = []
-    while not (blocks and blocks[-1].last):
-        blocks.append(hardware.detector.fetch(chunk))
-        assert len(blocks) < 1000
-    return blocks
-
-
-def joined(blocks, field):
-    return np.concatenate([np.asarray(getattr(b, field)) for b in blocks])
-
-
-# -- the contract, on both ---------------------------------------------------------------------
+    return acquire_blocks(hardware, sequence, patterns, pattern_ns=PATTERN_NS,
+                          phase_ns=phase_ns, sample_period_ns=sample_period_ns, chunk=chunk)
 
 
 def test_identify_and_ports(hw):

@@ -28,10 +28,12 @@ from tests import fakes_alp, fakes_spcm
 from tests.fakes_alp import FakeBoard, fake_alp4_module
 from tests.fakes_spcm import FakeCard, fake_spcm_module
 from tests.port_contract import (
+    acquire_blocks,
     check_bad_arguments_refused_before_any_io,
     check_fetch_before_arm_and_start_before_load_are_refused,
     check_pattern_upload_crc_round_trip,
     check_ports,
+    joined,
 )
 
 RATE_HZ = 50_000_000  # 20 ns samples
@@ -140,22 +142,8 @@ def patterns():
 
 
 def acquire(hardware, sequence, patterns, *, sample_period_ns=0, chunk=40):
-    hardware.projector.load_sequence(sequence)
-    hardware.pattern_dmd.load_patterns(patterns)
-    hardware.pattern_dmd.set_timing(PATTERN_NS, 0)
-    hardware.detector.configure(sample_period_ns=sample_period_ns)
-    hardware.detector.arm()
-    hardware.projector.start()
-    hardware.pattern_dmd.start()
-    blocks = []
-    while not (blocks and blocks[-1].last):
-        blocks.append(hardware.detector.fetch(chunk))
-        assert len(blocks) < 10_000
-    return blocks
-
-
-def joined(blocks, name):
-    return np.concatenate([np.asarray(getattr(b, name)) for b in blocks])
+    return acquire_blocks(hardware, sequence, patterns, pattern_ns=PATTERN_NS,
+                          sample_period_ns=sample_period_ns, chunk=chunk)
 
 
 # -- the port contract -------------------------------------------------------------------------
