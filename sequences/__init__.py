@@ -2,7 +2,7 @@
 
     scene = load_scene("my.toml")          # validated Scene (SceneError on bad input)
     seq = render(scene)                    # Sequence: frames, frame_period_ns, truth, bbox
-    write_sequence("my.h5", seq)           # HDF5 per shared/DESIGN.md, atomic
+    write_sequence("my.h5", seq)           # HDF5 per docs/DESIGN.md ("Files"), atomic
     seq = load_sequence("fig5")            # a preset, a .toml or a sequence file
 """
 
