@@ -1,4 +1,4 @@
-"""Sequences in memory (:class:`Sequence`) and on disk (HDF5, the format in docs/DESIGN.md, "Files").
+"""Sequences in memory (:class:`Sequence`) and on disk (HDF5, docs/DESIGN.md "Files").
 
 File layout (a contract other tools read; add, never rename):
 
