@@ -97,3 +97,41 @@ def test_a_run_copies_and_pickles(tmp_path):
     run = read_run(tmp_path / "run.h5")
     for other in (copy.copy(run), copy.deepcopy(run), pickle.loads(pickle.dumps(run))):
         assert other.status == "complete" and other.intensities.tolist() == [1.0, 2.0]
+
+
+def test_patterns_of_another_count_than_the_scale_are_refused(tmp_path):
+    path = tmp_path / "run.h5"
+    _writer(path).close()
+    with h5py.File(path, "r+") as f:
+        del f["patterns/binary"]
+        f.create_dataset("patterns/binary", data=np.zeros((2, 2, 8), np.uint8))
+    with pytest.raises(RunFileError) as info:
+        read_run(path)
+    assert info.value.field == "/patterns/binary" and "must be (P = 3, rows, cols)" in \
+        str(info.value)
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.9])
+def test_a_truncated_file_says_how_much_of_it_is_left(tmp_path, keep):
+    import signal
+
+    path = tmp_path / "run.h5"
+    with _writer(path) as w:
+        w.append(intensities=np.arange(5000.0))
+    data = path.read_bytes()
+    cut = data[: int(len(data) * keep)]
+    path.write_bytes(cut)
+
+    def hung(signum, frame):
+        raise TimeoutError("read_run kept retrying a truncated file")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(30)
+    try:
+        with pytest.raises(RunFileError) as info:
+            read_run(path)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert info.value.field == "file"
+    assert f"is truncated: {len(cut)} of its {len(data)} bytes" in str(info.value)
