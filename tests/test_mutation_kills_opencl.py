@@ -1,0 +1,30 @@
+"""OpenCL host edges that surviving mutants showed untested (benchmarks/mutation.py): the
+patterns go to the device once, at construction, in the form the chosen precision uses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.compute import InnerProducts
+from bench.compute import opencl as ocl
+
+
+@pytest.mark.parametrize("fp64, form", [(True, "float64"), (False, "float32")])
+def test_float_patterns_are_uploaded_once_in_the_precision_used(monkeypatch, fp64, form):
+    monkeypatch.setattr(ocl, "_PROGRAMS", {})  # see which program construction builds
+    engine = InnerProducts(np.ones((2, 3, 9)), fp64=fp64)
+    impl = engine._impl
+    assert set(impl._pattern_buffers) == {form}  # before any call
+    program = "float64" if fp64 else "float32c"
+    assert set(ocl._PROGRAMS) == {(impl.context, program)}
+    g = engine(np.ones((1, 3, 9)), "float")
+    assert g.tolist() == [[27.0, 27.0]] and set(impl._pattern_buffers) == {form}
+
+
+@pytest.mark.parametrize("patterns, form", [(np.ones((2, 3, 9), bool), "bits"),
+                                            (np.full((2, 3, 9), 5), "int32")])
+def test_integer_patterns_are_uploaded_once_in_their_device_form(patterns, form):
+    impl = InnerProducts(patterns)._impl
+    assert set(impl._pattern_buffers) == {form}
