@@ -21,7 +21,8 @@ only reports what ``mutants/`` holds.
 
 Output (``--json``): ``{"modules": {name: {"killed", "survived", "equivalent", "score", ...}},
 "killed", "survived", "equivalent", "score", "survivors": [...]}``, every surviving mutant with
-its diff. killed counts the mutants a test failed on, timed out on or crashed on; survived
+its diff. killed counts the mutants a test failed on, timed out on or whose test process died
+of a signal (``timeout`` and ``crashed`` say how many of them); survived
 counts those every test passed and those no selected test runs ("no tests"); equivalent are
 the survivors argued in benchmarks/mutation_equivalent.toml (mutant name, the mutated line as
 mutmut shows it, and why no test can tell it apart): an entry whose line no longer matches the
@@ -50,8 +51,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENT_FILE = ROOT / "benchmarks" / "mutation_equivalent.toml"
 GOAL = 0.90
-KILLED = {1, 3, 36, -24, 24, 152, 255, -11, -9, 37}  # failed, internal error, timeout, crash
+FAILED = {1, 3, 37}  # a test failed, pytest's internal error, caught by a type check
+TIMEOUT = {36, 24, 152, 255}  # mutmut's timeout codes (SIGXCPU); -24 is a signal, below
 SURVIVED = {0, 5, 33}  # every test passed; no test runs the mutant
+
+
+def is_killed(code: int) -> bool:
+    """A test failed, the tests timed out, or the test process died of a signal (a negative
+    code: SIGSEGV or SIGABRT from a broken OpenCL launch, SIGHUP sent to itself, ...)."""
+    return code in FAILED or code in TIMEOUT or code < 0
 
 
 def mutmut_config() -> dict:
@@ -138,14 +146,15 @@ def report(modules: dict[str, Path]) -> dict:
     for name, path in modules.items():
         meta = ROOT / "mutants" / f"{path}.meta"
         codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
-        row = dict.fromkeys(("killed", "survived", "equivalent", "timeout", "no_tests",
-                             "not_checked"), 0)
+        row = dict.fromkeys(("killed", "survived", "equivalent", "timeout", "crashed",
+                             "no_tests", "not_checked"), 0)
         for mutant, code in sorted(codes.items()):
             if code is None:
                 row["not_checked"] += 1
-            elif code in KILLED:
+            elif is_killed(code):
                 row["killed"] += 1
-                row["timeout"] += code in (36, -24, 24, 152, 255)
+                row["timeout"] += code in TIMEOUT or code == -24
+                row["crashed"] += code < 0 and code != -24
             elif code in SURVIVED:
                 diff = mutant_diff(mutant, path)
                 entry = equivalents.get(mutant)
@@ -174,6 +183,7 @@ def report(modules: dict[str, Path]) -> dict:
     out = {"modules": per_module, "killed": killed, "survived": survived,
            "equivalent": sum(r["equivalent"] for r in per_module.values()),
            "timeout": sum(r["timeout"] for r in per_module.values()),
+           "crashed": sum(r["crashed"] for r in per_module.values()),
            "not_checked": sum(r["not_checked"] or 0 for r in per_module.values()),
            "score": round(killed / (killed + survived), 4) if killed + survived else None,
            "goal": GOAL, "survivors": survivors}
