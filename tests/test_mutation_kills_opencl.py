@@ -28,3 +28,17 @@ def test_float_patterns_are_uploaded_once_in_the_precision_used(monkeypatch, fp6
 def test_integer_patterns_are_uploaded_once_in_their_device_form(patterns, form):
     impl = InnerProducts(patterns)._impl
     assert set(impl._pattern_buffers) == {form}
+
+
+@pytest.mark.parametrize("packing, width", [("uint8", 4), ("alp_binary_topdown", 32),
+                                            ("float", 4)])
+def test_a_band_as_tall_as_the_frame_is_wide(packing, width):
+    # rows (2, 6): 4 rows, as many as the frame's last axis holds values
+    rng = np.random.default_rng(width)
+    patterns = rng.integers(0, 2, (3, 10, width)).astype(bool)
+    frames = {"uint8": rng.integers(0, 256, (5, 10, width), dtype=np.uint8),
+              "alp_binary_topdown": rng.integers(0, 256, (5, 10, 4), dtype=np.uint8),
+              "float": rng.normal(size=(5, 10, width))}[packing]
+    got = InnerProducts(patterns)(frames, packing, rows=(2, 6))
+    np.testing.assert_array_equal(got, InnerProducts(patterns, backend="numpy")(
+        frames, packing, rows=(2, 6)))

@@ -135,3 +135,14 @@ def test_a_truncated_file_says_how_much_of_it_is_left(tmp_path, keep):
         signal.signal(signal.SIGALRM, previous)
     assert info.value.field == "file"
     assert f"is truncated: {len(cut)} of its {len(data)} bytes" in str(info.value)
+
+
+def test_a_run_and_its_errors_name_their_file(tmp_path):
+    path = tmp_path / "run.h5"
+    _writer(path).close()
+    assert read_run(path).path == str(path)
+    with h5py.File(path, "r+") as f:
+        f.attrs["format_version"] = 99
+    with pytest.raises(RunFileError) as info:
+        read_run(path)
+    assert info.value.path == str(path) and str(info.value).startswith(f"{path}: ")
