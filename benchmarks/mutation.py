@@ -98,22 +98,27 @@ def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children
     globs = [f"{name}.*" for name in modules]
     cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *globs]
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        _, err = proc.communicate(timeout=None if max_minutes is None else max_minutes * 60)
-        stopped = False
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGINT)
+    log = ROOT / "mutants" / "mutmut-run.log"  # mutmut's own output, for when it fails
+    log.parent.mkdir(exist_ok=True)
+    with open(log, "w") as out:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
         try:
-            _, err = proc.communicate(timeout=60)
+            proc.wait(timeout=None if max_minutes is None else max_minutes * 60)
+            stopped = False
         except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            _, err = proc.communicate()
-        stopped = True
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+            stopped = True
     if proc.returncode not in (0, None) and not stopped:
-        sys.stderr.write(err[-4000:])
-        raise SystemExit(f"mutation.py: mutmut run failed (exit {proc.returncode})")
+        tail = log.read_text(errors="replace").replace("\r", "\n").splitlines()
+        sys.stderr.write("\n".join(line for line in tail[-60:] if line.strip()) + "\n")
+        raise SystemExit(f"mutation.py: mutmut run failed (exit {proc.returncode}); "
+                         f"its output is in {log}")
     return {"command": " ".join(cmd[1:]), "minutes": (time.monotonic() - t0) / 60,
             "stopped_at_time_limit": stopped}
 
