@@ -4,6 +4,8 @@ patterns go to the device once, at construction, in the form the chosen precisio
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,10 @@ from bench.compute import opencl as ocl
 
 @pytest.mark.parametrize("fp64, form", [(True, "float64"), (False, "float32")])
 def test_float_patterns_are_uploaded_once_in_the_precision_used(monkeypatch, fp64, form):
-    monkeypatch.setattr(ocl, "_PROGRAMS", {})  # see which program construction builds
+    # see which program construction builds, in caches of this test's own (the counts of
+    # the process-wide ones are what test_compute.py checks)
+    monkeypatch.setattr(ocl, "_PROGRAMS", {})
+    monkeypatch.setattr(ocl, "BUILD_COUNTS", Counter())
     engine = InnerProducts(np.ones((2, 3, 9)), fp64=fp64)
     impl = engine._impl
     assert set(impl._pattern_buffers) == {form}  # before any call
