@@ -263,10 +263,11 @@ def _runs_packed(runs: _RowRuns, plan: _ObjectPlan, k0: int, out: np.ndarray) ->
         out[i, r0:r0 + runs.rows, b0:b0 + n_bytes] = box[i]
 
 
-def _runs_truth(runs: _RowRuns, plan: _ObjectPlan, k0: int, bbox, truth, second) -> None:
-    """bbox (as measure.lit_bbox), centroid and second moments (as measure.truth_centroids
-    and truth_second_moments, the same integer sums and divisions) of frames [k0, k0 + n)
-    from their runs, into the (F, ·) arrays given."""
+def _runs_truth(runs: _RowRuns, plan: _ObjectPlan, k0: int, bbox, truth, second,
+                light) -> None:
+    """bbox (as measure.lit_bbox), centroid, second moments and light in the field (as
+    measure.truth_centroids, truth_second_moments and field_light, the same integer sums and
+    divisions) of frames [k0, k0 + n) from their runs, into the (F, ·) arrays given."""
     n, n_rows = runs.n, runs.rows
     ks = np.arange(k0, k0 + n)
     cols0 = plan.cols0[ks]
@@ -296,6 +297,7 @@ def _runs_truth(runs: _RowRuns, plan: _ObjectPlan, k0: int, bbox, truth, second)
         cx = sx / (geometry.SUPER * total)
         cy = sy / (geometry.SUPER * total)
     dark = total == 0
+    light[ks] = total
     truth[ks] = np.where(dark[:, None], np.nan, np.stack([cx, cy], axis=1))
     second[ks] = np.nan
     for i in np.flatnonzero(~dark):
@@ -382,32 +384,36 @@ class _Rendering:
                        runs.edge_c + cols0[frame, 0])
 
     def measure(self):
-        """(bbox (F, 4) int32, truth (F, 2), second moments (F, 3)) of every frame, chunk by
-        chunk on two threads (numpy releases the GIL; each chunk fills its own rows)."""
+        """(bbox (F, 4) int32, truth (F, 2), second moments (F, 3), light in the field (F,))
+        of every frame, chunk by chunk on two threads (numpy releases the GIL; each chunk fills
+        its own rows)."""
         n = self.scene.frames
         bbox = np.zeros((n, 4), np.int32)
         truth, second = np.full((n, 2), np.nan), np.full((n, 3), np.nan)
+        light = np.zeros(n)
 
         def one(k0: int) -> None:
             k1 = min(k0 + STREAM_CHUNK_FRAMES, n)
             if self.runs:
                 runs = _row_runs(self.plans[0], k0, k1, self.scene.supersample)
-                _runs_truth(runs, self.plans[0], k0, bbox, truth, second)
+                _runs_truth(runs, self.plans[0], k0, bbox, truth, second, light)
                 self._keep(k0, k1, runs)
                 return
-            bbox[k0:k1], truth[k0:k1], second[k0:k1] = _measured(self.frames(k0, k1),
-                                                                 self.packing)
+            (bbox[k0:k1], truth[k0:k1], second[k0:k1],
+             light[k0:k1]) = _measured(self.frames(k0, k1), self.packing)
 
         with ThreadPoolExecutor(_MEASURE_THREADS) as pool:
             list(pool.map(one, range(0, n, STREAM_CHUNK_FRAMES)))
-        return bbox, truth, second
+        return bbox, truth, second, light
 
 
 def _measured(frames: np.ndarray, packing: str):
-    """(bbox, truth, second moments) of rendered frames, by sequences.measure."""
+    """(bbox, truth, second moments, light in the field) of rendered frames, by
+    sequences.measure."""
     bbox = measure.lit_bbox(frames, packing)
     return (bbox, measure.truth_centroids(frames, packing, bbox),
-            measure.truth_second_moments(frames, packing, bbox))
+            measure.truth_second_moments(frames, packing, bbox),
+            measure.field_light(frames, packing, bbox))
 
 
 def render(scene, *, materialize: bool = False) -> Sequence:
@@ -425,9 +431,9 @@ def render(scene, *, materialize: bool = False) -> Sequence:
         frames = np.concatenate([rendering.frames(k0, min(k0 + STREAM_CHUNK_FRAMES,
                                                           scene.frames))
                                  for k0 in range(0, scene.frames, STREAM_CHUNK_FRAMES)])
-        bbox, truth, second = _measured(frames, rendering.packing)
+        bbox, truth, second, light = _measured(frames, rendering.packing)
     else:
-        bbox, truth, second = rendering.measure()
+        bbox, truth, second, light = rendering.measure()
         frames = ChunkedFrames(scene.frames, width, rendering.frames,
                                row_runs=rendering.row_runs if rendering.runs else None)
     if materialize:
@@ -435,4 +441,4 @@ def render(scene, *, materialize: bool = False) -> Sequence:
     return Sequence(frames=frames, packing=rendering.packing,
                     frame_period_ns=scene.frame_period_ns, truth_centroid_grid=truth,
                     bbox=bbox, scene=scene.text, source=scene.source,
-                    truth_second_moments=second)
+                    truth_second_moments=second, field_light=light)

@@ -86,6 +86,9 @@ class Sequence:
     scene: str | None
     source: str = ""
     truth_second_moments: np.ndarray | None = None  # (F, 3) var_x, var_y, cov (px²), optional
+    # (F,) the light of each frame inside the moment field, as sequences.measure.field_light
+    # gives it (known to a renderer from the pass that measures the truth; not stored in files)
+    field_light: np.ndarray | None = None
 
     def __post_init__(self):
         problem = _frames_shape_error(self.frames, self.packing)
@@ -104,6 +107,13 @@ class Sequence:
             elif self.truth_second_moments.shape != (len(self), 3):
                 raise ValueError(f"truth_second_moments must be ({len(self)}, 3), "
                                  f"got {self.truth_second_moments.shape}")
+        if self.field_light is not None:
+            self.field_light = np.asarray(self.field_light, dtype=np.float64)
+            if self.field_light.ndim == 1 and len(self.field_light) != len(self):
+                self.field_light = None  # frames sliced without it: it no longer describes them
+            elif self.field_light.shape != (len(self),):
+                raise ValueError(f"field_light must be ({len(self)},), "
+                                 f"got {self.field_light.shape}")
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])

@@ -246,3 +246,17 @@ def test_compare_exits_1_naming_a_rate_without_a_tracking_error(tmp_path):
     assert "no tracking error at 45 µs (0 of 10 centroids valid)" in err
     assert "90 µs" not in err and "Traceback" not in err  # at 90 µs each slot sees one light
     assert (tmp_path / "c" / "run_45us.h5").exists()  # nothing acquired is lost
+
+
+def test_a_cold_kernel_cache_prints_no_compiler_log(tmp_path):
+    """A new user's first run compiles the kernels (PoCL's cache is empty): the build log that
+    PyOpenCL raises as a CompilerWarning is not printed; the error stays one line."""
+    path = write_sequence(tmp_path / "alt.h5", alternating(30))
+    cold = tmp_path / "pocl-cache"
+    proc = subprocess.run([sys.executable, "-m", "dmdbench.cli", "compare", "--sequence",
+                           str(path), "--pattern-time-us", "45", "-o", str(tmp_path / "c")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), "POCL_CACHE_DIR": str(cold),
+                               "PYOPENCL_NO_CACHE": "1"})
+    assert proc.returncode == 1 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "CompilerWarning" not in proc.stderr and "no tracking error" in proc.stderr

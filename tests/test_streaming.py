@@ -13,7 +13,7 @@ from dmdbench.run import run_with_controller
 from sequences import SequenceFileError, parse_scene, read_sequence, write_sequence
 from sequences import renderer as render_module
 from sequences.frames import ChunkedFrames
-from sequences.measure import lit_bbox, truth_centroids, truth_second_moments
+from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 
 
 def _array_frames(count=300, width=16, chunk=64, seed=0):
@@ -112,12 +112,14 @@ def _both_paths(scene):
 def test_row_runs_render_the_mirrors_the_coverage_does(shape, path, supersample, brightness):
     """The runs path (cost of the rows) against the per-mirror coverage (tested against a
     subsample-by-subsample brute force in test_sequences): the same bits, and the same
-    bbox, centroid and second moments as sequences.measure computes from those bits."""
+    bbox, centroid, second moments and light in the field as sequences.measure computes from
+    those bits."""
     runs, mirrors = _both_paths(_scene(shape, path, 90, supersample, brightness))
     frames = mirrors.frames(0, 90)
     np.testing.assert_array_equal(runs.frames(0, 90), frames)
-    bbox, truth, second = runs.measure()
+    bbox, truth, second, light = runs.measure()
     want_bbox = lit_bbox(frames, "alp_binary_topdown")
+    np.testing.assert_array_equal(light, field_light(frames, "alp_binary_topdown", want_bbox))
     np.testing.assert_array_equal(bbox, want_bbox)
     np.testing.assert_array_equal(truth, truth_centroids(frames, "alp_binary_topdown", want_bbox))
     np.testing.assert_array_equal(second, truth_second_moments(frames, "alp_binary_topdown",
@@ -260,5 +262,29 @@ def test_a_scene_drawn_by_mirrors_streams_as_it_renders_when_held(monkeypatch):
     streamed = render_module.render(two)
     assert isinstance(streamed.frames, ChunkedFrames) and streamed.frames.row_runs is None
     np.testing.assert_array_equal(np.asarray(streamed.frames), held.frames)
-    for name in ("bbox", "truth_centroid_grid", "truth_second_moments"):
+    for name in ("bbox", "truth_centroid_grid", "truth_second_moments", "field_light"):
         np.testing.assert_array_equal(getattr(streamed, name), getattr(held, name))
+    np.testing.assert_array_equal(held.field_light, field_light(held.frames, "uint8"))
+    assert held.field_light.max() > 255  # grey levels summed, not lit mirrors counted
+
+
+def test_the_controller_takes_the_renderers_field_light_and_measures_it_when_absent():
+    """The light-change check's per-frame light: the renderer's, from the pass that measures
+    the truth, equal to measuring the frames; a sequence without it (sliced frames, a file) is
+    measured from its frames."""
+    from dataclasses import replace
+
+    from controller.firmware.controller import _scene_light
+
+    seq = render_module.render(_scene(SHAPES[2], PATHS[1], 200))
+    frames = np.asarray(seq.frames)
+    want = field_light(frames, seq.packing)
+    np.testing.assert_array_equal(seq.field_light, want)
+    assert want[0] > 0 and want[-1] == 0  # the bar leaves the field: the light changes
+    np.testing.assert_array_equal(_scene_light(seq).per_frame, want)
+    sliced = replace(seq, frames=frames[50:150], truth_centroid_grid=seq.truth_centroid_grid[50:150],
+                     bbox=seq.bbox[50:150])
+    assert sliced.field_light is None
+    np.testing.assert_array_equal(_scene_light(sliced).per_frame, want[50:150])
+    with pytest.raises(ValueError, match="field_light"):
+        replace(seq, field_light=np.zeros((200, 2)))

@@ -80,7 +80,10 @@ def program(context: cl.Context, name: str) -> cl.Program:
     if key not in _PROGRAMS:
         files = resources.files(__package__)
         source = "\n".join(files.joinpath(f).read_text() for f in (ROW_MACROS_FILE, f"{name}.cl"))
-        _PROGRAMS[key] = cl.Program(context, source).build()
+        # -w: the compiler's warnings (PoCL's clang notes that long8 arguments change the AVX
+        # ABI) would be printed on stderr at every cold-cache build; the kernels are checked
+        # against the numpy reference instead
+        _PROGRAMS[key] = cl.Program(context, source).build(options=["-w"])
         BUILD_COUNTS[key] += 1
     return _PROGRAMS[key]
 

@@ -693,12 +693,15 @@ def _check_yields_centroids(sequence, program, pattern_period_ns: int,
 
 def _scene_light(sequence) -> SceneLight | None:
     """What DMD 1 shows inside the moment field, frame by frame (None for a sequence without
-    frames: the light-change check is then off)."""
+    frames: the light-change check is then off): the sequence's own ``field_light`` where its
+    renderer measured it, else measured here from the frames."""
     frames = getattr(sequence, "frames", None)
     if frames is None:
         return None
-    return SceneLight.of(field_light(frames, sequence.packing, getattr(sequence, "bbox", None)),
-                         int(sequence.frame_period_ns))
+    light = getattr(sequence, "field_light", None)
+    if light is None:  # not known from the sequence's making: measured from its frames
+        light = field_light(frames, sequence.packing, getattr(sequence, "bbox", None))
+    return SceneLight.of(light, int(sequence.frame_period_ns))
 
 
 def _check_run_size(sequence, pattern_period_ns: int, sample_period_ns: int) -> None:

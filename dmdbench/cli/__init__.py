@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 EXIT_USAGE = 2
 COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "patterns", "presets", "serve",
@@ -39,6 +40,11 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    if not args.debug:
+        # PoCL's build log of a kernel compiled for the first time (a cold cache) is not for
+        # the user; --debug shows it
+        warnings.filterwarnings("ignore", message="Non-empty compiler output",
+                                module="pyopencl")
     try:
         with ending_as_ctrl_c():
             return args.func(args)
