@@ -157,10 +157,14 @@ class EmulatedBench:
 
     def _exact_inner_products(self) -> tuple[np.ndarray, str]:
         """(G, device): from the frames' row runs when the renderer gives them (exact
-        integers, the cost of the rows: bench.compute.runs), else with the engine over each
+        integers, the cost of the rows: summed on the device from the object's pose,
+        sequences.raster, or from the runs on the host, bench.compute.runs), else with the engine over each
         chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
         frames = self.sequence.frames
         if uses_row_runs(self.sequence, self.weights):
+            if getattr(frames, "lit_sums", None) is not None:  # spans on the device
+                return (frames.lit_sums(np.asarray(self.weights, dtype=np.int64)),
+                        "OpenCL (row spans from the pose)")
             row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))
             n = len(frames)
             parts = [runs(row_runs(k0, min(k0 + STREAM_CHUNK_FRAMES, n)))

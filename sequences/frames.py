@@ -33,13 +33,16 @@ class ChunkedFrames:
     ndim = 3
 
     def __init__(self, count: int, width: int, produce, chunk: int = STREAM_CHUNK_FRAMES,
-                 *, prefetch: bool = True, row_runs=None):
+                 *, prefetch: bool = True, row_runs=None, lit_sums=None):
         if count < 1 or chunk < 1:
             raise ValueError(f"ChunkedFrames: need count >= 1 and chunk >= 1, got {count}, {chunk}")
         self.shape = (int(count), DMD_ROWS, int(width))
         self.chunk = int(chunk)
         self._produce = produce
         self.row_runs = row_runs  # (k0, k1) -> RowRuns, when the producer knows them
+        # (P, 768, 1024) integer maps -> (F, P) int64 sums over every frame's lit mirrors,
+        # when the producer computes them without drawing the frames (sequences.raster)
+        self.lit_sums = lit_sums
         self._lock = threading.Lock()
         self._held: dict[int, np.ndarray] = {}
         self._ahead: dict[int, Future] = {}

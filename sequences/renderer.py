@@ -27,7 +27,7 @@ import numpy as np
 
 from contracts import geometry
 from contracts.limits import STREAM_CHUNK_FRAMES
-from sequences import measure
+from sequences import measure, raster
 from sequences.frames import ChunkedFrames, RowRuns
 from sequences.scene import Scene, SceneError, SceneObject, load_scene
 from sequences.sequence_file import Sequence
@@ -194,6 +194,14 @@ class _RowRuns:
                                       self.edge_c))
 
 
+def _frame_terms(plan: _ObjectPlan, ks: np.ndarray, ss: int):
+    """(dx0 (n, 1), step (n, 1)) of frames ``ks``: the x of each box's first subsample column
+    minus the object's x, and the subsample pitch, in px."""
+    first_col = plan.cols0[ks] + _subsample_offsets(plan.size_rc[1], ss)[0]
+    xs0, _ = geometry.mirror_to_moment(0.0, first_col)
+    return (xs0 - plan.x_px[ks])[:, None], plan.step_px[ks, None]
+
+
 def _row_runs(plan: _ObjectPlan, k0: int, k1: int, ss: int) -> _RowRuns:
     """The binary coverage of frames [k0, k1) as row runs, bit for bit what _coverage gives
     (value = brightness·count/ss² >= 0.5), at the cost of the box's rows and its edge
@@ -207,10 +215,7 @@ def _row_runs(plan: _ObjectPlan, k0: int, k1: int, ss: int) -> _RowRuns:
     n, limit = len(ks), n_cols * ss
     sub_rows = plan.rows0[ks, None] + _subsample_offsets(n_rows, ss)[None, :]
     _, ys = geometry.mirror_to_moment(sub_rows, 0.0)
-    first_col = plan.cols0[ks] + _subsample_offsets(n_cols, ss)[0]
-    xs0, _ = geometry.mirror_to_moment(0.0, first_col)
-    dx0 = (xs0 - plan.x_px[ks])[:, None]
-    step = plan.step_px[ks, None]
+    dx0, step = _frame_terms(plan, ks, ss)
     # subsample rows s major: (ss, n·rows), so the reductions over s are elementwise
     dy = (ys - plan.y_px[ks, None]).reshape(n, n_rows, ss).transpose(2, 0, 1)
     lo, hi = obj.shape.row_span_px(dy, plan.theta[None, ks, None])
@@ -263,30 +268,53 @@ def _runs_packed(runs: _RowRuns, plan: _ObjectPlan, k0: int, out: np.ndarray) ->
         out[i, r0:r0 + runs.rows, b0:b0 + n_bytes] = box[i]
 
 
-def _runs_truth(runs: _RowRuns, plan: _ObjectPlan, k0: int, bbox, truth, second,
-                light) -> None:
-    """bbox (as measure.lit_bbox), centroid, second moments and light in the field (as
-    measure.truth_centroids, truth_second_moments and field_light, the same integer sums and
-    divisions) of frames [k0, k0 + n) from their runs, into the (F, ·) arrays given."""
-    n, n_rows = runs.n, runs.rows
-    ks = np.arange(k0, k0 + n)
-    cols0 = plan.cols0[ks]
-    x3, y3 = geometry.moment_axes_thirds()
+def _field_maps() -> np.ndarray:
+    """(3, 768, 1024) int64: 1, 3x and 9x² of each mirror inside the moment field, 0 outside
+    (the truth's column weights; the rows' 3y are applied per row)."""
+    x3, _ = geometry.moment_axes_thirds()
     in_field = np.zeros(geometry.DMD_COLS, np.int64)
     in_field[geometry.FIELD[1]] = 1
-    sums = [np.concatenate([[0], np.cumsum(in_field * x3**p)]) for p in range(3)]
+    cols = np.stack([in_field * x3**p for p in range(3)])
+    return np.repeat(cols[:, None, :], geometry.DMD_ROWS, axis=1)
+
+
+def _runs_rows(runs: _RowRuns, plan: _ObjectPlan, k0: int):
+    """(row_sums (3, n, rows) int64, first (n, rows), last (n, rows)) of frames [k0, k0 + n)
+    from their runs: Σ 1, 3x, 9x² over each row's lit mirrors in the moment field, and the
+    row's first lit box column and one past its last (raster.BIG and −1 when dark), what
+    raster.lit_sums gives with _field_maps."""
+    n, n_rows = runs.n, runs.rows
+    cols0 = plan.cols0[np.arange(k0, k0 + n)]
+    maps = _field_maps()[:, 0]  # the same on every row
+    sums = [np.concatenate([[0], np.cumsum(m)]) for m in maps]
     lit = runs.core_lit
     a = np.where(lit, runs.core_a + cols0[:, None], 0)
     b = np.where(lit, runs.core_b + cols0[:, None], 0)
-    fr_frame = runs.edge_fr // n_rows
-    edge_col = runs.edge_c + cols0[fr_frame]
-    row_sums = []
+    edge_col = runs.edge_c + cols0[runs.edge_fr // n_rows]
+    row_sums = np.empty((3, n, n_rows), np.int64)
     for p in range(3):
-        on_row = sums[p][b] - sums[p][a]
-        w = in_field[edge_col] * x3[edge_col] ** p
-        on_row += np.bincount(runs.edge_fr, weights=w, minlength=n * n_rows).reshape(
-            n, n_rows).astype(np.int64)
-        row_sums.append(on_row)
+        row_sums[p] = sums[p][b] - sums[p][a]
+        row_sums[p] += np.bincount(runs.edge_fr, weights=maps[p][edge_col],
+                                   minlength=n * n_rows).reshape(n, n_rows).astype(np.int64)
+    first = np.where(lit, runs.core_a, raster.BIG).astype(np.int64).ravel()
+    last = np.where(lit, runs.core_b, -1).astype(np.int64).ravel()
+    if len(runs.edge_fr):  # edges come row by row (sorted): reduce each row's run of them
+        starts = np.flatnonzero(np.r_[True, runs.edge_fr[1:] != runs.edge_fr[:-1]])
+        where = runs.edge_fr[starts]
+        first[where] = np.minimum(first[where], np.minimum.reduceat(runs.edge_c, starts))
+        last[where] = np.maximum(last[where], np.maximum.reduceat(runs.edge_c, starts) + 1)
+    return row_sums, first.reshape(n, n_rows), last.reshape(n, n_rows)
+
+
+def _rows_truth(row_sums, first, last, plan: _ObjectPlan, k0: int, bbox, truth, second,
+                light) -> None:
+    """bbox (as measure.lit_bbox), centroid, second moments and light in the field (as
+    measure.truth_centroids, truth_second_moments and field_light, the same integer sums and
+    divisions) of frames [k0, k0 + n), into the (F, ·) arrays given, from each row's sums of
+    1, 3x, 9x² over its lit mirrors in the field and its lit box columns [first, last)."""
+    n, n_rows = first.shape
+    ks = np.arange(k0, k0 + n)
+    _, y3 = geometry.moment_axes_thirds()
     rows = plan.rows0[ks, None] + np.arange(n_rows)[None, :]
     y = y3[rows]
     total = row_sums[0].sum(axis=1)
@@ -306,22 +334,13 @@ def _runs_truth(runs: _RowRuns, plan: _ObjectPlan, k0: int, bbox, truth, second,
         second[k0 + i] = ((t * int(sxx[i]) - ssx * ssx) / norm,
                           (t * int(syy[i]) - ssy * ssy) / norm,
                           (t * int(sxy[i]) - ssx * ssy) / norm)
-    edge_row_lit = np.bincount(runs.edge_fr, minlength=n * n_rows).reshape(n, n_rows) > 0
-    row_lit = lit | edge_row_lit
-    big = geometry.DMD_COLS
-    c_lo = np.where(lit, runs.core_a, big).min(axis=1)
-    c_hi = np.where(lit, runs.core_b, -1).max(axis=1)
-    e_lo = np.full(n, big)
-    e_hi = np.full(n, -1)
-    if len(fr_frame):  # edges come frame by frame (sorted): reduce each frame's run of them
-        starts = np.flatnonzero(np.r_[True, fr_frame[1:] != fr_frame[:-1]])
-        e_lo[fr_frame[starts]] = np.minimum.reduceat(runs.edge_c, starts)
-        e_hi[fr_frame[starts]] = np.maximum.reduceat(runs.edge_c, starts) + 1
+    row_lit = last >= 0
     any_lit = row_lit.any(axis=1)
     first_row = np.argmax(row_lit, axis=1)
     last_row = n_rows - np.argmax(row_lit[:, ::-1], axis=1)
+    cols0 = plan.cols0[ks]
     box = np.stack([plan.rows0[ks] + first_row, plan.rows0[ks] + last_row,
-                    cols0 + np.minimum(c_lo, e_lo), cols0 + np.maximum(c_hi, e_hi)], axis=1)
+                    cols0 + first.min(axis=1), cols0 + last.max(axis=1)], axis=1)
     bbox[ks] = np.where(any_lit[:, None], box, 0)
 
 
@@ -343,6 +362,8 @@ class _Rendering:
                       for o in scene.objects]
         self.runs = (self.binary and len(self.plans) == 1
                      and hasattr(self.plans[0].obj.shape, "row_span_px"))
+        # the runs summed on the OpenCL device from the pose (sequences.raster), where it can
+        self.raster = self.runs and raster.available(self.plans[0].obj, scene.supersample)
         self._kept: dict[tuple[int, int], _RowRuns] = {}
         self._kept_bytes = 0
         self._lock = threading.Lock()
@@ -396,15 +417,42 @@ class _Rendering:
             k1 = min(k0 + STREAM_CHUNK_FRAMES, n)
             if self.runs:
                 runs = _row_runs(self.plans[0], k0, k1, self.scene.supersample)
-                _runs_truth(runs, self.plans[0], k0, bbox, truth, second, light)
+                row_sums, first, last = _runs_rows(runs, self.plans[0], k0)
+                _rows_truth(row_sums, first, last, self.plans[0], k0, bbox, truth, second,
+                            light)
                 self._keep(k0, k1, runs)
                 return
             (bbox[k0:k1], truth[k0:k1], second[k0:k1],
              light[k0:k1]) = _measured(self.frames(k0, k1), self.packing)
 
+        if self.raster:
+            maps = raster.WeightMaps(_field_maps())
+            for k0, sums, first, last in self._raster_blocks(maps):
+                _rows_truth(sums.transpose(2, 0, 1), first, last, self.plans[0], k0, bbox,
+                            truth, second, light)
+            return bbox, truth, second, light
         with ThreadPoolExecutor(_MEASURE_THREADS) as pool:
             list(pool.map(one, range(0, n, STREAM_CHUNK_FRAMES)))
         return bbox, truth, second, light
+
+    def _raster_blocks(self, maps):
+        """(k0, sums (n, rows, P), first, last) of every block of raster.LAUNCH_FRAMES
+        frames, from the device (sequences.raster.lit_sums)."""
+        plan, ss = self.plans[0], self.scene.supersample
+        offsets = _subsample_offsets(plan.size_rc[0], ss)
+        for k0 in range(0, self.scene.frames, raster.LAUNCH_FRAMES):
+            k1 = min(k0 + raster.LAUNCH_FRAMES, self.scene.frames)
+            sums, bounds = raster.lit_sums(plan, k0, k1, ss, maps, offsets, _frame_terms)
+            yield k0, sums, bounds[..., 0], bounds[..., 1]
+
+    def lit_sums(self, weights) -> np.ndarray:
+        """(F, P) int64: Σ of each integer weight map (P, 768, 1024) over every frame's lit
+        mirrors, exact, from the device without drawing a frame (the renderer's raster)."""
+        maps = raster.WeightMaps(weights)
+        out = np.empty((self.scene.frames, maps.count), np.int64)
+        for k0, sums, _first, _last in self._raster_blocks(maps):
+            out[k0:k0 + len(sums)] = sums.sum(axis=1)
+        return out
 
 
 def _measured(frames: np.ndarray, packing: str):
@@ -435,7 +483,8 @@ def render(scene, *, materialize: bool = False) -> Sequence:
     else:
         bbox, truth, second, light = rendering.measure()
         frames = ChunkedFrames(scene.frames, width, rendering.frames,
-                               row_runs=rendering.row_runs if rendering.runs else None)
+                               row_runs=rendering.row_runs if rendering.runs else None,
+                               lit_sums=rendering.lit_sums if rendering.raster else None)
     if materialize:
         frames = np.asarray(frames)
     return Sequence(frames=frames, packing=rendering.packing,

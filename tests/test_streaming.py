@@ -109,12 +109,17 @@ def _both_paths(scene):
 @pytest.mark.parametrize("shape", SHAPES)
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("supersample, brightness", [(4, 1.0), (1, 1.0), (3, 0.55), (5, 0.8)])
-def test_row_runs_render_the_mirrors_the_coverage_does(shape, path, supersample, brightness):
+@pytest.mark.parametrize("device", [False, True], ids=["host", "device"])
+def test_row_runs_render_the_mirrors_the_coverage_does(shape, path, supersample, brightness,
+                                                       device):
     """The runs path (cost of the rows) against the per-mirror coverage (tested against a
     subsample-by-subsample brute force in test_sequences): the same bits, and the same
     bbox, centroid, second moments and light in the field as sequences.measure computes from
     those bits."""
     runs, mirrors = _both_paths(_scene(shape, path, 90, supersample, brightness))
+    if device and not runs.raster:
+        pytest.skip("no OpenCL device with fp64: the truth is summed on the host")
+    runs.raster = device  # the truth's sums on the device (sequences.raster) or the host
     frames = mirrors.frames(0, 90)
     np.testing.assert_array_equal(runs.frames(0, 90), frames)
     bbox, truth, second, light = runs.measure()
@@ -223,6 +228,7 @@ def test_runs_kept_from_measuring_draw_the_same_frames(monkeypatch, kept_bytes):
     scene = _scene(SHAPES[4], PATHS[0], 400)
     fresh = render_module._Rendering(scene)
     kept = render_module._Rendering(scene)
+    kept.raster = False  # the host's runs, kept between measuring and drawing
     kept.measure()
     assert kept._kept_bytes <= kept_bytes
     assert (len(kept._kept) > 0) == (kept_bytes > 0)

@@ -1,0 +1,172 @@
+// Row spans of one convex object from its pose, and weighted sums over the mirrors they light:
+// sequences/raster.py's kernel, the same arithmetic as sequences/renderer.py's _row_runs (the
+// numpy reference it is tested against, bit for bit).
+//
+// One work item per (frame, row of the frame's box). For each of the row's SS subsample rows
+// it computes the span [lo, hi] of dx the shape covers (shapes.py's row_span_px) and the
+// subsample columns j_lo..j_hi inside it; mirrors inside every non-empty subsample row's span
+// (the core) are lit when SS·k subsamples light them, the partly covered ones (the edges) are
+// counted one by one. Then, for each of the N_MAPS integer weight maps W (768 × 1024 int64,
+// with row prefix sums C), the item adds W over its row's lit mirrors: C[b] − C[a] over the
+// core, W[col] at each lit edge mirror; and it records the row's first lit column and one past
+// its last (box columns; BIG and −1 on a dark row).
+//
+// Compiled with SHAPE (0 disk, 1 rectangle, 2 ellipse), SS, VW, LANES (0, 1, .., VW − 1),
+// N_MAPS and the geometry's
+// GRID_N, ROW0, SUPER, DMD_ROWS, DMD_COLS defined. Doubles throughout and no contraction into
+// fused multiply-adds: every operation is the IEEE one numpy does, in the same order.
+
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#pragma OPENCL FP_CONTRACT OFF
+
+#define BIG 32767
+
+// The SS subsample rows of a mirror row are the VW lanes of one vector (VW: 2, 4, 8 or 16, the
+// smallest >= SS; lanes from SS on are masked empty), so each division is one vector division.
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+typedef CAT(double, VW) dv;
+typedef CAT(long, VW) lv;
+typedef CAT(int, VW) iv;
+#define VLOAD CAT(vload, VW)
+#define VSTORE CAT(vstore, VW)
+#define TO_INT CAT(convert_int, VW)
+#define TO_DOUBLE CAT(convert_double, VW)
+// a reduction over the lanes of an iv
+#define ADD(a, b) ((a) + (b))
+#define R2(op, v) op((v).s0, (v).s1)
+#define R4(op, v) op(R2(op, (v).lo), R2(op, (v).hi))
+#define R8(op, v) op(R4(op, (v).lo), R4(op, (v).hi))
+#define R16(op, v) op(R8(op, (v).lo), R8(op, (v).hi))
+#define RED(op, v) CAT(R, VW)(op, v)
+// min and max of values that are never NaN (PoCL's fmin and fmax handle NaN, slowly)
+#define MIN(a, b) select((dv)(b), (dv)(a), (a) < (b))
+#define MAX(a, b) select((dv)(b), (dv)(a), (a) > (b))
+
+// _slab(p, q, w): the interval of dx with |p·dx + q| <= w (p the frame's, one for all lanes)
+inline void slab(double p, dv q, double w, dv *lo, dv *hi) {
+    if (fabs(p) < 1e-12) {
+        lv keep = fabs(q) <= w;
+        *lo = select((dv)INFINITY, (dv)-INFINITY, keep);
+        *hi = select((dv)-INFINITY, (dv)INFINITY, keep);
+    } else {
+        dv a = (-w - q) / p, b = (w - q) / p;
+        *lo = MIN(a, b);
+        *hi = MAX(a, b);
+    }
+}
+
+// shapes.py's row_span_px at offsets dy; f: the frame's pose terms, k0..k2: the shape's
+inline void row_span(dv dy, global const double *f, double k0, double k1, double k2,
+                     dv *lo, dv *hi) {
+#if SHAPE == 0  // disk: k0 = r, k1 = r²
+    dv w = sqrt(MAX(k1 - dy * dy, 0.0));
+    lv hit = fabs(dy) <= k0;
+    *lo = select((dv)INFINITY, -w, hit);
+    *hi = select((dv)-INFINITY, w, hit);
+#elif SHAPE == 1  // rectangle: k0 = width / 2, k1 = height / 2; f = (cos θ, sin θ)
+    double c = f[0], s = f[1];
+    dv lo_u, hi_u, lo_v, hi_v;
+    slab(c, dy * s, k0, &lo_u, &hi_u);
+    slab(-s, dy * c, k1, &lo_v, &hi_v);
+    *lo = MAX(lo_u, lo_v);
+    *hi = MIN(hi_u, hi_v);
+#else  // ellipse: k2 = 1/a² − 1/b²; f = (cos θ, sin θ, c²/a² + s²/b², s²/a² + c²/b²)
+    double c = f[0], s = f[1], a = f[2];
+    dv b = 2.0 * dy * c * s * k2;
+    dv cc = dy * dy * f[3] - 1.0;
+    dv disc = b * b - 4.0 * a * cc;
+    dv root = sqrt(MAX(disc, 0.0));
+    lv hit = disc >= 0;
+    *lo = select((dv)INFINITY, (-b - root) / (2.0 * a), hit);
+    *hi = select((dv)-INFINITY, (-b + root) / (2.0 * a), hit);
+#endif
+}
+
+kernel void lit_sums(
+    const int n, const int n_rows, const int n_cols,
+    global const double *offsets,  // (n_rows, VW) subsample row offsets in mirrors
+    global const long *rows0, global const long *cols0,  // (n,) each frame's box origin
+    global const double *y_px,     // (n,) the object's y (moment px)
+    global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
+    global const double *step,     // (n,) the subsample pitch in px
+    global const double *pose,     // (n, 4) the frame's pose terms (row_span)
+    const double k0, const double k1, const double k2,  // the shape's constants
+    const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
+    global const long *prefix,     // (N_MAPS, DMD_ROWS, DMD_COLS + 1) row prefix sums of W
+    global const long *weights,    // (N_MAPS, DMD_ROWS, DMD_COLS) W
+    global long *sums,             // (n, n_rows, N_MAPS) out
+    global int *bounds)            // (n, n_rows, 2) out: first lit box column, one past the last
+{
+    const int r = get_global_id(0);
+    const int i = get_global_id(1);
+    if (r >= n_rows || i >= n) return;
+    const int limit = n_cols * SS;
+    const long row = rows0[i] + r;
+    const double y = y_px[i], x0 = dx0[i], pitch = step[i];
+    global const double *f = pose + 4 * (long)i;
+    iv ja, jb;  // each subsample row's j_lo, j_hi
+    {
+        dv sub_row = (double)rows0[i] + VLOAD(r, offsets);
+        dv ys = (GRID_N + 0.5) - ((sub_row - ROW0) + 0.5) / SUPER;
+        dv lo, hi;
+        row_span(ys - y, f, k0, k1, k2, &lo, &hi);
+        // clip(ceil(x), 0, limit) and clip(floor(x), -1, limit - 1), x clamped first into a
+        // range where truncation to int is exact (ceil and floor are monotonic: the clip is
+        // unchanged); ceil and floor from the truncation (PoCL's own are far slower)
+        dv a = MIN(MAX((lo - x0) / pitch, -1.0), (double)(limit + 1));
+        dv b = MIN(MAX((hi - x0) / pitch, -2.0), (double)limit);
+        ja = TO_INT(a);
+        jb = TO_INT(b);
+        ja -= TO_INT(TO_DOUBLE(ja) < a);  // a comparison is -1 where true
+        jb += TO_INT(TO_DOUBLE(jb) > b);
+        const iv pad = (iv)(LANES) >= SS;  // the lanes past SS: empty
+        ja = select(clamp(ja, 0, limit), (iv)limit, pad);
+        jb = select(clamp(jb, -1, limit - 1), (iv)-1, pad);
+    }
+    const iv full = jb >= ja;
+    const int k = -RED(ADD, full);
+    int lo_min = RED(min, select((iv)limit, ja, full));
+    const int lo_max_j = RED(max, select((iv)-1, ja, full));
+    const int hi_min_j = RED(min, select((iv)limit, jb, full));
+    const int hi_max_j = RED(max, select((iv)-1, jb, full));
+    lo_min /= SS;
+    const int lo_max = (lo_max_j + SS - 1) / SS;  // ceil; lo_max_j >= -1
+    const int hi_min = (hi_min_j + 1) / SS;
+    const int end = k > 0 ? hi_max_j / SS + 1 : lo_min;
+    const int has_core = k > 0 && lo_max < hi_min;
+    const int core_lit = has_core && (double)(SS * k) * scale >= 0.5;
+    const int left_end = has_core ? lo_max : end;
+
+    long acc[N_MAPS];
+    for (int p = 0; p < N_MAPS; ++p) acc[p] = 0;
+    int first = BIG, last = -1;
+    const long base = row * DMD_COLS + cols0[i];
+    if (core_lit) {
+        for (int p = 0; p < N_MAPS; ++p) {
+            global const long *c = prefix + ((long)p * DMD_ROWS + row) * (DMD_COLS + 1) + cols0[i];
+            acc[p] = c[hi_min] - c[lo_max];
+        }
+        first = lo_max;
+        last = hi_min;
+    }
+    // the edge mirrors: [lo_min, left_end) and, beside a core, [hi_min, end)
+    for (int side = 0; side < 2; ++side) {
+        int c0 = side ? hi_min : lo_min;
+        int c1 = side ? (has_core ? end : hi_min) : (k > 0 ? left_end : lo_min);
+        for (int col = c0; col < c1; ++col) {
+            const int lo_j = col * SS, hi_j = col * SS + (SS - 1);
+            const int count = RED(ADD, max(min(jb, (iv)hi_j) - max(ja, (iv)lo_j) + 1, 0));
+            if ((double)count * scale >= 0.5) {
+                for (int p = 0; p < N_MAPS; ++p)
+                    acc[p] += weights[(long)p * DMD_ROWS * DMD_COLS + base + col];
+                first = min(first, col);
+                last = max(last, col + 1);
+            }
+        }
+    }
+    const long out = (long)i * n_rows + r;
+    for (int p = 0; p < N_MAPS; ++p) sums[out * N_MAPS + p] = acc[p];
+    bounds[2 * out] = first;
+    bounds[2 * out + 1] = last;
+}

@@ -1,0 +1,167 @@
+"""One convex object's frames summed on the OpenCL device from its pose, never drawn.
+
+For every frame of a scene that the renderer draws by row runs (one binary convex object:
+sequences/renderer.py), raster.cl computes the row spans from the object's pose, as
+renderer._row_runs does in numpy, and sums integer weight maps over the mirrors they light:
+
+    lit_sums(plan, k0, k1, maps) -> (sums (n, rows, P) int64, bounds (n, rows, 2) int32)
+
+per row of each frame's box: Σ W_p over its lit mirrors, and its first lit box column and one
+past the last (BIG, −1 when dark). The renderer turns these into the truth (maps 1, 3x, 9x²
+over the moment field) and the bench into G (maps: the patterns), the cost of the rows and
+never of the mirrors, and the frames exist only if something asks to see them.
+
+Exact: the spans are the same IEEE double operations as the numpy reference, in the same
+order, without fused multiply-adds (the kernel turns contraction off), so the lit mirrors are
+the same bits and the sums the same integers (tests/test_raster.py, against renderer._row_runs
+and sequences.measure). A device without double precision, or a supersample beyond MAX_SS,
+has no raster (``available`` says why): the renderer then stays on numpy.
+
+The context is this module's own, made like bench.compute.opencl's (PYOPENCL_CTX if set,
+else the first device, never prompting): the sequences layer sits below the bench.
+"""
+
+from __future__ import annotations
+
+import threading
+from importlib import resources
+
+import numpy as np
+
+from contracts import geometry
+
+MAX_SS = 16
+"""The largest supersample the kernel takes (a scene's own bound, sequences.scene)."""
+LAUNCH_FRAMES = 2048
+"""Frames per launch: the outputs are (frames, rows, maps) int64 on the host."""
+LOCAL_ROWS = 16
+LOCAL_FRAMES = 1
+SHAPES = {"Disk": 0, "Rectangle": 1, "Ellipse": 2}
+BIG = 32767
+
+_LOCK = threading.Lock()
+_STATE: dict = {}
+
+
+def _context():
+    """(pyopencl, context, queue) or None with the reason in _STATE['why']."""
+    with _LOCK:
+        if "ctx" not in _STATE:
+            _STATE["ctx"] = None
+            try:
+                import pyopencl as cl
+
+                ctx = cl.create_some_context(interactive=False)
+                device = ctx.devices[0]
+                if "cl_khr_fp64" not in device.extensions.split():
+                    _STATE["why"] = f"{device.name.strip()} has no double precision"
+                else:
+                    _STATE["ctx"] = (cl, ctx, cl.CommandQueue(ctx))
+            except Exception as exc:  # no platform, no device, no ICD: numpy renders
+                _STATE["why"] = f"no OpenCL device ({exc})"
+        return _STATE["ctx"]
+
+
+def available(obj=None, supersample: int = 4) -> bool:
+    """Whether the device can sum this object's frames (a convex shape, supersample <= MAX_SS,
+    an OpenCL device with double precision)."""
+    if obj is not None and type(obj.shape).__name__ not in SHAPES:
+        return False
+    return supersample <= MAX_SS and _context() is not None
+
+
+def lanes(ss: int) -> int:
+    """Vector lanes that hold a mirror row's ss subsample rows (raster.cl's VW)."""
+    return next(w for w in (2, 4, 8, 16) if w >= ss)
+
+
+def _program(shape: int, ss: int, n_maps: int):
+    key = ("prg", shape, ss, n_maps)
+    cl, ctx, _ = _context()
+    with _LOCK:
+        if key not in _STATE:
+            source = resources.files(__package__).joinpath("raster.cl").read_text()
+            defines = {"SHAPE": shape, "SS": ss, "VW": lanes(ss), "N_MAPS": n_maps, "GRID_N": geometry.GRID_N,
+                       "ROW0": geometry.ROW0, "SUPER": geometry.SUPER,
+                       "DMD_ROWS": geometry.DMD_ROWS, "DMD_COLS": geometry.DMD_COLS}
+            defines["LANES"] = ",".join(map(str, range(lanes(ss))))
+            options = ["-w", *(f"-D{k}={v}" for k, v in defines.items())]
+            _STATE[key] = cl.Program(ctx, source).build(options=options)
+        return _STATE[key]
+
+
+class WeightMaps:
+    """P integer weight maps (P, 768, 1024) and their row prefix sums, on the device."""
+
+    def __init__(self, maps):
+        cl, ctx, _ = _context()
+        values = np.ascontiguousarray(maps, dtype=np.int64)
+        if values.ndim != 3 or values.shape[1:] != (geometry.DMD_ROWS, geometry.DMD_COLS):
+            raise ValueError(f"weight maps must be (P, {geometry.DMD_ROWS}, "
+                             f"{geometry.DMD_COLS}), got {values.shape}")
+        prefix = np.zeros((len(values), geometry.DMD_ROWS, geometry.DMD_COLS + 1), np.int64)
+        np.cumsum(values, axis=2, out=prefix[:, :, 1:])
+        flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+        self.count = len(values)
+        self.values = cl.Buffer(ctx, flags, hostbuf=values)
+        self.prefix = cl.Buffer(ctx, flags, hostbuf=prefix)
+
+
+def _pose(obj, theta: np.ndarray):
+    """(n, 4) the per-frame terms raster.cl's row_span takes, and the shape's constants,
+    computed by the same numpy expressions (and array shapes) as shapes.py's row_span_px."""
+    shape = obj.shape
+    th = theta[None, :, None]  # as _row_runs passes it
+    pose = np.zeros((len(theta), 4))
+    kind = type(shape).__name__
+    if kind == "Disk":
+        return pose, (shape.radius_px, shape.radius_px**2, 0.0)
+    c, s = np.cos(th), np.sin(th)
+    pose[:, 0], pose[:, 1] = c.ravel(), s.ravel()
+    if kind == "Rectangle":
+        return pose, (shape.width_px / 2, shape.height_px / 2, 0.0)
+    ia2, ib2 = 1.0 / shape.a_px**2, 1.0 / shape.b_px**2
+    pose[:, 2] = (c * c * ia2 + s * s * ib2).ravel()
+    pose[:, 3] = (s * s * ia2 + c * c * ib2).ravel()
+    return pose, (0.0, 0.0, ia2 - ib2)
+
+
+def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndarray,
+             frame_terms):
+    """(sums (n, rows, P) int64, bounds (n, rows, 2) int32) of frames [k0, k1) (module
+    docstring) of the renderer's object plan, launch by launch of LAUNCH_FRAMES frames;
+    ``offsets`` are the box's subsample row offsets and ``frame_terms(plan, ks, ss)`` gives
+    each frame's (dx0, step), the renderer's own (renderer._row_runs uses the same)."""
+    cl, ctx, queue = _context()
+    n_rows, n_cols = plan.size_rc
+    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps.count)
+    flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+    padded = np.zeros((n_rows, lanes(ss)))
+    padded[:, :ss] = np.asarray(offsets).reshape(n_rows, ss)
+    off_buf = cl.Buffer(ctx, flags, hostbuf=padded)
+    sums = np.empty((k1 - k0, n_rows, maps.count), np.int64)
+    bounds = np.empty((k1 - k0, n_rows, 2), np.int32)
+    kernel = cl.Kernel(prg, "lit_sums")
+    for a in range(k0, k1, LAUNCH_FRAMES):
+        b = min(a + LAUNCH_FRAMES, k1)
+        ks = np.arange(a, b)
+        dx0, step = frame_terms(plan, ks, ss)
+        pose, (c0, c1, c2) = _pose(plan.obj, plan.theta[ks])
+        host = [np.ascontiguousarray(v) for v in
+                (plan.rows0[ks].astype(np.int64), plan.cols0[ks].astype(np.int64),
+                 plan.y_px[ks].astype(np.float64), dx0.ravel(), step.ravel(), pose)]
+        bufs = [cl.Buffer(ctx, flags, hostbuf=v) for v in host]
+        out_s = sums[a - k0:b - k0]
+        out_b = bounds[a - k0:b - k0]
+        s_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out_s.nbytes)
+        b_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out_b.nbytes)
+        rows_global = -(-n_rows // LOCAL_ROWS) * LOCAL_ROWS
+        frames_global = -(-(b - a) // LOCAL_FRAMES) * LOCAL_FRAMES
+        kernel(queue, (rows_global, frames_global), (LOCAL_ROWS, LOCAL_FRAMES), np.int32(b - a),
+               np.int32(n_rows), np.int32(n_cols), off_buf, *bufs, np.float64(c0),
+               np.float64(c1), np.float64(c2), np.float64(plan.obj.brightness / (ss * ss)),
+               maps.prefix, maps.values, s_buf, b_buf)
+        cl.enqueue_copy(queue, out_s, s_buf)
+        cl.enqueue_copy(queue, out_b, b_buf)
+    queue.finish()
+    return sums, bounds

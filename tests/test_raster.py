@@ -1,0 +1,124 @@
+"""sequences.raster: one convex object's row spans and weighted sums on the OpenCL device, from
+its pose, against the numpy reference (renderer._row_runs, sequences.measure, the engines'
+inner products) bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.compute import InnerProducts
+from bench.compute.inputs import prepare_patterns
+from bench.compute.runs import RunInnerProducts
+from contracts.patterns import moment_patterns
+from sequences import parse_scene, raster
+from sequences import renderer as R
+from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
+
+pytestmark = pytest.mark.skipif(not raster.available(), reason="no OpenCL device with fp64")
+
+SHAPES = ['shape = "disk"\nradius_px = 5.3', 'shape = "disk"\nradius_px = 0.4',
+          'shape = "rectangle"\nwidth_px = 47\nheight_px = 17\nspin_deg_per_ms = 37',
+          'shape = "rectangle"\nwidth_px = 30\nheight_px = 0.6\nspin_deg_per_ms = 11',
+          'shape = "ellipse"\na_px = 12\nb_px = 3\nrotation_deg = 20\nspin_deg_per_ms = -23',
+          'shape = "rectangle"\nwidth_px = 400\nheight_px = 9\nspin_deg_per_ms = 3',
+          # axis-aligned: cos or sin below 1e-12, the slab's flat branch
+          'shape = "rectangle"\nwidth_px = 20\nheight_px = 7\nrotation_deg = 0',
+          'shape = "rectangle"\nwidth_px = 20\nheight_px = 7\nrotation_deg = 90',
+          'shape = "ellipse"\na_px = 9\nb_px = 9\nrotation_deg = 0']
+PATHS = ['kind = "circle"\ncenter_px = [128, 128]\nradius_px = 60\nperiod_us = 2000',
+         # leaves the field and the DMD: clipped boxes, dark frames
+         'kind = "linear"\nstart_px = [-5, 20]\nvelocity_px_per_ms = [300, 250]']
+
+
+def _scene(shape, path, frames=120, supersample=4, brightness=1.0):
+    return parse_scene(f"[sequence]\nframes = {frames}\nsupersample = {supersample}\n"
+                       f"[[objects]]\n{shape}\nbrightness = {brightness}\n"
+                       f"[objects.trajectory]\n{path}\n")
+
+
+def _numpy_rows(rendering, k0, k1):
+    runs = R._row_runs(rendering.plans[0], k0, k1, rendering.scene.supersample)
+    return R._runs_rows(runs, rendering.plans[0], k0)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("path", PATHS)
+@pytest.mark.parametrize("supersample, brightness", [(4, 1.0), (1, 1.0), (3, 0.55), (5, 0.8),
+                                                     (16, 1.0)])
+def test_the_device_lights_the_mirrors_the_numpy_runs_do(shape, path, supersample, brightness):
+    """Row sums of 1, 3x, 9x² and each row's lit columns, for supersamples that fill the
+    vector lanes (4, 16) or leave lanes over (1 of 2, 3 of 4, 5 of 8)."""
+    rendering = R._Rendering(_scene(shape, path, 120, supersample, brightness))
+    assert rendering.raster
+    plan = rendering.plans[0]
+    maps = raster.WeightMaps(R._field_maps())
+    offsets = R._subsample_offsets(plan.size_rc[0], supersample)
+    sums, bounds = raster.lit_sums(plan, 7, 120, supersample, maps, offsets, R._frame_terms)
+    want_sums, want_first, want_last = _numpy_rows(rendering, 7, 120)
+    np.testing.assert_array_equal(sums.transpose(2, 0, 1), want_sums)
+    np.testing.assert_array_equal(bounds[..., 0], want_first)
+    np.testing.assert_array_equal(bounds[..., 1], want_last)
+    assert (want_last >= 0).any()
+
+
+@pytest.mark.parametrize("shape", [SHAPES[0], SHAPES[2], SHAPES[4], SHAPES[7]])
+def test_the_truth_from_the_device_is_what_the_frames_measure(shape, monkeypatch):
+    """The renderer's one pass on the device against sequences.measure on the drawn frames,
+    across launches (a launch of 50 frames, so 120 frames take three)."""
+    monkeypatch.setattr(raster, "LAUNCH_FRAMES", 50)
+    rendering = R._Rendering(_scene(shape, PATHS[1], 120))
+    assert rendering.raster
+    bbox, truth, second, light = rendering.measure()
+    frames = rendering.frames(0, 120)
+    packing = "alp_binary_topdown"
+    want_bbox = lit_bbox(frames, packing)
+    np.testing.assert_array_equal(bbox, want_bbox)
+    np.testing.assert_array_equal(truth, truth_centroids(frames, packing, want_bbox))
+    np.testing.assert_array_equal(second, truth_second_moments(frames, packing, want_bbox))
+    np.testing.assert_array_equal(light, field_light(frames, packing, want_bbox))
+    assert np.isnan(truth).any() and not np.isnan(truth).all()  # it leaves the field
+
+
+@pytest.mark.parametrize("shape", [SHAPES[2], SHAPES[5], SHAPES[8]])
+def test_the_device_gives_the_engines_inner_products(shape):
+    """G of the moment patterns (binary, grey) and of signed random weights: the device's sums
+    over the pose against the numpy engine over the drawn frames and against the host's runs."""
+    rendering = R._Rendering(_scene(shape, PATHS[0], 90))
+    frames = rendering.frames(0, 90)
+    runs = rendering.row_runs(0, 90)
+    sets = moment_patterns()
+    rng = np.random.default_rng(11)
+    for weights in (sets.binary, sets.grey_weights,
+                    rng.integers(-2**31, 2**31 - 1, (2, 768, 1024)).astype(np.int64)):
+        want = InnerProducts(weights, backend="numpy")(frames, "alp_binary_topdown")
+        got = rendering.lit_sums(weights)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(got, RunInnerProducts(prepare_patterns(weights))(runs))
+
+
+def test_a_render_hands_its_sums_to_the_bench_and_numpy_gives_the_same_run(monkeypatch):
+    """A rendered sequence whose object the device can sum offers lit_sums; the emulator's G
+    through it equals G through the host's row runs (the path without a device)."""
+    from bench.emulator import EmulatedBench
+
+    scene = _scene(SHAPES[2], PATHS[0], 300)
+    seq = R.render(scene)
+    assert seq.frames.lit_sums is not None and seq.frames.row_runs is not None
+    weights = moment_patterns().binary
+    g_device = EmulatedBench(seq, weights).inner_products()
+    monkeypatch.setattr(raster, "available", lambda *a, **k: False)
+    host = R.render(scene)
+    assert host.frames.lit_sums is None
+    np.testing.assert_array_equal(EmulatedBench(host, weights).inner_products(), g_device)
+    for name in ("bbox", "truth_centroid_grid", "truth_second_moments", "field_light"):
+        np.testing.assert_array_equal(getattr(host, name), getattr(seq, name))
+
+
+def test_only_convex_shapes_within_the_lanes_are_summed_on_the_device():
+    disk = _scene(SHAPES[0], PATHS[0]).objects[0]
+    assert raster.available(disk, 4) and raster.available(disk, raster.MAX_SS)
+    assert not raster.available(disk, raster.MAX_SS + 1)
+    assert [raster.lanes(s) for s in (1, 2, 3, 4, 5, 8, 9, 16)] == [2, 2, 4, 4, 8, 8, 16, 16]
+    with pytest.raises(ValueError, match="weight maps"):
+        raster.WeightMaps(np.zeros((768, 1024)))
