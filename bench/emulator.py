@@ -158,8 +158,8 @@ class EmulatedBench:
     def _exact_inner_products(self) -> tuple[np.ndarray, str]:
         """(G, device): from the frames' row runs when the renderer gives them (exact
         integers, the cost of the rows: summed on the device from the object's pose,
-        sequences.raster, or from the runs on the host, bench.compute.runs), else with the engine over each
-        chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
+        sequences.raster, or from the runs on the host, bench.compute.runs), else with the
+        engine over each chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
         frames = self.sequence.frames
         if uses_row_runs(self.sequence, self.weights):
             if getattr(frames, "lit_sums", None) is not None:  # spans on the device

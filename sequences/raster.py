@@ -81,7 +81,8 @@ def _program(shape: int, ss: int, n_maps: int):
     with _LOCK:
         if key not in _STATE:
             source = resources.files(__package__).joinpath("raster.cl").read_text()
-            defines = {"SHAPE": shape, "SS": ss, "VW": lanes(ss), "N_MAPS": n_maps, "GRID_N": geometry.GRID_N,
+            defines = {"SHAPE": shape, "SS": ss, "VW": lanes(ss), "N_MAPS": n_maps,
+                       "GRID_N": geometry.GRID_N,
                        "ROW0": geometry.ROW0, "SUPER": geometry.SUPER,
                        "DMD_ROWS": geometry.DMD_ROWS, "DMD_COLS": geometry.DMD_COLS}
             defines["LANES"] = ",".join(map(str, range(lanes(ss))))

@@ -288,8 +288,8 @@ def test_the_controller_takes_the_renderers_field_light_and_measures_it_when_abs
     np.testing.assert_array_equal(seq.field_light, want)
     assert want[0] > 0 and want[-1] == 0  # the bar leaves the field: the light changes
     np.testing.assert_array_equal(_scene_light(seq).per_frame, want)
-    sliced = replace(seq, frames=frames[50:150], truth_centroid_grid=seq.truth_centroid_grid[50:150],
-                     bbox=seq.bbox[50:150])
+    sliced = replace(seq, frames=frames[50:150], bbox=seq.bbox[50:150],
+                     truth_centroid_grid=seq.truth_centroid_grid[50:150])
     assert sliced.field_light is None
     np.testing.assert_array_equal(_scene_light(sliced).per_frame, want[50:150])
     with pytest.raises(ValueError, match="field_light"):
