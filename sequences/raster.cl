@@ -91,6 +91,7 @@ kernel void lit_sums(
     global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
     global const double *step,     // (n,) the subsample pitch in px
     global const double *pose,     // (n, 4) the frame's pose terms (row_span)
+    global const int *reach,       // (n, 2) the box rows the object can reach: the others are dark
     const double k0, const double k1, const double k2,  // the shape's constants
     const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
     global const long *prefix,     // (N_MAPS, DMD_ROWS, DMD_COLS + 1) row prefix sums of W
@@ -101,6 +102,13 @@ kernel void lit_sums(
     const int r = get_global_id(0);
     const int i = get_global_id(1);
     if (r >= n_rows || i >= n) return;
+    const long out = (long)i * n_rows + r;
+    if (r < reach[2 * i] || r >= reach[2 * i + 1]) {  // beyond the object's half height
+        for (int p = 0; p < N_MAPS; ++p) sums[out * N_MAPS + p] = 0;
+        bounds[2 * out] = BIG;
+        bounds[2 * out + 1] = -1;
+        return;
+    }
     const int limit = n_cols * SS;
     const long row = rows0[i] + r;
     const double y = y_px[i], x0 = dx0[i], pitch = step[i];
@@ -165,7 +173,6 @@ kernel void lit_sums(
             }
         }
     }
-    const long out = (long)i * n_rows + r;
     for (int p = 0; p < N_MAPS; ++p) sums[out * N_MAPS + p] = acc[p];
     bounds[2 * out] = first;
     bounds[2 * out + 1] = last;

@@ -127,6 +127,19 @@ def _pose(obj, theta: np.ndarray):
     return pose, (0.0, 0.0, ia2 - ib2)
 
 
+def _reach(plan, ks: np.ndarray) -> np.ndarray:
+    """(n, 2) int32 [first, end) of the box rows each frame's object can light: its centre
+    row ± its half height at the frame's angle, with two mirrors to spare (a subsample row
+    further than the half height from the centre is outside every convex shape)."""
+    _, hy_px = plan.obj.shape.half_extent_px(plan.theta[ks])
+    row_c, _ = geometry.moment_to_mirror(plan.x_px[ks], plan.y_px[ks])
+    half = hy_px * geometry.SUPER + 2.5
+    first = np.floor(row_c - half) - plan.rows0[ks]
+    end = np.ceil(row_c + half) - plan.rows0[ks] + 1
+    n_rows = plan.size_rc[0]
+    return np.stack([np.clip(first, 0, n_rows), np.clip(end, 0, n_rows)], 1).astype(np.int32)
+
+
 def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndarray,
              frame_terms):
     """(sums (n, rows, P) int64, bounds (n, rows, 2) int32) of frames [k0, k1) (module
@@ -150,7 +163,8 @@ def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndar
         pose, (c0, c1, c2) = _pose(plan.obj, plan.theta[ks])
         host = [np.ascontiguousarray(v) for v in
                 (plan.rows0[ks].astype(np.int64), plan.cols0[ks].astype(np.int64),
-                 plan.y_px[ks].astype(np.float64), dx0.ravel(), step.ravel(), pose)]
+                 plan.y_px[ks].astype(np.float64), dx0.ravel(), step.ravel(), pose,
+                 _reach(plan, ks))]
         bufs = [cl.Buffer(ctx, flags, hostbuf=v) for v in host]
         out_s = sums[a - k0:b - k0]
         out_b = bounds[a - k0:b - k0]

@@ -328,12 +328,21 @@ def _rows_truth(row_sums, first, last, plan: _ObjectPlan, k0: int, bbox, truth, 
     light[ks] = total
     truth[ks] = np.where(dark[:, None], np.nan, np.stack([cx, cy], axis=1))
     second[ks] = np.nan
-    for i in np.flatnonzero(~dark):
+    # central moments N·Σx² − (Σx)² over (3N)², as measure.truth_second_moments: in int64
+    # (a binary field has N <= 768², 3x, 3y <= 769, so N·Σx² < 2.1e17 cannot overflow) and
+    # divided in float64 where numerator and denominator are below 2^53 (then exact, so the
+    # quotient is the correctly rounded one Python's int division gives); else in Python ints
+    norm = geometry.SUPER**2 * total * total
+    nums = np.stack([total * sxx - sx * sx, total * syy - sy * sy, total * sxy - sx * sy], 1)
+    small = (~dark & (norm < 2**53) & (np.abs(nums) < 2**53).all(axis=1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        second[ks[small]] = nums[small].astype(np.float64) / norm[small, None].astype(np.float64)
+    for i in np.flatnonzero(~dark & ~small):
         t, ssx, ssy = int(total[i]), int(sx[i]), int(sy[i])
-        norm = geometry.SUPER**2 * t * t
-        second[k0 + i] = ((t * int(sxx[i]) - ssx * ssx) / norm,
-                          (t * int(syy[i]) - ssy * ssy) / norm,
-                          (t * int(sxy[i]) - ssx * ssy) / norm)
+        norm_i = geometry.SUPER**2 * t * t
+        second[k0 + i] = ((t * int(sxx[i]) - ssx * ssx) / norm_i,
+                          (t * int(syy[i]) - ssy * ssy) / norm_i,
+                          (t * int(sxy[i]) - ssx * ssy) / norm_i)
     row_lit = last >= 0
     any_lit = row_lit.any(axis=1)
     first_row = np.argmax(row_lit, axis=1)

@@ -62,12 +62,17 @@ def test_the_device_lights_the_mirrors_the_numpy_runs_do(shape, path, supersampl
     assert (want_last >= 0).any()
 
 
-@pytest.mark.parametrize("shape", [SHAPES[0], SHAPES[2], SHAPES[4], SHAPES[7]])
-def test_the_truth_from_the_device_is_what_the_frames_measure(shape, monkeypatch):
+BIG_DISK = 'shape = "disk"\nradius_px = 110'  # N·Σx² beyond 2^53: the second moments in ints
+
+
+@pytest.mark.parametrize("shape, path", [(SHAPES[0], PATHS[1]), (SHAPES[2], PATHS[1]),
+                                         (SHAPES[4], PATHS[1]), (SHAPES[7], PATHS[1]),
+                                         (BIG_DISK, PATHS[1]), (BIG_DISK, PATHS[0])])
+def test_the_truth_from_the_device_is_what_the_frames_measure(shape, path, monkeypatch):
     """The renderer's one pass on the device against sequences.measure on the drawn frames,
     across launches (a launch of 50 frames, so 120 frames take three)."""
     monkeypatch.setattr(raster, "LAUNCH_FRAMES", 50)
-    rendering = R._Rendering(_scene(shape, PATHS[1], 120))
+    rendering = R._Rendering(_scene(shape, path, 120))
     assert rendering.raster
     bbox, truth, second, light = rendering.measure()
     frames = rendering.frames(0, 120)
@@ -77,7 +82,9 @@ def test_the_truth_from_the_device_is_what_the_frames_measure(shape, monkeypatch
     np.testing.assert_array_equal(truth, truth_centroids(frames, packing, want_bbox))
     np.testing.assert_array_equal(second, truth_second_moments(frames, packing, want_bbox))
     np.testing.assert_array_equal(light, field_light(frames, packing, want_bbox))
-    assert np.isnan(truth).any() and not np.isnan(truth).all()  # it leaves the field
+    assert not np.isnan(truth).all()
+    if path == PATHS[1]:
+        assert np.isnan(truth).any()  # it leaves the field
 
 
 @pytest.mark.parametrize("shape", [SHAPES[2], SHAPES[5], SHAPES[8]])

@@ -25,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from contracts import geometry as geo
+from contracts.patterns import cache
 
 PATTERN_NAMES = ("S1", "S2", "S3")
 _PAD = 24  # super-pixels of linear continuation each side, so the spline edges stay linear
@@ -216,8 +217,8 @@ def moment_patterns(n: int = geo.GRID_N) -> PatternSet:
     return _build_moment_patterns(n)
 
 
-@functools.cache
-def _build_moment_patterns(n: int) -> PatternSet:
+def _dithered(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(binary, grey weights), each (3, 768, 1024): S1–S3 upsampled, dithered and exact."""
     grids = grid_patterns(n)
     binary = []
     weights = []
@@ -231,8 +232,13 @@ def _build_moment_patterns(n: int) -> PatternSet:
         binary.append(place_on_dmd(floyd_steinberg(up), np.uint8))
         weights.append(place_on_dmd(exact.astype(np.int32)))
     weights[0] = place_on_dmd(np.ones((geo.FIELD_ROWS, geo.FIELD_COLS), np.int32))
-    binary_arr = np.stack(binary)
-    weight_arr = np.stack(weights)
+    return np.stack(binary), np.stack(weights)
+
+
+@functools.cache
+def _build_moment_patterns(n: int) -> PatternSet:
+    # dithered once per machine and version (contracts.patterns.cache), not once per process
+    binary_arr, weight_arr = cache.load_or_make(n, _dithered)
     for a in (binary_arr, weight_arr):
         a.setflags(write=False)
     return PatternSet(
