@@ -6,13 +6,14 @@
 // it computes the span [lo, hi] of dx the shape covers (shapes.py's row_span_px) and the
 // subsample columns j_lo..j_hi inside it; mirrors inside every non-empty subsample row's span
 // (the core) are lit when SS·k subsamples light them, the partly covered ones (the edges) are
-// counted one by one. Then, for each of the N_MAPS integer weight maps W (768 × 1024 int64,
-// with row prefix sums C), the item adds W over its row's lit mirrors: C[b] − C[a] over the
+// counted one by one. Then, for each of the N_MAPS integer weight maps W (768 × 1024, stored
+// interleaved: a mirror's N_MAPS weights side by side, with row prefix sums C), the item adds W over its row's lit mirrors: C[b] − C[a] over the
 // core, W[col] at each lit edge mirror; and it records the row's first lit column and one past
 // its last (box columns; BIG and −1 on a dark row).
 //
 // Compiled with SHAPE (0 disk, 1 rectangle, 2 ellipse), SS, VW, LANES (0, 1, .., VW − 1),
-// N_MAPS and the geometry's
+// N_MAPS, MAP_T (int or long: what the prefix sums need), MAP_ROWS (768, or 1 for maps the same
+// on every row) and the geometry's
 // GRID_N, ROW0, SUPER, DMD_ROWS, DMD_COLS defined. Doubles throughout and no contraction into
 // fused multiply-adds: every operation is the IEEE one numpy does, in the same order.
 
@@ -94,8 +95,8 @@ kernel void lit_sums(
     global const int *reach,       // (n, 2) the box rows the object can reach: the others are dark
     const double k0, const double k1, const double k2,  // the shape's constants
     const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
-    global const long *prefix,     // (N_MAPS, DMD_ROWS, DMD_COLS + 1) row prefix sums of W
-    global const long *weights,    // (N_MAPS, DMD_ROWS, DMD_COLS) W
+    global const MAP_T *prefix,    // (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W
+    global const MAP_T *weights,   // (MAP_ROWS, DMD_COLS, N_MAPS) W
     global long *sums,             // (n, n_rows, N_MAPS) out
     global int *bounds)            // (n, n_rows, 2) out: first lit box column, one past the last
 {
@@ -149,12 +150,12 @@ kernel void lit_sums(
     long acc[N_MAPS];
     for (int p = 0; p < N_MAPS; ++p) acc[p] = 0;
     int first = BIG, last = -1;
-    const long base = row * DMD_COLS + cols0[i];
+    const long map_row = MAP_ROWS == 1 ? 0 : row;
+    global const MAP_T *w_row = weights + (map_row * DMD_COLS + cols0[i]) * N_MAPS;
     if (core_lit) {
-        for (int p = 0; p < N_MAPS; ++p) {
-            global const long *c = prefix + ((long)p * DMD_ROWS + row) * (DMD_COLS + 1) + cols0[i];
-            acc[p] = c[hi_min] - c[lo_max];
-        }
+        global const MAP_T *c = prefix + (map_row * (DMD_COLS + 1) + cols0[i]) * N_MAPS;
+        for (int p = 0; p < N_MAPS; ++p)
+            acc[p] = (long)c[hi_min * N_MAPS + p] - (long)c[lo_max * N_MAPS + p];
         first = lo_max;
         last = hi_min;
     }
@@ -167,7 +168,7 @@ kernel void lit_sums(
             const int count = RED(ADD, max(min(jb, (iv)hi_j) - max(ja, (iv)lo_j) + 1, 0));
             if ((double)count * scale >= 0.5) {
                 for (int p = 0; p < N_MAPS; ++p)
-                    acc[p] += weights[(long)p * DMD_ROWS * DMD_COLS + base + col];
+                    acc[p] += w_row[col * N_MAPS + p];
                 first = min(first, col);
                 last = max(last, col + 1);
             }

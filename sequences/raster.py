@@ -75,8 +75,9 @@ def lanes(ss: int) -> int:
     return next(w for w in (2, 4, 8, 16) if w >= ss)
 
 
-def _program(shape: int, ss: int, n_maps: int):
-    key = ("prg", shape, ss, n_maps)
+def _program(shape: int, ss: int, maps: WeightMaps):
+    n_maps = maps.count
+    key = ("prg", shape, ss, n_maps, maps.wide, maps.rows)
     cl, ctx, _ = _context()
     with _LOCK:
         if key not in _STATE:
@@ -86,26 +87,42 @@ def _program(shape: int, ss: int, n_maps: int):
                        "ROW0": geometry.ROW0, "SUPER": geometry.SUPER,
                        "DMD_ROWS": geometry.DMD_ROWS, "DMD_COLS": geometry.DMD_COLS}
             defines["LANES"] = ",".join(map(str, range(lanes(ss))))
+            defines["MAP_T"] = "long" if maps.wide else "int"
+            defines["MAP_ROWS"] = maps.rows
             options = ["-w", *(f"-D{k}={v}" for k, v in defines.items())]
             _STATE[key] = cl.Program(ctx, source).build(options=options)
         return _STATE[key]
 
 
 class WeightMaps:
-    """P integer weight maps (P, 768, 1024) and their row prefix sums, on the device."""
+    """P integer weight maps (P, 768, 1024) and their row prefix sums, on the device:
+    interleaved (a mirror's P weights side by side, so a row's sums read one cache line, not
+    P), in int32 where the prefix sums fit it (else int64), and one row only when every row
+    is the same (the truth's column weights)."""
 
     def __init__(self, maps):
         cl, ctx, _ = _context()
-        values = np.ascontiguousarray(maps, dtype=np.int64)
-        if values.ndim != 3 or values.shape[1:] != (geometry.DMD_ROWS, geometry.DMD_COLS):
-            raise ValueError(f"weight maps must be (P, {geometry.DMD_ROWS}, "
-                             f"{geometry.DMD_COLS}), got {values.shape}")
-        prefix = np.zeros((len(values), geometry.DMD_ROWS, geometry.DMD_COLS + 1), np.int64)
+        values = np.asarray(maps)
+        if (values.ndim != 3 or values.shape[1:] != (geometry.DMD_ROWS, geometry.DMD_COLS)
+                or not (values.dtype == bool or np.issubdtype(values.dtype, np.integer))):
+            raise ValueError(f"weight maps must be integer (P, {geometry.DMD_ROWS}, "
+                             f"{geometry.DMD_COLS}), got {values.dtype} {values.shape}")
+        values = values.astype(np.int64)
+        if (values == values[:, :1, :]).all():
+            values = values[:, :1, :]
+        self.count, self.rows = values.shape[0], values.shape[1]
+        prefix = np.zeros((self.count, self.rows, geometry.DMD_COLS + 1), np.int64)
         np.cumsum(values, axis=2, out=prefix[:, :, 1:])
+        # |a prefix sum| bounds every partial sum of a row's lit mirrors (a run's sum is a
+        # difference of two, an edge a single weight, a row's total at most Σ|w|)
+        row_abs = np.abs(values).sum(axis=2).max()
+        self.wide = bool(max(row_abs, np.abs(prefix).max()) >= 2**31 - 1)
+        dtype = np.int64 if self.wide else np.int32
         flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
-        self.count = len(values)
-        self.values = cl.Buffer(ctx, flags, hostbuf=values)
-        self.prefix = cl.Buffer(ctx, flags, hostbuf=prefix)
+        self.values = cl.Buffer(ctx, flags, hostbuf=np.ascontiguousarray(
+            values.transpose(1, 2, 0), dtype=dtype))
+        self.prefix = cl.Buffer(ctx, flags, hostbuf=np.ascontiguousarray(
+            prefix.transpose(1, 2, 0), dtype=dtype))
 
 
 def _pose(obj, theta: np.ndarray):
@@ -148,7 +165,7 @@ def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndar
     each frame's (dx0, step), the renderer's own (renderer._row_runs uses the same)."""
     cl, ctx, queue = _context()
     n_rows, n_cols = plan.size_rc
-    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps.count)
+    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps)
     flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
     padded = np.zeros((n_rows, lanes(ss)))
     padded[:, :ss] = np.asarray(offsets).reshape(n_rows, ss)
