@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from contracts.timeline import slot_gaps_ns, slot_lengths_ns
 
@@ -146,16 +145,22 @@ def angle_difference_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def median_filter(xy: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
-    """Median filter (scipy.ndimage.median_filter) along time of the valid centroids, as in the
-    paper; invalid rows are filled from their valid neighbours first (nearest) so that a dropout
-    does not drag the median to 0. ``size`` 1 returns a copy."""
-    xy = np.asarray(xy, dtype=np.float64)
+    """Median filter along time of the valid centroids, as in the paper (scipy.ndimage's
+    median_filter, size (size, 1), mode "nearest", is the reference the tests hold it to);
+    invalid rows are filled from their valid neighbours first (nearest) so that a dropout does
+    not drag the median to 0. ``size`` 1 returns a copy. Computed as the stream the firmware
+    runs (StreamingMedian), block by block, so memory stays bounded by the block."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    valid = np.asarray(valid, dtype=bool).reshape(-1)
     if size <= 1 or not np.any(valid):
         return xy.copy()
-    idx = np.flatnonzero(valid)
-    nearest = idx[np.clip(np.searchsorted(idx, np.arange(len(xy))), 0, len(idx) - 1)]
-    filled = xy[nearest]
-    return ndimage.median_filter(filled, size=(size, 1), mode="nearest")
+    stream = StreamingMedian(size)
+    parts = [stream.push(xy[k:k + _MEDIAN_BLOCK], valid[k:k + _MEDIAN_BLOCK])
+             for k in range(0, len(xy), _MEDIAN_BLOCK)]
+    return np.concatenate([*parts, stream.flush()])
+
+
+_MEDIAN_BLOCK = 1 << 16
 
 
 class StreamingMedian:

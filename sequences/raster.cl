@@ -2,20 +2,21 @@
 // sequences/raster.py's kernel, the same arithmetic as sequences/renderer.py's _row_runs (the
 // numpy reference it is tested against, bit for bit).
 //
-// One work item per (frame, row of the frame's box). For each of the row's SS subsample rows
-// it computes the span [lo, hi] of dx the shape covers (shapes.py's row_span_px) and the
-// subsample columns j_lo..j_hi inside it; mirrors inside every non-empty subsample row's span
-// (the core) are lit when SS·k subsamples light them, the partly covered ones (the edges) are
-// counted one by one. Then, for each of the N_MAPS integer weight maps W (768 × 1024, stored
-// interleaved: a mirror's N_MAPS weights side by side, with row prefix sums C), the item adds W over its row's lit mirrors: C[b] − C[a] over the
-// core, W[col] at each lit edge mirror; and it records the row's first lit column and one past
-// its last (box columns; BIG and −1 on a dark row).
+// One work item per frame, row after row of the frame's box (the rows its object can reach).
+// For each of a row's SS subsample rows it computes the span [lo, hi] of dx the shape covers
+// (shapes.py's row_span_px) and the subsample columns j_lo..j_hi inside it; mirrors inside
+// every non-empty subsample row's span (the core) are lit when SS·k subsamples light them, the
+// partly covered ones (the edges) are counted one by one. Then, for each of the N_MAPS integer
+// weight maps W (768 × 1024, stored interleaved: a mirror's N_MAPS weights side by side, with
+// their row prefix sums C), it adds W over the row's lit mirrors: C[b] − C[a] over the core,
+// W[col] at each lit edge mirror. Out: the frame's N_MAPS sums and the box rows and columns
+// its lit mirrors take.
 //
 // Compiled with SHAPE (0 disk, 1 rectangle, 2 ellipse), SS, VW, LANES (0, 1, .., VW − 1),
-// N_MAPS, MAP_T (int or long: what the prefix sums need), MAP_ROWS (768, or 1 for maps the same
-// on every row) and the geometry's
-// GRID_N, ROW0, SUPER, DMD_ROWS, DMD_COLS defined. Doubles throughout and no contraction into
-// fused multiply-adds: every operation is the IEEE one numpy does, in the same order.
+// N_MAPS, N_OUT and TRUTH (below), MAP_T (int or long: what the prefix sums need), MAP_ROWS
+// (768, or 1 for maps the same on every row) and the geometry's GRID_N, ROW0, SUPER, DMD_ROWS, DMD_COLS. Doubles throughout
+// and no contraction into fused multiply-adds: every operation is the IEEE one numpy does, in
+// the same order.
 
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #pragma OPENCL FP_CONTRACT OFF
@@ -84,32 +85,21 @@ inline void row_span(dv dy, global const double *f, double k0, double k1, double
 #endif
 }
 
-kernel void lit_sums(
-    const int n, const int n_rows, const int n_cols,
+// Row r of frame i: adds Σ W over its lit mirrors to acc and widens [first, last) by them.
+inline void row_sums(const int i, const int r,
+    const int n_rows, const int n_cols,
     global const double *offsets,  // (n_rows, VW) subsample row offsets in mirrors
     global const long *rows0, global const long *cols0,  // (n,) each frame's box origin
     global const double *y_px,     // (n,) the object's y (moment px)
     global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
     global const double *step,     // (n,) the subsample pitch in px
     global const double *pose,     // (n, 4) the frame's pose terms (row_span)
-    global const int *reach,       // (n, 2) the box rows the object can reach: the others are dark
     const double k0, const double k1, const double k2,  // the shape's constants
     const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
     global const MAP_T *prefix,    // (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W
     global const MAP_T *weights,   // (MAP_ROWS, DMD_COLS, N_MAPS) W
-    global long *sums,             // (n, n_rows, N_MAPS) out
-    global int *bounds)            // (n, n_rows, 2) out: first lit box column, one past the last
+    long *acc, int *first, int *last)
 {
-    const int r = get_global_id(0);
-    const int i = get_global_id(1);
-    if (r >= n_rows || i >= n) return;
-    const long out = (long)i * n_rows + r;
-    if (r < reach[2 * i] || r >= reach[2 * i + 1]) {  // beyond the object's half height
-        for (int p = 0; p < N_MAPS; ++p) sums[out * N_MAPS + p] = 0;
-        bounds[2 * out] = BIG;
-        bounds[2 * out + 1] = -1;
-        return;
-    }
     const int limit = n_cols * SS;
     const long row = rows0[i] + r;
     const double y = y_px[i], x0 = dx0[i], pitch = step[i];
@@ -147,17 +137,14 @@ kernel void lit_sums(
     const int core_lit = has_core && (double)(SS * k) * scale >= 0.5;
     const int left_end = has_core ? lo_max : end;
 
-    long acc[N_MAPS];
-    for (int p = 0; p < N_MAPS; ++p) acc[p] = 0;
-    int first = BIG, last = -1;
     const long map_row = MAP_ROWS == 1 ? 0 : row;
     global const MAP_T *w_row = weights + (map_row * DMD_COLS + cols0[i]) * N_MAPS;
     if (core_lit) {
         global const MAP_T *c = prefix + (map_row * (DMD_COLS + 1) + cols0[i]) * N_MAPS;
         for (int p = 0; p < N_MAPS; ++p)
-            acc[p] = (long)c[hi_min * N_MAPS + p] - (long)c[lo_max * N_MAPS + p];
-        first = lo_max;
-        last = hi_min;
+            acc[p] += (long)c[hi_min * N_MAPS + p] - (long)c[lo_max * N_MAPS + p];
+        *first = min(*first, lo_max);
+        *last = max(*last, hi_min);
     }
     // the edge mirrors: [lo_min, left_end) and, beside a core, [hi_min, end)
     for (int side = 0; side < 2; ++side) {
@@ -169,12 +156,67 @@ kernel void lit_sums(
             if ((double)count * scale >= 0.5) {
                 for (int p = 0; p < N_MAPS; ++p)
                     acc[p] += w_row[col * N_MAPS + p];
-                first = min(first, col);
-                last = max(last, col + 1);
+                *first = min(*first, col);
+                *last = max(*last, col + 1);
             }
         }
     }
-    for (int p = 0; p < N_MAPS; ++p) sums[out * N_MAPS + p] = acc[p];
-    bounds[2 * out] = first;
-    bounds[2 * out + 1] = last;
+}
+
+// One work item per frame: Σ W over its lit mirrors, and the box rows and columns they take.
+// With TRUTH, the maps are 1, 3x, 9x² (the same on every row) and the frame's sums are six:
+// Σ 1, Σ 3x, Σ 9x², Σ 3y, Σ 9y², Σ 9xy, each row's first two weighted by its 3y.
+kernel void frame_sums(
+    const int n,
+    const int n_rows, const int n_cols,
+    global const double *offsets,  // (n_rows, VW) subsample row offsets in mirrors
+    global const long *rows0, global const long *cols0,  // (n,) each frame's box origin
+    global const double *y_px,     // (n,) the object's y (moment px)
+    global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
+    global const double *step,     // (n,) the subsample pitch in px
+    global const double *pose,     // (n, 4) the frame's pose terms (row_span)
+    const double k0, const double k1, const double k2,  // the shape's constants
+    const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
+    global const MAP_T *prefix,    // (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W
+    global const MAP_T *weights,   // (MAP_ROWS, DMD_COLS, N_MAPS) W
+    global const int *reach,       // (n, 2) the box rows the object can reach: the others are dark
+    global long *sums,             // (n, N_OUT) out
+    global int *box)               // (n, 4) out: lit box rows [first, end), columns [first, end)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    long acc[N_OUT];
+    for (int p = 0; p < N_OUT; ++p) acc[p] = 0;
+    int row_first = BIG, row_end = -1, first = BIG, last = -1;
+    for (int r = reach[2 * i]; r < reach[2 * i + 1]; ++r) {
+        int row_lo = BIG, row_hi = -1;
+#if TRUTH
+        long row_acc[N_MAPS];
+        for (int p = 0; p < N_MAPS; ++p) row_acc[p] = 0;
+#else
+        long *row_acc = acc;
+#endif
+        row_sums(i, r, n_rows, n_cols, offsets, rows0, cols0, y_px, dx0, step, pose, k0, k1, k2,
+                 scale, prefix, weights, row_acc, &row_lo, &row_hi);
+#if TRUTH
+        const long y3 = SUPER * GRID_N + 1 - (rows0[i] + r - ROW0);
+        acc[0] += row_acc[0];
+        acc[1] += row_acc[1];
+        acc[2] += row_acc[2];
+        acc[3] += row_acc[0] * y3;
+        acc[4] += row_acc[0] * y3 * y3;
+        acc[5] += row_acc[1] * y3;
+#endif
+        if (row_hi >= 0) {
+            row_first = min(row_first, r);
+            row_end = r + 1;
+            first = min(first, row_lo);
+            last = max(last, row_hi);
+        }
+    }
+    for (int p = 0; p < N_OUT; ++p) sums[(long)i * N_OUT + p] = acc[p];
+    box[4 * i] = row_first;
+    box[4 * i + 1] = row_end;
+    box[4 * i + 2] = first;
+    box[4 * i + 3] = last;
 }

@@ -4,12 +4,12 @@ For every frame of a scene that the renderer draws by row runs (one binary conve
 sequences/renderer.py), raster.cl computes the row spans from the object's pose, as
 renderer._row_runs does in numpy, and sums integer weight maps over the mirrors they light:
 
-    lit_sums(plan, k0, k1, maps) -> (sums (n, rows, P) int64, bounds (n, rows, 2) int32)
+    lit_sums(plan, k0, k1, ..., maps) -> (sums (n, P) int64, box (n, 4) int32)
 
-per row of each frame's box: Σ W_p over its lit mirrors, and its first lit box column and one
-past the last (BIG, −1 when dark). The renderer turns these into the truth (maps 1, 3x, 9x²
-over the moment field) and the bench into G (maps: the patterns), the cost of the rows and
-never of the mirrors, and the frames exist only if something asks to see them.
+each frame's Σ W_p over its lit mirrors and the box rows and columns they take. The renderer
+turns these into the truth (maps 1, 3x, 9x² over the moment field, weighted by 3y row by
+row) and the bench into G (maps: the patterns), at the cost of the rows and never of the
+mirrors; the frames exist only if something asks to see them.
 
 Exact: the spans are the same IEEE double operations as the numpy reference, in the same
 order, without fused multiply-adds (the kernel turns contraction off), so the lit mirrors are
@@ -32,10 +32,9 @@ from contracts import geometry
 
 MAX_SS = 16
 """The largest supersample the kernel takes (a scene's own bound, sequences.scene)."""
-LAUNCH_FRAMES = 2048
-"""Frames per launch: the outputs are (frames, rows, maps) int64 on the host."""
-LOCAL_ROWS = 16
-LOCAL_FRAMES = 1
+LAUNCH_FRAMES = 4096
+"""Frames per launch (each launch's host arrays are a few per frame)."""
+LOCAL_FRAMES = 8
 SHAPES = {"Disk": 0, "Rectangle": 1, "Ellipse": 2}
 BIG = 32767
 
@@ -75,9 +74,9 @@ def lanes(ss: int) -> int:
     return next(w for w in (2, 4, 8, 16) if w >= ss)
 
 
-def _program(shape: int, ss: int, maps: WeightMaps):
+def _program(shape: int, ss: int, maps: WeightMaps, truth: bool):
     n_maps = maps.count
-    key = ("prg", shape, ss, n_maps, maps.wide, maps.rows)
+    key = ("prg", shape, ss, n_maps, maps.wide, maps.rows, truth)
     cl, ctx, _ = _context()
     with _LOCK:
         if key not in _STATE:
@@ -89,6 +88,8 @@ def _program(shape: int, ss: int, maps: WeightMaps):
             defines["LANES"] = ",".join(map(str, range(lanes(ss))))
             defines["MAP_T"] = "long" if maps.wide else "int"
             defines["MAP_ROWS"] = maps.rows
+            defines["TRUTH"] = int(truth)
+            defines["N_OUT"] = 6 if truth else n_maps
             options = ["-w", *(f"-D{k}={v}" for k, v in defines.items())]
             _STATE[key] = cl.Program(ctx, source).build(options=options)
         return _STATE[key]
@@ -158,21 +159,26 @@ def _reach(plan, ks: np.ndarray) -> np.ndarray:
 
 
 def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndarray,
-             frame_terms):
-    """(sums (n, rows, P) int64, bounds (n, rows, 2) int32) of frames [k0, k1) (module
-    docstring) of the renderer's object plan, launch by launch of LAUNCH_FRAMES frames;
-    ``offsets`` are the box's subsample row offsets and ``frame_terms(plan, ks, ss)`` gives
-    each frame's (dx0, step), the renderer's own (renderer._row_runs uses the same)."""
+             frame_terms, *, truth: bool = False):
+    """(sums (n, P) int64, box (n, 4) int32) of frames [k0, k1) of the renderer's object
+    plan: each frame's Σ W_p over its lit mirrors, and the box rows [first, end) and columns
+    [first, end) they take (BIG, −1, BIG, −1 when dark), launch by launch of LAUNCH_FRAMES
+    frames. ``offsets`` are the box's subsample row offsets and ``frame_terms(plan, ks, ss)``
+    gives each frame's (dx0, step), the renderer's own (renderer._row_runs uses the same).
+    ``truth``: ``maps`` are 1, 3x, 9x² (one row) and the sums are six, Σ 1, 3x, 9x², 3y, 9y²,
+    9xy (each row's sums of the first two weighted by the row's 3y, on the device)."""
     cl, ctx, queue = _context()
     n_rows, n_cols = plan.size_rc
-    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps)
+    if truth and (maps.count != 3 or maps.rows != 1):
+        raise ValueError("truth sums take the three column maps 1, 3x, 9x²")
+    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps, truth)
     flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
     padded = np.zeros((n_rows, lanes(ss)))
     padded[:, :ss] = np.asarray(offsets).reshape(n_rows, ss)
     off_buf = cl.Buffer(ctx, flags, hostbuf=padded)
-    sums = np.empty((k1 - k0, n_rows, maps.count), np.int64)
-    bounds = np.empty((k1 - k0, n_rows, 2), np.int32)
-    kernel = cl.Kernel(prg, "lit_sums")
+    sums = np.empty((k1 - k0, 6 if truth else maps.count), np.int64)
+    box = np.empty((k1 - k0, 4), np.int32)
+    kernel = cl.Kernel(prg, "frame_sums")
     for a in range(k0, k1, LAUNCH_FRAMES):
         b = min(a + LAUNCH_FRAMES, k1)
         ks = np.arange(a, b)
@@ -183,17 +189,15 @@ def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndar
                  plan.y_px[ks].astype(np.float64), dx0.ravel(), step.ravel(), pose,
                  _reach(plan, ks))]
         bufs = [cl.Buffer(ctx, flags, hostbuf=v) for v in host]
-        out_s = sums[a - k0:b - k0]
-        out_b = bounds[a - k0:b - k0]
+        out_s, out_b = sums[a - k0:b - k0], box[a - k0:b - k0]
         s_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out_s.nbytes)
         b_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out_b.nbytes)
-        rows_global = -(-n_rows // LOCAL_ROWS) * LOCAL_ROWS
-        frames_global = -(-(b - a) // LOCAL_FRAMES) * LOCAL_FRAMES
-        kernel(queue, (rows_global, frames_global), (LOCAL_ROWS, LOCAL_FRAMES), np.int32(b - a),
-               np.int32(n_rows), np.int32(n_cols), off_buf, *bufs, np.float64(c0),
-               np.float64(c1), np.float64(c2), np.float64(plan.obj.brightness / (ss * ss)),
-               maps.prefix, maps.values, s_buf, b_buf)
+        kernel(queue, (-(-(b - a) // LOCAL_FRAMES) * LOCAL_FRAMES,), (LOCAL_FRAMES,),
+               np.int32(b - a), np.int32(n_rows), np.int32(n_cols), off_buf, *bufs[:6],
+               np.float64(c0), np.float64(c1), np.float64(c2),
+               np.float64(plan.obj.brightness / (ss * ss)), maps.prefix, maps.values, bufs[6],
+               s_buf, b_buf)
         cl.enqueue_copy(queue, out_s, s_buf)
         cl.enqueue_copy(queue, out_b, b_buf)
     queue.finish()
-    return sums, bounds
+    return sums, box

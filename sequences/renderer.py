@@ -268,34 +268,41 @@ def _runs_packed(runs: _RowRuns, plan: _ObjectPlan, k0: int, out: np.ndarray) ->
         out[i, r0:r0 + runs.rows, b0:b0 + n_bytes] = box[i]
 
 
-def _field_maps() -> np.ndarray:
-    """(3, 768, 1024) int64: 1, 3x and 9x² of each mirror inside the moment field, 0 outside
-    (the truth's column weights; the rows' 3y are applied per row)."""
+def _truth_maps() -> np.ndarray:
+    """(3, 768, 1024) int64: 1, 3x and 9x² of each mirror inside the moment field, 0 outside,
+    the same on every row. Summed over a frame's lit mirrors row by row, with each row's sums
+    also weighted by its 3y and 9y², they give its light, centroid and second moments."""
     x3, _ = geometry.moment_axes_thirds()
     in_field = np.zeros(geometry.DMD_COLS, np.int64)
     in_field[geometry.FIELD[1]] = 1
     cols = np.stack([in_field * x3**p for p in range(3)])
-    return np.repeat(cols[:, None, :], geometry.DMD_ROWS, axis=1)
+    return np.broadcast_to(cols[:, None, :], (3, geometry.DMD_ROWS, geometry.DMD_COLS))
 
 
-def _runs_rows(runs: _RowRuns, plan: _ObjectPlan, k0: int):
-    """(row_sums (3, n, rows) int64, first (n, rows), last (n, rows)) of frames [k0, k0 + n)
-    from their runs: Σ 1, 3x, 9x² over each row's lit mirrors in the moment field, and the
-    row's first lit box column and one past its last (raster.BIG and −1 when dark), what
-    raster.lit_sums gives with _field_maps."""
+def _runs_frames(runs: _RowRuns, plan: _ObjectPlan, k0: int):
+    """(sums (n, 6) int64, box (n, 4)) of frames [k0, k0 + n) from their runs: Σ 1, 3x, 9x²,
+    3y, 9y², 9xy over each frame's lit mirrors in the field, and the box rows [first, end) and
+    columns [first, end) its lit mirrors take (raster.BIG, −1, raster.BIG, −1 when dark): what
+    raster.lit_sums gives on the device with _truth_maps and ``truth``."""
     n, n_rows = runs.n, runs.rows
-    cols0 = plan.cols0[np.arange(k0, k0 + n)]
-    maps = _field_maps()[:, 0]  # the same on every row
-    sums = [np.concatenate([[0], np.cumsum(m)]) for m in maps]
+    ks = np.arange(k0, k0 + n)
+    cols0 = plan.cols0[ks]
+    x_maps = _truth_maps()[:, 0]  # 1, 3x, 9x² (in the field), the same on every row
+    prefix = [np.concatenate([[0], np.cumsum(m)]) for m in x_maps]
     lit = runs.core_lit
     a = np.where(lit, runs.core_a + cols0[:, None], 0)
     b = np.where(lit, runs.core_b + cols0[:, None], 0)
     edge_col = runs.edge_c + cols0[runs.edge_fr // n_rows]
     row_sums = np.empty((3, n, n_rows), np.int64)
     for p in range(3):
-        row_sums[p] = sums[p][b] - sums[p][a]
-        row_sums[p] += np.bincount(runs.edge_fr, weights=maps[p][edge_col],
+        row_sums[p] = prefix[p][b] - prefix[p][a]
+        row_sums[p] += np.bincount(runs.edge_fr, weights=x_maps[p][edge_col],
                                    minlength=n * n_rows).reshape(n, n_rows).astype(np.int64)
+    _, y3 = geometry.moment_axes_thirds()
+    y = y3[plan.rows0[ks, None] + np.arange(n_rows)[None, :]]
+    sums = np.stack([row_sums[0].sum(axis=1), row_sums[1].sum(axis=1),
+                     row_sums[2].sum(axis=1), (row_sums[0] * y).sum(axis=1),
+                     (row_sums[0] * y * y).sum(axis=1), (row_sums[1] * y).sum(axis=1)], 1)
     first = np.where(lit, runs.core_a, raster.BIG).astype(np.int64).ravel()
     last = np.where(lit, runs.core_b, -1).astype(np.int64).ravel()
     if len(runs.edge_fr):  # edges come row by row (sorted): reduce each row's run of them
@@ -303,24 +310,24 @@ def _runs_rows(runs: _RowRuns, plan: _ObjectPlan, k0: int):
         where = runs.edge_fr[starts]
         first[where] = np.minimum(first[where], np.minimum.reduceat(runs.edge_c, starts))
         last[where] = np.maximum(last[where], np.maximum.reduceat(runs.edge_c, starts) + 1)
-    return row_sums, first.reshape(n, n_rows), last.reshape(n, n_rows)
+    first, last = first.reshape(n, n_rows), last.reshape(n, n_rows)
+    row_lit = last >= 0
+    any_lit = row_lit.any(axis=1)
+    box = np.stack([np.where(any_lit, np.argmax(row_lit, axis=1), raster.BIG),
+                    np.where(any_lit, n_rows - np.argmax(row_lit[:, ::-1], axis=1), -1),
+                    first.min(axis=1), last.max(axis=1)], axis=1)
+    return sums, box
 
 
-def _rows_truth(row_sums, first, last, plan: _ObjectPlan, k0: int, bbox, truth, second,
-                light) -> None:
+def _frames_truth(sums, box, plan: _ObjectPlan, k0: int, bbox, truth, second, light) -> None:
     """bbox (as measure.lit_bbox), centroid, second moments and light in the field (as
-    measure.truth_centroids, truth_second_moments and field_light, the same integer sums and
-    divisions) of frames [k0, k0 + n), into the (F, ·) arrays given, from each row's sums of
-    1, 3x, 9x² over its lit mirrors in the field and its lit box columns [first, last)."""
-    n, n_rows = first.shape
+    measure.truth_centroids, truth_second_moments and field_light: the same integer sums and
+    divisions) of frames [k0, k0 + n), into the (F, ·) arrays given, from each frame's sums
+    Σ 1, 3x, 9x², 3y, 9y², 9xy over its lit mirrors in the field and the box rows and columns
+    they take."""
+    n = len(sums)
     ks = np.arange(k0, k0 + n)
-    _, y3 = geometry.moment_axes_thirds()
-    rows = plan.rows0[ks, None] + np.arange(n_rows)[None, :]
-    y = y3[rows]
-    total = row_sums[0].sum(axis=1)
-    sx, sxx = row_sums[1].sum(axis=1), row_sums[2].sum(axis=1)
-    sy, syy = (row_sums[0] * y).sum(axis=1), (row_sums[0] * y * y).sum(axis=1)
-    sxy = (row_sums[1] * y).sum(axis=1)
+    total, sx, sxx, sy, syy, sxy = (sums[:, p] for p in range(6))
     with np.errstate(invalid="ignore", divide="ignore"):
         cx = sx / (geometry.SUPER * total)
         cy = sy / (geometry.SUPER * total)
@@ -343,14 +350,11 @@ def _rows_truth(row_sums, first, last, plan: _ObjectPlan, k0: int, bbox, truth, 
         second[k0 + i] = ((t * int(sxx[i]) - ssx * ssx) / norm_i,
                           (t * int(syy[i]) - ssy * ssy) / norm_i,
                           (t * int(sxy[i]) - ssx * ssy) / norm_i)
-    row_lit = last >= 0
-    any_lit = row_lit.any(axis=1)
-    first_row = np.argmax(row_lit, axis=1)
-    last_row = n_rows - np.argmax(row_lit[:, ::-1], axis=1)
-    cols0 = plan.cols0[ks]
-    box = np.stack([plan.rows0[ks] + first_row, plan.rows0[ks] + last_row,
-                    cols0 + first.min(axis=1), cols0 + last.max(axis=1)], axis=1)
-    bbox[ks] = np.where(any_lit[:, None], box, 0)
+    lit = box[:, 1] >= 0
+    rows0, cols0 = plan.rows0[ks], plan.cols0[ks]
+    out = np.stack([rows0 + box[:, 0], rows0 + box[:, 1], cols0 + box[:, 2], cols0 + box[:, 3]],
+                   axis=1)
+    bbox[ks] = np.where(lit[:, None], out, 0)
 
 
 class _Rendering:
@@ -426,42 +430,31 @@ class _Rendering:
             k1 = min(k0 + STREAM_CHUNK_FRAMES, n)
             if self.runs:
                 runs = _row_runs(self.plans[0], k0, k1, self.scene.supersample)
-                row_sums, first, last = _runs_rows(runs, self.plans[0], k0)
-                _rows_truth(row_sums, first, last, self.plans[0], k0, bbox, truth, second,
-                            light)
+                sums, box = _runs_frames(runs, self.plans[0], k0)
+                _frames_truth(sums, box, self.plans[0], k0, bbox, truth, second, light)
                 self._keep(k0, k1, runs)
                 return
             (bbox[k0:k1], truth[k0:k1], second[k0:k1],
              light[k0:k1]) = _measured(self.frames(k0, k1), self.packing)
 
         if self.raster:
-            maps = raster.WeightMaps(_field_maps())
-            for k0, sums, first, last in self._raster_blocks(maps):
-                _rows_truth(sums.transpose(2, 0, 1), first, last, self.plans[0], k0, bbox,
-                            truth, second, light)
+            plan, ss = self.plans[0], self.scene.supersample
+            sums, box = raster.lit_sums(plan, 0, n, ss, raster.WeightMaps(_truth_maps()),
+                                        _subsample_offsets(plan.size_rc[0], ss), _frame_terms,
+                                        truth=True)
+            _frames_truth(sums, box, plan, 0, bbox, truth, second, light)
             return bbox, truth, second, light
         with ThreadPoolExecutor(_MEASURE_THREADS) as pool:
             list(pool.map(one, range(0, n, STREAM_CHUNK_FRAMES)))
         return bbox, truth, second, light
 
-    def _raster_blocks(self, maps):
-        """(k0, sums (n, rows, P), first, last) of every block of raster.LAUNCH_FRAMES
-        frames, from the device (sequences.raster.lit_sums)."""
-        plan, ss = self.plans[0], self.scene.supersample
-        offsets = _subsample_offsets(plan.size_rc[0], ss)
-        for k0 in range(0, self.scene.frames, raster.LAUNCH_FRAMES):
-            k1 = min(k0 + raster.LAUNCH_FRAMES, self.scene.frames)
-            sums, bounds = raster.lit_sums(plan, k0, k1, ss, maps, offsets, _frame_terms)
-            yield k0, sums, bounds[..., 0], bounds[..., 1]
-
     def lit_sums(self, weights) -> np.ndarray:
         """(F, P) int64: Σ of each integer weight map (P, 768, 1024) over every frame's lit
         mirrors, exact, from the device without drawing a frame (the renderer's raster)."""
-        maps = raster.WeightMaps(weights)
-        out = np.empty((self.scene.frames, maps.count), np.int64)
-        for k0, sums, _first, _last in self._raster_blocks(maps):
-            out[k0:k0 + len(sums)] = sums.sum(axis=1)
-        return out
+        plan, ss = self.plans[0], self.scene.supersample
+        sums, _box = raster.lit_sums(plan, 0, self.scene.frames, ss, raster.WeightMaps(weights),
+                                     _subsample_offsets(plan.size_rc[0], ss), _frame_terms)
+        return sums
 
 
 def _measured(frames: np.ndarray, packing: str):

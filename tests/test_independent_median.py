@@ -52,6 +52,25 @@ def test_median_filter_equals_the_brute_force_window(size, seed):
                                   brute_force_median(xy, valid, size))
 
 
+@pytest.mark.parametrize("size", SIZES)
+@pytest.mark.parametrize("n, seed", [(60, 0), (70_000, 1), (140_001, 2)])
+def test_median_filter_equals_scipys_on_the_filled_rows(size, n, seed):
+    """scipy.ndimage.median_filter (size (s, 1), "nearest") on the rows filled as the
+    definition says: a second, independent implementation, over runs longer than the blocks
+    median_filter works in (2^16 rows)."""
+    from scipy import ndimage
+
+    xy, valid = _data(seed, n)
+    got = median_filter(xy, valid, size)
+    if size <= 1:
+        np.testing.assert_array_equal(got, xy)
+        return
+    idx = np.flatnonzero(valid)
+    filled = xy[idx[np.clip(np.searchsorted(idx, np.arange(n)), 0, len(idx) - 1)]]
+    np.testing.assert_array_equal(got, ndimage.median_filter(filled, size=(size, 1),
+                                                             mode="nearest"))
+
+
 @pytest.mark.parametrize("size", [3, 5, 7, 9])
 def test_odd_windows_are_the_ordinary_median(size):
     rng = np.random.default_rng(size)

@@ -37,29 +37,26 @@ def _scene(shape, path, frames=120, supersample=4, brightness=1.0):
                        f"[objects.trajectory]\n{path}\n")
 
 
-def _numpy_rows(rendering, k0, k1):
-    runs = R._row_runs(rendering.plans[0], k0, k1, rendering.scene.supersample)
-    return R._runs_rows(runs, rendering.plans[0], k0)
-
-
 @pytest.mark.parametrize("shape", SHAPES)
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("supersample, brightness", [(4, 1.0), (1, 1.0), (3, 0.55), (5, 0.8),
                                                      (16, 1.0)])
 def test_the_device_lights_the_mirrors_the_numpy_runs_do(shape, path, supersample, brightness):
-    """Row sums of 1, 3x, 9x² and each row's lit columns, for supersamples that fill the
+    """Sums of 1, 3x, 9x², 3y, 9y², 9xy (the truth's, the y weights per row on the device)
+    and the lit box, for supersamples that fill the
     vector lanes (4, 16) or leave lanes over (1 of 2, 3 of 4, 5 of 8)."""
     rendering = R._Rendering(_scene(shape, path, 120, supersample, brightness))
     assert rendering.raster
     plan = rendering.plans[0]
-    maps = raster.WeightMaps(R._field_maps())
+    maps = raster.WeightMaps(R._truth_maps())
     offsets = R._subsample_offsets(plan.size_rc[0], supersample)
-    sums, bounds = raster.lit_sums(plan, 7, 120, supersample, maps, offsets, R._frame_terms)
-    want_sums, want_first, want_last = _numpy_rows(rendering, 7, 120)
-    np.testing.assert_array_equal(sums.transpose(2, 0, 1), want_sums)
-    np.testing.assert_array_equal(bounds[..., 0], want_first)
-    np.testing.assert_array_equal(bounds[..., 1], want_last)
-    assert (want_last >= 0).any()
+    sums, box = raster.lit_sums(plan, 7, 120, supersample, maps, offsets, R._frame_terms,
+                                truth=True)
+    runs = R._row_runs(plan, 7, 120, supersample)
+    want_sums, want_box = R._runs_frames(runs, plan, 7)
+    np.testing.assert_array_equal(sums, want_sums)
+    np.testing.assert_array_equal(box, want_box)
+    assert (want_box[:, 1] >= 0).any()
 
 
 BIG_DISK = 'shape = "disk"\nradius_px = 110'  # N·Σx² beyond 2^53: the second moments in ints
@@ -129,3 +126,7 @@ def test_only_convex_shapes_within_the_lanes_are_summed_on_the_device():
     assert [raster.lanes(s) for s in (1, 2, 3, 4, 5, 8, 9, 16)] == [2, 2, 4, 4, 8, 8, 16, 16]
     with pytest.raises(ValueError, match="weight maps"):
         raster.WeightMaps(np.zeros((768, 1024)))
+    plan = R._Rendering(_scene(SHAPES[0], PATHS[0], 3)).plans[0]
+    with pytest.raises(ValueError, match="three column maps"):
+        raster.lit_sums(plan, 0, 3, 4, raster.WeightMaps(moment_patterns().binary),
+                        R._subsample_offsets(plan.size_rc[0], 4), R._frame_terms, truth=True)

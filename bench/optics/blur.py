@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 PSF_TRUNCATE_SIGMAS = 4.0
 
@@ -29,6 +28,8 @@ class ProjectionBlur:
     def apply(self, patterns: np.ndarray) -> np.ndarray:
         """(P, H, W) patterns on DMD 2 → (P, H, W) float64 blurred patterns B p."""
         p = np.asarray(patterns, dtype=np.float64)
+        from scipy import ndimage  # when a config blurs: its import costs ~0.3 s
+
         return np.stack([ndimage.gaussian_filter(q, self.sigma_mirrors, mode="constant",
                                                  cval=0.0, truncate=PSF_TRUNCATE_SIGMAS)
                          for q in p])

@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from contracts import geometry as geo
 
@@ -45,5 +44,7 @@ class AffineMapping:
         """(P, H, W) patterns on DMD 2 → (P, H, W) float64 patterns p̃ = p∘A on DMD 1."""
         a, o = self.matrix_offset()
         p = np.asarray(patterns, dtype=np.float64)
+        from scipy import ndimage  # when a config blurs: its import costs ~0.3 s
+
         return np.stack([ndimage.affine_transform(q, a, offset=o, output_shape=q.shape, order=1,
                                                   mode="constant", cval=0.0) for q in p])

@@ -22,7 +22,6 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
 
 from contracts import geometry as geo
 from contracts.patterns import cache
@@ -53,6 +52,8 @@ def upsample(grid: np.ndarray, factor: int = geo.SUPER, pad: int = _PAD) -> np.n
     rows = np.arange(-pad, n_rows + pad, dtype=np.float64)
     cols = np.arange(-pad, n_cols + pad, dtype=np.float64)
     padded = _continue_plane(grid, rows, cols)
+    from scipy import ndimage  # here, not at import: the patterns usually come from the cache
+
     up = ndimage.zoom(padded, factor, order=3, grid_mode=True, mode="grid-constant", cval=0.0)
     # "grid-constant" only matters beyond the padding; crop to the original field.
     return up[pad * factor : (pad + n_rows) * factor, pad * factor : (pad + n_cols) * factor]
