@@ -162,7 +162,7 @@ class EmulatedBench:
         engine over each chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
         frames = self.sequence.frames
         if uses_row_runs(self.sequence, self.weights):
-            if getattr(frames, "lit_sums", None) is not None:  # spans on the device
+            if self.backend == "opencl" and getattr(frames, "lit_sums", None) is not None:
                 return (frames.lit_sums(np.asarray(self.weights, dtype=np.int64)),
                         "OpenCL (row spans from the pose)")
             row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))

@@ -61,10 +61,16 @@ def _context():
         return _STATE["ctx"]
 
 
+def use_device(on: bool) -> None:
+    """Let the renderer use the OpenCL device (the default) or not (``dmdbench ... --backend
+    numpy``: a run that asks for numpy touches no OpenCL device at all)."""
+    _STATE["off"] = not on
+
+
 def available(obj=None, supersample: int = 4) -> bool:
     """Whether the device can sum this object's frames (a convex shape, supersample <= MAX_SS,
-    an OpenCL device with double precision)."""
-    if obj is not None and type(obj.shape).__name__ not in SHAPES:
+    an OpenCL device with double precision, not turned off by ``use_device``)."""
+    if _STATE.get("off") or (obj is not None and type(obj.shape).__name__ not in SHAPES):
         return False
     return supersample <= MAX_SS and _context() is not None
 

@@ -130,3 +130,28 @@ def test_only_convex_shapes_within_the_lanes_are_summed_on_the_device():
     with pytest.raises(ValueError, match="three column maps"):
         raster.lit_sums(plan, 0, 3, 4, raster.WeightMaps(moment_patterns().binary),
                         R._subsample_offsets(plan.size_rc[0], 4), R._frame_terms, truth=True)
+
+
+def test_the_numpy_backend_touches_no_device(monkeypatch, tmp_path):
+    """``--backend numpy``: the renderer's truth and the bench's G both on the host (the same
+    numbers), the device turned off for the process."""
+    from bench.emulator import EmulatedBench
+    from dmdbench.cli import main
+
+    monkeypatch.setitem(raster._STATE, "off", False)
+    seq = R.render(_scene(SHAPES[2], PATHS[0], 200))
+    weights = moment_patterns().binary
+    device_g = EmulatedBench(seq, weights).inner_products()
+
+    def no_device(*args, **kwargs):
+        raise AssertionError("the device was used")
+
+    with monkeypatch.context() as m:
+        m.setattr(raster, "lit_sums", no_device)
+        host_g = EmulatedBench(seq, weights, backend="numpy").inner_products()
+    np.testing.assert_array_equal(host_g, device_g)
+    assert main(["presets"]) == 0 and raster.available()  # no --backend: the device stays on
+    missing = ["--sequence", str(tmp_path / "none.h5"), "-o", str(tmp_path / "r.h5")]
+    assert main(["run", "--backend", "opencl", *missing]) == 2 and raster.available()
+    assert main(["run", "--backend", "numpy", *missing]) == 2  # the file is missing: exit 2
+    assert not raster.available() and not R._Rendering(_scene(SHAPES[2], PATHS[0], 5)).raster

@@ -40,6 +40,10 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "backend", None) == "numpy":
+        from sequences import raster
+
+        raster.use_device(False)  # the scene's truth and G on the host too: no OpenCL at all
     if not args.debug:
         # PoCL's build log of a kernel compiled for the first time (a cold cache) is not for
         # the user; --debug shows it
