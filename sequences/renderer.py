@@ -35,6 +35,7 @@ from sequences.sequence_file import Sequence
 _CHUNK_SAMPLES = 1 << 21
 _RUNS_KEPT_BYTES = 192 << 20
 _MEASURE_THREADS = 2
+_RASTER_BLOCK = 1 << 16
 
 
 def _box_size(half_mirrors: float, limit: int, align: int) -> int:
@@ -439,10 +440,13 @@ class _Rendering:
 
         if self.raster:
             plan, ss = self.plans[0], self.scene.supersample
-            sums, box = raster.lit_sums(plan, 0, n, ss, raster.WeightMaps(_truth_maps()),
-                                        _subsample_offsets(plan.size_rc[0], ss), _frame_terms,
-                                        truth=True)
-            _frames_truth(sums, box, plan, 0, bbox, truth, second, light)
+            maps, offsets = raster.WeightMaps(_truth_maps()), _subsample_offsets(plan.size_rc[0],
+                                                                                  ss)
+            for k0 in range(0, n, _RASTER_BLOCK):  # blocks: the sums' memory stays bounded
+                k1 = min(k0 + _RASTER_BLOCK, n)
+                sums, box = raster.lit_sums(plan, k0, k1, ss, maps, offsets, _frame_terms,
+                                            truth=True)
+                _frames_truth(sums, box, plan, k0, bbox, truth, second, light)
             return bbox, truth, second, light
         with ThreadPoolExecutor(_MEASURE_THREADS) as pool:
             list(pool.map(one, range(0, n, STREAM_CHUNK_FRAMES)))

@@ -67,8 +67,9 @@ BIG_DISK = 'shape = "disk"\nradius_px = 110'  # N·Σx² beyond 2^53: the second
                                          (BIG_DISK, PATHS[1]), (BIG_DISK, PATHS[0])])
 def test_the_truth_from_the_device_is_what_the_frames_measure(shape, path, monkeypatch):
     """The renderer's one pass on the device against sequences.measure on the drawn frames,
-    across launches (a launch of 50 frames, so 120 frames take three)."""
+    across blocks and launches (blocks of 70 frames, launches of 50: 50, 20, 50)."""
     monkeypatch.setattr(raster, "LAUNCH_FRAMES", 50)
+    monkeypatch.setattr(R, "_RASTER_BLOCK", 70)
     rendering = R._Rendering(_scene(shape, path, 120))
     assert rendering.raster
     bbox, truth, second, light = rendering.measure()
