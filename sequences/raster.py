@@ -61,10 +61,13 @@ def _context():
         return _STATE["ctx"]
 
 
-def use_device(on: bool) -> None:
+def use_device(on: bool) -> bool:
     """Let the renderer use the OpenCL device (the default) or not (``dmdbench ... --backend
-    numpy``: a run that asks for numpy touches no OpenCL device at all)."""
+    numpy``: a run that asks for numpy touches no OpenCL device at all); returns the setting
+    it replaces, for the caller to put back."""
+    was = not _STATE.get("off", False)
     _STATE["off"] = not on
+    return was
 
 
 def available(obj=None, supersample: int = 4) -> bool:

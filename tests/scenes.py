@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def static_disk(frames: int, radius_px: float, position_px, frame_period_us: float = 45) -> str:
     """One binary disk that never moves: the scene most firmware and sweep tests need."""
@@ -13,13 +15,21 @@ def static_disk(frames: int, radius_px: float, position_px, frame_period_us: flo
 
 
 def count_g_builds(mp) -> list:
-    """Patch bench.emulator's G builders (the engine over frames, and the row runs of a
-    rendered scene) on ``mp`` (a pytest MonkeyPatch) to record the patterns' shape (P, H, W)
-    of each one built; returns that list."""
+    """Patch bench.emulator's G builders (the engine over frames, the row runs of a rendered
+    scene, and a rendered scene's sums on the OpenCL device, sequences.raster) on ``mp`` (a
+    pytest MonkeyPatch) to record the patterns' shape (P, H, W) of each one built; returns
+    that list."""
     import bench.emulator
+    from sequences import raster
 
     built = []
     engine, runs = bench.emulator.InnerProducts, bench.emulator.RunInnerProducts
+    device = raster.WeightMaps
+
+    def counting_device(maps):
+        if not _is_truth(maps):  # the renderer's own maps are not a G
+            built.append(tuple(np.shape(maps)))
+        return device(maps)
 
     def counting_engine(patterns, *args, **kwargs):
         built.append(tuple(patterns.shape))
@@ -31,7 +41,14 @@ def count_g_builds(mp) -> list:
 
     mp.setattr(bench.emulator, "InnerProducts", counting_engine)
     mp.setattr(bench.emulator, "RunInnerProducts", counting_runs)
+    mp.setattr(raster, "WeightMaps", counting_device)
     return built
+
+
+def _is_truth(maps) -> bool:
+    from sequences.renderer import _truth_maps
+
+    return np.array_equal(np.asarray(maps), _truth_maps())
 
 
 def held_out_ellipse(frames: int = 800, vibration_period_us: float = 833) -> str:

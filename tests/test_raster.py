@@ -151,8 +151,17 @@ def test_the_numpy_backend_touches_no_device(monkeypatch, tmp_path):
         m.setattr(raster, "lit_sums", no_device)
         host_g = EmulatedBench(seq, weights, backend="numpy").inner_products()
     np.testing.assert_array_equal(host_g, device_g)
-    assert main(["presets"]) == 0 and raster.available()  # no --backend: the device stays on
-    missing = ["--sequence", str(tmp_path / "none.h5"), "-o", str(tmp_path / "r.h5")]
-    assert main(["run", "--backend", "opencl", *missing]) == 2 and raster.available()
-    assert main(["run", "--backend", "numpy", *missing]) == 2  # the file is missing: exit 2
-    assert not raster.available() and not R._Rendering(_scene(SHAPES[2], PATHS[0], 5)).raster
+    scene = tmp_path / "bar.toml"
+    scene.write_text(_scene(SHAPES[2], PATHS[0], 300).text)
+    run = ["run", "--sequence", str(scene), "--pattern-time-us", "45", "--force"]
+    with monkeypatch.context() as m:
+        m.setattr(raster, "lit_sums", no_device)
+        assert main([*run, "--backend", "numpy", "-o", str(tmp_path / "host.h5")]) == 0
+    assert raster.available()  # put back when main returns (called in-process here)
+    assert main([*run, "-o", str(tmp_path / "device.h5")]) == 0
+    from controller.run_file import read_run
+
+    host, device = read_run(tmp_path / "host.h5"), read_run(tmp_path / "device.h5")
+    assert set(host.streams) == set(device.streams) and "intensities" in host.streams
+    for name in host.streams:
+        np.testing.assert_array_equal(host.streams[name], device.streams[name])

@@ -36,14 +36,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dmdbench.cli.signals import Terminated, ending_as_ctrl_c
-
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "backend", None) == "numpy":
-        from sequences import raster
+    if getattr(args, "backend", None) != "numpy":
+        return _main(args)
+    from sequences import raster
 
-        raster.use_device(False)  # the scene's truth and G on the host too: no OpenCL at all
+    was = raster.use_device(False)  # the scene's truth and G on the host too: no OpenCL at all
+    try:
+        return _main(args)
+    finally:
+        raster.use_device(was)  # main called in-process (tests, scripts) leaves it as it was
+
+
+def _main(args) -> int:
+    from dmdbench.cli.signals import Terminated, ending_as_ctrl_c
+
     if not args.debug:
         # PoCL's build log of a kernel compiled for the first time (a cold cache) is not for
         # the user; --debug shows it
