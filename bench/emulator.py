@@ -161,10 +161,10 @@ class EmulatedBench:
         sequences.raster, or from the runs on the host, bench.compute.runs), else with the
         engine over each chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
         frames = self.sequence.frames
-        if uses_row_runs(self.sequence, self.weights):
-            if self.backend == "opencl" and getattr(frames, "lit_sums", None) is not None:
-                return (frames.lit_sums(np.asarray(self.weights, dtype=np.int64)),
-                        "OpenCL (row spans from the pose)")
+        device = row_runs_device(self.sequence, self.weights, self.backend)
+        if device == RASTER_DEVICE:
+            return frames.lit_sums(np.asarray(self.weights, dtype=np.int64)), device
+        if device is not None:
             row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))
             n = len(frames)
             parts = [runs(row_runs(k0, min(k0 + STREAM_CHUNK_FRAMES, n)))
@@ -248,6 +248,21 @@ class EmulatedBench:
                              "pattern clock showing each plane once: display programs that "
                              "hold a plane for several ticks (bit-planes) run on the ideal "
                              "bench only")
+
+
+RASTER_DEVICE = "OpenCL (row spans from the pose)"
+
+
+def row_runs_device(sequence, weights, backend: str) -> str | None:
+    """What computes the exact G of ``sequence`` against ``weights`` from its row runs:
+    RASTER_DEVICE (the renderer's sums on the OpenCL device, sequences.raster) on the opencl
+    backend, "numpy (row runs)" (bench.compute.runs) otherwise, None when there are no runs
+    (an engine over the frames)."""
+    if not uses_row_runs(sequence, weights):
+        return None
+    if backend == "opencl" and getattr(sequence.frames, "lit_sums", None) is not None:
+        return RASTER_DEVICE
+    return RunInnerProducts.device
 
 
 def uses_row_runs(sequence, weights) -> bool:

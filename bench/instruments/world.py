@@ -61,9 +61,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bench.compute.runs import RunInnerProducts
 from bench.config import BenchConfig, check_run_timing, ideal_config, load_config
-from bench.emulator import EmulatedBench, clocks_only, uses_row_runs
+from bench.emulator import EmulatedBench, clocks_only, row_runs_device
 from bench.pattern_dmd import PatternDMD
 from bench.pmt.device import PMTDevice
 from bench.pmt.ideal import IdealPMT
@@ -157,13 +156,12 @@ class EmulatedWorld:
         return self.config.is_ideal
 
     def compute_device(self) -> str | None:
-        """What will compute G for what is loaded: "numpy (row runs)" for a rendered scene's
-        row runs on the ideal bench (bench.emulator.uses_row_runs), else None (the backend's
-        engine)."""
+        """What will compute G for what is loaded: a rendered scene's row runs on the ideal
+        bench (bench.emulator.row_runs_device: on the device, or on the host), else None (the
+        backend's engine)."""
         if (self.ideal and self.compute == "exact" and self.projector.source is not None
-                and self.pattern.binary is not None
-                and uses_row_runs(self.sequence(), self.pattern.binary)):
-            return RunInnerProducts.device
+                and self.pattern.binary is not None):
+            return row_runs_device(self.sequence(), self.pattern.binary, self.backend)
         return None
 
     def pattern_clock(self) -> Clock:
