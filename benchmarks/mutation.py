@@ -8,9 +8,9 @@ The modules, the tests run against each mutant and the worker set-up are mutmut'
 contracts/timeline/, the host code of bench/compute/ and its numpy reference, the OpenCL
 raster's host code sequences/raster.py, contracts/patterns/ (patterns, dithering,
 bit-planes), bench/pattern_dmd/dmd.py (the DMD 2 schedule), the effect stages
-bench/optics/blur.py, bench/pmt/stages.py, bench/effects/timing.py, controller/dsp.py, controller/run_file.py, and the firmware's
-segmentation, triple assembly, clock and block DSP, controller/firmware/{segment,triples,
-schedule,pipeline}.py). Not in it, on purpose: the OpenCL C kernels (mutmut mutates Python;
+bench/optics/blur.py, bench/pmt/stages.py, bench/effects/timing.py, controller/dsp.py,
+controller/run_file.py, and the firmware's segmentation, triple assembly, clock and block
+DSP, controller/firmware/{segment,triples,schedule,pipeline}.py). Not in it, on purpose: the OpenCL C kernels (mutmut mutates Python;
 tests/test_compute.py checks the kernels against the numpy reference at their limits, e.g. the
 16-bit lane flush), and error-message text (lines
 starting with ``raise`` are not mutated; the conditions that raise are).
