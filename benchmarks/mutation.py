@@ -10,10 +10,11 @@ raster's host code sequences/raster.py, contracts/patterns/ (patterns, dithering
 bit-planes), bench/pattern_dmd/dmd.py (the DMD 2 schedule), the effect stages
 bench/optics/blur.py, bench/pmt/stages.py, bench/effects/timing.py, controller/dsp.py,
 controller/run_file.py, and the firmware's segmentation, triple assembly, clock and block
-DSP, controller/firmware/{segment,triples,schedule,pipeline}.py). Not in it, on purpose: the OpenCL C kernels (mutmut mutates Python;
-tests/test_compute.py checks the kernels against the numpy reference at their limits, e.g. the
-16-bit lane flush), and error-message text (lines
-starting with ``raise`` are not mutated; the conditions that raise are).
+DSP, controller/firmware/{segment,triples,schedule,pipeline}.py). Not in it, on purpose:
+the OpenCL C kernels (mutmut mutates Python; tests/test_compute.py and tests/test_raster.py
+check the kernels against the numpy reference at their limits, e.g. the 16-bit lane flush),
+and error-message text (lines starting with ``raise`` are not mutated; the conditions that
+raise are).
 
 ``--modules`` takes dotted names or prefixes of them (``contracts.timeline`` is its three files);
 without it every module runs. mutmut keeps its results in ``mutants/`` (ignored by git) and
