@@ -15,7 +15,15 @@ from sequences import parse_scene, raster
 from sequences import renderer as R
 from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 
-pytestmark = pytest.mark.skipif(not raster.available(), reason="no OpenCL device with fp64")
+
+@pytest.fixture(autouse=True)
+def _device():
+    """Skip without an OpenCL device with fp64: asked when a test runs, never at collection
+    (mutmut's fork server collects the tests, and a process that forks must not hold an OpenCL
+    context: its children would wait forever on the device's threads)."""
+    if not raster.available():
+        pytest.skip("no OpenCL device with fp64")
+
 
 SHAPES = ['shape = "disk"\nradius_px = 5.3', 'shape = "disk"\nradius_px = 0.4',
           'shape = "rectangle"\nwidth_px = 47\nheight_px = 17\nspin_deg_per_ms = 37',

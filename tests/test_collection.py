@@ -1,0 +1,31 @@
+"""Collecting the tests leaves no OpenCL context behind.
+
+mutmut's fork server collects the tests once and forks a child per mutant; a process that
+holds an OpenCL context when it forks hands its children a device whose worker threads do not
+exist in them, and the children wait forever (seen: every mutant hung). So no test module may
+create a context at import or collection (a ``skipif(not available())`` at module level did);
+they ask for the device when a test runs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHECK = """
+import sys, pytest
+code = pytest.main(["--collect-only", "-q", "-p", "no:cacheprovider", "tests"])
+import bench.compute.opencl as engine, sequences.raster as raster
+print("contexts:", engine._CONTEXT is not None, "ctx" in raster._STATE)
+sys.exit(code)
+"""
+
+
+def test_collecting_every_test_creates_no_opencl_context(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", CHECK], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "contexts: False False" in proc.stdout, proc.stdout[-2000:]
