@@ -1,0 +1,167 @@
+"""Tests for the core's mutation survivors (benchmarks/mutation.py, issue 17), module by module:
+the axis-angle difference in double precision, a run file's storage faults (the cause named in
+one line, a failed block rolled back, a failed start that never made its temporary) and an
+aborted file cut to the passes every stream reached. Every expectation is worked out by hand
+here (or from the definition), never taken from what the code returns now."""
+
+from __future__ import annotations
+
+import errno
+import os
+
+import h5py
+import numpy as np
+import pytest
+
+import controller.run_file as run_file
+from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
+from controller.dsp import angle_difference_deg
+from controller.run_file import RunFileWriteError, RunWriter
+
+# -- contracts.patterns.moments: serpentine Stucki -------------------------------------------
+
+
+@pytest.mark.parametrize("row", range(5))
+def test_stucki_serpentine_runs_odd_rows_right_to_left(row):
+    # one lit row of 0.45, 0.45 below dark rows (which have no error to spread): the first
+    # pixel met (0.45 < 0.5) stays dark and hands 8/42 of its error on, 0.45 + 0.45 * 8/42
+    # = 0.536 >= 0.5, so the second one met is lit: the right one left to right (even rows),
+    # the left one right to left (odd rows)
+    assert STUCKI[0][0] == 8 and STUCKI[2] == 42
+    image = np.zeros((5, 2))
+    image[row] = [0.45, 0.45]
+    out = stucki_serpentine(image)
+    assert out[row].tolist() == ([1, 0] if row % 2 else [0, 1])
+    assert not out[:row].any()
+
+
+def test_stucki_serpentine_is_uint8_and_a_binary_image_is_its_own_dithering():
+    image = np.array([[1, 0, 0, 1], [0, 1, 1, 0], [1, 1, 0, 0]])  # integers: no error to diffuse
+    out = stucki_serpentine(image)
+    assert out.dtype == np.uint8 and out.tolist() == image.tolist()
+
+
+def test_stucki_like_floyd_steinberg_lights_a_pixel_at_exactly_one_half():
+    assert floyd_steinberg(np.array([[0.5]])).tolist() == [[1]]
+    assert stucki_serpentine(np.array([[0.5]])).tolist() == [[1]]
+
+
+# -- controller.dsp ---------------------------------------------------------------------------
+
+
+def test_the_axis_angle_difference_wraps_with_the_period_of_180_degrees():
+    # 100° − 0°: the same axis as −80°; 0° − 100°: as +80°; 135° − (−45°) = 180°: the same axis
+    d = angle_difference_deg(np.array([100.0, 0.0, 135.0, 10.0]),
+                             np.array([0.0, 100.0, -45.0, 30.0]))
+    np.testing.assert_allclose(d, [-80.0, 80.0, 0.0, -20.0], atol=1e-12)
+
+
+def test_single_precision_angles_are_differenced_in_double_precision():
+    # 10.1f is 10.100000381469727 exactly; its difference from 0 needs no float32 rounding
+    a = np.array([np.float32(10.1), np.float32(-33.3)], dtype=np.float32)
+    d = angle_difference_deg(a, 0.0)
+    assert d.dtype == np.float64
+    np.testing.assert_allclose(d, a.astype(np.float64), rtol=0, atol=1e-12)
+
+
+# -- controller.run_file: storage faults ------------------------------------------------------
+
+
+def _writer(path, **kw):
+    kw.setdefault("patterns_scale", np.array([1.0, 256.0, 256.0]))
+    return RunWriter(path, config_toml="[run]\n", patterns_binary=np.zeros((3, 2, 8)), **kw)
+
+
+def test_a_fault_without_an_errno_is_named_by_the_first_line_of_its_message():
+    cause = run_file._storage_cause(OSError("Can't write data\n  in H5Dwrite(): line 2"))
+    assert cause == "Can't write data"
+
+
+def test_a_fault_without_an_errno_or_a_message_is_an_io_error():
+    assert run_file._storage_cause(OSError()) == "I/O error"
+
+
+def test_a_fault_with_an_errno_is_named_by_the_system_and_the_errno():
+    cause = run_file._storage_cause(OSError(errno.ENOSPC, "HDF5's own words\nline 2"))
+    assert cause == f"{os.strerror(errno.ENOSPC)} (ENOSPC)"
+
+
+def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
+    path = tmp_path / "run.h5"
+    kept = RunFileWriteError(path, "No space left on device (ENOSPC)")
+    assert str(kept) == f"run file {path}: No space left on device (ENOSPC)"
+    assert kept.path == str(path) and kept.cause == "No space left on device (ENOSPC)"
+    lost = RunFileWriteError(path, "File too large (EFBIG)", kept=False)
+    assert str(lost) == f"run file {path}: File too large (EFBIG); nothing was written"
+
+
+def test_a_start_that_could_not_make_its_temporary_is_the_storage_fault(tmp_path, monkeypatch):
+    def read_only(path, size):  # the temporary cannot even be created: there is none to remove
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    monkeypatch.setattr(run_file, "_probe_space", read_only)
+    with pytest.raises(RunFileWriteError) as info:
+        _writer(tmp_path / "run.h5")
+    assert str(info.value).endswith(f"{os.strerror(errno.EROFS)} (EROFS); nothing was written")
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_block_failing_midway_is_rolled_back_in_every_stream_it_grew(tmp_path, monkeypatch):
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(intensities=[1.0, 2.0, 3.0], centroid=[[1.0, 2.0]], valid=[True])
+    calls, real = [], h5py.Dataset.resize
+
+    def failing(self, size, axis=None):
+        calls.append(self.name)
+        if len(calls) == 3:  # block 2: intensities and centroid grown, then valid fails
+            raise OSError(errno.EIO, "Can't write data")
+        return real(self, size, axis)
+
+    monkeypatch.setattr(h5py.Dataset, "resize", failing)
+    with pytest.raises(RunFileWriteError, match=r"Input/output error \(EIO\)"):
+        w.append(intensities=[4.0, 5.0, 6.0], centroid=[[3.0, 4.0]], valid=[False])
+    monkeypatch.undo()
+    assert calls[:3] == ["/intensities", "/centroid", "/valid"]
+    w.close("aborted", "EIO")
+    with h5py.File(path, "r") as f:  # the streams hold block 1 only: none of block 2's rows
+        assert f["intensities"][()].tolist() == [1.0, 2.0, 3.0]
+        assert f["centroid"][()].tolist() == [[1.0, 2.0]]
+        assert f["valid"][()].tolist() == [True]
+
+
+# -- controller.run_file: an aborted file cut to the passes every stream reached --------------
+
+
+def _block(passes, filtered=None, skip=()):
+    """A block of ``passes`` passes of three slots each (centroid_filtered: ``filtered`` rows)."""
+    s = 3 * passes
+    block = {"schedule": np.arange(3 * s).reshape(s, 3), "intensities": np.arange(float(s)),
+             "saturated": np.zeros(s, bool), "centroid": np.ones((passes, 2)),
+             "valid": np.ones(passes, bool), "truth": np.ones((passes, 2)),
+             "centroid_filtered": np.ones((passes if filtered is None else filtered, 2))}
+    return {k: v for k, v in block.items() if k not in skip}
+
+
+SLOT_STREAMS = ("schedule", "intensities", "saturated")
+PASS_STREAMS = ("centroid", "valid", "truth", "truth_valid", "centroid_filtered")
+
+
+@pytest.mark.parametrize("first, second, kept_passes", [
+    # the median filter lags the centroids by a pass in each block: 3 of 4 passes filtered
+    (_block(2, filtered=1), _block(2, filtered=2), 3),
+    # block 2's valid flags never came (its centroids did): the passes all reached are block 1's
+    (_block(2), _block(2, skip=("valid",)), 2),
+])
+def test_an_aborted_file_keeps_the_passes_every_stream_reached_and_three_slots_each(
+        tmp_path, first, second, kept_passes):
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(**first)
+    w.append(**second)
+    w.close("aborted", "interrupted")
+    expect = {**dict.fromkeys(PASS_STREAMS, kept_passes),
+              **dict.fromkeys(SLOT_STREAMS, 3 * kept_passes)}
+    with h5py.File(path, "r") as f:
+        assert {name: len(f[name]) for name in expect} == expect
+    assert {name: w.counts[name] for name in expect} == expect  # the counts are what it holds
