@@ -7,6 +7,7 @@ here (or from the definition), never taken from what the code returns now."""
 from __future__ import annotations
 
 import errno
+import math
 import os
 
 import h5py
@@ -15,7 +16,7 @@ import pytest
 
 import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
-from controller.dsp import angle_difference_deg
+from controller.dsp import ANISOTROPY_MIN, angle_difference_deg, orientation_of
 from controller.run_file import RunFileWriteError, RunWriter
 
 # -- contracts.patterns.moments: serpentine Stucki -------------------------------------------
@@ -47,6 +48,34 @@ def test_stucki_like_floyd_steinberg_lights_a_pixel_at_exactly_one_half():
 
 
 # -- controller.dsp ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("cov, angle", [
+    ([1.0, 4.0, 0.0], 90.0), ([1.0, 4.0, -0.0], 90.0),  # taller than wide: vertical, never -90
+    ([4.0, 1.0, 0.0], 0.0), ([2.0, 2.0, 1.0], 45.0), ([2.0, 2.0, -1.0], -45.0),
+])
+def test_the_long_axis_is_in_minus_90_to_90_degrees_whatever_the_sign_of_a_zero(cov, angle):
+    assert orientation_of(np.array([cov])).tolist() == [angle]
+
+
+@pytest.mark.parametrize("cov, round_", [
+    # anisotropy (λ1 − λ2)/(λ1 + λ2) = hypot(var_x − var_y, 2 cov) / (var_x + var_y)
+    ([51.0, 49.0, 0.0], True),  # 2 / 100: exactly ANISOTROPY_MIN, round
+    ([50.0, 50.0, 0.9], True),  # 1.8 / 100: round though the covariance alone is not zero
+    ([52.0, 48.0, 0.0], False),  # 4 / 100: an axis (0°)
+    ([50.0, 50.0, 1.1], False),  # 2.2 / 100: an axis (45°)
+])
+def test_an_ellipse_within_the_anisotropy_bound_is_round_and_has_no_axis(cov, round_):
+    assert ANISOTROPY_MIN == 0.02
+    (angle,) = orientation_of(np.array([cov]))
+    assert math.isnan(angle) if round_ else angle == (0.0 if cov[2] == 0 else 45.0)
+
+
+def test_a_single_precision_covariance_has_its_long_axis_in_double_precision():
+    c = np.array([[2.0, 1.0, 0.3]], dtype=np.float32)  # anisotropy 0.39: not round
+    expect = math.degrees(0.5 * math.atan2(2 * float(c[0, 2]), float(c[0, 0] - c[0, 1])))
+    got = orientation_of(c)
+    assert got.dtype == np.float64 and abs(got[0] - expect) < 1e-9
 
 
 def test_the_axis_angle_difference_wraps_with_the_period_of_180_degrees():
