@@ -16,7 +16,13 @@ import pytest
 
 import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
-from controller.dsp import ANISOTROPY_MIN, angle_difference_deg, orientation_of
+from controller.dsp import (
+    ANISOTROPY_MIN,
+    Centroids,
+    angle_difference_deg,
+    orientation_of,
+    second_moments,
+)
 from controller.run_file import RunFileWriteError, RunWriter
 
 # -- contracts.patterns.moments: serpentine Stucki -------------------------------------------
@@ -48,6 +54,33 @@ def test_stucki_like_floyd_steinberg_lights_a_pixel_at_exactly_one_half():
 
 
 # -- controller.dsp ---------------------------------------------------------------------------
+
+
+def _small_ellipse(passes=1):
+    """Passes of a small object at the centre (128, 128): m00 = 2, a20 = 0.04, a02 = 0.02 px²
+    (x m00), so var_x = 0.02, var_y = 0.01, cov = 0: λ1 = 0.02, λ2 = 0.01 px²."""
+    moments = np.tile([2.0, 256.0, 256.0, 0.04, 0.02, 0.0], (passes, 1))
+    cents = Centroids(xy=np.full((passes, 2), 128.0), valid=np.ones(passes, bool),
+                      m00=np.full(passes, 2.0))
+    return moments, cents
+
+
+def test_without_a_dithering_resolution_only_the_variance_floor_bounds_the_axes():
+    # grey patterns (no dither_px2): λ2 = 0.01 > MIN_VARIANCE_PX2, so the axes stand,
+    # 2·sqrt(λ): 2·sqrt(0.02) and 0.2 px, and the long axis is x (0°, anisotropy 1/3)
+    moments, cents = _small_ellipse()
+    sm = second_moments(moments, cents, 128.0)
+    assert sm.axes_valid.tolist() == [True] and sm.orientation_valid.tolist() == [True]
+    np.testing.assert_allclose(sm.axes_px, [[2 * math.sqrt(0.02), 0.2]], rtol=1e-12)
+    assert sm.orientation_deg.tolist() == [0.0]
+
+
+def test_a_zero_one_mask_of_valid_passes_gives_boolean_flags():
+    moments, cents = _small_ellipse(passes=2)
+    sm = second_moments(moments, cents, 128.0, valid=[1, 0])
+    assert sm.axes_valid.dtype == bool and sm.orientation_valid.dtype == bool
+    assert sm.axes_valid.tolist() == [True, False]
+    assert sm.orientation_valid.tolist() == [True, False]
 
 
 @pytest.mark.parametrize("cov, angle", [
