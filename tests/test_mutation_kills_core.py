@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import warnings
 
 import h5py
 import numpy as np
@@ -73,6 +74,42 @@ def test_without_a_dithering_resolution_only_the_variance_floor_bounds_the_axes(
     assert sm.axes_valid.tolist() == [True] and sm.orientation_valid.tolist() == [True]
     np.testing.assert_allclose(sm.axes_px, [[2 * math.sqrt(0.02), 0.2]], rtol=1e-12)
     assert sm.orientation_deg.tolist() == [0.0]
+
+
+def _ellipse(lam1, lam2, passes=1):
+    """Passes of an axis-aligned object at the centre: var_x = λ1, var_y = λ2, m00 = 1."""
+    moments = np.tile([1.0, 128.0, 128.0, lam1, lam2, 0.0], (passes, 1))
+    cents = Centroids(xy=np.full((passes, 2), 128.0), valid=np.ones(passes, bool),
+                      m00=np.ones(passes))
+    return moments, cents
+
+
+@pytest.mark.parametrize("lam1, lam2", [(4.0, 1.0), (0.02, 0.01)])
+@pytest.mark.parametrize("factor", [0.95, 1.05])
+def test_the_axes_need_the_minor_variance_above_the_dithering_resolution(lam1, lam2, factor):
+    # the equivalent ellipse has semi-axes 2·sqrt(λ): π·4·sqrt(λ1·λ2) px², 9 mirrors a px;
+    # σ = dither_px2 / mirrors, and the axes stand only where λ2 > σ
+    mirrors = 9 * math.pi * 4 * math.sqrt(lam1 * lam2)
+    dither = factor * lam2 * mirrors  # σ = factor · λ2
+    sm = second_moments(*_ellipse(lam1, lam2), 128.0, dither_px2=dither)
+    assert sm.axes_valid.tolist() == [factor < 1]
+
+
+def test_a_pass_that_is_not_positive_definite_has_no_axes_and_no_warning():
+    # var_x = 1, var_y = -0.5 (a rounding artefact of E[y²] − E[y]²): λ2 < 0, λ1·λ2 < 0
+    moments, cents = _ellipse(1.0, -0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sm = second_moments(moments, cents, 128.0, dither_px2=5.0)
+    assert sm.axes_valid.tolist() == [False] and math.isnan(sm.orientation_deg[0])
+
+
+def test_a_pass_with_moments_beyond_float64_leaves_the_others_valid():
+    moments, cents = _ellipse(4.0, 1.0, passes=2)
+    moments[1, 3] = np.inf
+    sm = second_moments(moments, cents, 128.0)
+    assert sm.axes_valid.tolist() == [True, False]
+    np.testing.assert_allclose(sm.axes_px[0], [4.0, 2.0], rtol=1e-12)  # 2·sqrt(4), 2·sqrt(1)
 
 
 def test_a_zero_one_mask_of_valid_passes_gives_boolean_flags():
