@@ -19,6 +19,7 @@ import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
 from controller.dsp import (
     ANISOTROPY_MIN,
+    MIN_VARIANCE_PX2,
     Centroids,
     angle_difference_deg,
     orientation_of,
@@ -84,7 +85,7 @@ def _ellipse(lam1, lam2, passes=1):
     return moments, cents
 
 
-@pytest.mark.parametrize("lam1, lam2", [(4.0, 1.0), (0.02, 0.01)])
+@pytest.mark.parametrize("lam1, lam2", [(4.0, 1.0), (0.02, 0.01), (0.01, 0.005)])  # 226, 1.6, 0.8
 @pytest.mark.parametrize("factor", [0.95, 1.05])
 def test_the_axes_need_the_minor_variance_above_the_dithering_resolution(lam1, lam2, factor):
     # the equivalent ellipse has semi-axes 2·sqrt(λ): π·4·sqrt(λ1·λ2) px², 9 mirrors a px;
@@ -93,6 +94,13 @@ def test_the_axes_need_the_minor_variance_above_the_dithering_resolution(lam1, l
     dither = factor * lam2 * mirrors  # σ = factor · λ2
     sm = second_moments(*_ellipse(lam1, lam2), 128.0, dither_px2=dither)
     assert sm.axes_valid.tolist() == [factor < 1]
+
+
+@pytest.mark.parametrize("lam1, lam2", [(1.0, 5e-7), (MIN_VARIANCE_PX2, MIN_VARIANCE_PX2)])
+def test_the_minor_variance_must_exceed_its_floor(lam1, lam2):
+    # no dithering resolution (grey): λ2 at or below MIN_VARIANCE_PX2 is not positive definite
+    sm = second_moments(*_ellipse(lam1, lam2), 128.0)
+    assert sm.axes_valid.tolist() == [False] and np.isnan(sm.axes_px).all()
 
 
 def test_a_pass_that_is_not_positive_definite_has_no_axes_and_no_warning():
