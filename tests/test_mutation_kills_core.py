@@ -19,6 +19,7 @@ import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
 from controller.dsp import (
     ANISOTROPY_MIN,
+    DITHER_SIGMAS,
     MIN_VARIANCE_PX2,
     Centroids,
     angle_difference_deg,
@@ -77,9 +78,10 @@ def test_without_a_dithering_resolution_only_the_variance_floor_bounds_the_axes(
     assert sm.orientation_deg.tolist() == [0.0]
 
 
-def _ellipse(lam1, lam2, passes=1):
-    """Passes of an axis-aligned object at the centre: var_x = λ1, var_y = λ2, m00 = 1."""
-    moments = np.tile([1.0, 128.0, 128.0, lam1, lam2, 0.0], (passes, 1))
+def _ellipse(lam1, lam2, passes=1, cov=0.0):
+    """Passes of an object at the centre: var_x = λ1, var_y = λ2, cov (0: axis-aligned),
+    m00 = 1."""
+    moments = np.tile([1.0, 128.0, 128.0, lam1, lam2, cov], (passes, 1))
     cents = Centroids(xy=np.full((passes, 2), 128.0), valid=np.ones(passes, bool),
                       m00=np.ones(passes))
     return moments, cents
@@ -94,6 +96,41 @@ def test_the_axes_need_the_minor_variance_above_the_dithering_resolution(lam1, l
     dither = factor * lam2 * mirrors  # σ = factor · λ2
     sm = second_moments(*_ellipse(lam1, lam2), 128.0, dither_px2=dither)
     assert sm.axes_valid.tolist() == [factor < 1]
+
+
+def test_a_minor_variance_exactly_at_the_resolution_has_no_axes():
+    # λ = 4, 1 and dither_px2 = the mirror count: σ = 1.0 = λ2 exactly, and λ2 must exceed σ
+    mirrors = 9 * math.pi * 4 * math.sqrt(4.0 * 1.0)
+    sm = second_moments(*_ellipse(4.0, 1.0), 128.0, dither_px2=mirrors)
+    assert sm.axes_valid.tolist() == [False]
+
+
+def test_an_elongation_exactly_four_resolutions_is_round():
+    # λ = 6, 2: λ1 − λ2 = 4; dither_px2 = the mirror count, σ = 1: 4 <= DITHER_SIGMAS · σ,
+    # so the axes stand (λ2 = 2 > σ) but there is no orientation
+    assert DITHER_SIGMAS == 4.0
+    mirrors = 9 * math.pi * 4 * math.sqrt(6.0 * 2.0)
+    sm = second_moments(*_ellipse(6.0, 2.0), 128.0, dither_px2=mirrors)
+    assert sm.axes_valid.tolist() == [True] and sm.orientation_valid.tolist() == [False]
+
+
+@pytest.mark.parametrize("lam1, lam2, round_", [
+    (51.0, 49.0, True),  # (λ1 − λ2)/(λ1 + λ2) = 2/100: exactly ANISOTROPY_MIN, round
+    (1.015, 0.985, True),  # 0.015
+    (1.025, 0.975, False),  # 0.025: an axis, 0°
+])
+def test_a_pass_within_the_anisotropy_bound_keeps_its_axes_but_has_no_orientation(
+        lam1, lam2, round_):
+    sm = second_moments(*_ellipse(lam1, lam2), 128.0)
+    assert sm.axes_valid.tolist() == [True]
+    assert sm.orientation_valid.tolist() == [not round_]
+    assert math.isnan(sm.orientation_deg[0]) if round_ else sm.orientation_deg[0] == 0.0
+
+
+@pytest.mark.parametrize("cov", [0.0, -0.0])
+def test_a_pass_taller_than_wide_has_its_long_axis_at_plus_90(cov):
+    sm = second_moments(*_ellipse(1.0, 4.0, cov=cov), 128.0)
+    assert sm.orientation_deg.tolist() == [90.0]
 
 
 @pytest.mark.parametrize("lam1, lam2", [(1.0, 5e-7), (MIN_VARIANCE_PX2, MIN_VARIANCE_PX2)])
