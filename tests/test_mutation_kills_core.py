@@ -127,6 +127,17 @@ def test_a_pass_within_the_anisotropy_bound_keeps_its_axes_but_has_no_orientatio
     assert math.isnan(sm.orientation_deg[0]) if round_ else sm.orientation_deg[0] == 0.0
 
 
+def test_the_covariance_is_about_the_centroid_and_nan_where_the_pass_has_no_axes():
+    # centroid (130, 127), moments about (128, 128) per unit m00: E[(x−c)²] = 8, E[(y−c)²] = 2,
+    # E[(x−c)(y−c)] = −1.5; about the centroid (dx = 2, dy = −1): 8 − 4, 2 − 1, −1.5 + 2
+    moments = np.array([[2.0, 0.0, 0.0, 16.0, 4.0, -3.0]] * 2)  # a's are x m00 = 2
+    cents = Centroids(xy=np.array([[130.0, 127.0]] * 2), valid=np.array([True, False]),
+                      m00=np.array([2.0, 2.0]))
+    sm = second_moments(moments, cents, 128.0)
+    assert sm.covariance[0].tolist() == [4.0, 1.0, 0.5]
+    assert np.isnan(sm.covariance[1]).all() and sm.axes_valid.tolist() == [True, False]
+
+
 @pytest.mark.parametrize("cov", [0.0, -0.0])
 def test_a_pass_taller_than_wide_has_its_long_axis_at_plus_90(cov):
     sm = second_moments(*_ellipse(1.0, 4.0, cov=cov), 128.0)
