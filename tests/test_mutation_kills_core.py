@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
+import bench.compute.opencl as ocl
 import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
 from controller.dsp import (
@@ -27,6 +28,17 @@ from controller.dsp import (
     second_moments,
 )
 from controller.run_file import RunFileWriteError, RunWriter
+
+# -- bench.compute.opencl ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("blocks, split", [(1, (2048, 64)), (2, (4096, 32)), (64, (131072, 1))])
+def test_one_block_of_frames_is_cut_into_span_items_spans(blocks, split):
+    # a frame of 64 spans' worth of the shortest span (64 · 2048 words): one block of frames
+    # takes all SPAN_ITEMS = 64 work items, two blocks 32 spans each, 64 blocks one each
+    assert (ocl.SPAN_ITEMS, ocl.MIN_SPAN_WORDS) == (64, 2048)
+    assert ocl.span_split(64 * 2048, blocks) == split
+
 
 # -- contracts.patterns.moments: serpentine Stucki -------------------------------------------
 
