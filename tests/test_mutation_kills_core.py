@@ -18,6 +18,7 @@ import pytest
 import bench.compute.opencl as ocl
 import controller.run_file as run_file
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
+from contracts.timeline import slot_gaps_ns
 from controller.dsp import (
     ANISOTROPY_MIN,
     DITHER_SIGMAS,
@@ -28,6 +29,15 @@ from controller.dsp import (
     second_moments,
 )
 from controller.run_file import RunFileWriteError, RunWriter
+
+# -- contracts.timeline.slots -----------------------------------------------------------------
+
+
+def test_the_gaps_of_a_schedule_are_integer_ns():
+    # slots [0, 45), [50, 95), [95, 140): 5 ns dark after the first, none after the others
+    gaps = slot_gaps_ns(np.array([[0, 45, 0], [50, 95, 1], [95, 140, 2]], dtype=np.int64))
+    assert gaps.dtype == np.int64 and gaps.tolist() == [5, 0, 0]
+
 
 # -- bench.compute.opencl ---------------------------------------------------------------------
 
