@@ -39,6 +39,13 @@ def test_the_gaps_of_a_schedule_are_integer_ns():
     assert gaps.dtype == np.int64 and gaps.tolist() == [5, 0, 0]
 
 
+@pytest.mark.parametrize("slots", [np.array([[0, 45, 0]]), np.array([45, 45, 45])])
+def test_one_slot_or_bare_lengths_have_integer_zero_gaps(slots):
+    # one slot has nothing after it; lengths alone say nothing of gaps: back to back
+    gaps = slot_gaps_ns(slots)
+    assert gaps.dtype == np.int64 and gaps.tolist() == [0] * len(slots)
+
+
 # -- bench.compute.opencl ---------------------------------------------------------------------
 
 
