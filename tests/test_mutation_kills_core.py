@@ -17,6 +17,7 @@ import pytest
 
 import bench.compute.opencl as ocl
 import controller.run_file as run_file
+from bench.compute import InnerProducts
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
 from contracts.timeline import slot_gaps_ns
 from controller.dsp import (
@@ -55,6 +56,49 @@ def test_one_block_of_frames_is_cut_into_span_items_spans(blocks, split):
     # takes all SPAN_ITEMS = 64 work items, two blocks 32 spans each, 64 blocks one each
     assert (ocl.SPAN_ITEMS, ocl.MIN_SPAN_WORDS) == (64, 2048)
     assert ocl.span_split(64 * 2048, blocks) == split
+
+
+class _CountingFrames:
+    """A sliceable frame source that counts the frames read from it."""
+
+    def __init__(self, frames):
+        self._frames, self.shape, self.dtype = frames, frames.shape, frames.dtype
+        self.reads = []
+
+    def __getitem__(self, key):
+        out = self._frames[key]
+        self.reads.append(len(out))
+        return out
+
+
+def _binary_patterns_and_frames(n_frames, width=50):
+    rng = np.random.default_rng(7)
+    patterns = (rng.random((3, 6, width)) < 0.5).astype(np.uint8)
+    frames = rng.integers(0, 256, (n_frames, 6, width), dtype=np.uint8)
+    return patterns, frames
+
+
+def test_frames_stream_to_the_device_once_each_in_chunks():
+    # two frames a launch (chunk_bytes = 2 frames of 6 x 64 bytes at most): 9 frames are read
+    # in 5 chunks, each frame once, and G is the plain sum of frame x pattern
+    patterns, frames = _binary_patterns_and_frames(9, width=64)
+    source = _CountingFrames(frames)
+    g = InnerProducts(patterns, chunk_bytes=2 * 6 * 64)(source, "uint8")
+    expect = np.einsum("khw,phw->kp", frames.astype(np.int64), patterns.astype(np.int64))
+    np.testing.assert_array_equal(g, expect)
+    assert sum(source.reads) == 9 and len(source.reads) == 5
+
+
+def test_staging_arrays_do_not_grow_with_the_number_of_chunks():
+    # width 50 is padded on the device: every chunk goes through a staging copy, one frame a
+    # launch (chunk_bytes = 1); a longer stream reuses the staging arrays of a shorter one
+    patterns, frames = _binary_patterns_and_frames(9)
+    engine = InnerProducts(patterns, chunk_bytes=1)
+    expect = np.einsum("khw,phw->kp", frames.astype(np.int64), patterns.astype(np.int64))
+    np.testing.assert_array_equal(engine(frames[:3], "uint8"), expect[:3])
+    staged = len(engine._impl._staging)
+    np.testing.assert_array_equal(engine(frames, "uint8"), expect)
+    assert 1 <= staged == len(engine._impl._staging)
 
 
 # -- contracts.patterns.moments: serpentine Stucki -------------------------------------------
