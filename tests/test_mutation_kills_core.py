@@ -17,7 +17,7 @@ import pytest
 
 import bench.compute.opencl as ocl
 import controller.run_file as run_file
-from bench.compute import InnerProducts
+from bench.compute import InnerProducts, opencl_device_info
 from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
 from contracts.timeline import slot_gaps_ns
 from controller.dsp import (
@@ -78,15 +78,45 @@ def _binary_patterns_and_frames(n_frames, width=50):
     return patterns, frames
 
 
-def test_frames_stream_to_the_device_once_each_in_chunks():
-    # two frames a launch (chunk_bytes = 2 frames of 6 x 64 bytes at most): 9 frames are read
-    # in 5 chunks, each frame once, and G is the plain sum of frame x pattern
+@pytest.mark.parametrize("dtype, packing, value_bytes", [
+    (np.uint8, "uint8", 1), (np.float32, "float", 4), (np.float64, "float", None)])
+def test_frames_stream_to_the_device_once_each_in_chunks(dtype, packing, value_bytes):
+    # chunk_bytes = two device frames of 6 x 64 values (uint8, float32 or float64 on the
+    # device, as the frames are; float64 frames are float32 on a device without fp64): 9
+    # frames are read in 5 chunks, each frame once, and G is the plain sum of frame x pattern
+    value_bytes = value_bytes or (8 if opencl_device_info()["fp64"] else 4)
     patterns, frames = _binary_patterns_and_frames(9, width=64)
+    frames = frames.astype(dtype)
     source = _CountingFrames(frames)
-    g = InnerProducts(patterns, chunk_bytes=2 * 6 * 64)(source, "uint8")
+    g = InnerProducts(patterns, chunk_bytes=2 * 6 * 64 * value_bytes)(source, packing)
     expect = np.einsum("khw,phw->kp", frames.astype(np.int64), patterns.astype(np.int64))
     np.testing.assert_array_equal(g, expect)
     assert sum(source.reads) == 9 and len(source.reads) == 5
+
+
+def test_device_buffers_are_reused_across_calls():
+    patterns, frames = _binary_patterns_and_frames(4, width=64)
+    engine = InnerProducts(patterns, chunk_bytes=2 * 6 * 64, zero_copy=False)
+    first = engine(frames, "uint8")
+    buffers = dict(engine._impl._buffers)
+    assert "frames" in buffers  # copied to the device, not wrapped in place
+    np.testing.assert_array_equal(engine(frames, "uint8"), first)
+    assert all(engine._impl._buffers[name] is buf for name, buf in buffers.items())
+
+
+class _Event:
+    def __init__(self, start, end):
+        self.profile = type("Profile", (), {"start": start, "end": end})()
+
+
+def test_the_last_call_timings_add_up_every_command_of_their_kind():
+    patterns, _ = _binary_patterns_and_frames(1, width=64)
+    impl = InnerProducts(patterns)._impl
+    impl.last_timings = {"upload_s": 0.0, "kernel_s": 0.0, "download_s": 0.0}
+    impl._record([("kernel_s", _Event(0, 1000)), ("upload_s", _Event(10, 15)),
+                  ("kernel_s", _Event(5000, 7000)), ("download_s", _Event(1, 4))])
+    assert impl.last_timings == pytest.approx(
+        {"upload_s": 5e-9, "kernel_s": 3e-6, "download_s": 3e-9}, rel=1e-12)
 
 
 def test_staging_arrays_do_not_grow_with_the_number_of_chunks():
