@@ -13,6 +13,7 @@ import warnings
 
 import h5py
 import numpy as np
+import pyopencl as cl
 import pytest
 
 import bench.compute.opencl as ocl
@@ -102,6 +103,30 @@ def test_device_buffers_are_reused_across_calls():
     assert "frames" in buffers  # copied to the device, not wrapped in place
     np.testing.assert_array_equal(engine(frames, "uint8"), first)
     assert all(engine._impl._buffers[name] is buf for name, buf in buffers.items())
+
+
+def test_packed_frames_are_unpacked_for_float_patterns_without_fp64():
+    # grey patterns in quarters (exact in float32), ALP-packed binary frames, the float32
+    # compensated path: G is the sum of the lit bits' pattern values
+    rng = np.random.default_rng(11)
+    patterns = rng.integers(1, 8, (3, 6, 64)) / 4.0
+    bits = (rng.random((5, 6, 64)) < 0.5).astype(np.uint8)
+    g = InnerProducts(patterns, fp64=False)(np.packbits(bits, axis=-1), "alp_binary_topdown")
+    np.testing.assert_array_equal(g, np.einsum("khw,phw->kp", bits.astype(float), patterns))
+
+
+def test_kernels_build_without_compiler_warnings_and_every_build_is_counted():
+    # a context of its own: the program is built here, not taken from the cache; PoCL's notes
+    # on a build (e.g. the long8 AVX ABI) must not reach the user as CompilerWarnings
+    context = cl.Context(devices=[ocl.default_context().devices[0]])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ocl.program(context, "integer")
+    assert not [w for w in caught if issubclass(w.category, cl.CompilerWarning)]
+    assert ocl.BUILD_COUNTS[(context, "integer")] == 1
+    del ocl._PROGRAMS[(context, "integer")]  # dropped from the cache: built again, counted
+    ocl.program(context, "integer")
+    assert ocl.BUILD_COUNTS[(context, "integer")] == 2
 
 
 class _Event:
