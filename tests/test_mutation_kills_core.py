@@ -129,6 +129,18 @@ def test_kernels_build_without_compiler_warnings_and_every_build_is_counted():
     assert ocl.BUILD_COUNTS[(context, "integer")] == 2
 
 
+def test_the_default_context_is_made_without_prompting(monkeypatch):
+    asked = []
+
+    def create_some_context(interactive=None, answers=None):
+        asked.append(interactive)
+        return "context"
+
+    monkeypatch.setattr(ocl, "_CONTEXT", None)
+    monkeypatch.setattr(ocl.cl, "create_some_context", create_some_context)
+    assert ocl.default_context() == "context" and asked == [False]
+
+
 class _Event:
     def __init__(self, start, end):
         self.profile = type("Profile", (), {"start": start, "end": end})()
@@ -367,6 +379,16 @@ def test_a_fault_without_an_errno_or_a_message_is_an_io_error():
 def test_a_fault_with_an_errno_is_named_by_the_system_and_the_errno():
     cause = run_file._storage_cause(OSError(errno.ENOSPC, "HDF5's own words\nline 2"))
     assert cause == f"{os.strerror(errno.ENOSPC)} (ENOSPC)"
+
+
+def test_an_unknown_stream_is_refused_by_name_and_nothing_is_written(tmp_path):
+    path = tmp_path / "run.h5"
+    with _writer(path) as w:
+        w.append(intensities=[1.0])
+        with pytest.raises(KeyError, match=r"unknown run-file streams \['centriod'\]"):
+            w.append(intensities=[2.0], centriod=[[1.0, 2.0]])
+    with h5py.File(path, "r") as f:
+        assert f["intensities"][()].tolist() == [1.0]
 
 
 def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
