@@ -391,6 +391,31 @@ def test_an_unknown_stream_is_refused_by_name_and_nothing_is_written(tmp_path):
         assert f["intensities"][()].tolist() == [1.0]
 
 
+def test_blocks_are_stored_in_their_streams_dtypes(tmp_path):
+    # flags computed as 0.0 / 1.0 are flags: stored as bool, as numpy converts them
+    path = tmp_path / "run.h5"
+    with _writer(path) as w:
+        w.append(valid=np.array([1.0, 0.0]), saturated=np.array([0.0, 1.0, 1.0]),
+                 intensities=[1, 2, 3])
+    with h5py.File(path, "r") as f:
+        assert f["valid"][()].tolist() == [True, False]
+        assert f["saturated"][()].tolist() == [False, True, True]
+        assert f["intensities"].dtype == np.float64 and f["intensities"][()].tolist() == [1, 2, 3]
+
+
+def test_a_block_reserves_what_it_adds_to_the_file_and_the_close_reserve(tmp_path, monkeypatch):
+    # posix_fallocate replaced by a recorder: the file then grows only by what HDF5 writes
+    asked = []
+    monkeypatch.setattr(run_file, "reserve_space", lambda fd, start, end: asked.append(end - start))
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    before = os.path.getsize(w._tmp)
+    w.append(**_block(4))
+    grown = os.path.getsize(path) - before  # the first block: a fresh chunk of every stream
+    assert grown > 0 and asked[-1] >= grown + run_file.CLOSE_RESERVE
+    w.close()
+
+
 def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
     path = tmp_path / "run.h5"
     kept = RunFileWriteError(path, "No space left on device (ENOSPC)")
