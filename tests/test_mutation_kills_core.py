@@ -416,6 +416,29 @@ def test_a_block_reserves_what_it_adds_to_the_file_and_the_close_reserve(tmp_pat
     w.close()
 
 
+def test_a_complete_close_cuts_nothing(tmp_path):
+    # only an aborted file is cut to the passes every stream reached; complete keeps each row
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(**_block(3, filtered=2))
+    w.close("complete")
+    with h5py.File(path, "r") as f:
+        assert (len(f["centroid"]), len(f["centroid_filtered"]), len(f["schedule"])) == (3, 2, 9)
+
+
+def test_a_run_without_blocks_whose_status_cannot_be_written_leaves_nothing(tmp_path,
+                                                                           monkeypatch):
+    w = _writer(tmp_path / "run.h5")  # no block: the file is still the temporary
+
+    def failing(*args, **kwargs):
+        raise OSError(errno.EIO, "Can't open the file to set its status")
+
+    monkeypatch.setattr(run_file.h5py, "File", failing)
+    with pytest.raises(OSError, match="set its status"):
+        w.close("complete")
+    assert os.listdir(tmp_path) == []
+
+
 def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
     path = tmp_path / "run.h5"
     kept = RunFileWriteError(path, "No space left on device (ENOSPC)")
