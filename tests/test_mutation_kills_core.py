@@ -439,6 +439,25 @@ def test_a_run_without_blocks_whose_status_cannot_be_written_leaves_nothing(tmp_
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("planes, config_bytes", [
+    ((3, 2, 8), 10), ((8, 768, 1024), 10), ((3, 2, 8), 100_000)])
+def test_a_new_file_probes_for_its_header_and_the_close_reserve(tmp_path, monkeypatch, planes,
+                                                                 config_bytes):
+    # random planes (gzip cannot squeeze them to nothing) or a long config: the space probed
+    # before HDF5 writes must hold the header it then writes, and the close reserve
+    probed, probe = [], run_file._probe_space
+    monkeypatch.setattr(run_file, "_probe_space",
+                        lambda path, size: (probed.append(size), probe(path, size)))
+    monkeypatch.setattr(run_file, "reserve_space", lambda fd, start, end: None)
+    binary = (np.random.default_rng(1).random(planes) < 0.5).astype(np.uint8)
+    config = "[run]\n" + "# a comment line of the config\n" * (config_bytes // 31)
+    w = RunWriter(tmp_path / "run.h5", config_toml=config, patterns_binary=binary,
+                  patterns_scale=np.ones(planes[0]))
+    header = os.path.getsize(w._tmp)
+    w.close("aborted")
+    assert probed == [probed[0]] and probed[0] >= header + run_file.CLOSE_RESERVE
+
+
 def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
     path = tmp_path / "run.h5"
     kept = RunFileWriteError(path, "No space left on device (ENOSPC)")
