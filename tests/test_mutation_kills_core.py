@@ -458,6 +458,49 @@ def test_a_new_file_probes_for_its_header_and_the_close_reserve(tmp_path, monkey
     assert probed == [probed[0]] and probed[0] >= header + run_file.CLOSE_RESERVE
 
 
+def test_reserving_space_grows_the_file_to_the_end_asked_for(tmp_path):
+    path = tmp_path / "f"
+    path.write_bytes(b"x" * 100)
+    fd = os.open(path, os.O_RDWR)
+    try:
+        run_file.reserve_space(fd, 100, 4096)  # bytes [100, 4096)
+    finally:
+        os.close(fd)
+    assert os.path.getsize(path) == 4096
+
+
+def test_a_run_file_is_created_readable_and_writable_not_executable(tmp_path):
+    umask = os.umask(0o022)
+    os.umask(umask)
+    with _writer(tmp_path / "run.h5") as w:
+        w.append(intensities=[1.0])
+    assert os.stat(tmp_path / "run.h5").st_mode & 0o777 == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG])
+def test_a_disk_that_cannot_hold_the_header_refuses_the_run_before_hdf5_writes(
+        tmp_path, monkeypatch, code):
+    def full(fd, start, end):
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(run_file, "reserve_space", full)
+    name = errno.errorcode[code]
+    with pytest.raises(RunFileWriteError, match=rf"\({name}\); nothing was written"):
+        _writer(tmp_path / "run.h5")
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_file_system_that_cannot_preallocate_is_written_without_it(tmp_path, monkeypatch):
+    def unsupported(fd, start, end):
+        raise OSError(errno.EOPNOTSUPP, os.strerror(errno.EOPNOTSUPP))
+
+    monkeypatch.setattr(run_file, "reserve_space", unsupported)
+    with _writer(tmp_path / "run.h5") as w:
+        w.append(intensities=[1.0, 2.0])
+    with h5py.File(tmp_path / "run.h5", "r") as f:
+        assert f.attrs["status"] == "complete" and f["intensities"][()].tolist() == [1.0, 2.0]
+
+
 def test_a_write_error_says_whether_the_blocks_before_it_are_kept(tmp_path):
     path = tmp_path / "run.h5"
     kept = RunFileWriteError(path, "No space left on device (ENOSPC)")
