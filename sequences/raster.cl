@@ -85,19 +85,25 @@ inline void row_span(dv dy, global const double *f, double k0, double k1, double
 #endif
 }
 
+// The arguments every kernel and row_sums take: a launch's frames, the shape, the maps.
+#define FRAME_ARGS                                                                              \
+    const int n_rows, const int n_cols,                                                         \
+    global const double *offsets, /* (n_rows, VW) subsample row offsets in mirrors */           \
+    global const long *rows0, global const long *cols0, /* (n,) each frame's box origin */      \
+    global const double *y_px, /* (n,) the object's y (moment px) */                            \
+    global const double *dx0, /* (n,) x of the box's first subsample column − the object's x */ \
+    global const double *step, /* (n,) the subsample pitch in px */                             \
+    global const double *pose, /* (n, 4) the frame's pose terms (row_span) */                   \
+    const double k0, const double k1, const double k2, /* the shape's constants */              \
+    const double scale, /* brightness / SS²: a mirror is lit at count·scale >= 0.5 */           \
+    global const MAP_T *prefix, /* (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W */     \
+    global const MAP_T *weights /* (MAP_ROWS, DMD_COLS, N_MAPS) W */
+#define FRAME_ARG_NAMES                                                                          \
+    n_rows, n_cols, offsets, rows0, cols0, y_px, dx0, step, pose, k0, k1, k2, scale, prefix, weights
+
 // Row r of frame i: adds Σ W over its lit mirrors to acc and widens [first, last) by them.
 inline void row_sums(const int i, const int r,
-    const int n_rows, const int n_cols,
-    global const double *offsets,  // (n_rows, VW) subsample row offsets in mirrors
-    global const long *rows0, global const long *cols0,  // (n,) each frame's box origin
-    global const double *y_px,     // (n,) the object's y (moment px)
-    global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
-    global const double *step,     // (n,) the subsample pitch in px
-    global const double *pose,     // (n, 4) the frame's pose terms (row_span)
-    const double k0, const double k1, const double k2,  // the shape's constants
-    const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
-    global const MAP_T *prefix,    // (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W
-    global const MAP_T *weights,   // (MAP_ROWS, DMD_COLS, N_MAPS) W
+    FRAME_ARGS,
     long *acc, int *first, int *last)
 {
     const int limit = n_cols * SS;
@@ -168,17 +174,7 @@ inline void row_sums(const int i, const int r,
 // Σ 1, Σ 3x, Σ 9x², Σ 3y, Σ 9y², Σ 9xy, each row's first two weighted by its 3y.
 kernel void frame_sums(
     const int n,
-    const int n_rows, const int n_cols,
-    global const double *offsets,  // (n_rows, VW) subsample row offsets in mirrors
-    global const long *rows0, global const long *cols0,  // (n,) each frame's box origin
-    global const double *y_px,     // (n,) the object's y (moment px)
-    global const double *dx0,      // (n,) x of the box's first subsample column − the object's x
-    global const double *step,     // (n,) the subsample pitch in px
-    global const double *pose,     // (n, 4) the frame's pose terms (row_span)
-    const double k0, const double k1, const double k2,  // the shape's constants
-    const double scale,            // brightness / SS²: a mirror is lit at count·scale >= 0.5
-    global const MAP_T *prefix,    // (MAP_ROWS, DMD_COLS + 1, N_MAPS) row prefix sums of W
-    global const MAP_T *weights,   // (MAP_ROWS, DMD_COLS, N_MAPS) W
+    FRAME_ARGS,
     global const int *reach,       // (n, 2) the box rows the object can reach: the others are dark
     global long *sums,             // (n, N_OUT) out
     global int *box)               // (n, 4) out: lit box rows [first, end), columns [first, end)
@@ -196,8 +192,7 @@ kernel void frame_sums(
 #else
         long *row_acc = acc;
 #endif
-        row_sums(i, r, n_rows, n_cols, offsets, rows0, cols0, y_px, dx0, step, pose, k0, k1, k2,
-                 scale, prefix, weights, row_acc, &row_lo, &row_hi);
+        row_sums(i, r, FRAME_ARG_NAMES, row_acc, &row_lo, &row_hi);
 #if TRUTH
         const long y3 = SUPER * GRID_N + 1 - (rows0[i] + r - ROW0);
         acc[0] += row_acc[0];

@@ -61,3 +61,25 @@ def held_out_ellipse(frames: int = 800, vibration_period_us: float = 833) -> str
             'phase_deg = [90, 0]\n\n'
             f'[objects.vibration]\namplitude_px = 3\nperiod_us = {vibration_period_us}\n'
             'direction_deg = -30\n')
+
+
+CONVEX_SHAPES = ['shape = "disk"\nradius_px = 5.3', 'shape = "disk"\nradius_px = 0.4',
+                 'shape = "rectangle"\nwidth_px = 47\nheight_px = 17\nspin_deg_per_ms = 37',
+                 'shape = "rectangle"\nwidth_px = 30\nheight_px = 0.6\nspin_deg_per_ms = 11',
+                 'shape = "ellipse"\na_px = 12\nb_px = 3\nrotation_deg = 20\n'
+                 'spin_deg_per_ms = -23',
+                 'shape = "rectangle"\nwidth_px = 400\nheight_px = 9\nspin_deg_per_ms = 3']
+"""Convex objects the renderer draws by row runs: round and long, sub-mirror thin, spinning."""
+PATHS = ['kind = "circle"\ncenter_px = [128, 128]\nradius_px = 60\nperiod_us = 2000',
+         # leaves the field and the DMD: clipped boxes, dark frames
+         'kind = "linear"\nstart_px = [-5, 20]\nvelocity_px_per_ms = [300, 250]']
+
+
+def convex_scene(shape: str, path: str, frames: int = 150, supersample: int = 4,
+                 brightness: float = 1.0):
+    """A parsed binary scene of one object ``shape`` on ``path`` (CONVEX_SHAPES, PATHS)."""
+    from sequences import parse_scene
+
+    return parse_scene(f"[sequence]\nframes = {frames}\nsupersample = {supersample}\n"
+                       f"[[objects]]\n{shape}\nbrightness = {brightness}\n"
+                       f"[objects.trajectory]\n{path}\n")

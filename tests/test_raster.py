@@ -11,9 +11,10 @@ from bench.compute import InnerProducts
 from bench.compute.inputs import prepare_patterns
 from bench.compute.runs import RunInnerProducts
 from contracts.patterns import moment_patterns
-from sequences import parse_scene, raster
+from sequences import raster
 from sequences import renderer as R
 from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
+from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
 
 
 @pytest.fixture(autouse=True)
@@ -25,24 +26,15 @@ def _device():
         pytest.skip("no OpenCL device with fp64")
 
 
-SHAPES = ['shape = "disk"\nradius_px = 5.3', 'shape = "disk"\nradius_px = 0.4',
-          'shape = "rectangle"\nwidth_px = 47\nheight_px = 17\nspin_deg_per_ms = 37',
-          'shape = "rectangle"\nwidth_px = 30\nheight_px = 0.6\nspin_deg_per_ms = 11',
-          'shape = "ellipse"\na_px = 12\nb_px = 3\nrotation_deg = 20\nspin_deg_per_ms = -23',
-          'shape = "rectangle"\nwidth_px = 400\nheight_px = 9\nspin_deg_per_ms = 3',
+SHAPES = [*CONVEX_SHAPES,
           # axis-aligned: cos or sin below 1e-12, the slab's flat branch
           'shape = "rectangle"\nwidth_px = 20\nheight_px = 7\nrotation_deg = 0',
           'shape = "rectangle"\nwidth_px = 20\nheight_px = 7\nrotation_deg = 90',
           'shape = "ellipse"\na_px = 9\nb_px = 9\nrotation_deg = 0']
-PATHS = ['kind = "circle"\ncenter_px = [128, 128]\nradius_px = 60\nperiod_us = 2000',
-         # leaves the field and the DMD: clipped boxes, dark frames
-         'kind = "linear"\nstart_px = [-5, 20]\nvelocity_px_per_ms = [300, 250]']
 
 
 def _scene(shape, path, frames=120, supersample=4, brightness=1.0):
-    return parse_scene(f"[sequence]\nframes = {frames}\nsupersample = {supersample}\n"
-                       f"[[objects]]\n{shape}\nbrightness = {brightness}\n"
-                       f"[objects.trajectory]\n{path}\n")
+    return convex_scene(shape, path, frames, supersample, brightness)
 
 
 @pytest.mark.parametrize("shape", SHAPES)

@@ -14,6 +14,7 @@ from sequences import SequenceFileError, parse_scene, read_sequence, write_seque
 from sequences import renderer as render_module
 from sequences.frames import ChunkedFrames
 from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
+from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
 
 
 def _array_frames(count=300, width=16, chunk=64, seed=0):
@@ -83,19 +84,8 @@ def test_a_producer_of_the_wrong_shape_is_refused():
         frames[0]
 
 
-SHAPES = ['shape = "disk"\nradius_px = 5.3', 'shape = "disk"\nradius_px = 0.4',
-          'shape = "rectangle"\nwidth_px = 47\nheight_px = 17\nspin_deg_per_ms = 37',
-          'shape = "rectangle"\nwidth_px = 30\nheight_px = 0.6\nspin_deg_per_ms = 11',
-          'shape = "ellipse"\na_px = 12\nb_px = 3\nrotation_deg = 20\nspin_deg_per_ms = -23',
-          'shape = "rectangle"\nwidth_px = 400\nheight_px = 9\nspin_deg_per_ms = 3']
-PATHS = ['kind = "circle"\ncenter_px = [128, 128]\nradius_px = 60\nperiod_us = 2000',
-         'kind = "linear"\nstart_px = [-5, 20]\nvelocity_px_per_ms = [300, 250]']
-
-
-def _scene(shape, path, frames=150, supersample=4, brightness=1.0):
-    return parse_scene(f"[sequence]\nframes = {frames}\nsupersample = {supersample}\n"
-                       f"[[objects]]\n{shape}\nbrightness = {brightness}\n"
-                       f"[objects.trajectory]\n{path}\n")
+SHAPES = CONVEX_SHAPES
+_scene = convex_scene
 
 
 def _both_paths(scene):
