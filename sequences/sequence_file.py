@@ -463,8 +463,9 @@ def _render_preset(name: str) -> Sequence:
     from sequences.renderer import render
 
     seq = render(PRESETS_DIR / f"{name}.toml")
-    for array in (seq.truth_centroid_grid, seq.bbox, seq.truth_second_moments):
-        array.flags.writeable = False
+    for array in (seq.truth_centroid_grid, seq.bbox, seq.truth_second_moments, seq.field_light):
+        if array is not None:
+            array.flags.writeable = False
     seq.source = name
     return seq
 
