@@ -4,7 +4,11 @@ mutmut's fork server collects the tests once and forks a child per mutant; a pro
 holds an OpenCL context when it forks hands its children a device whose worker threads do not
 exist in them, and the children wait forever (seen: every mutant hung). So no test module may
 create a context at import or collection (a ``skipif(not available())`` at module level did);
-they ask for the device when a test runs."""
+they ask for the device when a test runs.
+
+For the same reason no memoised function of the project may be filled at collection: every
+forked mutant would inherit the result the unmutated code made (the moment patterns, a
+rendered preset) and its own mutated code would never run."""
 
 from __future__ import annotations
 
@@ -19,6 +23,10 @@ import sys, pytest
 code = pytest.main(["--collect-only", "-q", "-p", "no:cacheprovider", "tests"])
 import bench.compute.opencl as engine, sequences.raster as raster
 print("contexts:", engine._CONTEXT is not None, "ctx" in raster._STATE)
+from tests import memo_stats
+filled = [f"{m.__name__}.{n}" for m, n, fn in memo_stats.memoised(memo_stats.project_modules())
+          if fn.cache_info().currsize]
+print("filled caches:", filled)
 sys.exit(code)
 """
 
@@ -28,3 +36,5 @@ def test_collecting_every_test_creates_no_opencl_context(tmp_path):
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "contexts: False False" in proc.stdout, proc.stdout[-2000:]
+
+    assert "filled caches: []" in proc.stdout, proc.stdout[-2000:]

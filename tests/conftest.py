@@ -1,0 +1,46 @@
+"""Suite-wide set-up, active only in mutmut's stats run (MUTANT_UNDER_TEST is "stats"):
+a result computed once and shared, by a memoised function or a fixture of session or module
+scope, is credited to every test that uses it (tests/memo_stats.py says why)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from tests import memo_stats
+
+
+def _stats_run() -> bool:
+    return os.environ.get("MUTANT_UNDER_TEST") == "stats"
+
+
+def _mutmut_hits() -> set:
+    import mutmut
+
+    return mutmut.state()._stats
+
+
+_FIXTURES = memo_stats.FixtureCredit(_mutmut_hits)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    # before each test, so that a module a test imports late is covered too
+    if _stats_run():
+        memo_stats.install(_mutmut_hits)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    if not _stats_run():
+        yield
+        return
+    with _FIXTURES.setup(fixturedef):
+        yield
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_call(item):
+    if _stats_run():
+        _FIXTURES.credit(item._fixtureinfo.name2fixturedefs)
