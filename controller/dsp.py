@@ -132,10 +132,10 @@ def orientation_of(covariance: np.ndarray) -> np.ndarray:
     """(m,) the long axis (degrees, (−90, 90]) of (m, 3) var_x, var_y, cov; NaN where NaN or
     round (anisotropy <= ANISOTROPY_MIN, as ``second_moments``)."""
     c = np.asarray(covariance, dtype=np.float64).reshape(-1, 3)
-    theta = np.degrees(0.5 * np.arctan2(2 * c[:, 2], c[:, 0] - c[:, 1]))
-    theta = np.where(theta <= -90.0, theta + 180.0, theta)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # a pass whose variances overflowed: inf − inf is NaN
+        theta = np.degrees(0.5 * np.arctan2(2 * c[:, 2], c[:, 0] - c[:, 1]))
         round_ = np.hypot(c[:, 0] - c[:, 1], 2 * c[:, 2]) <= ANISOTROPY_MIN * (c[:, 0] + c[:, 1])
+    theta = np.where(theta <= -90.0, theta + 180.0, theta)
     return np.where(round_, np.nan, theta)
 
 
@@ -150,10 +150,8 @@ def median_filter(xy: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
     invalid rows are filled from their valid neighbours first (nearest) so that a dropout does
     not drag the median to 0. ``size`` 1 returns a copy. Computed as the stream the firmware
     runs (StreamingMedian), block by block, so memory stays bounded by the block."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    valid = np.asarray(valid, dtype=bool).reshape(-1)
-    if size <= 1 or not np.any(valid):
-        return xy.copy()
+    xy = np.asarray(xy).reshape(-1, 2)  # rows to cut in blocks; the stream does the rest
+    valid = np.asarray(valid)
     stream = StreamingMedian(size)
     parts = [stream.push(xy[k:k + _MEDIAN_BLOCK], valid[k:k + _MEDIAN_BLOCK])
              for k in range(0, len(xy), _MEDIAN_BLOCK)]

@@ -14,7 +14,7 @@
 //
 // Compiled with SHAPE (0 disk, 1 rectangle, 2 ellipse), SS, VW, LANES (0, 1, .., VW − 1),
 // N_MAPS, N_OUT and TRUTH (below), MAP_T (int or long: what the prefix sums need), MAP_ROWS
-// (768, or 1 for maps the same on every row) and the geometry's GRID_N, ROW0, SUPER, DMD_ROWS, DMD_COLS. Doubles throughout
+// (768, or 1 for maps the same on every row) and the geometry's GRID_N, ROW0, SUPER, DMD_COLS. Doubles throughout
 // and no contraction into fused multiply-adds: every operation is the IEEE one numpy does, in
 // the same order.
 

@@ -67,7 +67,7 @@ def use_device(on: bool) -> bool:
     """Let the renderer use the OpenCL device (the default) or not (``dmdbench ... --backend
     numpy``: a run that asks for numpy touches no OpenCL device at all); returns the setting
     it replaces, for the caller to put back."""
-    was = not _STATE.get("off", False)
+    was = not _STATE.get("off")
     _STATE["off"] = not on
     return was
 
@@ -87,7 +87,7 @@ def lanes(ss: int) -> int:
 
 def _program(shape: int, ss: int, maps: WeightMaps, truth: bool):
     n_maps = maps.count
-    key = ("prg", shape, ss, n_maps, maps.wide, maps.rows, truth)
+    key = (shape, ss, n_maps, maps.wide, maps.rows, truth)  # a tuple: no other key is one
     cl, ctx, _ = _context()
     with _LOCK:
         if key not in _STATE:
@@ -95,7 +95,7 @@ def _program(shape: int, ss: int, maps: WeightMaps, truth: bool):
             defines = {"SHAPE": shape, "SS": ss, "VW": lanes(ss), "N_MAPS": n_maps,
                        "GRID_N": geometry.GRID_N,
                        "ROW0": geometry.ROW0, "SUPER": geometry.SUPER,
-                       "DMD_ROWS": geometry.DMD_ROWS, "DMD_COLS": geometry.DMD_COLS}
+                       "DMD_COLS": geometry.DMD_COLS}
             defines["LANES"] = ",".join(map(str, range(lanes(ss))))
             defines["MAP_T"] = "long" if maps.wide else "int"
             defines["MAP_ROWS"] = maps.rows

@@ -105,4 +105,6 @@ def test_the_project_memoises_the_moment_patterns_where_install_finds_them():
     import contracts.patterns.moments as moments
 
     found = {f"{m.__name__}.{n}" for m, n, _ in memo_stats.memoised([moments])}
-    assert "contracts.patterns.moments._build_moment_patterns" in found
+    # (under mutmut's stats run it is already wrapped, and found no more)
+    assert ("contracts.patterns.moments._build_moment_patterns" in found
+            or getattr(moments._build_moment_patterns, "replaying", False))

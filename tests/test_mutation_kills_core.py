@@ -324,6 +324,14 @@ def test_the_long_axis_is_in_minus_90_to_90_degrees_whatever_the_sign_of_a_zero(
     assert orientation_of(np.array([cov])).tolist() == [angle]
 
 
+def test_a_pass_whose_variances_overflowed_has_no_orientation_and_no_warning():
+    # var_x = var_y = inf (moments beyond float64): inf − inf is NaN, quietly, and the others stay
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = orientation_of(np.array([[np.inf, np.inf, 0.0], [4.0, 1.0, 0.0]]))
+    assert np.isnan(got[0]) and got[1] == 0.0
+
+
 @pytest.mark.parametrize("cov, round_", [
     # anisotropy (λ1 − λ2)/(λ1 + λ2) = hypot(var_x − var_y, 2 cov) / (var_x + var_y)
     ([51.0, 49.0, 0.0], True),  # 2 / 100: exactly ANISOTROPY_MIN, round
@@ -580,3 +588,15 @@ def test_an_aborted_file_keeps_the_passes_every_stream_reached_and_three_slots_e
     with h5py.File(path, "r") as f:
         assert {name: len(f[name]) for name in expect} == expect
     assert {name: w.counts[name] for name in expect} == expect  # the counts are what it holds
+
+
+def test_use_device_returns_the_setting_it_replaces(monkeypatch):
+    # the CLI's --backend numpy turns the raster off for one command and puts back what it got
+    from sequences import raster
+
+    monkeypatch.delitem(raster._STATE, "off", raising=False)  # a fresh process: on
+    assert raster.use_device(False) is True
+    assert not raster.available()
+    assert raster.use_device(False) is False
+    assert raster.use_device(True) is False
+    assert raster.use_device(True) is True

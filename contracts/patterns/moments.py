@@ -230,7 +230,7 @@ def _dithered(n: int) -> tuple[np.ndarray, np.ndarray]:
         deviation = np.abs(thirds - exact).max() if grid.min() != grid.max() else 0.0
         if deviation > _LINEARITY_TOL * geo.SUPER * n:
             raise RuntimeError(f"bicubic upsampling is not linear to {_LINEARITY_TOL}: {deviation}")
-        binary.append(place_on_dmd(floyd_steinberg(up), np.uint8))
+        binary.append(place_on_dmd(floyd_steinberg(up)))  # uint8 0/1
         weights.append(place_on_dmd(exact.astype(np.int32)))
     weights[0] = place_on_dmd(np.ones((geo.FIELD_ROWS, geo.FIELD_COLS), np.int32))
     return np.stack(binary), np.stack(weights)
