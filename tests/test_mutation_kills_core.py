@@ -590,6 +590,32 @@ def test_an_aborted_file_keeps_the_passes_every_stream_reached_and_three_slots_e
     assert {name: w.counts[name] for name in expect} == expect  # the counts are what it holds
 
 
+def test_an_aborted_file_whose_schedule_fell_behind_cuts_every_slot_stream_alike(tmp_path):
+    # block 2's intensities came but not its schedule (the writer takes streams one by one):
+    # the slot streams are cut to one length, and block 1 is kept whole
+    path = tmp_path / "run.h5"
+    w = _writer(path)
+    w.append(**_block(2))
+    w.append(**_block(2, skip=("schedule",)))
+    w.close("aborted", "interrupted")
+    with h5py.File(path, "r") as f:
+        slots = {len(f[name]) for name in SLOT_STREAMS}
+        passes = {len(f[name]) for name in PASS_STREAMS}
+        assert f["schedule"][()].tolist() == _block(2)["schedule"].tolist()
+    assert len(slots) == 1 and len(passes) == 1, (slots, passes)
+    assert slots.pop() >= 6 and passes.pop() >= 2
+
+
+def test_the_probe_never_truncates_a_file_that_is_there(tmp_path):
+    # the probe creates the run file's name exclusively: a file already there (another writer's,
+    # or one made between the check and the probe) is refused and left as it was
+    path = tmp_path / "run.h5"
+    path.write_bytes(b"acquired data")
+    with pytest.raises(FileExistsError):
+        run_file._probe_space(path, 1 << 20)
+    assert path.read_bytes() == b"acquired data"
+
+
 def test_use_device_returns_the_setting_it_replaces(monkeypatch):
     # the CLI's --backend numpy turns the raster off for one command and puts back what it got
     from sequences import raster
