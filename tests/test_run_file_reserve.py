@@ -4,9 +4,9 @@ file does to its writer.
 The reservation rule (README, "Storage faults"): a new file first probes for its pattern planes
 uncompressed, twice its config and 512 KiB (256 KiB of headers, 256 KiB to close the file);
 each block then reserves twice what it adds (its rows and a fresh chunk of 4096 rows of every
-stream it grows) plus 320 KiB (64 KiB for HDF5's index and heap, 256 KiB to close). The sizes here are
-computed from the streams' row shapes and dtypes, not by the writer's own helpers. That the
-rule covers the real growth is checked by tests/test_mutation_kills_core.py.
+stream it grows) plus 320 KiB (64 KiB for HDF5's index and heap, 256 KiB to close). The
+sizes here are computed from the streams' row shapes and dtypes, not by the writer's own
+helpers. That the rule covers the real growth is checked by tests/test_mutation_kills_core.py.
 """
 
 from __future__ import annotations
@@ -55,9 +55,10 @@ def test_a_block_reserves_twice_its_rows_and_fresh_chunks_and_64_kib(tmp_path, m
     adds = sum(rows[name] * per_row[name] for name in rows)
     chunks = sum(4096 * per_row[name] for name in rows)
     w = _writer(tmp_path / "run.h5")
+    assert len(asked) == 2 and asked[1] == CLOSE  # the probe, then room to close the file
     w.append(**block)
     w.close()
-    assert asked[-1] == 2 * (adds + chunks) + 64 * KIB + CLOSE
+    assert asked[2:] == [2 * (adds + chunks) + 64 * KIB + CLOSE]
 
 
 @pytest.mark.parametrize("planes, config", [((3, 2, 8), "[run]\n"),
