@@ -1,0 +1,113 @@
+"""The slot clock's first line (SlotClock._start) and the configured schedule's checks.
+
+The first START_SLOTS slot starts give the first line: its period is their first-to-last span
+over the whole number K of periods it covers, K chosen among the sum of the rounded steps and
+the span rounded (± 1) as the one that puts the starts most in phase (circular mean
+resultant); the phase is that circular mean. Only slots flagged ok take part, unless fewer
+than two are. Each case below is built so that the rule gives one answer, written here from
+the slot times, not from the clock's code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.firmware.schedule import SlotClock, SlotSchedule
+
+NOMINAL = 1000
+N = np.arange(32)
+
+
+def _start(t, ok=None):
+    clock = SlotClock(NOMINAL)
+    t = np.asarray(t, np.int64)
+    clock._start(t, np.ones(len(t), bool) if ok is None else np.asarray(ok, bool))
+    return clock
+
+
+def _phase_error(clock, t0, period):
+    """How far (periods) the line's starts are from t0 + k·period."""
+    d = (clock._t_ref - t0) / period
+    return abs(d - round(d))
+
+
+def test_a_steady_clock_off_the_configured_period_is_found_at_once():
+    t = np.round(N * 1000.1).astype(np.int64)  # 100 ppm slow
+    clock = _start(t)
+    assert clock.period_ns == (t[-1] - t[0]) / 31
+    assert _phase_error(clock, t[0], clock.period_ns) < 1e-3
+
+
+def test_the_period_is_the_first_to_last_span_over_whole_periods():
+    t = N * 1000
+    t[1] -= 100  # jitter on the second and the last slot: the span is the last minus the first
+    t[-1] += 100
+    assert _start(t).period_ns == 31_100 / 31
+
+
+def test_slots_not_ok_take_no_part_when_two_or_more_are():
+    t = N * 1000 + 7
+    t[0] += 300  # a start 0.3 periods late, flagged
+    ok = np.ones(32, bool)
+    ok[0] = False
+    clock = _start(t, ok)
+    assert clock.period_ns == 1000.0
+    assert _phase_error(clock, 7, 1000.0) < 1e-9
+
+
+def test_two_ok_slots_are_enough():
+    t = N * 1000
+    t[1:-1] += 200  # every start between them 0.2 periods late, and not ok
+    ok = np.zeros(32, bool)
+    ok[[0, -1]] = True
+    clock = _start(t, ok)
+    assert clock.period_ns == 1000.0 and _phase_error(clock, 0, 1000.0) < 1e-9
+
+
+def test_with_fewer_than_two_ok_slots_every_slot_takes_part():
+    t = np.round(N * 1000.1).astype(np.int64)
+    for ok in (np.zeros(32, bool), np.eye(1, 32, 5, dtype=bool)[0]):
+        assert _start(t, ok).period_ns == (t[-1] - t[0]) / 31
+
+
+def test_a_clock_30_percent_slow_with_a_repeated_start_is_numbered_by_its_steps():
+    # the span rounded (40 periods of the configured clock) is far off; the steps are right,
+    # a repeated start (a step of 0) adding no period
+    t = np.insert(N * 1300, 11, 10 * 1300)
+    assert _start(t).period_ns == 1300.0
+
+
+def test_a_clock_2_percent_fast_whose_steps_mislead_takes_the_span_rounded_less_one():
+    # two steps round wrong (jitter ±0.3 periods): the steps say 30 periods, the span rounded 32,
+    # the starts are in phase with 31
+    t = np.round(N * 1020.0).astype(np.int64)
+    t[10] += 300
+    t[11] -= 300
+    assert _start(t).period_ns == 1020.0
+
+
+def test_one_slot_starts_the_configured_clock_through_it():
+    clock = _start([5000])
+    assert clock.period_ns == 1000.0 and clock._t_ref == 5000.0
+
+
+@pytest.mark.parametrize("kw", [{"period_ns": 0}, {"period_ns": -1000},
+                                {"period_ns": 1000, "pattern_count": 0},
+                                {"period_ns": 1000, "pattern_count": -3}])
+def test_a_schedule_needs_a_positive_period_and_pattern_count(kw):
+    with pytest.raises(ValueError, match="period_ns > 0 and pattern_count > 0"):
+        SlotSchedule(**kw)
+
+
+def test_the_smallest_schedule_is_one_ns_and_one_pattern():
+    assert SlotSchedule(1, pattern_count=1).rate_hz == 1e9
+
+
+@pytest.mark.parametrize("kw", [{"period_ns": 1000.0}, {"period_ns": True},
+                                {"period_ns": 1000, "phase_ns": 0.5},
+                                {"period_ns": 1000, "pattern_count": np.float64(3)}])
+def test_a_schedule_is_made_of_integers(kw):
+    with pytest.raises(TypeError, match="must be an integer"):
+        SlotSchedule(**kw)
+    SlotSchedule(np.int64(1000), np.int32(-5), np.uint8(3))  # numpy integers are integers
