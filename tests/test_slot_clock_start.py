@@ -87,6 +87,21 @@ def test_a_clock_2_percent_fast_whose_steps_mislead_takes_the_span_rounded_less_
     assert _start(t).period_ns == 1020.0
 
 
+def test_a_clock_2_percent_slow_whose_steps_mislead_takes_the_span_rounded_plus_one():
+    # the mirror case: the steps and the span rounded both say 30 periods, the starts say 31
+    t = np.round(N * 980.0).astype(np.int64)
+    t[10] += 300
+    t[11] -= 300
+    assert _start(t).period_ns == 980.0
+
+
+def test_two_slots_a_period_apart_fit_any_whole_number_of_periods_and_take_the_nearest():
+    # every candidate puts two starts in phase: the one nearest the configured period wins,
+    # and no candidate of zero periods is tried
+    for gap in (1000, 1004, 996):
+        assert _start([0, gap]).period_ns == float(gap)
+
+
 def test_one_slot_starts_the_configured_clock_through_it():
     clock = _start([5000])
     assert clock.period_ns == 1000.0 and clock._t_ref == 5000.0
