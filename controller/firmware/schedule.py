@@ -204,7 +204,7 @@ class SlotClock:
                 self._rescue(k, u, step, hit)
             n[i:j] = k
             n[i:j] += self._n_ref
-            fit = np.abs(u, out=u) <= self.FIT_WINDOW
+            fit = np.abs(u) <= self.FIT_WINDOW
             fit &= ok[i:j]
             self._new.append((n[i:j][fit], t[i:j][fit]))
             self._left -= j - i
