@@ -10,6 +10,8 @@ the slot times, not from the clock's code.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -126,3 +128,62 @@ def test_a_schedule_is_made_of_integers(kw):
     with pytest.raises(TypeError, match="must be an integer"):
         SlotSchedule(**kw)
     SlotSchedule(np.int64(1000), np.int32(-5), np.uint8(3))  # numpy integers are integers
+
+
+def test_the_phase_is_the_circular_mean_of_the_starts_not_the_first_one():
+    t = N * 1000 + 5
+    t[10] += 100  # one start 0.1 periods late (the span, first to last, is whole)
+    clock = _start(t)
+    angle = 2 * np.pi * (t - t[0]) / 1000.0
+    mean = np.arctan2(np.sin(angle).mean(), np.cos(angle).mean())  # ~0.018 rad: ~2.9 ns
+    assert clock._t_ref == pytest.approx(t[0] + mean / (2 * np.pi) * 1000.0, abs=1e-9)
+    assert 2.5 < clock._t_ref - t[0] < 3.5
+
+
+def test_the_first_slot_is_numbered_0_even_when_it_is_not_ok():
+    t = N * 1000 + 7
+    t[0] += 300
+    ok = np.ones(32, bool)
+    ok[0] = False
+    clock = SlotClock(NOMINAL)
+    got = clock.index({"t_ns": t, "end_ns": np.full(32, -1, np.int64), "ok": ok}, final=True)
+    np.testing.assert_array_equal(got["n"], N)
+
+
+def test_the_refit_is_the_least_squares_slope_shrunk_towards_the_configured_period():
+    # "least-squares line over the history, the slope shrunk towards the configured period by
+    # its prior (± max_ppm)": the slope and its variance from np.polyfit, the prior's variance
+    # (max_ppm · 1e-6 · P)², shrink = prior / (prior + variance)
+    rng = np.random.default_rng(4)
+    n = np.arange(200, dtype=np.int64)
+    t = np.round(5 + n * 1000.03 + rng.normal(0, 20, 200)).astype(np.int64)
+    clock = SlotClock(NOMINAL, max_ppm=50)
+    clock._new = [(n, t)]
+    clock._refit()
+    x = (n - n[-1]).astype(np.float64)
+    y = ((t - t[-1]) - NOMINAL * (n - n[-1])).astype(np.float64)
+    (slope, intercept), (res_ss,), *_ = np.polyfit(x, y, 1, full=True)
+    res_var = res_ss / (len(n) - 2)
+    variance = res_var / float((x - x.mean()) @ (x - x.mean()))
+    prior = (50e-6 * NOMINAL) ** 2
+    shrunk = slope * prior / (prior + variance)
+    assert 0.5 < prior / (prior + variance) < 0.9999  # the shrink matters here
+    assert clock.period_ns == pytest.approx(NOMINAL + shrunk, abs=1e-9)
+    assert clock.jitter_ns == pytest.approx(np.sqrt(res_var), rel=1e-9)
+    assert clock.fit_slots == 200
+
+
+def test_a_refit_of_fewer_than_three_slots_keeps_the_jitter_it_had():
+    clock = SlotClock(NOMINAL)
+    clock.jitter_ns = 30.0
+    clock._new = [(np.array([0, 1], np.int64), np.array([5, 1005], np.int64))]
+    clock._refit()
+    assert clock.jitter_ns == 30.0 and clock.fit_slots == 2 and clock.period_ns == 1000.0
+
+
+def test_starts_with_no_span_give_the_configured_clock_without_a_warning():
+    # repeated time stamps only (a stuck trigger): no period can be measured
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        clock = _start([5000, 5000, 5000])
+    assert clock.period_ns == 1000.0 and clock._t_ref == 5000.0
