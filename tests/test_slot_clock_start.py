@@ -187,3 +187,21 @@ def test_starts_with_no_span_give_the_configured_clock_without_a_warning():
         warnings.simplefilter("error")
         clock = _start([5000, 5000, 5000])
     assert clock.period_ns == 1000.0 and clock._t_ref == 5000.0
+
+
+def test_a_refit_with_no_slot_in_the_history_keeps_the_line_and_takes_the_shortest_chunk():
+    # every slot of the chunk was off the line or not ok: nothing to fit
+    clock = _start(N * 1000 + 5)
+    before = (clock.period_ns, clock._t_ref, clock._n_ref)
+    clock._new = [(np.zeros(0, np.int64), np.zeros(0, np.int64))]
+    clock._refit()
+    assert (clock.period_ns, clock._t_ref, clock._n_ref) == before
+    assert clock._left == SlotClock.MIN_CHUNK and clock.fit_slots == 0
+
+
+def test_a_refit_of_one_slot_puts_the_line_through_it():
+    clock = SlotClock(NOMINAL)
+    clock._new = [(np.array([40], np.int64), np.array([40_007], np.int64))]
+    clock._refit()
+    assert (clock._n_ref, clock._t_ref, clock.period_ns) == (40, 40_007.0, 1000.0)
+    assert clock.fit_slots == 1 and SlotClock.MIN_CHUNK <= clock._left <= SlotClock.MAX_CHUNK
