@@ -1,9 +1,9 @@
 """The slot clock's first line (SlotClock._start) and the configured schedule's checks.
 
 The first START_SLOTS slot starts give the first line: its period is their first-to-last span
-over the whole number K of periods it covers, K chosen among the sum of the rounded steps and
-the span rounded (± 1) as the one that puts the starts most in phase (circular mean
-resultant); the phase is that circular mean. Only slots flagged ok take part, unless fewer
+over the whole number K of periods it covers, K the sum of the rounded steps or the span
+rounded (± 1), or their median step over the whole periods in it, whichever puts the starts
+most in phase (circular mean resultant); the phase is that circular mean. Only slots flagged ok take part, unless fewer
 than two are. Each case below is built so that the rule gives one answer, written here from
 the slot times, not from the clock's code.
 """
@@ -42,10 +42,35 @@ def test_a_steady_clock_off_the_configured_period_is_found_at_once():
 
 
 def test_the_period_is_the_first_to_last_span_over_whole_periods():
+    # steps of 1003 and 1004 ns (a clock 3.3 ns slow, on whole ns): the span over 31 periods
+    # keeps the fraction, the median step (1003) does not
+    t = np.rint(N * 1003.3).astype(np.int64)
+    assert _start(t).period_ns == (t[-1] - t[0]) / 31 != 1003.0
+
+
+@pytest.mark.parametrize("offset", [600, -600, 300])
+def test_a_last_slot_far_off_gives_way_to_the_median_step(offset):
+    # the span ends on the last slot and tilts by its offset / 31 whatever K is; the median
+    # step (1000) puts the 31 others in phase
     t = N * 1000
-    t[1] -= 100  # jitter on the second and the last slot: the span is the last minus the first
-    t[-1] += 100
-    assert _start(t).period_ns == 31_100 / 31
+    t[1] -= 100
+    t[-1] += offset
+    assert _start(t).period_ns == 1000.0
+
+
+def test_a_median_step_of_zero_is_no_candidate():
+    # every start sent twice (a repeated time stamp): half the steps are 0, so is the median
+    t = np.repeat(N * 1000, 2)[:32]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _start(t).period_ns == 1000.0
+
+
+def test_a_median_step_of_whole_periods():
+    # every other slot missed: the median step is two periods
+    t = N * 2000 + 40
+    t[-1] += 1200
+    assert _start(t).period_ns == 1000.0
 
 
 def test_slots_not_ok_take_no_part_when_two_or_more_are():

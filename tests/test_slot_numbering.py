@@ -25,8 +25,8 @@ P = 1000
 RESCUE = 0.75
 
 
-def expected(t) -> np.ndarray:
-    u = np.asarray(t, np.float64) / P
+def expected(t, period=P) -> np.ndarray:
+    u = np.asarray(t, np.float64) / period
     k = np.rint(u).astype(np.int64)
     off = u - k
     before = np.concatenate([[k[0] - 1], k[:-1]])  # the run's edges: the index beyond is taken
@@ -113,10 +113,13 @@ def test_a_slot_far_off_the_line_or_not_ok_does_not_feed_the_fit():
     assert clock.jitter_ns < 1e-6 and abs(clock.period_ns - P) < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="known: the first line's period is the first-to-last "
-                   "span of the 32 start slots, so a late last one tilts it by 1/31 and that "
-                   "slot is then not rescued (the refit after the first chunk puts the line "
-                   "right)")
-def test_a_late_last_start_slot_is_rescued():
-    t = _run({31: 600})
-    np.testing.assert_array_equal(numbered(t)[0], expected(t))
+@pytest.mark.parametrize("period", [P, P + 5, P - 5])  # the clock on time, 0.5 % slow, fast
+@pytest.mark.parametrize("offset", [600, 700, -600])
+def test_the_first_lines_last_slot_far_off_is_numbered_by_the_rule(offset, period):
+    # every span of the first slots ends on it, so a line through the span would be tilted
+    # by 1/31 of its offset and number it as on time; the median step is not moved by it
+    t = np.arange(100, dtype=np.int64) * period + 5
+    t[31] += offset
+    n, clock = numbered(t)
+    np.testing.assert_array_equal(n, expected(t, period))
+    assert abs(clock.period_ns - period) < 0.5

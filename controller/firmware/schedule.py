@@ -18,9 +18,10 @@ its other side is free takes the free one (its trigger was more than half a peri
 ``RESCUE``): so a slot is misnumbered only when its trigger is off by more than that, or by
 more than half a period next to another fault (at a tenth of a slot rms jitter, 7.5σ or 5σ).
 The first ``START_SLOTS`` slots are held until they are all in and give the first line
-together — the number of periods they span from their rounded steps or their rounded span,
-whichever puts them in phase (circular mean resultant), and the phase from that circular mean
-— so no single jittered slot anchors the run and a grossly wrong clock is measured, not
+together — the period their span over the number of periods from their rounded steps or
+their rounded span, or their median step, whichever puts them in phase (circular mean
+resultant), and the phase from that circular mean — so no single jittered slot anchors the
+run (not even the last, on which every span ends) and a grossly wrong clock is measured, not
 aliased. After that the slots are numbered in chunks, each with the line fitted before it; a
 chunk is as long as the line can be extrapolated within ``PREDICTION`` of a period (a few slots
 at the start under heavy jitter, ``MAX_CHUNK`` once the fit is good), and the line is refitted
@@ -150,23 +151,27 @@ class SlotClock:
     def _start(self, t: np.ndarray, ok: np.ndarray) -> None:
         """The first line, from the first slots together, numbered as one chunk.
 
-        The number K of periods they span is the sum of their rounded steps (right for a clock
-        grossly off the configured period, wrong when jitter puts one step near half a period)
-        or their whole span rounded (right for a plausible clock, however they jitter): of the
-        candidates, the one whose period puts the slot starts in phase (the largest circular
-        mean resultant) wins, and the phase is that circular mean."""
+        The period is their span over the number K of periods it holds, K the sum of their
+        rounded steps (right for a clock grossly off the configured period, wrong when jitter
+        puts one step near half a period) or the span rounded (right for a plausible clock,
+        however they jitter), or it is their median step over the whole periods in it (right
+        when the first or last slot is far off, which tilts every span): of the candidates,
+        the one that puts the slot starts in phase (the largest circular mean resultant) wins,
+        and the phase is that circular mean."""
         use = t[ok] if np.count_nonzero(ok) >= 2 else t
         span = float(use[-1] - use[0])
         direct = round(span / self.nominal_ns)
         steps = int(np.maximum(np.rint(np.diff(use) / self.nominal_ns), 0).sum())
+        periods = [span / k for k in {steps, direct - 1, direct, direct + 1} if k > 0 < span]
+        if len(use) > 1:  # (of two slots the median step is the span, a candidate already)
+            median = float(np.median(np.diff(use)))
+            whole = round(median / self.nominal_ns)
+            if whole > 0:
+                periods.append(median / whole)
         best = (-1.0, float(self.nominal_ns), 0.0)
         # nearest the configured period first: of candidates that fit equally well (two whole
         # slots fit any whole number of periods), the plausible one wins
-        for k in sorted({steps, direct - 1, direct, direct + 1},
-                        key=lambda k: abs(span / k - self.nominal_ns) if k > 0 else math.inf):
-            if k <= 0 or span <= 0:
-                continue
-            period = span / k
+        for period in sorted(periods, key=lambda p: abs(p - self.nominal_ns)):
             angle = 2 * np.pi * (use - use[0]) / period
             c, s = float(np.cos(angle).mean()), float(np.sin(angle).mean())
             if math.hypot(c, s) > best[0]:
