@@ -3,9 +3,9 @@
 The first START_SLOTS slot starts give the first line: its period is their first-to-last span
 over the whole number K of periods it covers, K the sum of the rounded steps or the span
 rounded (± 1), or their median step over the whole periods in it, whichever puts the starts
-most in phase (circular mean resultant); the phase is that circular mean. Only slots flagged ok take part, unless fewer
-than two are. Each case below is built so that the rule gives one answer, written here from
-the slot times, not from the clock's code.
+most in phase (circular mean resultant); the phase is that circular mean. Only slots flagged
+ok take part, unless fewer than two are. Each case below is built so that the rule gives one
+answer, written here from the slot times, not from the clock's code.
 """
 
 from __future__ import annotations
