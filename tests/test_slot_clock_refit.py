@@ -77,21 +77,38 @@ def test_a_clock_two_percent_slow_is_followed_below_check_slots():
     assert clock.period_ns == pytest.approx(1020.0, abs=1e-9)
 
 
+def _chunk(n, t, max_ppm):
+    """The next chunk's length, from the rule: the reach past the centroid within PREDICTION."""
+    _, res_var, fit_var, xm = _fit(n, t)
+    prior = (max_ppm * 1e-6 * P) ** 2
+    posterior = 1 / (1 / prior + 1 / fit_var)
+    budget = (SlotClock.PREDICTION * P) ** 2 - res_var / len(n)
+    return int(math.sqrt(budget / posterior) + xm), budget  # xm: the centroid, behind the last
+
+
 @pytest.mark.parametrize("max_ppm, sigma", [(2000, 100.0), (10_000, 100.0), (2000, 60.0)])
 def test_the_next_chunk_reaches_as_far_as_the_line_predicts(max_ppm, sigma):
     rng = np.random.default_rng(11)
     n = np.arange(32)
     t = np.round(5 + n * 1000.5 + rng.normal(0, sigma, 32)).astype(np.int64)
     clock = _refit(n, t, max_ppm=max_ppm)
-    slope, res_var, fit_var, xm = _fit(n, t)
-    prior = (max_ppm * 1e-6 * P) ** 2
-    posterior = 1 / (1 / prior + 1 / fit_var)
-    reach = math.sqrt(((SlotClock.PREDICTION * P) ** 2 - res_var / 32) / posterior)
-    chunk = int(reach + xm)  # xm: the centroid, behind the last slot
+    chunk = _chunk(n, t, max_ppm)[0]
     assert SlotClock.MIN_CHUNK + 2 < chunk < SlotClock.MAX_CHUNK  # the bound is what sets it
     assert clock._left == chunk
+    slope, res_var, fit_var, _ = _fit(n, t)
+    prior = (max_ppm * 1e-6 * P) ** 2
     assert clock.period_ns == pytest.approx(P + slope * prior / (prior + fit_var), abs=1e-9)
     assert clock.jitter_ns == pytest.approx(math.sqrt(res_var), rel=1e-9)
+
+
+def test_a_budget_under_one_ns2_still_reaches_as_far_as_the_line_predicts():
+    # 8 slots whose residuals (orthogonal to the line) leave under 1 ns² of the prediction
+    # budget; a tight prior (50 ppm) keeps the slope's variance small, so the reach is long
+    n = np.arange(8)
+    t = 5 + n * 1000 + np.array([36, -16, -129, 108, 109, -218, 166, -56])
+    chunk, budget = _chunk(n, t, 50)
+    assert 0.5 < budget <= 1 and SlotClock.MIN_CHUNK + 2 < chunk
+    assert _refit(n, t, max_ppm=50)._left == chunk
 
 
 def test_jitter_beyond_the_prediction_budget_takes_the_shortest_chunk():
