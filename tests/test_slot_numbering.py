@@ -123,3 +123,15 @@ def test_the_first_lines_last_slot_far_off_is_numbered_by_the_rule(offset, perio
     n, clock = numbered(t)
     np.testing.assert_array_equal(n, expected(t, period))
     assert abs(clock.period_ns - period) < 0.5
+
+
+@pytest.mark.parametrize("offset", [700, 650, 740, -700, -650, -740])
+def test_a_rescued_slot_does_not_feed_the_fit(offset):
+    # rescued into the free index it is 0.65-0.75 periods off: fitted there, it would tilt the
+    # line and show as jitter; on time, every other slot puts the line exactly through them
+    t = _run({50: offset}, count=200)
+    n, clock = numbered(t)
+    np.testing.assert_array_equal(n, expected(t))
+    assert expected(t)[50] == 50  # the rule rescues it
+    assert clock.fit_slots == 199
+    assert clock.jitter_ns == 0.0 and clock.period_ns == P

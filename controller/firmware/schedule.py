@@ -226,7 +226,8 @@ class SlotClock:
         early = hit[hit < len(k)]  # slots that collide with the one before (step into them 0)
         early = early[(step[early + 1] == 2) & (off[early] > 1 - self.RESCUE)]
         for where, move in ((late, -1.0), (early, 1.0)):
-            k[where] += move  # its offset from the new index is over 0.5: never in the fit
+            k[where] += move
+            off[where] -= move  # the offset from its new index, over 0.5: never in the fit
 
     def _refit(self) -> None:
         """Least-squares line over the history, the slope shrunk towards the configured period
