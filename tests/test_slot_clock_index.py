@@ -1,0 +1,64 @@
+"""SlotClock.index: which slots it numbers now and which it holds, from its docstring.
+
+"A slot is numbered once the next slot's start is known: sampled, its end_ns (the next
+marker); per slot (end_ns −1) the next slot's own start, so the last one is held until the
+next block (or the end of the run), as are the first START_SLOTS." Only slots flagged ok
+give the first line.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.firmware.schedule import SlotClock
+
+P = 1000
+START = SlotClock.START_SLOTS
+
+
+def _slots(t, end=None, ok=None):
+    t = np.asarray(t, np.int64)
+    return {"t_ns": t, "end_ns": np.full(len(t), -1, np.int64) if end is None else
+            np.asarray(end, np.int64), "ok": np.ones(len(t), bool) if ok is None else ok}
+
+
+def test_the_first_start_slots_sampled_are_numbered_as_soon_as_they_are_in():
+    # every end known (the next marker): the START_SLOTS slots wait for nothing more
+    t = 5 + np.arange(START) * P
+    got = SlotClock(P).index(_slots(t, end=t + P), final=False)
+    np.testing.assert_array_equal(got["n"], np.arange(START))
+
+
+def test_one_slot_short_of_start_slots_is_held():
+    t = 5 + np.arange(START - 1) * P
+    clock = SlotClock(P)
+    assert len(clock.index(_slots(t, end=t + P), final=False)["n"]) == 0
+    got = clock.index(_slots([t[-1] + P], end=[t[-1] + 2 * P]), final=False)
+    np.testing.assert_array_equal(got["n"], np.arange(START))
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+def test_a_run_of_one_slot_is_numbered_at_its_end(sampled):
+    got = SlotClock(P).index(_slots([5], end=[1005] if sampled else None), final=True)
+    assert got["n"].tolist() == [0]
+
+
+def test_a_run_of_no_slot_gives_no_index():
+    got = SlotClock(P).index(_slots([]), final=True)
+    assert got["n"].dtype == np.int64 and len(got["n"]) == 0
+
+
+def test_slots_not_ok_do_not_steer_the_first_line():
+    # 14 of the first 32 slots flagged, 0.4 periods late: a line through them would sit
+    # 0.15 periods late, and put the ok slot that starts 0.3 periods early out of the fit
+    t = 5 + np.arange(2 * START) * P
+    ok = np.ones(2 * START, bool)
+    late = np.arange(1, 29, 2)
+    t[late] += 400
+    ok[late] = False
+    t[20] -= 300
+    clock = SlotClock(P)
+    got = clock.index(_slots(t, ok=ok), final=True)
+    np.testing.assert_array_equal(got["n"], np.arange(2 * START))
+    assert clock.fit_slots == 2 * START - len(late)  # every ok slot, the early one too
