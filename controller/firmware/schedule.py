@@ -152,8 +152,8 @@ class SlotClock:
         """The first line, from the first slots together, numbered as one chunk.
 
         The period is their span over the number K of periods it holds, K the sum of their
-        rounded steps (right for a clock grossly off the configured period, wrong when jitter
-        puts one step near half a period) or the span rounded (right for a plausible clock,
+        rounded steps, each one slot at least (right for a clock grossly off the configured
+        period, wrong when jitter puts one step near half a period) or the span rounded (right for a plausible clock,
         however they jitter), or it is their median step over the whole periods in it (right
         when the first or last slot is far off, which tilts every span): of the candidates,
         the one that puts the slot starts in phase (the largest circular mean resultant) wins,
@@ -161,13 +161,15 @@ class SlotClock:
         use = t[ok] if np.count_nonzero(ok) >= 2 else t
         span = float(use[-1] - use[0])
         direct = round(span / self.nominal_ns)
-        steps = int(np.maximum(np.rint(np.diff(use) / self.nominal_ns), 0).sum())
+        # a step between two starts is one slot at least (a clock over twice as fast as
+        # configured is measured, not aliased), none where a time stamp repeats
+        gaps = np.diff(use)
+        steps = int(np.where(gaps > 0, np.maximum(np.rint(gaps / self.nominal_ns), 1), 0).sum())
         periods = [span / k for k in {steps, direct - 1, direct, direct + 1} if k > 0 < span]
         if len(use) > 1:  # (of two slots the median step is the span, a candidate already)
-            median = float(np.median(np.diff(use)))
-            whole = round(median / self.nominal_ns)
-            if whole > 0:
-                periods.append(median / whole)
+            median = float(np.median(gaps))
+            if median > 0:
+                periods.append(median / max(round(median / self.nominal_ns), 1))
         best = (-1.0, float(self.nominal_ns), 0.0)
         # nearest the configured period first: of candidates that fit equally well (two whole
         # slots fit any whole number of periods), the plausible one wins
