@@ -62,3 +62,33 @@ def test_slots_not_ok_do_not_steer_the_first_line():
     got = clock.index(_slots(t, ok=ok), final=True)
     np.testing.assert_array_equal(got["n"], np.arange(2 * START))
     assert clock.fit_slots == 2 * START - len(late)  # every ok slot, the early one too
+
+
+@pytest.mark.parametrize("late", [41, 40])  # a block's last slot (blocks of 7), one before
+def test_a_sampled_slot_late_at_a_blocks_end_is_rescued_by_the_next_marker(late):
+    # sampled slots end at the next marker, so the last slot of a block is numbered at once:
+    # its end (the next slot's start) shows the collision a slot 0.6 periods late makes
+    t = 5 + np.arange(100) * P
+    t[late] += 600
+    end = np.append(t[1:], t[-1] + P)
+    clock = SlotClock(P)
+    n = [clock.index(_slots(t[a:a + 7], end=end[a:a + 7]), final=a + 7 >= 100)["n"]
+         for a in range(0, 100, 7)]
+    np.testing.assert_array_equal(np.concatenate(n), np.arange(100))
+
+
+def test_the_runs_last_sampled_slot_not_ok_stays_not_ok():
+    # it spans exactly one slot, which clears nothing and sets nothing
+    t = 5 + np.arange(40) * P
+    ok = np.ones(40, bool)
+    ok[-1] = False
+    got = SlotClock(P).index(_slots(t, end=t + P, ok=ok), final=True)
+    assert got["ok"].tolist() == [True] * 39 + [False]
+
+
+def test_the_runs_last_sampled_slot_spanning_two_slots_is_not_ok():
+    t = 5 + np.arange(40) * P
+    end = t + P
+    end[-1] += P  # a missed trigger at its end
+    got = SlotClock(P).index(_slots(t, end=end), final=True)
+    assert got["ok"].tolist() == [True] * 39 + [False]

@@ -153,11 +153,11 @@ class SlotClock:
 
         The period is their span over the number K of periods it holds, K the sum of their
         rounded steps, each one slot at least (right for a clock grossly off the configured
-        period, wrong when jitter puts one step near half a period) or the span rounded (right for a plausible clock,
-        however they jitter), or it is their median step over the whole periods in it (right
-        when the first or last slot is far off, which tilts every span): of the candidates,
-        the one that puts the slot starts in phase (the largest circular mean resultant) wins,
-        and the phase is that circular mean."""
+        period, wrong when jitter puts one step near half a period) or the span rounded
+        (right for a plausible clock, however they jitter), or it is their median step over
+        the whole periods in it (right when the first or last slot is far off, which tilts
+        every span): of the candidates, the one that puts the slot starts in phase (the
+        largest circular mean resultant) wins, and the phase is that circular mean."""
         use = t[ok] if np.count_nonzero(ok) >= 2 else t
         span = float(use[-1] - use[0])
         direct = round(span / self.nominal_ns)
