@@ -92,3 +92,11 @@ def test_the_runs_last_sampled_slot_spanning_two_slots_is_not_ok():
     end[-1] += P  # a missed trigger at its end
     got = SlotClock(P).index(_slots(t, end=end), final=True)
     assert got["ok"].tolist() == [True] * 39 + [False]
+
+
+def test_a_clock_that_saw_no_slot_reports_the_configured_clock():
+    clock = SlotClock(P)
+    clock.index(_slots([]), final=True)
+    assert clock.stats() == {"clock_period_ns": 1000.0, "clock_ppm": 0.0,
+                             "clock_jitter_ns_rms": 0.0}
+    assert clock.fit_slots == 0
