@@ -135,3 +135,17 @@ def test_a_rescued_slot_does_not_feed_the_fit(offset):
     assert expected(t)[50] == 50  # the rule rescues it
     assert clock.fit_slots == 199
     assert clock.jitter_ns == 0.0 and clock.period_ns == P
+
+
+def test_a_slot_exactly_fit_window_off_feeds_the_fit():
+    # a second trigger 0.35 periods after slot 39, the last of a chunk: on an exact clock the
+    # refitted line passes through slot 39 (t_ref = its start), so its offset is 350 / 1000,
+    # the double nearest 0.35, which is FIT_WINDOW itself; it collides with slot 39, with no
+    # free index beside it, so it keeps index 39 and feeds the fit (|offset| <= FIT_WINDOW)
+    assert SlotClock.FIT_WINDOW == 350 / P
+    t = _run({}, count=60)
+    t = np.insert(t, 40, t[39] + 350)
+    n, clock = numbered(t)
+    np.testing.assert_array_equal(n, expected(t))
+    assert n[39] == n[40] == 39
+    assert clock.fit_slots == len(t) and clock.jitter_ns > 0
