@@ -105,21 +105,34 @@ def test_a_clock_30_percent_slow_with_a_repeated_start_is_numbered_by_its_steps(
     assert _start(t).period_ns == 1300.0
 
 
-def test_a_clock_2_percent_fast_whose_steps_mislead_takes_the_span_rounded_less_one():
-    # two steps round wrong (jitter ±0.3 periods): the steps say 30 periods, the span rounded 32,
-    # the starts are in phase with 31
-    t = np.round(N * 1020.0).astype(np.int64)
-    t[10] += 300
-    t[11] -= 300
-    assert _start(t).period_ns == 1020.0
+def _counts(t):
+    """(the steps rounded, each one slot at least; the span rounded), in periods."""
+    return (sum(max(round(g / NOMINAL), 1) for g in np.diff(t)), round((t[-1] - t[0]) / NOMINAL))
 
 
-def test_a_clock_2_percent_slow_whose_steps_mislead_takes_the_span_rounded_plus_one():
-    # the mirror case: the steps and the span rounded both say 30 periods, the starts say 31
-    t = np.round(N * 980.0).astype(np.int64)
-    t[10] += 300
-    t[11] -= 300
-    assert _start(t).period_ns == 980.0
+def _jittered(period, seed):
+    """32 starts of a clock at ``period`` with 20 ns rms jitter, so that the median step is a
+    few ns off while the span over 31 periods is within about 1 ns."""
+    return np.round(N * period + np.random.default_rng(seed).normal(0, 20, 32)).astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_clock_2_percent_slow_whose_steps_mislead_takes_the_span_rounded_less_one(seed):
+    # slot 10 0.53 periods late: its step in rounds to 2 and the one out to 1, so the steps
+    # say 32 periods, as does the span rounded; the starts are in phase with 31
+    t = _jittered(1020.0, seed)
+    t[10] += 540
+    assert _counts(t) == (32, 32)
+    assert _start(t).period_ns == (t[-1] - t[0]) / 31
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_clock_2_percent_fast_whose_steps_mislead_takes_the_span_rounded_plus_one(seed):
+    # the mirror case: the steps say 32 periods (as above), the span rounded 30, the starts 31
+    t = _jittered(980.0, seed)
+    t[10] += 540
+    assert _counts(t) == (32, 30)
+    assert _start(t).period_ns == (t[-1] - t[0]) / 31
 
 
 def test_two_slots_a_period_apart_fit_any_whole_number_of_periods_and_take_the_nearest():
