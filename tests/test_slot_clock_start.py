@@ -243,3 +243,28 @@ def test_a_refit_of_one_slot_puts_the_line_through_it():
     clock._refit()
     assert (clock._n_ref, clock._t_ref, clock.period_ns) == (40, 40_007.0, 1000.0)
     assert clock.fit_slots == 1 and SlotClock.MIN_CHUNK <= clock._left <= SlotClock.MAX_CHUNK
+
+
+def test_a_repeated_stamp_then_one_period_is_one_period():
+    # starts at 0, 0 and 1000 ns: one period (K = 1) and half of one (K = 2, the median step's
+    # 500 ns) put all three in phase; the one nearest the configured period wins
+    assert _start([0, 0, 1000]).period_ns == 1000.0
+
+
+def test_one_slot_takes_no_median_of_no_step():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        clock = _start([5000])
+    assert clock.period_ns == 1000.0
+
+
+@pytest.mark.parametrize("period", [1000, 1030, 970])
+def test_the_candidates_are_ranked_by_the_resultant_whatever_the_phase(period):
+    # the first start 0.25 periods early: the others sit a quarter turn from it, so the
+    # resultant of the right period is all sine (its cosine mean is 1/32 + 31/32 · cos 90°);
+    # 3 % off, the right period (the median step) is not the first candidate tried
+    t = N * period + 5
+    t[0] -= period // 4
+    clock = _start(t)
+    assert clock.period_ns == period
+    assert _phase_error(clock, 5, period) < 0.01
