@@ -72,9 +72,21 @@ def test_a_new_file_probes_for_its_planes_twice_its_config_and_512_kib(tmp_path,
     assert probed == [int(np.prod(planes)) + 2 * len(config.encode()) + 256 * KIB + CLOSE]
 
 
+_DEFAULT_SIGNALS = """
+import signal, time
+for sig in signal.valid_signals():
+    try:
+        signal.signal(sig, signal.SIG_DFL)
+    except (OSError, ValueError):
+        pass
+"""
+
+
 def test_reading_a_running_file_leaves_its_writer_alone(tmp_path):
-    # whether the writer lives is asked of the system (signal 0), never told to it
-    writer = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    # whether the writer lives is asked of the system (signal 0), never told to it; the writer
+    # takes every signal's default action, even where this test runs with some ignored (under
+    # nohup, SIGHUP is, and a child inherits that)
+    writer = subprocess.Popen([sys.executable, "-c", _DEFAULT_SIGNALS + "time.sleep(60)"])
     try:
         _left_running(tmp_path / "run.h5", writer_pid=writer.pid)
         assert read_run(tmp_path / "run.h5").status == "running"
