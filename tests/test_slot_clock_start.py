@@ -117,21 +117,16 @@ def _jittered(period, seed):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_clock_2_percent_slow_whose_steps_mislead_takes_the_span_rounded_less_one(seed):
+@pytest.mark.parametrize("period, counts", [(1020.0, (32, 32)), (980.0, (32, 30))],
+                         ids=["2 % slow: the span rounded less one", "2 % fast: plus one"])
+def test_a_clock_whose_steps_mislead_takes_the_span_over_the_periods_in_phase(period, counts,
+                                                                              seed):
     # slot 10 0.53 periods late: its step in rounds to 2 and the one out to 1, so the steps
-    # say 32 periods, as does the span rounded; the starts are in phase with 31
-    t = _jittered(1020.0, seed)
+    # say 32 periods; the span rounded says 32 (2 % slow) or 30 (2 % fast); the starts are in
+    # phase with 31
+    t = _jittered(period, seed)
     t[10] += 540
-    assert _counts(t) == (32, 32)
-    assert _start(t).period_ns == (t[-1] - t[0]) / 31
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_clock_2_percent_fast_whose_steps_mislead_takes_the_span_rounded_plus_one(seed):
-    # the mirror case: the steps say 32 periods (as above), the span rounded 30, the starts 31
-    t = _jittered(980.0, seed)
-    t[10] += 540
-    assert _counts(t) == (32, 30)
+    assert _counts(t) == counts
     assert _start(t).period_ns == (t[-1] - t[0]) / 31
 
 
