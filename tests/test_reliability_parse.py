@@ -134,12 +134,14 @@ def test_sequence_datasets_that_hide_their_data_are_refused(good_sequence, tmp_p
 
 
 @pytest.mark.parametrize("case", sorted(HIDING))
-@pytest.mark.parametrize("name", ["centroid", "valid", "schedule", "patterns/scale"])
+@pytest.mark.parametrize("name", ["centroid", "valid", "schedule", "patterns/scale",
+                                  "patterns/binary"])
 def test_run_file_datasets_that_hide_their_data_are_refused(good_run, tmp_path, name, case):
     path, words = _broken(good_run, tmp_path, name, case)
     with pytest.raises(RunFileError) as info:
         read_run(path)
     assert info.value.field == "/" + name and words in str(info.value), info.value
+    assert str(path) in str(info.value)  # the error names the file
 
 
 def _soft_link_to_a_copy(f, name, data, tmp):
