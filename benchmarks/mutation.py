@@ -17,10 +17,13 @@ and error-message text (lines starting with ``raise`` are not mutated; the condi
 raise are).
 
 ``--modules`` takes dotted names or prefixes of them (``contracts.timeline`` is its three files);
-without it every module runs. mutmut keeps its results in ``mutants/`` (ignored by git) and
-re-tests only what changed since, so runs add up: a module at a time is fine.
-``--max-minutes`` stops mutmut after that long (the rest stays "not checked"); ``--no-run``
-only reports what ``mutants/`` holds.
+without it every module runs. mutmut keeps its results in ``mutants/`` (ignored by git); a run
+tests only the mutants without a result there (benchmarks/mutmut_unchecked.py): those of
+functions whose code or tests changed, the survivors a new test file may kill, and those a
+run cut off did not reach. So runs add up: a module at a time is fine, and a run stopped by
+``--max-minutes`` (the rest stays "not checked") goes on where it stopped next time.
+``--again`` re-tests every mutant of the modules; ``--no-run`` only reports what
+``mutants/`` holds.
 
 Output (``--json``): ``{"modules": {name: {"killed", "survived", "equivalent", "score", ...}},
 "killed", "survived", "equivalent", "score", "survivors": [...]}``, every surviving mutant with
@@ -96,12 +99,17 @@ def select(modules: dict[str, Path], wanted: str | None) -> dict[str, Path]:
     return out
 
 
-def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children: int) -> dict:
-    """``mutmut run`` on the modules' mutants, stopped after ``max_minutes``."""
+def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children: int,
+               again: bool = False) -> dict:
+    """``mutmut run`` on the modules' mutants that have no result (``again``: on all of
+    them), stopped after ``max_minutes``."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                POCL_CACHE_DIR=os.environ.get("POCL_CACHE_DIR", str(ROOT / ".pocl-cache")))
     globs = [f"{name}.*" for name in modules]
-    cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *globs]
+    # mutmut re-tests every mutant a name matches; benchmarks/mutmut_unchecked.py narrows the
+    # names to the mutants without a result, so that a run cut off goes on where it stopped
+    runner = ["-m", "mutmut"] if again else [str(ROOT / "benchmarks" / "mutmut_unchecked.py")]
+    cmd = [sys.executable, *runner, "run", "--max-children", str(max_children), *globs]
     t0 = time.monotonic()
     log = ROOT / "mutants" / "mutmut-run.log"  # mutmut's own output, for when it fails
     log.parent.mkdir(exist_ok=True)
@@ -210,9 +218,13 @@ def main(argv=None) -> int:
                         help="stop mutmut after this long (default: no limit)")
     parser.add_argument("--max-children", type=int, default=2, help="parallel mutant workers")
     parser.add_argument("--no-run", action="store_true", help="only report mutants/ as it is")
+    parser.add_argument("--again", action="store_true",
+                        help="re-test every mutant of the modules, not only those without a "
+                             "result")
     args = parser.parse_args(argv)
     modules = select(module_files(), args.modules)
-    run = None if args.no_run else run_mutmut(modules, args.max_minutes, args.max_children)
+    run = None if args.no_run else run_mutmut(modules, args.max_minutes, args.max_children,
+                                                  args.again)
     result = report(modules)
     if run:
         result["run"] = run
