@@ -40,3 +40,37 @@ def test_a_device_without_double_precision_leaves_the_raster_unavailable(fresh, 
     assert raster._context() is None
     assert raster.available() is False
     assert fresh["why"] == "Tiny GPU has no double precision"
+
+
+def _first_device():
+    """The device pyopencl's create_some_context(interactive=False) takes without
+    PYOPENCL_CTX: the first platform's first device (None: no platform or no device)."""
+    try:
+        platforms = pyopencl.get_platforms()
+    except pyopencl.Error:
+        return None
+    for platform in platforms[:1]:
+        devices = platform.get_devices()
+        return devices[0] if devices else None
+    return None
+
+
+def test_the_raster_is_available_where_pyopencl_has_a_device_with_double_precision(fresh,
+                                                                                   monkeypatch):
+    """The raster tests skip without a device; this one says when they must not: a context
+    that fails to be made (and so turns every raster test into a skip) fails here."""
+    monkeypatch.delenv("PYOPENCL_CTX", raising=False)
+    device = _first_device()
+    if device is None:
+        pytest.skip("no OpenCL platform or device: the raster cannot be available")
+    fp64 = "cl_khr_fp64" in device.extensions.split()
+    assert raster.available() is fp64
+    assert raster.available(None, raster.MAX_SS) is fp64
+    assert raster.available(None, raster.MAX_SS + 1) is False
+    if fp64:
+        cl, ctx, queue = raster._context()
+        assert cl is pyopencl and ctx.devices[0].name == device.name
+        assert queue.context == ctx and "why" not in fresh
+        assert raster._context()[1] is ctx  # made once
+    else:
+        assert fresh["why"] == f"{device.name.strip()} has no double precision"
