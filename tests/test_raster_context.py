@@ -9,7 +9,7 @@ import types
 import pyopencl
 import pytest
 
-from sequences import raster
+from sequences import raster, shapes
 
 
 @pytest.fixture
@@ -67,6 +67,15 @@ def test_the_raster_is_available_where_pyopencl_has_a_device_with_double_precisi
     assert raster.available() is fp64
     assert raster.available(None, raster.MAX_SS) is fp64
     assert raster.available(None, raster.MAX_SS + 1) is False
+    for cls in (shapes.Disk, shapes.Rectangle, shapes.Ellipse):  # the convex ones raster.cl draws
+        assert raster.available(types.SimpleNamespace(shape=object.__new__(cls))) is fp64
+    assert raster.available(types.SimpleNamespace(shape=object.__new__(shapes.Sprite))) is False
+    was = raster.use_device(False)
+    try:
+        assert raster.available() is False and raster.available(None, 1) is False
+    finally:
+        raster.use_device(was)
+    assert raster.available() is fp64
     if fp64:
         cl, ctx, queue = raster._context()
         assert cl is pyopencl and ctx.devices[0].name == device.name
