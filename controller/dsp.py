@@ -37,9 +37,9 @@ def triple_centroids(triples: np.ndarray, scale: np.ndarray, *, min_m00: float =
     scale = scale[:3]
     if background is not None:
         background = np.asarray(background, dtype=np.float64)[:3]
-    if background is not None:
-        t = t - np.asarray(background, dtype=np.float64)
     with np.errstate(over="ignore", invalid="ignore"):  # beyond float64: not finite, invalid
+        if background is not None:
+            t = t - np.asarray(background, dtype=np.float64)
         moments = t * np.asarray(scale, dtype=np.float64)
     m00 = moments[:, 0]
     finite = np.all(np.isfinite(moments), axis=1)
