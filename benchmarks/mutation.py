@@ -36,7 +36,7 @@ mutant is reported under ``stale_equivalents`` and counts as a survivor.
 score = killed / (killed + survived). Exit status 0 when every selected module was fully
 checked and scores >= 90 %, else 1.
 
-Cost and when to run it: the whole set is ~5400 mutants (1300 of them the firmware's), many
+Cost and when to run it: the whole set is ~6000 mutants (1400 of them the firmware's), many
 hours on 2 cores from a cold ``mutants/``; after a change only the touched functions are
 re-tested. It is not part of the pytest suite; .ci/run runs a fast subset (the blur and the
 clock, a few minutes); run the rest before merging changes to the modules above
