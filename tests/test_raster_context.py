@@ -47,12 +47,10 @@ def _first_device():
     PYOPENCL_CTX: the first platform's first device (None: no platform or no device)."""
     try:
         platforms = pyopencl.get_platforms()
-    except pyopencl.Error:
+        devices = platforms[0].get_devices() if platforms else []
+    except pyopencl.Error:  # no ICD, or a platform without devices
         return None
-    for platform in platforms[:1]:
-        devices = platform.get_devices()
-        return devices[0] if devices else None
-    return None
+    return devices[0] if devices else None
 
 
 def test_the_raster_is_available_where_pyopencl_has_a_device_with_double_precision(fresh,
