@@ -12,15 +12,29 @@ there, a filter that the optional ``hdf5plugin`` package provides) and refuses t
 
 The sequence reader (sequences.sequence_file) and the run-file reader (controller.run_file)
 take every dataset through it.
+
+Nothing a file holds is trusted for being there: ``read_text`` reads a text attribute (or a
+scalar string dataset) with its size bounded before HDF5 allocates it and its bytes decoded
+strictly as UTF-8 (``decode_text``, which the sweep journal's lines use too); ``as_int`` and
+``int_array`` range-check integers before any cast (no wrap-around to int32, no
+OverflowError); ``unstored_reads_lit`` says when chunks never written read as light (a
+non-zero fill value), so a reader checks a /bbox against them too. ``open_failure`` words
+HDF5's refusal to open a file (in use by another writer, truncated, damaged) with its fix.
 """
 
 from __future__ import annotations
 
+import functools
 import os
+import re
+import struct
 from collections.abc import Callable
 from pathlib import Path
 
 import h5py
+import numpy as np
+
+from contracts.limits import MAX_TOML_BYTES
 
 Refuse = Callable[[str, str], Exception]
 """``error(field, message)``: the reader's own exception (it names the file)."""
@@ -127,3 +141,229 @@ def _filter_available(code: int) -> bool:
 def _reason(exc: Exception) -> str:
     text = str(exc)
     return "it leads back to itself" if "too many links" in text else text
+
+
+# -- text: bounded before it is read, decoded strictly ------------------------------------------
+
+MAX_TEXT_BYTES = MAX_TOML_BYTES
+"""Largest text attribute or string dataset read (a scene's or a run's TOML text)."""
+
+
+def decode_text(raw: bytes, field: str, error: Refuse) -> str:
+    """``raw`` as UTF-8, strictly; ``error(field, ...)`` naming the first bad byte."""
+    try:
+        return bytes(raw).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        bad = raw[exc.start:exc.start + 1].hex()
+        raise error(field, f"is not UTF-8 text (byte 0x{bad} at offset {exc.start}): write "
+                           "it again as UTF-8") from None
+
+
+def read_text(node, name: str, error: Refuse, *, field: str | None = None,
+              max_bytes: int = MAX_TEXT_BYTES) -> str | None:
+    """The text attribute ``name`` of ``node`` (a file, group or dataset), None when absent;
+    its size is checked from what the file declares (a fixed-length string's storage, a
+    variable-length one's global heap) before HDF5 reads it, and its bytes are decoded
+    strictly. ``error(field, message)`` for anything else (not text, not one string, too
+    long, not UTF-8); ``field`` defaults to ``attr <name>``."""
+    field = field or f"attr {name}"
+    if name not in node.attrs:
+        return None
+    attr = node.attrs.get_id(name)
+    raw = _read_string(attr.get_type(), attr.shape, node.file, field, error, max_bytes,
+                       lambda out, mtype: attr.read(out, mtype=mtype))
+    return decode_text(raw, field, error)
+
+
+def read_text_dataset(ds: h5py.Dataset, field: str, error: Refuse, *,
+                      max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """A scalar string dataset (a run's /config) as ``read_text`` reads an attribute."""
+    raw = _read_string(ds.id.get_type(), ds.shape, ds.file, field, error, max_bytes,
+                       lambda out, mtype: ds.id.read(h5py.h5s.ALL, h5py.h5s.ALL, out,
+                                                     mtype=mtype))
+    return decode_text(raw, field, error)
+
+
+def _read_string(htype, shape, f: h5py.File, field: str, error: Refuse, max_bytes: int,
+                 read) -> bytes:
+    """The bytes of one string (shape () or (1,)), fixed or variable length, bounded first."""
+    if not isinstance(htype, h5py.h5t.TypeStringID) or tuple(shape) not in ((), (1,)):
+        raise error(field, f"must be one text string, got {_describe(htype, shape)}; write it "
+                           "as a string")
+    variable = htype.is_variable_str()
+    size = largest_heap_object(f) if variable else htype.get_size()
+    if size > max_bytes:
+        what = ("the file holds a variable-length string of" if variable else "declares")
+        raise error(field, f"{what} {size:,} bytes, more than the limit of {max_bytes:,} for "
+                           "a text field: write it shorter (a TOML text is at most "
+                           f"{MAX_TOML_BYTES >> 20} MiB)")
+    if variable:
+        out = np.empty(shape, dtype=object)
+        read(out, h5py.h5t.py_create(h5py.string_dtype("ascii")))  # bytes, not decoded
+    else:
+        out = np.empty(shape, dtype=f"S{max(htype.get_size(), 1)}")
+        read(out, htype)
+    value = out.reshape(-1)[0]
+    return value if isinstance(value, bytes) else bytes(value)
+
+
+def _describe(htype, shape) -> str:
+    kind = {h5py.h5t.INTEGER: "integer", h5py.h5t.FLOAT: "float", h5py.h5t.STRING: "string",
+            h5py.h5t.COMPOUND: "compound", h5py.h5t.ENUM: "enum"}.get(htype.get_class(),
+                                                                        "non-text")
+    return f"{kind} data of shape {tuple(shape)}"
+
+
+def largest_heap_object(f: h5py.File) -> int:
+    """An upper bound on any variable-length string ``f`` holds, without reading one: the
+    file's size when it is small, else the largest object of its global heap collections
+    (where HDF5 keeps variable-length data), found by their "GCOL" signature."""
+    size = f.id.get_filesize()
+    if size <= MAX_TEXT_BYTES:
+        return size
+    try:
+        st = os.stat(f.filename)
+        return _largest_in_heaps(f.filename, st.st_ino, st.st_size, st.st_mtime_ns)
+    except (OSError, ValueError):
+        return size  # not a plain file on disk (a file object): the size bounds it
+
+
+_GCOL = struct.Struct("<4sB3sQ")  # signature, version 1, reserved, collection size
+_HEAP_OBJECT = struct.Struct("<HH4sQ")  # index (0: free space), refcount, reserved, size
+
+
+@functools.lru_cache(maxsize=16)
+def _largest_in_heaps(path: str, _inode: int, size: int, _mtime_ns: int) -> int:
+    """The largest global-heap object of the file at ``path`` (0 when none); the other
+    arguments key the cache to one version of the file. Read in blocks of _SCAN_BYTES (not
+    mapped), so the scan of a large file costs no memory."""
+    largest = 0
+    with open(path, "rb", buffering=0) as fh:
+        fd, offset, tail = fh.fileno(), 0, b""
+        while offset < size:
+            block = tail + os.pread(fd, _SCAN_BYTES, offset)
+            base = offset - len(tail)
+            at = block.find(b"GCOL")
+            while at >= 0:
+                largest = max(largest, _collection_largest(fd, base + at, size))
+                at = block.find(b"GCOL", at + 1)
+            offset += _SCAN_BYTES
+            tail = block[-3:]  # a signature across two blocks
+    return largest
+
+
+_SCAN_BYTES = 8 << 20
+
+
+def _collection_largest(fd: int, at: int, file_size: int) -> int:
+    """The largest object of the collection at ``at`` (0 when it is not a collection)."""
+    header = os.pread(fd, _GCOL.size, at)
+    if len(header) < _GCOL.size:
+        return 0
+    _sig, version, reserved, length = _GCOL.unpack(header)
+    if version != 1 or reserved != b"\0\0\0" or not 16 <= length <= file_size - at:
+        return 0  # "GCOL" inside other data
+    largest, pos, end = 0, at + _GCOL.size, at + length
+    while pos + _HEAP_OBJECT.size <= end:
+        index, _refs, _reserved, object_size = _HEAP_OBJECT.unpack(
+            os.pread(fd, _HEAP_OBJECT.size, pos))
+        if index == 0:
+            break  # the free space: the last entry
+        if object_size > end - pos:
+            return length  # inconsistent: the collection itself bounds it
+        largest = max(largest, object_size)
+        pos += _HEAP_OBJECT.size + -(-object_size // 8) * 8
+    return largest
+
+
+# -- integers: range-checked before any cast ----------------------------------------------------
+
+def as_int(value, field: str, error: Refuse, lo: int, hi: int) -> int | None:
+    """An integer scalar read from a file as int, within [lo, hi]; None when ``value`` is
+    None (absent). ``error`` for a non-integer (bool, float, text, an array of several)
+    or one out of range; the check is made on the exact value (Python ints)."""
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray) and value.size == 1:
+        value = value.reshape(-1)[0]
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise error(field, f"must be an integer, got {value!r}")
+    number = int(value)  # exact for every numpy integer width
+    if not lo <= number <= hi:
+        raise error(field, f"is {number}, outside [{lo}, {hi}]")
+    return number
+
+
+def int_array(values, field: str, error: Refuse, dtype, lo: int | None = None,
+              hi: int | None = None) -> np.ndarray:
+    """An array read from a file as ``dtype`` (an integer dtype), every value whole and
+    within [lo, hi] (default: the dtype's range) before the cast, so nothing wraps."""
+    values = np.asarray(values)
+    info = np.iinfo(dtype)
+    lo = info.min if lo is None else max(lo, info.min)
+    hi = info.max if hi is None else min(hi, info.max)
+    if values.dtype.kind not in "iuf":
+        raise error(field, f"must be integers, got {values.dtype}")
+    if values.size:
+        if values.dtype.kind == "f":
+            whole = np.isfinite(values) & (values == np.round(values))
+            if not whole.all():
+                bad = values.reshape(-1)[np.argmin(whole.reshape(-1))]
+                raise error(field, f"holds {bad!r}, not a whole number")
+        low, high = values.min(), values.max()
+        for bound in (low, high):
+            if not lo <= int(bound) <= hi:
+                raise error(field, f"holds {int(bound)}, outside [{lo}, {hi}] (a "
+                                   f"{np.dtype(dtype)} value here)")
+    return values.astype(dtype)
+
+
+# -- what a reader must not assume -------------------------------------------------------------
+
+def unstored_reads_lit(ds: h5py.Dataset) -> bool:
+    """Whether chunks never written read as anything but 0 (a non-zero fill value): then a
+    stored chunk index does not tell where the light is."""
+    fill = ds.fillvalue
+    try:
+        return bool(np.any(np.asarray(fill) != 0))
+    except (TypeError, ValueError):
+        return True
+
+
+_LOCKED = re.compile(r"unable to lock file", re.IGNORECASE)
+
+
+def open_failure(path, exc: OSError) -> str | None:
+    """HDF5's refusal to open ``path`` worded with its fix, for the causes that are not a
+    damaged file (None for the others): a file another process holds open for writing."""
+    if not _LOCKED.search(str(exc)):
+        return None
+    pid = lock_holder(path)
+    who = f"pid {pid}" if pid else "its pid unknown"
+    return (f"is in use by another process that holds it open for writing ({who}): wait for "
+            "it to finish (or close it there), then read it again")
+
+
+def lock_holder(path) -> int | None:
+    """The pid of a process holding a lock on ``path`` (from /proc/locks), or None."""
+    try:
+        st = os.stat(path)
+        with open("/proc/locks", encoding="ascii", errors="replace") as fh:
+            lines = fh.read(1 << 20).splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        fields = line.split()
+        if "->" in fields:  # a waiter, not the holder
+            continue
+        for i, part in enumerate(fields):
+            dev_ino = part.split(":")
+            if len(dev_ino) == 3 and i >= 1 and fields[i - 1].isdigit():
+                try:
+                    major, minor, inode = (int(dev_ino[0], 16), int(dev_ino[1], 16),
+                                           int(dev_ino[2]))
+                except ValueError:
+                    continue
+                if inode == st.st_ino and os.makedev(major, minor) == st.st_dev:
+                    return int(fields[i - 1])
+    return None

@@ -33,8 +33,14 @@ import numpy as np
 
 from contracts import geometry
 from contracts.files import atomic_path, refuse_existing
-from contracts.hdf5_inputs import get_checked
-from contracts.limits import MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
+from contracts.hdf5_inputs import (
+    get_checked,
+    int_array,
+    open_failure,
+    read_text,
+    unstored_reads_lit,
+)
+from contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
 from sequences import measure
 from sequences.frames import ChunkedFrames
 
@@ -198,15 +204,17 @@ def _open_h5(path: Path) -> h5py.File:
     try:
         return h5py.File(path, "r")
     except OSError as exc:
+        in_use = open_failure(path, exc)  # another writer holds it: not a damaged file
+        if in_use:
+            raise SequenceFileError(path, "file", in_use) from None
         raise SequenceFileError(path, "file", f"cannot be read as HDF5 (truncated or damaged?): "
                                               f"{exc}; write it again") from None
 
 
-def _text_attr(value) -> str | None:
-    """An HDF5 string attribute as str (h5py may hand back bytes)."""
-    if isinstance(value, bytes):
-        return value.decode("utf-8")
-    return value if isinstance(value, str) else None
+def _text_attr(path: Path, node, name: str, field: str | None = None) -> str | None:
+    """A text attribute, bounded and strictly UTF-8 (contracts.hdf5_inputs.read_text)."""
+    return read_text(node, name, lambda where, msg: SequenceFileError(path, where, msg),
+                     field=field)
 
 
 def _int_attr(attrs, name):
@@ -221,7 +229,7 @@ def _int_attr(attrs, name):
 
 def _check_header(path: Path, f: h5py.File) -> int:
     """Validate the root attrs; returns frame_period_ns."""
-    fmt = _text_attr(f.attrs.get("format"))
+    fmt = _text_attr(path, f, "format")
     if fmt != FORMAT:
         raise SequenceFileError(path, "attr format", f'must be "{FORMAT}", got {fmt!r}; this is '
                                                       "not a dmdbench sequence file")
@@ -233,9 +241,9 @@ def _check_header(path: Path, f: h5py.File) -> int:
         raise SequenceFileError(path, "attr format_version", f"file has version {version}, this "
                                 f"dmdbench reads up to {FORMAT_VERSION}: upgrade dmdbench")
     period_ns = _int_attr(f.attrs, "frame_period_ns")
-    if period_ns is None or period_ns <= 0:
+    if period_ns is None or not 0 < period_ns <= MAX_PERIOD_NS:
         raise SequenceFileError(path, "attr frame_period_ns", "required: the frame period as an "
-                                "integer number of ns > 0, got "
+                                f"integer number of ns in (0, {MAX_PERIOD_NS:,}], got "
                                 f"{f.attrs.get('frame_period_ns')!r}")
     return period_ns
 
@@ -247,7 +255,7 @@ def _read_frames(path: Path, f: h5py.File) -> tuple[h5py.Dataset, str]:
     if not isinstance(ds, h5py.Dataset):
         raise SequenceFileError(path, "/frames", "required dataset is missing: (F, 768, 128) "
                                 "packed binary or (F, 768, 1024) uint8")
-    packing = _text_attr(ds.attrs.get("packing"))
+    packing = _text_attr(path, ds, "packing", "/frames attr packing")
     if packing not in measure.PACKINGS:
         raise SequenceFileError(path, "/frames attr packing", "must be one of "
                                 f"{', '.join(measure.PACKINGS)}, got {packing!r}")
@@ -290,7 +298,11 @@ def _read_optional(path: Path, f: h5py.File, name: str, shape: tuple, dtype) -> 
         got = f"shape {ds.shape}, dtype {ds.dtype}" if isinstance(ds, h5py.Dataset) else "a group"
         raise SequenceFileError(path, f"/{name}", f"must be a numeric {shape} dataset, got {got}; "
                                 "remove it to have it recomputed from the frames")
-    return np.asarray(ds[()], dtype=dtype)
+    values = ds[()]
+    if np.dtype(dtype).kind in "iu":  # range-checked before the cast: nothing wraps
+        return int_array(values, f"/{name}", lambda field, msg: SequenceFileError(
+            path, field, f"{msg}; remove it to have it recomputed from the frames"), dtype)
+    return np.asarray(values, dtype=dtype)
 
 
 def _check_bbox(path: Path, bbox: np.ndarray, lit: np.ndarray, frames=None) -> None:
@@ -423,9 +435,9 @@ def read_sequence(path) -> Sequence:
             bbox = _read_optional(path, f, "bbox", (n, 4), np.int32)
             truth = _read_optional(path, f, "truth/centroid_grid", (n, 2), np.float64)
             second = _read_optional(path, f, "truth/second_moments", (n, 3), np.float64)
-            scene = _text_attr(f.attrs.get("scene"))
+            scene = _text_attr(path, f, "scene")
             band = _band_rows(ds)
-            suspects = (None if bbox is None or band is None
+            suspects = (None if bbox is None or band is None or unstored_reads_lit(ds)
                         else _frames_with_bands_outside(ds, bbox, band))
         except OSError as exc:
             raise SequenceFileError(path, "file", f"cannot be read (truncated or damaged?): "
