@@ -30,13 +30,16 @@ import h5py
 import numpy as np
 
 from contracts.files import OutputClaim, held_claim
-from contracts.hdf5_inputs import get_checked
+from contracts.hdf5_inputs import as_int, get_checked, open_failure, read_text, read_text_dataset
 from contracts.limits import DMD_COLS, DMD_ROWS, MAX_PROGRAM_STEPS, MAX_RUN_SAMPLES
 from controller.plausibility import codes_text
 
 FORMAT = "dmdbench.run"
 FORMAT_VERSION = 1
 _REASON_LEN = 512
+_MAX_ATTR_BYTES = 1 << 20  # a non-text root attribute larger than this is not one we wrote
+MAX_PID = 1 << 22
+"""Largest process id (Linux's pid_max ceiling): a writer_pid beyond is not a process."""
 CHUNK_ROWS = 4096
 CLOSE_RESERVE = 256 << 10
 """Bytes of disk kept allocated past the data, so that an aborted file can still be closed
@@ -419,6 +422,9 @@ def read_run(path, *, load_patterns: bool = True) -> Run:
         with _open(path) as f:
             return _read(path, f, load_patterns)
     except (OSError, KeyError, RuntimeError, TypeError) as exc:  # h5py's ways of saying damaged
+        in_use = open_failure(path, exc) if isinstance(exc, OSError) else None
+        if in_use:  # held open by another writer: not a damaged file
+            raise RunFileError(path, "file", in_use) from None
         raise RunFileError(path, "file", f"cannot be read (truncated or damaged?): {exc}") from exc
 
 
@@ -442,20 +448,62 @@ def _open(path: Path) -> h5py.File:
 
 
 def _read(path, f, load_patterns) -> Run:
-    attrs = {k: _text(v) for k, v in f.attrs.items()}
+    attrs = _read_attrs(path, f)
     _check_attrs(path, attrs)
     for name in (*REQUIRED, *STREAMS, "patterns/binary"):  # links and sources that hide data
         found = get_checked(f, name, lambda field, msg: RunFileError(path, field, msg))
         if found is None and name in REQUIRED:
             raise RunFileError(path, f"/{name}", "required dataset is missing")
     _check_streams(path, f, attrs["status"])
-    if attrs["status"] == "running" and not _writer_alive(attrs):
-        attrs["status"] = "aborted"
-        attrs["status_reason"] = (f"writer process {attrs.get('writer_pid')} ended without "
-                                  "closing the file (killed?); every flushed block is kept")
+    if attrs["status"] == "running":
+        _check_writer(path, attrs)
     streams = {name: f[name][()] for name in STREAMS if name in f}
     binary = f["patterns/binary"][()] if load_patterns and "patterns/binary" in f else None
-    return Run(str(path), attrs, _text(f["config"][()]), binary, f["patterns/scale"][()], streams)
+    config = read_text_dataset(f["config"], "/config", _error_of(path))
+    return Run(str(path), attrs, config, binary, f["patterns/scale"][()], streams)
+
+
+def _error_of(path):
+    return lambda field, message: RunFileError(path, field, message)
+
+
+def _read_attrs(path, f) -> dict:
+    """The root attributes, each bounded before it is read: text through read_text (strict
+    UTF-8, its size checked first), anything else at most _MAX_ATTR_BYTES."""
+    attrs = {}
+    for name in f.attrs:
+        attr = f.attrs.get_id(name)
+        if isinstance(attr.get_type(), h5py.h5t.TypeStringID):
+            attrs[name] = read_text(f, name, _error_of(path), field=f"attrs.{name}")
+            continue
+        if attr.get_storage_size() > _MAX_ATTR_BYTES:
+            raise RunFileError(path, f"attrs.{name}", f"declares {attr.get_storage_size():,} "
+                               f"bytes, more than a run file's attribute holds "
+                               f"({_MAX_ATTR_BYTES:,}); remove it")
+        attrs[name] = _text(f.attrs[name])
+    return attrs
+
+
+def _check_writer(path, attrs) -> None:
+    """A file still ``running`` whose writer is gone (or cannot be named) is reported
+    aborted; its writer_pid is range-checked before it is signalled (never a pid <= 0). A
+    writer on another host cannot be checked: its status is trusted."""
+    if attrs.get("writer_host") != socket.gethostname():
+        return
+    try:
+        pid = as_int(attrs.get("writer_pid"), "attrs.writer_pid", _error_of(path), 1, MAX_PID)
+    except RunFileError as exc:
+        pid, why = None, str(exc).rpartition(": ")[2]
+    else:
+        why = "is missing" if pid is None else ""
+    if pid is not None and _writer_alive(pid):
+        return
+    attrs["status"] = "aborted"
+    attrs["status_reason"] = (
+        f"writer process {pid} ended without closing the file (killed?); every flushed block "
+        "is kept" if pid is not None else
+        f"the file says running but its writer_pid {why}, so its writer cannot be checked: "
+        "read as aborted; every flushed block is kept")
 
 
 def _check_attrs(path, attrs) -> None:
@@ -516,12 +564,11 @@ def _check_streams(path, f, status: str) -> None:
                                f"{lengths}; the file was altered after it was written")
 
 
-def _writer_alive(attrs) -> bool:
-    if attrs.get("writer_host") != socket.gethostname():
-        return True  # cannot tell; trust the status
+def _writer_alive(pid: int) -> bool:
+    """Whether process ``pid`` (>= 1) of this host is alive."""
     try:
-        os.kill(int(attrs.get("writer_pid", -1)), 0)
-    except (ProcessLookupError, ValueError):
+        os.kill(pid, 0)
+    except ProcessLookupError:
         return False
     except PermissionError:
         return True

@@ -40,9 +40,15 @@ def _left_running(path, **attrs):
             f.attrs[key] = value
 
 
-def test_a_writer_that_cannot_be_identified_is_trusted(tmp_path):
+def test_a_writer_that_cannot_be_identified_is_not_signalled(tmp_path, monkeypatch):
+    # issue 28: without writer_pid the check called os.kill(-1, 0), which succeeds, so the
+    # file read as running for ever; no pid is signalled and the file reads as aborted
     _left_running(tmp_path / "anon.h5", delete=["writer_pid"])
-    assert read_run(tmp_path / "anon.h5").status == "running"
+    signalled = []
+    monkeypatch.setattr(run_file.os, "kill", lambda pid, sig: signalled.append(pid))
+    run = read_run(tmp_path / "anon.h5")
+    assert signalled == [] and run.status == "aborted"
+    assert "writer_pid is missing" in run.attrs["status_reason"]
 
 
 def test_a_writer_of_another_user_is_alive(tmp_path, monkeypatch):
