@@ -35,6 +35,7 @@ import math
 import stat
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -44,8 +45,19 @@ from contracts.limits import (
     MAX_SCENE_FRAMES,
     MAX_TRAJECTORY_STEPS,
 )
-from contracts.strict_toml import REQUIRED, Kind, Table, TomlError, parse, read_text
+from contracts.strict_toml import REQUIRED, Number, Table, parse, read_text
 from sequences import shapes, trajectory
+from sequences.fields import (
+    ANY,
+    MAX_SIZE_PX,
+    PYTHON_SOURCE,
+    SCENE,
+    Choice,
+    SceneError,
+    Text,
+    check_fields,
+    from_table,
+)
 from sequences.shapes import Shape
 from sequences.trajectory import SpinNoise, Trajectory, Vibration
 
@@ -54,17 +66,8 @@ ENCODINGS = ("binary", "uint8")
 SHAPES = ("disk", "rectangle", "ellipse", "sprite")
 KINDS = ("static", "linear", "circle", "lissajous", "polyline", "spline", "random_walk")
 SPLINE_BC = ("not-a-knot", "natural", "clamped", "periodic")
-MAX_SIZE_PX = 10_000
-"""Largest shape size (px): ~40 fields across, far beyond any use, well below overflow."""
-
-
-class SceneError(TomlError):
-    """A scene spec that cannot be rendered: ``file``, dotted ``field`` and ``message``."""
-
-
-SCENE = Kind(SceneError, "the scene file", "a scene", file_field="<file>", toml_field="<toml>",
-             say_finite=True)
-"""How contracts.strict_toml names a scene's errors."""
+__all__ = ["MAX_SIZE_PX", "SceneError", "SCENE", "Scene", "SceneObject", "parse_scene",
+           "load_scene"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,6 +82,17 @@ class SceneObject:
     vibration: Vibration | None = None
     name: str = ""
     spin_noise: SpinNoise | None = None
+
+    RULES: ClassVar[dict] = {"brightness": Number(ge=0, le=1), "rotation_deg": ANY,
+                             "spin_deg_per_ms": ANY, "name": Text()}
+
+    def __post_init__(self):
+        check_fields(self)
+        _check_type(self, "shape", (shapes.Disk, shapes.Rectangle, shapes.Ellipse,
+                                    shapes.Sprite))
+        _check_type(self, "trajectory", TRAJECTORIES)
+        _check_type(self, "vibration", (Vibration, type(None)))
+        _check_type(self, "spin_noise", (SpinNoise, type(None)))
 
     def position_px(self, t_us):
         """Centre (x, y) in moment px at each time (µs)."""
@@ -108,11 +122,54 @@ class Scene:
     supersample: int = 4
     description: str = ""
     text: str | None = None
-    source: str = "<scene>"
+    source: str = PYTHON_SOURCE
+
+    RULES: ClassVar[dict] = {"frames": Number(ge=1, integer=True),
+                             "frame_period_ns": Number(ge=1, le=MAX_PERIOD_NS, integer=True),
+                             "encoding": Choice(ENCODINGS),
+                             "supersample": Number(ge=1, le=16, integer=True),
+                             "description": Text()}
+
+    def __post_init__(self):
+        check_fields(self, self.source)
+        if self.frames > MAX_SCENE_FRAMES:
+            raise SceneError(self.source, "sequence.frames",
+                             f"{self.frames} frames; at most {MAX_SCENE_FRAMES} (they are "
+                             "rendered chunk by chunk: split a longer scene)")
+        objects = self.objects
+        if isinstance(objects, SceneObject) or not isinstance(objects, list | tuple) \
+                or not objects or not all(isinstance(o, SceneObject) for o in objects):
+            raise SceneError(self.source, "objects", "must be one or more SceneObject, got "
+                                                     f"{objects!r}")
+        object.__setattr__(self, "objects", tuple(objects))
+        for i, obj in enumerate(self.objects):
+            _check_brightness(obj, self.encoding, self.source, f"objects[{i}].brightness")
+        _check_walk_steps(self.objects, self.frames * self.frame_period_ns / 1000.0,
+                          self.source)
 
     def frame_times_us(self) -> np.ndarray:
         """Mid time of every frame, t_k = (k + 0.5)·frame_period, in µs (float64)."""
         return (np.arange(self.frames, dtype=np.float64) + 0.5) * (self.frame_period_ns / 1000.0)
+
+
+TRAJECTORIES = (trajectory.Static, trajectory.Linear, trajectory.Circle, trajectory.Lissajous,
+                trajectory.Polyline, trajectory.Spline, trajectory.RandomWalk)
+
+
+def _check_type(obj, name: str, allowed: tuple) -> None:
+    value = getattr(obj, name)
+    if not isinstance(value, allowed):
+        names = " | ".join(a.__name__ for a in allowed if a is not type(None))
+        raise SceneError(PYTHON_SOURCE, f"{type(obj).__name__}.{name}",
+                         f"must be a {names}, got {value!r}")
+
+
+def _check_brightness(obj: SceneObject, encoding: str, source: str, field: str) -> None:
+    """A binary sequence lights a mirror where coverage·brightness >= 0.5."""
+    if encoding == "binary" and obj.brightness < 0.5:
+        raise SceneError(source, field, f"{obj.brightness:g} never lights a mirror in a binary "
+                                        "sequence (lit if coverage·brightness >= 0.5): use "
+                                        '>= 0.5 or encoding = "uint8"')
 
 
 def _frame_period_ns(t: Table) -> int:
@@ -166,31 +223,21 @@ def _parse_spline(t: Table) -> trajectory.Spline:
 
 
 def _parse_random_walk(t: Table, frame_period_us: float) -> trajectory.RandomWalk:
-    start = t.vector("start_px", 2)
-    bounds = t.vector("bounds_px", 4, None)
+    walk = from_table(t, trajectory.RandomWalk, step_us=frame_period_us)
+    bounds = walk.bounds_px
     if bounds is not None and not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
         raise t.error("bounds_px", f"must be [x_min, x_max, y_min, y_max] with min < max, "
                                    f"got {list(bounds)}")
-    return trajectory.RandomWalk(start, t.number("step_px_rms", ge=0),
-                                 t.number("step_us", frame_period_us, gt=0),
-                                 t.integer("seed", ge=0), bounds)
+    return walk
 
 
 def _parse_trajectory(t: Table, frame_period_us: float) -> Trajectory:
     """One [objects.trajectory] table, by kind."""
     kind = t.choice("kind", KINDS)
-    if kind == "static":
-        traj = trajectory.Static(t.vector("position_px", 2))
-    elif kind == "linear":
-        traj = trajectory.Linear(t.vector("start_px", 2), t.vector("velocity_px_per_ms", 2))
-    elif kind == "circle":
-        traj = trajectory.Circle(t.vector("center_px", 2), t.number("radius_px", ge=0),
-                                 t.number("period_us", gt=0), t.number("phase_deg", 0.0),
-                                 t.choice("direction", ("ccw", "cw"), "ccw") == "cw")
-    elif kind == "lissajous":
-        traj = trajectory.Lissajous(t.vector("center_px", 2), t.vector("amplitude_px", 2, ge=0),
-                                    t.vector("period_us", 2, gt=0),
-                                    t.vector("phase_deg", 2, (0.0, 0.0)))
+    simple = {"static": trajectory.Static, "linear": trajectory.Linear,
+              "circle": trajectory.Circle, "lissajous": trajectory.Lissajous}
+    if kind in simple:
+        traj = from_table(t, simple[kind])
     elif kind == "polyline":
         points = t.points("waypoints_px", 2)
         traj = trajectory.Polyline(points, _waypoint_times_us(t, points))
@@ -234,15 +281,11 @@ def _load_sprite_image(path: Path) -> np.ndarray:
 def _parse_shape(t: Table, base_dir: Path) -> Shape:
     """The shape keys of one [[objects]] table."""
     kind = t.choice("shape", SHAPES)
-    size = {"gt": 0, "le": MAX_SIZE_PX}
-    if kind == "disk":
-        return shapes.Disk(t.number("radius_px", **size))
-    if kind == "rectangle":
-        return shapes.Rectangle(t.number("width_px", **size), t.number("height_px", **size))
-    if kind == "ellipse":
-        return shapes.Ellipse(t.number("a_px", **size), t.number("b_px", **size))
+    convex = {"disk": shapes.Disk, "rectangle": shapes.Rectangle, "ellipse": shapes.Ellipse}
+    if kind in convex:
+        return from_table(t, convex[kind])
     file = t.string("file")
-    scale = t.number("scale_px_per_pixel", 1.0, gt=0)
+    scale = t.get("scale_px_per_pixel", shapes.Sprite.RULES["scale_px_per_pixel"], 1.0)
     path = (base_dir / file).resolve()
     try:
         image = _load_sprite_image(path)
@@ -254,8 +297,7 @@ def _parse_shape(t: Table, base_dir: Path) -> Shape:
 def _parse_vibration(t: Table | None) -> Vibration | None:
     if t is None:
         return None
-    vib = Vibration(t.number("amplitude_px", ge=0), t.number("period_us", gt=0),
-                    t.number("direction_deg", 90.0), t.number("phase_deg", 0.0))
+    vib = from_table(t, Vibration)
     t.finish()
     return vib
 
@@ -263,8 +305,7 @@ def _parse_vibration(t: Table | None) -> Vibration | None:
 def _parse_spin_noise(t: Table | None, frame_period_us: float) -> SpinNoise | None:
     if t is None:
         return None
-    noise = SpinNoise(t.number("rate_rms_deg_per_ms", ge=0), t.number("correlation_us", gt=0),
-                      t.number("step_us", frame_period_us, gt=0), t.integer("seed", 0, ge=0))
+    noise = from_table(t, SpinNoise, step_us=frame_period_us, seed=0)
     t.finish()
     return noise
 
@@ -272,21 +313,18 @@ def _parse_spin_noise(t: Table | None, frame_period_us: float) -> SpinNoise | No
 def _parse_object(t: Table, encoding: str, frame_period_us: float, base_dir: Path):
     """One [[objects]] table."""
     shape = _parse_shape(t, base_dir)
-    brightness = t.number("brightness", 1.0, ge=0, le=1)
-    if encoding == "binary" and brightness < 0.5:
-        raise t.error("brightness", f"{brightness:g} never lights a mirror in a binary "
-                                    "sequence (lit if coverage·brightness >= 0.5): use >= 0.5 "
-                                    'or encoding = "uint8"')
+    rules = SceneObject.RULES
     obj = SceneObject(
         shape=shape,
-        brightness=brightness,
-        rotation_deg=t.number("rotation_deg", 0.0),
-        spin_deg_per_ms=t.number("spin_deg_per_ms", 0.0),
-        name=t.string("name", ""),
+        brightness=t.get("brightness", rules["brightness"], 1.0),
+        rotation_deg=t.get("rotation_deg", rules["rotation_deg"], 0.0),
+        spin_deg_per_ms=t.get("spin_deg_per_ms", rules["spin_deg_per_ms"], 0.0),
+        name=t.get("name", rules["name"], ""),
         trajectory=_parse_trajectory(t.table("trajectory", True), frame_period_us),
         vibration=_parse_vibration(t.table("vibration", False)),
         spin_noise=_parse_spin_noise(t.table("spin_noise", False), frame_period_us),
     )
+    _check_brightness(obj, encoding, t.file, t.field("brightness"))
     t.finish()
     return obj
 
@@ -296,15 +334,13 @@ def parse_scene(text: str, source: str = "<string>", base_dir=None) -> Scene:
     working directory) resolves sprite files."""
     root = Table(parse(text, source, SCENE), "", source, SCENE)
     seq = root.table("sequence", True)
-    frames = seq.integer("frames", ge=1)
+    rules = Scene.RULES
+    frames = seq.get("frames", rules["frames"])
     period_ns = _frame_period_ns(seq)
-    encoding = seq.choice("encoding", ENCODINGS, "binary")
-    supersample = seq.integer("supersample", 4, ge=1, le=16)
-    description = seq.string("description", "")
+    encoding = seq.get("encoding", rules["encoding"], "binary")
+    supersample = seq.get("supersample", rules["supersample"], 4)
+    description = seq.get("description", rules["description"], "")
     seq.finish()
-    if frames > MAX_SCENE_FRAMES:
-        raise seq.error("frames", f"{frames} frames; at most {MAX_SCENE_FRAMES} (they are "
-                                  "rendered chunk by chunk: split a longer scene)")
     items = root.raw("objects", REQUIRED, "an array of [[objects]] tables")
     if not isinstance(items, list) or not items or not all(isinstance(o, dict) for o in items):
         raise root.error("objects", "must be one or more [[objects]] tables")
@@ -312,7 +348,6 @@ def parse_scene(text: str, source: str = "<string>", base_dir=None) -> Scene:
     objects = tuple(_parse_object(Table(o, f"objects[{i}]", source, SCENE), encoding,
                                   period_ns / 1000.0, base) for i, o in enumerate(items))
     root.finish()
-    _check_walk_steps(objects, frames * period_ns / 1000.0, source)
     return Scene(frames, period_ns, objects, encoding, supersample, description, text, source)
 
 

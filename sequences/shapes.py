@@ -15,8 +15,12 @@ All are vectorised; dy and theta broadcast together.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from contracts.strict_toml import Number
+from sequences.fields import Text, check_fields, size_px
 
 _EMPTY = (np.inf, -np.inf)
 
@@ -45,7 +49,14 @@ def _slab(p, q, half):
 
 @dataclass(frozen=True)
 class Disk:
+    """A disk of radius ``radius_px`` (TOML ``shape = "disk"``)."""
+
     radius_px: float
+
+    RULES: ClassVar[dict] = {"radius_px": size_px()}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def half_extent_px(self, theta):
         r = np.full(np.shape(theta), self.radius_px, dtype=np.float64)
@@ -64,6 +75,11 @@ class Rectangle:
     width_px: float
     height_px: float
 
+    RULES: ClassVar[dict] = {"width_px": size_px(), "height_px": size_px()}
+
+    def __post_init__(self):
+        check_fields(self)
+
     def half_extent_px(self, theta):
         return _rectangle_half_extent(self.width_px / 2, self.height_px / 2, theta)
 
@@ -80,6 +96,11 @@ class Ellipse:
 
     a_px: float
     b_px: float
+
+    RULES: ClassVar[dict] = {"a_px": size_px(), "b_px": size_px()}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def half_extent_px(self, theta):
         c2, s2 = np.cos(theta) ** 2, np.sin(theta) ** 2
@@ -106,8 +127,13 @@ class Sprite:
     ``scale_px_per_pixel`` moment px wide; sampled nearest-neighbour."""
 
     image: np.ndarray
-    scale_px_per_pixel: float
+    scale_px_per_pixel: float = 1.0
     file: str = ""
+
+    RULES: ClassVar[dict] = {"scale_px_per_pixel": Number(gt=0), "file": Text()}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def half_extent_px(self, theta):
         h, w = self.image.shape

@@ -19,8 +19,14 @@ counter-clockwise from +x in that y-up frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from contracts.strict_toml import Number, Numbers
+from sequences.fields import ANY, Choice, Points, check_fields
+
+_POINT = Numbers(2)
 
 _TWO_PI = 2.0 * np.pi
 
@@ -36,6 +42,11 @@ class Static:
 
     position_px: tuple[float, float]
 
+    RULES: ClassVar[dict] = {"position_px": _POINT}
+
+    def __post_init__(self):
+        check_fields(self)
+
     def at(self, t_us):
         t = _as_times(t_us)
         return np.full_like(t, self.position_px[0]), np.full_like(t, self.position_px[1])
@@ -47,6 +58,11 @@ class Linear:
 
     start_px: tuple[float, float]
     velocity_px_per_ms: tuple[float, float]
+
+    RULES: ClassVar[dict] = {"start_px": _POINT, "velocity_px_per_ms": _POINT}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def at(self, t_us):
         t_ms = _as_times(t_us) / 1000.0
@@ -63,11 +79,18 @@ class Circle:
     radius_px: float
     period_us: float
     phase_deg: float = 0.0
-    clockwise: bool = False
+    direction: str = "ccw"
+
+    RULES: ClassVar[dict] = {"center_px": _POINT, "radius_px": Number(ge=0),
+                             "period_us": Number(gt=0), "phase_deg": ANY,
+                             "direction": Choice(("ccw", "cw"))}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def at(self, t_us):
         phi = _TWO_PI * _as_times(t_us) / self.period_us + np.deg2rad(self.phase_deg)
-        sign = -1.0 if self.clockwise else 1.0
+        sign = -1.0 if self.direction == "cw" else 1.0
         cx, cy = self.center_px
         return cx + self.radius_px * np.cos(phi), cy + sign * self.radius_px * np.sin(phi)
 
@@ -80,6 +103,12 @@ class Lissajous:
     amplitude_px: tuple[float, float]
     period_us: tuple[float, float]
     phase_deg: tuple[float, float] = (0.0, 0.0)
+
+    RULES: ClassVar[dict] = {"center_px": _POINT, "amplitude_px": Numbers(2, Number(ge=0)),
+                             "period_us": Numbers(2, Number(gt=0)), "phase_deg": _POINT}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def at(self, t_us):
         t = _as_times(t_us)
@@ -96,6 +125,11 @@ class Polyline:
 
     waypoints_px: tuple[tuple[float, float], ...]
     times_us: tuple[float, ...]
+
+    RULES: ClassVar[dict] = {"waypoints_px": Points(2)}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def at(self, t_us):
         t = _as_times(t_us)
@@ -114,6 +148,12 @@ class Spline:
     waypoints_px: tuple[tuple[float, float], ...]
     times_us: tuple[float, ...]
     bc_type: str = "not-a-knot"
+
+    RULES: ClassVar[dict] = {"waypoints_px": Points(2),
+                             "bc_type": Choice(("not-a-knot", "natural", "clamped", "periodic"))}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def at(self, t_us):
         from scipy.interpolate import CubicSpline  # slow to import; only splines need it
@@ -149,6 +189,13 @@ class RandomWalk:
     seed: int
     bounds_px: tuple[float, float, float, float] | None = None
 
+    RULES: ClassVar[dict] = {"start_px": _POINT, "step_px_rms": Number(ge=0),
+                             "step_us": Number(gt=0), "seed": Number(ge=0, integer=True),
+                             "bounds_px": Numbers(4)}
+
+    def __post_init__(self):
+        check_fields(self)
+
     def at(self, t_us):
         t = _as_times(t_us)
         n_steps = int(np.ceil(max(float(t.max(initial=0.0)), 0.0) / self.step_us)) + 1
@@ -173,6 +220,12 @@ class Vibration:
     direction_deg: float = 90.0
     phase_deg: float = 0.0
 
+    RULES: ClassVar[dict] = {"amplitude_px": Number(ge=0), "period_us": Number(gt=0),
+                             "direction_deg": ANY, "phase_deg": ANY}
+
+    def __post_init__(self):
+        check_fields(self)
+
     def offset(self, t_us):
         """(dx_px, dy_px) at each time."""
         s = self.amplitude_px * np.sin(
@@ -195,6 +248,12 @@ class SpinNoise:
     correlation_us: float
     step_us: float
     seed: int
+
+    RULES: ClassVar[dict] = {"rate_rms_deg_per_ms": Number(ge=0), "correlation_us": Number(gt=0),
+                             "step_us": Number(gt=0), "seed": Number(ge=0, integer=True)}
+
+    def __post_init__(self):
+        check_fields(self)
 
     def angle_deg(self, t_us):
         t = _as_times(t_us)

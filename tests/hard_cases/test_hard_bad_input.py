@@ -178,7 +178,7 @@ def test_cli_author_bad_toml_exits_2_with_one_line(hc, tmp_path):
     debug = hc.run_python(["-m", "dmdbench.cli", "--debug", "author", str(bad), "-o",
                            str(out)])
     assert debug.returncode != 0 and debug.stderr.startswith("Traceback")
-    assert debug.stderr.rstrip().splitlines()[-1].startswith("sequences.scene.SceneError: ")
+    assert debug.stderr.rstrip().splitlines()[-1].startswith("sequences.fields.SceneError: ")
 
 
 def one_error_line(capsys, command) -> str:
