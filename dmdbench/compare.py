@@ -30,7 +30,7 @@ import numpy as np
 
 from contracts.files import claim_outputs, refuse_existing, refuse_non_folder
 from contracts.limits import DEFAULT_MEDIAN_SPAN_US
-from dmdbench.metrics import window_mid_ns
+from dmdbench.metrics import figure_text, is_figure
 from dmdbench.output_files import json_safe, write_json
 
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
@@ -142,34 +142,32 @@ def prepare(sequence, hardware: str = "emulated://", config=None,
 
 
 def tracks(results) -> list:
-    """The figures' view of each run: centroid times (ms), raw and filtered xy, valid."""
-    from dmdbench.figures import Track
+    """The figures' view of each run (dmdbench.figures.run_track): centroid times (ms), raw
+    and filtered xy, valid, the filter and both errors for the legends."""
+    from dmdbench.figures import run_track
 
-    out = []
-    for r in results:
-        t_ms = window_mid_ns(r.schedule, len(r.schedule) // max(len(r.valid), 1)) / 1e6
-        label = f"{r.pattern_time_us:g} µs patterns, {r.frame_rate_hz:.0f} Hz"
-        f = r.filter or {}
-        what = (f"median {f['centroids']}, {f['span_us']:g} µs" if f.get("name") == "median"
-                else "no filter")
-        out.append(Track(label, t_ms, np.asarray(r.centroid), np.asarray(r.filtered),
-                         np.asarray(r.valid, dtype=bool),
-                         f", RMSE {r.errors['rmse_raw_px']['r']:.2f} px",
-                         f" ({what}), RMSE {r.errors['rmse_px']['r']:.2f} px"))
-    return out
+    return [run_track(r) for r in results]
 
 
 def draw(sequence, results, out) -> list[Path]:
-    """fig5_trajectory.png and fig5_xy.png in ``out``."""
-    from dmdbench.figures import fig5_trajectory, fig5_xy
+    """fig5_trajectory.png, fig5_xy.png (the radial error against time, then x and y where
+    it is largest) and, for moments2, orientation.png in ``out``: dmdbench.figures' Figures,
+    one colour per rate in all of them (figures.rate_colors). The session's matplotlib
+    backend is left alone."""
+    from dmdbench.figures import rate_colors, save_png, trajectory_figure, xy_figure
 
     truth = np.asarray(sequence.truth_centroid_grid)
     t_ms = (np.arange(len(truth)) + 0.5) * sequence.frame_period_ns / 1e6
     name = str(getattr(sequence, "source", "")) or "sequence"
     ts = tracks(results)
-    paths = [fig5_trajectory(truth, ts, Path(out) / FIGURES[0],
-                             f"{name}: (b) true trajectory, raw and filtered reconstructions"),
-             fig5_xy(t_ms, truth, ts, Path(out) / FIGURES[1], f"{name}: x and y against time")]
+    colors = rate_colors(r.pattern_time_us for r in results)
+    paths = [save_png(trajectory_figure(truth, ts, colors=colors,
+                                        title=f"{name}: true trajectory and reconstructions"),
+                      Path(out) / FIGURES[0]),
+             save_png(xy_figure(t_ms, truth, ts, colors=colors,
+                                title=f"{name}: radial error against time; x and y over the "
+                                      "6 ms where it is largest"),
+                      Path(out) / FIGURES[1])]
     if any(getattr(r, "second_order", None) for r in results):
         paths.append(draw_orientation(sequence, results, Path(out) / ORIENTATION_FIGURE))
     return paths
@@ -177,9 +175,12 @@ def draw(sequence, results, out) -> list[Path]:
 
 def draw_orientation(sequence, results, path) -> Path:
     """orientation.png: each moments2 run's long-axis angle against time, next to the
-    truth of every frame (sequence.truth_second_moments; none: the runs alone)."""
+    truth of every frame (sequence.truth_second_moments; none: the runs alone), each rate in
+    its colour (figures.rate_colors of all the runs, as in the other pictures)."""
+    import math
+
     from controller.dsp import orientation_of
-    from dmdbench.figures import orientation_figure
+    from dmdbench.figures import orientation_figure, rate_colors, save_png
 
     second = getattr(sequence, "truth_second_moments", None)
     truth = None if second is None else orientation_of(second)
@@ -188,12 +189,16 @@ def draw_orientation(sequence, results, path) -> Path:
     for r, track in zip(results, tracks(results), strict=True):
         so = r.second_order or {}
         if so:
-            err = r.errors.get("orientation_rmse_deg", float("nan"))
-            runs.append((f"{track.label}, RMSE {err:.2f}°", track.t_ms,
-                         np.asarray(so["orientation_deg"])))
+            err = r.errors.get("orientation_rmse_deg")
+            note = (f"RMSE {err:.2f}°" if err is not None and math.isfinite(err) else
+                    r.errors.get("orientation_reason") or "no orientation RMSE")
+            runs.append((f"{track.label}, {note}", track.t_ms,
+                         np.asarray(so["orientation_deg"]), r.pattern_time_us))
     name = str(getattr(sequence, "source", "")) or "sequence"
-    return orientation_figure(t_ms, truth, runs, path,
-                              f"{name}: orientation (long axis) against time")
+    colors = rate_colors(r.pattern_time_us for r in results)
+    return save_png(orientation_figure(t_ms, truth, runs, colors=colors,
+                                       title=f"{name}: orientation (long axis) against time"),
+                    path)
 
 
 def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUTPUT, *,
@@ -241,11 +246,12 @@ def format_table(report: dict) -> str:
     for r in report["runs"]:
         a, raw = r["rmse_px"], r["rmse_raw_px"]
         rows.append(f"{r['pattern_time_us']:>8g} {r['frame_rate_hz']:>7.0f} "
-                    f"{r['valid_centroids']:>4}/{r['centroids']:<5}  {raw['x']:>6.3f} "
-                    f"{raw['y']:>7.3f} {raw['r']:>7.3f}  {a['x']:>7.3f} {a['y']:>7.3f} "
-                    f"{a['r']:>7.3f} {_filter_text(r.get('filter')):>9} "
-                    f"{r['rmse_mid_px']['r']:>8.3f} {r['rmse_window_px']['r']:>8.3f} "
+                    f"{r['valid_centroids']:>4}/{r['centroids']:<5}  {_cell(raw['x'], 6)} "
+                    f"{_cell(raw['y'], 7)} {_cell(raw['r'], 7)}  {_cell(a['x'], 7)} "
+                    f"{_cell(a['y'], 7)} {_cell(a['r'], 7)} {_filter_text(r.get('filter')):>9} "
+                    f"{_cell(r['rmse_mid_px']['r'], 8)} {_cell(r['rmse_window_px']['r'], 8)} "
                     f"{r['wall_s']:>6.2f}")
+    rows += _missing_lines(report)
     rows.append(filter_line(report))
     setup = report.get("setup_s") or {}
     if setup:
@@ -253,10 +259,37 @@ def format_table(report: dict) -> str:
             f"{k[:-2].replace('_', ' ')} {v:.2f} s" for k, v in setup.items()))
     for r in report["runs"]:
         if "orientation_rmse_deg" in r:
-            rows.append(f"{r['pattern_time_us']:>8g} µs: orientation RMSE "
-                        f"{r['orientation_rmse_deg']:.3f}° over {r['orientation_valid_frames']} "
-                        "passes with an orientation")
+            rows.append(f"{r['pattern_time_us']:>8g} µs: " + orientation_text(r))
     return "\n".join(rows)
+
+
+def _cell(value, width: int) -> str:
+    """A table cell of a figure that may be missing (``—``; the reason is on its own line)."""
+    return figure_text(value, ".3f", width=width)
+
+
+def _missing_lines(report: dict) -> list[str]:
+    """One line per rate and figure that is missing, with its reason (``—`` in the table)."""
+    lines = []
+    for r in report["runs"]:
+        for key, what in (("rmse_raw_px", "(a) raw"), ("rmse_px", "(a) filtered"),
+                          ("rmse_mid_px", "(b)"), ("rmse_window_px", "(c)")):
+            figure = r.get(key) or {}
+            if not is_figure(figure.get("r")):
+                lines.append(f"{r['pattern_time_us']:>8g} µs: {what} "
+                             f"{figure_text(None, reason=figure.get('reason', 'no figure'))}")
+    return lines
+
+
+def orientation_text(summary: dict) -> str:
+    """"orientation RMSE 1.103° over 130 passes with an orientation", or "orientation RMSE —
+    (no orientation (round))" when no pass has one (moments2)."""
+    value = summary.get("orientation_rmse_deg")
+    if not is_figure(value):
+        return "orientation RMSE " + figure_text(
+            None, reason=summary.get("orientation_reason") or "no pass with an orientation")
+    return (f"orientation RMSE {figure_text(value, '.3f', '°')} over "
+            f"{summary['orientation_valid_frames']} passes with an orientation")
 
 
 def _check_config_times(config, pattern_times_us) -> None:

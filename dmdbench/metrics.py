@@ -9,11 +9,70 @@
     estimator's own error, with motion blur forgiven).
 
 Each is reported as RMSE in x, y and radial r = sqrt(dx² + dy²), in moment-grid pixels.
+
+A figure that cannot be had (no valid centroid, one only, no truth where they are) is NaN in
+the numbers, with its ``reason`` beside it in the dict; JSON writes the NaN as null
+(dmdbench.output_files) and text writes ``—`` and the reason (``figure_text``), never "nan".
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+MISSING = "—"
+"""What text shows for a figure that is missing (never "nan" or "inf")."""
+_WORDS = {1: "one", 2: "two"}
+ROUND = "no orientation (round)"
+"""The reason an orientation is missing when the object's second moments are isotropic."""
+
+
+def is_figure(value) -> bool:
+    """True for a finite number (a figure that can be printed); False for None, NaN, inf."""
+    if value is None or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except TypeError:
+        return False
+
+
+def figure_text(value, spec: str = ".3f", unit: str = "", reason: str | None = None,
+                width: int = 0) -> str:
+    """``value`` formatted with ``spec`` and ``unit`` (``"1.260 px"``), or ``—`` when it is
+    missing (None, NaN, inf), followed by `` (reason)`` when one is given; right-aligned to
+    ``width``. The one way every table, progress line and label prints a figure that may be
+    missing."""
+    if is_figure(value):
+        text = f"{value:{spec}}{unit}"
+    else:
+        text = MISSING + (f" ({reason})" if reason else "")
+    return f"{text:>{width}}"
+
+
+def missing_reason(valid_centroids: int, invalid: dict | None = None, *,
+                   needs: int = 2, total: int | None = None) -> str:
+    """Why an error figure is missing: no valid centroid (with the controller's reasons for
+    the invalid ones, ``{"saturated": 536}``; "all saturated" when one reason covers all
+    ``total``), or fewer than ``needs`` of them (2 for the tracking error, which interpolates
+    between centroids), else no truth where they are."""
+    counts = {name: n for name, n in (invalid or {}).items() if n}
+    if total and list(counts.values()) == [total]:
+        why = f"all {next(iter(counts))}"
+    else:
+        why = ", ".join(f"{n} {name}" for name, n in counts.items())
+    if valid_centroids == 0:
+        return "no valid centroid" + (f" ({why})" if why else "")
+    if valid_centroids < needs:
+        return (f"{valid_centroids} valid centroid: a tracking error needs "
+                f"{_WORDS.get(needs, needs)}")
+    return "no truth where the centroids are (no light in the field)"
+
+
+def with_reason(figure: dict, reason: str) -> dict:
+    """``figure`` ({"x", "y", "r"}) with ``reason`` beside it when its r is missing."""
+    return figure if is_figure(figure.get("r")) else {**figure, "reason": reason}
 
 
 def rmse(dxy: np.ndarray) -> dict:
@@ -62,8 +121,14 @@ def error_summary(xy, valid, schedule, window_truth, truth_frames, frame_period_
     mid_d = midtime_differences(xy, valid, mid, truth_frames, frame_period_ns)
     win_d = np.asarray(xy)[valid] - np.asarray(window_truth)[valid]
     r = np.sqrt(np.sum(track**2, axis=1)) if len(track) else np.array([np.nan])
-    return {"rmse_px": rmse(track), "rmse_mid_px": rmse(mid_d), "rmse_window_px": rmse(win_d),
-            "max_error_px": float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")}
+    n = int(np.count_nonzero(valid))
+    out = {"rmse_px": with_reason(rmse(track), missing_reason(n)),
+           "rmse_mid_px": with_reason(rmse(mid_d), missing_reason(n, needs=1)),
+           "rmse_window_px": with_reason(rmse(win_d), missing_reason(n, needs=1)),
+           "max_error_px": float(np.nanmax(r)) if np.any(np.isfinite(r)) else float("nan")}
+    if not is_figure(out["max_error_px"]):
+        out["max_error_reason"] = out["rmse_px"]["reason"]
+    return out
 
 
 def orientation_errors(second_order: dict) -> dict:
@@ -74,5 +139,20 @@ def orientation_errors(second_order: dict) -> dict:
     ok = np.asarray(second_order["orientation_valid"], bool) & np.isfinite(truth) \
         & np.isfinite(est)
     d = (est[ok] - truth[ok] + 90.0) % 180.0 - 90.0
-    return {"orientation_rmse_deg": float(np.sqrt(np.mean(d**2))) if d.size else float("nan"),
-            "orientation_valid_frames": int(ok.sum())}
+    out = {"orientation_rmse_deg": float(np.sqrt(np.mean(d**2))) if d.size else float("nan"),
+           "orientation_valid_frames": int(ok.sum())}
+    if not d.size:
+        out["orientation_reason"] = orientation_reason(second_order)
+    return out
+
+
+def orientation_reason(second_order: dict) -> str:
+    """Why no pass has an orientation error: the object is round (its second moments
+    isotropic: no long axis, the truth's angle undefined) or no pass had an orientation."""
+    truth = np.asarray(second_order["truth_orientation_deg"], dtype=np.float64)
+    valid = np.asarray(second_order["orientation_valid"], bool)
+    if truth.size and not np.isfinite(truth).any():
+        return ROUND
+    if not valid.any():
+        return "no pass with an orientation"
+    return "no truth orientation where the passes have one"

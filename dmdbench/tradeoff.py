@@ -43,6 +43,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from contracts.files import refuse_existing, refuse_non_folder
+from dmdbench.metrics import MISSING as MISSING_MARK
+from dmdbench.metrics import figure_text, is_figure, missing_reason
 from dmdbench.output_files import to_json, write_json
 
 if TYPE_CHECKING:
@@ -54,6 +56,10 @@ if TYPE_CHECKING:
 PHOTON_REFERENCE_NS = 45_000
 """The photon budget is stated per S1 slot of this length (the paper's 45 µs)."""
 DEFAULT_PLANE_TIMES_US = (44.0, 60.0, 90.0, 135.0, 166.0, 250.0, 400.0, 650.0, 1000.0)
+"""The default plane times; each encoding keeps those at which MIN_PASSES passes fit in the
+sequence (``grid_times``)."""
+MIN_PASSES = 2
+"""A tracking error interpolates between centroids: a point needs two whole passes."""
 DEFAULT_ENCODINGS = ("dithered", "bitplanes:2", "bitplanes:4", "bitplanes:8")
 DEFAULT_PHOTONS = (None, 1e4, 1e3)
 DEFAULT_OUTPUT = "tradeoff-out"
@@ -220,7 +226,61 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
             "flux_pe_per_mirror_us": flux, "filter": result.filter,
             "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
             "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
-            **result.errors, "wall_s": time.perf_counter() - t0}
+            **_with_reasons(result), "wall_s": time.perf_counter() - t0}
+
+
+def _with_reasons(result) -> dict:
+    """The run's error figures; where the tracking error is missing, its reason (the
+    controller's reasons for the invalid centroids included) beside each missing figure and
+    as the row's ``reason``."""
+    errors = dict(result.errors)
+    if is_figure(errors["rmse_px"]["r"]):
+        return errors
+    why = missing_reason(int(result.valid.sum()), result.invalid_reasons(),
+                         total=len(result.valid))
+    for key, value in errors.items():
+        if isinstance(value, dict) and not is_figure(value.get("r")):
+            errors[key] = {**value, "reason": why}
+    return {**errors, "reason": why}
+
+
+def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, *, seed: int = 0,
+                config=None) -> dict:
+    """The row of a point that could not run (``reason``: the refusal, e.g. a pass longer
+    than the sequence or a gate as long as the slot): its coordinates, no centroid, every
+    error figure missing with the reason beside it. Fits, best points, the crossover and the
+    pictures leave it out; the table shows it as — and the reason."""
+    from contracts.patterns.strategies import strategy_of
+
+    t_ns = plane_time_ns(point.plane_time_us)
+    gate_ns = round(point.gate_delay_us * 1000)
+    pattern_ns = encoding.pattern_time_ns(t_ns)
+    missing = {"x": float("nan"), "y": float("nan"), "r": float("nan"), "reason": reason}
+    return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
+            "encoding": encoding.name, "strategy": strategy_of(encoding),
+            "photons": point.photons, "seed": int(seed), "gate_delay_us": point.gate_delay_us,
+            "gate": gate_budget(t_ns, gate_ns, config) if gate_ns < t_ns else None,
+            "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
+            "centroids": 0, "valid_centroids": 0,
+            **{k: dict(missing) for k in ("rmse_px", "rmse_mid_px", "rmse_window_px",
+                                          "rmse_raw_px", "rmse_mid_raw_px",
+                                          "rmse_window_raw_px")},
+            "max_error_px": float("nan"), "max_error_raw_px": float("nan"), "wall_s": 0.0,
+            "reason": reason}
+
+
+def safe_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray, *,
+               seed: int = 0, config=None, **options) -> dict:
+    """``run_point``, or the point's row with its reason (``unrun_point``) when the point is
+    refused (a ValueError: a pass longer than the sequence, a gate as long as the slot, a
+    budget the bench cannot take) or the controller faults: one point never ends a sweep."""
+    from contracts.ports import HardwareError
+    from controller.firmware import ControllerFault
+
+    try:
+        return run_point(sequence, encoding, point, inner, seed=seed, config=config, **options)
+    except (ValueError, ControllerFault, HardwareError) as exc:
+        return unrun_point(encoding, point, str(exc), seed=seed, config=config)
 
 
 def _flux_of(hw) -> float | None:
@@ -250,25 +310,29 @@ def gate_budget(slot_ns: int, gate_ns: int, config=None) -> dict:
     return {"light_kept": kept, "leakage": leak}
 
 
-def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENCODINGS,
+def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
           photons=DEFAULT_PHOTONS, *, seed: int = 0, median: int | None = None,
           backend: str = "opencl", progress=None, config=None,
           strategies=("moments1",), median_us: float | None = None,
           gate_delays_us=(0.0,), seeds=None, corrections: dict | None = None,
           advance=None) -> dict:
     """Every (strategy × encoding, budget, gate delay, plane time, seed) point; G once per
-    encoding. The strategies other than moments1 take the single-plane encodings only
+    encoding. ``plane_times_us`` None: the default grid, adapted to the sequence
+    (``grid_times``: each encoding keeps the default plane times at which two passes fit).
+    The strategies other than moments1 take the single-plane encodings only
     (dithered, grey: the others are skipped for them); their points carry ``strategy`` and,
     for moments2, ``orientation_rmse_deg``. ``seeds`` (None: ``seed`` alone) repeats every
-    point with each seed, so that ``crossover`` can show their spread. Returns the report
-    ``{"sequence", "bench_config", "photon_reference_us", "encodings", "points", "best",
-    "crossover"}``. ``config``: a BenchConfig (bench.config.load_config; None or ideal: the
-    photon-budget detector above). ``corrections``: the controller's, for every point.
-    ``progress`` gets a line per point, ``advance`` 1 per point (a bar's update,
+    point with each seed, so that ``crossover`` can show their spread. A point that cannot
+    give an error figure (refused, one centroid, none valid) is a row with its ``reason``
+    (``safe_point``), left out of ``best`` and ``crossover``; the sweep goes on. Returns the
+    report ``{"sequence", "bench_config", "photon_reference_us", "grid", "encodings",
+    "points", "best", "crossover"}``. ``config``: a BenchConfig (bench.config.load_config;
+    None or ideal: the photon-budget detector above). ``corrections``: the controller's, for
+    every point. ``progress`` gets a line per point, ``advance`` 1 per point (a bar's update,
     dmdbench.progress; sweep_points says how many)."""
     from contracts.patterns.strategies import plan_for
 
-    for t in plane_times_us:
+    for t in plane_times_us or ():
         plane_time_ns(t)  # refuse bad times before any work
     config = _non_ideal(config)
     check_config_encodings(config, encodings)
@@ -276,13 +340,14 @@ def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENC
     if not names:
         raise ValueError(f"--patterns {','.join(strategies)} are shown dithered or grey: add "
                          "one of those to --encodings")
-    encs = [plan_for(name) for name in names]
+    grid = sweep_grid(sequence, plane_times_us, names)
     seeds = [int(seed)] if seeds is None else [int(s) for s in seeds]
     gates = [float(g) for g in gate_delays_us]
     points, info, own = [], {}, None
-    total = sweep_points(plane_times_us, encodings, photons, strategies, gates, seeds)
-    done = 0
-    for enc in encs:
+    total = sum(len(g["plane_times_us"]) for g in grid.values()) * len(photons) * len(gates) \
+        * len(seeds)
+    label = "ideal" if config is None else config.name
+    for enc in (plan_for(name) for name in names):
         t0 = time.perf_counter()
         inner = inner_for(sequence, enc, backend)
         info[enc.name] = {"planes": int(enc.planes.shape[0]), "pattern_units": enc.pattern_units,
@@ -291,30 +356,62 @@ def sweep(sequence, plane_times_us=DEFAULT_PLANE_TIMES_US, encodings=DEFAULT_ENC
             own = config_photons(config, inner, sequence.packing)
         for budget in photons:
             for gate in gates:
-                for t in sorted(plane_times_us):
+                for t in grid[enc.name]["plane_times_us"]:
                     for s in seeds:
-                        done += 1
-                        row = run_point(sequence, enc, Point(enc.name, float(t), budget, gate),
-                                        inner, seed=s, median=median, config=config,
-                                        backend=backend, median_us=median_us,
-                                        corrections=corrections)
+                        row = safe_point(sequence, enc, Point(enc.name, float(t), budget, gate),
+                                         inner, seed=s, median=median, config=config,
+                                         backend=backend, median_us=median_us,
+                                         corrections=corrections)
                         points.append(row)
                         if progress:
-                            progress(_progress_line(done, total, row, "ideal" if config is None
-                                                    else config.name))
+                            progress(_progress_line(len(points), total, row, label))
                         if advance:
                             advance(1)
+    figured = [p for p in points if "reason" not in p]
     return {"sequence": str(getattr(sequence, "source", "")), "seed": seeds[0],
             "seeds": seeds, "gate_delays_us": gates,
-            "bench_config": "ideal" if config is None else config.name,
-            "config_photons": own,
-            "filter": points[0]["filter"] if points else None,
+            "bench_config": label, "config_photons": own,
+            "filter": figured[0]["filter"] if figured else None,
             "corrections": {k: v for k, v in (corrections or {}).items() if v is not None},
             "photon_reference_us": PHOTON_REFERENCE_NS / 1000,
             "rmse": "rmse_px: tracking error (a) {x, y, r} in moment-grid px of the filtered "
-                    "centroids (the point's filter); rmse_raw_px: of the raw ones",
-            "encodings": info, "points": points, "best": best_points(points),
+                    "centroids (the point's filter); rmse_raw_px: of the raw ones; a point "
+                    "without a figure has null and its reason",
+            "grid": grid, "encodings": info, "points": points, "best": best_points(points),
             "crossover": crossover(points)}
+
+
+def passes_in(sequence, encoding: PlaneEncoding, plane_time_us: float) -> int:
+    """Whole passes of the encoding's display program at this plane time that fit in the
+    sequence (the controller refuses a pass longer than the sequence)."""
+    pass_ns = sum(units for _, units in encoding.steps) * plane_time_ns(plane_time_us)
+    return int(len(sequence) * int(sequence.frame_period_ns) // pass_ns)
+
+
+def grid_times(sequence, encoding: PlaneEncoding, plane_times_us=None) -> dict:
+    """``{"plane_times_us": [...], "left_out_us": [...], "why": ...}``: the plane times the
+    sweep runs for ``encoding``. Given times are all run (a point that cannot run is a row
+    with its reason); None: the default ones at which MIN_PASSES passes fit in the sequence
+    (a tracking error needs two centroids), the others left out and named."""
+    if plane_times_us is not None:
+        return {"plane_times_us": sorted(float(t) for t in plane_times_us), "left_out_us": []}
+    fits = [t for t in DEFAULT_PLANE_TIMES_US
+            if passes_in(sequence, encoding, t) >= MIN_PASSES]
+    out = {"plane_times_us": fits,
+           "left_out_us": [t for t in DEFAULT_PLANE_TIMES_US if t not in fits]}
+    if out["left_out_us"]:
+        out["why"] = (f"fewer than {MIN_PASSES} passes of its {len(encoding.steps)} patterns "
+                      f"fit in the sequence ({len(sequence)} frames × "
+                      f"{int(sequence.frame_period_ns) / 1000:g} µs)")
+    return out
+
+
+def sweep_grid(sequence, plane_times_us, encoding_names) -> dict:
+    """{encoding name: grid_times} for every encoding a sweep runs."""
+    from contracts.patterns.strategies import plan_for
+
+    return {name: grid_times(sequence, plan_for(name), plane_times_us)
+            for name in encoding_names}
 
 
 def sweep_encodings(encodings, strategies=("moments1",)) -> list[str]:
@@ -327,10 +424,15 @@ def sweep_encodings(encodings, strategies=("moments1",)) -> list[str]:
 
 
 def sweep_points(plane_times_us, encodings, photons, strategies=("moments1",),
-                 gate_delays_us=(0.0,), seeds=None) -> int:
-    """How many points ``sweep`` runs with these arguments."""
-    return (len(sweep_encodings(encodings, strategies)) * len(photons) * len(gate_delays_us)
-            * len(plane_times_us) * (1 if seeds is None else len(seeds)))
+                 gate_delays_us=(0.0,), seeds=None, sequence=None) -> int:
+    """How many points ``sweep`` runs with these arguments (``plane_times_us`` None: the
+    default grid adapted to ``sequence``, ``grid_times``)."""
+    names = sweep_encodings(encodings, strategies)
+    if plane_times_us is None:
+        times = sum(len(g["plane_times_us"]) for g in sweep_grid(sequence, None, names).values())
+    else:
+        times = len(names) * len(plane_times_us)
+    return times * len(photons) * len(gate_delays_us) * (1 if seeds is None else len(seeds))
 
 
 def _non_ideal(config):
@@ -348,8 +450,9 @@ def curve_key(point: dict) -> tuple:
 def seed_means(points: list[dict]) -> dict:
     """{curve_key: [one row per plane time: the first seed's point with ``rmse_px`` and
     ``rmse_raw_px`` replaced by their means over the seeds, and ``rmse_r_std``,
-    ``rmse_raw_r_std`` (sample std; 0 for one seed), ``seeds``]} sorted by plane time; NaN
-    figures (no valid centroid) are left out of the means."""
+    ``rmse_raw_r_std`` (sample std; 0 for one seed), ``seeds``]} sorted by plane time; rows
+    without a figure (their ``reason``) are left out of the means (NaN when every seed's
+    is)."""
     groups: dict[tuple, dict[float, list[dict]]] = {}
     for p in points:
         groups.setdefault(curve_key(p), {}).setdefault(p["plane_time_us"], []).append(p)
@@ -358,7 +461,8 @@ def seed_means(points: list[dict]) -> dict:
         rows = []
         for t in sorted(by_time):
             same = by_time[t]
-            row = dict(same[0])
+            # the first seed with a figure speaks for the plane time; a reason only when none
+            row = dict(next((q for q in same if "reason" not in q), same[0]))
             for name in ("rmse_px", "rmse_raw_px"):
                 r = np.array([q[name]["r"] for q in same if name in q and _finite(q[name]["r"])])
                 mean = float(r.mean()) if r.size else float("nan")
@@ -374,11 +478,14 @@ def seed_means(points: list[dict]) -> dict:
 def best_points(points: list[dict]) -> dict:
     """The lowest radial tracking RMSE (mean over seeds) overall and per curve (encoding,
     budget, gate delay), with whether the curve's best plane time is interior (neither its
-    shortest nor its longest)."""
-    per_curve = []
+    shortest nor its longest among those with a figure); ``without_figure``: the curves where
+    no point gave one, with the reasons."""
+    per_curve, without = [], []
     for (enc, budget, gate), rows in seed_means(points).items():
         finite = [r for r in rows if _finite(r["rmse_px"]["r"])]
         if not finite:
+            without.append({"encoding": enc, "photons": budget, "gate_delay_us": gate,
+                            "reason": _common_reason(rows)})
             continue
         best = min(finite, key=lambda r: r["rmse_px"]["r"])
         times = [r["plane_time_us"] for r in finite]
@@ -386,7 +493,14 @@ def best_points(points: list[dict]) -> dict:
         per_curve.append({"encoding": enc, "photons": budget, "gate_delay_us": gate,
                           **_brief(best), "interior": bool(interior), "points": len(finite)})
     overall = min(per_curve, key=lambda r: r["rmse_px"]["r"]) if per_curve else None
-    return {"overall": overall, "curves": per_curve}
+    return {"overall": overall, "curves": per_curve, "without_figure": without}
+
+
+def _common_reason(rows: list[dict]) -> str:
+    """The reasons of a curve's rows without a figure, each once, in plane-time order."""
+    reasons = dict.fromkeys(r.get("reason") or r["rmse_px"].get("reason") or "no figure"
+                            for r in rows)
+    return "; ".join(reasons)
 
 
 def crossover(points: list[dict]) -> list[dict]:
@@ -397,7 +511,9 @@ def crossover(points: list[dict]) -> list[dict]:
 
         ratio = mean_fast / mean_slow,   z = (mean_fast − mean_slow) / sqrt(s_f²/n_f + s_s²/n_s)
 
-    (ratio < 1: the fastest tracks better; |z| > 2: beyond the seeds' spread). ``crossings``
+    (ratio < 1: the fastest tracks better; |z| > 2: beyond the seeds' spread), the fastest
+    and slowest among the plane times with a figure (``fast_plane_time_us``,
+    ``slow_plane_time_us``; ``reasons`` says why the others have none). ``crossings``
     are the budgets where ratio crosses 1 between two neighbouring budgets, interpolated in
     log(photons) against log(ratio): the fastest tracker stops paying below (or above) them."""
     curves: dict[tuple, dict] = {}
@@ -415,7 +531,9 @@ def crossover(points: list[dict]) -> list[dict]:
 def _budget_verdict(budget, rows: list[dict]) -> dict:
     times = {"filtered": ("rmse_px", "rmse_r_std"), "raw": ("rmse_raw_px", "rmse_raw_r_std")}
     entry = {"photons": budget, "plane_times_us": [r["plane_time_us"] for r in rows],
-             "seeds": min(r["seeds"] for r in rows)}
+             "seeds": min(r["seeds"] for r in rows),
+             "reasons": [None if _finite(r["rmse_px"]["r"]) else
+                         (r.get("reason") or r["rmse_px"].get("reason")) for r in rows]}
     for kind, (name, std) in times.items():
         mean = [r[name]["r"] for r in rows]
         spread = [r[std] for r in rows]
@@ -428,9 +546,11 @@ def _budget_verdict(budget, rows: list[dict]) -> dict:
         entry[kind]["winner_plane_time_us"] = rows[win]["plane_time_us"]
         entry[kind]["runner_up_over_winner"] = (mean[ranked[1]] / mean[win]
                                                 if len(ranked) > 1 else None)
-        f, s = 0, len(rows) - 1
-        if s > 0 and _finite(mean[f]) and _finite(mean[s]):
+        f, s = finite[0], finite[-1]  # the fastest and slowest plane times with a figure
+        if s > f:
             n = entry["seeds"]
+            entry[kind]["fast_plane_time_us"] = rows[f]["plane_time_us"]
+            entry[kind]["slow_plane_time_us"] = rows[s]["plane_time_us"]
             sigma = math.sqrt((spread[f] ** 2 + spread[s] ** 2) / n)
             diff = mean[f] - mean[s]
             entry[kind]["fast_over_slow"] = mean[f] / mean[s]
@@ -469,46 +589,65 @@ def _progress_line(done: int, total: int, row: dict, bench_config: str = "ideal"
     own = "ideal" if bench_config == "ideal" else f"{bench_config}'s flux"
     budget = own if row["photons"] is None else f"{row['photons']:.0e} pe"
     gate = f", gate {row['gate_delay_us']:g} µs" if row.get("gate_delay_us") else ""
-    return (f"[{done}/{total}] {row['plane_time_us']:g} µs {row['encoding']} {budget}{gate}, "
-            f"seed {row.get('seed', 0)}: {row['frame_rate_hz']:.0f} Hz, {row['centroids']} "
-            f"centroids, RMSE r {row['rmse_raw_px']['r']:.3f} px raw, "
-            f"{row['rmse_px']['r']:.3f} filtered, {row['wall_s']:.2f} s")
+    head = f"[{done}/{total}] {row['plane_time_us']:g} µs {row['encoding']} {budget}{gate}, " \
+           f"seed {row.get('seed', 0)}: "
+    if "reason" in row and not row["centroids"]:
+        return head + figure_text(None, reason=row["reason"])
+    text = (f"{row['frame_rate_hz']:.0f} Hz, {row['centroids']} centroids, RMSE r "
+            f"{figure_text(row['rmse_raw_px']['r'], '.3f', ' px')} raw, "
+            f"{figure_text(row['rmse_px']['r'], '.3f')} filtered, {row['wall_s']:.2f} s")
+    return head + text + (f" ({row['reason']})" if "reason" in row else "")
 
 
 def preflight(out, plane_times_us, force: bool = False) -> None:
     """Refuse bad plane times, an output folder that is a file and existing outputs (unless
     ``force``), before the sweep."""
-    for t in plane_times_us:
+    for t in plane_times_us or ():
         plane_time_ns(t)
     refuse_non_folder(out)
     refuse_existing([Path(out) / name for name in OUTPUT_NAMES], force)
 
 
 def write_outputs(report: dict, out: Path) -> None:
-    from dmdbench.figures import tradeoff_figure
+    """tradeoff.json (every point, those without a figure with their reason) and the
+    pictures, which draw only the points with a figure (``drawable``)."""
+    from dmdbench.figures import crossover_figure, save_png, tradeoff_figure
 
     out.mkdir(parents=True, exist_ok=True)
-    from dmdbench.figures import crossover_figure
-
     write_json(out / "tradeoff.json", report, force=True)
-    tradeoff_figure(report, out / "tradeoff.png")
-    crossover_figure(report, out / "crossover.png")
+    shown = drawable(report)
+    save_png(tradeoff_figure(shown), out / "tradeoff.png")
+    save_png(crossover_figure(shown), out / "crossover.png")
+
+
+def drawable(report: dict) -> dict:
+    """The report as the pictures see it: only the points with a figure (best and crossover
+    already leave the others out)."""
+    return {**report, "points": [p for p in report["points"] if _finite(p["rmse_px"]["r"])]}
 
 
 def format_report(report: dict, out: Path) -> str:
-    """The best point per curve as a table, then where the files are."""
+    """The best point per curve as a table (a curve without a figure: — and its reasons),
+    the points without a figure with their reasons, then where the files are."""
     lines = [f"{'encoding':<18}{'photons':>9}{'gate µs':>8}{'plane µs':>10}{'pattern µs':>12}"
              f"{'rate Hz':>10}{'RMSE r px':>11}{'raw r px':>10}{'interior':>10}"]
     default = "ideal" if report.get("bench_config", "ideal") == "ideal" else "config"
+
+    def budget_of(b):
+        return default if b["photons"] is None else f"{b['photons']:.0e}"
+
     for b in report["best"]["curves"]:
-        budget = default if b["photons"] is None else f"{b['photons']:.0e}"
-        lines.append(f"{b['encoding']:<18}{budget:>9}{b.get('gate_delay_us', 0.0):>8g}"
+        lines.append(f"{b['encoding']:<18}{budget_of(b):>9}{b.get('gate_delay_us', 0.0):>8g}"
                      f"{b['plane_time_us']:>10g}"
                      f"{b['pattern_time_us']:>12g}{b['frame_rate_hz']:>10.0f}"
-                     f"{b['rmse_px']['r']:>11.3f}{b['rmse_raw_px']['r']:>10.3f}"
+                     f"{figure_text(b['rmse_px']['r'], '.3f', width=11)}"
+                     f"{figure_text(b['rmse_raw_px']['r'], '.3f', width=10)}"
                      f"{'yes' if b['interior'] else 'no':>10}"
-                     + (f"  orientation RMSE {b['orientation_rmse_deg']:.2f}°"
-                        if "orientation_rmse_deg" in b else ""))
+                     + (f"  {_orientation(b)}" if "orientation_rmse_deg" in b else ""))
+    for b in report["best"].get("without_figure", []):
+        lines.append(f"{b['encoding']:<18}{budget_of(b):>9}{b.get('gate_delay_us', 0.0):>8g}"
+                     f"{figure_text(None, width=10)}  no point with a figure (below)")
+    lines += unfigured_lines(report)
     if "fidelity" in report:
         from dmdbench.fidelity import format_fidelity
 
@@ -516,6 +655,34 @@ def format_report(report: dict, out: Path) -> str:
     lines += crossover_lines(report)
     lines.append(f"\n{out / 'tradeoff.json'}, {out / 'tradeoff.png'}, {out / 'crossover.png'}")
     return "\n".join(lines)
+
+
+def _orientation(b: dict) -> str:
+    value = b.get("orientation_rmse_deg")
+    return f"orientation RMSE {figure_text(value, '.2f', '°', b.get('orientation_reason'))}"
+
+
+def unfigured_lines(report: dict) -> list[str]:
+    """The points without a figure, one line per curve and reason: which plane times, and
+    why (— in the table); the default plane times the grid left out, and why."""
+    groups: dict[tuple, list[float]] = {}
+    for p in report["points"]:
+        if not _finite(p["rmse_px"]["r"]):
+            why = p.get("reason") or p["rmse_px"].get("reason") or "no figure"
+            key = (p["encoding"], p["photons"], p.get("gate_delay_us", 0.0), why)
+            groups.setdefault(key, []).append(p["plane_time_us"])
+    lines = []
+    own = "ideal" if report.get("bench_config", "ideal") == "ideal" else "the config's flux"
+    for (enc, photons, gate, why), times in groups.items():
+        budget = own if photons is None else f"{photons:.0e} pe"
+        at = ", ".join(f"{t:g}" for t in dict.fromkeys(times))
+        lines.append(f"  {MISSING_MARK} {enc} {budget}, gate {gate:g} µs, at {at} µs: {why}")
+    out = (["", "points without a figure (left out of the best points, the crossover and the "
+            "pictures):"] + lines) if lines else []
+    grid = [f"  {name} leaves out {', '.join(f'{t:g}' for t in g['left_out_us'])} µs: "
+            f"{g['why']}" for name, g in (report.get("grid") or {}).items()
+            if g.get("left_out_us")]
+    return out + (["", "the default grid, adapted to the sequence:"] + grid if grid else [])
 
 
 def crossover_lines(report: dict) -> list[str]:
@@ -531,16 +698,17 @@ def crossover_lines(report: dict) -> list[str]:
             if "fast_over_slow" not in f:
                 continue
             t = b["plane_times_us"]
+            i, j = t.index(f["fast_plane_time_us"]), t.index(f["slow_plane_time_us"])
             m, sd = f["rmse_r_mean"], f["rmse_r_std"]
-            g = gates.get((t[0], c["gate_delay_us"])) or {}
+            g = gates.get((t[i], c["gate_delay_us"])) or {}
             if not (c["gate_delay_us"] or g.get("leakage")):
                 g = {}  # no gate and no bandwidth: nothing to say
             own = report.get("bench_config", "ideal")
             budget = (("ideal" if own == "ideal" else f"{own}'s flux") if b["photons"] is None
                       else f"{b['photons']:.0e} pe")
             lines.append(
-                f"{c['encoding']} {budget}, gate {c['gate_delay_us']:g} µs: {t[0]:g} µs "
-                f"{m[0]:.2f} ± {sd[0]:.2f} px vs {t[-1]:g} µs {m[-1]:.2f} ± {sd[-1]:.2f} px "
+                f"{c['encoding']} {budget}, gate {c['gate_delay_us']:g} µs: {t[i]:g} µs "
+                f"{m[i]:.2f} ± {sd[i]:.2f} px vs {t[j]:g} µs {m[j]:.2f} ± {sd[j]:.2f} px "
                 f"(× {f['fast_over_slow']:.2f}, {b['seeds']} seed{'s' if b['seeds'] > 1 else ''})"
                 "; best "
                 f"{f['winner_plane_time_us']:g} µs"

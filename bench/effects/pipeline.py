@@ -164,13 +164,21 @@ class EffectPipeline:
 
     def window_sums(self, start: np.ndarray, end: np.ndarray, plane: np.ndarray
                     ) -> np.ndarray:
-        """Σ_k W[n, k]·G'[k, plane[n]] over the windows [start, end) (empty ones give 0)."""
+        """Σ_k W[n, k]·G'[k, plane[n]] over the windows [start, end) (empty ones give 0: a
+        gate that opens inside DMD 2's transition has no light before it)."""
+        start, end = np.asarray(start, np.int64), np.asarray(end, np.int64)
+        lit = end > start
+        out = np.zeros(len(start))
+        if not lit.any():
+            return out
         frames = Clock(int(self.sequence.frame_period_ns), 0)
-        w = overlap_weights(start, end, frames, len(self.sequence))
+        w = overlap_weights(start[lit], end[lit], frames, len(self.sequence))
         inner = self.inner_products()
         if "temporal_integration" in self.stages:
-            return self.stages["temporal_integration"].apply(w, inner, plane)
-        return static_slot_sums(w, inner, plane)
+            out[lit] = self.stages["temporal_integration"].apply(w, inner, plane[lit])
+        else:
+            out[lit] = static_slot_sums(w, inner, plane[lit])
+        return out
 
     def detect(self, sums: np.ndarray, schedule: np.ndarray, rng):
         """(values, saturated) of the detector chain."""
@@ -195,9 +203,13 @@ class EffectPipeline:
             Y_n = ∫_{s+D}^{e} y dt,   y the detector's output (τ·y' = u − y)
 
         The noise of a part is that of its own photons (Poisson, then gain), so the gate's
-        value is as noisy as the light it kept. (D = 0 is ``detect``, one draw per slot.)"""
-        from bench.emulator import gate_windows
+        value is as noisy as the light it kept. (D = 0 is ``detect``, one draw per slot.)
 
+        A gate inside DMD 2's transition (D <= t_tr) sees what the detector sees then: no
+        light before the gate (the mirrors are dark), the slot's whole light [s + t_tr, e)
+        in it. The controller refuses D >= the pattern period before any work; a slot that
+        trigger jitter made shorter than D keeps its last ns as the gate (the gate opens at
+        most 1 ns before the next trigger), so a gate up to the period less 1 ns runs."""
         gate = gate_windows(schedule, gate_delay_ns)
         lit = schedule[:, 0]
         if "transition_dark_time" in self.stages:
@@ -233,6 +245,18 @@ class EffectPipeline:
         else:
             values, saturated = self.detect(self.light_sums(schedule), schedule, rng)
         return schedule, values, saturated
+
+
+def gate_windows(schedule: np.ndarray, gate_delay_ns: int) -> np.ndarray:
+    """Each slot [s, e) as its gate [min(s + D, e − 1), e): D after the trigger, or the slot's
+    last ns where jitter made the slot no longer than D. D must be >= 0."""
+    s = np.asarray(schedule, dtype=np.int64)
+    d = int(gate_delay_ns)
+    if d < 0:
+        raise ValueError(f"gate_delay_ns must be >= 0, got {d}")
+    out = s.copy()
+    out[:, 0] = np.minimum(s[:, 0] + d, s[:, 1] - 1)
+    return out
 
 
 def _digest(weights) -> tuple:

@@ -46,26 +46,22 @@ def main(args) -> int:
                          progress=bar.update, **arguments.median_options(args))
     if args.json:
         print(to_json(report))
-    elif _without_error(args.output, report):  # the table has no figure to show for it
-        return 1
-    else:
-        print(format_table(report))
-        print(_setup_line(report))
-        names = ", ".join(p.name for p in output_paths(args.output, [], args.patterns))
-        print(f"\n{args.output}: {names}, "
-              f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}")
-        return 0
+        return _without_error(args.output, report)
+    print(format_table(report))  # a missing figure shows as — with its reason
+    print(_setup_line(report))
+    names = ", ".join(p.name for p in output_paths(args.output, [], args.patterns))
+    print(f"\n{args.output}: {names}, "
+          f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}")
     return _without_error(args.output, report)
 
 
 def _without_error(output, report: dict) -> int:
     """1, with one line on stderr, when a rate gave no tracking error (no valid centroid, or
-    too few): never a silent nan in the table; else 0. The run files keep every pass."""
-    import math
+    too few): never a silent — in the table; else 0. The run files keep every pass."""
+    from dmdbench.metrics import is_figure
 
     bad = [r for r in report["runs"] if not all(
-        isinstance(r.get(k, {}).get("r"), float) and math.isfinite(r[k]["r"])
-        for k in ("rmse_px", "rmse_window_px"))]
+        is_figure(r.get(k, {}).get("r")) for k in ("rmse_px", "rmse_window_px"))]
     if not bad:
         return 0
     rates = ", ".join(f"{r['pattern_time_us']:g} µs ({r['valid_centroids']} of {r['centroids']} "

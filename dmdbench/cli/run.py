@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -92,33 +91,31 @@ def _run(args) -> int:
           f"{_px(s['rmse_window_px']['r'])}; gate {s['gate_delay_us']:g} µs; "
           f"{s['wall_s']:.2f} s")
     if "orientation_rmse_deg" in s:
-        print(f"orientation RMSE {s['orientation_rmse_deg']:.3f}° over "
-              f"{s['orientation_valid_frames']} passes with an orientation (--patterns "
-              f"{args.patterns})")
+        from dmdbench.compare import orientation_text
+
+        print(f"{orientation_text(s)} (--patterns {args.patterns})")
     print(f"bench config {config.name}{_corrections_text(result.corrections)}")
     return _unusable(args.output, result)
 
 
 def _px(value: float) -> str:
-    return f"{value:.3f} px" if math.isfinite(value) else "none"
+    from dmdbench.metrics import figure_text
+
+    return figure_text(value, ".3f", " px")
 
 
 def _unusable(output, result) -> int:
     """1, with one line on stderr, when the run gave no tracking error to report (no valid
     centroid, too few, or no truth where they are): never a silent RMSE of nan; else 0.
     The run file keeps every pass, with its /reason."""
+    from dmdbench.metrics import is_figure, missing_reason
+
     s = result.summary()
-    if all(math.isfinite(s[k]["r"]) for k in ("rmse_px", "rmse_window_px")):
+    if all(is_figure(s[k]["r"]) for k in ("rmse_px", "rmse_window_px")):
         return 0
-    reasons = result.invalid_reasons()
-    why = ", ".join(f"{n} {name}" for name, n in reasons.items())
+    what = missing_reason(s["valid_centroids"], result.invalid_reasons())
     if s["valid_centroids"] == 0:
-        what = f"no valid centroid of {s['centroids']}" + (f" ({why})" if why else "")
-    elif s["valid_centroids"] == 1:
-        what = "1 valid centroid: a tracking error needs two"
-    else:
-        what = (f"{s['valid_centroids']} valid centroids, but the sequence has no truth where "
-                "they are (no light in the field)")
+        what = what.replace("no valid centroid", f"no valid centroid of {s['centroids']}", 1)
     print(f"dmdbench run: error: {output}: {what}; no tracking error to report (the run file "
           "keeps every pass, with its /reason)", file=sys.stderr)
     return 1

@@ -13,6 +13,7 @@ from dmdbench.tradeoff import (
     DEFAULT_OUTPUT,
     DEFAULT_PHOTONS,
     DEFAULT_PLANE_TIMES_US,
+    MIN_PASSES,
 )
 
 DEFAULT_FIDELITY_CONFIG = "paper"
@@ -25,10 +26,11 @@ def add_parser(sub) -> None:
     p = sub.add_parser("tradeoff", help="sweep pattern time, encoding and photon budget: "
                                         "tracking RMSE against centroid rate")
     arguments.add_sequence(p)
-    p.add_argument("--pattern-times-us", type=arguments.time_us, nargs="+",
-                   default=DEFAULT_PLANE_TIMES_US,
+    p.add_argument("--pattern-times-us", type=arguments.time_us, nargs="+", default=None,
                    help="plane times t in µs (>= 44, the DLP7000 binary minimum); a dithered "
-                        "pattern takes t, a bitplanes:k one (2^k − 1)·t")
+                        "pattern takes t, a bitplanes:k one (2^k − 1)·t (default "
+                        f"{' '.join(f'{t:g}' for t in DEFAULT_PLANE_TIMES_US)}, each encoding "
+                        f"keeping those at which {MIN_PASSES} passes fit in the sequence)")
     p.add_argument("--encodings", type=encodings, default=None,
                    help="comma-separated: dithered, grey, bitplanes:k, bitplanes-equal:k "
                         f"(default {','.join(DEFAULT_ENCODINGS)}; with a --config other than "
@@ -83,7 +85,7 @@ def _sweep_and_write(args, out) -> int:
     seq = load_sequence(args.sequence)
     chosen = args.encodings or (DEFAULT_ENCODINGS if config.is_ideal else CONFIG_ENCODINGS)
     points = sweep_points(args.pattern_times_us, chosen, args.photons, args.patterns,
-                          args.gate_delays_us, args.seeds)
+                          args.gate_delays_us, args.seeds, sequence=seq)
     with progress.bar(points, "tradeoff", "point") as bar:
         report = sweep(seq, args.pattern_times_us, chosen, args.photons,
                        seed=arguments.seed(args), backend=args.backend,
