@@ -27,15 +27,35 @@ Chosen by benchmarks/filter_span.py: on noise-free benches any filter costs the 
 of what longer spans give (paper Φ × 60: 3.88 → 3.20 px; 5: 3.18)."""
 
 
-def check_median(text) -> int:
-    """A median filter length (the CLI's ``--median`` and the console's ``CONF:MED``): a whole
-    number >= 1, 1 turning the filter off; ValueError with the one message otherwise."""
+MAX_MEDIAN = 10**4
+"""Longest median filter (centroids): the streaming median holds its window for each row it
+emits (controller.dsp.StreamingMedian, in slices of MEDIAN_WINDOW_VALUES), so the cap bounds
+its work per centroid; 10^4 centroids are 1.35 s at 45-µs patterns, far beyond any tracking
+filter (the paper's is 3 to 5)."""
+MEDIAN_WINDOW_VALUES = 1 << 21
+"""Most window values the streaming median sorts at once (32 MiB of (x, y) float64)."""
+
+
+def check_median(text, centroids: int | None = None) -> int:
+    """A median filter length (the CLI's ``--median``, the console's ``CONF:MED``, the
+    controller's ``median``): a whole number in [1, MAX_MEDIAN], 1 turning the filter off, and
+    at most ``centroids`` (the run's, when known); ValueError with the one message otherwise,
+    checked before anything is allocated."""
+    if isinstance(text, bool) or (isinstance(text, float) and not text.is_integer()):
+        raise ValueError(f"must be a whole number >= 1, got {text!r}")
     try:
         value = int(text)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"must be a whole number >= 1, got {text!r}") from None
     if value < 1:
         raise ValueError(f"must be >= 1 (1 turns the filter off), got {value}")
+    if value > MAX_MEDIAN:
+        raise LimitError(f"{value:,} centroids, more than the limit of {MAX_MEDIAN:,} for a "
+                         "median filter; give a shorter one (1 turns it off)")
+    if centroids is not None and value > max(int(centroids), 1):
+        raise LimitError(f"{value:,} centroids, more than the run's {int(centroids):,}: the "
+                         f"filter would be longer than the run; give at most {int(centroids):,}"
+                         " (1 turns it off)")
     return value
 
 MAX_PROGRAM_STEPS = 256

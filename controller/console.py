@@ -7,7 +7,9 @@ go on the error queue (``SYST:ERR?``) and the event status register, the common 
 with nothing after them. So the host's ``contracts.protocol.client.ProtocolClient`` (and
 pyvisa) drive this console too. Settings are checked by the same functions as the command
 line's (``CONF:PAT:TIME`` by contracts.patterns.bitplanes.check_plane_time: >= 44 µs;
-``CONF:MED`` by contracts.limits.check_median: >= 1), with the same messages.
+``CONF:MED`` by contracts.limits.check_median: 1 ... MAX_MEDIAN, and at ARM at most the run's
+centroids), with the same messages. A run runs in a thread: whatever it raises goes on the
+error queue (-240 for a fault, -222 for a value out of range), never a thread traceback.
 
     *IDN?                 dmdbench,controller-firmware,<serial>,<version> protocol=2
     *RST                  abort any run, reset the devices, forget the configuration
@@ -178,10 +180,10 @@ class ControllerConsole:
     def _run(self):
         try:
             self.controller.run(on_block=self._keep)
-        except (ControllerFault, HardwareError, OSError) as exc:
+        except Exception as exc:  # noqa: BLE001 - a run thread has no caller but the queue
             if not self.run_in_thread:
                 raise  # handle_line answers it
-            self.errors.push(-240, str(exc))
+            self.errors.push(*_refusal(exc))  # SYST:ERR? says it; STAT? says FAULT
 
     def _keep(self, block):
         rows = np.column_stack([block.centroid, block.valid.astype(np.float64)])
@@ -241,6 +243,14 @@ class ControllerConsole:
 
             self._load_sequence = load_sequence
         return self._load_sequence
+
+
+def _refusal(exc: Exception) -> tuple[int, str]:
+    """(SCPI code, message) of an exception a run raised, as the server maps a command's."""
+    for types, code in REFUSALS:
+        if isinstance(exc, types):
+            return code, str(exc) or type(exc).__name__
+    return -240, f"{type(exc).__name__}: {exc}"
 
 
 def _unquoted(arg: str) -> str:

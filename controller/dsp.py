@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.limits import MEDIAN_WINDOW_VALUES
 from contracts.timeline import slot_gaps_ns, slot_lengths_ns
 
 
@@ -226,16 +227,21 @@ class StreamingMedian:
         row when ``clamp_end``), then drop the filled rows no later window needs."""
         if stop <= self._emitted:
             return np.zeros((0, 2))
-        rows = np.arange(self._emitted, stop)
-        window = rows[:, None] + np.arange(-self._left, self._right + 1)
-        window = np.clip(window, 0, self._n_filled - 1 if clamp_end else None)
-        values = self._filled[window - self._base]  # (k, size, 2)
-        out = np.sort(values, axis=1)[:, self.size // 2]  # scipy's rank size//2
+        per_slice = max(1, MEDIAN_WINDOW_VALUES // self.size)  # windows held at once: bounded
+        out = np.concatenate([self._medians(np.arange(k, min(k + per_slice, stop)), clamp_end)
+                              for k in range(self._emitted, stop, per_slice)])
         self._emitted = stop
         keep_from = max(0, stop - self._left)
         self._filled = self._filled[keep_from - self._base :]
         self._base = keep_from
         return out
+
+    def _medians(self, rows: np.ndarray, clamp_end: bool) -> np.ndarray:
+        """The filtered values of ``rows`` (each its window's rank size//2, as scipy's)."""
+        window = rows[:, None] + np.arange(-self._left, self._right + 1)
+        window = np.clip(window, 0, self._n_filled - 1 if clamp_end else None)
+        values = self._filled[window - self._base]  # (k, size, 2)
+        return np.sort(values, axis=1)[:, self.size // 2]
 
 
 def _fill_from_next_valid(xy: np.ndarray, valid: np.ndarray) -> np.ndarray:

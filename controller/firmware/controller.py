@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contracts.limits import MAX_RUN_SAMPLES, check_size, run_samples
+from contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
 from contracts.patterns.bitplanes import as_encoding
 from contracts.patterns.strategies import CENTRE, dither_px2_of, strategy_of
 from contracts.ports import HardwareError, pattern_crc
@@ -225,6 +225,8 @@ class Controller:
         if median_span_ns is not None:
             median = median_for_span(median_span_ns,
                                      int(pattern_period_ns) * sum(u for _, u in program))
+        median = _run_median(median, sequence, int(pattern_period_ns) * sum(
+            u for _, u in program), from_span=median_span_ns is not None)
         source, passes, dark_std = _background_source(background), None, None
         threshold = _check_min_m00(min_m00)
         if source == "measured":
@@ -624,6 +626,19 @@ def median_for_span(span_ns: int, centroid_period_ns: int) -> int:
         raise ValueError(f"median_span_ns must be a whole number of ns >= 0, got {span_ns!r}")
     half = math.floor((span_ns / centroid_period_ns - 1) / 2 + 0.5)
     return 2 * max(half, 0) + 1
+
+
+def _run_median(median, sequence, pass_ns: int, *, from_span: bool) -> int:
+    """The median filter length within contracts.limits.check_median's bounds (MAX_MEDIAN,
+    and the run's centroids: one a pass), checked before the run allocates anything; a
+    length derived from a span of time is cut to the largest odd count the run holds."""
+    passes = len(sequence) * int(sequence.frame_period_ns) // pass_ns
+    if from_span:
+        median = max(1, min(median, passes if passes % 2 else passes - 1))
+    try:
+        return check_median(median, centroids=passes)
+    except ValueError as exc:
+        raise ValueError(f"median = {median!r}: {exc}") from None
 
 
 def _check_background(background, pattern_count: int) -> tuple | None:
