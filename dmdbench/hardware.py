@@ -181,22 +181,65 @@ def _vendor_options(url: str, part: str) -> dict:
         raise _spec_error(part, str(exc)) from None
 
 
+URL_OPTIONS = {"socket": {"logging": ("debug", "info", "warning", "error")},
+               "rfc2217": {"logging": ("debug", "info", "warning", "error"),
+                           "ign_set_control": None, "poll_modem": None, "timeout": "number"}}
+"""The ?options pyserial's socket:// and rfc2217:// take (values; None: no value needed)."""
+
+
 def _host_port(url: str, part: str) -> tuple[str, int]:
+    """(host, port) of a socket:// or rfc2217:// URL, its options checked: the host may be
+    a name, an IPv4 address or an IPv6 literal in brackets ([::1]), the port 1..65535."""
     try:
         split = urlsplit(url)
         host, port = split.hostname, split.port
     except ValueError as exc:
-        raise _spec_error(part, f"bad host:port ({exc})") from None
+        raise _spec_error(part, f"bad HOST:PORT ({exc}; an IPv6 address goes in brackets, "
+                                "socket://[::1]:5000)") from None
     if not host or port is None:
-        raise _spec_error(part, "needs HOST:PORT")
+        raise _spec_error(part, "needs HOST:PORT (an IPv6 address in brackets: [::1]:5000)")
+    if not 1 <= port <= 65535:
+        raise _spec_error(part, f"port {port} is outside 1..65535")
+    if split.path not in ("", "/") or split.fragment:
+        raise _spec_error(part, f"nothing may follow HOST:PORT but ?options, got "
+                                f"{split.path!r}")
+    _url_options(split.scheme, split.query, part)
     return host, port
+
+
+def _url_options(scheme: str, query: str, part: str) -> None:
+    """Each ?option one that pyserial takes for ``scheme``, with a value it takes (pyserial's
+    own refusal reads "'debug|info|warning|error'")."""
+    allowed = URL_OPTIONS.get(scheme, {})
+    for key, value in parse_qsl(query, keep_blank_values=True):
+        if key not in allowed:
+            names = ", ".join(allowed) or "none"
+            raise _spec_error(part, f"unknown option {key!r} for {scheme}:// (options: {names})")
+        values = allowed[key]
+        if values == "number":
+            try:
+                ok = float(value) > 0
+            except ValueError:
+                ok = False
+        else:
+            ok = values is None or value in values
+        if not ok:
+            want = "a number > 0" if values == "number" else " | ".join(values or ())
+            raise _spec_error(part, f"option {key}={value!r}: must be {want}")
+
+
+def _netloc(host: str, port: int) -> str:
+    """HOST:PORT for a URL, an IPv6 literal in brackets."""
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
 def _consecutive_sockets(url: str) -> dict[str, str]:
     host, port = _host_port(url, url)
     if port + len(KINDS) - 1 > 65535:
         raise _spec_error(url, "port + 2 must be <= 65535")
-    return {kind: f"socket://{host}:{port + i}" for i, kind in enumerate(KINDS)}
+    query = urlsplit(url).query
+    tail = f"?{query}" if query else ""
+    return {kind: f"socket://{_netloc(host, port + i)}{tail}" for i, kind in enumerate(KINDS)}
 
 
 def _emulated_options(url: str, part: str) -> dict:
@@ -391,6 +434,9 @@ def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s)
         port = open_port(url, timeout_s)
     except (OSError, ValueError, _pyserial.SerialException) as exc:
         raise HardwareError(kind, "open", f"cannot open {url}: {exc}") from exc
+    except KeyError:  # pyserial's own message about a URL it cannot parse fails to format
+        raise HardwareError(kind, "open", f"cannot open {url}: pyserial cannot parse it; "
+                                          f"allowed: {ALLOWED_FORMS}") from None
     options = {"url": url, "retries": retries}
     if slow_timeout_s is not None:
         options["slow_timeout_s"] = slow_timeout_s
