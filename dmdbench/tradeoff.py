@@ -140,8 +140,17 @@ def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
     eta = config.light.collection_efficiency
     new_flux_us = float(photons) / (eta * lit * PHOTON_REFERENCE_NS / 1000)
     factor = new_flux_us / flux_us
-    return config.with_changes(light={"flux_pe_per_mirror_us": new_flux_us},
-                               pmt={"gain_e_per_pe": max(1.0, config.pmt.gain_e_per_pe / factor)})
+    try:
+        return config.with_changes(light={"flux_pe_per_mirror_us": new_flux_us}, pmt={
+            "gain_e_per_pe": max(1.0, config.pmt.gain_e_per_pe / factor)})
+    except ValueError as exc:  # a derived field out of its bound: the budget is the fix
+        own = config_photons(config, inner, packing)
+        raise ValueError(f"photon budget {float(photons):g} (--photons, pe per 45-µs S1 "
+                         f"slot): bench config "
+                         f"{config.name} scaled to it (flux × {factor:.3g}, PMT gain ÷ "
+                         f"{factor:.3g}, the same volts at the digitizer) is out of bounds "
+                         f"({exc}); give a photon budget nearer the config's own "
+                         f"({own:.3g})") from None
 
 
 
