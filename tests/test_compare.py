@@ -115,3 +115,39 @@ def test_bench_config_is_passed_to_the_runner(tmp_path, capsys):
     assert runs["paper"]["bench_config"] == "paper"
     assert runs["ideal"]["rmse_px"] == runs["none"]["rmse_px"]
     assert runs["paper"]["rmse_px"]["r"] > runs["none"]["rmse_px"]["r"]
+
+
+def test_a_round_object_under_moments2_says_no_orientation(tmp_path, capsys):
+    """static-disk has no long axis: the orientation is missing with its reason, in the
+    table, the JSON (null beside the reason) and the run's line, never nan or a TypeError."""
+    from dmdbench.cli import main
+
+    out = tmp_path / "c"
+    assert cli(["--sequence", "static-disk", "--patterns", "moments2", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.count("orientation RMSE — (no orientation (round))") == 2
+    assert "nan" not in text
+    summary = json.loads((out / "summary.json").read_text())
+    for run in summary["runs"]:
+        assert run["orientation_rmse_deg"] is None
+        assert run["orientation_reason"] == "no orientation (round)"
+    assert main(["run", "--sequence", "static-disk", "--patterns", "moments2",
+                 "-o", str(tmp_path / "r.h5")]) == 0
+    line = capsys.readouterr().out
+    assert "orientation RMSE — (no orientation (round))" in line and "nan" not in line
+
+
+def test_format_table_shows_a_missing_figure_as_a_dash_with_its_reason():
+    figure = {"x": None, "y": None, "r": None, "reason": "1 valid centroid: a tracking error "
+                                                         "needs two"}
+    run = {"pattern_time_us": 1000.0, "frame_rate_hz": 333.3, "centroids": 1,
+           "valid_centroids": 1, "rmse_px": figure, "rmse_raw_px": figure,
+           "rmse_mid_px": {"x": 1.0, "y": 1.0, "r": 1.5}, "rmse_window_px": figure,
+           "filter": {"name": "none", "centroids": 1}, "wall_s": 0.1,
+           "orientation_rmse_deg": float("nan"), "orientation_valid_frames": 0}
+    text = compare.format_table({"runs": [run]})
+    assert "nan" not in text.lower() and "None" not in text
+    row = text.splitlines()[2]
+    assert row.count("—") == 7 and "1.500" in row
+    assert "(a) filtered — (1 valid centroid: a tracking error needs two)" in text
+    assert "orientation RMSE — (no pass with an orientation)" in text

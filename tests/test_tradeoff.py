@@ -172,3 +172,78 @@ def test_effects_fidelity_turns_each_planned_effect_off_once():
     plain = direct_run(seq, 45.0, median=5).errors["rmse_px"]["r"]
     assert rows["no effects"]["rmse_px"]["r"] == pytest.approx(plain)
     assert abs(rows["no digitizer"]["delta_rmse_px"]) < 0.1  # 8 bits × 40 samples: fine
+
+
+# -- a point that cannot give an error figure is a row with its reason (issue 25, item 2) ------
+
+
+def _assert_no_nan_text(text: str) -> None:
+    import re
+
+    assert not re.search(r"\b(nan|inf)\b", text, re.IGNORECASE), text
+
+
+def test_impossible_points_are_rows_with_their_reason_and_the_sweep_goes_on(fig5):
+    """A pass longer than the sequence (bitplanes:8 from 135 µs), one centroid (bitplanes:4 at
+    1000 µs), a gate as long as the slot (50 µs at 44 µs): each a row with its reason, left
+    out of the best points and the crossover; every other point still runs."""
+    report = tradeoff.sweep(fig5, (44.0, 135.0, 166.0, 1000.0), ("dithered", "bitplanes:4",
+                                                               "bitplanes:8"),
+                            (None, 1e3), gate_delays_us=(0.0, 50.0))
+    assert len(report["points"]) == 3 * 4 * 2 * 2
+    reasons = {(p["encoding"], p["plane_time_us"], p["gate_delay_us"]): p.get("reason")
+               for p in report["points"] if p["photons"] is None}
+    assert "longer than the sequence" in reasons[("bitplanes:8", 135.0, 0.0)]
+    assert "1 valid centroid" in reasons[("bitplanes:4", 1000.0, 0.0)]
+    assert "shorter than the pattern period (44 µs)" in reasons[("dithered", 44.0, 50.0)]
+    assert reasons[("dithered", 166.0, 50.0)] is None  # 50 µs inside a 166 µs slot runs
+    assert reasons[("dithered", 44.0, 0.0)] is None
+    for p in report["points"]:
+        if "reason" in p:
+            assert p["rmse_px"]["reason"] and not np.isfinite(p["rmse_px"]["r"])
+    best = {(b["encoding"], b["gate_delay_us"]) for b in report["best"]["curves"]}
+    assert ("bitplanes:8", 0.0) in best  # its 44 µs point has a figure
+    for c in report["crossover"]:
+        for b in c["budgets"]:
+            for i, why in enumerate(b["reasons"]):
+                assert (why is None) == np.isfinite(b["filtered"]["rmse_r_mean"][i])
+    text = tradeoff.format_report(report, tradeoff.Path("out"))
+    assert "— " in text and "longer than the sequence" in text
+    _assert_no_nan_text(text)
+    strict = json.loads(tradeoff.to_json(report))  # strict JSON: a missing figure is null
+    row = next(p for p in strict["points"] if p.get("reason"))
+    assert row["rmse_px"]["r"] is None and row["rmse_px"]["reason"] == row["reason"]
+
+
+def test_the_default_grid_adapts_to_the_sequence(fig5):
+    """Each encoding keeps the default plane times at which two passes fit: on fig5
+    (72.4 ms) bitplanes:8 (765 plane times a pass) only 44 µs, bitplanes:4 up to 650 µs."""
+    grid = tradeoff.sweep_grid(fig5, None, ["dithered", "bitplanes:4", "bitplanes:8"])
+    assert grid["dithered"]["plane_times_us"] == list(tradeoff.DEFAULT_PLANE_TIMES_US)
+    assert grid["bitplanes:4"]["left_out_us"] == [1000.0]
+    assert grid["bitplanes:8"]["plane_times_us"] == [44.0]
+    for name, g in grid.items():
+        enc = encoding_for(name)
+        assert all(tradeoff.passes_in(fig5, enc, t) >= 2 for t in g["plane_times_us"])
+        assert all(tradeoff.passes_in(fig5, enc, t) < 2 for t in g["left_out_us"])
+    given = tradeoff.sweep_grid(fig5, (1000.0, 44.0), ["bitplanes:8"])
+    assert given["bitplanes:8"] == {"plane_times_us": [44.0, 1000.0], "left_out_us": []}
+    assert tradeoff.sweep_points(None, tradeoff.DEFAULT_ENCODINGS, (None,), sequence=fig5) \
+        == 9 + 9 + 8 + 1
+
+
+@pytest.mark.parametrize("argv", [
+    ["--photons", "1000"],
+    ["--config", "paper", "--photons", "1e12"],  # everything saturated
+    ["--config", "paper", "--photons", "1e9"],  # more light than a bench allows
+    ["--config", "paper", "--gate-delays-us", "0", "2", "5", "50"],
+])
+def test_documented_sweeps_exit_0_and_write_everything(tmp_path, capsys, argv):
+    out = tmp_path / "t"
+    assert cli([*argv, "--pattern-times-us", "44", "166", "-o", str(out)]) == 0
+    captured = capsys.readouterr()
+    for name in tradeoff.OUTPUT_NAMES:
+        assert (out / name).stat().st_size > 1000
+    report = json.loads((out / "tradeoff.json").read_text())
+    assert all(("reason" in p) != (p["rmse_px"]["r"] is not None) for p in report["points"])
+    _assert_no_nan_text(captured.out + captured.err)
