@@ -171,7 +171,7 @@ def read_text(node, name: str, error: Refuse, *, field: str | None = None,
         return None
     attr = node.attrs.get_id(name)
     raw = _read_string(attr.get_type(), attr.shape, node.file, field, error, max_bytes,
-                       lambda out, mtype: attr.read(out, mtype=mtype))
+                       lambda out, mtype: attr.read(out, mtype=mtype), name, list(node.attrs))
     return decode_text(raw, field, error)
 
 
@@ -185,15 +185,15 @@ def read_text_dataset(ds: h5py.Dataset, field: str, error: Refuse, *,
 
 
 def _read_string(htype, shape, f: h5py.File, field: str, error: Refuse, max_bytes: int,
-                 read) -> bytes:
+                 read, name: str | None = None, names=()) -> bytes:
     """The bytes of one string (shape () or (1,)), fixed or variable length, bounded first."""
     if not isinstance(htype, h5py.h5t.TypeStringID) or tuple(shape) not in ((), (1,)):
         raise error(field, f"must be one text string, got {_describe(htype, shape)}; write it "
                            "as a string")
     variable = htype.is_variable_str()
-    size = largest_heap_object(f) if variable else htype.get_size()
+    size = vlen_bound(f, name, names, max_bytes) if variable else htype.get_size()
     if size > max_bytes:
-        what = ("the file holds a variable-length string of" if variable else "declares")
+        what = "holds a variable-length string of" if variable else "declares"
         raise error(field, f"{what} {size:,} bytes, more than the limit of {max_bytes:,} for "
                            "a text field: write it shorter (a TOML text is at most "
                            f"{MAX_TOML_BYTES >> 20} MiB)")
@@ -214,66 +214,101 @@ def _describe(htype, shape) -> str:
     return f"{kind} data of shape {tuple(shape)}"
 
 
-def largest_heap_object(f: h5py.File) -> int:
-    """An upper bound on any variable-length string ``f`` holds, without reading one: the
-    file's size when it is small, else the largest object of its global heap collections
-    (where HDF5 keeps variable-length data), found by their "GCOL" signature."""
+def vlen_bound(f: h5py.File, name: str | None, names=(), max_bytes: int = MAX_TEXT_BYTES) -> int:
+    """An upper bound on the variable-length string ``name`` (an attribute's name among its
+    node's ``names``; None: any string of the file) holds, without reading it: the file's size
+    when it is small, else the size of the largest object of the file's global heap
+    collections (where HDF5 keeps variable-length data, found by their "GCOL" signature) that
+    may be this string's: an object larger than ``max_bytes`` is taken for another's only when
+    the heap id that points at it is found, and ``name`` is not the nearest of ``names`` before
+    it (an attribute's value follows its name, its datatype and its dataspace)."""
     size = f.id.get_filesize()
-    if size <= MAX_TEXT_BYTES:
+    if size <= max_bytes:
         return size
     try:
         st = os.stat(f.filename)
-        return _largest_in_heaps(f.filename, st.st_ino, st.st_size, st.st_mtime_ns)
+        key = (f.filename, st.st_ino, st.st_size, st.st_mtime_ns)
+        bound = 0
+        for object_size, owner in _large_heap_objects(*key, max_bytes):
+            if name is None or owner is None or _nearest_name(owner, {name, *names}) == name:
+                bound = max(bound, object_size)
+        return bound
     except (OSError, ValueError):
         return size  # not a plain file on disk (a file object): the size bounds it
 
 
 _GCOL = struct.Struct("<4sB3sQ")  # signature, version 1, reserved, collection size
 _HEAP_OBJECT = struct.Struct("<HH4sQ")  # index (0: free space), refcount, reserved, size
+_SCAN_BYTES = 1 << 20
+_NAME_WINDOW = 256  # bytes before a heap id in which its attribute's name lies
 
 
 @functools.lru_cache(maxsize=16)
-def _largest_in_heaps(path: str, _inode: int, size: int, _mtime_ns: int) -> int:
-    """The largest global-heap object of the file at ``path`` (0 when none); the other
-    arguments key the cache to one version of the file. Read in blocks of _SCAN_BYTES (not
-    mapped), so the scan of a large file costs no memory."""
-    largest = 0
+def _large_heap_objects(path: str, _inode: int, size: int, _mtime_ns: int,
+                        max_bytes: int) -> tuple:
+    """((size, bytes before the heap id that points at it, or None), ...) for each global
+    heap object of the file at ``path`` larger than ``max_bytes``; ``_inode`` and
+    ``_mtime_ns`` key the cache to one version of the file. Read in blocks (not mapped), so
+    scanning a large file costs no memory."""
     with open(path, "rb", buffering=0) as fh:
-        fd, offset, tail = fh.fileno(), 0, b""
-        while offset < size:
-            block = tail + os.pread(fd, _SCAN_BYTES, offset)
-            base = offset - len(tail)
-            at = block.find(b"GCOL")
-            while at >= 0:
-                largest = max(largest, _collection_largest(fd, base + at, size))
-                at = block.find(b"GCOL", at + 1)
-            offset += _SCAN_BYTES
-            tail = block[-3:]  # a signature across two blocks
-    return largest
+        fd = fh.fileno()
+        large = [(object_size, at, index) for at in _find_all(fd, size, b"GCOL")
+                 for index, object_size in _collection_objects(fd, at, size)
+                 if object_size > max_bytes]
+        return tuple((object_size, _before_heap_id(fd, size, at, index))
+                     for object_size, at, index in large)
 
 
-_SCAN_BYTES = 8 << 20
+def _nearest_name(window: bytes, names) -> str | None:
+    """The name (null-terminated) that ends last in ``window``, the longest on a tie."""
+    ends = {n: window.rfind(n.encode() + b"\0") + len(n) for n in names
+            if n.encode() + b"\0" in window}
+    return max(ends, key=lambda n: (ends[n], len(n))) if ends else None
 
 
-def _collection_largest(fd: int, at: int, file_size: int) -> int:
-    """The largest object of the collection at ``at`` (0 when it is not a collection)."""
+def _find_all(fd: int, size: int, needle: bytes):
+    """Every offset of ``needle`` in the file, read block by block."""
+    offset, tail = 0, b""
+    while offset < size:
+        block = tail + os.pread(fd, _SCAN_BYTES, offset)
+        base = offset - len(tail)
+        at = block.find(needle)
+        while at >= 0:
+            yield base + at
+            at = block.find(needle, at + 1)
+        offset += _SCAN_BYTES
+        tail = block[-(len(needle) - 1):]  # a needle across two blocks
+
+
+def _collection_objects(fd: int, at: int, file_size: int) -> list[tuple[int, int]]:
+    """(index, size) of each object of the collection at ``at`` ([] when it is not one)."""
     header = os.pread(fd, _GCOL.size, at)
     if len(header) < _GCOL.size:
-        return 0
+        return []
     _sig, version, reserved, length = _GCOL.unpack(header)
     if version != 1 or reserved != b"\0\0\0" or not 16 <= length <= file_size - at:
-        return 0  # "GCOL" inside other data
-    largest, pos, end = 0, at + _GCOL.size, at + length
+        return []  # "GCOL" inside other data
+    objects, pos, end = [], at + _GCOL.size, at + length
     while pos + _HEAP_OBJECT.size <= end:
         index, _refs, _reserved, object_size = _HEAP_OBJECT.unpack(
             os.pread(fd, _HEAP_OBJECT.size, pos))
         if index == 0:
             break  # the free space: the last entry
+        objects.append((index, min(object_size, length)))  # an inconsistent size: bounded
         if object_size > end - pos:
-            return length  # inconsistent: the collection itself bounds it
-        largest = max(largest, object_size)
+            break
         pos += _HEAP_OBJECT.size + -(-object_size // 8) * 8
-    return largest
+    return objects
+
+
+def _before_heap_id(fd: int, size: int, collection: int, index: int) -> bytes | None:
+    """The bytes before the first heap id (collection address, index) found in the file:
+    where an attribute's variable-length value is stored, its name lies just before."""
+    heap_id = struct.pack("<QI", collection, index)
+    for at in _find_all(fd, size, heap_id):
+        start = max(0, at - _NAME_WINDOW)
+        return os.pread(fd, at - start, start)
+    return None
 
 
 # -- integers: range-checked before any cast ----------------------------------------------------
