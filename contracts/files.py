@@ -296,3 +296,98 @@ def _fsync(path, flags: int) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+# -- output folders: one writer at a time ------------------------------------------------------
+
+FOLDER_WRITER = "dmdbench-writer"
+"""The output folder's claim is the claim of this name inside it (the lock
+``DIR/.dmdbench-writer.lock``; the name itself is never written): inside, every spelling of
+the folder's path (relative, absolute, through a symbolic link) meets the same lock, and taking
+it proves the folder writable."""
+
+
+@contextmanager
+def claim_folder(folder) -> Iterator[Path]:
+    """Hold the claim on the output folder ``folder`` for the block: the same flock'd lock as a
+    file output's (``OutputClaim``), so a second writer of the folder, in this process or
+    another, is refused at once with ``OutputBusy`` naming the folder and the holder's pid, and
+    a SIGKILLed holder's lock is free again. The folder (and any missing parent) is created;
+    the ones this claim created are removed at the end if the block left nothing in them."""
+    refuse_non_folder(folder)
+    claim = OutputClaim(Path(folder) / FOLDER_WRITER)
+    try:
+        claim.acquire()
+    except OutputBusy:
+        raise _folder_busy(Path(folder)) from None
+    except OSError as exc:
+        if isinstance(exc, FileExistsError) or exc.errno is None:
+            raise
+        fix = ("it is a symbolic link: remove it" if exc.errno == errno.ELOOP
+               else "make the folder writable, or give another folder")
+        raise type(exc)(f"{folder}: cannot take the folder's writer lock "
+                        f".{FOLDER_WRITER}.lock: {os.strerror(exc.errno)}; {fix}") from None
+    try:
+        yield claim.path.parent
+    finally:
+        claim.release()  # an empty folder it made goes: a failed start leaves nothing
+
+
+def refuse_busy_folder(folder) -> None:
+    """OutputBusy, naming the holder's pid, when another writer holds ``folder``'s claim now;
+    nothing is created. The early check of a command that claims the folder later."""
+    lock = Path(folder) / f".{FOLDER_WRITER}.lock"
+    try:
+        fd = os.open(lock, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return  # no lock there: nobody holds it (claim_folder says why if it cannot take it)
+    try:
+        if stat.S_ISREG(os.fstat(fd).st_mode):
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise _folder_busy(Path(folder)) from None
+    finally:
+        os.close(fd)
+
+
+def _folder_busy(folder: Path) -> OutputBusy:
+    return OutputBusy(f"{folder} is being written by another dmdbench command (pid "
+                      f"{_holder(folder / f'.{FOLDER_WRITER}.lock')}) right now: wait for it to "
+                      "finish, or give another folder (--force and --resume are refused too)")
+
+
+def _holder(lock: Path) -> str:
+    """The pid written in a held lock file, or ``?``."""
+    try:
+        fd = os.open(lock, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return "?"
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii", errors="replace").strip()
+    finally:
+        os.close(fd)
+    return text if text.isdecimal() else "?"
+
+
+def open_regular(path, flags: int, mode: int = 0o644) -> int:
+    """A file descriptor (``os.open`` ``flags``; with O_CREAT the file may be created) on the
+    regular file at ``path``: a symbolic link there is never followed, a FIFO or a device never
+    waited on, and anything but a regular file is refused (FileExistsError naming what it is)
+    before a byte is read or written. The descriptor is blocking, as a plain open's."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, mode)
+    except OSError as exc:  # ELOOP: a symbolic link; ENXIO: a FIFO without a reader, a device
+        if exc.errno in (errno.ELOOP, errno.ENXIO, errno.EISDIR):
+            raise _not_regular(path, os.lstat(path).st_mode) from None
+        raise
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise _not_regular(path, st.st_mode)
+    os.set_blocking(fd, True)
+    return fd
+
+
+def _not_regular(path, mode: int) -> FileExistsError:
+    return FileExistsError(f"{path} is not a regular file ({_kind(mode)}); dmdbench reads and "
+                           "writes only regular files there: remove it, or give another path")

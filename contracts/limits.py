@@ -117,3 +117,15 @@ MAX_TOML_BYTES = 16 << 20
 """Largest scene spec or bench config file read (16 MiB: far beyond any hand-written TOML)."""
 MAX_TOML_DEPTH = 32
 """Deepest nesting of arrays and tables in a TOML file read (a scene needs 6)."""
+
+MAX_SWEEP_POINTS = 10**6
+"""Most points one sweep spec may have (the product of its lists' lengths, checked from the
+lengths before the product is built): the client holds every point's task and row (~3 KB a
+point as Python objects), and 10^6 points of ~15 ms each are already 4 CPU-hours."""
+MAX_JOURNAL_LINE_BYTES = 1 << 20
+"""Longest line of a sweep's journal (points.jsonl) read back (a row is ~500 bytes)."""
+SCHEDULER_CONNECT_S = 30.0
+"""Default deadline (s) for reaching a Dask scheduler given by address and hearing it answer:
+the whole connect, handshake included, whatever the listener does."""
+MAX_SCHEDULER_CONNECT_S = 3600.0
+"""Longest connect deadline a user may ask for (--connect-timeout-s)."""

@@ -28,7 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from contracts.files import claim_outputs, refuse_existing, refuse_non_folder
+from contracts.files import (
+    claim_folder,
+    claim_outputs,
+    refuse_busy_folder,
+    refuse_existing,
+    refuse_non_folder,
+)
 from contracts.limits import DEFAULT_MEDIAN_SPAN_US
 from dmdbench.metrics import figure_text, is_figure
 from dmdbench.output_files import json_safe, write_json
@@ -213,7 +219,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     out = Path(out)
     preflight(out, pattern_times_us, force, strategy)
     _check_config_times(config, pattern_times_us)
-    with claim_outputs(output_paths(out, pattern_times_us, strategy), force):
+    with claim_folder(out), claim_outputs(output_paths(out, pattern_times_us, strategy), force):
         setup = prepare(sequence, hardware, config, strategy)
         results = run_rates(sequence, pattern_times_us, out, hardware=hardware, config=config,
                             median=median, force=force, seed=seed, corrections=corrections,
@@ -226,10 +232,11 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
 
 
 def preflight(out, pattern_times_us, force: bool = False, strategy: str = "moments1") -> None:
-    """Refuse bad pattern times, an output folder that is a file and existing outputs (unless
-    ``force``), before any work."""
+    """Refuse bad pattern times, an output folder that is a file or that another writer holds
+    (``claim_folder``) and existing outputs (unless ``force``), before any work."""
     _check_times(pattern_times_us)
     refuse_non_folder(out)
+    refuse_busy_folder(out)
     refuse_existing(output_paths(out, pattern_times_us, strategy), force)
 
 

@@ -26,6 +26,16 @@ Outputs in DIR:
 - ``summary.json`` and ``summary.png``: mean and spread over seeds, error against rate per
   scene and config with ±1 std bands.
 - ``spec.toml``: the spec the sweep ran.
+
+One writer at a time: the sweep holds the folder's claim (``contracts.files.claim_folder``, the
+lock ``.dmdbench-writer.lock`` inside it) from before the first check to the end, so a second
+sweep (``--resume`` and ``--force`` too) or a compare/tradeoff into the same folder is refused
+at once, naming the holder's pid; every file inside is opened as a regular file only (no
+symbolic link followed, no FIFO waited on). A sweep that fails before its first point (a bad
+scheduler, a config refused) leaves the folder as it found it. Every row records the SHA-256 of
+its sequence and bench config (``sequence_sha256``, ``config_sha256``): ``--resume`` computes a
+point again when either changed since its row was made, and a row read back is checked field by
+field (``check_row``; a bad one is reported with its line and computed again).
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ import itertools
 import json
 import math
 import os
+import stat
 import sys
 import time
 from dataclasses import dataclass
@@ -43,8 +54,22 @@ from pathlib import Path
 
 import numpy as np
 
-from contracts.files import atomic_path, refuse_existing, refuse_non_folder, write_bytes
-from contracts.limits import DEFAULT_MEDIAN
+from contracts.files import (
+    atomic_path,
+    claim_folder,
+    open_regular,
+    refuse_busy_folder,
+    refuse_existing,
+    refuse_non_folder,
+    write_bytes,
+)
+from contracts.limits import (
+    DEFAULT_MEDIAN,
+    MAX_JOURNAL_LINE_BYTES,
+    MAX_SCHEDULER_CONNECT_S,
+    MAX_SWEEP_POINTS,
+    SCHEDULER_CONNECT_S,
+)
 from contracts.strict_toml import Kind, Number, Table, TomlError, parse, read_text
 from dmdbench.output_files import json_safe, to_json, write_json
 
@@ -77,6 +102,10 @@ SPEC = Kind(SweepSpecError, "the sweep spec", "a sweep spec")
 UNAVAILABLE = {"gate_delays_us": "gating is not in this version of dmdbench"}
 
 
+SPEC_KEYS = ("sequences", "pattern_times_us", "configs", "photons", "patterns", "seeds", "median")
+"""The spec's lists, one per entry of PARAMETERS, in the same order."""
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """The lists of a ``[sweep]`` table (defaults: fig5, 45 and 166 µs, ideal, no budget,
@@ -96,28 +125,55 @@ class SweepSpec:
     def folder(self) -> Path:
         return Path(self.source).parent
 
+    def lists(self) -> tuple[tuple, ...]:
+        """The lists of the product, in the order of SPEC_KEYS."""
+        return tuple(getattr(self, key) for key in SPEC_KEYS)
+
+    @property
+    def size(self) -> int:
+        """Points of the product, from the lists' lengths (nothing is built)."""
+        return math.prod(len(values) for values in self.lists())
+
     def points(self) -> list[dict]:
-        """Every point of the product, in order (PARAMETERS)."""
-        lists = (self.sequences, self.pattern_times_us, self.configs, self.photons,
-                 self.patterns, self.seeds, self.median)
+        """Every point of the product, in order (PARAMETERS); refused beyond
+        MAX_SWEEP_POINTS before any is built."""
+        check_sweep_size(self.source, [len(values) for values in self.lists()])
         return [dict(zip(PARAMETERS, values, strict=True))
-                for values in itertools.product(*lists)]
+                for values in itertools.product(*self.lists())]
 
     def resolve(self, name: str) -> str:
         """A preset name as it is; a file path relative to the spec's folder."""
-        from bench.config import list_configs
-        from sequences.sequence_file import list_presets
+        return resolve_name(self.folder, name)
 
-        if name in list_presets() or name in list_configs() or os.path.isabs(name):
-            return name
-        return str((self.folder / name).resolve())
+
+def resolve_name(folder: Path, name: str) -> str:
+    """A sequence or config preset name as it is; a file path relative to ``folder``."""
+    from bench.config import list_configs
+    from sequences.sequence_file import list_presets
+
+    if name in list_presets() or name in list_configs() or os.path.isabs(name):
+        return name
+    return str((Path(folder) / name).resolve())
+
+
+def check_sweep_size(source: str, lengths: list[int]) -> int:
+    """The number of points of lists of these lengths (SPEC_KEYS' order), from the lengths
+    alone; SweepSpecError naming the lists, their lengths and the bound beyond
+    MAX_SWEEP_POINTS, before anything of the product is built."""
+    size = math.prod(lengths)
+    if size > MAX_SWEEP_POINTS:
+        factors = " × ".join(f"{key} {n:,}" for key, n in zip(SPEC_KEYS, lengths, strict=True)
+                             if n > 1)
+        raise SPEC.error(source, "sweep", f"{size:,} points ({factors}), more than the limit "
+                                          f"of {MAX_SWEEP_POINTS:,} points a sweep; shorten "
+                                          "these lists or split the sweep into several specs")
+    return size
 
 
 def load_spec(path) -> SweepSpec:
-    """Read and check a sweep spec (strict: unknown keys, bad types and ranges are errors)."""
-    from contracts.patterns.strategies import pattern_name
-    from dmdbench.tradeoff import plane_time_ns
-
+    """Read and check a sweep spec (strict: unknown keys, bad types and ranges are errors;
+    its size is checked from the lists' lengths first; names are put in their one spelling
+    before duplicates are looked for)."""
     source = str(path)
     text = read_text(path, SPEC)
     root = Table(parse(text, source, SPEC), "", source, SPEC)
@@ -126,42 +182,96 @@ def load_spec(path) -> SweepSpec:
     for key, why in UNAVAILABLE.items():
         if key in table.data:
             raise table.error(key, f"{why}; remove the key")
-    times = _numbers(table, "pattern_times_us", SweepSpec.pattern_times_us, Number(gt=0))
-    for i, t in enumerate(times):
-        try:
-            plane_time_ns(t)
-        except ValueError as exc:
-            raise table.error(f"pattern_times_us[{i}]", str(exc)) from None
-    patterns = _strings(table, "patterns", SweepSpec.patterns)
-    for i, name in enumerate(patterns):
-        try:
-            pattern_name(name)
-        except ValueError as exc:
-            raise table.error(f"patterns[{i}]", str(exc)) from None
+    check_sweep_size(source, [_length(table, key) for key in SPEC_KEYS])
+    folder = Path(source).parent
     spec = SweepSpec(
         source, text,
-        sequences=_strings(table, "sequences", SweepSpec.sequences),
-        pattern_times_us=times,
-        configs=_strings(table, "configs", SweepSpec.configs),
+        sequences=_strings(table, "sequences", SweepSpec.sequences,
+                           identity=lambda name: _file_identity(folder, name)),
+        pattern_times_us=_pattern_times(table),
+        configs=_strings(table, "configs", SweepSpec.configs,
+                         identity=lambda name: _file_identity(folder, name)),
         photons=_numbers(table, "photons", SweepSpec.photons, Number(gt=0, optional=True)),
-        patterns=patterns,
+        patterns=_patterns(table),
         seeds=_numbers(table, "seeds", SweepSpec.seeds, Number(ge=0, integer=True)),
         median=_numbers(table, "median", SweepSpec.median, Number(ge=1, integer=True)))
     table.finish()
     return spec
 
 
-def _strings(table: Table, key: str, default: tuple[str, ...]) -> tuple[str, ...]:
+def _length(table: Table, key: str) -> int:
+    """The length of the list at ``key`` as written (its default's when absent; 1 for a value
+    that is not a list, which its own check refuses)."""
+    value = table.raw(key) if table.has(key) else getattr(SweepSpec, key)
+    return len(value) if isinstance(value, list | tuple) else 1
+
+
+def _pattern_times(table: Table) -> tuple[float, ...]:
+    """pattern_times_us, each a plane time the DMD can show; two that are the same whole ns
+    are one time given twice."""
+    from dmdbench.tradeoff import plane_time_ns
+
+    times = _numbers(table, "pattern_times_us", SweepSpec.pattern_times_us, Number(gt=0),
+                     unique=False)
+    ns = []
+    for i, t in enumerate(times):
+        try:
+            ns.append(plane_time_ns(t))
+        except ValueError as exc:
+            raise table.error(f"pattern_times_us[{i}]", str(exc)) from None
+    return _unique(table, "pattern_times_us", times, ns)
+
+
+def _patterns(table: Table) -> tuple[str, ...]:
+    """patterns, each in its one spelling (canonical_pattern), so that two spellings of one
+    choice are a duplicate, not two points."""
+    given = _strings(table, "patterns", SweepSpec.patterns, unique=False)
+    names = []
+    for i, name in enumerate(given):
+        try:
+            names.append(canonical_pattern(name))
+        except ValueError as exc:
+            raise table.error(f"patterns[{i}]", str(exc)) from None
+    _unique(table, "patterns", list(given), names)
+    return tuple(names)
+
+
+def canonical_pattern(name: str) -> str:
+    """The one spelling of a pattern choice (ValueError naming the choices if it is none):
+    without blanks, in lower case, a strategy alone as the encoding that shows it (moments1 →
+    dithered, moments2 → moments2+dithered), ``moments1+E`` as ``E``, ``bitplanes:04`` as
+    ``bitplanes:4``."""
+    from contracts.patterns.bitplanes import parse_encoding
+    from contracts.patterns.strategies import encoding_name, pattern_name, split_encoding_name
+
+    text = "".join(str(name).split()).lower()
+    strategy, encoding = split_encoding_name(pattern_name(text))
+    kind, bits = parse_encoding(encoding)
+    return encoding_name(strategy, kind if kind in ("dithered", "grey") else f"{kind}:{bits}")
+
+
+def _file_identity(folder: Path, name: str) -> str:
+    """What a sequence or config name stands for: a preset's name, or the file it resolves to
+    (so ``disk.toml`` and ``./disk.toml`` are one input)."""
+    resolved = resolve_name(folder, name)
+    return os.path.realpath(resolved) if os.sep in resolved else resolved
+
+
+def _strings(table: Table, key: str, default: tuple[str, ...], *, unique: bool = True,
+             identity=None) -> tuple[str, ...]:
     if not table.has(key):
         return default
     value = table.raw(key)
     if (not isinstance(value, list) or not value
             or not all(isinstance(v, str) and v for v in value)):
         raise table.error(key, f"must be a non-empty list of strings, got {value!r}")
-    return _unique(table, key, value)
+    if not unique:
+        return tuple(value)
+    return _unique(table, key, value, [identity(v) for v in value] if identity else None)
 
 
-def _numbers(table: Table, key: str, default: tuple, rule: Number) -> tuple:
+def _numbers(table: Table, key: str, default: tuple, rule: Number, *,
+             unique: bool = True) -> tuple:
     if not table.has(key):
         return default
     value = table.raw(key)
@@ -169,12 +279,20 @@ def _numbers(table: Table, key: str, default: tuple, rule: Number) -> tuple:
         raise table.error(key, f"must be a non-empty list, each {rule.allowed}, got {value!r}")
     checked = [rule.check(v, table.file, f"{table.field(key)}[{i}]", table.kind)
                for i, v in enumerate(value)]
-    return _unique(table, key, checked)
+    return _unique(table, key, checked) if unique else tuple(checked)
 
 
-def _unique(table: Table, key: str, values: list) -> tuple:
-    if len(set(values)) != len(values):
-        raise table.error(key, f"lists a value twice: {values!r}; give each once")
+def _unique(table: Table, key: str, values: list, identities: list | None = None) -> tuple:
+    """``values`` as a tuple; an error naming the first two entries that are one value (by
+    ``identities`` when given: the same time in ns, pattern or file)."""
+    seen: dict = {}
+    for i, ident in enumerate(values if identities is None else identities):
+        if ident in seen:
+            j = seen[ident]
+            same = (f"{values[j]!r} twice" if values[i] == values[j] else
+                    f"{values[j]!r} and {values[i]!r}, which are the same ({ident!r})")
+            raise table.error(key, f"lists {same} (entries {j} and {i}); give each once")
+        seen[ident] = i
     return tuple(values)
 
 
@@ -215,8 +333,7 @@ def compute_point(task: dict) -> dict:
     """One point through the one chain (``tradeoff.point_hardware`` + ``run_with_controller``)
     as a row; an exception becomes the row's ``error`` (the sweep goes on)."""
     t0, c0 = time.perf_counter(), time.process_time()
-    params = task["params"]
-    row = {**params, "key": point_key(params), "point_seed": point_seed(params)}
+    row = row_head(task)
     try:
         row.update(_measure(task, row["point_seed"]))
         row["error"] = None
@@ -226,6 +343,14 @@ def compute_point(task: dict) -> dict:
     row["cpu_s"] = time.process_time() - c0
     row["worker"] = _worker_address()
     return row
+
+
+def row_head(task: dict) -> dict:
+    """What a row says of its point before any figure: the parameters, the key, the seed and
+    the digests of the inputs it is made from (checked on --resume)."""
+    params = task["params"]
+    return {**params, "key": point_key(params), "point_seed": point_seed(params),
+            **{name: task.get(name) for name in DIGESTS}}
 
 
 def _measure(task: dict, seed: int) -> dict:
@@ -278,68 +403,257 @@ def _worker_address() -> str:
 # -- the plan, the journal ----------------------------------------------------------------------
 
 
+DIGESTS = ("sequence_sha256", "config_sha256")
+"""The row fields that say which inputs a point was made from (SHA-256, hex)."""
+
+
 def tasks_for(spec: SweepSpec, configs: dict, backend: str = "opencl") -> list[dict]:
-    """One task per point: its parameters, where its sequence is (a worker loads it once) and
-    its bench config (``configs``: name -> BenchConfig loaded at the edge; ideal -> None)."""
+    """One task per point: its parameters, where its sequence is (a worker loads it once), its
+    bench config (``configs``: name -> BenchConfig loaded at the edge; ideal -> None) and the
+    digests of both (``DIGESTS``)."""
     from bench.config import given_config
 
-    loaded = {}
+    loaded, config_sha = {}, {}
     for name in spec.configs:
         cfg = given_config(configs[name], f"configs[{name!r}]")
         loaded[name] = None if cfg is None or cfg.is_ideal else cfg
-    return [{"params": p, "sequence_path": spec.resolve(p["sequence"]),
-             "config": loaded[p["config"]], "backend": backend} for p in spec.points()]
+        config_sha[name] = config_digest(loaded[name])
+    paths = {name: spec.resolve(name) for name in spec.sequences}
+    sequence_sha = {name: sequence_digest(path) for name, path in paths.items()}
+    return [{"params": p, "sequence_path": paths[p["sequence"]],
+             "config": loaded[p["config"]], "backend": backend,
+             "sequence_sha256": sequence_sha[p["sequence"]],
+             "config_sha256": config_sha[p["config"]]} for p in spec.points()]
+
+
+def sequence_digest(name_or_path: str) -> str:
+    """The SHA-256 (hex) of what a sequence is made from: a preset's scene file, or the bytes
+    of the scene .toml or sequence .h5 file (read as a regular file, never waited on)."""
+    from sequences.sequence_file import PRESETS_DIR, list_presets
+
+    path = PRESETS_DIR / f"{name_or_path}.toml" if name_or_path in list_presets() \
+        else Path(name_or_path)
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # an input: links followed
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ValueError(f"{path}: not a regular file: a sequence is a scene .toml or a "
+                             "sequence .h5 file")
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def config_digest(config) -> str:
+    """The SHA-256 (hex) of a bench config as loaded (its TOML form; the ideal bench: of the
+    word), so that an edited config file, or a preset changed in code, is a changed input."""
+    text = "ideal" if config is None else config.to_toml()
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class Journal:
-    """``points.jsonl``: one row per finished point, appended and flushed as it arrives."""
+    """``points.jsonl``: one row per finished point, appended as it arrives (one ``write`` of
+    the whole line: in the kernel at once) on a descriptor opened once, as a regular file only
+    (``open_regular``); read back line by line, each line at most MAX_JOURNAL_LINE_BYTES,
+    decoded strictly and its row checked (``check_row``)."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
+        self._fd: int | None = None
         self._synced = 0.0
 
-    def rows(self) -> dict[str, dict]:
-        """The last row of each key (a torn or foreign line is skipped)."""
+    def rows(self, wanted=None) -> tuple[dict[str, dict], list[str]]:
+        """The last good row of each key (of the keys in ``wanted`` only, when given) and one
+        line for each line that is not a good row (``FILE line N: field: why``); a last line
+        cut by a kill (no line end) is neither."""
         out: dict[str, dict] = {}
-        if not self.path.exists():
-            return out
-        with open(self.path, encoding="utf-8") as fh:
-            for line in fh:
-                try:
-                    row = json.loads(line)
-                except ValueError:
-                    continue  # a line cut by a kill
-                if isinstance(row, dict) and isinstance(row.get("key"), str):
+        problems: list[str] = []
+        if not os.path.lexists(self.path):
+            return out, problems
+        with os.fdopen(open_regular(self.path, os.O_RDONLY), "rb") as fh:
+            for number, (data, ended) in enumerate(_journal_lines(fh), start=1):
+                row, why = journal_row(data)
+                if why is not None:
+                    if ended:
+                        problems.append(f"{self.path} line {number}: {why}")
+                elif wanted is None or row["key"] in wanted:
                     out[row["key"]] = row
-        return out
+        return out, problems
 
-    def end_torn_line(self) -> None:
-        """End a last line cut by a kill, so that the next row starts a line of its own."""
-        if self.path.exists() and self.path.stat().st_size:
-            with open(self.path, "rb+") as fh:
-                fh.seek(-1, os.SEEK_END)
-                if fh.read(1) != b"\n":
-                    fh.write(b"\n")
+    def drop_torn_line(self) -> str | None:
+        """End the journal at its last whole line before rows are appended: a last line cut
+        by a kill is removed (a whole row only missing its line end is ended instead), so the
+        next row starts a line of its own. Returns a line saying what was dropped, or None."""
+        if not os.path.lexists(self.path):
+            return None
+        fd = open_regular(self.path, os.O_RDWR)
+        try:
+            size = os.fstat(fd).st_size
+            start = _last_line_start(fd, size)
+            if start == size:
+                return None
+            tail = os.pread(fd, MAX_JOURNAL_LINE_BYTES + 1, start)
+            _, why = journal_row(tail if size - start <= MAX_JOURNAL_LINE_BYTES else None)
+            if why is None:
+                os.pwrite(fd, b"\n", size)
+                return None
+            os.ftruncate(fd, start)
+            return (f"{self.path}: its last line was cut off ({size - start} bytes without a "
+                    f"line end: {why}); dropped")
+        finally:
+            os.close(fd)
+
+    def open_for_append(self) -> None:
+        self._fd = open_regular(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
 
     def append(self, row: dict) -> None:
         line = json.dumps(json_safe(row), allow_nan=False, separators=(",", ":")) + "\n"
-        with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(line)
-            fh.flush()  # in the kernel: a killed client or Ctrl-C loses nothing
-            if time.monotonic() - self._synced > SYNC_EVERY_S:  # and on disk, now and then
-                os.fsync(fh.fileno())
-                self._synced = time.monotonic()
+        data = memoryview(line.encode())
+        while data:  # a killed client or Ctrl-C loses nothing written here
+            data = data[os.write(self._fd, data):]
+        if time.monotonic() - self._synced > SYNC_EVERY_S:  # and on disk, now and then
+            os.fsync(self._fd)
+            self._synced = time.monotonic()
+
+    def close(self) -> None:
+        if self._fd is not None:
+            try:
+                os.fsync(self._fd)
+            finally:
+                os.close(self._fd)
+                self._fd = None
+
+
+def _journal_lines(fh):
+    """(bytes, ended) for each line of ``fh``: the line (None when it is longer than
+    MAX_JOURNAL_LINE_BYTES: its rest is read past, never held) and whether a line end ends it."""
+    while True:
+        data = fh.readline(MAX_JOURNAL_LINE_BYTES + 1)
+        if not data:
+            return
+        if len(data) <= MAX_JOURNAL_LINE_BYTES:
+            yield data, data.endswith(b"\n")
+            continue
+        while data and not data.endswith(b"\n"):
+            data = fh.readline(MAX_JOURNAL_LINE_BYTES)
+        yield None, bool(data)
+
+
+def _last_line_start(fd: int, size: int, chunk: int = 1 << 16) -> int:
+    """The offset just after the last line end of the file (0 if it has none)."""
+    end = size
+    while end > 0:
+        begin = max(0, end - chunk)
+        at = os.pread(fd, end - begin, begin).rfind(b"\n")
+        if at >= 0:
+            return begin + at + 1
+        end = begin
+    return 0
+
+
+def journal_row(data: bytes | None) -> tuple[dict | None, str | None]:
+    """(row, None) for a journal line holding a good row, else (None, why): too long, not
+    UTF-8, not a JSON object, or a field that is missing or wrong (``check_row``)."""
+    if data is None:
+        return None, f"longer than {MAX_JOURNAL_LINE_BYTES:,} bytes, not a row"
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return None, (f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at column "
+                      f"{exc.start + 1})")
+    try:
+        row = json.loads(text, parse_constant=_no_constant)
+    except (ValueError, RecursionError) as exc:  # RecursionError: [[[[... nested too deep
+        return None, f"not a JSON row ({type(exc).__name__}: {str(exc)[:80]})"
+    why = check_row(row)
+    return (row, None) if why is None else (None, why)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a row holds (rows write null)")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v, low: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+
+def _hex64(v) -> bool:
+    return isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v)
+
+
+_ROW_RULES = (
+    *((name, "a string", lambda v: isinstance(v, str)) for name in ("sequence", "config",
+                                                                      "pattern", "worker")),
+    ("pattern_time_us", "a number > 0", lambda v: _is_number(v) and v > 0),
+    ("photons", "a number > 0 or null", lambda v: v is None or _is_number(v) and v > 0),
+    ("seed", "an integer >= 0", lambda v: _is_int(v, 0)),
+    ("median", "an integer >= 1", lambda v: _is_int(v, 1)),
+    *((name, "an integer >= 0", lambda v: _is_int(v, 0)) for name in ("centroids",
+                                                                       "valid_centroids")),
+    *((name, "a number or null", lambda v: v is None or _is_number(v))
+      for name in ("pattern_period_us", "frame_rate_hz", "max_error_px", "wall_s", "cpu_s")),
+    *((name, "{x, y, r}, each a number or null", lambda v: isinstance(v, dict) and all(
+        c in v and (v[c] is None or _is_number(v[c])) for c in XYR))
+      for name in ("rmse_px", "rmse_raw_px")),
+    ("error", "a string or null", lambda v: v is None or isinstance(v, str)),
+    ("key", "a SHA-256 in hex", _hex64),
+    ("point_seed", "an integer >= 0", lambda v: _is_int(v, 0)),
+)
+"""(field, what it must be, the test) of every field a journal row must have; the digests
+(DIGESTS) may be absent (a row of an earlier version: its inputs are unknown, so it is
+computed again)."""
+
+
+def check_row(row) -> str | None:
+    """What is wrong with a journal row read back, as ``field: why`` (None: a good row): a
+    field missing or of the wrong kind, a digest that is not one, a key or point_seed that is
+    not the one of the row's parameters (an edited or damaged row)."""
+    if not isinstance(row, dict):
+        return f"not a JSON object but {type(row).__name__}"
+    for name, what, good in _ROW_RULES:
+        if name not in row:
+            return f"{name}: missing"
+        if not good(row[name]):
+            return f"{name}: must be {what}, got {_short(row[name])}"
+    for name in DIGESTS:
+        if row.get(name) is not None and not _hex64(row[name]):
+            return f"{name}: must be a SHA-256 in hex, got {_short(row[name])}"
+    params = {p: row[p] for p in PARAMETERS}
+    if row["key"] != point_key(params):
+        return "key: not the one of the row's parameters (the row was edited or is damaged)"
+    if row["point_seed"] != point_seed(params):
+        return "point_seed: not the one of the row's parameters"
+    if row["valid_centroids"] > row["centroids"]:
+        return f"valid_centroids: {row['valid_centroids']} of {row['centroids']} centroids"
+    return None
+
+
+def _short(value) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def check_outputs(out, *, force: bool = False, resume: bool = False) -> None:
+    """Refuse outputs in ``out`` that are not regular files (a symbolic link, a FIFO: even with
+    ``force`` or ``resume``), and existing ones unless ``force`` (start over) or ``resume``."""
+    refuse_existing([Path(out) / name for name in OUTPUT_NAMES], force or resume)
 
 
 def preflight(spec: SweepSpec, out, *, force: bool = False, resume: bool = False) -> None:
-    """Refuse an output folder that is a file, and existing outputs unless ``force`` (start
-    over) or ``resume`` (keep them, compute what is missing); sequences that are neither a
-    preset nor an existing file."""
+    """Before any work: refuse an output folder that is a file or that another writer holds
+    now, its outputs as ``check_outputs`` does, and sequences that are neither a preset nor an
+    existing file."""
+    refuse_non_folder(out)
+    refuse_busy_folder(out)
+    check_outputs(out, force=force, resume=resume)
+    check_sequences(spec)
+
+
+def check_sequences(spec: SweepSpec) -> None:
+    """Refuse sequences that are neither a preset nor an existing file."""
     from sequences.sequence_file import list_presets
 
-    refuse_non_folder(out)
-    if not resume:
-        refuse_existing([Path(out) / name for name in OUTPUT_NAMES], force)
     for i, name in enumerate(spec.sequences):
         if name not in list_presets() and not Path(spec.resolve(name)).is_file():
             raise SPEC.error(spec.source, f"sweep.sequences[{i}]",
@@ -350,16 +664,24 @@ def preflight(spec: SweepSpec, out, *, force: bool = False, resume: bool = False
 # -- the driver ---------------------------------------------------------------------------------
 
 
-def open_client(workers: int | None = None, scheduler: str | None = None):
-    """A distributed Client: on ``scheduler`` (tcp://HOST:PORT), or on a new LocalCluster of
-    ``workers`` single-threaded processes (default the core count) listening on 127.0.0.1
-    only, without a dashboard. Closing the client closes its own cluster."""
+def open_client(workers: int | None = None, scheduler: str | None = None,
+                connect_timeout_s: float = SCHEDULER_CONNECT_S):
+    """A distributed Client: on ``scheduler`` (tcp://HOST:PORT: checked, and reached within
+    ``connect_timeout_s`` whatever listens there, by ``dmdbench.scheduler``), or on a new
+    LocalCluster of ``workers`` single-threaded processes (default the core count) listening
+    on 127.0.0.1 only, without a dashboard. Closing the client closes its own cluster."""
     import logging
 
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler, timeout="30s")
+        from dmdbench.scheduler import reach_scheduler, scheduler_address
+
+        address = scheduler_address(scheduler)
+        check_connect_timeout(connect_timeout_s)
+        deadline = time.monotonic() + connect_timeout_s
+        reach_scheduler(address, connect_timeout_s)
+        return Client(address, timeout=f"{max(deadline - time.monotonic(), 1.0):.3f}s")
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
@@ -367,6 +689,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None):
     client = Client(cluster)
     client._dmdbench_cluster = cluster  # closed with the client (close_client)
     return client
+
+
+def check_connect_timeout(seconds) -> float:
+    """A connect deadline: a finite number of seconds > 0 and at most MAX_SCHEDULER_CONNECT_S."""
+    if not (_is_number(seconds) and 0 < seconds <= MAX_SCHEDULER_CONNECT_S):
+        raise ValueError(f"--connect-timeout-s {seconds!r}: give a number of seconds > 0 and "
+                         f"<= {MAX_SCHEDULER_CONNECT_S:g}")
+    return float(seconds)
 
 
 def close_client(client) -> None:
@@ -386,7 +716,7 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
     from distributed import as_completed
 
     pending = iter(tasks)
-    params: dict[str, dict] = {}
+    given: dict[str, dict] = {}  # key -> task
     live: dict[str, object] = {}  # key -> future, submitted and not yet handed on
     running = as_completed()
 
@@ -394,7 +724,7 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
         task = next(pending, None)
         if task is not None:
             key = f"dmdbench-point-{point_key(task['params'])}"
-            params[key] = task["params"]
+            given[key] = task
             live[key] = client.submit(fn, task, key=key, retries=0)
             running.add(live[key])
 
@@ -405,11 +735,10 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
             try:
                 row = future.result()
             except Exception as exc:  # KilledWorker, a lost scheduler, an unpicklable task
-                p = params[future.key]
-                row = {**p, "key": point_key(p), "point_seed": point_seed(p),
+                row = {**row_head(given[future.key]),
                        **failed_figures(f"{type(exc).__name__}: {exc}"),
                        "wall_s": float("nan"), "cpu_s": float("nan"), "worker": ""}
-            del params[future.key], live[future.key]
+            del given[future.key], live[future.key]
             future.release()
             on_row(row)
             submit_next()
@@ -421,53 +750,115 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
 
 def run_sweep(spec: SweepSpec, out, *, configs: dict, workers: int | None = None,
               scheduler: str | None = None, backend: str = "opencl", resume: bool = False,
-              force: bool = False, progress=None, client=None) -> dict:
-    """The sweep of ``spec`` into ``out``; only points without a good row in the journal run
-    when ``resume``. Returns ``{"points": rows in spec order, "summary": ..., "computed": n}``.
-    ``client``: an open distributed Client to use (default: ``open_client``)."""
+              force: bool = False, progress=None, client=None,
+              connect_timeout_s: float = SCHEDULER_CONNECT_S) -> dict:
+    """The sweep of ``spec`` into ``out``; only points without a good row made from the same
+    inputs in the journal run when ``resume``. Returns ``{"points": rows in spec order,
+    "summary": ..., "computed": n}``. ``client``: an open distributed Client to use (default:
+    ``open_client``). ``progress(line)`` gets the progress lines and what the journal said
+    (default: a bar, and the lines, on stderr).
+
+    The folder's claim is held from before the first check to the end (``claim_folder``: a
+    second writer is refused at once, naming this one's pid); nothing in the folder changes
+    until the client is open, so a sweep that fails to start leaves it as it was (a folder it
+    made is removed)."""
     out = Path(out)
-    preflight(spec, out, force=force, resume=resume)
-    tasks = tasks_for(spec, configs, backend)
-    out.mkdir(parents=True, exist_ok=True)
-    journal = Journal(out / JOURNAL)
-    if force and not resume:
+    say = progress or _stderr_line
+    with claim_folder(out):
+        check_outputs(out, force=force, resume=resume)
+        check_sequences(spec)
+        tasks = tasks_for(spec, configs, backend)
+        journal = Journal(out / JOURNAL)
+        latest = resumed_rows(journal, tasks, say) if resume else {}
+        todo = [t for t in tasks if _to_compute(t, latest)]
+        own = client is None and bool(todo)
+        if own:
+            client = open_client(workers, scheduler, connect_timeout_s)
+        try:
+            return _sweep(spec, out, journal, tasks, todo, latest, client,
+                          start_over=force and not resume, progress=progress)
+        finally:
+            if own:
+                close_client(client)
+
+
+def resumed_rows(journal: Journal, tasks: list[dict], say) -> dict[str, dict]:
+    """The journal's good rows of the spec's points made from the inputs the points have now
+    (the same digests); says which lines are not good rows and which points' inputs changed
+    (those are computed again)."""
+    wanted = {point_key(t["params"]): t for t in tasks}
+    rows, problems = journal.rows(wanted)
+    for line in problems[:MAX_SAID]:
+        say(f"{line}; row skipped (its point is computed again)")
+    if len(problems) > MAX_SAID:
+        say(f"{journal.path}: {len(problems) - MAX_SAID} more lines that are not good rows")
+    changed: dict[str, int] = {}
+    for key, row in list(rows.items()):
+        was = [f"{field.removesuffix('_sha256')} {row[field.removesuffix('_sha256')]!r}"
+               for field in DIGESTS if row.get(field) != wanted[key][field]]
+        if was:
+            del rows[key]
+            for what in was:
+                changed[what] = changed.get(what, 0) + 1
+    if changed:
+        say(f"{journal.path}: {', '.join(f'{n} rows of {what}' for what, n in changed.items())}"
+            " were made from other inputs (the file changed since, or the row predates input "
+            "digests); computed again")
+    return rows
+
+
+MAX_SAID = 10
+"""Journal lines that are not good rows said one by one (the rest as a count)."""
+
+
+def _to_compute(task: dict, rows: dict) -> bool:
+    row = rows.get(point_key(task["params"]))
+    return row is None or bool(row.get("error"))  # failed points are tried again
+
+
+def _sweep(spec: SweepSpec, out: Path, journal: Journal, tasks: list[dict], todo: list[dict],
+           latest: dict, client, *, start_over: bool, progress) -> dict:
+    """The sweep once it can start: the folder's outputs replaced (``start_over``) or the
+    journal's torn last line dropped, the points of ``todo`` computed and appended, the
+    results written from every row (``latest``, updated) even when interrupted."""
+    if start_over:
         for name in OUTPUT_NAMES:
             (out / name).unlink(missing_ok=True)
-    journal.end_torn_line()
+    torn = journal.drop_torn_line()
+    if torn:
+        (progress or _stderr_line)(torn)
     write_bytes(out / SPEC_COPY, spec.text.encode(), force=True)
-    wanted = {point_key(t["params"]) for t in tasks}
-    done = {k: r for k, r in journal.rows().items() if k in wanted and not r.get("error")}
-    todo = [t for t in tasks if point_key(t["params"]) not in done]
-    bar = Progress(len(tasks), len(done), progress)
+    bar = Progress(len(tasks), len(tasks) - len(todo), progress)
     last_write = [time.monotonic()]
 
     def on_row(row: dict) -> None:
         journal.append(row)
-        done[row["key"]] = row
+        latest[row["key"]] = row
         bar.update(row)
         if time.monotonic() - last_write[0] > WRITE_EVERY_S:
-            write_results(spec, _ordered(tasks, done), out)
+            write_results(spec, _ordered(tasks, latest), out)
             last_write[0] = time.monotonic()
 
-    own = client is None and bool(todo)
-    if own:
-        client = open_client(workers, scheduler)
+    journal.open_for_append()
     try:
         if todo:
             execute(client, todo, on_row)
     finally:
-        if own:
-            close_client(client)
+        journal.close()
         bar.close()
-        rows = _ordered(tasks, journal.rows())
+        rows = _ordered(tasks, latest)
         write_results(spec, rows, out)
     summary = summarize(rows)
     write_json(out / SUMMARY, {"format": FORMAT, "spec": spec.source, "groups": summary},
                force=True)
-    from dmdbench.figures import sweep_figure
+    from dmdbench.figures import save_png, sweep_figure
 
-    sweep_figure(summary, out / FIGURE)
+    save_png(sweep_figure(summary), out / FIGURE)
     return {"points": rows, "summary": summary, "computed": len(todo)}
+
+
+def _stderr_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _ordered(tasks: list[dict], rows: dict) -> list[dict]:
@@ -514,10 +905,12 @@ class Progress:
 
 COLUMNS = (*PARAMETERS, "pattern_period_us", "frame_rate_hz", "centroids", "valid_centroids",
            *(f"rmse_px_{c}" for c in XYR), *(f"rmse_raw_px_{c}" for c in XYR), "max_error_px",
-           "wall_s", "cpu_s", "worker", "error", "key", "point_seed")
+           "wall_s", "cpu_s", "worker", "error", "key", "point_seed", "sequence_sha256",
+           "config_sha256")
 """The columns of results.h5's /points: photons NaN = none (the config's own flux, or the ideal
 detector); error "" = the point succeeded."""
-_STRINGS = ("sequence", "config", "pattern", "worker", "error", "key")
+_STRINGS = ("sequence", "config", "pattern", "worker", "error", "key", "sequence_sha256",
+            "config_sha256")
 _INTS = ("seed", "median", "centroids", "valid_centroids", "point_seed")
 
 

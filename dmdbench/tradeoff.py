@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from contracts.files import refuse_existing, refuse_non_folder
+from contracts.files import refuse_busy_folder, refuse_existing, refuse_non_folder
 from dmdbench.metrics import MISSING as MISSING_MARK
 from dmdbench.metrics import figure_text, is_figure, missing_reason
 from dmdbench.output_files import to_json, write_json
@@ -614,6 +614,7 @@ def preflight(out, plane_times_us, force: bool = False) -> None:
     for t in plane_times_us or ():
         plane_time_ns(t)
     refuse_non_folder(out)
+    refuse_busy_folder(out)  # another writer of the folder (claim_folder): refused now
     refuse_existing([Path(out) / name for name in OUTPUT_NAMES], force)
 
 

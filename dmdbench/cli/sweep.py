@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from contracts.limits import MAX_SCHEDULER_CONNECT_S, SCHEDULER_CONNECT_S
 from dmdbench.cli import arguments
 
 
@@ -18,28 +19,39 @@ def add_parser(sub) -> None:
     where.add_argument("--workers", type=arguments.positive_int, default=None, metavar="N",
                        help="worker processes of the local cluster (default the core count)")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (started "
-                            "with `dask scheduler` and `dask worker ADDRESS`)")
+                       help="an existing Dask scheduler, tcp://HOST:PORT, e.g. "
+                            "tcp://127.0.0.1:8786 (started with `dask scheduler` and "
+                            "`dask worker ADDRESS`; default: a local cluster)")
+    p.add_argument("--connect-timeout-s", type=arguments.number(
+                       "a number of seconds", gt=0, le=MAX_SCHEDULER_CONNECT_S),
+                   default=SCHEDULER_CONNECT_S, metavar="S",
+                   help="give up on --scheduler unless it answers within S seconds, whatever "
+                        f"listens there (default {SCHEDULER_CONNECT_S:g})")
     arguments.add_backend(p)
     arguments.add_json(p, 'print only {"points": [...]} as JSON on stdout')
     p.add_argument("--resume", action="store_true",
-                   help="keep the finished points in DIR and compute only the missing ones")
+                   help="keep the finished points in DIR and compute only the missing ones "
+                        "(and those whose sequence or bench config changed since)")
     arguments.add_force(p)
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    """Load the spec and its bench configs (once, here), run the sweep, print the summary."""
+    """Check the scheduler's address, load the spec and its bench configs (once, here), run
+    the sweep (it claims the folder), print the summary."""
     from bench.config import load_config
+    from dmdbench.scheduler import scheduler_address
     from dmdbench.sweep import format_summary, json_report, load_spec, preflight, run_sweep
 
     out = Path(args.output)
+    scheduler = scheduler_address(args.scheduler) if args.scheduler else None
     spec = load_spec(args.spec)
     preflight(spec, out, force=args.force, resume=args.resume)  # before any cluster starts
     configs = {name: load_config(spec.resolve(name)) for name in spec.configs}
-    result = run_sweep(spec, out, configs=configs, workers=args.workers,
-                       scheduler=args.scheduler, backend=args.backend, resume=args.resume,
-                       force=args.force, progress=None if not args.json else _stderr_line)
+    result = run_sweep(spec, out, configs=configs, workers=args.workers, scheduler=scheduler,
+                       backend=args.backend, resume=args.resume, force=args.force,
+                       progress=None if not args.json else _stderr_line,
+                       connect_timeout_s=args.connect_timeout_s)
     print(json_report(result) if args.json else format_summary(result, out))
     return 0
 

@@ -63,12 +63,12 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Run the sweep, write tradeoff.json and tradeoff.png, print the best points."""
-    from contracts.files import claim_outputs
+    from contracts.files import claim_folder, claim_outputs
     from dmdbench.tradeoff import OUTPUT_NAMES, preflight
 
     out = Path(args.output)
     preflight(out, args.pattern_times_us, args.force)  # before the sweep, not after it
-    with claim_outputs([out / name for name in OUTPUT_NAMES], args.force):
+    with claim_folder(out), claim_outputs([out / name for name in OUTPUT_NAMES], args.force):
         return _sweep_and_write(args, out)
 
 
