@@ -241,7 +241,8 @@ class StreamingMedian:
         window = rows[:, None] + np.arange(-self._left, self._right + 1)
         window = np.clip(window, 0, self._n_filled - 1 if clamp_end else None)
         values = self._filled[window - self._base]  # (k, size, 2)
-        return np.sort(values, axis=1)[:, self.size // 2]
+        rank = self.size // 2  # the element scipy's sort puts there; a copy, not a view
+        return np.partition(values, rank, axis=1)[:, rank].copy()  # that keeps the slice
 
 
 def _fill_from_next_valid(xy: np.ndarray, valid: np.ndarray) -> np.ndarray:

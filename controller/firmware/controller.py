@@ -638,7 +638,7 @@ def _run_median(median, sequence, pass_ns: int, *, from_span: bool) -> int:
     try:
         return check_median(median, centroids=passes)
     except ValueError as exc:
-        raise ValueError(f"median = {median!r}: {exc}") from None
+        raise type(exc)(f"median = {median!r}: {exc}") from None  # LimitError stays one
 
 
 def _check_background(background, pattern_count: int) -> tuple | None:
