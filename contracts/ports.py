@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,9 +172,13 @@ def frames_crc32(frames: np.ndarray) -> int:
     return zlib.crc32(np.ascontiguousarray(frames, dtype=np.uint8))
 
 
-class Device:
+class Device(ABC):
     """Common to the three ports: identify, reset, status, stop; ``close`` releases the
-    link."""
+    link.
+
+    A driver fills in the ``_..._hw`` hooks, each an ``abstractmethod``: a driver missing one
+    cannot be made (python-microscope's habit). The public methods validate, the hooks do the
+    I/O; ``docs/hardware.md`` has a template."""
 
     kind = ""
 
@@ -193,11 +198,27 @@ class Device:
         """Stop playing (a DMD) or acquiring (the detector)."""
         self._stop_hw()
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a link to release is optional: in-process has none
         """Release the link (nothing to do for in-process devices)."""
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.url!r})"
+
+    @abstractmethod
+    def _identify_hw(self) -> Identity:
+        """The instrument's identity (``*IDN?``)."""
+
+    @abstractmethod
+    def _reset_hw(self) -> None:
+        """Back to the power-on state (``*RST``)."""
+
+    @abstractmethod
+    def _status_hw(self) -> str:
+        """idle | playing | armed | ... as the instrument reports it."""
+
+    @abstractmethod
+    def _stop_hw(self) -> None:
+        """Stop playing or acquiring."""
 
 
 class Player(Device):
@@ -209,6 +230,18 @@ class Player(Device):
 
     def start(self) -> None:
         self._start_hw()
+
+    @abstractmethod
+    def _timing_hw(self) -> tuple:
+        """The clock as the device holds it."""
+
+    @abstractmethod
+    def _start_hw(self) -> None:
+        """Start playing on the device's clock."""
+
+    @abstractmethod
+    def _set_timing_hw(self, period_ns: int, phase_ns: int, *args) -> None:
+        """Set the clock: period and phase (ns, checked); the projector also ``loop``."""
 
 
 class Projector(Player):
@@ -233,6 +266,10 @@ class Projector(Player):
     def timing(self) -> tuple[int, int, bool]:
         """(frame_period_ns, phase_ns, loop)."""
         return self._timing_hw()
+
+    @abstractmethod
+    def _load_sequence_hw(self, sequence) -> None:
+        """Upload the frames (checked by ``check_sequence``)."""
 
 
 class PatternDMD(Player):
@@ -262,6 +299,23 @@ class PatternDMD(Player):
     def program(self) -> tuple[tuple[int, int], ...]:
         """Read back the display program as the device holds it."""
         return tuple((int(q), int(u)) for q, u in self._program_hw())
+
+    @abstractmethod
+    def _load_patterns_hw(self, binary) -> int:
+        """Upload the (P, 768, 1024) planes (checked); returns their CRC-32."""
+
+    @abstractmethod
+    def _patterns_crc_hw(self) -> int:
+        """CRC-32 of the planes the device holds."""
+
+    @abstractmethod
+    def _set_program_hw(self, steps) -> None:
+        """Hold the display program ((plane, units), ...; checked)."""
+
+    @abstractmethod
+    def _program_hw(self):
+        """The display program as the device holds it."""
+
 
 class Detector(Device):
     """The PMT behind its amplifier and digitiser, with DMD 2's trigger on a marker channel.
@@ -309,3 +363,19 @@ class Detector(Device):
     def fetch(self, max_samples: int) -> SampleBlock:
         n = check_int("max_samples", max_samples, 1)
         return self._fetch_hw(min(n, MAX_FETCH_SAMPLES))
+
+    @abstractmethod
+    def _configure_hw(self, gain: float, sample_period_ns: int) -> None:
+        """Set the gain and the sampling (checked)."""
+
+    @abstractmethod
+    def _configuration_hw(self) -> dict:
+        """{"gain", "sample_period_ns"} as the detector holds them."""
+
+    @abstractmethod
+    def _arm_hw(self) -> None:
+        """Wait for the first trigger."""
+
+    @abstractmethod
+    def _fetch_hw(self, max_samples: int) -> SampleBlock:
+        """At most ``max_samples`` samples acquired since the last fetch."""
