@@ -4,7 +4,8 @@
 
 Each row runs ``dmdbench.compare.run_rates`` (what ``dmdbench compare`` runs) on the fig5
 sequence at 45 µs and 166 µs with the row's bench config and controller corrections, once per
-seed, and takes the tracking RMSE r ("rmse_px" r, after the size-5 median filter) of each rate:
+seed, and takes the tracking RMSE r ("rmse_px" r, after the commands' default filter, a 400 µs
+span: 3 centroids at 45 µs, none at 166 µs) of each rate:
 mean ± sample standard deviation over the seeds. The Φ × k rows use
 ``load_config("paper").with_changes(light={"flux_pe_per_mirror_us": 0.005 * k},
 pmt={"gain_e_per_pe": 1e6 / k})`` written to a TOML file, as the page says.
@@ -40,34 +41,34 @@ from dmdbench.compare import run_rates  # noqa: E402
 from sequences import load_sequence  # noqa: E402
 
 BOTH = {"background": "measure", "detector_tau_ns": "auto"}
-PAGE_MEDIAN = 5  # the page's table is of the size-5 median filter's output (the commands'
-# default is now a 400 µs span: README, "Raw and filtered")
+PAGE_MEDIAN = None  # the page's table is of the commands' default filter (a 400 µs span:
+# README, "The filter, chosen by time"), as `dmdbench compare` prints it
 # key: (label as on the page, config, corrections, (45 µs mean, spread), (166 µs mean, spread))
 ROWS = {
-    "ideal": ("ideal, —", "ideal", None, (1.76, None), (2.93, None)),
-    "paper-none": ("paper, none", "paper", None, (49.69, 1.20), (23.64, 0.53)),
+    "ideal": ("ideal, —", "ideal", None, (1.26, None), (2.84, None)),
+    "paper-none": ("paper, none", "paper", None, (50.50, 1.09), (24.80, 0.49)),
     "paper-background": ("paper, measured background", "paper", {"background": "measure"},
-                         (43.73, 1.35), (14.27, 1.36)),
+                         (45.06, 1.12), (18.48, 1.21)),
     "paper-both": ("paper, measured background + deconvolution", "paper", BOTH,
-                   (18.55, 0.51), (10.06, 0.58)),
+                   (22.12, 0.83), (15.52, 0.53)),
     "paper-x40": ("paper, Φ × 40 (0.2), background + deconvolution", 40, BOTH,
-                  (3.62, 0.06), (3.47, 0.03)),
+                  (3.71, 0.07), (3.65, 0.04)),
     "paper-x60": ("paper, Φ × 60 (0.3), background + deconvolution", 60, BOTH,
-                  (3.13, 0.09), (3.28, 0.04)),
+                  (3.15, 0.10), (3.36, 0.05)),
     "paper-x100": ("paper, Φ × 100 (0.5), background + deconvolution", 100, BOTH,
-                   (2.71, 0.10), (3.18, 0.07)),
-    "harsh-none": ("harsh, none", "harsh", None, (103.12, 0.41), (54.93, 1.12)),
+                   (2.50, 0.04), (3.18, 0.07)),
+    "harsh-none": ("harsh, none", "harsh", None, (103.38, 0.39), (55.35, 1.03)),
     "harsh-both": ("harsh, measured background + deconvolution", "harsh", BOTH,
-                   (24.95, 0.74), (13.52, 1.81)),
+                   (29.73, 0.55), (18.94, 1.45)),
 }
 # "Per seed (paper, r px at 45 / 166 µs)" on the same page: seeds 0, 1, 2, 3, 4
 PER_SEED = {
-    "paper-none": ((51.60, 23.75), (48.55, 23.79), (49.06, 23.16), (49.18, 24.41),
-                   (50.06, 23.11)),
-    "paper-background": ((45.77, 12.37), (42.63, 14.06), (42.39, 16.17), (44.00, 14.10),
-                         (43.86, 14.68)),
-    "paper-both": ((18.89, 9.77), (18.83, 10.87), (18.79, 10.23), (18.55, 9.31),
-                   (17.67, 10.09)),
+    "paper-none": ((52.28, 24.86), (49.39, 24.64), (50.19, 24.51), (50.00, 25.61),
+                   (50.63, 24.36)),
+    "paper-background": ((46.77, 17.46), (44.36, 17.99), (43.82, 20.31), (45.29, 19.10),
+                         (45.05, 17.55)),
+    "paper-both": ((22.06, 15.67), (23.09, 15.33), (22.47, 16.01), (22.19, 15.90),
+                   (20.82, 14.69)),
 }
 ROUNDING_PX = 0.01
 TIMES_US = (45.0, 166.0)

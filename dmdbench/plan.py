@@ -19,11 +19,13 @@ def plan_report(scene, config, seed: int | None = None) -> dict:
 
 
 def format_plan(report: dict, scene, config) -> str:
-    """The plan as text: a header, then the stages that run and those skipped, aligned."""
+    """The plan as text: a header, then the stages that run and those skipped, aligned; a
+    heading with nothing under it says so ("skipped: none, every stage runs")."""
     rows = report["stages"] + report["skipped"]
     width = max([len(r["name"]) for r in rows] or [0])
-    lines = [f"plan for {scene} with bench config {config.name} ({config.source}):", "runs:"]
+    lines = [f"plan for {scene} with bench config {config.name} ({config.source}):"]
+    lines.append("runs:" if report["stages"] else "runs: none")
     lines += [f"  {s['name']:<{width}}  {s['reason']}" for s in report["stages"]]
-    lines.append("skipped:")
+    lines.append("skipped:" if report["skipped"] else "skipped: none, every stage runs")
     lines += [f"  {s['name']:<{width}}  {s['why']}" for s in report["skipped"]]
     return "\n".join(lines)

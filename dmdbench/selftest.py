@@ -5,7 +5,7 @@ Checks, one row each (name, PASS/FAIL, detail):
 - identify <kind>: each device answers ``*IDN?``, is the right kind (its model up to the first
   '-' names it: projector, pattern_dmd, detector) and speaks protocol version 1 (drivers of
   a vendor API, ``speaks_protocol = False``: alp://, spcm://, have no protocol version);
-- timing read-back: every clock set reads back exactly as set;
+- timing read-back: every clock set reads back exactly as set (each value named, with its unit);
 - pattern round trip: the CRC-32 the pattern DMD answers for the moment patterns equals the
   host's (``zlib.crc32`` of the packed bytes), on upload and on ``patterns_crc``;
 - static scene run: the controller runs a short known scene (the first frames of the
@@ -102,21 +102,44 @@ def _identity(hw, kind: str) -> tuple[bool, str]:
         return False, f"{idn}: answers as {claimed!r}, expected a {kind} (swapped URLs?)"
     if getattr(device, "speaks_protocol", True) and version != PROTOCOL_VERSION:
         return False, f"{idn}: protocol {version}, expected {PROTOCOL_VERSION}"
-    return True, str(idn)
+    return True, f"*IDN? {idn}"
+
+
+TIMING_FIELDS = {
+    "projector": (("frame period", "ns"), ("phase", "ns"), ("loop", "")),
+    "pattern_dmd": (("pattern period", "ns"), ("phase", "ns")),
+    "detector": (("sample period", "ns"),),
+}
+"""The name and unit of each value a device's timing reads back, in its port's order."""
 
 
 def _timing(hw) -> tuple[bool, str]:
-    wanted = {"projector": (45_000, 0, False), "pattern_dmd": (PATTERN_PERIOD_NS, 1_000)}
+    wanted = {"projector": (45_000, 0, False), "pattern_dmd": (PATTERN_PERIOD_NS, 1_000),
+              "detector": (0,)}
     hw.projector.set_timing(*wanted["projector"])
     hw.pattern_dmd.set_timing(*wanted["pattern_dmd"])
     hw.detector.configure(gain=1.0, sample_period_ns=0)
     got = {"projector": tuple(hw.projector.timing()),
            "pattern_dmd": tuple(hw.pattern_dmd.timing()),
            "detector": (hw.detector.configuration().get("sample_period_ns"),)}
-    wanted["detector"] = (0,)
-    bad = [f"{k}: set {wanted[k]}, read {got[k]}" for k in wanted
+    bad = [f"{k}: set {labelled(k, wanted[k])}, read {labelled(k, got[k])}" for k in wanted
            if tuple(type(w)(g) for w, g in zip(wanted[k], got[k], strict=False)) != wanted[k]]
-    return not bad, "; ".join(bad) or ", ".join(f"{k} {got[k]}" for k in got)
+    return not bad, "; ".join(bad) or "; ".join(f"{k} {labelled(k, got[k])}" for k in got)
+
+
+def labelled(kind: str, values) -> str:
+    """A device's timing values with their names and units: "frame period 45000 ns, phase
+    0 ns, loop off" (a value beyond the known fields keeps its position as its name)."""
+    fields = TIMING_FIELDS[kind]
+    parts = []
+    for i, value in enumerate(values):
+        name, unit = fields[i] if i < len(fields) else (f"value {i + 1}", "")
+        if isinstance(value, bool):
+            text = "on" if value else "off"
+        else:
+            text = f"{value} {unit}".rstrip()
+        parts.append(f"{name} {text}")
+    return ", ".join(parts)
 
 
 def _patterns(hw, patterns) -> tuple[bool, str]:
@@ -124,7 +147,7 @@ def _patterns(hw, patterns) -> tuple[bool, str]:
     upload = int(hw.pattern_dmd.load_patterns(patterns.binary)) & 0xFFFFFFFF
     stored = int(hw.pattern_dmd.patterns_crc()) & 0xFFFFFFFF
     ok = upload == host == stored
-    return ok, (f"CRC-32 0x{host:08x} ({patterns.count} patterns)" if ok else
+    return ok, (f"CRC-32 0x{host:08x} of {patterns.count} patterns" if ok else
                 f"host 0x{host:08x}, upload answered 0x{upload:08x}, stored 0x{stored:08x}")
 
 
@@ -155,9 +178,10 @@ def _scene_checks(hw, sequence, patterns, tolerance_px, options) -> list[Check]:
             return False, "no valid centroid (no light reached the detector?)"
         mean = xy[valid].mean(axis=0)
         err = float(np.hypot(*(mean - truth)))
-        return err <= tolerance_px, (f"mean ({mean[0]:.3f}, {mean[1]:.3f}) vs truth "
-                                     f"({truth[0]:.3f}, {truth[1]:.3f}): {err:.3f} px "
-                                     f"(limit {tolerance_px} px), {int(valid.sum())} valid")
+        return err <= tolerance_px, (f"mean centroid x {mean[0]:.3f} px, y {mean[1]:.3f} px "
+                                     f"vs truth x {truth[0]:.3f} px, y {truth[1]:.3f} px: "
+                                     f"{err:.3f} px apart (limit {tolerance_px} px), "
+                                     f"{int(valid.sum())} valid centroids")
 
     return [_checked("static scene run", run), _checked("static scene centroid", centroid)]
 

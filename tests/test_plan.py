@@ -7,6 +7,7 @@ import pytest
 from bench.config import BenchConfig, ConfigError, list_configs, load_config, parse_config
 from bench.effects import STAGE_ORDER, plan
 from dmdbench.cli import build_parser
+from dmdbench.cli import main as main_cli
 
 NOISE_AND_DETECTOR = {"photon_scaling", "background", "shot_noise", "gain_noise",
                       "detector_bandwidth", "digitizer"}
@@ -131,3 +132,24 @@ def test_config_errors_name_the_file_the_field_and_what_is_allowed(text, field, 
     assert isinstance(err, ValueError)
     assert err.file == "my-bench.toml" and err.field == field
     assert hint in err.message and str(err).startswith("my-bench.toml: ")
+
+
+def test_cli_plan_text_prints_no_empty_heading(capsys):
+    """fig5 under harsh runs every stage: "skipped: none", never a bare heading."""
+    assert main_cli(["plan", "fig5", "--config", "harsh"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == "skipped: none, every stage runs"
+    for i, line in enumerate(lines[:-1]):
+        if line.endswith(":") and i > 0:  # a heading: something indented follows
+            assert lines[i + 1].startswith("  "), lines
+    assert main_cli(["plan", "static-disk"]) == 0
+    text = capsys.readouterr().out
+    assert "runs:\n  " in text and "skipped:\n  " in text
+
+
+def test_format_plan_says_none_under_an_empty_heading():
+    from bench.config import load_config
+    from dmdbench.plan import format_plan
+
+    text = format_plan({"stages": [], "skipped": []}, "x", load_config("ideal"))
+    assert text.splitlines()[1:] == ["runs: none", "skipped: none, every stage runs"]

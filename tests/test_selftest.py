@@ -57,4 +57,24 @@ def test_selftest_over_ptys_to_the_virtual_instruments():
     with serve("pty", backend="numpy") as bench:
         checks = run_selftest(bench.hardware_spec)
     assert all(c.passed for c in checks), format_table(checks)
-    assert checks[0].detail.startswith("dmdbench,projector-emulator,")
+    assert checks[0].detail.startswith("*IDN? dmdbench,projector-emulator,")
+
+
+def test_every_value_the_timing_check_prints_is_named_with_its_unit():
+    checks = {c.name: c for c in run_selftest(world_hardware("opencl"))}
+    detail = checks["timing read-back"].detail
+    assert detail == ("projector frame period 45000 ns, phase 0 ns, loop off; pattern_dmd "
+                      "pattern period 45000 ns, phase 1000 ns; detector sample period 0 ns")
+    assert "(" not in detail  # no bare tuples
+    centroid = checks["static scene centroid"].detail
+    assert "mean centroid x " in centroid and " px, y " in centroid
+    assert "valid centroids" in centroid
+    assert checks["identify detector"].detail.startswith("*IDN? ")
+
+
+def test_a_timing_mismatch_names_the_values_it_compares():
+    hw = world_hardware("opencl")
+    hw.projector = FakeProjector(timing_error=5)
+    detail = {c.name: c for c in run_selftest(hw)}["timing read-back"].detail
+    assert detail.startswith("projector: set frame period 45000 ns, phase 0 ns, loop off, read "
+                             "frame period ")

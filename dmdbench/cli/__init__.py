@@ -14,6 +14,7 @@ the field and the fix, and exit with status 2; ``--debug`` shows the traceback i
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import sys
 import warnings
@@ -24,12 +25,37 @@ COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "patterns",
 """The sub-commands, in the order ``dmdbench --help`` lists them; each is dmdbench.cli.<name>."""
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, taken from the option itself (defined
+    once), unless the help already says it in words (a default of None means "not given"
+    and must be described so); flags (store_true) default to off."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text.lower() or not action.option_strings or action.required
+                or default is None or default is argparse.SUPPRESS
+                or isinstance(default, bool)):
+            return text
+        return f"{text} (default {shown_default(default)})".replace("%", "%%")
+
+
+def shown_default(value) -> str:
+    """A default as a user types it: numbers in %g, sequences space-separated."""
+    if isinstance(value, list | tuple):
+        return " ".join(shown_default(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="dmdbench",
+        prog="dmdbench", formatter_class=DefaultsHelpFormatter,
         description="Emulated two-DMD single-pixel tracking bench (Zha et al. 2021).")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=functools.partial(
+        argparse.ArgumentParser, formatter_class=DefaultsHelpFormatter))
     for name in COMMANDS:
         importlib.import_module(f"{__name__}.{name}").add_parser(sub)
     return parser

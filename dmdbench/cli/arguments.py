@@ -145,7 +145,8 @@ def add_median(parser) -> None:
     about the same time); neither: ``--median-us`` DEFAULT_MEDIAN_SPAN_US."""
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--median", type=median_length, default=None,
-                       help="median filter length over centroids (1: off)")
+                       help="median filter length over centroids (1: off; default: the span "
+                            "of --median-us)")
     group.add_argument("--median-us", type=span_us, default=None, metavar="SPAN",
                        help="median filter over a span of time: the odd number of centroids "
                             f"nearest to it (0: off; default {DEFAULT_MEDIAN_SPAN_US:g}: 3 "

@@ -11,7 +11,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("author", help="render a scene spec (TOML) to a sequence file (HDF5)")
     p.add_argument("scene", help="scene .toml, or a preset name")
     arguments.add_output(p, "sequence file to write")
-    p.add_argument("--preview", help="also draw a montage of frames and the trajectory (PNG)")
+    p.add_argument("--preview", help="also draw a montage of frames and the trajectory (PNG; "
+                                     "default: none)")
     arguments.add_force(p)
     p.set_defaults(func=main)
 

@@ -12,7 +12,8 @@ def add_parser(sub) -> None:
                                        "firmware-style console on a pty or a serial port")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="a new pseudo-terminal (default)")
-    where.add_argument("--port", metavar="URL", help="a pyserial URL to serve on instead")
+    where.add_argument("--port", metavar="URL", help="a pyserial URL to serve on instead "
+                                                     "(default: --pty)")
     arguments.add_hardware(p)
     p.set_defaults(func=main)
 

@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
     link.add_argument("--pty", action="store_true",
                       help="one pseudo-terminal per instrument (the default)")
     link.add_argument("--tcp", type=int, metavar="PORT",
-                      help="TCP ports PORT, PORT+1, PORT+2 on 127.0.0.1 (0: any free ports)")
+                      help="TCP ports PORT, PORT+1, PORT+2 on 127.0.0.1 (0: any free ports; "
+                           "default: --pty)")
     arguments.add_backend(p)
     arguments.add_config(p)
     p.set_defaults(func=main)
