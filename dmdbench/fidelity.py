@@ -39,6 +39,7 @@ from bench.instruments.world import EmulatedWorld
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.hardware import open_hardware
+from dmdbench.metrics import figure_text
 from dmdbench.run import run_with_controller
 from dmdbench.tradeoff import plane_time_ns
 
@@ -174,10 +175,12 @@ def format_fidelity(report: dict) -> str:
     for v in report["variants"]:
         for run in v["runs"]:
             lines.append(f"{v['name']:<24}{run['pattern_time_us']:>6g}"
-                         f"{run['rmse_px']['r']:>9.4f}{run['delta_rmse_px']:>+9.4f}"
-                         f"{run['centroid_change_px']:>12.2e}"
-                         f"{run['centroid_change_vs_twin_px']:>10.1e}{v['inner_products_s']:>8.2f}"
-                         f"{run['wall_ratio']:>8.2f}")
+                         f"{figure_text(run['rmse_px']['r'], '.4f', width=9)}"
+                         f"{figure_text(run['delta_rmse_px'], '+.4f', width=9)}"
+                         f"{figure_text(run['centroid_change_px'], '.2e', width=12)}"
+                         f"{figure_text(run['centroid_change_vs_twin_px'], '.1e', width=10)}"
+                         f"{v['inner_products_s']:>8.2f}"
+                         f"{figure_text(run['wall_ratio'], '.2f', width=8)}")
     if "effects" in report:
         lines += ["", format_effects(report["effects"])]
     return "\n".join(lines)
@@ -276,8 +279,10 @@ def format_effects(report: dict) -> str:
     for v in report["variants"]:
         for run in v["runs"]:
             lines.append(f"{v['name']:<28}{run['pattern_time_us']:>6g}"
-                         f"{run['rmse_px']['r']:>9.3f}{run['delta_rmse_px']:>+9.3f}"
-                         f"{run['centroid_change_px']:>12.3f}{v['wall_s']:>8.2f}")
+                         f"{figure_text(run['rmse_px']['r'], '.3f', width=9)}"
+                         f"{figure_text(run['delta_rmse_px'], '+.3f', width=9)}"
+                         f"{figure_text(run['centroid_change_px'], '.3f', width=12)}"
+                         f"{v['wall_s']:>8.2f}")
     if report["not_planned"]:
         lines.append(f"not planned for this config: {', '.join(report['not_planned'])}")
     return "\n".join(lines)
