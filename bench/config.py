@@ -25,6 +25,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
+from contracts.geometry import GRID_N
 from contracts.limits import MAX_JITTER_SLOT_FRACTION
 from contracts.strict_toml import (
     NONE,
@@ -276,8 +277,9 @@ def check_run_timing(cfg: BenchConfig, pattern_period_ns: int, steps=((0, 1),)) 
     """ConfigError naming the field when ``cfg`` cannot run at this timing (DMD 2's tick
     ``pattern_period_ns``, display program ``steps`` of (plane, ticks)): a transition that
     leaves its shortest slot no light, or a trigger jitter beyond MAX_JITTER_SLOT_FRACTION of
-    that slot's light time (slot edges would cross). Checked before a run starts, so a config
-    that cannot work is refused before any output is created."""
+    that slot's light time (slot edges would cross), or a detector bandwidth whose time
+    constant makes consecutive slots indistinguishable (``_check_bandwidth``). Checked before
+    a run starts, so a config that cannot work is refused before any output is created."""
     slot_ns = min((int(u) for _, u in steps), default=1) * int(pattern_period_ns)
     drifted = int(slot_ns * (1.0 + min(cfg.clocks.drift_ppm, 0.0) * 1e-6))  # a fast clock
     transition = cfg.pattern_dmd.transition_ns
@@ -293,6 +295,53 @@ def check_run_timing(cfg: BenchConfig, pattern_period_ns: int, steps=((0, 1),)) 
                           f"light time of {at}, less the {transition} ns transition: slot edges "
                           f"would cross; use at most {MAX_JITTER_SLOT_FRACTION * light_ns:g} ns "
                           "or a longer pattern time")
+    _check_bandwidth(cfg, slot_ns, at)
+
+
+MIN_STEP_FRACTION = 1 / (GRID_N + 0.5)
+"""The least fraction of a change of its light a slot's reading must show (the detector's step
+response over one slot, bench.pmt.stages.FirstOrderLowPass.step_fraction): one moment-grid unit.
+A pass's S2 and S3 slots read the S1 light through the detector's memory plus that fraction of
+their own, so the centroid x = N·I2/I1 moves by the fraction × x across the field: below one
+unit in N + 0.5, no two positions of the field give readings a grid pixel apart (the same unit
+as controller.plausibility's light-change allowance). Consecutive slots are then
+indistinguishable: no deconvolution of noisy readings gets the centroid back."""
+
+
+def _check_bandwidth(cfg: BenchConfig, slot_ns: int, at: str) -> None:
+    """ConfigError on pmt.bandwidth_hz when its time constant is so long against the run's
+    shortest slot that the slot's reading shows less than MIN_STEP_FRACTION of a change of its
+    light (1e-300 Hz included: the fraction is computed without forming τ)."""
+    from bench.pmt.stages import FirstOrderLowPass
+
+    bandwidth = cfg.pmt.bandwidth_hz
+    if bandwidth is None:
+        return
+    detector = FirstOrderLowPass(bandwidth)
+    fraction = float(detector.step_fraction(slot_ns))
+    if fraction >= MIN_STEP_FRACTION:
+        return
+    r_min = _slot_over_tau_for(MIN_STEP_FRACTION)
+    least_hz = r_min / (2 * math.pi * slot_ns * 1e-9)
+    least_slot_us = r_min * detector.tau_ns / 1000
+    raise ConfigError(cfg.source, "pmt.bandwidth_hz",
+                      f"detector bandwidth {bandwidth:g} Hz (τ = {detector.tau_ns / 1000:.3g} µs) "
+                      f"shows {fraction:.3g} of a change of the light within {at}, less than "
+                      f"one moment-grid unit (1/{GRID_N + 0.5:g}): consecutive slots are "
+                      f"indistinguishable; use a bandwidth of at least {least_hz:.4g} Hz or "
+                      f"a pattern time of at least {least_slot_us:.4g} µs")
+
+
+def _slot_over_tau_for(fraction: float) -> float:
+    """r = T/τ whose step fraction 1 − (1 − e^(−r))/r equals ``fraction`` (it rises from 0
+    at r = 0 towards 1): bisection, to within a part in 1e12."""
+    lo, hi = 0.0, 1.0
+    while 1 - (-math.expm1(-hi)) / hi < fraction:
+        hi *= 2
+    while hi - lo > 1e-12 * hi:
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if 1 - (-math.expm1(-mid)) / mid < fraction else (lo, mid)
+    return hi
 
 
 def list_configs() -> list[str]:

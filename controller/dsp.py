@@ -310,8 +310,9 @@ def first_order_inverse(values, slot_ns, tau_ns: float, y0: float | None = None
     t = slot_lengths_ns(slot_ns).astype(np.float64)
     if len(yv) == 0:
         return yv.copy(), y0
-    a, keep = np.exp(-t / tau_ns), np.exp(-slot_gaps_ns(slot_ns) / tau_ns)
-    leak = tau_ns * (1.0 - a)
+    r = t / tau_ns
+    a, keep = np.exp(-r), np.exp(-slot_gaps_ns(slot_ns) / tau_ns)
+    leak = t * _held_fraction(r)  # τ·(1 − a), as the bench's forward stage forms it
     out = np.empty_like(yv)
     y = yv[0] / t[0] if y0 is None else float(y0)
     for n in range(len(yv)):  # a linear recurrence: sequential by nature, O(n)
@@ -319,3 +320,11 @@ def first_order_inverse(values, slot_ns, tau_ns: float, y0: float | None = None
         out[n] = u * t[n]
         y = (u + (y - u) * a[n]) * keep[n]
     return out, float(y)
+
+
+def _held_fraction(r: np.ndarray) -> np.ndarray:
+    """(1 − e^(−r))/r, 1 at r = 0 (bench.pmt.stages' equation, which the controller may not
+    import): τ·(1 − a)/T without 1 − a rounding to 0 for τ ≫ T."""
+    r = np.asarray(r, dtype=np.float64)
+    safe = np.where(r > 0, r, 1.0)
+    return np.where(r > 0, -np.expm1(-safe) / safe, 1.0)

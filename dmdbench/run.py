@@ -27,7 +27,7 @@ from controller.firmware.pipeline import SECOND_ORDER_STREAMS
 from controller.run_file import RunWriter
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.config_text import to_toml
-from dmdbench.corrections import corrections_table, resolve_tau_ns
+from dmdbench.corrections import corrections_table, dark_level_of_config, resolve_tau_ns
 from dmdbench.metrics import error_summary, orientation_errors
 
 
@@ -186,7 +186,10 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
             background=background, detector_tau_ns=tau, background_passes=background_passes,
             gate_delay_ns=us_to_ns(gate_delay_us, "gate_delay_us", zero=True),
             median_span_ns=(None if median_us is None
-                            else us_to_ns(median_us, "median_us", zero=True)))
+                            else us_to_ns(median_us, "median_us", zero=True)),
+            dark_level=dark_level_of_config(
+                _world_config(hw), patterns, sequence, period_ns, detector_tau_ns=tau,
+                gate_delay_ns=us_to_ns(gate_delay_us, "gate_delay_us", zero=True)))
         extra = {**_bench_tables(_world_config(hw)), "corrections": corrections_table(run_config,
                                                                        detector_tau_ns),
                  **(extra_config or {})}

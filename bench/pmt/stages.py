@@ -131,6 +131,11 @@ class FirstOrderLowPass:
 
     so the previous slot leaks into the next. Before slot 0 the detector is settled at u_0
     (y_0 = u_0). Σ_n Y_n + (what is left in the filter) = Σ_n X_n: charge is conserved.
+
+    The exponents are taken as r = T·2π·f_c (never through τ, which overflows to inf below
+    f_c ~ 1e-300 Hz) and τ·(1 − a) as T·(1 − e^(−r))/r with expm1: for τ ≫ T it tends to T
+    (the output holds its rate, a frozen detector), where 1 − a rounds to 0 and would make a
+    detector of 1e-300 Hz read like one without any bandwidth limit.
     """
 
     bandwidth_hz: float
@@ -140,19 +145,41 @@ class FirstOrderLowPass:
     def tau_ns(self) -> float:
         return 1e9 / (2 * math.pi * self.bandwidth_hz)
 
+    def _rate_per_ns(self) -> float:
+        """1/τ in 1/ns, computed without forming τ (finite for every f_c > 0)."""
+        return 2 * math.pi * self.bandwidth_hz * 1e-9
+
+    def step_fraction(self, slot_ns) -> np.ndarray:
+        """Of a step in the input rate at a slot's start, the fraction its own reading shows:
+        (Y − u_prev·T)/((u − u_prev)·T) = 1 − (1 − e^(−r))/r, r = T/τ (1 for an ideal
+        detector, r/2 → 0 for τ ≫ T; bench.config.check_run_timing bounds it)."""
+        r = np.asarray(slot_ns, dtype=np.float64) * self._rate_per_ns()
+        return np.where(r < 1e-8, r / 2, 1.0 - _held_fraction(r))
+
     def apply(self, values, slot_ns, rng=None) -> np.ndarray:
         x = np.asarray(values, dtype=np.float64)
         t = slot_lengths_ns(slot_ns).astype(np.float64)
         if len(x) == 0:
             return x.copy()
-        u, a, keep = x / t, np.exp(-t / self.tau_ns), np.exp(-slot_gaps_ns(slot_ns) / self.tau_ns)
-        leak = self.tau_ns * (1.0 - a)
+        rate = self._rate_per_ns()
+        r = t * rate
+        u, a = x / t, np.exp(-r)
+        keep = np.exp(-slot_gaps_ns(slot_ns) * rate)
+        leak = t * _held_fraction(r)  # τ·(1 − a), finite as τ → inf
         out = np.empty_like(x)
         y = u[0]
         for n in range(len(x)):  # a linear recurrence: sequential by nature, O(n)
             out[n] = u[n] * t[n] + (y - u[n]) * leak[n]
             y = (u[n] + (y - u[n]) * a[n]) * keep[n]
         return out
+
+
+def _held_fraction(r: np.ndarray) -> np.ndarray:
+    """(1 − e^(−r))/r, 1 at r = 0: the part of a slot over which a first-order detector still
+    holds its rate from before the slot (τ·(1 − a)/T)."""
+    r = np.asarray(r, dtype=np.float64)
+    safe = np.where(r > 0, r, 1.0)
+    return np.where(r > 0, -np.expm1(-safe) / safe, 1.0)
 
 
 @dataclass
@@ -192,8 +219,13 @@ class Digitizer:
         per_s = np.asarray(values, dtype=np.float64) / slot_lengths_ns(slot_ns) * 1e9
         return per_s * self.gain_e_per_pe * ELEMENTARY_CHARGE_C * self.transimpedance_v_per_a
 
+    def mean_codes(self, values, slot_ns) -> np.ndarray:
+        """The codes before rounding, k·v_n/LSB: the level the rounding scatters about
+        (linear in ``values``: ``mean_codes(1, slots)`` is the code of one photoelectron)."""
+        return self.samples_per_slot * self.volts(values, slot_ns) / self.lsb_v
+
     def _raw_codes(self, values, slot_ns) -> np.ndarray:
-        return np.rint(self.samples_per_slot * self.volts(values, slot_ns) / self.lsb_v)
+        return np.rint(self.mean_codes(values, slot_ns))
 
     def _limits(self) -> tuple[float, float]:
         k, half = self.samples_per_slot, 2 ** (self.bits - 1)

@@ -27,13 +27,16 @@ response slot by slot (controller.dsp.StreamingDeconvolution, state carried acro
 ``/intensities`` are the values as measured; the centroids are made of the corrected ones.
 
 A triple is valid when m00 = a1·(I1 − b1) > ``min_m00``. Given (a number), it is used as it is;
-left None it is 0, except with a measured background: then
+left None it is 0, except with a measured background, or a dark level the bench's
+configuration gives (controller.plausibility.DarkLevel: min_m00 is then its derived bound). With
+a measured background it is
 
     min_m00 = 5 · a1 · σ_dark(S1)        (σ_dark: standard deviation of S1 over the dark run)
 
 so that a dark triple, whose m00 is noise about 0 once the background is subtracted, is invalid
 (P(noise > 5σ) ≈ 3e-7 for Gaussian noise) instead of a random centroid. RunConfig and RunReport
-record the threshold and where it came from (``min_m00_source``: given | default | dark).
+record the threshold and where it came from (``min_m00_source``: given | default | dark |
+dark level).
 
 The run file holds the slots of whole triples only (``/schedule`` and ``/intensities`` are
 3 × ``/centroid`` rows): a slot whose triple was broken (missed marker, mid-triple start) is
@@ -50,8 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
-from contracts.patterns.bitplanes import as_encoding
-from contracts.patterns.strategies import CENTRE, dither_px2_of, strategy_of
+from contracts.patterns.strategies import CENTRE, as_encoding, dither_px2_of, strategy_of
 from contracts.ports import HardwareError, pattern_crc
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
@@ -109,6 +111,8 @@ class RunConfig:
     gate_delay_ns: int = 0  # the detector integrates each slot from this after its trigger
     median_span_ns: int | None = None  # the median's span in time, when given so (median is
     # then the odd number of centroids nearest to it: median_for_span)
+    dark_level: object = None  # controller.plausibility.DarkLevel the bench's configuration
+    # gave (min_m00_source "dark level": its bound), None: not known
 
     @property
     def pass_units(self) -> int:
@@ -194,7 +198,7 @@ class Controller:
                   median: int = 5, min_m00: float | None = None, background=None,
                   detector_tau_ns: float | None = None,
                   background_passes: int | None = None, gate_delay_ns: int = 0,
-                  median_span_ns: int | None = None) -> RunConfig:
+                  median_span_ns: int | None = None, dark_level=None) -> RunConfig:
         """Upload the sequence and patterns, set and read back every timing; → CONFIGURED.
 
         ``patterns``: a PlaneEncoding (contracts.patterns.bitplanes: the planes, DMD 2's display
@@ -209,7 +213,10 @@ class Controller:
         measured background (the module docstring says why). ``gate_delay_ns``: the detector
         integrates each slot from that delay after its trigger (``_check_gate``).
         ``median_span_ns``: the median filter given as a span of time instead (``median`` is
-        then ``median_for_span``: both rates filter over about the same time)."""
+        then ``median_for_span``: both rates filter over about the same time).
+        ``dark_level``: what each slot reads with no light in the field (a
+        controller.plausibility.DarkLevel, the bench's configured level); unless min_m00 is
+        given or the background measured, min_m00 is its bound (source "dark level")."""
         self._sm.require(State.IDLE, State.CONFIGURED, command="configure")
         _check_ns(pattern_period_ns=pattern_period_ns, phase_ns=phase_ns,
                   detector_sample_period_ns=detector_sample_period_ns,
@@ -238,6 +245,9 @@ class Controller:
             dark_std = self.background_std
         background = _check_background(background, len(program))
         threshold, threshold_source = _default_min_m00(threshold, dark_std, float(scale[0]))
+        if threshold_source == "default" and dark_level is not None:  # light, not dark level
+            threshold = dark_level.min_m00(float(scale[0]), plan.combine[0], background)
+            threshold_source = "dark level"
         frame_period_ns = int(sequence.frame_period_ns)
         crc = self._guard(lambda: self._upload(sequence, weights, program))
         self._guard(lambda: self._set_timings(frame_period_ns, int(pattern_period_ns),
@@ -249,7 +259,8 @@ class Controller:
             int(median), threshold, background, tuple(float(a) for a in scale),
             len(program), frame_period_ns, len(sequence), crc, tau, source, passes,
             dark_std, threshold_source, program, _combine_of(plan), strategy_of(plan),
-            int(gate_delay_ns), None if median_span_ns is None else int(median_span_ns))
+            int(gate_delay_ns), None if median_span_ns is None else int(median_span_ns),
+            dark_level)
         self._sm.go(State.CONFIGURED, f"pattern period {pattern_period_ns} ns")
         return self.config
 

@@ -157,7 +157,9 @@ class BlockDSP:
         finite = np.all(np.isfinite(values.reshape(k, values.size // k if k else 0)), axis=1)
         changed = (np.zeros(k, bool) if self.light is None
                    else self.light.changed(triples.start_ns, triples.end_ns))
-        return reasons(finite, cents.valid, triples.saturated.any(axis=1), changed, cents.xy)
+        lit = (cents.valid if self.light is None  # and DMD 1 lights the field in the pass
+               else cents.valid & ~self.light.dark(triples.start_ns, triples.end_ns))
+        return reasons(finite, lit, triples.saturated.any(axis=1), changed, cents.xy)
 
     def flush(self) -> BlockOutput:
         """The filtered rows still held back by the median's window, at the end of the run."""

@@ -37,11 +37,17 @@ def run(sequence, out=None, **options):
                                seed=3, median=1, **options)
 
 
-def test_without_a_threshold_background_light_alone_gives_valid_centroids(dark):
-    plain = run(dark)
-    assert len(plain.valid) == 99 and (plain.reason != NO_LIGHT).all()  # every m00 > 0,
-    assert plain.valid.mean() > 0.9  # and nearly all inside the field: the problem guarded
-    subtracted = run(dark, background="measure", min_m00=0.0)  # given 0: kept
+def test_without_a_threshold_background_light_alone_gives_valid_centroids(dark, disk):
+    plain = run(dark)  # issue 28: no light in the field is never valid, whatever the
+    assert len(plain.valid) == 99 and (plain.reason == NO_LIGHT).all()  # corrections
+    # the object's light lost on the way (the scene lights the field, the detector sees
+    # background only): the bench config's dark level bounds it (controller.plausibility)
+    lost = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": 1e-300})
+    unlit = run_with_controller(disk, 45, None, hardware=NUMPY, config=lost, seed=3, median=1)
+    assert unlit.controller["min_m00_source"] == "dark level" and not unlit.valid.any()
+    assert (unlit.intensities.reshape(-1, 3)[:, 0] > 0).all()  # every m00 > 0 all the same
+    subtracted = run_with_controller(disk, 45, None, hardware=NUMPY, config=lost, seed=3,
+                                     median=1, background="measure", min_m00=0.0)  # given 0
     assert subtracted.controller["min_m00_source"] == "given"
     tossed = subtracted.reason != NO_LIGHT
     assert 0.25 < tossed.mean() < 0.75  # noise about 0: m00 > 0 is a coin toss per triple
@@ -81,7 +87,11 @@ def test_a_given_threshold_or_none_measured_is_not_replaced(dark):
     given = run(dark, background="measure", min_m00=1e9)
     assert given.controller["min_m00"] == 1e9 and given.controller["min_m00_source"] == "given"
     assert not given.valid.any()
-    plain = run(dark, background=(0.0, 0.0, 0.0))  # given values: nothing measured, 0
-    assert plain.controller["min_m00"] == 0.0 and plain.controller["min_m00_source"] == "default"
+    plain = run(dark, background=(0.0, 0.0, 0.0))  # given values: nothing measured; the
+    # bench config's dark level bounds it (issue 28), as without any background
+    assert plain.controller["min_m00_source"] == "dark level"
+    assert plain.controller["min_m00"] == run(dark).controller["min_m00"] > 0
+    ideal = run_with_controller(dark, 45, None, hardware=NUMPY, median=1, background=(0, 0, 0))
+    assert ideal.controller["min_m00"] == 0.0 and ideal.controller["min_m00_source"] == "default"
     with pytest.raises(ValueError, match="min_m00 must be a finite number"):
         run(dark, min_m00=float("nan"))
