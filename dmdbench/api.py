@@ -3,7 +3,7 @@
 Each makes the same call the command line makes (the CLI is a thin shell over the same
 workflows), so a notebook run and ``dmdbench run`` with the same words give the same bits.
 Settings are held once, in :class:`RunSettings`; results are documented objects
-(dmdbench.results: RunResult and Run, Comparison, Tradeoff, SweepResult).
+(dmdbench.results: RunResult and Run; dmdbench.reports: Comparison, Tradeoff, SweepResult).
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
     Comparison
         ``runs`` (one RunResult per rate), ``table()``, ``to_dataframe()``, ``plot()``.
     """
-    from dmdbench.results import Comparison
+    from dmdbench.reports import Comparison
 
     sequence = _sequence(sequence)
     settings = settings or RunSettings()
@@ -185,7 +185,7 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
         ``points``, ``best``, ``crossover``, ``table()``, ``to_dataframe()``, ``plot()``.
     """
     from dmdbench import tradeoff as workflow
-    from dmdbench.results import Tradeoff
+    from dmdbench.reports import Tradeoff
 
     settings = settings or RunSettings()
     grid = {k: tuple(v) for k, v in (("plane_times_us", plane_times_us),
@@ -221,7 +221,7 @@ def sweep(spec, out, *, workers: int | None = None, resume: bool = False,
         ``rows``, ``summary``, ``table()``, ``to_dataframe()``.
     """
     from dmdbench import sweep as workflow
-    from dmdbench.results import SweepResult
+    from dmdbench.reports import SweepResult
 
     loaded = workflow.load_spec(spec)
     configs = {name: _config(loaded.resolve(name), "emulated://") for name in loaded.configs}

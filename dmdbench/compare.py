@@ -127,7 +127,7 @@ def prepare(sequence, hardware: str = "emulated://", config=None,
     Real instruments: the patterns only."""
     import time
 
-    from contracts.patterns.bitplanes import as_encoding
+    from contracts.patterns.strategies import as_encoding
     from contracts.patterns.strategies import strategy_encoding
 
     t0 = time.perf_counter()

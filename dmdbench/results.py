@@ -16,6 +16,32 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dmdbench.metrics import error_summary, orientation_errors
+
+
+def filter_of(median: int, centroid_period_ns: int, asked_span_ns: int | None = None
+              ) -> dict:
+    """The filter of /centroid_filtered, named with its parameters: a running median of
+    ``median`` centroids (1: none), the time it spans at this centroid period, and the span
+    asked for when the filter was given as a time."""
+    return {"name": "median" if median > 1 else "none", "centroids": int(median),
+            "span_us": int(median) * centroid_period_ns / 1000,
+            "asked_span_us": None if asked_span_ns is None else asked_span_ns / 1000}
+
+
+def run_errors(sequence, schedule, centroid, centroid_filtered, valid, truth,
+               second_order: dict | None = None) -> dict:
+    """The error figures of a run against the sequence's truth (README, "Errors against the
+    truth"): on the filtered centroids (``rmse_px``, ...) and the raw ones (``*_raw_px``), and
+    moments2's orientation error. ``truth``: the window truth, NaN where unknown."""
+    frames, period_ns = sequence.truth_centroid_grid, sequence.frame_period_ns
+    errors = error_summary(centroid_filtered, valid, schedule, truth, frames, period_ns)
+    raw = error_summary(centroid, valid, schedule, truth, frames, period_ns)
+    errors.update({f"{k[:-3]}_raw_px" if k.endswith("_px") else f"{k}_raw": v
+                   for k, v in raw.items()})
+    if second_order:
+        errors.update(orientation_errors(second_order))
+    return errors
 
 class TrackingError(NamedTuple):
     """An RMS error in moment-grid px: along x, along y and radial r = sqrt(dx² + dy²).
@@ -118,7 +144,8 @@ class TrackingStreams:
         return self.to_xarray().to_dataframe().reset_index().set_index("time")
 
     def plot(self, ax=None):
-        """x and y against time: truth, raw and filtered centroids.
+        """The reconstructed trajectory (raw centroids, filtered line) over the truth averaged
+        over each centroid's window, in the moment plane.
 
         Parameters
         ----------
@@ -129,15 +156,17 @@ class TrackingStreams:
         -------
         matplotlib.figure.Figure
         """
-        from dmdbench.figures import run_figure
+        from dmdbench.figures import run_track, trajectory_figure
 
-        return run_figure(self, ax=ax)
+        truth = np.asarray(self.truth, dtype=np.float64).reshape(-1, 2)
+        return trajectory_figure(truth[np.isfinite(truth).all(axis=1)], [run_track(self)],
+                                 ax=ax, title=f"{self.strategy} at {self.pattern_time_us:g} µs")
 
     def _attrs(self) -> dict:
         """str / int / float attrs only, so that ``to_netcdf`` works."""
         attrs = {"strategy": self.strategy, "pattern_time_us": float(self.pattern_time_us),
                  "frame_rate_hz": float(self.frame_rate_hz),
-                 "filter": _filter_words(self.filter)}
+                 "filter": filter_words(self.filter)}
         attrs.update({k: v for k, v in self.attrs_extra.items() if isinstance(v, str | int | float)
                       and not isinstance(v, bool)})
         for name in ("rmse_px", "rmse_raw_px"):
@@ -151,15 +180,15 @@ class TrackingStreams:
         where = f" {self.path}" if getattr(self, "path", None) else ""
         return (f"<{kind}{where}: {self.strategy} at {self.pattern_time_us:g} µs "
                 f"({self.frame_rate_hz:.0f} Hz), {int(np.count_nonzero(self.valid))}/"
-                f"{len(self.valid)} valid, tracking RMSE {_r(self.rmse_raw_px)} raw, "
-                f"{_r(self.rmse_px)} filtered ({_filter_words(self.filter)})>")
+                f"{len(self.valid)} valid, tracking RMSE {error_words(self.rmse_raw_px)} raw, "
+                f"{error_words(self.rmse_px)} filtered ({filter_words(self.filter)})>")
 
 
-def _r(error: TrackingError) -> str:
+def error_words(error: TrackingError) -> str:
     return "—" if error.r is None else f"r {error.r:.3f} px"
 
 
-def _filter_words(f: dict | None) -> str:
+def filter_words(f: dict | None) -> str:
     if not f or f.get("name") != "median":
         return "no filter"
     return f"median {f['centroids']} = {f['span_us']:g} µs"
@@ -214,7 +243,6 @@ def read_run(path, sequence=None) -> Run:
     import tomllib
 
     from controller.run_file import read_run as read_file
-    from dmdbench.run import filter_of, run_errors
     from sequences.sequence_file import load_sequence
 
     f = read_file(path, load_patterns=False)
@@ -256,174 +284,3 @@ def _second_order(streams: dict) -> dict:
     return {k: streams[k] for k in ("orientation_deg", "axes_px", "orientation_valid",
                                     "truth_orientation_deg")}
 
-
-class Comparison:
-    """Several rates of one sequence (``dmdbench.compare``): one run each.
-
-    Attributes
-    ----------
-    runs : list of RunResult or Run
-        One per pattern time, fastest first as given.
-    """
-
-    def __init__(self, sequence, runs: list, settings=None, config: str = "ideal",
-                 seed: int = 0):
-        self.sequence, self.runs, self.settings = sequence, list(runs), settings
-        self.config, self.seed = config, int(seed)
-
-    @classmethod
-    def read(cls, out, sequence=None) -> Comparison:
-        """The comparison a ``dmdbench compare`` folder holds (its summary.json's runs)."""
-        import json
-        from pathlib import Path
-
-        summary = json.loads((Path(out) / "summary.json").read_text(encoding="utf-8"))
-        runs = [read_run(r["run_file"], sequence) for r in summary["runs"]]
-        first = summary["runs"][0] if summary["runs"] else {}
-        return cls(sequence, runs, None, first.get("bench_config", "ideal"),
-                   first.get("seed", 0))
-
-    def to_dataframe(self):
-        """One row per rate: pattern time, rate, centroids, valid, tracking RMSE raw and
-        filtered (x, y, r), the filter."""
-        import pandas as pd
-
-        rows = []
-        for r in self.runs:
-            row = {"pattern_time_us": r.pattern_time_us, "frame_rate_hz": r.frame_rate_hz,
-                   "centroids": len(r.valid), "valid": int(np.count_nonzero(r.valid))}
-            for name in ("rmse_raw_px", "rmse_px"):
-                row.update({f"{name}_{k}": v for k, v in getattr(r, name)._asdict().items()})
-            row["filter"] = _filter_words(r.filter)
-            rows.append(row)
-        return pd.DataFrame(rows).set_index("pattern_time_us")
-
-    def table(self) -> str:
-        """The table ``dmdbench compare`` prints (a missing figure is —)."""
-        lines = [f"{'pattern µs':>10} {'rate Hz':>8} {'valid/all':>10} {'raw r px':>9} "
-                 f"{'filtered r px':>14}  filter"]
-        for r in self.runs:
-            lines.append(f"{r.pattern_time_us:>10g} {r.frame_rate_hz:>8.0f} "
-                         f"{f'{int(np.count_nonzero(r.valid))}/{len(r.valid)}':>10} "
-                         f"{_cell(r.rmse_raw_px.r):>9} {_cell(r.rmse_px.r):>14}  "
-                         f"{_filter_words(r.filter)}")
-        return "\n".join(lines)
-
-    def plot(self, ax=None):
-        """The trajectories of every rate against the truth (one colour per rate).
-
-        Parameters
-        ----------
-        ax : matplotlib Axes, optional
-            Where to draw; a new Figure when None.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        from dmdbench.figures import comparison_figure
-
-        return comparison_figure(self, ax=ax)
-
-    def __repr__(self) -> str:
-        rates = ", ".join(f"{r.pattern_time_us:g} µs {_r(r.rmse_px)}" for r in self.runs)
-        return f"<Comparison of {len(self.runs)} rates on {self.config}: {rates}>"
-
-
-class Tradeoff:
-    """A trade-off sweep's report (``dmdbench.tradeoff``): one point per plane time ×
-    encoding × photon budget × gate × seed, the best point of each curve and the crossover.
-
-    Attributes
-    ----------
-    report : dict
-        What tradeoff.json holds.
-    """
-
-    def __init__(self, report: dict):
-        self.report = report
-
-    @property
-    def points(self) -> list[dict]:
-        return self.report["points"]
-
-    @property
-    def best(self):
-        return self.report["best"]
-
-    @property
-    def crossover(self) -> list[dict]:
-        return self.report["crossover"]
-
-    def to_dataframe(self):
-        """One row per point: its grid values, rate, tracking RMSE r (raw and filtered) and,
-        where it gave none, the reason."""
-        import pandas as pd
-
-        rows = []
-        for p in self.points:
-            row = {k: p.get(k) for k in ("encoding", "strategy", "photons", "gate_delay_us",
-                                        "plane_time_us", "pattern_time_us", "seed",
-                                        "frame_rate_hz", "centroids", "reason")}
-            row["rmse_px_r"] = TrackingError.of(p.get("rmse_px")).r
-            row["rmse_raw_px_r"] = TrackingError.of(p.get("rmse_raw_px")).r
-            rows.append(row)
-        return pd.DataFrame(rows)
-
-    def table(self) -> str:
-        """The table ``dmdbench tradeoff`` prints."""
-        from dmdbench.tradeoff import format_report
-
-        return format_report(self.report, None)
-
-    def plot(self, ax=None):
-        """Tracking RMSE against frame rate, one curve per encoding and budget.
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        from dmdbench.figures import tradeoff_figure
-
-        return tradeoff_figure(self.report, ax=ax)
-
-    def __repr__(self) -> str:
-        return (f"<Tradeoff on {self.report.get('sequence')} ({self.report.get('bench_config')}):"
-                f" {len(self.points)} points>")
-
-
-class SweepResult:
-    """A ``dmdbench sweep``'s rows and summary (docs/sweep.md)."""
-
-    def __init__(self, result: dict, out=None):
-        self.result, self.out = result, out
-
-    @property
-    def rows(self) -> list[dict]:
-        return self.result["points"]
-
-    @property
-    def summary(self) -> list[dict]:
-        return self.result.get("summary", [])
-
-    def to_dataframe(self):
-        """One row per point, its parameters and figures flattened."""
-        import pandas as pd
-
-        from dmdbench.sweep import flat
-
-        return pd.DataFrame([flat(r) for r in self.rows])
-
-    def table(self) -> str:
-        from dmdbench.sweep import format_summary
-
-        from pathlib import Path
-
-        return format_summary(self.result, Path(self.out or "."))
-
-    def __repr__(self) -> str:
-        return f"<SweepResult: {len(self.rows)} points>"
-
-
-def _cell(value) -> str:
-    return "—" if value is None else f"{value:.3f}"

@@ -12,28 +12,30 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from bench.config import check_run_timing, given_config
 from contracts.patterns import PatternSet, moment_patterns
-from contracts.patterns.bitplanes import PlaneEncoding, as_encoding
-from contracts.patterns.strategies import strategy_encoding
+from contracts.patterns.bitplanes import PlaneEncoding
+from contracts.patterns.strategies import as_encoding, strategy_encoding
 from contracts.units import us_to_ns
 from controller.firmware import Controller
 from controller.firmware.pipeline import SECOND_ORDER_STREAMS
 from controller.run_file import RunWriter
+from controller.settings import RunSettings
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.config_text import to_toml
 from dmdbench.corrections import corrections_table, dark_level_of_config, resolve_tau_ns
-from dmdbench.metrics import error_summary, orientation_errors
+from dmdbench.results import Block, TrackingStreams, filter_of, run_errors
 
 
-@dataclass
-class RunResult:
-    """One run's streams and error figures (``summary()`` is what the CLI and compare print)."""
+@dataclass(repr=False)
+class RunResult(TrackingStreams):
+    """One run's streams and error figures, in memory (dmdbench.results: the interface it
+    shares with a run file read back; ``summary()`` is what the CLI and compare print)."""
 
     path: Path | None
     pattern_time_us: float
@@ -41,7 +43,7 @@ class RunResult:
     schedule: np.ndarray
     intensities: np.ndarray
     centroid: np.ndarray
-    filtered: np.ndarray
+    centroid_filtered: np.ndarray
     valid: np.ndarray
     truth: np.ndarray
     errors: dict
@@ -55,6 +57,9 @@ class RunResult:
     filter: dict | None = None  # the filter /centroid_filtered went through (filter_of)
     gate_delay_us: float = 0.0  # the detector integrated each slot from this after its trigger
     reason: np.ndarray | None = None  # (m,) uint8 controller.plausibility code per centroid
+    centroid_time_ns: np.ndarray | None = None  # (m,) int64 mid time of each pass's window
+    settings: RunSettings | None = None  # the settings of a run made by dmdbench.run
+    attrs_extra: dict = field(default_factory=dict)  # encoding, config, seed, versions
 
     def invalid_reasons(self) -> dict[str, int]:
         """{reason name: passes} of the invalid centroids (controller.plausibility), most
@@ -74,31 +79,16 @@ class RunResult:
                 "run_file": str(self.path) if self.path else None}
 
 
-def filter_of(median: int, centroid_period_ns: int, asked_span_ns: int | None = None
-              ) -> dict:
-    """The filter of /centroid_filtered, named with its parameters: a running median of
-    ``median`` centroids (1: none), the time it spans at this centroid period, and the span
-    asked for when the filter was given as a time."""
-    return {"name": "median" if median > 1 else "none", "centroids": int(median),
-            "span_us": int(median) * centroid_period_ns / 1000,
-            "asked_span_us": None if asked_span_ns is None else asked_span_ns / 1000}
-
-
 def _result(sequence, out, pattern_time_us: float, centroid_period_ns: int, t0: float, *,
-            schedule, intensities, centroid, filtered, valid, truth, **extras) -> RunResult:
+            schedule, intensities, centroid, centroid_filtered, valid, truth, **extras
+            ) -> RunResult:
     """The RunResult of either path: its streams, the error figures against the sequence's
     truth and the wall time since ``t0``."""
-    errors = error_summary(filtered, valid, schedule, truth, sequence.truth_centroid_grid,
-                           sequence.frame_period_ns)
-    raw = error_summary(centroid, valid, schedule, truth, sequence.truth_centroid_grid,
-                        sequence.frame_period_ns)
-    errors.update({f"{k[:-3]}_raw_px" if k.endswith("_px") else f"{k}_raw": v
-                   for k, v in raw.items()})
-    if extras.get("second_order"):
-        errors.update(orientation_errors(extras["second_order"]))
+    errors = run_errors(sequence, schedule, centroid, centroid_filtered, valid, truth,
+                        extras.get("second_order"))
     return RunResult(Path(out) if out else None, float(pattern_time_us),
-                     1e9 / centroid_period_ns, schedule, intensities, centroid, filtered, valid,
-                     truth, errors, time.perf_counter() - t0, **extras)
+                     1e9 / centroid_period_ns, schedule, intensities, centroid,
+                     centroid_filtered, valid, truth, errors, time.perf_counter() - t0, **extras)
 
 
 def _sequence_table(sequence) -> dict:
@@ -134,7 +124,8 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
                         controller_options: dict | None = None, config=None,
                         seed: int | None = None, strategy: str = "moments1",
                         gate_delay_us: float = 0.0, median_us: float | None = None,
-                        progress: Callable[[int], None] | None = None
+                        progress: Callable[[int], None] | None = None,
+                        on_block: Callable | None = None, settings: RunSettings | None = None
                         ) -> RunResult:
     """Acquire the sequence through the firmware controller on ``hardware`` (a spec for
     ``controller.drivers.open_hardware``, or an object with projector, pattern_dmd, detector)
@@ -165,7 +156,10 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     (gated integration). ``median_us``: the median filter as a span of time (None: ``median``
     centroids); the controller takes the odd number of centroids nearest to it.
     ``progress``: called with the slot count of every block the controller hands on (a bar's
-    update, dmdbench.progress)."""
+    update, dmdbench.progress). ``on_block``: called with a dmdbench.results.Block of every
+    block's centroids as the controller makes them (the front door's live hook);
+    ``settings``: the RunSettings the front door built these keywords from, kept in the
+    result."""
     t0 = time.perf_counter()
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
     if strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
@@ -194,7 +188,8 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
                                                                        detector_tau_ns),
                  **(extra_config or {})}
         collected = _acquire(controller, out, sequence, patterns, run_config, hw, force, extra,
-                             progress)
+                             _hooks(progress, on_block))
+        attrs = _result_attrs(run_config, hw)
     finally:
         if owned and hasattr(hw, "close"):
             hw.close()
@@ -204,14 +199,27 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     return _result(sequence, out, pattern_time_us, period_ns * run_config.pass_units, t0,
                    strategy=run_config.strategy, second_order=second,
                    schedule=streams["schedule"], intensities=streams["intensities"],
-                   centroid=streams["centroid"], filtered=streams["centroid_filtered"],
+                   centroid=streams["centroid"],
+                   centroid_filtered=streams["centroid_filtered"],
                    valid=streams["valid"], truth=streams["truth"],
                    controller=_report_dict(controller.report),
                    corrections=corrections_table(run_config, detector_tau_ns),
                    saturated=streams["saturated"],
                    filter=filter_of(run_config.median, period_ns * run_config.pass_units,
                                     run_config.median_span_ns),
-                   gate_delay_us=run_config.gate_delay_ns / 1000, reason=streams["reason"])
+                   gate_delay_us=run_config.gate_delay_ns / 1000, reason=streams["reason"],
+                   centroid_time_ns=streams["centroid_time_ns"],
+                   attrs_extra=attrs, settings=settings)
+
+
+def _result_attrs(config, hw) -> dict:
+    """What a RunResult's ``to_xarray()`` records beside the streams: the encoding, the plane
+    time, the bench config and seed (emulated bench), the version."""
+    keys = _bench_run_keys(hw)
+    return {"encoding": config.encoding, "plane_time_us": config.pattern_period_ns / 1000,
+            "gate_delay_us": config.gate_delay_ns / 1000,
+            **{k: keys[k] for k in ("bench_config", "seed") if k in keys},
+            "dmdbench_version": _version()}
 
 
 def _real_spec(hardware) -> bool:
@@ -245,22 +253,42 @@ _COLLECTED = {"schedule": ((3,), np.int64), "intensities": ((), np.float64),
               "centroid_filtered": ((2,), np.float64), "valid": ((), bool),
               "truth": ((2,), np.float64), "orientation_deg": ((), np.float64),
               "axes_px": ((2,), np.float64), "orientation_valid": ((), bool),
-              "truth_orientation_deg": ((), np.float64), "reason": ((), np.uint8)}
+              "truth_orientation_deg": ((), np.float64), "reason": ((), np.uint8),
+              "centroid_time_ns": ((), np.int64)}
 """Every stream a controller run collects: (shape of one row, dtype), for an empty run too
 (the second-order ones only from a moments2 run's blocks)."""
 
 
+def _hooks(progress, on_block) -> Callable | None:
+    """One per-block callback: a progress bar's update (slots) and the user's live hook
+    (a dmdbench.results.Block), each when given."""
+    if progress is None and on_block is None:
+        return None
+
+    def each(block) -> None:
+        if progress is not None:
+            progress(len(block.intensities))
+        if on_block is not None and (len(block.valid) or len(block.centroid_filtered)):
+            times = block.centroid_time_ns
+            on_block(Block(np.zeros(0) if times is None else times * 1e-9, block.centroid,
+                           block.valid, block.reason if block.reason is not None
+                           else np.zeros(0, np.uint8), block.centroid_filtered))
+
+    return each
+
+
 def _acquire(controller, out, sequence, patterns, config, hw, force, extra_config,
-             progress=None) -> dict:
-    """Arm and run, collecting every block (and writing it when ``out``)."""
+             each_block=None) -> dict:
+    """Arm and run, collecting every block (and writing it when ``out``); ``each_block``
+    is called with every block after it is kept."""
     collected = {k: [np.zeros((0,) + shape, dtype)] for k, (shape, dtype) in _COLLECTED.items()}
 
     def keep(block):
         for key in _COLLECTED:
             if getattr(block, key) is not None:
                 collected[key].append(getattr(block, key))
-        if progress is not None:
-            progress(len(block.intensities))
+        if each_block is not None:
+            each_block(block)
 
     controller.arm()
     if out is None:

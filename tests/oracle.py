@@ -20,7 +20,8 @@ from bench.pmt import IdealPMT
 from bench.pmt.stages import ShotNoise
 from contracts.limits import DEFAULT_MEDIAN
 from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import PlaneEncoding, as_encoding
+from contracts.patterns.bitplanes import PlaneEncoding
+from contracts.patterns.strategies import as_encoding
 from contracts.timeline import Clock, overlap_weights, time_average
 from contracts.units import us_to_ns
 from controller.dsp import median_filter, triple_centroids
@@ -80,7 +81,7 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
                    force, s)
     pass_ns = clock.period_ns * sum(u for _, u in plan.steps)
     return _result(sequence, out, pattern_time_us, pass_ns, t0, schedule=acq.schedule,
-                   intensities=acq.intensities, centroid=cents.xy, filtered=filtered,
+                   intensities=acq.intensities, centroid=cents.xy, centroid_filtered=filtered,
                    valid=cents.valid, truth=acq.truth, saturated=saturated)
 
 

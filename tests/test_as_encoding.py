@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from contracts import geometry
-from contracts.patterns.bitplanes import PlaneEncoding, as_encoding, encoding_for
+from contracts.patterns.bitplanes import PlaneEncoding, encoding_for
 from contracts.patterns.moments import PatternSet
-from contracts.patterns.strategies import plan_for
+from contracts.patterns.strategies import as_encoding, plan_for
 
 SHAPE = (3, geometry.DMD_ROWS, geometry.DMD_COLS)
 

@@ -160,19 +160,6 @@ def encoding_for(name: str, pattern_set: PatternSet | None = None) -> PlaneEncod
     return bitplane_encoding(bits, kind == "bitplanes-equal", pattern_set)
 
 
-def as_encoding(patterns, encoding: str = "dithered") -> PlaneEncoding:
-    """``patterns`` as a PlaneEncoding: a PlaneEncoding as it is, a PatternSet by the encoding
-    called ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k, or a pattern
-    strategy's ``<strategy>+<encoding>``: contracts.patterns.strategies)."""
-    if isinstance(patterns, PlaneEncoding):
-        return patterns
-    if "+" in str(encoding):
-        from contracts.patterns.strategies import plan_for
-
-        return plan_for(encoding)
-    return encoding_for(encoding, patterns)
-
-
 def check_plane_time(plane_time_ns: int) -> int:
     """Refuse plane times below the DLP7000's binary minimum; returns the time as int."""
     t = int(plane_time_ns)

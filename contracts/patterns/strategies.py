@@ -55,6 +55,17 @@ CENTRE = (geo.GRID_N + 1) / 2  # c: u = (x − c)/h
 HALF = geo.GRID_N / 2  # h
 
 
+def as_encoding(patterns, encoding: str = "dithered") -> PlaneEncoding:
+    """``patterns`` as a PlaneEncoding: a PlaneEncoding as it is, a PatternSet by the encoding
+    called ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k, or a pattern
+    strategy's ``<strategy>+<encoding>``: contracts.patterns.strategies)."""
+    if isinstance(patterns, PlaneEncoding):
+        return patterns
+    if "+" in str(encoding):
+        return plan_for(encoding)
+    return encoding_for(encoding, patterns)
+
+
 def check_strategy(name) -> str:
     """``name`` if it is a strategy, else a ValueError naming the choices."""
     text = str(name).strip()
