@@ -164,6 +164,10 @@ class EmulatedBench:
         device = row_runs_device(self.sequence, self.weights, self.backend)
         if device == RASTER_DEVICE:
             return frames.lit_sums(np.asarray(self.weights, dtype=np.int64)), device
+        words = getattr(frames, "word_sums", None)  # a file decoded once, kept as lit words
+        inner = words(self.weights) if device is None and words is not None else None
+        if inner is not None:
+            return inner, WORDS_DEVICE
         if device is not None:
             row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))
             n = len(frames)
@@ -251,6 +255,7 @@ class EmulatedBench:
 
 
 RASTER_DEVICE = "OpenCL (row spans from the pose)"
+WORDS_DEVICE = "numpy (a file's lit words, popcount)"
 
 
 def row_runs_device(sequence, weights, backend: str) -> str | None:

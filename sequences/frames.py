@@ -33,7 +33,7 @@ class ChunkedFrames:
     ndim = 3
 
     def __init__(self, count: int, width: int, produce, chunk: int = STREAM_CHUNK_FRAMES,
-                 *, prefetch: bool = True, row_runs=None, lit_sums=None):
+                 *, prefetch: bool = True, row_runs=None, lit_sums=None, word_sums=None):
         if count < 1 or chunk < 1:
             raise ValueError(f"ChunkedFrames: need count >= 1 and chunk >= 1, got {count}, {chunk}")
         self.shape = (int(count), DMD_ROWS, int(width))
@@ -43,6 +43,9 @@ class ChunkedFrames:
         # (P, 768, 1024) integer maps -> (F, P) int64 sums over every frame's lit mirrors,
         # when the producer computes them without drawing the frames (sequences.raster)
         self.lit_sums = lit_sums
+        # (P, 768, 1024) 0/1 planes -> (F, P) int64 sums, or None, when the producer holds
+        # the frames as their lit words (a file decoded once: sequences.sequence_file)
+        self.word_sums = word_sums
         self._lock = threading.Lock()
         self._held: dict[int, np.ndarray] = {}
         self._ahead: dict[int, Future] = {}

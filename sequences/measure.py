@@ -10,6 +10,8 @@ geometry.moment_axes_thirds, then the same division, so the result is identical 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from contracts import geometry
@@ -112,3 +114,274 @@ def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> 
         out[k] = ((n * sxx - sx * sx) / norm, (n * syy - sy * sy) / norm,
                   (n * sxy - sx * sy) / norm)
     return out
+
+
+# -- every fact of a chunk of frames in one pass over its bytes ---------------------------------
+#
+# A frame is read as uint64 words (8 bytes: 64 binary mirrors, or 8 grey ones). Only the
+# non-zero words are kept (``LitWords``: where they are and what they hold); everything a reader
+# needs is summed from them with integer arithmetic, so the results equal lit_bbox,
+# field_light, truth_centroids and truth_second_moments above to the bit:
+#
+#   binary: a word's mirror j (0 = leftmost) is bit 8·(j // 8) + 7 − j % 8 (bit 7 of each
+#           byte leftmost); Σ j·bit = Σ_m 2^m·popcount(word & M_m), M_m the bits whose j has
+#           bit m set, and Σ j²·bit likewise with the bits of j²;
+#   grey:   a word's mirror j is byte j: Σ v_j, Σ j·v_j, Σ j²·v_j over its eight bytes.
+#
+# With col = base + j (base = 64 or 8 mirrors a word), 3x = col − 126 and 3y = 769 − row
+# (contracts.geometry.moment_axes_thirds) over the moment field's words.
+
+_WORD_MIRRORS = {"alp_binary_topdown": 64, "uint8": 8}
+
+
+def _bit_of_mirror(j: np.ndarray) -> np.ndarray:
+    """The bit (of a little-endian uint64 word) that holds mirror j of a packed word."""
+    return 8 * (j // 8) + 7 - j % 8
+
+
+def _masks_of(values: np.ndarray) -> np.ndarray:
+    """(B,) uint64 masks: mask m has the bit of mirror j where bit m of values[j] is set."""
+    j = np.arange(64)
+    bits = np.uint64(1) << _bit_of_mirror(j).astype(np.uint64)
+    count = int(values.max()).bit_length()
+    return np.array([np.bitwise_or.reduce(bits[(values >> m) & 1 == 1]) for m in range(count)],
+                    dtype=np.uint64)
+
+
+_J_MASKS = _masks_of(np.arange(64))
+_JJ_MASKS = _masks_of(np.arange(64) ** 2)
+
+
+def _weighted_popcount(words: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """Σ_m 2^m·popcount(words & masks[m]) as int64."""
+    out = np.zeros(len(words), np.int64)
+    for m, mask in enumerate(masks):
+        out += np.bitwise_count(words & mask).astype(np.int64) << m
+    return out
+
+
+def _highest_bit(x: np.ndarray) -> np.ndarray:
+    """Index of the highest set bit of each non-zero uint64."""
+    x = x.copy()
+    for shift in (1, 2, 4, 8, 16, 32):
+        x |= x >> np.uint64(shift)
+    return np.bitwise_count(x).astype(np.int64) - 1
+
+
+def _lowest_bit(x: np.ndarray) -> np.ndarray:
+    """Index of the lowest set bit of each non-zero uint64."""
+    return np.bitwise_count((x & (~x + np.uint64(1))) - np.uint64(1)).astype(np.int64)
+
+
+@dataclass
+class LitWords:
+    """The non-zero uint64 words of n frames: ``position`` (flat word index in the (n, 768,
+    W/8) words of the chunk, sorted) and ``word``. ``frames(width)`` draws them again."""
+
+    n: int
+    position: np.ndarray
+    word: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.position.nbytes + self.word.nbytes)
+
+    def frames(self, width: int) -> np.ndarray:
+        out = np.zeros((self.n, geometry.DMD_ROWS, width), np.uint8)
+        out.reshape(-1).view(np.uint64)[self.position] = self.word
+        return out
+
+
+@dataclass
+class ChunkFacts:
+    """What one pass over n frames gives: ``bbox`` (n, 4) int32 (as lit_bbox), ``light`` (n,)
+    int64 (field_light), the moment field's integer sums ``sums`` (n, 5) int64 of 3x, 3y,
+    (3x)², (3y)², 3x·3y over the light, and the lit words themselves."""
+
+    bbox: np.ndarray
+    light: np.ndarray
+    sums: np.ndarray
+    lit: LitWords
+
+
+def lit_words_of_rows(words: np.ndarray, locate, n: int) -> LitWords:
+    """The non-zero words of rows ``words`` (N, W/8) uint64 of n frames; ``locate(i)`` gives
+    the (frame, row) of row indices i, with frame -1 for a row outside the n frames."""
+    per_row = words.shape[1]
+    nonzero = (words != 0).view(np.uint64)  # 8 flags a word: a row is lit if any is set
+    row_lit = (np.bitwise_or.reduce(nonzero, axis=1) if nonzero.shape[1] > 2
+               else nonzero[:, 0] | nonzero[:, -1])
+    lit_rows = np.flatnonzero(row_lit)
+    frame, row = locate(lit_rows)
+    keep = frame >= 0
+    lit_rows, frame, row = lit_rows[keep], frame[keep], row[keep]
+    row_words = words[lit_rows]
+    where = np.flatnonzero(row_words)
+    at = where // per_row
+    position = (frame[at] * geometry.DMD_ROWS + row[at]) * per_row + where % per_row
+    dtype = np.uint32 if n * geometry.DMD_ROWS * per_row < 2**32 else np.int64
+    position = position.astype(dtype)
+    word = row_words.reshape(-1)[where]
+    if len(position) > 1 and np.any(position[1:] < position[:-1]):  # chunks across frames
+        order = np.argsort(position, kind="stable")
+        position, word = position[order], word[order]
+    return LitWords(n, position, word)
+
+
+def lit_words(frames: np.ndarray) -> LitWords:
+    """The non-zero words of ``frames`` (n, 768, W) uint8."""
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    n, rows, width = frames.shape
+    return lit_words_of_rows(frames.reshape(n * rows, width).view(np.uint64),
+                             lambda i: (i // rows, i % rows), n)
+
+
+def chunk_facts(frames: np.ndarray, packing: str) -> ChunkFacts:
+    """Every fact of ``frames`` (n, 768, W) uint8 from its non-zero words (see above)."""
+    return facts_of(lit_words(frames), packing)
+
+
+def facts_of(lit: LitWords, packing: str) -> ChunkFacts:
+    """Every fact of the frames ``lit`` holds (see above)."""
+    n = lit.n
+    facts = ChunkFacts(np.zeros((n, 4), np.int32), np.zeros(n, np.int64),
+                       np.zeros((n, 5), np.int64), lit)
+    if len(lit.word):
+        per_row = geometry.DMD_COLS // _WORD_MIRRORS[packing]
+        position = lit.position.astype(np.int64)
+        flat_row = position // per_row
+        _fill_facts(facts, packing, flat_row // geometry.DMD_ROWS,
+                    flat_row % geometry.DMD_ROWS, position % per_row, lit.word)
+    return facts
+
+
+def _fill_facts(facts: ChunkFacts, packing: str, frame: np.ndarray, row: np.ndarray,
+                column: np.ndarray, word: np.ndarray) -> None:
+    """The bbox and the field's sums of the frames that have lit words (sorted by frame)."""
+    starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+    ends = np.r_[starts[1:], len(frame)]
+    lit = frame[starts]
+    mirrors = _WORD_MIRRORS[packing]
+    first_col, last_col = _column_span(packing, column, word, starts)
+    facts.bbox[lit] = np.stack([row[starts], row[ends - 1] + 1, first_col, last_col + 1],
+                               axis=1).astype(np.int32)
+    field = ((column * mirrors >= geometry.COL0)
+             & (column * mirrors < geometry.COL0 + geometry.FIELD_COLS)
+             & (row >= geometry.ROW0) & (row < geometry.ROW0 + geometry.FIELD_ROWS))
+    pop, s_col, s_col2 = _word_sums(packing, word, column * mirrors)
+    x3 = s_col - 126 * pop  # Σ (col − 126)·v, 3x = col − (COL0 − 2)
+    xx3 = s_col2 - 252 * s_col + 126 * 126 * pop
+    y3 = (geometry.SUPER * geometry.GRID_N + 1 + geometry.ROW0 - row).astype(np.int64)
+    terms = np.stack([pop, x3, y3 * pop, xx3, y3 * y3 * pop, y3 * x3], axis=1)
+    terms[~field] = 0
+    sums = np.add.reduceat(terms, starts, axis=0)
+    facts.light[lit] = sums[:, 0]
+    facts.sums[lit] = sums[:, [1, 2, 3, 4, 5]]
+
+
+def _word_sums(packing: str, word: np.ndarray, base: np.ndarray):
+    """(Σ v, Σ col·v, Σ col²·v) of each word, col = base + j (int64)."""
+    if packing == "alp_binary_topdown":
+        pop = np.bitwise_count(word).astype(np.int64)
+        sj = _weighted_popcount(word, _J_MASKS)
+        sjj = _weighted_popcount(word, _JJ_MASKS)
+    else:
+        levels = word.view(np.uint8).reshape(-1, 8).astype(np.int64)
+        j = np.arange(8, dtype=np.int64)
+        pop, sj, sjj = levels.sum(axis=1), levels @ j, levels @ (j * j)
+    return pop, base * pop + sj, base * base * pop + 2 * base * sj + sjj
+
+
+def _column_span(packing: str, column: np.ndarray, word: np.ndarray, starts: np.ndarray):
+    """First and last lit mirror column of each frame (segments at ``starts``)."""
+    mirrors = _WORD_MIRRORS[packing]
+    seg = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(word)]))
+    first_word = np.minimum.reduceat(column, starts)
+    last_word = np.maximum.reduceat(column, starts)
+    zero = np.uint64(0)
+    left = np.bitwise_or.reduceat(np.where(column == first_word[seg], word, zero), starts)
+    right = np.bitwise_or.reduceat(np.where(column == last_word[seg], word, zero), starts)
+    if packing == "alp_binary_topdown":  # byte-swapped, mirror j is bit 63 − j
+        first = 63 - _highest_bit(left.byteswap())
+        last = 63 - _lowest_bit(right.byteswap())
+    else:  # mirror j is byte j
+        first, last = _lowest_bit(left) // 8, _highest_bit(right) // 8
+    return first_word * mirrors + first, last_word * mirrors + last
+
+
+def centroids_of_sums(light: np.ndarray, sums: np.ndarray) -> np.ndarray:
+    """(F, 2) (x, y) from chunk_facts' light and sums, NaN where dark in the field: the same
+    integer sums and division as truth_centroids."""
+    out = np.full((len(light), 2), np.nan)
+    lit = light > 0
+    total = (geometry.SUPER * light[lit]).astype(np.float64)
+    out[lit, 0] = sums[lit, 0] / total
+    out[lit, 1] = sums[lit, 1] / total
+    return out
+
+
+def second_moments_of_sums(light: np.ndarray, sums: np.ndarray) -> np.ndarray:
+    """(F, 3) as truth_second_moments, from chunk_facts' light and sums: N·Σx² − (Σx)² over
+    (3N)², in int64 and one float division where every term is below 2^53 (so exact, and
+    the division the same correctly rounded one), in Python ints for the other frames."""
+    out = np.full((len(light), 3), np.nan)
+    lit = np.flatnonzero(light > 0)
+    n = light[lit].astype(np.float64)
+    sx, sy, sxx, syy, sxy = (sums[lit, i].astype(np.float64) for i in range(5))
+    big = np.maximum.reduce([n * sxx, n * syy, n * np.abs(sxy), sx * sx, sy * sy,
+                             np.abs(sx * sy), geometry.SUPER ** 2 * n * n])
+    small = big < 2.0 ** 52
+    k = lit[small]
+    n64, s = light[k], sums[k]
+    norm = (geometry.SUPER ** 2 * n64 * n64).astype(np.float64)
+    out[k, 0] = (n64 * s[:, 2] - s[:, 0] * s[:, 0]) / norm
+    out[k, 1] = (n64 * s[:, 3] - s[:, 1] * s[:, 1]) / norm
+    out[k, 2] = (n64 * s[:, 4] - s[:, 0] * s[:, 1]) / norm
+    for k in lit[~small]:  # products beyond int64 or float64's integers: Python ints
+        n1 = int(light[k])
+        x, y, xx, yy, xy = (int(v) for v in sums[k])
+        norm1 = geometry.SUPER ** 2 * n1 * n1
+        out[k] = ((n1 * xx - x * x) / norm1, (n1 * yy - y * y) / norm1, (n1 * xy - x * y) / norm1)
+    return out
+
+
+def word_sums(kept: list[LitWords], packing: str, weights: np.ndarray) -> np.ndarray | None:
+    """G (F, P) int64 = Σ over each frame's lit mirrors of ``weights`` (P, 768, 1024) from
+    kept lit words (frames of ``kept[i].n`` each, in order): popcount(word & plane) for binary
+    frames, Σ level·plane for grey ones. Only for 0/1 planes (None for other weights)."""
+    w = np.asarray(weights)
+    if w.ndim != 3 or w.shape[1:] != (geometry.DMD_ROWS, geometry.DMD_COLS) or not (
+            w.dtype == bool or (np.issubdtype(w.dtype, np.integer) and w.min() >= 0
+                                and w.max() <= 1)):
+        return None
+    planes = _plane_words(w.astype(bool), packing)
+    total = sum(lit.n for lit in kept)
+    out = np.zeros((total, len(planes)), np.int64)
+    k0 = 0
+    per_frame = planes.shape[1]
+    for lit in kept:
+        position = lit.position.astype(np.int64)
+        frame, at = position // per_frame, position % per_frame
+        for p, plane in enumerate(planes):
+            hit = _hits(lit.word, plane[at], packing)
+            out[k0:k0 + lit.n, p] = np.bincount(frame, weights=hit, minlength=lit.n)
+        k0 += lit.n
+    return out
+
+
+def _plane_words(planes: np.ndarray, packing: str) -> np.ndarray:
+    """(P, words of a frame) uint64 of 0/1 planes laid as the frames' words: packed bits for
+    binary frames, 0xFF bytes for grey ones."""
+    if packing == "alp_binary_topdown":
+        packed = np.packbits(planes, axis=-1)
+    else:
+        packed = planes.astype(np.uint8) * np.uint8(0xFF)
+    return np.ascontiguousarray(packed).reshape(len(planes), -1).view(np.uint64)
+
+
+def _hits(word: np.ndarray, plane: np.ndarray, packing: str) -> np.ndarray:
+    """Each word's light under the plane's word (as float64 for bincount: exact below 2^53)."""
+    both = word & plane
+    if packing == "alp_binary_topdown":
+        return np.bitwise_count(both).astype(np.float64)
+    return both.view(np.uint8).reshape(-1, 8).sum(axis=1, dtype=np.int64).astype(np.float64)

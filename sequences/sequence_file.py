@@ -38,10 +38,10 @@ from contracts.hdf5_inputs import (
     int_array,
     open_failure,
     read_text,
-    unstored_reads_lit,
 )
 from contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
 from sequences import measure
+from sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from sequences.frames import ChunkedFrames
 
 FORMAT = "dmdbench.sequence"
@@ -332,100 +332,113 @@ def _band_rows(ds: h5py.Dataset) -> int | None:
     return int(chunks[1])
 
 
-def _rounded_rows(bbox: np.ndarray, band: int) -> np.ndarray:
-    """(F, 2) each frame's bbox rows widened to whole bands ([0, 0) for a dark frame)."""
-    r0, r1 = bbox[:, 0].astype(np.int64), bbox[:, 1].astype(np.int64)
-    lit = r1 > r0
-    return np.stack([np.where(lit, r0 // band * band, 0),
-                     np.where(lit, -(-r1 // band) * band, 0)], axis=1)
-
-
-def _frames_with_bands_outside(ds: h5py.Dataset, bbox: np.ndarray, band: int) -> np.ndarray:
-    """Frames with a stored chunk outside their bbox rows (widened to whole bands), from the
-    chunk index alone: only these can hide light outside the bbox in rows never decoded."""
-    offsets = []
-    ds.id.chunk_iter(lambda info: offsets.append(info.chunk_offset[:2]))
-    if not offsets:
-        return np.zeros(0, np.int64)
-    k, r = np.asarray(offsets, dtype=np.int64).T
-    allowed = _rounded_rows(bbox, band)
-    outside = (r < allowed[k, 0]) | (r + band > allowed[k, 1])
-    return np.unique(k[outside])
-
-
-class _FileFrames:
-    """Frames [k0, k1) of a sequence file, decoded when asked for (ChunkedFrames' producer).
-
-    With ``rows`` ((F, 2) rows that hold each frame's stored light, from a checked bbox) only
-    the chunk's union of those rows is read, the rest of each frame is dark; the decoded rows
-    are checked against the bbox, so light in a band but outside its frame's bbox rows is an
-    error naming the file, /bbox and the frame."""
-
-    def __init__(self, path: Path, width: int, rows: np.ndarray | None,
-                 bbox: np.ndarray | None):
-        self.path, self.width, self.rows, self.bbox = path, width, rows, bbox
-
-    def __call__(self, k0: int, k1: int) -> np.ndarray:
-        out = np.zeros((k1 - k0, geometry.DMD_ROWS, self.width), np.uint8)
-        r0, r1 = 0, geometry.DMD_ROWS
-        if self.rows is not None:
-            lit = self.rows[k0:k1]
-            lit = lit[lit[:, 1] > lit[:, 0]]
-            if not len(lit):
-                return out
-            r0, r1 = int(lit[:, 0].min()), int(lit[:, 1].max())
-        try:
-            with h5py.File(self.path, "r") as f:
-                f["frames"].read_direct(out, np.s_[k0:k1, r0:r1], np.s_[:, r0:r1])
-        except OSError as exc:
-            raise SequenceFileError(self.path, "/frames", f"frames [{k0}, {k1}) cannot be read "
-                                    f"(truncated or damaged?): {exc}; write it again") from None
-        if self.bbox is not None:
-            self._check_rows(out, k0, r0, r1)
-        return out
-
-    def _check_rows(self, out: np.ndarray, k0: int, r0: int, r1: int) -> None:
-        rows = np.arange(r0, r1)[None, :]
-        box = self.bbox[k0:k0 + len(out)]
-        stray = out[:, r0:r1].any(axis=2) & ((rows < box[:, :1]) | (rows >= box[:, 1:2]))
-        if stray.any():
-            i, r = (int(v[0]) for v in np.nonzero(stray))
-            raise SequenceFileError(self.path, "/bbox", f"frame {k0 + i}: "
-                                    f"{box[i].tolist()} does not hold its lit mirrors (row "
-                                    f"{r0 + r} is lit); remove it to have it recomputed from "
-                                    "the frames")
-
-
 TRUTH_LIMITS = (0.5, geometry.GRID_N + 0.5)
-"""The moment field's edges (px): the centroid of any light inside the field lies within."""
+"""The moment field's edges (px): the centroid of any light inside the field lies within; a
+file's truth outside them is its own (an object leaving the field), read as it is."""
+TRUTH_REACH_PX = 1e6
+"""A file's truth must lie within ±TRUTH_REACH_PX (finite, and its squares far from overflow)."""
+KEEP_LIT_BYTES = 384 << 20
+"""The lit words of a file's frames kept in memory after the reading pass, at most: within it
+the run draws the frames from them (the file is decoded once); beyond it they are decoded
+again from the file when the bench asks for them."""
 
 
-def _check_truth(path: Path, truth: np.ndarray, frames: np.ndarray, packing: str,
-                 bbox: np.ndarray) -> None:
-    """A stored truth must be usable: each (x, y) within the moment field, or NaN (both)
-    exactly for a frame with no light in the field; else SequenceFileError naming the frame."""
-    lo, hi = TRUTH_LIMITS
+def _check_truth(path: Path, truth: np.ndarray, light: np.ndarray) -> None:
+    """A stored truth must be usable: each (x, y) finite and within ±TRUTH_REACH_PX (outside
+    the moment field is allowed: it is the file's truth), or NaN (both) exactly for a frame
+    with no light in the field (``light``); else SequenceFileError naming the frame."""
     nan = np.isnan(truth)
     with np.errstate(invalid="ignore"):
-        bad = ~nan & ~((truth >= lo) & (truth <= hi))
+        bad = ~nan & ~(np.abs(truth) <= TRUTH_REACH_PX)
     bad = bad.any(axis=1) | (nan.any(axis=1) & ~nan.all(axis=1))
-    why = f"must be within the moment field [{lo}, {hi}] px, or NaN for a frame dark there"
+    why = (f"must be within the moment field or near it, [{-TRUTH_REACH_PX:g}, "
+           f"{TRUTH_REACH_PX:g}] px (a truth off the field [0.5, {geometry.GRID_N + 0.5}] is "
+           "the file's own), or NaN (both) for a frame dark in the field")
     if not bad.any():
-        unlit = np.flatnonzero(nan.all(axis=1))  # NaN: the frame must be dark in the field
-        lit = [int(unlit[k]) for k, *_ in measure.lit_field_crops(
-            frames[unlit], packing, np.asarray(bbox)[unlit])]
-        if not lit:
+        lit_nan = nan.all(axis=1) & (light > 0)
+        if not lit_nan.any():
             return
-        bad[lit[0]], why = True, "is NaN, but the frame has light in the moment field"
+        bad, why = lit_nan, "is NaN, but the frame has light in the moment field"
     k = int(np.flatnonzero(bad)[0])
     raise SequenceFileError(path, "/truth/centroid_grid", f"frame {k}: {truth[k].tolist()} "
                             f"{why}; remove /truth to have it recomputed from the frames")
 
 
-def read_sequence(path) -> Sequence:
-    """Open and validate a sequence file; its frames are decoded chunk by chunk when used
-    (only the stored bands of each frame's lit rows, for files chunked by row bands); absent
-    /bbox or /truth are measured from the frames in one streamed pass."""
+@dataclass
+class FileScan:
+    """What one pass over a file's frames measured: ``bbox`` (F, 4), ``light`` (F,) int64
+    (in the moment field), ``sums`` (F, 5) int64 (sequences.measure.chunk_facts), and the lit
+    words of each range of ``step`` frames (None when they outgrew KEEP_LIT_BYTES)."""
+
+    bbox: np.ndarray
+    light: np.ndarray
+    sums: np.ndarray
+    step: int
+    kept: list | None
+
+
+def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan:
+    """Decode every frame of ``path`` once, on several threads (sequences.frame_chunks), and
+    measure everything from it; ``progress(frames)`` after each range."""
+    chunks = FrameChunks(path)
+    ranges = aligned_ranges(count, STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
+    step = ranges[0][1] - ranges[0][0]
+    scan = FileScan(np.zeros((count, 4), np.int32), np.zeros(count, np.int64),
+                    np.zeros((count, 5), np.int64), step, [])
+    held = 0
+    try:
+        for (k0, k1), facts in zip(ranges, in_order(
+                ranges, lambda a, b: measure.facts_of(chunks.lit_words(a, b), packing)),
+                strict=True):
+            scan.bbox[k0:k1], scan.light[k0:k1], scan.sums[k0:k1] = (facts.bbox, facts.light,
+                                                                     facts.sums)
+            if scan.kept is not None:
+                held += facts.lit.nbytes
+                scan.kept = scan.kept + [facts.lit] if held <= KEEP_LIT_BYTES else None
+            if progress is not None:
+                progress(k1 - k0)
+    except (OSError, ValueError) as exc:
+        raise SequenceFileError(path, "/frames", f"cannot be decoded (truncated or damaged?): "
+                                f"{exc}; write it again") from None
+    finally:
+        chunks.close()
+    return scan
+
+
+class _FileFrames:
+    """Frames [k0, k1) of a sequence file (ChunkedFrames' producer): drawn from the lit words
+    the reading pass kept, or decoded from the file again when it kept none."""
+
+    def __init__(self, path: Path, packing: str, scan: FileScan):
+        self.path, self.packing, self.scan = path, packing, scan
+        self.width = measure.frame_width(packing)
+        self._chunks: FrameChunks | None = None
+
+    def word_sums(self, weights) -> np.ndarray | None:
+        """G of every frame against 0/1 planes from the kept lit words (None when nothing
+        was kept or the weights are not 0/1: the bench then reads the frames)."""
+        if self.scan.kept is None:
+            return None
+        return measure.word_sums(self.scan.kept, self.packing, weights)
+
+    def __call__(self, k0: int, k1: int) -> np.ndarray:
+        if self.scan.kept is not None:
+            return self.scan.kept[k0 // self.scan.step].frames(self.width)
+        try:
+            if self._chunks is None:
+                self._chunks = FrameChunks(self.path)
+            return self._chunks.read(k0, k1)
+        except (OSError, ValueError) as exc:
+            raise SequenceFileError(self.path, "/frames", f"frames [{k0}, {k1}) cannot be read "
+                                    f"(truncated or damaged?): {exc}; write it again") from None
+
+
+def read_sequence(path, progress=None) -> Sequence:
+    """Open and validate a sequence file, decoding its frames once (every chunk, on several
+    threads: sequences.frame_chunks) to measure what it does not store (/bbox, /truth, the
+    second moments) and what no file stores (each frame's light in the moment field), and to
+    check what it does store against the frames. The frames are then drawn chunk by chunk
+    from what that pass kept (or decoded again, for a file too large to keep)."""
     path = Path(path)
     with _open_h5(path) as f:
         try:
@@ -436,31 +449,24 @@ def read_sequence(path) -> Sequence:
             truth = _read_optional(path, f, "truth/centroid_grid", (n, 2), np.float64)
             second = _read_optional(path, f, "truth/second_moments", (n, 3), np.float64)
             scene = _text_attr(path, f, "scene")
-            band = _band_rows(ds)
-            suspects = (None if bbox is None or band is None or unstored_reads_lit(ds)
-                        else _frames_with_bands_outside(ds, bbox, band))
         except OSError as exc:
             raise SequenceFileError(path, "file", f"cannot be read (truncated or damaged?): "
                                                   f"{exc}; write it again") from None
-    whole = ChunkedFrames(n, width, _FileFrames(path, width, None, None))
-    if suspects is None:  # the bbox is measured, or checked, from every frame decoded
-        lit = measure.lit_bbox(whole, packing)
-        bbox = lit if bbox is None else bbox
-        _check_bbox(path, bbox, lit)
+    scan = scan_frames(path, packing, n, progress)
+    if bbox is None:
+        bbox = scan.bbox
     else:
-        _check_bbox(path, bbox, np.zeros_like(bbox))  # its ranges, on every frame
-    if suspects is not None and len(suspects):
-        lit = measure.lit_bbox(np.stack([whole[int(k)] for k in suspects]), packing)
-        _check_bbox(path, bbox[suspects], lit, suspects)
-    rows = _rounded_rows(bbox, band) if band is not None else bbox[:, :2].astype(np.int64)
-    frames = ChunkedFrames(n, width, _FileFrames(path, width, rows, bbox))
+        _check_bbox(path, bbox, scan.bbox)
     if truth is None:
-        truth = measure.truth_centroids(frames, packing, bbox)
+        truth = measure.centroids_of_sums(scan.light, scan.sums)
     else:
-        _check_truth(path, truth, frames, packing, bbox)
+        _check_truth(path, truth, scan.light)
     if second is None:
-        second = measure.truth_second_moments(frames, packing, bbox)
-    return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second)
+        second = measure.second_moments_of_sums(scan.light, scan.sums)
+    producer = _FileFrames(path, packing, scan)
+    frames = ChunkedFrames(n, width, producer, chunk=scan.step, word_sums=producer.word_sums)
+    return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
+                    field_light=scan.light.astype(np.float64))
 
 
 def list_presets() -> list[str]:

@@ -174,9 +174,8 @@ def test_a_bbox_short_of_the_light_is_found_in_old_and_banded_files(tmp_path):
     path = write_sequence(tmp_path / "new.h5", seq)
     with h5py.File(path, "r+") as f:
         f["bbox"][...] = lying
-    banded = read_sequence(path)  # the band is stored: found when it is decoded
-    with pytest.raises(SequenceFileError, match=r"/bbox: frame 7: .* \(row \d+ is lit\)"):
-        np.asarray(banded.frames)
+    with pytest.raises(SequenceFileError, match="/bbox: frame 7"):  # found by the one pass
+        read_sequence(path)
     lying[7, :2] = (0, 0)  # no band of frame 7 left inside its bbox: found from the index
     with h5py.File(path, "r+") as f:
         f["bbox"][...] = lying

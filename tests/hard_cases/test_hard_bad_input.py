@@ -250,8 +250,10 @@ SEQUENCE_CASES = {
     # issue 16: truth that would make the RMSE nan or inf is refused, naming the frame
     "truth 1e308": (lambda f: f["truth/centroid_grid"].__setitem__((2, 1), 1e308),
                     "/truth/centroid_grid", "frame 2: [102.0, 1e+308] must be within"),
-    "truth off the field": (lambda f: f["truth/centroid_grid"].__setitem__((0, 0), -3.0),
-                            "/truth/centroid_grid", "frame 0: [-3.0, 100.0] must be within"),
+    # issue 26: a truth off the field is the file's own (an object leaving it); far off is not
+    "truth far off the field": (lambda f: f["truth/centroid_grid"].__setitem__((0, 0), -3e6),
+                                "/truth/centroid_grid", "frame 0: [-3000000.0, 100.0] must be "
+                                "within"),
     "truth NaN on a lit frame": (
         lambda f: f["truth/centroid_grid"].__setitem__(1, [np.nan, np.nan]),
         "/truth/centroid_grid", "frame 1: [nan, nan] is NaN, but the frame has light"),

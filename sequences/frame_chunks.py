@@ -1,0 +1,291 @@
+"""A sequence file's /frames decoded on several threads, whatever its chunk layout.
+
+HDF5 decodes one chunk at a time under h5py's global lock, so a file read through h5py uses one
+core and pays the library's overhead per chunk (a 3 s file of 66 600 one-frame gzip chunks:
+~20 s a pass). ``FrameChunks`` reads the chunk index once (``chunk_iter``: each stored chunk's
+offset, filter mask, file address and size), then reads each chunk's raw bytes with
+``os.pread`` and undoes the filter pipeline itself, in a thread pool: deflate (zlib-ng when it
+is installed, else zlib; both release the GIL), shuffle (the identity for uint8), fletcher32
+(its checksum checked and dropped). Chunks never written read as the dataset's fill value.
+Any chunk shape runs: one frame per chunk, row bands, several frames per chunk, partial edge
+chunks.
+
+What it cannot decode itself (lzf, szip, scale-offset, n-bit, third-party filters; compact or
+external storage; a virtual dataset; a file with a driver other than sec2) it reads through
+h5py, one range at a time: slower, the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import zlib
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sequences import measure
+from sequences.measure import LitWords
+
+try:  # zlib-ng inflates runs of zeros ~10x faster than zlib 1.2 (README, "Dependencies")
+    from zlib_ng import zlib_ng as _inflate_lib
+except ImportError:  # pragma: no cover - zlib-ng is a dependency; zlib is the same format
+    _inflate_lib = zlib
+
+_DEFLATE, _SHUFFLE, _FLETCHER32 = h5py.h5z.FILTER_DEFLATE, h5py.h5z.FILTER_SHUFFLE, \
+    h5py.h5z.FILTER_FLETCHER32
+_DIRECT_FILTERS = {_DEFLATE, _SHUFFLE, _FLETCHER32}
+THREADS = max(1, min(8, os.cpu_count() or 1))
+"""Threads that decode chunks (the machine's cores, at most 8)."""
+
+
+class ChunkDecodeError(OSError):
+    """A stored chunk that does not decode to its size (a damaged file)."""
+
+
+@dataclass(frozen=True)
+class _Index:
+    """The stored chunks, sorted by (frame, row, col) offset: ``offset`` (n, 3) int64,
+    ``address``/``size`` (n,) int64 in the file, ``mask`` (n,) the filters skipped."""
+
+    offset: np.ndarray
+    address: np.ndarray
+    size: np.ndarray
+    mask: np.ndarray
+
+
+def fletcher32_matches(data: bytes, stored: int) -> bool:
+    """Whether ``stored`` is HDF5's Fletcher-32 of ``data`` (H5_checksum_fletcher32: 16-bit
+    words big-endian, an odd last byte the high byte of a last word; its two sums are folded
+    mod 65535, where 0 and 65535 are the same value, so they are compared mod 65535)."""
+    raw = np.frombuffer(data, np.uint8)
+    if len(raw) % 2:
+        raw = np.concatenate([raw, np.zeros(1, np.uint8)])
+    words = (raw[0::2].astype(np.int64) << 8) | raw[1::2]
+    n = len(words)
+    sum1 = int(words.sum()) % 65535
+    # the running sum of sums: word i is added n - i times
+    sum2 = int((words * (np.arange(n, 0, -1, dtype=np.int64) % 65535)).sum()) % 65535
+    return (sum1, sum2) == ((stored & 0xFFFF) % 65535, (stored >> 16) % 65535)
+
+
+class FrameChunks:
+    """Frames [k0, k1) of ``path``'s dataset ``name`` (F, R, W) uint8, decoded on threads.
+
+    ``read(k0, k1)`` is thread-safe and returns a new (k1 - k0, R, W) array."""
+
+    def __init__(self, path, name: str = "frames"):
+        self.path = Path(path)
+        with h5py.File(self.path, "r") as f:
+            ds = f[name]
+            self.shape = tuple(int(v) for v in ds.shape)
+            self.chunks = None if ds.chunks is None else tuple(int(v) for v in ds.chunks)
+            self.fill = int(np.asarray(ds.fillvalue).reshape(-1)[0]) if ds.fillvalue is not \
+                None else 0
+            self.filters = self._filters(ds)
+            self.base = int(f.userblock_size)
+            self.mode = self._mode(f, ds)
+            self.index = self._index(ds) if self.mode == "chunks" else None
+            self.address = (int(ds.id.get_offset()) + self.base
+                            if self.mode == "contiguous" else None)
+        self.name = name
+        self.chunk_bytes = 0 if self.chunks is None else int(np.prod(self.chunks))
+        self._fd: int | None = None
+        self._lock = threading.Lock()
+        self._local = threading.local()
+        self._h5: h5py.File | None = None
+
+    # -- the layout ------------------------------------------------------------------------
+
+    @staticmethod
+    def _filters(ds: h5py.Dataset) -> list[int]:
+        plist = ds.id.get_create_plist()
+        return [int(plist.get_filter(i)[0]) for i in range(plist.get_nfilters())]
+
+    def _mode(self, f: h5py.File, ds: h5py.Dataset) -> str:
+        """chunks (decoded here), contiguous (read here) or h5py (everything else)."""
+        if f.driver != "sec2" or ds.is_virtual or ds.external or ds.dtype != np.uint8:
+            return "h5py"
+        layout = ds.id.get_create_plist().get_layout()
+        if layout == h5py.h5d.CHUNKED and set(self.filters) <= _DIRECT_FILTERS:
+            return "chunks"
+        if layout == h5py.h5d.CONTIGUOUS and not self.filters:
+            return "contiguous" if ds.id.get_offset() is not None else "fill"
+        return "h5py"
+
+    def _index(self, ds: h5py.Dataset) -> _Index:
+        infos: list = []
+        ds.id.chunk_iter(infos.append)
+        table = np.asarray([(*i.chunk_offset, i.byte_offset, i.size, i.filter_mask)
+                            for i in infos], dtype=np.int64).reshape(-1, 6)
+        order = np.lexsort((table[:, 2], table[:, 1], table[:, 0]))
+        table = table[order]
+        return _Index(table[:, :3], table[:, 3] + self.base, table[:, 4], table[:, 5])
+
+    @property
+    def frames_per_chunk(self) -> int:
+        """Frames one read should cover whole (a chunk of several frames is decoded once)."""
+        return self.chunks[0] if self.mode == "chunks" else 1
+
+    # -- reading ---------------------------------------------------------------------------
+
+    def _file(self) -> int:
+        with self._lock:
+            if self._fd is None:
+                self._fd = os.open(self.path, os.O_RDONLY)
+            return self._fd
+
+    def close(self) -> None:
+        with self._lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
+            if self._h5 is not None:
+                self._h5.close()
+                self._h5 = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: nothing left to close
+            pass
+
+    def read(self, k0: int, k1: int) -> np.ndarray:
+        """Frames [k0, k1) as a new (k1 - k0, R, W) uint8 array."""
+        n, rows, width = k1 - k0, self.shape[1], self.shape[2]
+        out = (np.zeros if self.fill == 0 else np.empty)((n, rows, width), np.uint8)
+        if self.fill:
+            out.fill(self.fill)
+        if n <= 0:
+            return out
+        if self.mode == "chunks":
+            self._read_chunks(out, k0, k1)
+        elif self.mode == "contiguous":
+            self._read_contiguous(out, k0, k1)
+        elif self.mode == "h5py":
+            self._read_h5py(out, k0, k1)
+        return out
+
+    def _read_chunks(self, out: np.ndarray, k0: int, k1: int) -> None:
+        first, last = self._chunk_span(k0, k1)
+        fd = self._file()
+        for i in range(first, last):
+            self._place(out, k0, k1, self.index.offset[i],
+                        self._decode(os.pread(fd, int(self.index.size[i]),
+                                              int(self.index.address[i])),
+                                     int(self.index.mask[i])))
+
+    def _decode(self, raw: bytes, mask: int) -> bytes:
+        """Undo the filter pipeline on one chunk's stored bytes (last filter first)."""
+        data = raw
+        for position in range(len(self.filters) - 1, -1, -1):
+            if mask & (1 << position):
+                continue  # this filter was skipped for this chunk
+            code = self.filters[position]
+            if code == _DEFLATE:
+                data = _inflate_lib.decompress(data)
+            elif code == _FLETCHER32:
+                data = self._checked_fletcher32(data)
+            # shuffle on 1-byte elements is the identity
+        want = self.chunk_bytes
+        if len(data) != want:
+            raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
+        return data
+
+    @staticmethod
+    def _checked_fletcher32(data: bytes) -> bytes:
+        body, stored = data[:-4], int.from_bytes(data[-4:], "little")
+        if not fletcher32_matches(body, stored):
+            raise ChunkDecodeError("a /frames chunk fails its Fletcher-32 checksum")
+        return body
+
+    def _place(self, out: np.ndarray, k0: int, k1: int, offset: np.ndarray,
+               data: bytes) -> None:
+        """Copy the part of one decoded chunk at ``offset`` that falls in frames [k0, k1)."""
+        block = np.frombuffer(data, np.uint8).reshape(self.chunks)
+        f0, r0, c0 = (int(v) for v in offset)
+        a, b = max(k0, f0), min(k1, f0 + self.chunks[0], self.shape[0])
+        r1 = min(r0 + self.chunks[1], self.shape[1])
+        c1 = min(c0 + self.chunks[2], self.shape[2])
+        if a < b:
+            out[a - k0:b - k0, r0:r1, c0:c1] = block[a - f0:b - f0, :r1 - r0, :c1 - c0]
+
+    def lit_words(self, k0: int, k1: int) -> LitWords:
+        """The non-zero words of frames [k0, k1) (sequences.measure.LitWords), taken from
+        the decoded chunks laid one after the other (no frame is assembled, dark bands never
+        stored cost nothing) when the chunks span whole rows and unstored chunks read as 0;
+        from the assembled frames otherwise."""
+        if self.mode != "chunks" or self.chunks[2] != self.shape[2] or self.fill != 0:
+            return measure.lit_words(self.read(k0, k1))
+        first, last = self._chunk_span(k0, k1)
+        volume = self.chunk_bytes
+        blocks = self._buffer((last - first) * volume)
+        fd = self._file()
+        for j, i in enumerate(range(first, last)):
+            data = self._decode(os.pread(fd, int(self.index.size[i]),
+                                         int(self.index.address[i])), int(self.index.mask[i]))
+            blocks[j * volume:(j + 1) * volume] = np.frombuffer(data, np.uint8)
+        cf, cr, width = self.chunks
+        offsets = self.index.offset[first:last]
+        rows_per_chunk = cf * cr
+
+        def locate(i):
+            start, local = offsets[i // rows_per_chunk], i % rows_per_chunk
+            frame = start[:, 0] - k0 + local // cr
+            row = start[:, 1] + local % cr
+            outside = (frame < 0) | (frame >= k1 - k0) | (row >= self.shape[1])
+            return np.where(outside, -1, frame), row
+
+        words = blocks[:(last - first) * volume].reshape(-1, width).view(np.uint64)
+        return measure.lit_words_of_rows(words, locate, k1 - k0)
+
+    def _buffer(self, size: int) -> np.ndarray:
+        """This thread's reusable buffer of at least ``size`` bytes (decoded chunks are
+        copied into memory already touched, not into fresh pages every time)."""
+        held = getattr(self._local, "buffer", None)
+        if held is None or len(held) < size:
+            held = self._local.buffer = np.empty(size, np.uint8)
+        return held
+
+    def _chunk_span(self, k0: int, k1: int) -> tuple[int, int]:
+        cf = self.chunks[0]
+        starts = self.index.offset[:, 0]
+        return (int(np.searchsorted(starts, (k0 // cf) * cf, side="left")),
+                int(np.searchsorted(starts, k1, side="left")))
+
+    def _read_contiguous(self, out: np.ndarray, k0: int, k1: int) -> None:
+        frame = self.shape[1] * self.shape[2]
+        raw = os.pread(self._file(), (k1 - k0) * frame, self.address + k0 * frame)
+        if len(raw) != (k1 - k0) * frame:
+            raise ChunkDecodeError(f"/frames [{k0}, {k1}) is cut short in the file")
+        out[...] = np.frombuffer(raw, np.uint8).reshape(out.shape)
+
+    def _read_h5py(self, out: np.ndarray, k0: int, k1: int) -> None:
+        with self._lock:  # h5py serialises its calls anyway
+            if self._h5 is None:
+                self._h5 = h5py.File(self.path, "r")
+            self._h5[self.name].read_direct(out, np.s_[k0:k1])
+
+
+def in_order(ranges, work, threads: int = THREADS):
+    """``work(k0, k1)`` for each (k0, k1) of ``ranges`` on ``threads`` threads, the results
+    yielded in order; at most 2·threads ranges are in hand at once (memory is bounded by the
+    range, not by the file)."""
+    with ThreadPoolExecutor(threads, thread_name_prefix="decode") as pool:
+        ahead = []
+        for k0, k1 in ranges:
+            ahead.append(pool.submit(work, k0, k1))
+            if len(ahead) >= 2 * threads:
+                yield ahead.pop(0).result()
+        for future in ahead:
+            yield future.result()
+
+
+def aligned_ranges(count: int, step: int, chunk_frames: int):
+    """[k0, k1) ranges of about ``step`` frames covering [0, count), each starting on a
+    chunk boundary of ``chunk_frames`` frames (a chunk is decoded by one range only)."""
+    step = max(chunk_frames, -(-step // chunk_frames) * chunk_frames)
+    return [(k, min(k + step, count)) for k in range(0, count, step)]
