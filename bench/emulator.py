@@ -32,7 +32,7 @@ from bench.compute import InnerProducts
 from bench.compute.inputs import prepare_patterns
 from bench.compute.runs import RunInnerProducts
 from bench.config import BenchConfig, ideal_config, load_config
-from bench.effects import Plan
+from bench.effects import EffectPlan
 from bench.effects import plan as plan_effects
 from bench.effects.facts import row_facts
 from bench.effects.integration import InnerProductStage
@@ -104,7 +104,7 @@ class EmulatedBench:
                                  "included) or a custom pmt, not both")
 
     @property
-    def plan(self) -> Plan:
+    def plan(self) -> EffectPlan:
         """The effect stages this bench runs and why (``ideal`` when there is no config)."""
         return self._effects().plan
 

@@ -32,7 +32,7 @@ Real instruments are their own physics: for them a config other than ``ideal`` i
 
 A single socket:// URL means three consecutive ports (projector, pattern_dmd, detector), as
 ``dmdbench serve --tcp PORT`` opens them. Every serial instrument must answer ``*IDN?`` as the
-kind it is wired as, with protocol version 1.
+kind it is wired as, with the protocol version of contracts.protocol.spec.PROTOCOL_VERSION.
 """
 
 from __future__ import annotations

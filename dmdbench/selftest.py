@@ -3,8 +3,9 @@
 Checks, one row each (name, PASS/FAIL, detail):
 
 - identify <kind>: each device answers ``*IDN?``, is the right kind (its model up to the first
-  '-' names it: projector, pattern_dmd, detector) and speaks protocol version 1 (drivers of
-  a vendor API, ``speaks_protocol = False``: alp://, spcm://, have no protocol version);
+  '-' names it: projector, pattern_dmd, detector) and speaks this protocol version
+  (contracts.protocol.spec.PROTOCOL_VERSION, 2; drivers of a vendor API,
+  ``speaks_protocol = False``: alp://, spcm://, have no protocol version);
 - timing read-back: every clock set reads back exactly as set (each value named, with its unit);
 - pattern round trip: the CRC-32 the pattern DMD answers for the moment patterns equals the
   host's (``zlib.crc32`` of the packed bytes), on upload and on ``patterns_crc``;

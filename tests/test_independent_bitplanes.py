@@ -12,7 +12,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from bench.pattern_dmd import PatternDMD, pattern_schedule
+from bench.pattern_dmd import PatternDMDModel, pattern_schedule
 from contracts.patterns import moment_patterns
 from contracts.patterns.bitplanes import (
     PlaneEncoding,
@@ -166,8 +166,8 @@ def test_pattern_schedule_is_the_whole_passes_in_the_window(p, phase, t0, t1):
 
 
 def test_the_pattern_dmd_shows_its_set_on_its_clock():
-    dmd = PatternDMD(moment_patterns().binary, pattern_period_ns=166_000, phase_ns=3_000)
+    dmd = PatternDMDModel(moment_patterns().binary, pattern_period_ns=166_000, phase_ns=3_000)
     assert dmd.frame_rate_hz == pytest.approx(1e9 / (3 * 166_000))
     np.testing.assert_array_equal(dmd.schedule(0, 10**7),
                                   pattern_schedule(3, Clock(166_000, 3_000), 0, 10**7))
-    assert PatternDMD(moment_patterns().binary).clock == Clock(45_000)
+    assert PatternDMDModel(moment_patterns().binary).clock == Clock(45_000)

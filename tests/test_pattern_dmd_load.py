@@ -1,4 +1,4 @@
-"""bench.pattern_dmd.dmd.PatternDMD.load: new planes make the DMD "loaded" (its states are
+"""bench.pattern_dmd.dmd.PatternDMDModel.load: new planes make the DMD "loaded" (its states are
 idle | loaded | running, as the instruments report them), keep their CRC, and put the
 display program back to each plane once."""
 
@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.pattern_dmd.dmd import PatternDMD
+from bench.pattern_dmd.dmd import PatternDMDModel
 
 
 def test_load_makes_the_dmd_loaded_with_the_default_program():
-    dmd = PatternDMD(pattern_period_ns=45_000)
+    dmd = PatternDMDModel(pattern_period_ns=45_000)
     assert dmd.state == "idle" and dmd.plane_count == 0
     dmd.program, dmd.state = ((1, 2), (0, 1)), "running"
     planes = np.zeros((3, 768, 1024), np.uint8)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from bench.pattern_dmd import PatternDMD, export_patterns
+from bench.pattern_dmd import PatternDMDModel, export_patterns
 from contracts import geometry as geo
 from contracts.patterns import moment_patterns
 from contracts.patterns.moments import floyd_steinberg, grid_patterns, upsample
@@ -69,13 +69,13 @@ def test_centroid_of_the_patterns_themselves(ps):
 
 
 def test_schedule_repeats_s1_s2_s3_on_whole_triples(ps):
-    dmd = PatternDMD(ps.binary, pattern_period_ns=45_000, phase_ns=10_000)
+    dmd = PatternDMDModel(ps.binary, pattern_period_ns=45_000, phase_ns=10_000)
     sched = dmd.schedule(0, 1_000_000)
     assert sched[0].tolist() == [10_000, 55_000, 0]
     assert sched[:, 2].tolist() == [0, 1, 2] * (len(sched) // 3)
     assert (np.diff(sched[:, 0]) == 45_000).all() and sched[-1, 1] <= 1_000_000
     # a phase that puts tick 0 before t0 starts on the next whole S1
-    sched = PatternDMD(ps.binary, phase_ns=-50_000).schedule(0, 1_000_000)
+    sched = PatternDMDModel(ps.binary, phase_ns=-50_000).schedule(0, 1_000_000)
     assert sched[0, 2] == 0 and sched[0, 0] == -50_000 + 3 * 45_000
     assert dmd.frame_rate_hz == pytest.approx(7407.407, rel=1e-6)
 
@@ -83,7 +83,7 @@ def test_schedule_repeats_s1_s2_s3_on_whole_triples(ps):
 def test_a_display_program_holds_each_plane_for_its_units_of_ticks(ps):
     """Bit-plane style: plane 0 for 3 ticks, plane 2 for 1, plane 1 for 2: U = 6 ticks a pass,
     steps back to back, passes on whole multiples of U from the first whole one."""
-    dmd = PatternDMD(ps.binary, pattern_period_ns=1_000, phase_ns=-2_500)
+    dmd = PatternDMDModel(ps.binary, pattern_period_ns=1_000, phase_ns=-2_500)
     dmd.program = ((0, 3), (2, 1), (1, 2))
     sched = dmd.schedule(0, 40_000)
     u = 6

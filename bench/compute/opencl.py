@@ -109,7 +109,7 @@ def opencl_device_info(context: cl.Context | None = None) -> dict:
 
 
 @dataclass(frozen=True)
-class Plan:
+class LaunchPlan:
     """How one (pattern kind, frame packing, frame dtype) runs on the device.
 
     ``cols`` is the device row length in elements of ``dtype``; ``unpack`` says the host unpacks
@@ -200,7 +200,7 @@ class OpenCLInnerProducts:
 
     # -- plans ----------------------------------------------------------------------------------
 
-    def plan(self, packing: str, frame_dtype: np.dtype) -> Plan:
+    def plan(self, packing: str, frame_dtype: np.dtype) -> LaunchPlan:
         """The kernel, device frame layout and pattern form for this combination."""
         kind, width = self.patterns.kind, self.patterns.width
         nb = packed_width(width)
@@ -216,15 +216,16 @@ class OpenCLInnerProducts:
             kernel, cols, form, args = table[(kind, packing)]
             spans = kernel.startswith("span_")
             merge = "spans" if spans else "long"
-            return Plan("integer", kernel, u8, cols, False, form, args, merge, spans)
+            return LaunchPlan("integer", kernel, u8, cols, False, form, args, merge, spans)
         unpack = packing == "alp_binary_topdown"
         if not self.fp64:
             f32 = np.dtype(np.float32)
-            return Plan("float32c", "rows_f32c", f32, width, unpack, "float32", (width,), "host")
+            return LaunchPlan("float32c", "rows_f32c", f32, width, unpack, "float32", (width,),
+                              "host")
         wide = packing == "float" and np.dtype(frame_dtype) == np.float64
         dtype = np.dtype(np.float64 if wide else np.float32)
         kernel = "rows_f64" if wide else "rows_f32"
-        return Plan("float64", kernel, dtype, width, unpack, "float64", (width,), "double")
+        return LaunchPlan("float64", kernel, dtype, width, unpack, "float64", (width,), "double")
 
     # -- run ------------------------------------------------------------------------------------
 
@@ -257,13 +258,14 @@ class OpenCLInnerProducts:
         self._record(events)
         return out
 
-    def chunk_frames(self, plan: Plan, nrows: int, n_frames: int) -> int:
+    def chunk_frames(self, plan: LaunchPlan, nrows: int, n_frames: int) -> int:
         """Frames per launch: chunk_bytes of device frames, 1 .. MAX_CHUNK_FRAMES."""
         frame_bytes = nrows * plan.cols * plan.dtype.itemsize
         step = int(np.clip(self.chunk_bytes // frame_bytes, 1, MAX_CHUNK_FRAMES))
         return min(step, n_frames)
 
-    def _stage(self, chunk, plan: Plan, step: int, nrows: int, slot: int, reader) -> np.ndarray:
+    def _stage(self, chunk, plan: LaunchPlan, step: int, nrows: int, slot: int, reader
+               ) -> np.ndarray:
         """The chunk in the device layout: as it is when it already fits, else a staging copy.
 
         Two staging arrays alternate; ``reader`` is the last device command still reading this one.
@@ -303,7 +305,7 @@ class OpenCLInnerProducts:
         events.append(("upload_s", upload))
         return buf, upload
 
-    def _launch(self, fbuf, shape, plan: Plan, rows, out_view, step: int, events,
+    def _launch(self, fbuf, shape, plan: LaunchPlan, rows, out_view, step: int, events,
                 spans: list) -> None:
         """Run the row (or span) kernel and the merge of one chunk; the kernel's event is
         events[-1]. Span sums are read back into a new array, appended to ``spans`` with

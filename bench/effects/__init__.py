@@ -9,7 +9,7 @@ bench.emulator.EmulatedBench(..., config=cfg) executes exactly ``p.stages``.
 """
 
 from bench.effects.facts import RowGroup, SceneFacts, scene_facts
-from bench.effects.planner import RANDOM_STAGES, STAGE_ORDER, Plan, plan
+from bench.effects.planner import RANDOM_STAGES, STAGE_ORDER, EffectPlan, plan
 
-__all__ = ["RANDOM_STAGES", "STAGE_ORDER", "Plan", "RowGroup", "SceneFacts", "plan",
+__all__ = ["RANDOM_STAGES", "STAGE_ORDER", "EffectPlan", "RowGroup", "SceneFacts", "plan",
            "scene_facts"]

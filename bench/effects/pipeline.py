@@ -1,4 +1,4 @@
-"""Runs a Plan: builds one stage object per planned stage and calls exactly those.
+"""Runs an EffectPlan: builds one stage object per planned stage and calls exactly those.
 
 Data flow (each step only when planned; see bench.effects.planner.STAGE_ORDER):
 
@@ -25,7 +25,7 @@ from bench.effects.integration import (
     TemporalIntegration,
     static_slot_sums,
 )
-from bench.effects.planner import RANDOM_STAGES, Plan
+from bench.effects.planner import RANDOM_STAGES, EffectPlan
 from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
 from bench.optics import AffineMapping, ProjectionBlur
 from bench.pattern_dmd import pattern_schedule
@@ -61,7 +61,7 @@ def _detector_stages(c: BenchConfig, packing: str) -> dict:
     }
 
 
-def build_stages(plan: Plan, packing: str) -> dict:
+def build_stages(plan: EffectPlan, packing: str) -> dict:
     """{name: stage object} for the planned stages that are objects of their own."""
     c = plan.config
     makers = {
@@ -86,7 +86,7 @@ class EffectPipeline:
     sequence: object
     weights: np.ndarray
     backend: str
-    plan: Plan
+    plan: EffectPlan
     cache: dict = field(default_factory=dict)
     device: str = ""
 

@@ -25,7 +25,7 @@ RANDOM_STAGES = ("trigger_jitter", "shot_noise", "gain_noise")
 
 
 @dataclass(frozen=True)
-class Plan:
+class EffectPlan:
     """The stages that run, in order, with their reasons; the skipped ones with why."""
 
     stages: tuple[tuple[str, str], ...]
@@ -189,8 +189,8 @@ def _as_sequence(sequence_or_scene):
     return load_sequence(sequence_or_scene)
 
 
-def plan(sequence_or_scene, config: BenchConfig | str | None = None) -> Plan:
-    """The Plan for a sequence (or a Scene, preset name or path) under a bench config (a
+def plan(sequence_or_scene, config: BenchConfig | str | None = None) -> EffectPlan:
+    """The EffectPlan for a sequence (or a Scene, preset name or path) under a bench config (a
     BenchConfig, a preset name or a TOML path; None means ``ideal``)."""
     cfg = ideal_config() if config is None else load_config(config)
     facts = scene_facts(_as_sequence(sequence_or_scene))
@@ -198,4 +198,4 @@ def plan(sequence_or_scene, config: BenchConfig | str | None = None) -> Plan:
     for name in STAGE_ORDER:
         active, text = _RULES[name](facts, cfg)
         (runs if active else skipped).append((name, text))
-    return Plan(tuple(runs), tuple(skipped), facts, cfg)
+    return EffectPlan(tuple(runs), tuple(skipped), facts, cfg)

@@ -5,9 +5,9 @@
     pattern_dmd = EmulatedPatternDMD(world)
     detector = EmulatedDetector(world)
 
-They implement the hal ports exactly as the serial drivers do (same validation, controller/
-drivers/base.py); bench/serve wraps these same classes in the protocol server, so the bytes a
-host reads over a pty are computed by this code. A refused request raises
+They implement the ports exactly as the serial drivers do (the same validation, in the port
+classes of contracts/ports.py); bench/serve wraps these same classes in the protocol server,
+so the bytes a host reads over a pty are computed by this code. A refused request raises
 HardwareError(kind, method, why), e.g. changing the timing of a playing DMD.
 """
 

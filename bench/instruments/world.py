@@ -63,7 +63,7 @@ import numpy as np
 
 from bench.config import BenchConfig, check_run_timing, ideal_config, load_config
 from bench.emulator import EmulatedBench, clocks_only, row_runs_device
-from bench.pattern_dmd import PatternDMD
+from bench.pattern_dmd import PatternDMDModel
 from bench.pmt.device import PMTDevice
 from bench.pmt.ideal import IdealPMT
 from bench.pmt.sampling import samples_of_slots
@@ -128,7 +128,8 @@ class EmulatedWorld:
                              f"{self.config.name!r} both describe the detector: give one")
         if self.rng is None:
             self.rng = np.random.default_rng(self.seed)
-        self.projector, self.pattern, self.detector = SceneProjector(), PatternDMD(), PMTDevice()
+        self.projector, self.pattern = SceneProjector(), PatternDMDModel()
+        self.detector = PMTDevice()
         self.run: Run | None = None
         self._starts = 0  # counts the runs started, to drop one cancelled while computed
         self._computing = False

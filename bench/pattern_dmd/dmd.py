@@ -18,7 +18,7 @@ from contracts.timeline import Clock
 
 
 @dataclass
-class PatternDMD:
+class PatternDMDModel:
     """The DMD 2 model the emulated pattern DMD holds: ``binary`` (Q, 768, 1024) uint8 0/1 as
     uploaded (None before), their ``crc``, the clock (``pattern_period_ns``, ``phase_ns``), the
     display ``program`` ((plane, units), ...) (None: each plane once, one tick) and ``state``
