@@ -218,7 +218,8 @@ def test_a_run_without_a_tracking_error_exits_1_with_one_line(tmp_path, case):
     assert read_run(out).status == "complete"  # nothing acquired is lost
 
 
-@pytest.mark.parametrize("bad", [1e308, np.inf, -1.0, np.nan])
+@pytest.mark.parametrize("bad", [1e308, np.inf, -2e6, np.nan])  # -1 px is a truth off the
+# field, the file's own (sequences.sequence_file.TRUTH_REACH_PX); beyond ±1e6 px it is not
 def test_unusable_truth_is_refused_with_one_line(tmp_path, bad):
     frames = np.zeros((6, 768, 1024))
     frames[:, 300:330, 400:430] = 255
