@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-DMD_ROWS = 768
-DMD_COLS = 1024
-ROW_BYTES = DMD_COLS // 8
+from contracts.limits import DMD_COLS, DMD_ROWS, PACKINGS
+
+ROW_BYTES = PACKINGS["alp_binary_topdown"]
 GRID_N = 256
 SUPER = 3
 FIELD_ROWS = GRID_N * SUPER
@@ -63,6 +63,15 @@ def moment_axes_thirds():
     cols = np.arange(DMD_COLS, dtype=np.int64)
     rows = np.arange(DMD_ROWS, dtype=np.int64)
     return cols - COL0 + 2, SUPER * GRID_N + 1 - (rows - ROW0)
+
+
+def in_moment_field(xy) -> np.ndarray:
+    """(n,) bool: each (x, y) of ``xy`` (n, 2) finite and within the moment field [0.5,
+    N + 0.5] px, where the centroid of any light inside the field lies (a truth outside it,
+    a file's truth of an object leaving the field, cannot be compared with a centroid)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    with np.errstate(invalid="ignore"):
+        return np.all((xy >= 0.5) & (xy <= GRID_N + 0.5), axis=1)
 
 
 def pack_binary(frames: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.checks import check_bool, check_int
 from contracts.limits import (
     DMD_COLS,
     DMD_ROWS,
@@ -71,21 +72,6 @@ class HardwareError(RuntimeError):
 
 
 
-
-def check_int(name: str, value, lo: int | None = None, hi: int | None = None) -> int:
-    """``value`` as an int within [lo, hi]; floats and bools are refused (integer ns only)."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ValueError(f"{name} must be in [{lo}, {hi}], got {value}")
-    return value
-
-
-def check_bool(name: str, value) -> bool:
-    if not isinstance(value, bool | np.bool_ | int) or value not in (0, 1):
-        raise TypeError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
 
 
 def check_timing(period_name: str, period_ns, phase_ns) -> tuple[int, int]:

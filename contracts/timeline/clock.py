@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.checks import check_int
+
 
 @dataclass(frozen=True)
 class Clock:
@@ -17,9 +19,7 @@ class Clock:
 
     def __post_init__(self):
         for name in ("period_ns", "phase_ns"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer):
-                raise TypeError(f"Clock.{name} must be an integer number of ns, got {value!r}")
+            check_int(f"Clock.{name} (ns)", getattr(self, name))
         if self.period_ns <= 0:
             raise ValueError(f"Clock.period_ns must be > 0 ns, got {self.period_ns}")
         object.__setattr__(self, "period_ns", int(self.period_ns))

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contracts.checks import check_int
 from contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
 from contracts.patterns.strategies import CENTRE, as_encoding, dither_px2_of, strategy_of
 from contracts.ports import HardwareError, pattern_crc
@@ -747,7 +748,6 @@ def _check_ns(**values) -> None:
     """Integer ns; periods within their floor (pattern period > 0, sampling >= 0)."""
     floors = {"pattern_period_ns": 1, "detector_sample_period_ns": 0, "gate_delay_ns": 0}
     for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, int | np.integer):
-            raise TypeError(f"{name} must be an integer number of ns, got {value!r}")
+        check_int(f"{name} (ns)", value)
         if name in floors and value < floors[name]:
             raise ValueError(f"{name} = {value}: must be >= {floors[name]} ns")

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.checks import check_int
+
 MAX_PPM = 10_000.0
 """The plausibility bound on the observed pattern clock: ±1 % of the configured period."""
 
@@ -62,9 +64,7 @@ class SlotSchedule:
 
     def __post_init__(self):
         for name in ("period_ns", "phase_ns", "pattern_count"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer):
-                raise TypeError(f"SlotSchedule.{name} must be an integer, got {value!r}")
+            check_int(f"SlotSchedule.{name}", getattr(self, name))
         if self.period_ns <= 0 or self.pattern_count <= 0:
             raise ValueError("SlotSchedule needs period_ns > 0 and pattern_count > 0")
 
