@@ -30,6 +30,7 @@ import h5py
 import numpy as np
 
 from contracts.files import OutputClaim, held_claim
+from contracts.geometry import in_moment_field
 from contracts.hdf5_inputs import as_int, get_checked, open_failure, read_text, read_text_dataset
 from contracts.limits import DMD_COLS, DMD_ROWS, MAX_PROGRAM_STEPS, MAX_RUN_SAMPLES
 from controller.plausibility import codes_text
@@ -64,6 +65,7 @@ STREAMS = {
     "orientation_valid": ((), bool),
     "truth_orientation_deg": ((), np.float64),
     "reason": ((), np.uint8),  # controller.plausibility's code per pass, 0 where valid
+    "centroid_time_ns": ((), np.int64),  # mid time of each pass's window (older files: none)
 }
 REQUIRED = ("config", "patterns/scale", "schedule", "intensities", "centroid", "valid")
 STATUSES = ("running", "complete", "aborted")
@@ -84,7 +86,10 @@ STREAM_ATTRS = {
     "truth": {"units": "px (moment grid)", "columns": ["x", "y"],
               "description": "time-averaged true centroid over the pass's window; (0, 0) where "
                              "/truth_valid is False"},
-    "truth_valid": {"units": "", "description": "the window of that pass saw light in the field"},
+    "truth_valid": {"units": "", "description": "the window of that pass saw light in the field "
+                    "and its truth lies in the moment field"},
+    "centroid_time_ns": {"units": "ns", "description": "mid time of each pass's window on the "
+                         "projector's time axis: (first slot's start + last slot's end) // 2"},
     "reason": {"units": "", "codes": codes_text(),
                "description": "why the pass's centroid is invalid (0: it is valid); the "
                               "codes in attr codes"},
@@ -94,7 +99,7 @@ _MAX_PLANE_BYTES = MAX_PROGRAM_STEPS * DMD_ROWS * DMD_COLS
 _SAME_LENGTH = (("schedule", "intensities", "saturated"),
                 ("centroid", "valid", "truth", "truth_valid", "centroid_filtered",
                  "orientation_deg", "axes_px", "orientation_valid", "truth_orientation_deg",
-                 "reason"))
+                 "reason", "centroid_time_ns"))
 
 
 class RunFileError(ValueError):
@@ -188,7 +193,9 @@ class RunWriter:
             truth = np.asarray(blocks["truth"], dtype=np.float64).reshape(-1, 2)
             known = np.isfinite(truth).all(axis=1)
             blocks["truth"] = np.where(known[:, None], truth, 0.0)
-            blocks.setdefault("truth_valid", known)
+            # a truth off the moment field (a file's own, of an object leaving it) is kept as
+            # it is, flagged: no centroid of the light in the field can be compared with it
+            blocks.setdefault("truth_valid", in_moment_field(truth))
         rows = {}
         for name, block in blocks.items():
             row, dtype = STREAMS[name]

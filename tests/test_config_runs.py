@@ -114,7 +114,7 @@ def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
     plain = run_with_controller(fig5_head, 45, hardware=NUMPY)
     ideal = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("ideal"),
                                 seed=7)
-    for name in ("intensities", "centroid", "filtered", "valid", "truth", "schedule"):
+    for name in ("intensities", "centroid", "centroid_filtered", "valid", "truth", "schedule"):
         a, b = getattr(ideal, name), getattr(plain, name)
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a, b, err_msg=name)

@@ -56,6 +56,8 @@ class BlockOutput:
     orientation_valid: np.ndarray | None = None  # (k,)
     truth_orientation_deg: np.ndarray | None = None  # (k,) NaN where the sequence has none
     reason: np.ndarray | None = None  # (k,) uint8 controller.plausibility code, 0 where valid
+    centroid_time_ns: np.ndarray | None = None  # (k,) int64 mid time of each pass's window:
+    # (first slot's start + last slot's end) // 2, on the projector's time axis
 
     def __post_init__(self):
         if self.corrected is None:
@@ -64,7 +66,7 @@ class BlockOutput:
     def streams(self) -> dict[str, np.ndarray]:
         out = {k: getattr(self, k) for k in ("schedule", "intensities", "saturated",
                                              "centroid", "centroid_filtered", "valid", "truth")}
-        for k in (*SECOND_ORDER_STREAMS, "reason"):
+        for k in (*SECOND_ORDER_STREAMS, "reason", "centroid_time_ns"):
             if getattr(self, k) is not None:
                 out[k] = getattr(self, k)
         return out
@@ -140,7 +142,8 @@ class BlockDSP:
         truth = self.truth.window_average(triples.start_ns[:, 0], triples.end_ns[:, -1])
         out = BlockOutput(rows, triples.values.ravel(), triples.saturated.ravel(), xy, valid,
                           truth, self.median.push(xy, valid), triples.corrected.ravel(),
-                          reason=reason)
+                          reason=reason,
+                          centroid_time_ns=(triples.start_ns[:, 0] + triples.end_ns[:, -1]) // 2)
         if self.centre is not None and len(self.scale) == 6:
             moments = (np.asarray(readings, dtype=np.float64).reshape(-1, 6)
                        - (0.0 if background is None else np.asarray(background))) * self.scale
