@@ -104,8 +104,11 @@ def reach_scheduler(address: str, timeout_s: float) -> None:
                            "not reply); check the address, or wait longer with "
                            "--connect-timeout-s")
     if isinstance(outcome, BaseException):
-        raise OSError(f"--scheduler {address}: what answered is not a Dask scheduler "
-                      f"({type(outcome).__name__}: {str(outcome)[:120]}); check the address")
+        why = ("it closed the connection" if isinstance(outcome, ConnectionError | EOFError)
+               or type(outcome).__name__ == "CommClosedError"
+               else f"{type(outcome).__name__}: {str(outcome)[:80]}")
+        raise OSError(f"--scheduler {address}: what answered is not a Dask scheduler ({why}); "
+                      "check the address")
 
 
 def _split(address: str) -> tuple[str, int]:
