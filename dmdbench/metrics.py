@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from contracts.geometry import in_moment_field
+
 MISSING = "—"
 """What text shows for a figure that is missing (never "nan" or "inf")."""
 _WORDS = {1: "one", 2: "two"}
@@ -113,8 +115,20 @@ def midtime_differences(xy, valid, mid_ns, truth_frames, frame_period_ns) -> np.
     return np.asarray(xy)[valid] - at_mid
 
 
+def truth_outside_field(truth) -> np.ndarray:
+    """(n,) bool: a known (finite) truth that lies off the moment field (issue 26)."""
+    xy = np.asarray(truth, dtype=np.float64).reshape(-1, 2)
+    return np.isfinite(xy).all(axis=1) & ~in_moment_field(xy)
+
+
 def error_summary(xy, valid, schedule, window_truth, truth_frames, frame_period_ns) -> dict:
-    """The three figures (a), (b), (c) and the max radial tracking error, as a dict."""
+    """The three figures (a), (b), (c) and the max radial tracking error, as a dict. Passes
+    and frames whose truth lies off the moment field (a file's truth of an object leaving
+    it: ``truth_outside_field``) are left out: no centroid of the light in the field can be
+    compared with it."""
+    valid = np.asarray(valid, bool) & ~truth_outside_field(window_truth)
+    truth_frames = np.asarray(truth_frames, dtype=np.float64)
+    truth_frames = np.where(truth_outside_field(truth_frames)[:, None], np.nan, truth_frames)
     slots = len(schedule) // len(valid) if len(valid) else 3  # slots of one centroid's pass
     mid = window_mid_ns(schedule, slots)
     track = tracking_differences(xy, valid, mid, truth_frames, frame_period_ns)

@@ -139,55 +139,85 @@ class Sequence:
         return self.frames[k]
 
 
-def write_sequence(path, seq: Sequence, *, force: bool = False) -> Path:
-    """Write ``seq`` to ``path`` atomically (contracts.files.atomic_path).
+def write_sequence(path, seq: Sequence, *, force: bool = False, progress=None) -> Path:
+    """Write ``seq`` to ``path`` atomically (contracts.files.atomic_path), its frames read
+    once, chunk by chunk (the bbox, when ``seq`` has none, measured from the same pass).
 
     Refuses to replace an existing file unless ``force``. Returns the path written."""
+    return _write(path, seq.frames, seq.packing, seq.frame_period_ns, scene=seq.scene,
+                  force=force, progress=progress,
+                  stored=(seq.bbox, seq.truth_centroid_grid, seq.truth_second_moments))
+
+
+def write_frames(path, frames, packing: str, frame_period_ns: int, *, scene: str | None = None,
+                 force: bool = False, progress=None) -> Path:
+    """Write ``frames`` (an array or a ChunkedFrames, (F, 768, W) uint8) as a sequence file
+    whose /bbox, /truth/centroid_grid and /truth/second_moments are measured from the frames
+    as written, in the same pass (sequences.measure.facts_of); ``progress(frames)`` after each
+    chunk. Atomic; refuses to replace an existing file unless ``force``."""
+    return _write(path, frames, packing, frame_period_ns, scene=scene, force=force,
+                  progress=progress, stored=(None, None, None))
+
+
+def _write(path, frames, packing: str, frame_period_ns: int, *, scene, force, progress,
+           stored) -> Path:
     path = Path(path)
+    problem = _frames_shape_error(frames, packing)
+    if problem:
+        raise ValueError(f"{path}: {problem}")
     refuse_existing([path], force)
-    bbox = seq.bbox if seq.bbox is not None else measure.lit_bbox(seq.frames, seq.packing)
+    bbox, truth, second = stored
     with atomic_path(path, force) as tmp, h5py.File(tmp, "x") as f:
-        _write_contents(f, seq, bbox)
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        f.attrs["frame_period_ns"] = np.int64(frame_period_ns)
+        if scene is not None:
+            f.attrs["scene"] = scene
+        scan = _write_frames(f, frames, packing, progress)
+        f.create_dataset("bbox", data=np.asarray(scan.bbox if bbox is None else bbox,
+                                                 dtype=np.int32))
+        if truth is None:
+            truth = measure.centroids_of_sums(scan.light, scan.sums)
+            second = measure.second_moments_of_sums(scan.light, scan.sums)
+        f.create_dataset("truth/centroid_grid", data=np.asarray(truth, dtype=np.float64))
+        if second is not None:
+            f.create_dataset("truth/second_moments", data=np.asarray(second, dtype=np.float64))
     return path
 
 
-def _write_contents(f: h5py.File, seq: Sequence, bbox: np.ndarray) -> None:
-    """Attributes and datasets of one sequence file."""
-    f.attrs["format"] = FORMAT
-    f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-    f.attrs["frame_period_ns"] = np.int64(seq.frame_period_ns)
-    if seq.scene is not None:
-        f.attrs["scene"] = seq.scene
-    _write_frames(f, seq)
-    f.create_dataset("bbox", data=np.asarray(bbox, dtype=np.int32))
-    f.create_dataset("truth/centroid_grid",
-                     data=np.asarray(seq.truth_centroid_grid, dtype=np.float64))
-    if seq.truth_second_moments is not None:
-        f.create_dataset("truth/second_moments",
-                         data=np.asarray(seq.truth_second_moments, dtype=np.float64))
-
-
-def _write_frames(f: h5py.File, seq: Sequence) -> None:
+def _write_frames(f: h5py.File, frames, packing: str, progress=None) -> FileScan:
     """/frames in chunks of one frame × BAND_ROWS rows, gzip, each frame's dark bands never
     written (HDF5 reads them as the fill value 0 without decoding anything): compressed here
     with zlib (the deflate filter's own format) and stored with write_direct_chunk, chunk by
-    chunk of ``seq.frames`` so a streamed sequence is never held whole."""
-    n, rows, width = seq.frames.shape
+    chunk of ``frames`` so a streamed sequence is never held whole. This is the layout that
+    reads fastest (only the lit bands are stored, and decoded). Returns what the same pass
+    measured (bbox, light, sums; nothing kept)."""
+    n, rows, width = frames.shape
     ds = f.create_dataset("frames", shape=(n, rows, width), dtype=np.uint8,
                           chunks=(1, BAND_ROWS, width), compression="gzip",
                           compression_opts=_BAND_GZIP_LEVEL, fillvalue=0)
-    ds.attrs["packing"] = seq.packing
-    bands = rows // BAND_ROWS
+    ds.attrs["packing"] = packing
+    scan = FileScan(np.zeros((n, 4), np.int32), np.zeros(n, np.int64),
+                    np.zeros((n, 5), np.int64), STREAM_CHUNK_FRAMES, None)
+    per_row = width // 8
     with ThreadPoolExecutor(2) as pool:  # zlib releases the GIL
         for k0 in range(0, n, STREAM_CHUNK_FRAMES):
-            chunk = np.asarray(seq.frames[k0:k0 + STREAM_CHUNK_FRAMES])
-            lit = chunk.reshape(len(chunk), bands, BAND_ROWS * width).any(axis=2)
-            where = list(zip(*np.nonzero(lit), strict=True))
+            chunk = np.ascontiguousarray(frames[k0:k0 + STREAM_CHUNK_FRAMES], dtype=np.uint8)
+            facts = measure.facts_of(measure.lit_words(chunk), packing)
+            k1 = k0 + len(chunk)
+            scan.bbox[k0:k1], scan.light[k0:k1], scan.sums[k0:k1] = (facts.bbox, facts.light,
+                                                                     facts.sums)
+            flat_row = facts.lit.position.astype(np.int64) // per_row
+            lit = np.unique(flat_row // rows * (rows // BAND_ROWS) + flat_row % rows // BAND_ROWS)
+            where = [(int(b) // (rows // BAND_ROWS), int(b) % (rows // BAND_ROWS)) for b in lit]
             bands_of = [chunk[i, j * BAND_ROWS:(j + 1) * BAND_ROWS] for i, j in where]
             packed = pool.map(functools.partial(zlib.compress, level=_BAND_GZIP_LEVEL),
                               bands_of)
             for (i, j), data in zip(where, packed, strict=True):
-                ds.id.write_direct_chunk((k0 + int(i), int(j) * BAND_ROWS, 0), data)
+                ds.id.write_direct_chunk((k0 + i, j * BAND_ROWS, 0), data)
+            if progress is not None:
+                progress(len(chunk))
+    return scan
 
 
 def _open_h5(path: Path) -> h5py.File:

@@ -85,7 +85,9 @@ def _run(args) -> int:
     s = result.summary()
     f = s["filter"]
     what = f"median {f['centroids']} ({f['span_us']:g} µs)" if f["name"] == "median" else "none"
-    print(f"{args.output}: {s['centroids']} centroids ({s['valid_centroids']} valid) at "
+    outside = (f", {s['truth_outside_field']} with truth outside the field, left out of the "
+               "errors" if s.get("truth_outside_field") else "")
+    print(f"{args.output}: {s['centroids']} centroids ({s['valid_centroids']} valid{outside}) at "
           f"{s['frame_rate_hz']:.0f} Hz; tracking RMSE r = {_px(s['rmse_raw_px']['r'])} raw, "
           f"{_px(s['rmse_px']['r'])} filtered (filter {what}), window RMSE r = "
           f"{_px(s['rmse_window_px']['r'])}; gate {s['gate_delay_us']:g} µs; "
