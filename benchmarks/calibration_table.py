@@ -2,7 +2,7 @@
 
     python benchmarks/calibration_table.py [--json] [--rows paper-none,paper-both] [--seeds 0-4]
 
-Each row runs ``dmdbench.compare.run_rates`` (what ``dmdbench compare`` runs) on the fig5
+Each row runs ``dmdbench.workflows.compare.run_rates`` (what ``dmdbench compare`` runs) on the fig5
 sequence at 45 µs and 166 µs with the row's bench config and controller corrections, once per
 seed, and takes the tracking RMSE r ("rmse_px" r, after the commands' default filter, a 400 µs
 span: 3 centroids at 45 µs, none at 166 µs) of each rate:
@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.config import load_config  # noqa: E402
 from controller.plausibility import OUTSIDE_FIELD  # noqa: E402
 from dmdbench import progress  # noqa: E402
-from dmdbench.compare import run_rates  # noqa: E402
+from dmdbench.workflows.compare import run_rates  # noqa: E402
 from sequences import load_sequence  # noqa: E402
 
 BOTH = {"background": "measure", "detector_tau_ns": "auto"}

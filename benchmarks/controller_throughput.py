@@ -51,7 +51,7 @@ from controller.firmware import Controller  # noqa: E402
 from controller.run_file import RunWriter, read_run  # noqa: E402
 from dmdbench import progress  # noqa: E402
 from dmdbench.hardware import open_hardware  # noqa: E402
-from dmdbench.selftest import known_scene  # noqa: E402
+from dmdbench.workflows.selftest import known_scene  # noqa: E402
 from sequences.sequence_file import Sequence  # noqa: E402
 
 PATTERN_PERIOD_NS = 45_000

@@ -123,7 +123,7 @@ def emulate(b: dict, seeds: int) -> list[dict]:
     + deconvolution, measured background alone, and with a 10 µs gate."""
     from bench.config import load_config
     from contracts.limits import DEFAULT_MEDIAN_SPAN_US
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller
     from sequences import load_sequence
 
     seq, base = load_sequence("fig5"), load_config("paper-exp3")

@@ -45,7 +45,7 @@ def sequences_measured(frames: int):
 
 
 def measure(seeds: int, frames: int) -> list[dict]:
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller
 
     rows = []
     for seq_name, seq in sequences_measured(frames):

@@ -27,7 +27,7 @@ _EXPORTS = {
     "controller.settings": ("RunSettings",),
     "dmdbench.results": ("Run", "TrackingError", "Block"),
     "dmdbench.reports": ("Comparison", "Tradeoff", "SweepResult"),
-    "dmdbench.run": ("RunResult",),
+    "dmdbench.workflows.run": ("RunResult",),
     "sequences.scene": ("Scene", "SceneObject", "SceneError"),
     "sequences.shapes": ("Disk", "Rectangle", "Ellipse", "Sprite"),
     "sequences.trajectory": ("Static", "Linear", "Circle", "Lissajous", "Polyline", "Spline",

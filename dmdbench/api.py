@@ -111,7 +111,7 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     >>> round(r.rmse_px.r, 3), int(r.valid.sum())
     (1.26, 536)
     """
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller
 
     settings = settings or RunSettings()
     sequence = _sequence(sequence)
@@ -148,7 +148,7 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
     sequence = _sequence(sequence)
     settings = settings or RunSettings()
     if out is not None:
-        from dmdbench import compare as workflow
+        from dmdbench.workflows import compare as workflow
 
         workflow.compare(sequence, tuple(pattern_times_us), out, hardware=hardware,
                          config=_config(config, hardware), seed=int(seed),
@@ -184,8 +184,8 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
     Tradeoff
         ``points``, ``best``, ``crossover``, ``table()``, ``to_dataframe()``, ``plot()``.
     """
-    from dmdbench import tradeoff as workflow
     from dmdbench.reports import Tradeoff
+    from dmdbench.workflows import tradeoff as workflow
 
     settings = settings or RunSettings()
     grid = {k: tuple(v) for k, v in (("plane_times_us", plane_times_us),
@@ -220,8 +220,8 @@ def sweep(spec, out, *, workers: int | None = None, resume: bool = False,
     SweepResult
         ``rows``, ``summary``, ``table()``, ``to_dataframe()``.
     """
-    from dmdbench import sweep as workflow
     from dmdbench.reports import SweepResult
+    from dmdbench.workflows import sweep as workflow
 
     loaded = workflow.load_spec(spec)
     configs = {name: _config(loaded.resolve(name), "emulated://") for name in loaded.configs}
@@ -290,7 +290,7 @@ def selftest(hardware: str = "emulated://"):
     list of Check
         Each with ``name``, ``passed`` and ``detail``.
     """
-    from dmdbench.selftest import run_selftest
+    from dmdbench.workflows.selftest import run_selftest
 
     return run_selftest(hardware)
 
@@ -303,7 +303,7 @@ def plan(sequence, config="ideal") -> dict:
     dict
         ``{"stages": [{"name", "reason"}], "skipped": [{"name", "why"}]}``.
     """
-    from dmdbench.plan import plan_report
+    from dmdbench.workflows.plan import plan_report
 
     return plan_report(sequence, _config(config, "emulated://"))
 

@@ -1,6 +1,6 @@
 """Emulator fidelity against cost: what each modelling option changes in the result and in time.
 
-Every run here goes through the one chain (dmdbench.run.run_with_controller: the controller on
+Every run here goes through the one chain (workflows.run.run_with_controller: the controller on
 emulated instruments built with the option under test), so a figure is what the controller
 reports on that bench.
 
@@ -40,8 +40,8 @@ from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_pla
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.hardware import open_hardware
 from dmdbench.metrics import figure_text
-from dmdbench.run import run_with_controller
-from dmdbench.tradeoff import plane_time_ns
+from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.tradeoff import plane_time_ns
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 _CHUNK_FRAMES = 128

@@ -1,8 +1,8 @@
 """Pictures of runs, comparisons and sweeps: the only module of dmdbench/ that draws.
 
 Every figure function takes plain data (arrays, ``Track``, the report dicts of
-dmdbench.tradeoff and dmdbench.sweep), draws into ``ax`` (one Axes, or a sequence of Axes for a
-picture of several panels) or, with ``ax=None``, into a new ``matplotlib.figure.Figure``, and
+dmdbench.workflows.tradeoff and .sweep), draws into ``ax`` (one Axes, or a sequence of Axes
+for a picture of several panels) or, with ``ax=None``, into a new ``matplotlib.figure.Figure``, and
 returns the Figure. Nothing here imports pyplot or sets the backend: a notebook shows the
 Figure it gets back, and ``save_png`` writes it as the CLI's PNG.
 
@@ -106,7 +106,7 @@ def run_track(result) -> Track:
 
     Parameters
     ----------
-    result : dmdbench.run.RunResult
+    result : dmdbench.workflows.run.RunResult
         Or anything with its ``schedule``, ``valid``, ``centroid``, ``filtered`` (or
         ``centroid_filtered``), ``filter``, ``errors``, ``pattern_time_us`` and
         ``frame_rate_hz``.
@@ -563,7 +563,7 @@ def tradeoff_figure(report: dict, ax=None) -> Figure:
     Parameters
     ----------
     report : dict
-        ``dmdbench.tradeoff.sweep``'s report (``points``, ``best``, ...).
+        ``dmdbench.workflows.tradeoff.sweep``'s report (``points``, ``best``, ...).
     ax : Axes, optional
         None: a new Figure.
 
@@ -665,7 +665,7 @@ def crossover_figure(report: dict, ax=None) -> Figure:
     """Which plane time wins at each photon budget, and where the fastest stops paying.
 
     One column per (encoding, gate delay) of ``report["crossover"]``
-    (dmdbench.tradeoff.crossover). With two budgets or more: on top the radial tracking RMSE
+    (workflows.tradeoff.crossover). With two budgets or more: on top the radial tracking RMSE
     against the photon budget for each plane time (colour = ``rate_colors``), mean over
     seeds with a ±1 std band (filtered: solid, raw: dashed); below, the fastest over the
     slowest plane time's RMSE with the standard error of that ratio of seed means, 1 marked
@@ -676,7 +676,7 @@ def crossover_figure(report: dict, ax=None) -> Figure:
     Parameters
     ----------
     report : dict
-        ``dmdbench.tradeoff.sweep``'s report (``crossover``, ``points``, ...).
+        ``dmdbench.workflows.tradeoff.sweep``'s report (``crossover``, ``points``, ...).
     ax : sequence of Axes, optional
         ``rows × columns`` Axes of ``crossover_panels(report)``, row by row; None: a new
         Figure.
@@ -905,7 +905,7 @@ def sweep_figure(summary: list[dict], ax=None) -> Figure:
     Parameters
     ----------
     summary : list of dict
-        ``dmdbench.sweep.summarize``'s groups.
+        ``dmdbench.workflows.sweep.summarize``'s groups.
     ax : sequence of Axes, optional
         One per panel (``len(sweep_panels(summary))``, at least 1); None: a new Figure.
 

@@ -1,5 +1,5 @@
-"""What the workflows of several runs give back: :class:`Comparison` (``dmdbench.compare``),
-:class:`Tradeoff` (``dmdbench.tradeoff``) and :class:`SweepResult` (``dmdbench.sweep``), each
+"""What the workflows of several runs give back: :class:`Comparison` (``workflows.compare``),
+:class:`Tradeoff` (``workflows.tradeoff``) and :class:`SweepResult` (``workflows.sweep``), each
 with ``to_dataframe()``, ``table()`` and a short repr (one run's result: dmdbench.results)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from dmdbench.results import TrackingError, error_words, filter_words, read_run
 
 
 class Comparison:
-    """Several rates of one sequence (``dmdbench.compare``): one run each.
+    """Several rates of one sequence (``dmdbench.workflows.compare``): one run each.
 
     Attributes
     ----------
@@ -90,7 +90,7 @@ class Comparison:
 
 
 class Tradeoff:
-    """A trade-off sweep's report (``dmdbench.tradeoff``): one point per plane time ×
+    """A trade-off sweep's report (``dmdbench.workflows.tradeoff``): one point per plane time ×
     encoding × photon budget × gate × seed, the best point of each curve and the crossover.
 
     Attributes
@@ -131,7 +131,7 @@ class Tradeoff:
 
     def table(self) -> str:
         """The table ``dmdbench tradeoff`` prints."""
-        from dmdbench.tradeoff import format_report
+        from dmdbench.workflows.tradeoff import format_report
 
         return format_report(self.report, None)
 
@@ -169,14 +169,14 @@ class SweepResult:
         """One row per point, its parameters and figures flattened."""
         import pandas as pd
 
-        from dmdbench.sweep import flat
+        from dmdbench.workflows.sweep import flat
 
         return pd.DataFrame([flat(r) for r in self.rows])
 
     def table(self) -> str:
         from pathlib import Path
 
-        from dmdbench.sweep import format_summary
+        from dmdbench.workflows.sweep import format_summary
 
         return format_summary(self.result, Path(self.out or "."))
 

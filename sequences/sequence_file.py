@@ -499,6 +499,18 @@ def read_sequence(path, progress=None) -> Sequence:
                     field_light=scan.light.astype(np.float64))
 
 
+def repack_sequence(source, out, *, force: bool = False, progress=None) -> Path:
+    """Rewrite the sequence file ``source`` (any chunk layout, any filter HDF5 reads) as
+    ``out`` in the layout that reads fastest (_write_frames: bands of BAND_ROWS rows, dark
+    bands never stored), its frames, bbox, truth, second moments and scene carried over (what
+    it lacks, measured). ``progress(frames)`` for the reading pass, then the writing one."""
+    if Path(out).resolve() == Path(source).resolve():
+        raise ValueError(f"{out}: repack writes a new file; give -o another path than the "
+                         "source")
+    seq = read_sequence(source, progress)
+    return write_sequence(out, seq, force=force, progress=progress)
+
+
 def list_presets() -> list[str]:
     """Names of the presets in sequences/presets/ (each a <name>.toml scene)."""
     return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))

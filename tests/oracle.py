@@ -28,8 +28,8 @@ from controller.dsp import median_filter, triple_centroids
 from controller.run_file import RunWriter
 from dmdbench.config_text import to_toml
 from dmdbench.metrics import error_summary
-from dmdbench.run import _bench_tables, _result, _sequence_table, _version
-from dmdbench.tradeoff import flux_for
+from dmdbench.workflows.run import _bench_tables, _result, _sequence_table, _version
+from dmdbench.workflows.tradeoff import flux_for
 
 _BLOCK_TRIPLES = 4096
 
@@ -54,7 +54,7 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
                phase_ns: int = 0, median: int = DEFAULT_MEDIAN, force: bool = False,
                config=None, seed: int = 0):
     """Acquire every whole pass at ``pattern_time_us`` (the plane time) straight from the bench
-    and (when ``out``) write the run file; returns a dmdbench.run.RunResult."""
+    and (when ``out``) write the run file; returns a dmdbench.workflows.run.RunResult."""
     t0 = time.perf_counter()
     clock = Clock(us_to_ns(pattern_time_us, "pattern_time_us"), phase_ns)
     plan = as_encoding(patterns or moment_patterns(), encoding)

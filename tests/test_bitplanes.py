@@ -14,7 +14,7 @@ from contracts.patterns.bitplanes import (
     parse_encoding,
     quantise,
 )
-from dmdbench.tradeoff import inner_for
+from dmdbench.workflows.tradeoff import inner_for
 from sequences.sequence_file import Sequence
 from tests.oracle import acquire_encoded, detector_for, evaluate, plane_schedule
 

@@ -245,7 +245,7 @@ def test_results_do_not_depend_on_the_block_size(short_disk, tmp_path, mode):
 
 
 def test_fig5_on_the_harsh_bench_at_45_us_keeps_its_triples():
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller
     from tests.oracle import direct_run
 
     fig5 = load_sequence("fig5")

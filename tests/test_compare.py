@@ -8,8 +8,8 @@ from dataclasses import replace
 import h5py
 import pytest
 
-from dmdbench import compare
 from dmdbench.cli import build_parser
+from dmdbench.workflows import compare
 from sequences.sequence_file import load_sequence
 from tests.scenes import count_g_builds
 

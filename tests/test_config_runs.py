@@ -20,7 +20,7 @@ from contracts.ports import HardwareError
 from contracts.timeline import Clock
 from controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
 from controller.run_file import read_run
-from dmdbench.run import bench_config_of, run_with_controller
+from dmdbench.workflows.run import bench_config_of, run_with_controller
 from sequences import Sequence, load_sequence, parse_scene, render
 from tests.oracle import direct_run
 from tests.scenes import static_disk
@@ -124,9 +124,9 @@ def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
 def test_workflows_take_a_loaded_config_not_a_name(fig5_head):
     """A config is loaded once, where it enters (bench.config.load_config): the workflows
     refuse a preset name rather than load it again."""
-    from dmdbench import tradeoff
     from dmdbench.fidelity import effects_report
     from dmdbench.hardware import open_hardware
+    from dmdbench.workflows import tradeoff
 
     calls = [lambda: run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper"),
              lambda: tradeoff.sweep(fig5_head, (45.0,), ("dithered",), (None,), config="paper"),
@@ -267,7 +267,7 @@ def test_cli_refuses_a_config_on_real_instruments_and_auto_without_one(tmp_path,
 
 def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_path):
     import bench.effects.pipeline
-    from dmdbench import compare
+    from dmdbench.workflows import compare
 
     fresh = replace(fig5_head)
     built = []
@@ -292,8 +292,8 @@ def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_
 
 def test_serve_and_tradeoff_take_a_config():
     from bench.serve import VirtualBench
-    from dmdbench import tradeoff
     from dmdbench.cli import build_parser
+    from dmdbench.workflows import tradeoff
 
     args = build_parser().parse_args(["serve", "--config", "paper"])
     assert args.config == "paper"

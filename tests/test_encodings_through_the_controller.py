@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences.sequence_file import load_sequence
 from tests.oracle import direct_run
 
@@ -58,8 +58,8 @@ def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
     compare makes at 45 µs on the same bench config and seed, figure for figure."""
     from bench.config import load_config
     from contracts.patterns.bitplanes import encoding_for
-    from dmdbench import tradeoff
-    from dmdbench.compare import run_rates
+    from dmdbench.workflows import tradeoff
+    from dmdbench.workflows.compare import run_rates
 
     cfg = None if config is None else load_config(config)
     (ran,) = run_rates(fig5, [45.0], config=cfg, seed=3, median=5)

@@ -23,7 +23,7 @@ from matplotlib.text import Text
 
 from dmdbench.metrics import midtime_differences
 
-# the modules, not the front door's functions of the same names (dmdbench.compare())
+# the modules, not the front door's functions of the same names (dmdbench.workflows.compare())
 compare = importlib.import_module("dmdbench.compare")
 figures = importlib.import_module("dmdbench.figures")
 
@@ -299,7 +299,7 @@ def test_the_rates_of_one_picture_never_share_a_colour(seed):
 
 
 def test_the_default_times_all_have_their_own_colour():
-    from dmdbench.tradeoff import DEFAULT_PLANE_TIMES_US
+    from dmdbench.workflows.tradeoff import DEFAULT_PLANE_TIMES_US
 
     standard = set(figures._STANDARD_TIMES_US)
     assert set(compare.DEFAULT_PATTERN_TIMES_US) | set(DEFAULT_PLANE_TIMES_US) <= standard

@@ -341,7 +341,7 @@ def test_streaming_median_through_the_controller_equals_the_whole_run_median():
 
 @pytest.fixture(scope="module")
 def scene():
-    from dmdbench.selftest import known_scene
+    from dmdbench.workflows.selftest import known_scene
 
     return known_scene(90)  # 30 passes of 45 µs patterns
 

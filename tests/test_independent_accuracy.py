@@ -20,8 +20,8 @@ from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
 from controller.firmware.controller import median_for_span
 from dmdbench.cli import build_parser
-from dmdbench.run import run_with_controller
-from dmdbench.tradeoff import gate_budget
+from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.tradeoff import gate_budget
 from sequences import parse_scene, render
 from tests.scenes import held_out_ellipse, static_disk
 
@@ -265,7 +265,7 @@ def test_tradeoff_sweeps_gate_delays(disk, tmp_path, capsys):
 
 
 def test_config_photons_are_the_flux_times_the_lit_mirrors_times_45us(held_out):
-    from dmdbench.tradeoff import config_photons, inner_for
+    from dmdbench.workflows.tradeoff import config_photons, inner_for
     from tests.test_tradeoff import encoding_for
 
     seq = held_out[1]

@@ -79,7 +79,7 @@ def test_a_file_held_open_by_another_writer_is_in_use_not_damaged(tmp_path, kind
 @pytest.mark.parametrize("photons", [1e-6, 1e-300, 1e-12, 1e30])
 def test_a_budget_the_config_cannot_be_scaled_to_blames_the_budget(photons):
     from bench.config import load_config
-    from dmdbench.tradeoff import config_for
+    from dmdbench.workflows.tradeoff import config_for
 
     inner = np.full((4, 3), 1000.0)
     try:

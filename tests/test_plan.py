@@ -149,7 +149,7 @@ def test_cli_plan_text_prints_no_empty_heading(capsys):
 
 def test_format_plan_says_none_under_an_empty_heading():
     from bench.config import load_config
-    from dmdbench.plan import format_plan
+    from dmdbench.workflows.plan import format_plan
 
     text = format_plan({"stages": [], "skipped": []}, "x", load_config("ideal"))
     assert text.splitlines()[1:] == ["runs: none", "skipped: none, every stage runs"]

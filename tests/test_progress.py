@@ -18,8 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from dmdbench import progress, tradeoff
+from dmdbench import progress
 from dmdbench.cli import main
+from dmdbench.workflows import tradeoff
 
 ROOT = Path(__file__).resolve().parents[1]
 BAR_MARKS = ("%|", "slot/s", "point/s", "step/s")

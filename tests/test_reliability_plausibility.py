@@ -28,7 +28,7 @@ from controller.plausibility import (
     reasons,
 )
 from controller.run_file import read_run
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import Sequence, load_sequence, measure
 from sequences.sequence_file import write_sequence
 

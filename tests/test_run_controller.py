@@ -6,7 +6,7 @@ import pytest
 from bench.config import load_config
 from contracts.patterns import moment_patterns
 from controller.run_file import read_run
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences.sequence_file import load_sequence
 from tests.fakes import world_hardware
 from tests.oracle import direct_run
@@ -99,7 +99,7 @@ def test_patterns_default_is_the_moment_set(fig5):
 
 def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
     from bench.serve import serve
-    from dmdbench.selftest import known_scene
+    from dmdbench.workflows.selftest import known_scene
 
     scene = known_scene(120)
     direct = direct_run(scene, 45, tmp_path / "direct.h5", backend="numpy")

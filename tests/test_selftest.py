@@ -3,7 +3,7 @@
 import json
 
 from dmdbench.cli import main
-from dmdbench.selftest import Check, format_table, run_selftest
+from dmdbench.workflows.selftest import Check, format_table, run_selftest
 from tests.fakes import FakePatternDMD, FakeProjector, world_hardware
 
 NAMES = ["identify projector", "identify pattern_dmd", "identify detector", "timing read-back",

@@ -16,7 +16,7 @@ from contracts.patterns.strategies import (
     strategy_encoding,
 )
 from controller.dsp import Centroids, angle_difference_deg, second_moments, triple_centroids
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences.measure import lit_bbox, truth_second_moments
 from sequences.renderer import render
 from sequences.scene import parse_scene

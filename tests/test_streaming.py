@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import SequenceFileError, parse_scene, read_sequence, write_sequence
 from sequences import renderer as render_module
 from sequences.frames import ChunkedFrames

@@ -1,4 +1,4 @@
-"""dmdbench sweep (dmdbench.sweep): the spec, a point equal to ``run`` on the same parameters,
+"""dmdbench sweep (workflows.sweep): the spec, a point equal to ``run`` on the same parameters,
 and on a LocalCluster of worker processes (127.0.0.1 only): identical results on 1 and 2
 workers, a failing point recorded and the sweep going on, a worker killed mid-point, resume
 after a killed client, the no-overwrite rule."""
@@ -18,8 +18,8 @@ import pytest
 
 from bench.config import load_config
 from dmdbench.cli import main as cli_main
-from dmdbench.run import run_with_controller
-from dmdbench.sweep import (
+from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.sweep import (
     JOURNAL,
     RESULTS,
     SweepSpecError,
@@ -75,7 +75,7 @@ def small(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cluster2():
-    from dmdbench.sweep import close_client, open_client
+    from dmdbench.workflows.sweep import close_client, open_client
 
     client = open_client(workers=2)
     client.wait_for_workers(2, timeout=CLUSTER_TIMEOUT_S)
@@ -153,7 +153,7 @@ def test_a_point_is_dmdbench_run_with_the_point_seed(tmp_path):
 
 
 def test_identical_results_on_1_and_2_workers_and_in_process(tmp_path, cluster2, small):
-    from dmdbench.sweep import close_client, open_client
+    from dmdbench.workflows.sweep import close_client, open_client
 
     spec, reference = small
     two = run_sweep(spec, tmp_path / "two", configs=_configs(spec), backend="numpy",
@@ -316,7 +316,7 @@ def test_a_scheduler_started_by_hand_gives_the_same_results(tmp_path, small):
 
 def test_a_sweep_spec_takes_pattern_strategies(tmp_path):
     """``patterns`` takes the strategies as well as the encodings; a bad one names the key."""
-    from dmdbench.sweep import _encoding, load_spec
+    from dmdbench.workflows.sweep import _encoding, load_spec
 
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\nsequences = ["static-disk"]\npatterns = ["dithered", "moments2", '

@@ -14,7 +14,7 @@ from bench.serve import serve
 from contracts.ports import HardwareError
 from contracts.protocol import encode_command
 from dmdbench.hardware import open_hardware, open_port
-from dmdbench.selftest import format_table, run_selftest
+from dmdbench.workflows.selftest import format_table, run_selftest
 
 
 @pytest.fixture

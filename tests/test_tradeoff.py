@@ -10,9 +10,9 @@ import pytest
 
 from bench.config import load_config
 from contracts.patterns.bitplanes import encoding_for
-from dmdbench import tradeoff
 from dmdbench.cli import build_parser
 from dmdbench.fidelity import effects_report, fidelity_report
+from dmdbench.workflows import tradeoff
 from sequences.sequence_file import load_sequence
 from tests import oracle
 from tests.oracle import direct_run

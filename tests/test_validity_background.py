@@ -25,7 +25,7 @@ from controller.plausibility import (
     DarkLevel,
 )
 from dmdbench.corrections import count_scale
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import load_sequence, parse_scene, render
 
 NUMPY = "emulated://?backend=numpy"

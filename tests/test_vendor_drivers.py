@@ -510,7 +510,7 @@ def test_the_mixed_spec_is_refused_in_the_cli_before_any_library_is_needed(capsy
 def test_the_controller_runs_unchanged_over_the_vendor_drivers(fakes, tmp_path):
     """run_with_controller, THE chain, on the fakes: the run completes, and every pass's
     centroid is N·I2/I1, N·I3/I1 of the slot sums the card integrated."""
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller
 
     _, _, bench = fakes
     result = run_with_controller(moving_box(20), 45, tmp_path / "run.h5", hardware=fakes[2].spec,
@@ -537,7 +537,7 @@ def test_the_controller_runs_unchanged_over_the_vendor_drivers(fakes, tmp_path):
 
 def test_selftest_passes_on_the_fakes(fakes):
     """dmdbench selftest, every check, through the vendor drivers on the wired fakes."""
-    from dmdbench.selftest import run_selftest
+    from dmdbench.workflows.selftest import run_selftest
 
     checks = run_selftest(fakes[2].spec)
     assert [c.name for c in checks if not c.passed] == [], [c for c in checks if not c.passed]
@@ -549,7 +549,7 @@ def test_selftest_passes_on_the_fakes(fakes):
                     reason="set DMDBENCH_VENDOR_HARDWARE to the hardware spec, e.g. "
                            "projector=alp://0,pattern_dmd=alp://7002,detector=spcm:///dev/spcm0")
 def test_selftest_on_the_real_bench():
-    from dmdbench.selftest import run_selftest
+    from dmdbench.workflows.selftest import run_selftest
 
     checks = run_selftest(os.environ["DMDBENCH_VENDOR_HARDWARE"])
     assert all(c.passed for c in checks), [c for c in checks if not c.passed]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from dmdbench.cli import arguments
-from dmdbench.compare import DEFAULT_OUTPUT, DEFAULT_PATTERN_TIMES_US
+from dmdbench.workflows.compare import DEFAULT_OUTPUT, DEFAULT_PATTERN_TIMES_US
 
 
 def add_parser(sub) -> None:
@@ -30,8 +30,14 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Load the sequence once, run every rate, write the outputs, print the table (or JSON)."""
     from dmdbench import progress
-    from dmdbench.compare import compare, format_table, output_paths, preflight, run_file_name
     from dmdbench.output_files import to_json
+    from dmdbench.workflows.compare import (
+        compare,
+        format_table,
+        output_paths,
+        preflight,
+        run_file_name,
+    )
     from sequences.sequence_file import load_sequence
 
     preflight(args.output, args.pattern_time_us, args.force, args.patterns)

@@ -1,4 +1,4 @@
-"""``dmdbench plan SCENE_OR_PRESET [--config BENCH] [--json] [--seed N]`` (dmdbench.plan)."""
+"""``dmdbench plan SCENE_OR_PRESET [--config BENCH] [--json] [--seed N]`` (workflows.plan)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from dmdbench.plan import format_plan, plan_report
+    from dmdbench.workflows.plan import format_plan, plan_report
 
     config = arguments.bench_config(args)
     report = plan_report(args.scene, config, args.seed)

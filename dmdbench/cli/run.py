@@ -55,7 +55,7 @@ def _run(args) -> int:
     from contracts.units import us_to_ns
     from controller.firmware import ControllerFault
     from dmdbench import progress
-    from dmdbench.run import emulated_spec, run_with_controller
+    from dmdbench.workflows.run import emulated_spec, run_with_controller
     from sequences.sequence_file import load_sequence
 
     check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
@@ -93,7 +93,7 @@ def _run(args) -> int:
           f"{_px(s['rmse_window_px']['r'])}; gate {s['gate_delay_us']:g} µs; "
           f"{s['wall_s']:.2f} s")
     if "orientation_rmse_deg" in s:
-        from dmdbench.compare import orientation_text
+        from dmdbench.workflows.compare import orientation_text
 
         print(f"{orientation_text(s)} (--patterns {args.patterns})")
     print(f"bench config {config.name}{_corrections_text(result.corrections)}")

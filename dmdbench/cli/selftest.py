@@ -1,4 +1,4 @@
-"""``dmdbench selftest [--hardware SPEC] [--json]``: check the instruments (dmdbench.selftest)."""
+"""``dmdbench selftest [--hardware SPEC] [--json]``: check the instruments (workflows.selftest)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Exit 0 when every check passes, 1 otherwise."""
-    from dmdbench.selftest import format_table, run_selftest
+    from dmdbench.workflows.selftest import format_table, run_selftest
 
     checks = run_selftest(args.hardware)
     if args.json:

@@ -1,4 +1,4 @@
-"""``dmdbench sweep SPEC.toml -o DIR``: the product of a spec's lists on Dask (dmdbench.sweep)."""
+"""``dmdbench sweep SPEC.toml -o DIR``: the product of a spec's lists on Dask (workflows.sweep)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,13 @@ def main(args) -> int:
     the sweep (it claims the folder), print the summary."""
     from bench.config import load_config
     from dmdbench.scheduler import scheduler_address
-    from dmdbench.sweep import format_summary, json_report, load_spec, preflight, run_sweep
+    from dmdbench.workflows.sweep import (
+        format_summary,
+        json_report,
+        load_spec,
+        preflight,
+        run_sweep,
+    )
 
     out = Path(args.output)
     scheduler = scheduler_address(args.scheduler) if args.scheduler else None

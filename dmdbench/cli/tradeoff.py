@@ -1,4 +1,4 @@
-"""``dmdbench tradeoff``: sweep pattern time, encoding and photon budget (dmdbench.tradeoff)."""
+"""``dmdbench tradeoff``: sweep pattern time, encoding and photon budget (workflows.tradeoff)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 from contracts.limits import DEFAULT_MEDIAN
 from dmdbench.cli import arguments
-from dmdbench.tradeoff import (
+from dmdbench.workflows.tradeoff import (
     DEFAULT_ENCODINGS,
     DEFAULT_OUTPUT,
     DEFAULT_PHOTONS,
@@ -64,7 +64,7 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the sweep, write tradeoff.json and tradeoff.png, print the best points."""
     from contracts.files import claim_folder, claim_outputs
-    from dmdbench.tradeoff import OUTPUT_NAMES, preflight
+    from dmdbench.workflows.tradeoff import OUTPUT_NAMES, preflight
 
     out = Path(args.output)
     preflight(out, args.pattern_times_us, args.force)  # before the sweep, not after it
@@ -76,7 +76,7 @@ def _sweep_and_write(args, out) -> int:
     from bench.config import load_config
     from dmdbench import progress
     from dmdbench.output_files import to_json
-    from dmdbench.tradeoff import format_report, sweep, sweep_points, write_outputs
+    from dmdbench.workflows.tradeoff import format_report, sweep, sweep_points, write_outputs
     from sequences.sequence_file import load_sequence
 
     config = arguments.bench_config(args)

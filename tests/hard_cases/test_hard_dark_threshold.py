@@ -16,7 +16,7 @@ from bench.config import load_config
 from controller.firmware.background import dark_sequence
 from controller.plausibility import NO_LIGHT, OUTSIDE_FIELD
 from controller.run_file import read_run
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import load_sequence
 
 NUMPY = "emulated://?backend=numpy"

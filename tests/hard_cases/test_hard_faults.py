@@ -21,7 +21,7 @@ import pytest
 from bench.serve import serve
 from controller.firmware import ControllerFault, FaultCause
 from controller.run_file import RunFileError, RunWriter, read_run
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import load_sequence
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several

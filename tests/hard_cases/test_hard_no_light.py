@@ -15,7 +15,7 @@ from bench.pmt.stages import PhotonScaling
 from controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD
 from controller.run_file import read_run
 from dmdbench.hardware import open_hardware
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from tests.oracle import direct_run
 
 

@@ -32,7 +32,7 @@ from controller.firmware import ControllerFault
 from controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from sequences import load_sequence
 
 RUN = ["run", "--sequence", "static-disk", "--backend", "numpy", "--pattern-time-us", "45"]

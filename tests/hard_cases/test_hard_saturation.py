@@ -15,7 +15,7 @@ from bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
 from contracts.patterns import moment_patterns
 from contracts.timeline import Clock
 from controller.run_file import read_run
-from dmdbench.run import run_with_controller
+from dmdbench.workflows.run import run_with_controller
 from tests.oracle import direct_run
 
 NUMPY = "emulated://?backend=numpy"

@@ -214,8 +214,8 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
     BenchConfig other than ideal, or None. The filter: ``median`` centroids, else the span
     ``median_us`` (neither: DEFAULT_MEDIAN_SPAN_US). ``corrections``: the controller's
     (``background``, ``background_passes``, ``detector_tau_ns`` of run_with_controller)."""
-    from dmdbench.compare import filter_options
-    from dmdbench.run import run_with_controller
+    from dmdbench.workflows.compare import filter_options
+    from dmdbench.workflows.run import run_with_controller
 
     t0 = time.perf_counter()
     t_ns = plane_time_ns(point.plane_time_us)
@@ -636,7 +636,7 @@ def drawable(report: dict) -> dict:
     return {**report, "points": [p for p in report["points"] if _finite(p["rmse_px"]["r"])]}
 
 
-def format_report(report: dict, out: Path) -> str:
+def format_report(report: dict, out: Path | None) -> str:
     """The best point per curve as a table (a curve without a figure: — and its reasons),
     the points without a figure with their reasons, then where the files are."""
     lines = [f"{'encoding':<18}{'photons':>9}{'gate µs':>8}{'plane µs':>10}{'pattern µs':>12}"
@@ -663,7 +663,9 @@ def format_report(report: dict, out: Path) -> str:
 
         lines += ["", format_fidelity(report["fidelity"])]
     lines += crossover_lines(report)
-    lines.append(f"\n{out / 'tradeoff.json'}, {out / 'tradeoff.png'}, {out / 'crossover.png'}")
+    if out is not None:  # None: a report held in memory (dmdbench.tradeoff), no files
+        lines.append(f"\n{out / 'tradeoff.json'}, {out / 'tradeoff.png'}, "
+                     f"{out / 'crossover.png'}")
     return "\n".join(lines)
 
 

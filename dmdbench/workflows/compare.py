@@ -63,11 +63,13 @@ def runner_options(hardware: str = "emulated://", config=None, median: int | Non
                    force: bool = False, seed: int = 0, corrections: dict | None = None,
                    strategy: str = "moments1", median_us: float | None = None,
                    gate_delay_us: float = 0.0):
-    """(run function, its keyword options): ``dmdbench.run.run_with_controller``, the
+    """(run function, its keyword options): ``dmdbench.workflows.run.run_with_controller``, the
     firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
     the corrections that are set (None: not applied). The filter: ``median`` centroids, else
     a span ``median_us`` (neither: DEFAULT_MEDIAN_SPAN_US)."""
-    from dmdbench.run import run_with_controller  # numpy, scipy, the bench: not for --help
+    from dmdbench.workflows.run import (
+        run_with_controller,  # numpy, scipy, the bench: not for --help
+    )
 
     options = {"force": force, "hardware": hardware, "seed": int(seed),
                "strategy": strategy, "gate_delay_us": float(gate_delay_us),
@@ -127,8 +129,7 @@ def prepare(sequence, hardware: str = "emulated://", config=None,
     Real instruments: the patterns only."""
     import time
 
-    from contracts.patterns.strategies import as_encoding
-    from contracts.patterns.strategies import strategy_encoding
+    from contracts.patterns.strategies import as_encoding, strategy_encoding
 
     t0 = time.perf_counter()
     enc = (strategy_encoding(strategy, "dithered") if strategy != "moments1"
@@ -259,6 +260,9 @@ def format_table(report: dict) -> str:
                     f"{_cell(r['rmse_mid_px']['r'], 8)} {_cell(r['rmse_window_px']['r'], 8)} "
                     f"{r['wall_s']:>6.2f}")
     rows += _missing_lines(report)
+    rows += [f"{r['pattern_time_us']:g} µs: {r['truth_outside_field']} of {r['centroids']} "
+             "centroids have their truth outside the moment field, left out of the errors"
+             for r in report["runs"] if r.get("truth_outside_field")]
     rows.append(filter_line(report))
     setup = report.get("setup_s") or {}
     if setup:

@@ -29,6 +29,7 @@ from controller.settings import RunSettings
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.config_text import to_toml
 from dmdbench.corrections import corrections_table, dark_level_of_config, resolve_tau_ns
+from dmdbench.metrics import truth_outside_field
 from dmdbench.results import Block, TrackingStreams, filter_of, run_errors
 
 
@@ -58,7 +59,7 @@ class RunResult(TrackingStreams):
     gate_delay_us: float = 0.0  # the detector integrated each slot from this after its trigger
     reason: np.ndarray | None = None  # (m,) uint8 controller.plausibility code per centroid
     centroid_time_ns: np.ndarray | None = None  # (m,) int64 mid time of each pass's window
-    settings: RunSettings | None = None  # the settings of a run made by dmdbench.run
+    settings: RunSettings | None = None  # the settings of a run made by dmdbench.workflows.run
     attrs_extra: dict = field(default_factory=dict)  # encoding, config, seed, versions
 
     def invalid_reasons(self) -> dict[str, int]:
@@ -74,6 +75,7 @@ class RunResult(TrackingStreams):
     def summary(self) -> dict:
         return {"pattern_time_us": self.pattern_time_us, "frame_rate_hz": self.frame_rate_hz,
                 "centroids": int(len(self.valid)), "valid_centroids": int(self.valid.sum()),
+                "truth_outside_field": int(truth_outside_field(self.truth).sum()),
                 "filter": self.filter, "gate_delay_us": self.gate_delay_us,
                 **self.errors, "wall_s": self.wall_s,
                 "run_file": str(self.path) if self.path else None}
