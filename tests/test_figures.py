@@ -5,7 +5,6 @@ panel letters, no "filtered (no filter)")."""
 
 from __future__ import annotations
 
-import importlib
 import io
 import json
 import re
@@ -21,11 +20,9 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
+from dmdbench import figures
 from dmdbench.metrics import midtime_differences
-
-# the modules, not the front door's functions of the same names (dmdbench.workflows.compare())
-compare = importlib.import_module("dmdbench.compare")
-figures = importlib.import_module("dmdbench.figures")
+from dmdbench.workflows import compare
 
 FRAME_NS = 45_000
 FRAMES = 400  # 18 ms
