@@ -71,7 +71,7 @@ def check_strategy(name) -> str:
     text = str(name).strip()
     if text not in STRATEGY_NAMES:
         raise ValueError(f"pattern strategy {text!r} unknown; use one of "
-                         f"{', '.join(STRATEGY_NAMES)} (--patterns)")
+                         f"{', '.join(STRATEGY_NAMES)} (--strategy)")
     return text
 
 

@@ -262,12 +262,13 @@ def corrections(args) -> dict:
             "detector_tau_ns": args.detector_tau_ns}
 
 
-def add_patterns(parser, *, several: bool = False) -> None:
-    """``--patterns``: the pattern strategy (contracts.patterns.strategies), or with
-    ``several`` a comma-separated list of them."""
+def add_strategy(parser, *, several: bool = False) -> None:
+    """``--strategy``: the pattern strategy (contracts.patterns.strategies; RunSettings'
+    ``strategy``), or with ``several`` a comma-separated list of them. ``--patterns`` is its
+    earlier name, still taken."""
     parser.add_argument(
-        "--patterns", type=strategies if several else strategy, default=(
-            ("moments1",) if several else "moments1"),
+        "--strategy", "--patterns", dest="strategy", type=strategies if several else strategy,
+        default=(("moments1",) if several else "moments1"),
         help=("comma-separated pattern strategies: " if several else "pattern strategy: ")
         + "moments1 (S1-S3, the centroid; default), moments2 (also the second-order moments: "
           "orientation and axes), complementary (each pattern with its complement: background "
@@ -288,5 +289,5 @@ def strategies(text: str) -> tuple[str, ...]:
     """Comma-separated pattern strategies, each checked."""
     names = tuple(n.strip() for n in str(text).split(",") if n.strip())
     if not names:
-        raise argparse.ArgumentTypeError("--patterns: give at least one strategy")
+        raise argparse.ArgumentTypeError("--strategy: give at least one strategy")
     return tuple(strategy(n) for n in names)

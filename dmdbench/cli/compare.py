@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     arguments.add_pattern_time(p, default=DEFAULT_PATTERN_TIMES_US, several=True,
                                help="DMD 2 pattern times in µs (>= 44; default 45 166: ~7400 "
                                     "and ~2000 Hz)")
-    arguments.add_patterns(p)
+    arguments.add_strategy(p)
     arguments.add_hardware(p)
     arguments.add_config(p)
     arguments.add_corrections(p)
@@ -40,7 +40,7 @@ def main(args) -> int:
     )
     from sequences.sequence_file import load_sequence
 
-    preflight(args.output, args.pattern_time_us, args.force, args.patterns)
+    preflight(args.output, args.pattern_time_us, args.force, args.strategy)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
     slots = sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
@@ -48,14 +48,14 @@ def main(args) -> int:
         report = compare(seq, args.pattern_time_us, args.output, hardware=args.hardware,
                          config=config, force=args.force,
                          seed=arguments.seed(args), corrections=arguments.corrections(args),
-                         strategy=args.patterns, gate_delay_us=args.gate_delay_us,
+                         strategy=args.strategy, gate_delay_us=args.gate_delay_us,
                          progress=bar.update, **arguments.median_options(args))
     if args.json:
         print(to_json(report))
         return _without_error(args.output, report)
     print(format_table(report))  # a missing figure shows as — with its reason
     print(_setup_line(report))
-    names = ", ".join(p.name for p in output_paths(args.output, [], args.patterns))
+    names = ", ".join(p.name for p in output_paths(args.output, [], args.strategy))
     print(f"\n{args.output}: {names}, "
           f"{', '.join(run_file_name(t) for t in args.pattern_time_us)}")
     return _without_error(args.output, report)

@@ -19,7 +19,7 @@ def add_parser(sub) -> None:
     p.add_argument("--encoding", type=encoding_name, default="dithered",
                    help="dithered (binary, as on the DMD; default), grey (ideal, emulator "
                         "only), bitplanes:k or bitplanes-equal:k (k = 1..8)")
-    arguments.add_patterns(p)
+    arguments.add_strategy(p)
     arguments.add_backend(p)
     arguments.add_median(p)
     arguments.add_gate_delay(p)
@@ -69,7 +69,7 @@ def _run(args) -> int:
                           "slot") as bar:
             result = run_with_controller(
                 seq, args.pattern_time_us, args.output, encoding=args.encoding,
-                strategy=args.patterns,
+                strategy=args.strategy,
                 hardware=emulated_spec(args.hardware, args.backend),
                 phase_ns=args.pattern_phase_ns, force=args.force,
                 detector_sample_period_ns=args.sample_period_ns, config=config,
@@ -95,7 +95,7 @@ def _run(args) -> int:
     if "orientation_rmse_deg" in s:
         from dmdbench.workflows.compare import orientation_text
 
-        print(f"{orientation_text(s)} (--patterns {args.patterns})")
+        print(f"{orientation_text(s)} (--strategy {args.strategy})")
     print(f"bench config {config.name}{_corrections_text(result.corrections)}")
     return _unusable(args.output, result)
 
@@ -158,7 +158,7 @@ def _check_grey(args) -> None:
 
 
 def _check_strategy_encoding(args) -> None:
-    """``--patterns moments2|complementary`` are shown dithered or grey (one plane each)."""
+    """``--strategy moments2|complementary`` are shown dithered or grey (one plane each)."""
     from contracts.patterns.strategies import encoding_name
 
-    encoding_name(args.patterns, args.encoding)
+    encoding_name(args.strategy, args.encoding)

@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
                    help="photon budgets: mean photoelectrons from the object in one 45-µs S1 "
                         "slot (shot noise); 'ideal' for a noiseless detector "
                         "(default ideal 1e4 1e3)")
-    arguments.add_patterns(p, several=True)
+    arguments.add_strategy(p, several=True)
     arguments.add_config(p)
     arguments.add_median(p)
     arguments.add_gate_delay(p, several=True)
@@ -84,13 +84,13 @@ def _sweep_and_write(args, out) -> int:
                        else load_config(args.fidelity_config))
     seq = load_sequence(args.sequence)
     chosen = args.encodings or (DEFAULT_ENCODINGS if config.is_ideal else CONFIG_ENCODINGS)
-    points = sweep_points(args.pattern_times_us, chosen, args.photons, args.patterns,
+    points = sweep_points(args.pattern_times_us, chosen, args.photons, args.strategy,
                           args.gate_delays_us, args.seeds, sequence=seq)
     with progress.bar(points, "tradeoff", "point") as bar:
         report = sweep(seq, args.pattern_times_us, chosen, args.photons,
                        seed=arguments.seed(args), backend=args.backend,
                        progress=progress.say, advance=bar.update,
-                       config=config, strategies=args.patterns, seeds=args.seeds,
+                       config=config, strategies=args.strategy, seeds=args.seeds,
                        gate_delays_us=args.gate_delays_us,
                        corrections=arguments.corrections(args),
                        **arguments.median_options(args))

@@ -42,7 +42,7 @@ from dmdbench.output_files import json_safe, write_json
 DEFAULT_PATTERN_TIMES_US = (45.0, 166.0)
 DEFAULT_OUTPUT = "compare-out"
 FIGURES = ("fig5_trajectory.png", "fig5_xy.png")
-ORIENTATION_FIGURE = "orientation.png"  # --patterns moments2: the angle against time
+ORIENTATION_FIGURE = "orientation.png"  # --strategy moments2: the angle against time
 SUMMARY = "summary.json"
 
 

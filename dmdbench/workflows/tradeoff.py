@@ -347,7 +347,7 @@ def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
     check_config_encodings(config, encodings)
     names = sweep_encodings(encodings, strategies)
     if not names:
-        raise ValueError(f"--patterns {','.join(strategies)} are shown dithered or grey: add "
+        raise ValueError(f"--strategy {','.join(strategies)} are shown dithered or grey: add "
                          "one of those to --encodings")
     grid = sweep_grid(sequence, plane_times_us, names)
     seeds = [int(seed)] if seeds is None else [int(s) for s in seeds]
