@@ -13,7 +13,7 @@ import math
 import numbers
 from dataclasses import asdict, dataclass, replace
 
-from contracts.limits import DEFAULT_MEDIAN_SPAN_US, check_median
+from contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
 from contracts.patterns.bitplanes import parse_encoding
 from contracts.patterns.strategies import DEFAULT_STRATEGY, check_strategy, encoding_name
 from contracts.units import us_to_ns
@@ -111,10 +111,10 @@ class RunSettings:
         return {"median_us": DEFAULT_MEDIAN_SPAN_US if self.median_us is None
                 else self.median_us}
 
-    def deconvolve_tau_ns(self) -> str | int | None:
+    def deconvolve_tau_ns(self) -> str | float | None:
         """The deconvolution's time constant as the controller takes it (ns, "auto", None)."""
         tau = self.deconvolve_tau_us
-        return tau if tau is None or tau == "auto" else us_to_ns(tau, "deconvolve_tau_us")
+        return tau if tau is None or tau == "auto" else tau * 1000.0
 
     def to_dict(self) -> dict:
         """The settings as plain values (JSON, xarray attrs, a run file's /config)."""
@@ -165,9 +165,13 @@ def _background(value):
 
 
 def _tau(value):
-    """None, "auto", or a time constant > 0 in µs (a whole number of ns)."""
+    """None, "auto", or a time constant > 0 in µs (a model parameter: any finite value)."""
     if value is None or value == "none":
         return None
     if value == "auto":
         return value
-    return us_to_ns(value, "deconvolve_tau_us") / 1000
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+            or not math.isfinite(value) or not 0 < value <= MAX_PERIOD_NS / 1000:
+        raise ValueError(f"deconvolve_tau_us = {value!r}: must be 'auto', None or a time "
+                         f"constant > 0 and <= {MAX_PERIOD_NS / 1e3:g} µs")
+    return float(value)

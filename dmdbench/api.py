@@ -111,13 +111,13 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     >>> round(r.rmse_px.r, 3), int(r.valid.sum())
     (1.26, 536)
     """
-    from dmdbench.workflows.run import run_with_controller
+    from dmdbench.workflows.run import run_with_controller, settings_options
 
     settings = settings or RunSettings()
     sequence = _sequence(sequence)
     return run_with_controller(
         sequence, float(pattern_time_us), out, hardware=hardware,
-        **_controller_options(settings), config=_config(config, hardware), seed=int(seed),
+        **settings_options(settings), config=_config(config, hardware), seed=int(seed),
         on_block=on_block, settings=settings)
 
 
@@ -328,24 +328,12 @@ def _config_name(config) -> str:
     return getattr(config, "name", None) or str(config)
 
 
-def _controller_options(settings: RunSettings) -> dict:
-    """run_with_controller's keywords for ``settings``."""
-    return {"strategy": settings.strategy, "encoding": settings.encoding,
-            "phase_ns": settings.pattern_phase_ns,
-            "detector_sample_period_ns": settings.sample_period_ns,
-            "gate_delay_us": settings.gate_delay_us, "min_m00": settings.min_m00,
-            **settings.median_filter(), **_corrections(settings)}
-
-
-def _corrections(settings: RunSettings) -> dict:
-    return {"background": settings.background, "background_passes": settings.background_passes,
-            "detector_tau_ns": settings.deconvolve_tau_ns()}
-
-
 def _workflow_options(settings: RunSettings, *, strategy: bool = True, gate: bool = True
                       ) -> dict:
     """compare's and tradeoff's keywords for ``settings``."""
-    options = {**settings.median_filter(), "corrections": _corrections(settings)}
+    from dmdbench.workflows.run import correction_options
+
+    options = {**settings.median_filter(), "corrections": correction_options(settings)}
     if strategy:
         options["strategy"] = settings.strategy
     if gate:

@@ -120,7 +120,8 @@ def test_settings_are_one_validated_object(fig5):
     assert r.rmse_px == r.rmse_raw_px  # no filter: the filtered stream is the raw one
     for bad in ({"median": 0}, {"median": 3, "median_us": 100}, {"strategy": "moments3"},
                 {"encoding": "bitplanes:9"}, {"gate_delay_us": -1.0},
-                {"deconvolve_tau_us": 0.0001}, {"background": "nonsense"},
+                {"deconvolve_tau_us": 0.0}, {"deconvolve_tau_us": float("inf")},
+                {"background": "nonsense"},
                 {"strategy": "moments2", "encoding": "bitplanes:2"}):
         with pytest.raises(ValueError):
             db.RunSettings(**bad)

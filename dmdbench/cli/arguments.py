@@ -262,6 +262,26 @@ def corrections(args) -> dict:
             "detector_tau_ns": args.detector_tau_ns}
 
 
+def run_settings(args):
+    """The controller's settings the options give, as one RunSettings (controller.settings):
+    the same object ``dmdbench.run(..., settings=...)`` takes, so a command and a notebook with
+    the same words give the same run. Options a command does not have take the defaults."""
+    from controller.settings import RunSettings
+
+    tau = getattr(args, "detector_tau_ns", None)
+    given = {"strategy": getattr(args, "strategy", None),
+             "encoding": getattr(args, "encoding", None),
+             "median": getattr(args, "median", None),
+             "median_us": getattr(args, "median_us", None),
+             "gate_delay_us": getattr(args, "gate_delay_us", None),
+             "pattern_phase_ns": getattr(args, "pattern_phase_ns", None),
+             "sample_period_ns": getattr(args, "sample_period_ns", None),
+             "background": getattr(args, "background", None),
+             "background_passes": getattr(args, "background_passes", None),
+             "deconvolve_tau_us": tau if tau in (None, "auto") else tau / 1000}
+    return RunSettings(**{k: v for k, v in given.items() if v is not None})
+
+
 def add_strategy(parser, *, several: bool = False) -> None:
     """``--strategy``: the pattern strategy (contracts.patterns.strategies; RunSettings'
     ``strategy``), or with ``several`` a comma-separated list of them. ``--patterns`` is its

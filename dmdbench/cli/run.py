@@ -55,7 +55,7 @@ def _run(args) -> int:
     from contracts.units import us_to_ns
     from controller.firmware import ControllerFault
     from dmdbench import progress
-    from dmdbench.workflows.run import emulated_spec, run_with_controller
+    from dmdbench.workflows.run import emulated_spec, run_with_controller, settings_options
     from sequences.sequence_file import load_sequence
 
     check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
@@ -63,18 +63,16 @@ def _run(args) -> int:
         _check_grey(args)
     _check_strategy_encoding(args)
     config = arguments.bench_config(args)
+    settings = arguments.run_settings(args)  # what dmdbench.run(..., settings=) takes
     seq = load_sequence(args.sequence)
     try:
         with progress.bar(progress.run_slots(seq, args.pattern_time_us), "run",
                           "slot") as bar:
             result = run_with_controller(
-                seq, args.pattern_time_us, args.output, encoding=args.encoding,
-                strategy=args.strategy,
-                hardware=emulated_spec(args.hardware, args.backend),
-                phase_ns=args.pattern_phase_ns, force=args.force,
-                detector_sample_period_ns=args.sample_period_ns, config=config,
-                seed=args.seed, gate_delay_us=args.gate_delay_us, progress=bar.update,
-                **arguments.median_options(args), **arguments.corrections(args))
+                seq, args.pattern_time_us, args.output,
+                hardware=emulated_spec(args.hardware, args.backend), force=args.force,
+                config=config, seed=args.seed, progress=bar.update, settings=settings,
+                **settings_options(settings))
     except (ControllerFault, HardwareError) as exc:
         if args.debug:
             raise

@@ -214,6 +214,22 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
                    attrs_extra=attrs, settings=settings)
 
 
+def settings_options(settings: RunSettings) -> dict:
+    """run_with_controller's keywords for ``settings`` (the front door and the command line
+    both run through this, so the same words give the same run)."""
+    return {"strategy": settings.strategy, "encoding": settings.encoding,
+            "phase_ns": settings.pattern_phase_ns,
+            "detector_sample_period_ns": settings.sample_period_ns,
+            "gate_delay_us": settings.gate_delay_us, "min_m00": settings.min_m00,
+            **settings.median_filter(), **correction_options(settings)}
+
+
+def correction_options(settings: RunSettings) -> dict:
+    """The corrections of ``settings`` as run_with_controller's keywords."""
+    return {"background": settings.background, "background_passes": settings.background_passes,
+            "detector_tau_ns": settings.deconvolve_tau_ns()}
+
+
 def _result_attrs(config, hw) -> dict:
     """What a RunResult's ``to_xarray()`` records beside the streams: the encoding, the plane
     time, the bench config and seed (emulated bench), the version."""
