@@ -36,11 +36,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.config import load_config  # noqa: E402
 from controller.plausibility import OUTSIDE_FIELD  # noqa: E402
+from controller.settings import RunSettings  # noqa: E402
 from dmdbench import progress  # noqa: E402
 from dmdbench.workflows.compare import run_rates  # noqa: E402
 from sequences import load_sequence  # noqa: E402
 
-BOTH = {"background": "measure", "detector_tau_ns": "auto"}
+BOTH = {"background": "measure", "deconvolve_tau_us": "auto"}  # RunSettings keywords
 PAGE_MEDIAN = None  # the page's table is of the commands' default filter (a 400 µs span:
 # README, "The filter, chosen by time"), as `dmdbench compare` prints it
 # key: (label as on the page, config, corrections, (45 µs mean, spread), (166 µs mean, spread))
@@ -92,8 +93,9 @@ def run_row(key: str, seeds, sequence, tmp: Path) -> dict:
     r = {t: [] for t in TIMES_US}
     valid = {t: [] for t in TIMES_US}
     for seed in seeds:
+        settings = RunSettings(median=PAGE_MEDIAN, **(corrections or {}))
         for result in run_rates(sequence, TIMES_US, config=config, seed=seed,
-                                corrections=corrections, median=PAGE_MEDIAN):
+                                settings=settings):
             r[result.pattern_time_us].append(float(result.errors["rmse_px"]["r"]))
             valid[result.pattern_time_us].append((
                 int(result.valid.sum()), int(len(result.valid)),

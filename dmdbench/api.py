@@ -150,9 +150,8 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
     if out is not None:
         from dmdbench.workflows import compare as workflow
 
-        workflow.compare(sequence, tuple(pattern_times_us), out, hardware=hardware,
-                         config=_config(config, hardware), seed=int(seed),
-                         **_workflow_options(settings))
+        workflow.compare(sequence, tuple(pattern_times_us), out, settings=settings,
+                         hardware=hardware, config=_config(config, hardware), seed=int(seed))
         return Comparison.read(out, sequence)
     runs = [run(sequence, t, settings=settings, hardware=hardware, config=config, seed=seed)
             for t in pattern_times_us]

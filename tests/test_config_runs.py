@@ -20,6 +20,7 @@ from contracts.ports import HardwareError
 from contracts.timeline import Clock
 from controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
 from controller.run_file import read_run
+from controller.settings import RunSettings
 from dmdbench.workflows.run import bench_config_of, run_with_controller
 from sequences import Sequence, load_sequence, parse_scene, render
 from tests.oracle import direct_run
@@ -281,7 +282,7 @@ def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_
         mp.setattr(bench.effects.pipeline, "InnerProducts", counting)
         results = compare.run_rates(fresh, (45.0, 166.0), hardware=NUMPY,
                                     config=load_config("paper"), seed=4,
-                                    corrections={"detector_tau_ns": "auto"})
+                                    settings=RunSettings(deconvolve_tau_us="auto"))
     assert built == [(4, 768, 1024)]  # S1..S3 and the all-on pattern of the leakage, once
     np.testing.assert_array_equal(results[0].intensities,
                                   _direct(fresh, 45_000, load_config("paper"), 4).intensities)

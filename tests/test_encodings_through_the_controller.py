@@ -21,12 +21,13 @@ def fig5():
                    bbox=seq.bbox[:400])
 
 
-@pytest.mark.parametrize("encoding", ["dithered", "grey", "bitplanes:2", "bitplanes:4",
-                                      "bitplanes-equal:3", "bitplanes:6"])
-def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding):
+@pytest.mark.parametrize("encoding, median", [
+    ("dithered", 3), ("grey", 3), ("bitplanes:2", 3), ("bitplanes:4", 3),
+    ("bitplanes-equal:3", 3), ("bitplanes:6", 1)])  # bitplanes:6: 2 passes, a filter of at most 2
+def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding, median):
     ctrl = run_with_controller(fig5, 44, hardware="emulated://",
-                               encoding=encoding, median=3)
-    ref = direct_run(fig5, 44, encoding=encoding, median=3)
+                               encoding=encoding, median=median)
+    ref = direct_run(fig5, 44, encoding=encoding, median=median)
     assert len(ctrl.valid) == len(ref.valid) > 0
     np.testing.assert_array_equal(ctrl.schedule, ref.schedule)
     np.testing.assert_array_equal(ctrl.intensities, ref.intensities)
@@ -58,11 +59,12 @@ def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
     compare makes at 45 µs on the same bench config and seed, figure for figure."""
     from bench.config import load_config
     from contracts.patterns.bitplanes import encoding_for
+    from controller.settings import RunSettings
     from dmdbench.workflows import tradeoff
     from dmdbench.workflows.compare import run_rates
 
     cfg = None if config is None else load_config(config)
-    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=3, median=5)
+    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=3, settings=RunSettings(median=5))
     enc = encoding_for("dithered")
     point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None),
                                tradeoff.inner_for(fig5, enc), seed=3, median=5, config=cfg)

@@ -45,11 +45,10 @@ def main(args) -> int:
     seq = load_sequence(args.sequence)
     slots = sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
     with progress.bar(slots, "compare", "slot") as bar:
-        report = compare(seq, args.pattern_time_us, args.output, hardware=args.hardware,
-                         config=config, force=args.force,
-                         seed=arguments.seed(args), corrections=arguments.corrections(args),
-                         strategy=args.strategy, gate_delay_us=args.gate_delay_us,
-                         progress=bar.update, **arguments.median_options(args))
+        report = compare(seq, args.pattern_time_us, args.output,
+                         settings=arguments.run_settings(args), hardware=args.hardware,
+                         config=config, force=args.force, seed=arguments.seed(args),
+                         progress=bar.update)
     if args.json:
         print(to_json(report))
         return _without_error(args.output, report)

@@ -59,24 +59,22 @@ def output_paths(out, pattern_times_us, strategy: str = "moments1") -> list[Path
     return runs + [out / SUMMARY] + [out / name for name in figures]
 
 
-def runner_options(hardware: str = "emulated://", config=None, median: int | None = None,
-                   force: bool = False, seed: int = 0, corrections: dict | None = None,
-                   strategy: str = "moments1", median_us: float | None = None,
-                   gate_delay_us: float = 0.0):
+def runner_options(hardware: str = "emulated://", config=None, settings=None,
+                   force: bool = False, seed: int = 0):
     """(run function, its keyword options): ``dmdbench.workflows.run.run_with_controller``, the
     firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
-    the corrections that are set (None: not applied). The filter: ``median`` centroids, else
-    a span ``median_us`` (neither: DEFAULT_MEDIAN_SPAN_US)."""
-    from dmdbench.workflows.run import (
-        run_with_controller,  # numpy, scipy, the bench: not for --help
+    the controller's ``settings`` (a RunSettings; None: the defaults)."""
+    from controller.settings import RunSettings
+    from dmdbench.workflows.run import (  # numpy, scipy, the bench: not for --help
+        run_with_controller,
+        settings_options,
     )
 
-    options = {"force": force, "hardware": hardware, "seed": int(seed),
-               "strategy": strategy, "gate_delay_us": float(gate_delay_us),
-               **filter_options(median, median_us)}
+    settings = settings or RunSettings()
+    options = {"force": force, "hardware": hardware, "seed": int(seed), "settings": settings,
+               **settings_options(settings)}
     if config is not None:
         options["config"] = config
-    options.update({k: v for k, v in (corrections or {}).items() if v is not None})
     return run_with_controller, options
 
 
@@ -88,19 +86,15 @@ def filter_options(median: int | None = None, median_us: float | None = None) ->
     return {"median_us": DEFAULT_MEDIAN_SPAN_US if median_us is None else float(median_us)}
 
 
-def run_rates(sequence, pattern_times_us, out=None, *, hardware: str = "emulated://",
-              config=None, median: int | None = None, force: bool = False,
-              seed: int = 0, corrections: dict | None = None,
-              strategy: str = "moments1", median_us: float | None = None,
-              gate_delay_us: float = 0.0, progress=None) -> list:
+def run_rates(sequence, pattern_times_us, out=None, *, settings=None,
+              hardware: str = "emulated://", config=None, force: bool = False, seed: int = 0,
+              progress=None) -> list:
     """One RunResult per pattern time, all on the same sequence object (G shared); every rate
-    gets the same ``seed`` (used by a bench config's random effects), the same
-    ``corrections`` (``background``, ``background_passes``, ``detector_tau_ns`` of
-    run_with_controller), the same filter (``filter_options``) and gate delay.
+    gets the same ``seed`` (used by a bench config's random effects) and the same ``settings``
+    (a RunSettings: strategy, filter, gate, corrections; None: the defaults).
     ``progress``: run_with_controller's, for every rate in turn."""
     _check_times(pattern_times_us)
-    run, options = runner_options(hardware, config, median, force, seed, corrections,
-                                  strategy, median_us, gate_delay_us)
+    run, options = runner_options(hardware, config, settings, force, seed)
     results = []
     for t in pattern_times_us:
         path = Path(out) / run_file_name(t) if out is not None else None
@@ -209,23 +203,25 @@ def draw_orientation(sequence, results, path) -> Path:
 
 
 def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUTPUT, *,
-            hardware: str = "emulated://", config=None, median: int | None = None,
-            force: bool = False, seed: int = 0, corrections: dict | None = None,
-            strategy: str = "moments1", median_us: float | None = None,
-            gate_delay_us: float = 0.0, progress=None) -> dict:
-    """Run every rate, write the run files, summary.json and the figures; return the summary.
-    ``strategy`` moments2 adds orientation.png (the angle against time, next to the truth).
-    The one-time costs are paid first and reported apart (``prepare``, ``setup_s``).
-    ``progress``: called with the slots of every block of every rate (run_with_controller)."""
+            settings=None, hardware: str = "emulated://", config=None, force: bool = False,
+            seed: int = 0, progress=None) -> dict:
+    """Run every rate with the same ``settings`` (a RunSettings; None: the defaults), write
+    the run files, summary.json and the figures; return the summary. Strategy moments2 adds
+    orientation.png (the angle against time, next to the truth). The one-time costs are paid
+    first and reported apart (``prepare``, ``setup_s``). ``progress``: called with the slots
+    of every block of every rate (run_with_controller)."""
+    from controller.settings import RunSettings
+
+    settings = settings or RunSettings()
+    strategy = settings.strategy
     out = Path(out)
     preflight(out, pattern_times_us, force, strategy)
     _check_config_times(config, pattern_times_us)
     with claim_folder(out), claim_outputs(output_paths(out, pattern_times_us, strategy), force):
         setup = prepare(sequence, hardware, config, strategy)
-        results = run_rates(sequence, pattern_times_us, out, hardware=hardware, config=config,
-                            median=median, force=force, seed=seed, corrections=corrections,
-                            strategy=strategy, median_us=median_us,
-                            gate_delay_us=gate_delay_us, progress=progress)
+        results = run_rates(sequence, pattern_times_us, out, settings=settings,
+                            hardware=hardware, config=config, force=force, seed=seed,
+                            progress=progress)
         report = summary(sequence, results, config, seed, setup)
         write_json(out / SUMMARY, report, force)
         draw(sequence, results, out)
