@@ -20,8 +20,8 @@ import sys
 import warnings
 
 EXIT_USAGE = 2
-COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "patterns", "presets", "serve",
-            "console", "selftest")
+COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "importing", "sequence",
+            "patterns", "presets", "serve", "console", "selftest")
 """The sub-commands, in the order ``dmdbench --help`` lists them; each is dmdbench.cli.<name>."""
 
 
