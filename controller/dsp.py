@@ -50,6 +50,42 @@ def triple_centroids(triples: np.ndarray, scale: np.ndarray, *, min_m00: float =
     return Centroids(xy=xy, valid=valid, m00=np.where(finite, m00, 0.0))
 
 
+@dataclass(frozen=True)
+class FringeCentroids:
+    """``fourier``: the centroids decoded from the phases, and per axis the fringe's
+    modulus |C| and its visibility |C| / ((3/2)·m00) (≤ 1 for any non-negative light)."""
+
+    centroids: Centroids
+    modulus: np.ndarray  # (m, 2) |C_x|, |C_y| in moment units (light)
+    visibility: np.ndarray  # (m, 2); 0 where m00 <= 0
+
+
+def fourier_centroids(moments: np.ndarray, n: int, *, min_m00: float = 0.0
+                      ) -> FringeCentroids:
+    """Zhang 2019's phase-shift decoding of (m, 5) moments (m00, Re C_x, Im C_x, Re C_y,
+    Im C_y) (contracts.patterns.strategies ``fourier``):
+
+        a = ½ + N·(−arg C_a mod 2π)/(2π)        (a = x, y; N = ``n``)
+
+    the pattern's phase θ_a = 2π·(a − ½)/N being 0 at the field's outer edge; with
+    P = [1 + cos(θ + φ)]/2, C_a = (3/2)·conj(G_a), G_a = Σ f·e^{iθ_a}, hence the sign. ``valid`` as
+    ``triple_centroids``: m00 > min_m00 and every moment finite; invalid rows get xy = 0."""
+    m = np.asarray(moments, dtype=np.float64).reshape(-1, 5)
+    finite = np.all(np.isfinite(m), axis=1)
+    m00 = np.where(finite, m[:, 0], 0.0)
+    valid = finite & (m00 > min_m00)
+    re = np.where(finite[:, None], m[:, [1, 3]], 0.0)
+    im = np.where(finite[:, None], m[:, [2, 4]], 0.0)
+    # I_φ = m00/2 + Re(e^{iφ}·G)/2 gives I₁ − I₂ = −(√3/2)·Im G: C = (3/2)·conj(G), so the
+    # object's phase is −arg C (checked on a point at several positions in the tests)
+    phase = np.mod(-np.arctan2(im, re), 2 * np.pi)
+    xy = np.where(valid[:, None], 0.5 + n * phase / (2 * np.pi), 0.0)
+    modulus = np.hypot(re, im)
+    safe = np.where(m00 > 0, 1.5 * m00, np.inf)
+    return FringeCentroids(Centroids(xy=xy, valid=valid, m00=m00), modulus,
+                           modulus / safe[:, None])
+
+
 ANISOTROPY_MIN = 0.02
 """Orientation is reported only where (λ1 − λ2)/(λ1 + λ2) > ANISOTROPY_MIN: below it the
 object is round to within the dithering and noise, and its long axis is undefined."""

@@ -10,6 +10,11 @@
     3     saturated      the digitizer clipped a slot of the pass
     4     light changed  the S1 light changed within the pass more than the scene allows
     5     outside field  the centroid lies outside the moment field
+    6     weak fringe    ``fourier``: a fringe's modulus |C| is within the noise's bound of 0
+                         (its phase is noise)
+    7     phase wrap     ``fourier``: the decoded position lies within the noise's bound of
+                         the field's edge, where the phase wraps: it may belong to the other
+                         side
 
 The first that applies is recorded. Three of them are physical bounds, not tuned thresholds
 (the moment field, the scene's light and, below, the dark level):
@@ -69,9 +74,11 @@ from contracts.limits import MAX_RUN_SAMPLES
 from contracts.timeline import Clock, overlap_weights
 
 VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD = range(6)
+WEAK_FRINGE, PHASE_WRAP = 6, 7
 REASONS = {VALID: "valid", NOT_FINITE: "not finite", NO_LIGHT: "no light",
            SATURATED: "saturated", LIGHT_CHANGED: "light changed",
-           OUTSIDE_FIELD: "outside field"}
+           OUTSIDE_FIELD: "outside field", WEAK_FRINGE: "weak fringe",
+           PHASE_WRAP: "phase wrap"}
 """The codes of ``/reason`` and their names (the run file's ``/reason`` attribute ``codes``)."""
 FIELD_EDGES_PX = (0.5, GRID_N + 0.5)
 """The moment field's outer edges in moment coordinates (x and y alike)."""
@@ -206,3 +213,28 @@ class DarkLevel:
             raise ValueError(f"dark_level has {len(self.mean)} slots a pass, the encoding "
                              f"{len(w)}: give one value per slot of its display program")
         return w
+
+
+def fringe_reasons(reason: np.ndarray, xy: np.ndarray, modulus: np.ndarray,
+                   modulus_sigma: np.ndarray) -> np.ndarray:
+    """``fourier``: the passes still VALID in ``reason`` given WEAK_FRINGE or PHASE_WRAP
+    (the module docstring) from each axis's fringe modulus |C| (m, 2) and the standard
+    deviation of |C|'s components, ``modulus_sigma`` (m, 2), in the same units (0: noise not
+    known, then only |C| > 0 is asked).
+
+    With k = BACKGROUND_SIGMAS: the phase is noise where |C| <= k·σ; a position's σ is
+    N·σ/(2π·|C|) px, so one within k of them of the field's edge may have wrapped from the
+    other side."""
+    out = np.asarray(reason, dtype=np.uint8).copy()
+    sigma = np.asarray(modulus_sigma, dtype=np.float64)
+    spread = BACKGROUND_SIGMAS * sigma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        relative = np.where(modulus > 0, spread / modulus, np.inf)
+    weak = modulus <= spread
+    lo, hi = FIELD_EDGES_PX
+    edge_px = np.minimum(xy - lo, hi - xy)
+    wrap = edge_px <= GRID_N * relative / (2 * np.pi)
+    pending = out == VALID
+    out[pending & weak.any(axis=1)] = WEAK_FRINGE
+    out[(out == VALID) & wrap.any(axis=1)] = PHASE_WRAP
+    return out

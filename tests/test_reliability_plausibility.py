@@ -78,7 +78,7 @@ def test_the_first_reason_that_applies_is_recorded():
     finite[1], lit[1:3], sat[1:4], changed[1:5] = False, False, True, True
     assert reasons(finite, lit, sat, changed, xy).tolist() == [
         VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD]
-    assert len(REASONS) == 6 and REASONS[VALID] == "valid"
+    assert len(REASONS) == 8 and REASONS[VALID] == "valid"  # 6, 7: fourier (issue 27)
 
 
 def _windows(starts, slot=45_000, p=3):

@@ -29,6 +29,22 @@ emulated or real DMD run it unchanged:
   background b added to every slot cancels, and off-state leakage ε (off mirrors passing ε of
   the light) only scales every moment by (1 − ε), which the centroid's ratio removes. Twice the
   slots: half the rate.
+- ``fourier`` (Zhang et al., Opt. Express 27(24) 35394, 2019): six single-period Fourier
+  patterns on the field, with θ_x = 2π·(x − ½)/N and θ_y = 2π·(y − ½)/N (0 at the field's
+  outer edge, 2π at the opposite one),
+
+      P_{a,φ} = [1 + cos(θ_a + φ)]/2,   φ = 0, 2π/3, 4π/3,   a = x, y
+
+  shown x0 x1 x2 y0 y1 y2 (Floyd–Steinberg, as S1–S3). For an object f, G_a = Σ f·e^{iθ_a}
+  and I_φ = m00/2 + Re(e^{iφ}·G_a)/2, so
+
+      C_a = (2I₀ − I₁ − I₂) + i·√3·(I₁ − I₂) = (3/2)·conj(G_a),    m00 = (Σ of the six)/3
+
+  (I₁ − I₂ = −(√3/2)·Im G_a with this sign of φ), and a = ½ + N·(−arg C_a mod 2π)/(2π)
+  (``controller.dsp.fourier_centroids``): the circular
+  mean of the object's phase, its centroid for an object small against the field. The
+  combine rows are (m00, Re C_x, Im C_x, Re C_y, Im C_y). The phase wraps at the field's
+  edge, where no light can lie on both sides.
 
 Each strategy is shown by the encoding ``dithered`` (Floyd–Steinberg, one binary plane per
 pattern) or ``grey`` (exact integer weights; the emulator's ideal reference). ``moments1``
@@ -48,7 +64,7 @@ from contracts import geometry as geo
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
 from contracts.patterns.moments import place_on_dmd, stucki_serpentine
 
-STRATEGY_NAMES = ("moments1", "moments2", "complementary")
+STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier")
 DEFAULT_STRATEGY = "moments1"
 STRATEGY_ENCODINGS = ("dithered", "grey")  # what moments2 and complementary are shown by
 CENTRE = (geo.GRID_N + 1) / 2  # c: u = (x − c)/h
@@ -125,6 +141,8 @@ def plan_for(name: str) -> PlaneEncoding:
         return _moments2(base)
     if strategy == "complementary":
         return _complementary(base)
+    if strategy == "fourier":
+        return _fourier(base)
     return encoding_for(base)
 
 
@@ -213,6 +231,58 @@ def _complementary(base: str) -> PlaneEncoding:
     plan = PlaneEncoding(f"complementary+{base}", stack, tuple(layout), first.scale.copy())
     # D_p = 2·M_p − top_p·M1 (S1's weight is 1 on the field): M_p = (D_p + top_p·D1)/2
     return _with_combine(plan, {p: {p: 0.5, 0: 0.5 * full[p]} for p in (1, 2)})
+
+
+FOURIER_PHASES = (0.0, 2 * np.pi / 3, 4 * np.pi / 3)
+FOURIER_GREY_LEVELS = 1 << 16
+"""``fourier+grey``: the weights as integers W·P, W = 2^16 (rounded: 8e-6 of a mirror at
+most, far below dithering's error), so the emulator's G stays integer."""
+
+
+def fourier_phases() -> tuple[np.ndarray, np.ndarray]:
+    """θ_x (cols,) and θ_y (rows,) at the field's mirror centres: 2π·(a − ½)/N, a the moment
+    coordinate. x − ½ = k/6 with k = 2·(3x) − 3 odd in 1 .. 6N − 1, so θ = 2π·k/(6N) exactly
+    in (0, 2π)."""
+    x3, y3 = geo.moment_axes_thirds()
+    kx = (2 * x3 - 3)[geo.FIELD[1]]
+    ky = (2 * y3 - 3)[geo.FIELD[0]]
+    full = 2 * geo.SUPER * geo.GRID_N
+    return 2 * np.pi * kx / full, 2 * np.pi * ky / full
+
+
+def fourier_patterns() -> np.ndarray:
+    """(6, 768, 768) float64 grey P = [1 + cos(θ + φ)]/2 on the field, x0 x1 x2 y0 y1 y2."""
+    theta_x, theta_y = fourier_phases()
+    shape = (geo.FIELD_ROWS, geo.FIELD_COLS)
+    out = [np.broadcast_to((1 + np.cos(t + phi)) / 2, shape)
+           for t in (theta_x[None, :], theta_y[:, None]) for phi in FOURIER_PHASES]
+    return np.stack(out)
+
+
+@functools.cache
+def _fourier(base: str) -> PlaneEncoding:
+    """Zhang 2019's six patterns shown by ``base`` (dithered: Floyd–Steinberg, one binary
+    plane each; grey: integer weights W·P) and its reconstruction (module docstring)."""
+    from contracts.patterns.moments import floyd_steinberg
+
+    grey = fourier_patterns()
+    if base == "grey":
+        planes = np.stack([place_on_dmd(np.rint(FOURIER_GREY_LEVELS * g).astype(np.int32))
+                           for g in grey])
+        per_unit = 1.0 / FOURIER_GREY_LEVELS
+    else:
+        planes = np.stack([place_on_dmd(floyd_steinberg(g), np.uint8) for g in grey])
+        per_unit = 1.0
+    root3 = np.sqrt(3.0)
+    combine = np.zeros((5, 6))
+    combine[0] = 1.0 / 3.0  # Σ over the three phases of P is 3/2, over all six 3
+    for axis in (0, 1):
+        s = 3 * axis
+        combine[1 + 2 * axis, s:s + 3] = (2.0, -1.0, -1.0)
+        combine[2 + 2 * axis, s:s + 3] = (0.0, root3, -root3)
+    layout = tuple(((p, 1, 1),) for p in range(6))
+    return PlaneEncoding(f"fourier+{base}", _frozen(planes), layout,
+                         _frozen(np.full(5, per_unit)), combine_matrix=_frozen(combine))
 
 
 def _with_combine(plan: PlaneEncoding, rows: dict) -> PlaneEncoding:

@@ -435,7 +435,8 @@ class Controller:
                              min_m00=c.min_m00, background=c.background, combine=c.combine,
                              centre=CENTRE if c.strategy == "moments2" else None,
                              dither_px2=dither_px2_of(c.encoding),
-                             light=_scene_light(self._sequence))
+                             light=_scene_light(self._sequence), strategy=c.strategy,
+                             dark_level=c.dark_level)
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()

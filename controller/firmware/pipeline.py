@@ -25,17 +25,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contracts.geometry import GRID_N
 from contracts.timeline import Clock, overlap_weights, time_average
 from controller.dsp import (
     StreamingMedian,
     central_from_origin,
+    fourier_centroids,
     orientation_of,
     second_moments,
     triple_centroids,
 )
 from controller.firmware.schedule import SlotSchedule
 from controller.firmware.triples import Triples
-from controller.plausibility import SceneLight, reasons
+from controller.plausibility import SceneLight, fringe_reasons, reasons
 
 
 @dataclass
@@ -114,8 +116,11 @@ class BlockDSP:
     def __init__(self, schedule: SlotSchedule, scale: np.ndarray, truth: TruthTable, *,
                  median: int = 5, min_m00: float = 0.0, background=None, combine=None,
                  centre: float | None = None, dither_px2: float = 0.0,
-                 light: SceneLight | None = None):
+                 light: SceneLight | None = None, strategy: str = "moments1",
+                 dark_level=None):
         self.schedule, self.truth = schedule, truth
+        self.strategy = str(strategy)  # fourier decodes phases; the others are ratios
+        self.dark_level = dark_level  # controller.plausibility.DarkLevel or None: the noise
         self.light = light  # the scene's light in the field (None: not known, not checked)
         self.centre = centre  # moments2: the centre of the second-order patterns (else None)
         self.dither_px2 = float(dither_px2)  # moments2 dithered: the resolution's scale
@@ -131,10 +136,19 @@ class BlockDSP:
             if background is not None:
                 readings = readings - np.asarray(background, dtype=np.float64)
             readings, background = readings @ self.combine.T, None
-        cents = triple_centroids(readings, self.scale, min_m00=self.min_m00,
-                                 background=background)
+        fringe = None
+        if self.strategy == "fourier":
+            fringe = fourier_centroids(np.asarray(readings) * self.scale, GRID_N,
+                                       min_m00=self.min_m00)
+            cents = fringe.centroids
+        else:
+            cents = triple_centroids(readings, self.scale, min_m00=self.min_m00,
+                                     background=background)
         k = len(triples.n0)
         reason = self._reasons(readings, cents, triples, k)
+        if fringe is not None:
+            reason = fringe_reasons(reason, cents.xy, fringe.modulus,
+                                    self._fringe_sigma(triples.corrected))
         valid = reason == 0
         xy = np.where(valid[:, None], cents.xy, 0.0)
         rows = np.stack([triples.start_ns.ravel(), triples.end_ns.ravel(),
@@ -153,6 +167,20 @@ class BlockDSP:
             out.truth_orientation_deg = self.truth.window_orientation(
                 triples.start_ns[:, 0], triples.end_ns[:, -1], self.centre)
         return out
+
+    def _fringe_sigma(self, slots: np.ndarray) -> np.ndarray:
+        """(k, 2) ``fourier``: the standard deviation of each fringe's components (the larger
+        of Re C and Im C) from the dark level's spread per slot and the light's shot noise
+        (c_s per count: variance c_s·(I_s − μ_s)); 0 where the dark level is not known."""
+        values = np.asarray(slots, dtype=np.float64).reshape(-1, self.combine.shape[1])
+        if self.dark_level is None:
+            return np.zeros((len(values), 2))
+        level = self.dark_level
+        light = np.clip(values - np.asarray(level.mean), 0.0, None)
+        variance = np.asarray(level.std) ** 2 + np.asarray(level.count) * light
+        rows = (self.combine[1:] * self.scale[1:, None]) ** 2  # Re C_x, Im C_x, Re C_y, Im C_y
+        sigma = np.sqrt(variance @ rows.T)
+        return np.maximum(sigma[:, 0::2], sigma[:, 1::2])
 
     def _reasons(self, readings, cents, triples: Triples, k: int) -> np.ndarray:
         """(k,) the controller.plausibility code of each pass of the block."""
