@@ -1,0 +1,161 @@
+"""issue 26: a sequence file is read alike whatever its chunk layout and filters, in one pass
+(sequences.frame_chunks), and a file whose truth leaves the moment field runs."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from sequences.frame_chunks import FrameChunks
+from sequences.renderer import render
+from sequences.scene import parse_scene
+from sequences.sequence_file import (
+    SequenceFileError,
+    read_sequence,
+    repack_sequence,
+)
+
+SCENE = """
+[sequence]
+frames = 300
+frame_period_us = 45
+encoding = "{encoding}"
+
+[[objects]]
+shape = "disk"
+radius_px = 7
+
+[objects.trajectory]
+kind = "circle"
+center_px = [128.5, 128.5]
+radius_px = 40
+period_us = 9000
+"""
+
+LAYOUTS = {
+    "one frame per chunk, gzip": dict(chunks=(1, 768, None), compression="gzip"),
+    "several frames per chunk, gzip + shuffle + fletcher32": dict(
+        chunks=(7, 768, None), compression="gzip", shuffle=True, fletcher32=True),
+    "row bands of several frames": dict(chunks=(4, 100, None), compression="gzip"),
+    "part-width chunks": dict(chunks=(2, 64, 40), compression="gzip"),
+    "uncompressed chunks": dict(chunks=(1, 768, None)),
+    "contiguous": dict(),
+    "lzf (read through h5py)": dict(chunks=(3, 768, None), compression="lzf"),
+}
+
+
+@pytest.fixture(scope="module", params=["binary", "uint8"])
+def rendered(request):
+    return render(parse_scene(SCENE.format(encoding=request.param), "circle.toml"))
+
+
+def _plain(path, seq, layout, *, truth=None):
+    """``seq``'s frames as another tool writes them with h5py, /truth optional."""
+    opts = dict(layout)
+    if "chunks" in opts:
+        c = opts["chunks"]
+        opts["chunks"] = (c[0], c[1], c[2] or seq.frames.shape[2])
+    with h5py.File(path, "w") as f:
+        f.attrs["format"] = "dmdbench.sequence"
+        f.attrs["format_version"] = 1
+        f.attrs["frame_period_ns"] = seq.frame_period_ns
+        ds = f.create_dataset("frames", data=np.asarray(seq.frames), **opts)
+        ds.attrs["packing"] = seq.packing
+        if truth is not None:
+            f["truth/centroid_grid"] = truth
+    return path
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_every_layout_reads_as_the_rendered_scene(rendered, tmp_path, layout):
+    seq = read_sequence(_plain(tmp_path / "plain.h5", rendered, LAYOUTS[layout]))
+    np.testing.assert_array_equal(np.asarray(seq.frames), np.asarray(rendered.frames))
+    np.testing.assert_array_equal(seq.bbox, rendered.bbox)
+    np.testing.assert_array_equal(seq.truth_centroid_grid, rendered.truth_centroid_grid)
+    np.testing.assert_array_equal(seq.truth_second_moments, rendered.truth_second_moments)
+    np.testing.assert_array_equal(seq.field_light, rendered.field_light)
+
+
+def test_a_plain_file_runs_bit_for_bit_as_its_scene(rendered, tmp_path):
+    from dmdbench.workflows.run import run_with_controller
+
+    plain = read_sequence(_plain(tmp_path / "p.h5", rendered, LAYOUTS["one frame per chunk, "
+                                                                       "gzip"]))
+    a, b = run_with_controller(rendered, 45), run_with_controller(plain, 45)
+    np.testing.assert_array_equal(a.intensities, b.intensities)
+    np.testing.assert_array_equal(a.centroid, b.centroid)
+
+
+def test_repack_writes_the_band_layout_with_the_same_content(rendered, tmp_path):
+    source = _plain(tmp_path / "p.h5", rendered, LAYOUTS["several frames per chunk, gzip + "
+                                                         "shuffle + fletcher32"])
+    out = repack_sequence(source, tmp_path / "r.h5")
+    with h5py.File(out) as f:
+        assert f["frames"].chunks == (1, 32, rendered.frames.shape[2])
+        assert f["frames"].id.get_num_chunks() < len(rendered) * 768 // 32  # dark bands unstored
+    np.testing.assert_array_equal(np.asarray(read_sequence(out).frames),
+                                  np.asarray(rendered.frames))
+    with pytest.raises(ValueError, match="another path"):
+        repack_sequence(out, out, force=True)
+
+
+def test_a_damaged_chunk_is_named_not_misread(rendered, tmp_path):
+    path = _plain(tmp_path / "d.h5", rendered, LAYOUTS["several frames per chunk, gzip + "
+                                                       "shuffle + fletcher32"])
+    with h5py.File(path) as f:
+        info = f["frames"].id.get_chunk_info(3)
+    with open(path, "r+b") as fh:  # flip one byte inside a stored chunk
+        fh.seek(info.byte_offset + info.size // 2)
+        byte = fh.read(1)
+        fh.seek(info.byte_offset + info.size // 2)
+        fh.write(bytes([byte[0] ^ 0x55]))
+    with pytest.raises(SequenceFileError, match="/frames: cannot be decoded"):
+        read_sequence(path)
+
+
+def test_a_non_zero_fill_value_reads_as_light(tmp_path):
+    with h5py.File(tmp_path / "f.h5", "w") as f:
+        ds = f.create_dataset("frames", shape=(4, 768, 128), dtype=np.uint8,
+                              chunks=(1, 768, 128), fillvalue=1, compression="gzip")
+        ds[0] = 0
+    np.testing.assert_array_equal(FrameChunks(tmp_path / "f.h5").read(0, 4)[:, 5, 3],
+                                  [0, 1, 1, 1])
+
+
+def test_an_object_leaving_the_field_runs_with_its_own_truth(tmp_path, capsys):
+    """A disk moving off the field's right edge, the file's truth over the whole object."""
+    from dmdbench.cli import main as cli
+
+    frames = 600
+    text = f"""
+[sequence]
+frames = {frames}
+frame_period_us = 45
+
+[[objects]]
+shape = "disk"
+radius_px = 6
+
+[objects.trajectory]
+kind = "linear"
+start_px = [230, 128.5]
+velocity_px_per_ms = [1.5, 0]
+"""
+    seq = render(parse_scene(text, "leaving.toml"))
+    t_ms = (np.arange(frames) + 0.5) * 0.045
+    whole = np.stack([230 + 1.5 * t_ms, np.full(frames, 128.5)], axis=1)  # the object's own
+    path = _plain(tmp_path / "leaving.h5", seq, LAYOUTS["one frame per chunk, gzip"],
+                  truth=whole)
+    read = read_sequence(path)  # no refusal: its truth is its own
+    np.testing.assert_array_equal(read.truth_centroid_grid, whole)
+    out = tmp_path / "run.h5"
+    assert cli(["run", "--sequence", str(path), "--pattern-time-us", "45", "-o", str(out)]) == 0
+    line = capsys.readouterr().out
+    with h5py.File(out) as f:
+        outside = ~f["truth_valid"][()]
+        truth = f["truth"][()]
+    assert outside.any() and not outside.all()
+    assert np.all(truth[outside, 0] > 256.5)  # kept as the file's truth, flagged
+    assert f"{int(outside.sum())} with truth outside the field" in line
+    assert "RMSE r = none" not in line
