@@ -125,9 +125,9 @@ def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
 def test_workflows_take_a_loaded_config_not_a_name(fig5_head):
     """A config is loaded once, where it enters (bench.config.load_config): the workflows
     refuse a preset name rather than load it again."""
-    from dmdbench.fidelity import effects_report
     from dmdbench.hardware import open_hardware
     from dmdbench.workflows import tradeoff
+    from dmdbench.workflows.fidelity import effects_report
 
     calls = [lambda: run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper"),
              lambda: tradeoff.sweep(fig5_head, (45.0,), ("dithered",), (None,), config="paper"),

@@ -11,8 +11,8 @@ import pytest
 from bench.config import load_config
 from contracts.patterns.bitplanes import encoding_for
 from dmdbench.cli import build_parser
-from dmdbench.fidelity import effects_report, fidelity_report
 from dmdbench.workflows import tradeoff
+from dmdbench.workflows.fidelity import effects_report, fidelity_report
 from sequences.sequence_file import load_sequence
 from tests import oracle
 from tests.oracle import direct_run

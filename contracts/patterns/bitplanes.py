@@ -34,6 +34,7 @@ import numpy as np
 from contracts import geometry as geo
 from contracts.limits import DLP7000_MIN_PLANE_NS, MAX_BITS
 from contracts.patterns.moments import PatternSet, moment_patterns
+from contracts.units import us_to_ns
 
 ENCODING_NAMES = ("dithered", "grey", "bitplanes:k", "bitplanes-equal:k")
 
@@ -158,6 +159,11 @@ def encoding_for(name: str, pattern_set: PatternSet | None = None) -> PlaneEncod
     if kind in ("dithered", "grey"):
         return single_plane_encoding(kind, pattern_set)
     return bitplane_encoding(bits, kind == "bitplanes-equal", pattern_set)
+
+
+def plane_time_ns(plane_time_us: float) -> int:
+    """µs → whole ns, refused below the DLP7000's 44 µs binary minimum."""
+    return check_plane_time(us_to_ns(plane_time_us, "pattern time"))
 
 
 def check_plane_time(plane_time_ns: int) -> int:

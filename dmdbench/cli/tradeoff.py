@@ -95,7 +95,7 @@ def _sweep_and_write(args, out) -> int:
                        corrections=arguments.corrections(args),
                        **arguments.median_options(args))
     if args.fidelity:
-        from dmdbench.fidelity import fidelity_report
+        from dmdbench.workflows.fidelity import fidelity_report
 
         report["fidelity"] = fidelity_report(seq, median=args.median or DEFAULT_MEDIAN,
                                              backend=args.backend,

@@ -217,7 +217,7 @@ def _length(table: Table, key: str) -> int:
 def _pattern_times(table: Table) -> tuple[float, ...]:
     """pattern_times_us, each a plane time the DMD can show; two that are the same whole ns
     are one time given twice."""
-    from dmdbench.workflows.tradeoff import plane_time_ns
+    from contracts.patterns.bitplanes import plane_time_ns
 
     times = _numbers(table, "pattern_times_us", SweepSpec.pattern_times_us, Number(gt=0),
                      unique=False)
@@ -416,9 +416,9 @@ DIGESTS = ("sequence_sha256", "config_sha256")
 
 
 def tasks_for(spec: SweepSpec, configs: dict, backend: str = "opencl") -> list[dict]:
-    """One task per point: its parameters, where its sequence is (a worker loads it once), its
-    bench config (``configs``: name -> BenchConfig loaded at the edge; ideal -> None) and the
-    digests of both (``DIGESTS``)."""
+    """One task per point: its parameters and key, where its sequence is (a worker loads it
+    once), its bench config (``configs``: name -> BenchConfig loaded at the edge; ideal -> None)
+    and the digests of both (``DIGESTS``)."""
     from bench.config import given_config
 
     loaded, config_sha = {}, {}
@@ -428,10 +428,16 @@ def tasks_for(spec: SweepSpec, configs: dict, backend: str = "opencl") -> list[d
         config_sha[name] = config_digest(loaded[name])
     paths = {name: spec.resolve(name) for name in spec.sequences}
     sequence_sha = {name: sequence_digest(path) for name, path in paths.items()}
-    return [{"params": p, "sequence_path": paths[p["sequence"]],
+    return [{"params": p, "key": point_key(p), "sequence_path": paths[p["sequence"]],
              "config": loaded[p["config"]], "backend": backend,
              "sequence_sha256": sequence_sha[p["sequence"]],
              "config_sha256": config_sha[p["config"]]} for p in spec.points()]
+
+
+def task_key(task: dict) -> str:
+    """The point key of a task (computed once, by ``tasks_for``: a sweep of 10^6 points would
+    hash its parameters again at every write of the results)."""
+    return task.get("key") or point_key(task["params"])
 
 
 def sequence_digest(name_or_path: str) -> str:
@@ -733,7 +739,7 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
     def submit_next() -> None:
         task = next(pending, None)
         if task is not None:
-            key = f"dmdbench-point-{point_key(task['params'])}"
+            key = f"dmdbench-point-{task_key(task)}"
             given[key] = task
             live[key] = client.submit(fn, task, key=key, retries=0)
             running.add(live[key])
@@ -796,7 +802,7 @@ def resumed_rows(journal: Journal, tasks: list[dict], say) -> dict[str, dict]:
     """The journal's good rows of the spec's points made from the inputs the points have now
     (the same digests); says which lines are not good rows and which points' inputs changed
     (those are computed again)."""
-    wanted = {point_key(t["params"]): t for t in tasks}
+    wanted = {task_key(t): t for t in tasks}
     rows, problems = journal.rows(wanted)
     for line in problems[:MAX_SAID]:
         say(f"{line}; row skipped (a point without a good row is computed again)")
@@ -822,7 +828,7 @@ MAX_SAID = 10
 
 
 def _to_compute(task: dict, rows: dict) -> bool:
-    row = rows.get(point_key(task["params"]))
+    row = rows.get(task_key(task))
     return row is None or bool(row.get("error"))  # failed points are tried again
 
 
@@ -873,7 +879,7 @@ def _stderr_line(line: str) -> None:
 
 def _ordered(tasks: list[dict], rows: dict) -> list[dict]:
     """The rows there are, in the spec's product order."""
-    keys = (point_key(t["params"]) for t in tasks)
+    keys = (task_key(t) for t in tasks)
     return [rows[k] for k in keys if k in rows]
 
 
@@ -943,7 +949,7 @@ def write_results(spec: SweepSpec, rows: list[dict], out: Path) -> Path:
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["spec"] = spec.text
-        f.attrs["points_total"] = len(spec.points())
+        f.attrs["points_total"] = spec.size
         group = f.create_group("points")
         for col in COLUMNS:
             values = [r.get(col) for r in flats]

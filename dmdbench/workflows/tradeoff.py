@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from contracts.files import refuse_busy_folder, refuse_existing, refuse_non_folder
+from contracts.patterns.bitplanes import plane_time_ns
 from dmdbench.metrics import MISSING as MISSING_MARK
 from dmdbench.metrics import figure_text, is_figure, missing_reason
 from dmdbench.output_files import to_json, write_json
@@ -74,14 +75,6 @@ class Point:
     plane_time_us: float
     photons: float | None
     gate_delay_us: float = 0.0
-
-
-def plane_time_ns(plane_time_us: float) -> int:
-    """µs → whole ns, refused below the DLP7000's 44 µs binary minimum."""
-    from contracts.patterns.bitplanes import check_plane_time
-    from contracts.units import us_to_ns
-
-    return check_plane_time(us_to_ns(plane_time_us, "pattern time"))
 
 
 def inner_for(sequence, encoding: PlaneEncoding, backend: str = "opencl") -> np.ndarray:
@@ -659,7 +652,7 @@ def format_report(report: dict, out: Path | None) -> str:
                      f"{figure_text(None, width=10)}  no point with a figure (below)")
     lines += unfigured_lines(report)
     if "fidelity" in report:
-        from dmdbench.fidelity import format_fidelity
+        from dmdbench.workflows.fidelity import format_fidelity
 
         lines += ["", format_fidelity(report["fidelity"])]
     lines += crossover_lines(report)

@@ -36,12 +36,16 @@ import numpy as np
 
 from bench.compute import InnerProducts
 from bench.instruments.world import EmulatedWorld
-from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, single_plane_encoding
+from contracts.patterns.bitplanes import (
+    PlaneEncoding,
+    encoding_for,
+    plane_time_ns,
+    single_plane_encoding,
+)
 from dmdbench import DEFAULT_MEDIAN
 from dmdbench.hardware import open_hardware
 from dmdbench.metrics import figure_text
 from dmdbench.workflows.run import run_with_controller
-from dmdbench.workflows.tradeoff import plane_time_ns
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 _CHUNK_FRAMES = 128
