@@ -9,7 +9,17 @@ so its peak RSS is its own, read from os.wait4's rusage):
   experiment (66 600 frames, 3 s of bench, 22 200 centroids);
 - ``scene-N`` for N = 1609, 22200, 222000: exp2's scene with N frames, rendered;
 - ``file-N``: the same N frames written to a sequence file first (``dmdbench author``, timed
-  apart as author_s, in its own subprocess too) and read from it.
+  apart as author_s, in its own subprocess too) and read from it;
+- files written by other tools (issue 26), the same N frames written with plain h5py (timed
+  apart as write_s): ``h5py1-N`` one frame per gzip chunk (h5py's default level 4),
+  ``h5py16-N`` 16 frames per gzip chunk, ``raw-N`` one frame per uncompressed chunk; and
+  ``video-N``: the field's 768 × 768 mirrors averaged to 256 × 256 grey pixels, written as an
+  H.264 video (imageio-ffmpeg, crf 10) and imported (``dmdbench import --binarize
+  threshold:128``, timed apart as import_s).
+
+``--scene circle`` takes a 10 px disk on a slow circle (radius 60 px, one turn in 3 s) instead
+of exp2's turning bar (the file case of issue 26's "must show": ``--scene circle --cases
+scene-66600,h5py1-66600``).
 
 For each case: ``wall_s``, ``cpu_s`` (user + system of the subprocess: on a shared machine
 the wall time also counts other people's work), ``bench_s`` (frames × 45 µs, the bench time
@@ -18,8 +28,11 @@ emulated), ``realtime_factor`` = bench_s / wall_s (>= 1: as fast as the bench it
 
 What it timed is checked (``checks``; exit status 1 and a line on stderr for each failure):
 every run file reads back complete with exactly the triples the schedule gives (N // 3 at
-45 µs patterns on 45 µs frames, whole passes only), every centroid valid; and a file case
-gives the same intensities and centroids as its scene case, bit for bit. The targets (exp2
+45 µs patterns on 45 µs frames, whole passes only), every centroid valid; a file case
+(file, h5py1, h5py16, raw) gives the same intensities and centroids as its scene case, bit
+for bit; a video case's tracking RMSE is within 0.5 px of its scene case's (its frames went
+through a codec and a threshold). Each file case reports ``cpu_ratio_to_scene`` and
+``wall_ratio_to_scene`` (its scene case measured in the same run). The targets (exp2
 <= 3 s wall and >= real time, peak RSS < 1 GiB) are reported, not checked: they depend on the
 machine and its load.
 """
@@ -48,6 +61,28 @@ FRAME_PERIOD_NS = 45_000
 SIZES = (1609, 22200, 222000)
 CASES = ("exp2", *(f"{kind}-{n}" for n in SIZES for kind in ("scene", "file")))
 EXP2 = ROOT / "sequences" / "presets" / "exp2.toml"
+CIRCLE = """# a 10 px disk on a slow circle (one turn in 3 s)
+[sequence]
+frames = 66600
+frame_period_us = 45
+encoding = "binary"
+
+[[objects]]
+shape = "disk"
+radius_px = 10
+
+[objects.trajectory]
+kind = "circle"
+center_px = [128.5, 128.5]
+radius_px = 60
+period_us = 3000000
+"""
+PLAIN = {"h5py1": dict(chunks=1, compression="gzip"), "h5py16": dict(chunks=16,
+                                                                     compression="gzip"),
+         "raw": dict(chunks=1, compression=None)}
+"""Files as another tool writes them with h5py: frames per chunk and compression."""
+FILE_KINDS = ("file", *PLAIN)
+VIDEO_RMSE_TOLERANCE_PX = 0.5
 RSS_LIMIT_MB = 1024.0
 WALL_TARGET_S = 3.0
 
@@ -69,19 +104,82 @@ def _measured(argv: list[str]) -> dict:
             "rc": proc.returncode, "stdout": texts[0], "stderr": texts[1]}
 
 
-def _scene_file(frames: int, directory: Path) -> Path:
-    """exp2's scene with ``frames`` frames."""
-    text = re.sub(r"(?m)^frames = \d+$", f"frames = {frames}", EXP2.read_text())
-    path = directory / f"bar-{frames}.toml"
+def _scene_file(frames: int, directory: Path, scene: str = "exp2") -> Path:
+    """exp2's scene (or CIRCLE) with ``frames`` frames."""
+    base = EXP2.read_text() if scene == "exp2" else CIRCLE
+    text = re.sub(r"(?m)^frames = \d+$", f"frames = {frames}", base)
+    path = directory / f"{scene}-{frames}.toml"
     path.write_text(text)
     return path
+
+
+def _write_plain(scene_path: Path, out: Path, chunks: int, compression) -> None:
+    """The scene's frames as a plain h5py user writes them (frames, packing, period, truth)."""
+    import h5py
+
+    from sequences.renderer import render
+
+    seq = render(scene_path)
+    with h5py.File(out, "w") as f:
+        f.attrs["format"] = "dmdbench.sequence"
+        f.attrs["format_version"] = 1
+        f.attrs["frame_period_ns"] = seq.frame_period_ns
+        ds = f.create_dataset("frames", shape=seq.frames.shape, dtype=np.uint8,
+                              chunks=(chunks, *seq.frames.shape[1:]), compression=compression)
+        ds.attrs["packing"] = seq.packing
+        for k0, block in seq.frames.chunks():
+            ds[k0:k0 + len(block)] = block
+        f["truth/centroid_grid"] = seq.truth_centroid_grid
+
+
+def _write_video(scene_path: Path, out: Path) -> None:
+    """The scene's moment field as a 256 × 256 grey H.264 video (3 × 3 mirrors a pixel)."""
+    import imageio
+
+    from contracts import geometry
+    from sequences.renderer import render
+
+    seq = render(scene_path)
+    rows, cols = geometry.FIELD
+    with imageio.get_writer(out, format="FFMPEG", fps=1000, codec="libx264",
+                            macro_block_size=1, output_params=["-crf", "10"]) as video:
+        for _, block in seq.frames.chunks():
+            lit = geometry.unpack_binary(block)[:, rows, cols].astype(np.float32)
+            grey = lit.reshape(len(block), 256, 3, 256, 3).mean(axis=(2, 4)) * 255
+            for frame in np.rint(grey).astype(np.uint8):
+                video.append_data(frame)
+
+
+def _prepare(kind: str, frames: int, directory: Path, scene: str) -> tuple[str, dict]:
+    """The --sequence of a case and what making it cost (author_s, write_s or import_s)."""
+    scene_path = _scene_file(frames, directory, scene)
+    if kind == "scene":
+        return str(scene_path), {}
+    seq_file = directory / f"{scene}-{kind}-{frames}.h5"
+    if kind == "file":
+        made = _measured(_dmdbench("author", str(scene_path), "-o", str(seq_file), "--force"))
+        return str(seq_file), {"author_s": made["wall_s"],
+                               "author_peak_rss_mb": made["peak_rss_mb"], "rc": made["rc"],
+                               "stderr": made["stderr"]}
+    t0 = time.perf_counter()
+    if kind in PLAIN:
+        _write_plain(scene_path, seq_file, PLAIN[kind]["chunks"], PLAIN[kind]["compression"])
+        return str(seq_file), {"write_s": round(time.perf_counter() - t0, 3)}
+    video = directory / f"{scene}-{frames}.mp4"
+    _write_video(scene_path, video)
+    made = _measured(_dmdbench("import", str(video), "-o", str(seq_file), "--force",
+                               "--binarize", "threshold:128"))
+    return str(seq_file), {"write_s": round(time.perf_counter() - t0, 3),
+                           "import_s": made["wall_s"], "import_cpu_s": made["cpu_s"],
+                           "import_peak_rss_mb": made["peak_rss_mb"], "rc": made["rc"],
+                           "stderr": made["stderr"]}
 
 
 def _dmdbench(*args: str) -> list[str]:
     return [sys.executable, "-m", "dmdbench.cli", *args]
 
 
-def _case(name: str, directory: Path) -> dict:
+def _case(name: str, directory: Path, scene: str = "exp2") -> dict:
     """Run one case; its measurements, its frames and its run file."""
     kind, _, size = name.partition("-")
     frames = 66_600 if kind == "exp2" else int(size)
@@ -89,15 +187,12 @@ def _case(name: str, directory: Path) -> dict:
     if kind == "exp2":
         sequence = "exp2"
     else:
-        sequence = str(_scene_file(frames, directory))
-        if kind == "file":
-            seq_file = directory / f"bar-{frames}.h5"
-            authored = _measured(_dmdbench("author", sequence, "-o", str(seq_file), "--force"))
-            result.update(author_s=authored["wall_s"], author_peak_rss_mb=authored["peak_rss_mb"])
-            if authored["rc"]:
-                result["error"] = authored["stderr"].strip().splitlines()[-1:]
-                return result
-            sequence = str(seq_file)
+        sequence, made = _prepare(kind, frames, directory, scene)
+        rc, stderr = made.pop("rc", 0), made.pop("stderr", "")
+        result.update(made)
+        if rc:
+            result["error"] = stderr.strip().splitlines()[-1:]
+            return result
     run = directory / f"run-{name}.h5"
     measured = _measured(_dmdbench("run", "--sequence", sequence, "--pattern-time-us",
                                    str(PATTERN_TIME_US), "-o", str(run), "--force"))
@@ -108,6 +203,11 @@ def _case(name: str, directory: Path) -> dict:
     if measured["rc"]:
         result["error"] = measured["stderr"].strip().splitlines()[-1:]
     return result
+
+
+def _scene_twin(name: str) -> str | None:
+    kind, _, size = name.partition("-")
+    return f"scene-{size}" if kind in (*FILE_KINDS, "video") else None
 
 
 def _check(results: list[dict]) -> list[str]:
@@ -129,12 +229,33 @@ def _check(results: list[dict]) -> list[str]:
             failures.append(f"{r['case']}: {int((~run.valid).sum())} invalid centroids")
         r["centroids"] = got
         streams[r["case"]] = (run.intensities, run.centroid)
+    by = {r["case"]: r for r in results if "error" not in r}
     for name, (intensities, centroid) in streams.items():
-        twin = streams.get(name.replace("file-", "scene-")) if name.startswith("file-") else None
-        if twin is not None and not (np.array_equal(intensities, twin[0])
-                                     and np.array_equal(centroid, twin[1])):
+        twin_name = _scene_twin(name)
+        twin = streams.get(twin_name) if twin_name else None
+        if twin is None:
+            continue
+        by[name]["cpu_ratio_to_scene"] = round(by[name]["cpu_s"] / by[twin_name]["cpu_s"], 2)
+        by[name]["wall_ratio_to_scene"] = round(by[name]["wall_s"] / by[twin_name]["wall_s"], 2)
+        if name.startswith("video-"):
+            got, want = _tracking_rmse(by[name]["run_file"]), _tracking_rmse(
+                by[twin_name]["run_file"])
+            by[name]["rmse_px"], by[twin_name]["rmse_px"] = round(got, 3), round(want, 3)
+            if not abs(got - want) <= VIDEO_RMSE_TOLERANCE_PX:
+                failures.append(f"{name}: tracking RMSE {got:.3f} px, the scene's {want:.3f}")
+        elif not (np.array_equal(intensities, twin[0]) and np.array_equal(centroid, twin[1])):
             failures.append(f"{name}: intensities or centroids differ from the rendered scene's")
     return failures
+
+
+def _tracking_rmse(run_file: str) -> float:
+    """(a) of a run file's raw centroids against its own /truth windows' frames: the mean
+    radial error of the valid centroids against the window truth (what the run printed is
+    not kept; this is the window figure, enough to compare two runs of one motion)."""
+    run = read_run(run_file, load_patterns=False)
+    ok = run.valid & run.truth_valid
+    d = run.centroid[ok] - run.truth[ok]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
 def _targets(results: list[dict]) -> dict:
@@ -158,8 +279,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="print JSON (default: a table)")
     parser.add_argument("--cases", default=",".join(CASES),
                         help=f"comma-separated, of {', '.join(CASES)} (also file-66600, "
-                             "scene-N for any N)")
+                             "scene-N, h5py1-N, h5py16-N, raw-N, video-N for any N)")
     parser.add_argument("--keep", type=Path, help="keep the sequence and run files here")
+    parser.add_argument("--scene", choices=("exp2", "circle"), default="exp2",
+                        help="the motion of the scene and file cases (default exp2's bar)")
     args = parser.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     with tempfile.TemporaryDirectory() as tmp:
@@ -167,7 +290,7 @@ def main(argv=None) -> int:
         directory.mkdir(parents=True, exist_ok=True)
         results = []
         for name in cases:
-            results.append(_case(name, directory))
+            results.append(_case(name, directory, args.scene))
             print(f"{name}: {results[-1].get('wall_s')} s", file=sys.stderr)
         failures = _check(results)
     for r in results:
