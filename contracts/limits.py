@@ -120,8 +120,9 @@ MAX_TOML_DEPTH = 32
 
 MAX_SWEEP_POINTS = 10**6
 """Most points one sweep spec may have (the product of its lists' lengths, checked from the
-lengths before the product is built): the client holds every point's task and row (~3 KB a
-point as Python objects), and 10^6 points of ~15 ms each are already 4 CPU-hours."""
+lengths before the product is built): the client holds every point's task and row, ~4.2 KB a
+point as Python objects (docs/sweep.md), so ~4 GB at the bound; and 10^6 points of ~15 ms each
+are already 4 CPU-hours."""
 MAX_JOURNAL_LINE_BYTES = 1 << 20
 """Longest line of a sweep's journal (points.jsonl) read back (a row is ~500 bytes)."""
 SCHEDULER_CONNECT_S = 30.0
