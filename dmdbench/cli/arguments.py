@@ -268,17 +268,10 @@ def run_settings(args):
     the same words give the same run. Options a command does not have take the defaults."""
     from controller.settings import RunSettings
 
-    tau = getattr(args, "detector_tau_ns", None)
-    given = {"strategy": getattr(args, "strategy", None),
-             "encoding": getattr(args, "encoding", None),
-             "median": getattr(args, "median", None),
-             "median_us": getattr(args, "median_us", None),
-             "gate_delay_us": getattr(args, "gate_delay_us", None),
-             "pattern_phase_ns": getattr(args, "pattern_phase_ns", None),
-             "sample_period_ns": getattr(args, "sample_period_ns", None),
-             "background": getattr(args, "background", None),
-             "background_passes": getattr(args, "background_passes", None),
-             "deconvolve_tau_us": tau if tau in (None, "auto") else tau / 1000}
+    given = {k: v for k, v in vars(args).items()
+             if k in RunSettings.__dataclass_fields__ and v is not None}
+    tau = vars(args).get("detector_tau_ns")  # --deconvolve-tau-us, parsed to ns
+    given["deconvolve_tau_us"] = tau if tau in (None, "auto") else tau / 1000
     return RunSettings(**{k: v for k, v in given.items() if v is not None})
 
 
