@@ -343,6 +343,8 @@ def refuse_busy_folder(folder) -> None:
         return  # no lock there: nobody holds it (claim_folder says why if it cannot take it)
     try:
         if stat.S_ISREG(os.fstat(fd).st_mode):
+            # flock has no query: this shared lock is held for an instant, so a claim taken in
+            # that instant is refused (never the reverse: two writers never both go on)
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
         raise _folder_busy(Path(folder)) from None
