@@ -941,3 +941,63 @@ def sweep_figure(summary: list[dict], ax=None) -> Figure:
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
     return fig
+
+
+# --- the methods on one bench (dmdbench compare --strategy a,b,c) --------------------------
+
+
+def methods_figure(rows, ax=None, *, title: str = "") -> Figure:
+    """Tracking RMSE r against centroid rate, one mark per method (and pattern time).
+
+    A dot: the raw centroids; a ring: the filtered ones, joined by a thin line (a dot in its
+    ring where the run had no filter). Colour =
+    the strategy (the Dark2 palette: a method is not a rate); each mark labelled with its
+    strategy and pattern time; log-log axes. Rows without an error figure are left out.
+
+    Parameters
+    ----------
+    rows : list of dict
+        ``dmdbench.workflows.compare.compare_methods``' ``methods`` rows (``strategy``,
+        ``pattern_time_us``, ``centroid_rate_hz``, ``rmse_raw_px``, ``rmse_px``).
+    ax : Axes, optional
+        None: a new Figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if ax is None:
+        fig = _new_figure(7.5, 5.2)
+        ax = fig.subplots()
+    else:
+        ax = _given_axes(ax, 1, "methods_figure")[0]
+        fig = _root_figure(ax)
+    ax.set_title(title, fontsize=10)
+    shown = [r for r in rows if _finite(r.get("centroid_rate_hz"))
+             and (_finite(r.get("rmse_raw_px")) or _finite(r.get("rmse_px")))]
+    if not shown:
+        _say(ax, "no method gave an error figure: the table says why")
+        return fig
+    names = list(dict.fromkeys(r["strategy"] for r in shown))
+    color = {n: _DARK2[i % len(_DARK2)] for i, n in enumerate(names)}
+    for r in shown:
+        c, rate = color[r["strategy"]], r["centroid_rate_hz"]
+        raw, filt = r.get("rmse_raw_px"), r.get("rmse_px")
+        if _finite(raw) and _finite(filt):
+            ax.plot([rate, rate], [raw, filt], color=c, lw=0.8, alpha=0.6)
+        if _finite(filt):  # a ring around the raw dot where the filter changed nothing
+            ax.plot(rate, filt, "o", mfc="none", mec=c, mew=1.6, ms=11)
+        if _finite(raw):
+            ax.plot(rate, raw, "o", color=c, ms=6)
+        ax.annotate(f"{r['strategy']} {r['pattern_time_us']:g} µs", (rate, raw if _finite(raw)
+                    else filt), textcoords="offset points", xytext=(7, 4), fontsize=8, color=c)
+    _log_axes(ax)
+    ax.set_xlabel("centroid rate (Hz): one centroid per pass of the strategy's patterns")
+    ax.set_ylabel("tracking RMSE r (moment-grid px)")
+    ax.grid(alpha=0.3, which="both")
+    handles = [Line2D([], [], marker="o", ls="", color=color[n], label=n) for n in names]
+    handles += [Line2D([], [], marker="o", ls="", color="grey", ms=6, label="raw centroids"),
+                Line2D([], [], marker="o", ls="", mfc="none", mec="grey", ms=11, mew=1.6,
+                       label="median-filtered")]
+    ax.legend(handles=handles, fontsize=8, loc="best")
+    return fig

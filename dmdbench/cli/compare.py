@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from dmdbench.cli import arguments
@@ -15,7 +16,7 @@ def add_parser(sub) -> None:
     arguments.add_pattern_time(p, default=DEFAULT_PATTERN_TIMES_US, several=True,
                                help="DMD 2 pattern times in µs (>= 44; default 45 166: ~7400 "
                                     "and ~2000 Hz)")
-    arguments.add_strategy(p)
+    arguments.add_strategy(p, several=True)  # several: a comparison of methods
     arguments.add_hardware(p)
     arguments.add_config(p)
     arguments.add_corrections(p)
@@ -28,7 +29,12 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    """Load the sequence once, run every rate, write the outputs, print the table (or JSON)."""
+    """Load the sequence once, run every rate, write the outputs, print the table (or JSON).
+    Several strategies (``--strategy a,b``): a comparison of methods (``main_methods``)."""
+    strategies = tuple(args.strategy)
+    args = argparse.Namespace(**{**vars(args), "strategy": strategies[0]})
+    if len(strategies) > 1:
+        return main_methods(args, strategies)
     from dmdbench import progress
     from dmdbench.output_files import to_json
     from dmdbench.workflows.compare import (
@@ -86,3 +92,36 @@ def _setup_line(report: dict) -> str:
         if c.get("detector_tau_ns"):
             text += f" (τ {c['detector_tau_ns'] / 1000:.3f} µs)"
     return text
+
+
+def main_methods(args, strategies) -> int:
+    """Each strategy at each pattern time on the same sequence, bench config and seed
+    (dmdbench.workflows.compare.compare_methods): the table of methods, the files."""
+    from dmdbench import progress
+    from dmdbench.output_files import to_json
+    from dmdbench.workflows.compare import (
+        compare_methods,
+        format_methods_table,
+        methods_output_paths,
+        methods_preflight,
+    )
+    from sequences.sequence_file import load_sequence
+
+    methods_preflight(args.output, strategies, args.pattern_time_us, args.force)
+    config = arguments.bench_config(args)
+    seq = load_sequence(args.sequence)
+    slots = len(strategies) * sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
+    with progress.bar(slots, "compare", "slot") as bar:
+        report = compare_methods(seq, strategies, args.pattern_time_us, args.output,
+                                 settings=arguments.run_settings(args), hardware=args.hardware,
+                                 config=config, force=args.force, seed=arguments.seed(args),
+                                 progress=bar.update)
+    if args.json:
+        print(to_json(report))
+        return _without_error(args.output, report)
+    print(format_methods_table(report))
+    print(_setup_line(report))
+    names = ", ".join(p.name for p in methods_output_paths(args.output, strategies,
+                                                            args.pattern_time_us))
+    print(f"\n{args.output}: {names}")
+    return _without_error(args.output, report)

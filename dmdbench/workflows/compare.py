@@ -347,3 +347,151 @@ def _check_times(pattern_times_us) -> None:
         check_plane_time(us_to_ns(t, "--pattern-time-us"))
     if len(set(map(float, pattern_times_us))) != len(pattern_times_us):
         raise ValueError(f"--pattern-time-us: repeated times {list(pattern_times_us)}")
+
+
+# --- several strategies: the methods on one bench (issue 27) -------------------------------
+
+METHODS_FIGURE = "methods.png"  # error against centroid rate, one mark per method
+
+
+def method_run_name(strategy: str, pattern_time_us: float) -> str:
+    """run_fourier_45us.h5: a strategy's run file in a comparison of methods."""
+    return f"run_{strategy}_{float(pattern_time_us):g}us.h5"
+
+
+def methods_output_paths(out, strategies, pattern_times_us) -> list[Path]:
+    """Every file a comparison of methods writes into ``out``."""
+    out = Path(out)
+    runs = [out / method_run_name(s, t) for s in strategies for t in pattern_times_us]
+    return runs + [out / SUMMARY, out / METHODS_FIGURE]
+
+
+def check_strategies(strategies) -> tuple[str, ...]:
+    """The strategies of a comparison of methods, each checked, none repeated."""
+    from contracts.patterns.strategies import check_strategy
+
+    names = tuple(check_strategy(s) for s in strategies)
+    if not names:
+        raise ValueError("--strategy: give at least one pattern strategy")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--strategy: repeated strategies {','.join(names)}; give each once")
+    return names
+
+
+def methods_preflight(out, strategies, pattern_times_us, force: bool = False) -> None:
+    """``preflight`` for a comparison of methods: bad strategies or times, a busy or
+    non-folder output, existing outputs (unless ``force``), refused before any work."""
+    check_strategies(strategies)
+    _check_times(pattern_times_us)
+    refuse_non_folder(out)
+    refuse_busy_folder(out)
+    refuse_existing(methods_output_paths(out, strategies, pattern_times_us), force)
+
+
+def background_bias_px(result) -> list:
+    """[x, y]: the mean of centroid − truth over the valid passes whose truth is known and
+    inside the field (the raw centroids: a bias the filter does not remove); [None, None]
+    where no pass counts."""
+    from dmdbench.metrics import truth_outside_field
+
+    xy = np.asarray(result.centroid, dtype=np.float64).reshape(-1, 2)
+    truth = np.asarray(result.truth, dtype=np.float64).reshape(-1, 2)
+    keep = (np.asarray(result.valid, bool) & np.isfinite(truth).all(axis=1)
+            & ~truth_outside_field(truth))
+    if not keep.any():
+        return [None, None]
+    return [float(v) for v in (xy[keep] - truth[keep]).mean(axis=0)]
+
+
+def method_row(strategy: str, result, slots_per_pass: int) -> dict:
+    """One row of the comparison of methods, from the strategy's own RunResult."""
+    summary_ = result.summary()
+    orientation = result.errors.get("orientation_rmse_deg") if strategy == "moments2" else None
+    return {"strategy": strategy, "pattern_time_us": result.pattern_time_us,
+            "patterns_per_position": int(slots_per_pass),
+            "centroid_rate_hz": float(result.frame_rate_hz),
+            "centroids": summary_["centroids"], "valid_centroids": summary_["valid_centroids"],
+            "rmse_raw_px": summary_["rmse_raw_px"]["r"], "rmse_px": summary_["rmse_px"]["r"],
+            "background_bias_px": background_bias_px(result),
+            "orientation_rmse_deg": orientation if is_figure(orientation) else None,
+            "wall_s": float(result.wall_s), "run_file": summary_["run_file"]}
+
+
+def compare_methods(sequence, strategies, pattern_times_us=DEFAULT_PATTERN_TIMES_US,
+                    out=DEFAULT_OUTPUT, *, settings=None, hardware: str = "emulated://",
+                    config=None, force: bool = False, seed: int = 0, progress=None) -> dict:
+    """Each strategy run at each pattern time with the same sequence, bench config, seed and
+    ``settings`` (its ``strategy`` replaced): one comparison per strategy, each exactly the
+    run ``dmdbench run --strategy S`` makes. Writes run_<S>_<T>us.h5 per run, summary.json
+    (``methods``: one row per run; ``runs``: each run's full summary) and methods.png (error
+    against centroid rate, one mark per method); returns the summary."""
+    from contracts.patterns.strategies import encoding_name, plan_for
+    from controller.settings import RunSettings
+
+    settings = settings or RunSettings()
+    strategies = check_strategies(strategies)
+    out = Path(out)
+    methods_preflight(out, strategies, pattern_times_us, force)
+    _check_config_times(config, pattern_times_us)
+    with claim_folder(out), claim_outputs(
+            methods_output_paths(out, strategies, pattern_times_us), force):
+        rows, runs, setup = [], [], {}
+        for strategy in strategies:
+            own = settings.replace(strategy=strategy)
+            setup[strategy] = prepare(sequence, hardware, config, strategy)
+            slots = len(plan_for(encoding_name(strategy, own.encoding)).steps)
+            run, options = runner_options(hardware, config, own, force, seed)
+            for t in pattern_times_us:
+                result = run(sequence, float(t), out / method_run_name(strategy, t),
+                             progress=progress, **options)
+                rows.append(method_row(strategy, result, slots))
+                runs.append(result)
+        report = {**summary(sequence, runs, config, seed), "setup_s": setup,
+                  "methods": json_safe(rows)}
+        write_json(out / SUMMARY, report, force)
+        draw_methods(sequence, report, out / METHODS_FIGURE)
+    return report
+
+
+def draw_methods(sequence, report: dict, path) -> Path:
+    """methods.png: dmdbench.figures.methods_figure of the report's rows."""
+    from dmdbench.figures import methods_figure, save_png
+
+    name = str(getattr(sequence, "source", "")) or "sequence"
+    cfg = (report["runs"][0].get("bench_config") if report["runs"] else None) or "ideal"
+    return save_png(methods_figure(report["methods"], title=f"{name}, {cfg} bench: tracking "
+                                   "RMSE r against centroid rate, one mark per method"), path)
+
+
+def format_methods_table(report: dict) -> str:
+    """The comparison of methods as a text table, one row per strategy and pattern time."""
+    head = (f"{'strategy':>13} {'pattern':>8} {'slots':>6} {'rate':>7} {'centroids':>10} "
+            f"{'RMSE r, px':^15} {'bias px':^15} {'orient.':>8} {'wall':>6}\n"
+            f"{'':>13} {'µs':>8} {'a pass':>6} {'Hz':>7} {'valid/all':>10} "
+            f"{'raw':>7} {'filt.':>7} {'x':>7} {'y':>7} {'° RMS':>8} {'s':>6}")
+    lines = [head]
+    for m in report["methods"]:
+        bx, by = m["background_bias_px"]
+        lines.append(f"{m['strategy']:>13} {m['pattern_time_us']:>8g} "
+                     f"{m['patterns_per_position']:>6} {m['centroid_rate_hz']:>7.0f} "
+                     f"{m['valid_centroids']:>4}/{m['centroids']:<5} {_cell(m['rmse_raw_px'], 7)} "
+                     f"{_cell(m['rmse_px'], 7)} {_cell(bx, 7)} {_cell(by, 7)} "
+                     f"{figure_text(m['orientation_rmse_deg'], '.2f', width=8)} "
+                     f"{m['wall_s']:>6.2f}")
+    lines.append("RMSE r: tracking error (a), raw centroids and filtered; bias: mean centroid − "
+                 "truth over the valid passes; orient.: moments2's orientation RMSE (— where "
+                 "the strategy measures none)")
+    lines.append(methods_filter_line(report))
+    return "\n".join(lines)
+
+
+def methods_filter_line(report: dict) -> str:
+    """The filter of each strategy's run: "filter (running median): moments1 45 µs 3
+    centroid(s) = 405 µs; fourier 45 µs none"."""
+    parts = []
+    for m, r in zip(report["methods"], report["runs"], strict=True):
+        f = r.get("filter") or {}
+        what = (f"{f.get('centroids', 1)} centroid(s) = {f.get('span_us', 0):g} µs"
+                if f.get("name") == "median" else "none")
+        parts.append(f"{m['strategy']} {m['pattern_time_us']:g} µs {what}")
+    return "filter (running median): " + "; ".join(parts)
