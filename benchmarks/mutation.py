@@ -46,7 +46,10 @@ clock, a few minutes); run the rest before merging changes to the modules above
 from __future__ import annotations
 
 import argparse
+import ast
 import fnmatch
+import functools
+import hashlib
 import json
 import os
 import signal
@@ -58,6 +61,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENT_FILE = ROOT / "benchmarks" / "mutation_equivalent.toml"
+RESULTS_FILE = ROOT / "benchmarks" / "mutation_results.jsonl"
+DIGEST_HEX = 16  # 64 bits of sha256: a collision among a few thousand functions is ~1e-12
 GOAL = 0.90
 FAILED = {1, 3, 37}  # a test failed, pytest's internal error, caught by a type check
 TIMEOUT = {36, 24, 152, 255}  # mutmut's timeout codes (SIGXCPU); -24 is a signal, below
@@ -81,7 +86,8 @@ def module_files() -> dict[str, Path]:
     for base in cfg["source_paths"]:
         for path in sorted((ROOT / base).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
-            if any(fnmatch.fnmatch(rel, pattern) for pattern in cfg["only_mutate"]):
+            if (any(fnmatch.fnmatch(rel, pattern) for pattern in cfg["only_mutate"])
+                    and not any(fnmatch.fnmatch(rel, p) for p in cfg.get("do_not_mutate", []))):
                 name = rel[:-3].replace("/", ".").removesuffix(".__init__")
                 out[name] = Path(rel)
     return out
@@ -136,6 +142,231 @@ def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children
             "stopped_at_time_limit": stopped}
 
 
+# --- the committed results (benchmarks/mutation_results.jsonl) --------------------------------
+# One JSON line per mutated function: its mutmut name, a digest of its source and of the tests
+# that ran it, the commit it was measured at, and each mutant's exit code (survivors with their
+# diff). A run seeds mutmut's own store from the lines whose digests still match
+# (mutmut_unchecked.py), so a fresh clone re-tests only the mutants whose function or tests
+# changed.
+
+
+def _sha(parts) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part.encode("utf-8"))
+        h.update(b"\0")
+    return h.hexdigest()[:DIGEST_HEX]
+
+
+def _mangle(name: str, class_name: str) -> str:
+    """mutmut's name of a function: x_name, or xǁClassǁname for a method."""
+    return f"x\u01c1{class_name}\u01c1{name}" if class_name else f"x_{name}"
+
+
+def _units(tree: ast.Module) -> tuple[dict[str, ast.AST], dict[str, str], list[ast.stmt]]:
+    """({mangled name: function node}, {mangled name: its class ('' for none)}, the module's
+    other top-level statements: imports, constants, class bodies' assignments)."""
+    nodes, owner, rest = {}, {}, []
+
+    def visit(stmts, class_name=""):
+        for node in stmts:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                key = _mangle(node.name, class_name)
+                nodes[key], owner[key] = node, class_name
+            elif isinstance(node, ast.ClassDef):
+                rest.append(ast.ClassDef(node.name, node.bases, node.keywords, [],
+                                         node.decorator_list))
+                visit(node.body, f"{class_name}.{node.name}" if class_name else node.name)
+            else:
+                rest.append(node)
+
+    visit(tree.body)
+    return nodes, owner, rest
+
+
+def _references(node: ast.AST, class_name: str, nodes: dict[str, ast.AST]) -> set[str]:
+    """The module's functions ``node`` names: f(...), a class's methods through its name,
+    self.m(...) in a method."""
+    out = set()
+    top_classes = {k.split("\u01c1")[1] for k in nodes if k.startswith("x\u01c1")}
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.Name):
+            if f"x_{sub.id}" in nodes:
+                out.add(f"x_{sub.id}")
+            if sub.id in top_classes:
+                out |= {k for k in nodes if k.startswith(f"x\u01c1{sub.id}\u01c1")}
+        elif (isinstance(sub, ast.Attribute) and isinstance(sub.value, ast.Name)
+              and sub.value.id in ("self", "cls") and class_name
+              and _mangle(sub.attr, class_name) in nodes):
+            out.add(_mangle(sub.attr, class_name))
+    return out
+
+
+def function_digests(source: str) -> dict[str, str]:
+    """{mutmut's function name: digest} of every function and method in ``source``. A digest
+    covers the function's syntax tree (comments and layout do not count, as in mutmut's own
+    hash), the module's top-level statements (a constant, an import) and, transitively, every
+    function of the same module it names, so a change in a helper it calls re-tests its
+    mutants too. A function of another module it calls is not seen (as in mutmut): ``--again``."""
+    tree = ast.parse(source)
+    nodes, owner, rest = _units(tree)
+    module_part = _sha(ast.dump(stmt) for stmt in rest)
+    dumped = {key: ast.dump(node) for key, node in nodes.items()}
+    refs = {key: _references(node, owner[key], nodes) for key, node in nodes.items()}
+    out = {}
+    for key in nodes:
+        seen, todo = {key}, [key]
+        while todo:
+            for ref in refs[todo.pop()] - seen:
+                seen.add(ref)
+                todo.append(ref)
+        out[key] = _sha([module_part, *(f"{k}:{dumped[k]}" for k in sorted(seen))])
+    return out
+
+
+def _test_file(test_name: str) -> str:
+    return test_name.split("::")[0]
+
+
+def tests_digest(test_names, tests_root: Path) -> str:
+    """Digest of the tests that ran a function: their names, the content of the files they
+    live in, and every helper module of tests/ (conftest.py, shared fixtures and data makers,
+    which any test may use). A missing file counts as its absence."""
+    names = sorted(set(test_names))
+    files = sorted({_test_file(n) for n in names})
+    root = Path(tests_root).resolve()
+    helpers = sorted(p.relative_to(root).as_posix() for p in (root / "tests").rglob("*.py")
+                     if not p.name.startswith("test_"))
+    return _sha([*names, "|", *(f"{f}={_file_sha(root / f)}" for f in files),
+                 "|", *(f"{f}={_file_sha(root / f)}" for f in helpers)])
+
+
+@functools.cache
+def _file_sha_cached(path: Path, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _file_sha(path: Path) -> str:
+    """sha256 of a file's bytes ('absent' for none), read once per version of the file."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return "absent"
+    return _file_sha_cached(path, st.st_mtime_ns, st.st_size)
+
+
+def mutant_number(mutant: str) -> str:
+    return mutant.partition("__mutmut_")[2]
+
+
+def function_of(mutant: str) -> str:
+    """contracts.protocol.framing.x_read_line for ...x_read_line__mutmut_3."""
+    return mutant.partition("__mutmut_")[0]
+
+
+def load_results(path: Path = RESULTS_FILE) -> dict[str, dict]:
+    """{function name: its line} of the committed results (empty when there are none)."""
+    if not path.exists():
+        return {}
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            out[rec["function"]] = rec
+    return out
+
+
+def save_results(records: dict[str, dict], path: Path = RESULTS_FILE) -> None:
+    """Write the lines sorted by function, one per line (a re-measured function changes one
+    line of the diff), through a temporary file so a stopped write leaves the old file."""
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", encoding="utf-8") as out:
+        for name in sorted(records):
+            out.write(json.dumps(records[name], sort_keys=True, ensure_ascii=False) + "\n")
+    os.replace(tmp, path)
+
+
+def matching_verdict(rec: dict | None, mutant: str, source_digest: str,
+                     tests_dig: str | None) -> int | None:
+    """The committed exit code of ``mutant`` when its function's source and tests digests are
+    those it was measured with (``tests_dig`` None: not known here, not compared), else None."""
+    if rec is None or rec["source"] != source_digest:
+        return None
+    if tests_dig is not None and rec["tests"] != tests_dig:
+        return None
+    return rec["mutants"].get(mutant_number(mutant))
+
+
+def git_commit(path: Path | None = None) -> str:
+    """HEAD's short hash, '+' when ``path`` differs from it in the working tree."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout
+
+    head = git("rev-parse", "--short", "HEAD").strip() or "unknown"
+    dirty = path is not None and git("status", "--porcelain", "--", str(path)).strip()
+    return head + ("+" if dirty else "")
+
+
+def module_digests(path: Path) -> dict[str, str]:
+    return function_digests((ROOT / path).read_text(encoding="utf-8"))
+
+
+def merge_record(old: dict | None, new: dict) -> dict:
+    """A function re-measured with the same digests keeps the verdicts the new run did not
+    reach; with other digests the old verdicts are dropped."""
+    if old and old["source"] == new["source"] and old["tests"] == new["tests"]:
+        merged = dict(old, commit=new["commit"])
+        merged["mutants"] = {**old["mutants"], **new["mutants"]}
+        merged["survivors"] = {k: v for k, v in {**old.get("survivors", {}),
+                                                   **new.get("survivors", {})}.items()
+                               if merged["mutants"].get(k) in SURVIVED}
+        return merged
+    return new
+
+
+def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
+                   results_path: Path = RESULTS_FILE) -> int:
+    """Write mutants/'s verdicts of ``modules`` into the committed results; returns how many
+    functions were written. A function whose source changed since mutmut measured it (its
+    hash in the .meta against mutmut's hash of the source now) is left out."""
+    from mutmut.mutation.file_mutation import compute_function_hashes
+
+    mutants_dir = mutants_dir or ROOT / "mutants"
+    stats_file = mutants_dir / "mutmut-stats.json"
+    if not stats_file.exists():
+        return 0
+    tests_by_function = json.loads(stats_file.read_text())["tests_by_mangled_function_name"]
+    records = load_results(results_path)
+    written = 0
+    for name, path in modules.items():
+        meta_file = mutants_dir / f"{path}.meta"
+        if not meta_file.exists():
+            continue
+        meta = json.loads(meta_file.read_text())
+        source = (ROOT / path).read_text(encoding="utf-8")
+        mutmut_now, digests = compute_function_hashes(source), function_digests(source)
+        by_function: dict[str, dict[str, int]] = {}
+        for mutant, code in meta["exit_code_by_key"].items():
+            if code is not None:
+                by_function.setdefault(function_of(mutant), {})[mutant] = code
+        commit = git_commit(path)
+        for function, codes in by_function.items():
+            short = function.rpartition(".")[2]
+            if short not in digests or meta["hash_by_function_name"].get(short) != \
+                    mutmut_now.get(short):
+                continue  # changed since it was measured: its verdicts are of older code
+            new = {"function": function, "module": name, "commit": commit,
+                   "source": digests[short],
+                   "tests": tests_digest(tests_by_function.get(function, []), mutants_dir),
+                   "mutants": {mutant_number(m): c for m, c in sorted(codes.items())},
+                   "survivors": {mutant_number(m): mutant_diff(m, path)
+                                 for m, c in codes.items() if c in SURVIVED}}
+            records[function] = merge_record(records.get(function), new)
+            written += 1
+    save_results(records, results_path)
+    return written
+
+
 def load_equivalents() -> dict[str, dict]:
     if not EQUIVALENT_FILE.exists():
         return {}
@@ -157,54 +388,106 @@ def added_lines(diff: str) -> list[str]:
             if line.startswith("+") and not line.startswith("+++")]
 
 
-def report(modules: dict[str, Path]) -> dict:
+def mutant_verdicts(name: str, path: Path, records: dict[str, dict],
+                    mutants_dir: Path) -> dict[str, tuple[int | None, str | None]]:
+    """{mutant: (exit code or None, the commit it was measured at)} of one module: the
+    mutants mutmut made in ``mutants_dir`` when it has them (its verdict, else the committed
+    one whose digests match), else the committed mutants of the functions the source still
+    has with the digest they were measured at (the tests' digest is compared where mutmut's
+    stats say which tests run each function)."""
+    digests = module_digests(path)
+    stats_file = mutants_dir / "mutmut-stats.json"
+    tests_by_function = (json.loads(stats_file.read_text())["tests_by_mangled_function_name"]
+                         if stats_file.exists() else None)
+    meta_file = mutants_dir / f"{path}.meta"
+    if meta_file.exists():
+        universe = json.loads(meta_file.read_text())["exit_code_by_key"]
+    else:
+        universe = {f"{fn}__mutmut_{k}": None for fn, rec in records.items()
+                    if rec["module"] == name for k in rec["mutants"]}
+    out = {}
+    for mutant, code in universe.items():
+        function = function_of(mutant)
+        short = function.rpartition(".")[2]
+        rec = records.get(function)
+        if code is not None:  # measured here; the commit is the committed line's if it agrees
+            committed = (rec is not None and rec["source"] == digests.get(short)
+                         and rec["mutants"].get(mutant_number(mutant)) == code)
+            out[mutant] = (code, rec["commit"] if committed else "mutants/")
+            continue
+        tests_dig = (None if tests_by_function is None
+                     else tests_digest(tests_by_function.get(function, []), mutants_dir))
+        verdict = (None if short not in digests
+                   else matching_verdict(rec, mutant, digests[short], tests_dig))
+        out[mutant] = (verdict, rec["commit"] if verdict is not None else None)
+    return out
+
+
+def survivor_diff(mutant: str, path: Path, records: dict[str, dict]) -> str:
+    rec = records.get(function_of(mutant))
+    stored = rec and rec.get("survivors", {}).get(mutant_number(mutant))
+    return stored or mutant_diff(mutant, path)
+
+
+def tally(verdicts: dict[str, tuple[int | None, str | None]], name: str, path: Path,
+          records: dict[str, dict], equivalents: dict[str, dict]):
+    """(the module's row, its survivors, its stale equivalents) from its verdicts."""
+    row = dict.fromkeys(("mutants", "killed", "survived", "equivalent", "timeout", "crashed",
+                         "no_tests", "not_checked"), 0)
+    survivors, stale, commits = [], [], set()
+    for mutant, (code, commit) in sorted(verdicts.items()):
+        row["mutants"] += 1
+        if code is None or not (is_killed(code) or code in SURVIVED):
+            row["not_checked"] += 1  # no verdict, or suspicious, interrupted, skipped
+            continue
+        commits.add(commit)
+        if is_killed(code):
+            row["killed"] += 1
+            row["timeout"] += code in TIMEOUT or code == -24
+            row["crashed"] += code < 0 and code != -24
+            continue
+        diff = survivor_diff(mutant, path, records)
+        entry = equivalents.get(mutant)
+        if entry and entry["change"].strip() in added_lines(diff):
+            row["equivalent"] += 1
+            continue
+        if entry:
+            stale.append({"mutant": mutant, "listed_change": entry["change"], "diff": diff})
+        row["survived"] += 1
+        row["no_tests"] += code in (5, 33)
+        survivors.append({"mutant": mutant, "module": name,
+                          "status": "no tests" if code in (5, 33) else "survived",
+                          "diff": diff})
+    checked = row["killed"] + row["survived"]
+    row["score"] = round(row["killed"] / checked, 4) if checked else None
+    row["at"] = sorted(commits)
+    return row, survivors, stale
+
+
+def report(modules: dict[str, Path], mutants_dir: Path | None = None,
+           results_path: Path = RESULTS_FILE) -> dict:
+    """The table of ``modules`` from the committed results and what ``mutants_dir`` holds.
+    A module with no mutant known (never measured, nothing committed) has ``mutants`` 0 and
+    ``score`` None; a package ``__init__`` with nothing to mutate is left out."""
     os.chdir(ROOT)  # mutmut's helpers read pyproject.toml and mutants/ from here
-    equivalents = load_equivalents()
+    mutants_dir = mutants_dir or ROOT / "mutants"
+    records, equivalents = load_results(results_path), load_equivalents()
     per_module, survivors, stale = {}, [], []
     for name, path in modules.items():
-        meta = ROOT / "mutants" / f"{path}.meta"
-        codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
-        row = dict.fromkeys(("killed", "survived", "equivalent", "timeout", "crashed",
-                             "no_tests", "not_checked"), 0)
-        for mutant, code in sorted(codes.items()):
-            if code is None:
-                row["not_checked"] += 1
-            elif is_killed(code):
-                row["killed"] += 1
-                row["timeout"] += code in TIMEOUT or code == -24
-                row["crashed"] += code < 0 and code != -24
-            elif code in SURVIVED:
-                diff = mutant_diff(mutant, path)
-                entry = equivalents.get(mutant)
-                if entry and entry["change"].strip() in added_lines(diff):
-                    row["equivalent"] += 1
-                    continue
-                if entry:
-                    stale.append({"mutant": mutant, "listed_change": entry["change"],
-                                  "diff": diff})
-                row["survived"] += 1
-                row["no_tests"] += code in (5, 33)
-                survivors.append({"mutant": mutant, "module": name,
-                                  "status": "no tests" if code in (5, 33) else "survived",
-                                  "diff": diff})
-            else:  # suspicious, interrupted, skipped: not a verdict
-                row["not_checked"] += 1
-        if meta.exists() and not codes:
+        verdicts = mutant_verdicts(name, path, records, mutants_dir)
+        if not verdicts and (mutants_dir / f"{path}.meta").exists():
             continue  # nothing to mutate (a package __init__)
-        if not codes:
-            row["not_checked"] = None  # never generated: run without --no-run first
-        checked = row["killed"] + row["survived"]
-        row["score"] = round(row["killed"] / checked, 4) if checked else None
+        row, module_survivors, module_stale = tally(verdicts, name, path, records,
+                                                    equivalents)
         per_module[name] = row
-    killed = sum(r["killed"] for r in per_module.values())
-    survived = sum(r["survived"] for r in per_module.values())
-    out = {"modules": per_module, "killed": killed, "survived": survived,
-           "equivalent": sum(r["equivalent"] for r in per_module.values()),
-           "timeout": sum(r["timeout"] for r in per_module.values()),
-           "crashed": sum(r["crashed"] for r in per_module.values()),
-           "not_checked": sum(r["not_checked"] or 0 for r in per_module.values()),
-           "score": round(killed / (killed + survived), 4) if killed + survived else None,
-           "goal": GOAL, "survivors": survivors}
+        survivors += module_survivors
+        stale += module_stale
+    out = {"modules": per_module, "survivors": survivors, "goal": GOAL}
+    for key in ("mutants", "killed", "survived", "equivalent", "timeout", "crashed",
+                "not_checked"):
+        out[key] = sum(r[key] for r in per_module.values())
+    checked = out["killed"] + out["survived"]
+    out["score"] = round(out["killed"] / checked, 4) if checked else None
     if stale:
         out["stale_equivalents"] = stale
     return out
@@ -217,7 +500,11 @@ def main(argv=None) -> int:
     parser.add_argument("--max-minutes", type=float, default=None,
                         help="stop mutmut after this long (default: no limit)")
     parser.add_argument("--max-children", type=int, default=2, help="parallel mutant workers")
-    parser.add_argument("--no-run", action="store_true", help="only report mutants/ as it is")
+    parser.add_argument("--no-run", action="store_true",
+                        help="run nothing: report the committed results and mutants/")
+    parser.add_argument("--record", action="store_true",
+                        help="with --no-run: write mutants/'s verdicts into the committed "
+                             "results first (a run always does)")
     parser.add_argument("--again", action="store_true",
                         help="re-test every mutant of the modules, not only those without a "
                              "result")
@@ -225,18 +512,23 @@ def main(argv=None) -> int:
     modules = select(module_files(), args.modules)
     run = None if args.no_run else run_mutmut(modules, args.max_minutes, args.max_children,
                                                   args.again)
+    if run or args.record:
+        result_lines = record_results(modules)
     result = report(modules)
     if run:
         result["run"] = run
+    if run or args.record:
+        result["recorded_functions"] = result_lines
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         for name, r in result["modules"].items():
             score = "   -  " if r["score"] is None else f"{100 * r['score']:5.1f}%"
-            print(f"{name:32s} {score}  killed {r['killed']:4d}  survived {r['survived']:3d}  "
-                  f"equivalent {r['equivalent']:3d}  not checked {r['not_checked']}")
+            print(f"{name:40s} {score}  mutants {r['mutants']:4d}  killed {r['killed']:4d}  "
+                  f"survived {r['survived']:3d}  equivalent {r['equivalent']:3d}  "
+                  f"not checked {r['not_checked']}  at {','.join(r['at']) or '-'}")
         total = "-" if result["score"] is None else f"{100 * result['score']:.1f}%"
-        print(f"{'all':32s} {total}  killed {result['killed']}  survived {result['survived']}"
+        print(f"{'all':40s} {total}  killed {result['killed']}  survived {result['survived']}"
               f"  equivalent {result['equivalent']}  not checked {result['not_checked']}")
         for s in result["survivors"]:
             print(f"\n{s['mutant']} ({s['status']}):\n{s['diff']}")
