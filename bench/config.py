@@ -9,6 +9,8 @@ limit, no digitizer); a contrast ratio of ``inf`` means off mirrors are perfectl
     [light]        flux_pe_per_mirror_us, collection_efficiency, ambient_background_pe_per_us
     [pmt]          gain_e_per_pe, excess_noise_factor, dark_count_rate_hz, bandwidth_hz,
                    transimpedance_v_per_a
+    [pmt_off]      a second detector on DMD 2's off-state path (absent: none): the [pmt] keys
+                   and collection_efficiency (of the off path's own collection lens)
     [digitizer]    bits, input_range_v (± full scale), samples_per_slot
     [projector]    contrast_ratio (DMD 1)
     [pattern_dmd]  contrast_ratio, transition_ns (DMD 2)
@@ -79,6 +81,21 @@ class PMTConfig:
 
 
 @dataclass(frozen=True)
+class PMTOffConfig:
+    """A second detector behind DMD 2's off-state mirrors (Zha et al., Opt. Lett. 47(4) 870,
+    2022): it sees the frame's light times (1 − pattern) on the field, through its own
+    collection lens (``collection_efficiency``, in place of [light]'s) and its own PMT (the
+    [pmt] keys); the stray light of [light] and the [digitizer] are shared."""
+
+    gain_e_per_pe: float = 1.0e6
+    excess_noise_factor: float = 1.2
+    dark_count_rate_hz: float = 500.0
+    bandwidth_hz: float | None = 20_000.0
+    transimpedance_v_per_a: float = 1.0e5
+    collection_efficiency: float = 1.0
+
+
+@dataclass(frozen=True)
 class DigitizerConfig:
     """``bits`` (None: no digitizer, values stay photoelectrons), ``input_range_v`` (± full
     scale) and ``samples_per_slot`` (the slot value is the sum of that many samples)."""
@@ -142,12 +159,13 @@ class BenchConfig:
     clocks: ClockConfig = field(default_factory=ClockConfig)
     optics: OpticsConfig = field(default_factory=OpticsConfig)
     source: str = field(default="<defaults>", compare=False)
+    pmt_off: PMTOffConfig | None = None  # a second detector on the off-state path, or none
 
     def to_dict(self) -> dict:
         """Nested plain dict (None as "none"), the shape of the TOML file."""
         out = {"bench": {"name": self.name, "description": self.description}}
         for f in fields(self):
-            if f.name in _SECTIONS:
+            if f.name in _SECTIONS and getattr(self, f.name) is not None:
                 out[f.name] = {k: (NONE if v is None else list(v) if isinstance(v, tuple) else v)
                                for k, v in asdict(getattr(self, f.name)).items()}
         return out
@@ -178,14 +196,14 @@ class BenchConfig:
                 if rule is not None and not (getattr(rule, "optional", False) and value is None):
                     rule.check(NONE if value is None else value, self.name, f"{name}.{key}",
                                CONFIG)
-        changed = {name: replace(getattr(self, name), **values)
+        changed = {name: replace(getattr(self, name) or _SECTIONS[name](), **values)
                    for name, values in sections.items()}
         return replace(self, **changed)
 
 
 _SECTIONS = {"light": LightConfig, "pmt": PMTConfig, "digitizer": DigitizerConfig,
              "projector": ProjectorConfig, "pattern_dmd": PatternDMDConfig,
-             "clocks": ClockConfig, "optics": OpticsConfig}
+             "clocks": ClockConfig, "optics": OpticsConfig, "pmt_off": PMTOffConfig}
 
 # The rule of every field (contracts.strict_toml): a number within bounds, an integer, "none"
 # for the optional ones, inf for a contrast ratio, a pair of numbers.
@@ -200,6 +218,12 @@ _RULES = {
     "pmt.dark_count_rate_hz": Number(ge=0, le=1e12),
     "pmt.bandwidth_hz": Number(gt=0, le=1e12, optional=True),
     "pmt.transimpedance_v_per_a": Number(gt=0, le=1e12),
+    "pmt_off.gain_e_per_pe": Number(ge=1, le=1e10),
+    "pmt_off.excess_noise_factor": Number(ge=1, le=10),
+    "pmt_off.dark_count_rate_hz": Number(ge=0, le=1e12),
+    "pmt_off.bandwidth_hz": Number(gt=0, le=1e12, optional=True),
+    "pmt_off.transimpedance_v_per_a": Number(gt=0, le=1e12),
+    "pmt_off.collection_efficiency": Number(gt=0, le=1),
     "digitizer.bits": Number(ge=1, le=24, integer=True, optional=True),
     "digitizer.input_range_v": Number(gt=0, le=1e3),
     "digitizer.samples_per_slot": Number(ge=1, le=10**7, integer=True),
@@ -254,6 +278,9 @@ def _check_consistency(file, cfg: BenchConfig) -> None:
              ("pmt.dark_count_rate_hz", cfg.pmt.dark_count_rate_hz > 0),
              ("pmt.excess_noise_factor", cfg.pmt.excess_noise_factor > 1),
              ("digitizer.bits", cfg.digitizer.bits is not None)]
+    if cfg.pmt_off is not None:
+        needs += [("pmt_off.dark_count_rate_hz", cfg.pmt_off.dark_count_rate_hz > 0),
+                  ("pmt_off.excess_noise_factor", cfg.pmt_off.excess_noise_factor > 1)]
     for name, active in needs:
         if active:
             raise ConfigError(file, "light.flux_pe_per_mirror_us",

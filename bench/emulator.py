@@ -58,6 +58,9 @@ class Acquisition:
     # once, from the slot times it observes
     saturated: np.ndarray | None = None  # (n,) bool, slots the digitizer clipped; all False
     t_ns: np.ndarray | None = None  # sampled mode: (m,) start of each detector sample
+    intensities_off: np.ndarray | None = None  # (n,) the off-state detector's reading of each
+    # slot (a bench config with [pmt_off]); None: no second detector
+    saturated_off: np.ndarray | None = None  # (n,) bool, its digitizer clipped the slot
 
     def __post_init__(self):
         if self.saturated is None:
@@ -209,6 +212,16 @@ class EmulatedBench:
             intensities = self.pmt.intensities(w, self.inner_products(), schedule[:, 2],
                                                gated, rng)
             saturated = self.pmt.saturated(intensities)
+        elif self.config.pmt_off is not None:  # a second detector: two channels
+            self._refuse_program_with_config()
+            if gate_delay_ns:
+                raise ValueError("EmulatedBench: the off-state detector ([pmt_off]) integrates "
+                                 "whole slots; use gate_delay_ns=0 or a config without it")
+            schedule, values, clipped = self._effects().acquire_channels(pattern_clock, rng)
+            return Acquisition(schedule, values[:, 0].copy(),
+                               self.pass_truth(schedule) if truth else None,
+                               clipped[:, 0].copy(), intensities_off=values[:, 1].copy(),
+                               saturated_off=clipped[:, 1].copy())
         else:
             self._refuse_program_with_config()
             schedule, intensities, saturated = self._effects().acquire(pattern_clock, rng,

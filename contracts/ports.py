@@ -7,6 +7,10 @@ Detector samples come in blocks (``SampleBlock``) with the DMD 2 trigger/marker 
 ``markers`` bit 0 (``MARK_SLOT``) is set on the first sample of every pattern slot (DMD 2's
 trigger out), bit 1 (``MARK_FIRST``) on the first sample of the first pattern of the set (S1).
 In per-slot integration mode (``sample_period_ns == 0``) every sample is one whole slot.
+
+A detector may carry two channels (``Detector.channels()``): the PMT on DMD 2's on-state path
+(channel 0, ``values``) and a second one on its off-state path (channel 1, ``values_off``),
+sampled on the same clock and markers.
 """
 
 from __future__ import annotations
@@ -51,13 +55,16 @@ class Identity:
 class SampleBlock:
     """Consecutive detector samples. ``values`` float64 (photoelectrons, or ADC codes when the
     digitiser stage runs); ``markers`` uint8 bit flags; ``t_ns`` int64 start time of each sample;
-    ``saturated`` bool (ADC clipped); ``last`` is True on the final block of a run."""
+    ``saturated`` bool (ADC clipped, on either channel); ``last`` is True on the final block
+    of a run; ``values_off`` the second channel (the off-state detector) of a two-channel
+    detector, None for one channel."""
 
     values: np.ndarray
     markers: np.ndarray
     t_ns: np.ndarray
     saturated: np.ndarray
     last: bool = False
+    values_off: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.values)
@@ -342,6 +349,14 @@ class Detector(Device):
 
     def _gate_hw(self) -> int:
         return 0
+
+    def channels(self) -> int:
+        """1, or 2 for a detector that also reads DMD 2's off-state path (``values_off``)."""
+        return int(self._channels_hw())
+
+    def _channels_hw(self) -> int:
+        """One channel unless the driver says otherwise."""
+        return 1
 
     def arm(self) -> None:
         self._arm_hw()

@@ -11,6 +11,7 @@ invalid: its centroid is stored as NaN-free zeros with valid = False, never inf 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,70 @@ def triple_centroids(triples: np.ndarray, scale: np.ndarray, *, min_m00: float =
     valid = finite & (m00 > min_m00)
     safe = np.where(valid, m00, 1.0)
     xy = np.where(valid[:, None], moments[:, 1:] / safe[:, None], 0.0)
+    return Centroids(xy=xy, valid=valid, m00=np.where(finite, m00, 0.0))
+
+
+class DualGain:
+    """``dual``: the off detector's gain g relative to the on one, measured from the run's
+    own passes as they come (stateful across blocks).
+
+    For a pass with on readings A_2, A_3 and off readings B_2, B_3 (S2's and S3's slots),
+    B_j = g·(I1_j·top − A_j) + b', so B_2 − B_3 = −g·(A_2 − A_3) + g·top·(I1_2 − I1_3): every
+    background cancels in the differences, and the light's change between the two slots is
+    noise about 0. A least-squares slope of ΔB on ΔA would be pulled towards 0 by ΔA's own
+    noise (errors in variables: by var(signal)/(var(signal) + var(noise)), 0.64 on fig5 under
+    the paper's light), so g is the instrumental-variable slope with the instrument
+    z_k = ΔA of the pass LAG passes earlier (its noise independent of pass k's: four slots and
+    more apart, beyond the detector's memory; its signal correlated with pass k's while the
+    object moves smoothly or stands still):
+
+        g = −Σ_k ΔB_k·z_k / Σ_k ΔA_k·z_k
+
+    over every finite pass so far, used for the block that brought them (causal); 1 until
+    Σ ΔA·z ≠ 0 (no light yet, or an object on the field's diagonal)."""
+
+    LAG = 2
+
+    def __init__(self):
+        self._bz, self._az = 0.0, 0.0
+        self._tail = np.zeros(0)  # ΔA of the last LAG passes of the previous block
+
+    def update(self, on: np.ndarray, off: np.ndarray) -> float:
+        """Add the passes of (k, 2) ``on`` and ``off`` readings; return g."""
+        on = np.asarray(on, dtype=np.float64).reshape(-1, 2)
+        off = np.asarray(off, dtype=np.float64).reshape(-1, 2)
+        da, db = on[:, 0] - on[:, 1], off[:, 0] - off[:, 1]
+        history = np.concatenate([self._tail, da])
+        z = history[: len(history) - self.LAG] if len(history) > self.LAG else np.zeros(0)
+        da_k, db_k = da[len(da) - len(z):], db[len(db) - len(z):]
+        keep = np.isfinite(da_k) & np.isfinite(db_k) & np.isfinite(z)
+        self._bz += float(db_k[keep] @ z[keep])
+        self._az += float(da_k[keep] @ z[keep])
+        self._tail = history[-self.LAG:]
+        return self.gain
+
+    @property
+    def gain(self) -> float:
+        g = -self._bz / self._az if self._az != 0 else 1.0
+        return g if math.isfinite(g) and g > 0 else 1.0
+
+
+def dual_centroids(on: np.ndarray, off: np.ndarray, scale: np.ndarray, tops: np.ndarray,
+                   gain: float, *, min_m00: float = 0.0) -> Centroids:
+    """``dual``'s centroids from (k, 2) background-free ``on`` and ``off`` readings of the S2
+    and S3 slots (contracts.patterns.strategies): each slot's own S1 light
+    I1_j = (A_j + B_j/g)/top_j, x = a2·A_2/(a1·I1_2), y = a3·A_3/(a1·I1_3), m00 = a1 × the
+    slots' mean I1. Invalid where m00 <= min_m00, an S1 is not > 0, or a value is not finite."""
+    a = np.asarray(scale, dtype=np.float64)[:3]
+    on = np.asarray(on, dtype=np.float64).reshape(-1, 2)
+    off = np.asarray(off, dtype=np.float64).reshape(-1, 2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s1 = (on + off / float(gain)) / np.asarray(tops, dtype=np.float64)
+        m00 = a[0] * s1.mean(axis=1)
+        finite = np.all(np.isfinite(s1), axis=1) & np.all(np.isfinite(on), axis=1)
+        valid = finite & (m00 > min_m00) & np.all(s1 > 0, axis=1)
+        safe = np.where(valid[:, None], a[0] * s1, 1.0)
+        xy = np.where(valid[:, None], a[1:3] * on / safe, 0.0)
     return Centroids(xy=xy, valid=valid, m00=np.where(finite, m00, 0.0))
 
 

@@ -21,7 +21,8 @@ def test_every_hook_a_public_method_calls_is_abstract(port):
     for name, fn in inspect.getmembers(port, inspect.isfunction):
         if not name.startswith("_"):
             called |= {w for w in fn.__code__.co_names if w.startswith("_") and w.endswith("_hw")}
-    optional = {"_set_gate_hw", "_gate_hw"}  # a detector without a gate: whole slots only
+    optional = {"_set_gate_hw", "_gate_hw",  # a detector without a gate: whole slots only
+                "_channels_hw"}  # one channel unless a driver reads a second detector
     assert called - optional <= _hooks(port)
     assert called - optional
 

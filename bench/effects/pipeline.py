@@ -30,6 +30,8 @@ from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
 from bench.optics import AffineMapping, ProjectionBlur
 from bench.pattern_dmd import pattern_schedule
 from bench.pmt import stages as pmt
+from contracts import geometry as geo
+from contracts.patterns.moments import place_on_dmd
 from contracts.timeline import Clock, overlap_weights
 
 DETECTOR_CHAIN = ("photon_scaling", "background", "shot_noise", "gain_noise",
@@ -92,6 +94,7 @@ class EffectPipeline:
 
     def __post_init__(self):
         self.stages = build_stages(self.plan, self.sequence.packing)
+        self._field: EffectPipeline | None = None  # the field plane's pipeline (off path)
 
     # -- patterns and G ------------------------------------------------------------------------
 
@@ -231,6 +234,70 @@ class EffectPipeline:
             saturated = self.stages["digitizer"].saturated(values, gate)
             values = self.stages["digitizer"].apply(values, gate, rng)
         return values, saturated
+
+    # -- the off-state path: a second detector ([pmt_off]) --------------------------------
+
+    def off_state_sums(self, schedule: np.ndarray, on_sums: np.ndarray) -> np.ndarray:
+        """The light DMD 2 sends to its off-state path in each slot, on the field: the
+        frames' light times (top_p − pattern p), top_p the plane's largest weight (1 for a
+        binary plane), so S_off[n] = top_p·S_field[n] − S[n]: linear in G, so exact in the
+        same integers (G_off = top·G_field − G_p) and through every stage of G (optics,
+        leakage) alike. S_field comes from one extra plane, the field's mirrors all on, with
+        its own G cached beside the patterns'."""
+        if self._field is None:
+            field_plane = place_on_dmd(np.ones((geo.FIELD_ROWS, geo.FIELD_COLS), np.uint8),
+                                       np.uint8)[None]
+            self._field = EffectPipeline(self.sequence, field_plane, self.backend, self.plan,
+                                         self.cache)
+        start, end = schedule[:, 0], schedule[:, 1]
+        if "transition_dark_time" in self.stages:
+            start, end = self.stages["transition_dark_time"].apply(schedule)
+        field_sums = self._field.window_sums(start, end, np.zeros(len(schedule), np.int64))
+        w = np.asarray(self.weights)
+        top = w.reshape(len(w), -1).max(axis=1)[schedule[:, 2]]
+        off = top * field_sums - on_sums
+        return np.clip(off, 0, None) if off.dtype.kind == "f" else off  # blur's rounding
+
+    def detect_off(self, off_sums: np.ndarray, schedule: np.ndarray, rng):
+        """(values, saturated) of the off-state detector ([pmt_off]): the chain of
+        ``detect`` with the off path's collection efficiency, PMT and dark counts (the
+        stray light and the digitizer shared), each stage where that detector has it."""
+        c, off = self.plan.config, self.plan.config.pmt_off
+        flux = c.light.flux_pe_per_mirror_us
+        values = np.asarray(off_sums, dtype=np.float64)
+        saturated = np.zeros(len(values), dtype=bool)
+        stages = []
+        if flux is not None:
+            stages += [pmt.PhotonScaling(flux / 1000.0, off.collection_efficiency,
+                                         frame_full_level(self.sequence.packing)),
+                       pmt.Background(c.light.ambient_background_pe_per_us / 1000.0,
+                                      off.dark_count_rate_hz * 1e-9),
+                       pmt.ShotNoise(), pmt.GainNoise(off.excess_noise_factor)]
+        if off.bandwidth_hz is not None:
+            stages.append(pmt.FirstOrderLowPass(off.bandwidth_hz))
+        for stage in stages:
+            values = stage.apply(values, schedule, rng)
+        if c.digitizer.bits is not None:
+            adc = pmt.Digitizer(c.digitizer.bits, c.digitizer.input_range_v,
+                                c.digitizer.samples_per_slot, off.gain_e_per_pe,
+                                off.transimpedance_v_per_a)
+            saturated = adc.saturated(values, schedule)
+            values = adc.apply(values, schedule, rng)
+        return values, saturated
+
+    def acquire_channels(self, pattern_clock: Clock, rng):
+        """(schedule, values (n, 2), saturated (n, 2)) of one run with the second detector:
+        channel 0 exactly ``acquire``'s (drawn first, so the same seed gives it bit for bit),
+        channel 1 the off-state path's (``off_state_sums``, ``detect_off``)."""
+        if self.plan.random and not isinstance(rng, np.random.Generator):
+            raise ValueError(f"the bench config {self.plan.config.name!r} plans random stages:"
+                             " pass rng=numpy.random.default_rng(seed)")
+        schedule = self.schedule(pattern_clock, rng)
+        sums = self.light_sums(schedule)
+        values, saturated = self.detect(sums, schedule, rng)
+        off, off_saturated = self.detect_off(self.off_state_sums(schedule, sums), schedule, rng)
+        return (schedule, np.stack([values, off], axis=1),
+                np.stack([saturated, off_saturated], axis=1))
 
     def acquire(self, pattern_clock: Clock, rng, gate_delay_ns: int = 0):
         """(schedule, values, saturated) of one run on ``pattern_clock``; a gate delay > 0

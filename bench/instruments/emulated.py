@@ -216,6 +216,9 @@ class EmulatedDetector(_Emulated, Detector):
     def _gate_hw(self) -> int:
         return self._state.gate_delay_ns
 
+    def _channels_hw(self) -> int:
+        return self.world.channels()
+
     def _arm_hw(self) -> None:
         self.world.drop_run()
         self._state.state = "armed"

@@ -98,6 +98,7 @@ class Run:
     saturated: np.ndarray
     cursor: int = 0
     released: int = 0
+    values_off: np.ndarray | None = None  # the off-state detector's channel ([pmt_off])
 
     def __len__(self) -> int:
         return len(self.values)
@@ -286,8 +287,12 @@ class EmulatedWorld:
         markers[self._dropped(len(schedule))] = 0
         first = min(self.faults.skip_slots, len(schedule))
         saturated = np.asarray(acq.saturated, dtype=bool)
+        off = acq.intensities_off
+        if off is not None:  # a pass whose off channel clipped is as lost as its on one
+            saturated = saturated | np.asarray(acq.saturated_off, dtype=bool)
+            off = off[first:]
         return Run(schedule, acq.intensities[first:], markers[first:],
-                   schedule[first:, 0].copy(), saturated[first:])
+                   schedule[first:, 0].copy(), saturated[first:], values_off=off)
 
     def _sampled_run(self, acq, steps_per_pass: int, period: int) -> Run:
         schedule, t_ns = acq.schedule, acq.t_ns
@@ -330,8 +335,14 @@ class EmulatedWorld:
         last = stop == len(run)
         if last:
             self._finish()
+        off = None if run.values_off is None else run.values_off[start:stop].copy()
         return SampleBlock(run.values[start:stop].copy(), run.markers[start:stop].copy(),
-                           run.t_ns[start:stop].copy(), run.saturated[start:stop].copy(), last)
+                           run.t_ns[start:stop].copy(), run.saturated[start:stop].copy(), last,
+                           values_off=off)
+
+    def channels(self) -> int:
+        """2 when the bench config has a second detector ([pmt_off]), else 1."""
+        return 1 if self.config.pmt_off is None else 2
 
     def _finish(self) -> None:
         self.detector.state = "done"

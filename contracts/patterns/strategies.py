@@ -46,6 +46,19 @@ emulated or real DMD run it unchanged:
   combine rows are (m00, Re C_x, Im C_x, Re C_y, Im C_y). The phase wraps at the field's
   edge, where no light can lie on both sides.
 
+- ``dual`` (Zha et al., Opt. Lett. 47(4) 870, 2022): two detectors, one on DMD 2's on-state
+  path and one on its off-state path, read every slot. Two patterns a position, S2 and S3
+  (as ``moments1``'s): with the on reading A_j = <f, w_j> + b_j and the off reading
+  B_j = g·<f, top_j − w_j> + b'_j (g the off detector's gain relative to the on one, top_j the
+  plane's largest weight, 1 when binary), each slot gives its own S1:
+  I1_j = (A_j − b_j + (B_j − b'_j)/g)/top_j, so x = N·A_2/I1_2 (the (on − off)/(on + off)
+  moment: (A − B/g)/(A + B/g) = 2x/N − 1), y = N·A_3/I1_3, and S1 never comes from another
+  slot (another frame). The controller measures the backgrounds b, b' (a dark run of the
+  same timing: the strategy always calibrates it) and g (``controller.dsp.dual_gain``: the
+  slots' differences A_2 − A_3 and B_2 − B_3 = −g·(A_2 − A_3) are free of any background).
+  The ``combine`` rows are over the pass's 2S readings, on then off: (on S2, on S3, off S2,
+  off S3), with g = 1 (the DSP divides the off readings by g first). 11.1 kHz at 45 µs.
+
 Each strategy is shown by the encoding ``dithered`` (Floyd–Steinberg, one binary plane per
 pattern) or ``grey`` (exact integer weights; the emulator's ideal reference). ``moments1``
 also takes the bit-plane encodings (contracts.patterns.bitplanes).
@@ -64,7 +77,9 @@ from contracts import geometry as geo
 from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
 from contracts.patterns.moments import place_on_dmd, stucki_serpentine
 
-STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier")
+STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier", "dual")
+TWO_CHANNEL_STRATEGIES = ("dual",)
+"""Strategies that read a two-channel detector (contracts.ports.Detector.channels)."""
 DEFAULT_STRATEGY = "moments1"
 STRATEGY_ENCODINGS = ("dithered", "grey")  # what moments2 and complementary are shown by
 CENTRE = (geo.GRID_N + 1) / 2  # c: u = (x − c)/h
@@ -143,6 +158,8 @@ def plan_for(name: str) -> PlaneEncoding:
         return _complementary(base)
     if strategy == "fourier":
         return _fourier(base)
+    if strategy == "dual":
+        return _dual(base)
     return encoding_for(base)
 
 
@@ -283,6 +300,34 @@ def _fourier(base: str) -> PlaneEncoding:
     layout = tuple(((p, 1, 1),) for p in range(6))
     return PlaneEncoding(f"fourier+{base}", _frozen(planes), layout,
                          _frozen(np.full(5, per_unit)), combine_matrix=_frozen(combine))
+
+
+def readings_per_pass(plan) -> int:
+    """The readings a pass of ``plan`` gives the DSP: one per slot, two (on, off) for a
+    two-channel strategy (the length of its background and its ``combine`` rows)."""
+    return int(np.asarray(plan.combine).shape[1])
+
+
+@functools.cache
+def _dual(base: str) -> PlaneEncoding:
+    """Zha 2022's two patterns a position, S2 and S3 of ``base``, read by two detectors (the
+    module docstring): combine (3, 4) over (on S2, on S3, off S2, off S3) with g = 1."""
+    first = encoding_for(base)
+    if len(first.planes) != 3 or len(first.steps) != 3:
+        raise ValueError(f"dual is shown dithered or grey, not {base!r}")
+    planes = np.asarray(first.planes)[1:3].copy()
+    top = planes.reshape(2, -1).max(axis=1).astype(np.float64)
+    combine = np.zeros((3, 4))
+    combine[0] = [0.5 / top[0], 0.5 / top[1], 0.5 / top[0], 0.5 / top[1]]  # S1, both slots
+    combine[1, 0] = combine[2, 1] = 1.0
+    layout = ((0, 1, 1),), ((1, 1, 1),)
+    return PlaneEncoding(f"dual+{base}", _frozen(planes), layout, first.scale.copy(),
+                         first.bits, combine_matrix=_frozen(combine))
+
+
+def dual_tops(plan) -> np.ndarray:
+    """(2,) top_j of the dual planes (1 when binary), from its combine's S1 row."""
+    return 0.5 / np.asarray(plan.combine)[0, :2]
 
 
 def _with_combine(plan: PlaneEncoding, rows: dict) -> PlaneEncoding:

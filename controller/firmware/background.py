@@ -74,12 +74,12 @@ def dark_sequence(sequence, frames: int) -> DarkSequence:
 def dark_triples(blocks, pattern_count: int) -> np.ndarray:
     """(k, P) corrected values of the whole, unsaturated triples of the processed ``blocks``
     (controller BlockOutput); ValueError when there is none."""
-    values = [b.corrected for b in blocks if len(b)]
-    if not values:
+    values = [b.corrected.reshape(len(b), -1) for b in blocks if len(b)]  # a pass's readings:
+    if not values:  # one per slot, or two (on, off) with a two-channel detector
         raise ValueError("the dark run gave no whole triple: check the detector's triggers")
     triples = np.concatenate(values).reshape(-1, pattern_count)
-    saturated = np.concatenate([b.saturated for b in blocks if len(b)])
-    keep = ~saturated.reshape(-1, pattern_count).any(axis=1)
+    saturated = np.concatenate([b.saturated.reshape(len(b), -1) for b in blocks if len(b)])
+    keep = ~saturated.any(axis=1)
     if not keep.any():
         raise ValueError("every triple of the dark run saturated the detector: lower its gain")
     return triples[keep]

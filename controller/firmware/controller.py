@@ -54,7 +54,14 @@ import numpy as np
 
 from contracts.checks import check_int
 from contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
-from contracts.patterns.strategies import CENTRE, as_encoding, dither_px2_of, strategy_of
+from contracts.patterns.strategies import (
+    CENTRE,
+    TWO_CHANNEL_STRATEGIES,
+    as_encoding,
+    dither_px2_of,
+    readings_per_pass,
+    strategy_of,
+)
 from contracts.ports import HardwareError, pattern_crc
 from controller.dsp import StreamingDeconvolution
 from controller.firmware.background import (
@@ -226,6 +233,9 @@ class Controller:
         _check_run_size(sequence, pattern_period_ns, detector_sample_period_ns)
         plan = as_encoding(patterns, encoding)
         weights, scale, program = plan.planes, plan.scale, plan.steps
+        if strategy_of(plan) in TWO_CHANNEL_STRATEGIES:  # dual calibrates its background
+            background = _check_two_channels(self._guard(self.hw.detector.channels), tau,
+                                             background)
         _check_program_mode(program, detector_sample_period_ns, tau)
         _check_yields_centroids(sequence, program, int(pattern_period_ns),
                                 int(detector_sample_period_ns))
@@ -244,7 +254,7 @@ class Controller:
                 detector_sample_period_ns=detector_sample_period_ns, detector_tau_ns=tau,
                 passes=passes, gate_delay_ns=gate_delay_ns)
             dark_std = self.background_std
-        background = _check_background(background, len(program))
+        background = _check_background(background, readings_per_pass(plan))
         threshold, threshold_source = _default_min_m00(threshold, dark_std, float(scale[0]))
         if threshold_source == "default" and dark_level is not None:  # light, not dark level
             threshold = dark_level.min_m00(float(scale[0]), plan.combine[0], background)
@@ -276,13 +286,15 @@ class Controller:
         long as ``sequence``); → IDLE afterwards (its report is ``background_report``, the
         readings' standard deviations σ_dark are ``background_std``)."""
         plan = as_encoding(patterns, encoding)
-        p = len(plan.steps)
+        p = readings_per_pass(plan)  # one per slot; on and off with two channels
         units = sum(u for _, u in plan.steps)
         frames = dark_frames_needed(sequence, passes, units, int(pattern_period_ns),
                                     int(phase_ns))
         self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, phase_ns,
                        encoding=encoding, detector_sample_period_ns=detector_sample_period_ns,
-                       median=1, detector_tau_ns=detector_tau_ns, gate_delay_ns=gate_delay_ns)
+                       median=1, detector_tau_ns=detector_tau_ns, gate_delay_ns=gate_delay_ns,
+                       background=((0.0,) * p if strategy_of(plan) in TWO_CHANNEL_STRATEGIES
+                                   else None))  # the dark run itself measures nothing
         self.arm()
         blocks: list[BlockOutput] = []
         self.run(on_block=blocks.append)
@@ -479,8 +491,10 @@ class Controller:
         if free == 0:
             raise RingOverflow("sample", self._samples.capacity, len(self._samples), 0)
         block = self.hw.detector.fetch(min(self.block_samples, free))
+        off = block.values_off  # a two-channel detector's off-state path; NaN: one channel
         self._samples.push(values=block.values, markers=block.markers, t_ns=block.t_ns,
-                           saturated=block.saturated)
+                           saturated=block.saturated,
+                           values_off=np.full(len(block), np.nan) if off is None else off)
         if len(block):
             self.report.blocks += 1
             self.report.samples += len(block)
@@ -652,6 +666,20 @@ def _run_median(median, sequence, pass_ns: int, *, from_span: bool) -> int:
         return check_median(median, centroids=passes)
     except ValueError as exc:
         raise type(exc)(f"median = {median!r}: {exc}") from None  # LimitError stays one
+
+
+def _check_two_channels(channels: int, tau_ns, background):
+    """A two-channel strategy (``dual``) needs a detector of two channels and calibrates its
+    backgrounds (a dark run, unless given); it takes no deconvolution (the off detector has
+    its own response). Returns the background to use."""
+    if channels != 2:
+        raise ValueError(f"pattern strategy dual reads two detectors (on- and off-state); "
+                         f"this detector has {channels} channel(s): use a bench config with "
+                         "a [pmt_off] table, or another strategy")
+    if tau_ns is not None:
+        raise ValueError("pattern strategy dual takes no deconvolution (its two detectors have "
+                         "their own responses): use --deconvolve-tau-us none")
+    return "measure" if background is None else background
 
 
 def _check_background(background, pattern_count: int) -> tuple | None:

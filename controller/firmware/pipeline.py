@@ -28,8 +28,10 @@ import numpy as np
 from contracts.geometry import GRID_N
 from contracts.timeline import Clock, overlap_weights, time_average
 from controller.dsp import (
+    DualGain,
     StreamingMedian,
     central_from_origin,
+    dual_centroids,
     fourier_centroids,
     orientation_of,
     second_moments,
@@ -128,16 +130,24 @@ class BlockDSP:
         self.scale = np.asarray(scale, dtype=np.float64)
         self.min_m00, self.background = float(min_m00), background
         self.median = StreamingMedian(median)
+        self.dual_gain = DualGain()  # dual: the off detector's gain, measured as the run goes
 
     def process(self, triples: Triples) -> BlockOutput:
         p = self.schedule.pattern_count
         readings, background = triples.corrected, self.background
-        if self.combine is not None:  # the pass's S slots → the P moments' readings
+        corrected = triples.corrected.ravel()
+        if self.strategy == "dual":  # two channels: the pass's 2S readings, on then off
+            slots = np.concatenate([triples.corrected, triples.off], axis=1)
+            corrected = slots.ravel()
+            readings, background = slots, None
+        elif self.combine is not None:  # the pass's S slots → the P moments' readings
             if background is not None:
                 readings = readings - np.asarray(background, dtype=np.float64)
             readings, background = readings @ self.combine.T, None
         fringe = None
-        if self.strategy == "fourier":
+        if self.strategy == "dual":
+            cents = self._dual_centroids(readings)
+        elif self.strategy == "fourier":
             fringe = fourier_centroids(np.asarray(readings) * self.scale, GRID_N,
                                        min_m00=self.min_m00)
             cents = fringe.centroids
@@ -155,7 +165,7 @@ class BlockDSP:
                          np.tile(np.arange(p, dtype=np.int64), k)], axis=1)
         truth = self.truth.window_average(triples.start_ns[:, 0], triples.end_ns[:, -1])
         out = BlockOutput(rows, triples.values.ravel(), triples.saturated.ravel(), xy, valid,
-                          truth, self.median.push(xy, valid), triples.corrected.ravel(),
+                          truth, self.median.push(xy, valid), corrected,
                           reason=reason,
                           centroid_time_ns=(triples.start_ns[:, 0] + triples.end_ns[:, -1]) // 2)
         if self.centre is not None and len(self.scale) == 6:
@@ -167,6 +177,19 @@ class BlockDSP:
             out.truth_orientation_deg = self.truth.window_orientation(
                 triples.start_ns[:, 0], triples.end_ns[:, -1], self.centre)
         return out
+
+    def _dual_centroids(self, slots: np.ndarray):
+        """``dual``: the background (2S values, on then off) subtracted, the off detector's
+        gain g updated from this block's passes (controller.dsp.DualGain), then each slot's
+        own S1 (controller.dsp.dual_centroids)."""
+        values = np.asarray(slots, dtype=np.float64)
+        if self.background is not None:
+            values = values - np.asarray(self.background, dtype=np.float64)
+        s = values.shape[1] // 2
+        on, off = values[:, :s], values[:, s:]
+        gain = self.dual_gain.update(on, off)
+        tops = 0.5 / self.combine[0, :s]
+        return dual_centroids(on, off, self.scale, tops, gain, min_m00=self.min_m00)
 
     def _fringe_sigma(self, slots: np.ndarray) -> np.ndarray:
         """(k, 2) ``fourier``: the standard deviation of each fringe's components (the larger

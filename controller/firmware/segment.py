@@ -25,9 +25,17 @@ import numpy as np
 from contracts.ports import MARK_FIRST, MARK_SLOT
 
 SLOT_FIELDS = {"t_ns": np.int64, "value": np.float64, "saturated": np.bool_,
-               "first": np.bool_, "ok": np.bool_, "end_ns": np.int64}
+               "first": np.bool_, "ok": np.bool_, "end_ns": np.int64, "value_off": np.float64}
 SAMPLE_FIELDS = {"values": np.float64, "markers": np.uint8, "t_ns": np.int64,
-                 "saturated": np.bool_}
+                 "saturated": np.bool_, "values_off": np.float64}
+"""``values_off`` / ``value_off``: a two-channel detector's second channel (the off-state
+path, contracts.ports.SampleBlock), NaN for a detector of one channel."""
+
+
+def _off(samples: dict[str, np.ndarray]) -> np.ndarray:
+    """The samples' second channel, NaN where the detector has one channel only."""
+    off = samples.get("values_off")
+    return np.full(len(samples["markers"]), np.nan) if off is None else off
 
 
 def empty_slots() -> dict[str, np.ndarray]:
@@ -40,7 +48,8 @@ def segment_per_slot(samples: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarr
     slots = {"t_ns": samples["t_ns"], "value": samples["values"],
              "saturated": samples["saturated"], "first": (markers & MARK_FIRST) != 0,
              "ok": (markers & MARK_SLOT) != 0,
-             "end_ns": np.full(len(markers), -1, dtype=np.int64)}
+             "end_ns": np.full(len(markers), -1, dtype=np.int64),
+             "value_off": _off(samples)}
     return slots, len(markers)
 
 
@@ -69,5 +78,6 @@ def segment_sampled(samples: dict[str, np.ndarray], sample_period_ns: int, *,
              "saturated": np.logical_or.reduceat(samples["saturated"][:stop], starts),
              "first": (markers[starts] & MARK_FIRST) != 0,
              "ok": np.ones(len(starts), dtype=bool),
-             "end_ns": end_ns}
+             "end_ns": end_ns,
+             "value_off": np.add.reduceat(_off(samples)[:stop], starts)}
     return slots, stop

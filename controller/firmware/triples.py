@@ -51,6 +51,8 @@ class Triples:
     # corrections (deconvolution); the measured values when there are none
     start_ns: np.ndarray | None = None  # (k, P) int64 observed start of each slot
     end_ns: np.ndarray | None = None  # (k, P) int64 its end: the next slot's observed start
+    off: np.ndarray | None = None  # (k, P) a two-channel detector's off-state readings (NaN:
+    # one channel), None where not carried
 
     def __post_init__(self):
         if self.corrected is None:
@@ -100,8 +102,9 @@ class TripleAssembler:
         idx = pos[:, None] + np.arange(p)
         corrected = slots["corrected"][idx] if "corrected" in slots else None
         start, end = self._times(slots["t_ns"], n, idx, period_ns * self._units[-1])
+        off = slots["value_off"][idx] if "value_off" in slots else None
         return Triples(n[pos], slots["value"][idx], slots["saturated"][idx], corrected, start,
-                       end), used
+                       end, off), used
 
     def _steps(self, slots: dict) -> dict:
         """Slots numbered by steps instead of ticks (see the module docstring)."""
