@@ -11,9 +11,11 @@ from dmdbench.cli import COMMANDS, build_parser, main
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    """Each sub-command's parser, by the module of dmdbench.cli that adds it (``import`` is
+    dmdbench.cli.importing: ``import`` is a Python keyword)."""
     action = next(a for a in build_parser()._actions
                   if isinstance(a, argparse._SubParsersAction))
-    return dict(action.choices)
+    return {{"import": "importing"}.get(name, name): p for name, p in action.choices.items()}
 
 
 def _options(parser):

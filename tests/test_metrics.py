@@ -32,8 +32,9 @@ def test_tracking_error_sees_a_wiggle_that_sparse_samples_miss():
 def test_error_summary_keys():
     sched = np.array([[0, 10, 0], [10, 20, 1], [20, 30, 2], [30, 40, 0], [40, 50, 1], [50, 60, 2]])
     assert window_mid_ns(sched).tolist() == [15.0, 45.0]
-    truth = np.zeros((6, 2))
-    s = error_summary(np.zeros((2, 2)), np.ones(2, bool), sched, np.zeros((2, 2)), truth, 10)
+    truth = np.full((6, 2), 128.0)  # inside the moment field: (0, 0) is outside it
+    s = error_summary(np.full((2, 2), 128.0), np.ones(2, bool), sched, np.full((2, 2), 128.0),
+                      truth, 10)
     assert set(s) == {"rmse_px", "rmse_mid_px", "rmse_window_px", "max_error_px"}
     assert s["max_error_px"] == pytest.approx(0.0)
 
@@ -58,13 +59,14 @@ def test_figure_text_formats_a_figure_with_its_unit():
 
 def test_error_summary_gives_the_reason_beside_every_missing_figure():
     sched = np.array([[0, 10, 0], [10, 20, 1], [20, 30, 2], [30, 40, 0], [40, 50, 1], [50, 60, 2]])
-    truth = np.zeros((6, 2))
-    one = error_summary(np.zeros((2, 2)), np.array([True, False]), sched, np.zeros((2, 2)),
-                        truth, 10)
+    truth = np.full((6, 2), 128.0)  # inside the moment field: (0, 0) is outside it
+    one = error_summary(np.full((2, 2), 128.0), np.array([True, False]), sched,
+                        np.full((2, 2), 128.0), truth, 10)
     assert one["rmse_px"]["reason"] == "1 valid centroid: a tracking error needs two"
     assert "reason" not in one["rmse_window_px"]  # one centroid has a window error
     assert one["max_error_reason"] == one["rmse_px"]["reason"]
-    none = error_summary(np.zeros((2, 2)), np.zeros(2, bool), sched, np.zeros((2, 2)), truth, 10)
+    none = error_summary(np.full((2, 2), 128.0), np.zeros(2, bool), sched,
+                         np.full((2, 2), 128.0), truth, 10)
     assert {none[k]["reason"] for k in ("rmse_px", "rmse_mid_px", "rmse_window_px")} == {
         "no valid centroid"}
 

@@ -37,14 +37,14 @@ def add_parser(sub) -> None:
                        help="scale to fit the 768 x 768 moment field (default) or the whole "
                             "1024 x 768 DMD, keeping the aspect")
     place.add_argument("--scale", type=float, default=None,
-                       help="mirrors per source pixel (instead of --fit)")
+                       help="mirrors per source pixel (instead of --fit; default: from --fit)")
     place.add_argument("--offset-px", type=_offset, default=(0.0, 0.0),
                        help="DX,DY shift in moment px (x right, y up)")
     place.add_argument("--invert", action="store_true", help="level v becomes 255 - v")
     p.add_argument("--frames", default=None, help="A:B, the source frames to take (Python "
-                                                  "slice rules)")
+                                                  "slice rules; default: all)")
     p.add_argument("--preview", help="also draw a montage of frames and the trajectory (PNG), "
-                                     "as author --preview")
+                                     "as author --preview (default: none)")
     arguments.add_force(p)
     p.set_defaults(func=main)
 

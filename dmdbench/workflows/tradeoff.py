@@ -118,6 +118,18 @@ def point_rng(seed: int, point: Point) -> np.random.Generator:
     return np.random.default_rng(key)
 
 
+def check_budgets(photons, inner: np.ndarray, config, packing: str) -> None:
+    """Refuse, before any point runs, a photon budget that no point could run: one beyond any
+    bench's flux, or one the bench config cannot be scaled to. The budget depends on S1 alone
+    (plane 0 of every encoding), so the first encoding's G decides for all (ValueError, the
+    command's one line and exit 2; a point that fails for its own reasons is a row)."""
+    for budget in photons:
+        if config is None:
+            flux_for(budget, inner)
+        else:
+            config_for(config, budget, inner, packing)
+
+
 def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
     """The bench config with its flux rescaled so that one 45-µs S1 slot collects ``photons``
     pe from the object on average, and its PMT gain divided by the same factor (the same volts
@@ -356,6 +368,8 @@ def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
                           "inner_products_s": time.perf_counter() - t0}
         if own is None and config is not None:
             own = config_photons(config, inner, sequence.packing)
+        if enc.name == names[0]:
+            check_budgets(photons, inner, config, sequence.packing)
         for budget in photons:
             for gate in gates:
                 for t in grid[enc.name]["plane_times_us"]:

@@ -26,7 +26,7 @@ WRITER = textwrap.dedent("""
             w.append(intensities=np.full(3 * (i + 1), float(i)),
                      schedule=np.zeros((3 * (i + 1), 3), np.int64),
                      centroid=np.full((i + 1, 2), float(i)), valid=np.ones(i + 1, bool),
-                     truth=np.full((i + 1, 2), np.nan if i % 2 else float(i)))
+                     truth=np.full((i + 1, 2), np.nan if i % 2 else 100.0 + i))
             print("flushed", i, flush=True)
             time.sleep(0.02)
 
@@ -65,7 +65,7 @@ def check_blocks(run, flushed: int):
     assert np.isfinite(run.truth).all()
     blocks = np.repeat(np.arange(flushed + 1), np.arange(1, flushed + 2))
     assert np.array_equal(run.truth_valid[:m], blocks % 2 == 0)
-    assert np.array_equal(run.truth[:m, 0], np.where(blocks % 2 == 0, blocks, 0.0))
+    assert np.array_equal(run.truth[:m, 0], np.where(blocks % 2 == 0, 100.0 + blocks, 0.0))
 
 
 def test_a_killed_writer_leaves_every_flushed_block_readable(hc, tmp_path):

@@ -696,7 +696,7 @@ def test_a_sequence_that_cannot_be_written_takes_its_new_preview_with_it(tmp_pat
     def full(*_args):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(sequence_file, "_write_contents", full)
+    monkeypatch.setattr(sequence_file, "_write_frames", full)
     assert cli([*AUTHOR, "-o", str(tmp_path / "s.h5"), "--preview",
                 str(tmp_path / "p.png")]) == 2
     assert "No space left on device" in one_line(capsys, "author")
