@@ -285,7 +285,9 @@ def add_strategy(parser, *, several: bool = False) -> None:
         help=("comma-separated pattern strategies: " if several else "pattern strategy: ")
         + "moments1 (S1-S3, the centroid; default), moments2 (also the second-order moments: "
           "orientation and axes), complementary (each pattern with its complement: background "
-          "cancels, half the rate)")
+          "cancels, half the rate), fourier (six phase-shifted Fourier patterns, Zhang et al. "
+          "2019), dual (two patterns with a second detector on the off-state path, Zha et al. "
+          "2022: a bench config with [pmt_off])")
 
 
 def strategy(text: str) -> str:
