@@ -23,13 +23,12 @@ each the exact light integral over its interval (bench.pmt.sampling).
 from __future__ import annotations
 
 import weakref
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from bench.compute import InnerProducts
-from bench.compute.inputs import prepare_patterns
+from bench.compute.inputs import prepare_patterns, weights_digest
 from bench.compute.runs import RunInnerProducts
 from bench.config import BenchConfig, ideal_config, load_config
 from bench.effects import EffectPlan
@@ -65,12 +64,6 @@ class Acquisition:
     def __post_init__(self):
         if self.saturated is None:
             self.saturated = np.zeros(len(self.intensities), dtype=bool)
-
-
-def weights_digest(weights: np.ndarray) -> tuple:
-    """A cheap identity for a pattern array: shape, dtype and CRC-32 of its bytes."""
-    w = np.ascontiguousarray(weights)
-    return w.shape, str(w.dtype), zlib.crc32(w.view(np.uint8).ravel())
 
 
 @dataclass

@@ -131,9 +131,9 @@ def _dark_light(pipe, config, packing: str) -> np.ndarray:
     DMD 1: its off mirrors' leakage through DMD 2 (bench.effects.contrast.ContrastLeakage of
     a frame with no light), through the optics' blur and mapping; cached by the planes and
     the config (a run at each rate shares it, as it shares G)."""
+    from bench.compute.inputs import weights_digest
     from bench.effects.contrast import ContrastLeakage
     from bench.effects.pipeline import frame_full_level
-    from bench.emulator import weights_digest
 
     weights = np.asarray(pipe.weights)
     if not pipe.plan.runs("contrast_leakage"):

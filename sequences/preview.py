@@ -17,7 +17,7 @@ import numpy as np
 
 from contracts import geometry
 from contracts.files import atomic_path
-from sequences.sequence_file import Sequence
+from sequences.sequence import Sequence
 
 _PATH = {"color": "#17becf", "lw": 0.6}
 _CENTROID = {"marker": "o", "ms": 9, "mfc": "none", "mec": "red", "mew": 1.2, "ls": "none"}

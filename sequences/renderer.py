@@ -30,7 +30,7 @@ from contracts.limits import STREAM_CHUNK_FRAMES
 from sequences import measure, raster
 from sequences.frames import ChunkedFrames, RowRuns
 from sequences.scene import Scene, SceneError, SceneObject, load_scene
-from sequences.sequence_file import Sequence
+from sequences.sequence import Sequence
 
 _CHUNK_SAMPLES = 1 << 21
 _RUNS_KEPT_BYTES = 192 << 20

@@ -43,6 +43,8 @@ from contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAME
 from sequences import measure
 from sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from sequences.frames import ChunkedFrames
+from sequences.renderer import render
+from sequences.sequence import Sequence, frames_shape_error
 
 FORMAT = "dmdbench.sequence"
 FORMAT_VERSION = 1
@@ -68,77 +70,6 @@ class UnknownPresetError(ValueError):
     """A name that is neither a preset nor an existing file."""
 
 
-def _frames_shape_error(frames, packing: str) -> str | None:
-    """Why ``frames`` does not fit ``packing``, or None when it does."""
-    if packing not in measure.PACKINGS:
-        return f"packing must be one of {', '.join(measure.PACKINGS)}, got {packing!r}"
-    want = (geometry.DMD_ROWS, measure.frame_width(packing))
-    if frames.dtype != np.uint8:
-        return f"frames must be uint8, got {frames.dtype}"
-    if frames.ndim != 3 or frames.shape[1:] != want or frames.shape[0] < 1:
-        return f"frames must be (F >= 1, {want[0]}, {want[1]}) for {packing}, got {frames.shape}"
-    return None
-
-
-@dataclass(eq=False)
-class Sequence:
-    """What DMD 1 plays: F frames, each shown for ``frame_period_ns``, and their truth."""
-
-    frames: np.ndarray
-    packing: str
-    frame_period_ns: int
-    truth_centroid_grid: np.ndarray
-    bbox: np.ndarray | None
-    scene: str | None
-    source: str = ""
-    truth_second_moments: np.ndarray | None = None  # (F, 3) var_x, var_y, cov (px²), optional
-    # (F,) the light of each frame inside the moment field, as sequences.measure.field_light
-    # gives it (known to a renderer from the pass that measures the truth; not stored in files)
-    field_light: np.ndarray | None = None
-
-    def __post_init__(self):
-        problem = _frames_shape_error(self.frames, self.packing)
-        if problem:
-            raise ValueError(f"Sequence {self.source!r}: {problem}")
-        self.truth_centroid_grid = np.asarray(self.truth_centroid_grid, dtype=np.float64)
-        if self.truth_centroid_grid.shape != (len(self), 2):
-            raise ValueError(f"truth_centroid_grid must be ({len(self)}, 2), "
-                             f"got {self.truth_centroid_grid.shape}")
-        if self.truth_second_moments is not None:
-            self.truth_second_moments = np.asarray(self.truth_second_moments, dtype=np.float64)
-            if self.truth_second_moments.ndim == 2 and len(self.truth_second_moments) != len(self):
-                # frames sliced (dataclasses.replace) without their second moments: these no
-                # longer describe the frames, and the truth is optional
-                self.truth_second_moments = None
-            elif self.truth_second_moments.shape != (len(self), 3):
-                raise ValueError(f"truth_second_moments must be ({len(self)}, 3), "
-                                 f"got {self.truth_second_moments.shape}")
-        if self.field_light is not None:
-            self.field_light = np.asarray(self.field_light, dtype=np.float64)
-            if self.field_light.ndim == 1 and len(self.field_light) != len(self):
-                self.field_light = None  # frames sliced without it: it no longer describes them
-            elif self.field_light.shape != (len(self),):
-                raise ValueError(f"field_light must be ({len(self)},), "
-                                 f"got {self.field_light.shape}")
-
-    def __len__(self) -> int:
-        return int(self.frames.shape[0])
-
-    @property
-    def is_binary(self) -> bool:
-        return self.packing == "alp_binary_topdown"
-
-    @property
-    def duration_ns(self) -> int:
-        return len(self) * int(self.frame_period_ns)
-
-    def frame(self, k: int) -> np.ndarray:
-        """Frame k as (768, 1024) uint8: 0/1 for binary, grey levels for uint8."""
-        if self.is_binary:
-            return geometry.unpack_binary(self.frames[k])
-        return self.frames[k]
-
-
 def write_sequence(path, seq: Sequence, *, force: bool = False, progress=None) -> Path:
     """Write ``seq`` to ``path`` atomically (contracts.files.atomic_path), its frames read
     once, chunk by chunk (the bbox, when ``seq`` has none, measured from the same pass).
@@ -162,7 +93,7 @@ def write_frames(path, frames, packing: str, frame_period_ns: int, *, scene: str
 def _write(path, frames, packing: str, frame_period_ns: int, *, scene, force, progress,
            stored) -> Path:
     path = Path(path)
-    problem = _frames_shape_error(frames, packing)
+    problem = frames_shape_error(frames, packing)
     if problem:
         raise ValueError(f"{path}: {problem}")
     refuse_existing([path], force)
@@ -289,7 +220,7 @@ def _read_frames(path: Path, f: h5py.File) -> tuple[h5py.Dataset, str]:
     if packing not in measure.PACKINGS:
         raise SequenceFileError(path, "/frames attr packing", "must be one of "
                                 f"{', '.join(measure.PACKINGS)}, got {packing!r}")
-    problem = _frames_shape_error(ds, packing)
+    problem = frames_shape_error(ds, packing)
     if problem:
         raise SequenceFileError(path, "/frames", f"{problem}; convert the frames to uint8 "
                                 "(packed with numpy.packbits(axis=-1) for binary)")
@@ -520,8 +451,6 @@ def list_presets() -> list[str]:
 def _render_preset(name: str) -> Sequence:
     """A preset rendered once per process; its arrays are read-only since callers share it
     (its frames are made chunk by chunk, read-only, as they are read)."""
-    from sequences.renderer import render
-
     seq = render(PRESETS_DIR / f"{name}.toml")
     for array in (seq.truth_centroid_grid, seq.bbox, seq.truth_second_moments, seq.field_light):
         if array is not None:
@@ -537,8 +466,6 @@ def load_sequence(name_or_path) -> Sequence:
         return _render_preset(text)
     path = Path(name_or_path)
     if path.suffix.lower() == ".toml":
-        from sequences.renderer import render
-
         return render(path)
     if path.exists():
         return read_sequence(path)

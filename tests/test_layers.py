@@ -28,7 +28,8 @@ def test_import_linter_contract_is_kept():
     done = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "1 kept, 0 broken" in done.stdout
+    assert "2 kept, 0 broken" in done.stdout  # the layers, and no cycle between modules
+    assert "No cycles between the modules of a package" in done.stdout
 
 
 def _imported_packages(path: pathlib.Path) -> set[tuple[int, str]]:

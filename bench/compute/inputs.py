@@ -13,6 +13,7 @@ Frames come in one of ``PACKINGS``: ``"alp_binary_topdown"`` (F, H, ceil(W/8)) u
 from __future__ import annotations
 
 import operator
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,3 +147,9 @@ def result_dtype(kind: str, packing: str) -> np.dtype:
     """int64 for integer patterns with binary or uint8 frames (exact), float64 otherwise."""
     exact = kind in ("binary", "integer") and packing in ("alp_binary_topdown", "uint8")
     return np.dtype(np.int64 if exact else np.float64)
+
+
+def weights_digest(weights: np.ndarray) -> tuple:
+    """A cheap identity for a pattern array: shape, dtype and CRC-32 of its bytes."""
+    w = np.ascontiguousarray(weights)
+    return w.shape, str(w.dtype), zlib.crc32(w.view(np.uint8).ravel())

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench.compute import InnerProducts
+from bench.compute.inputs import weights_digest
 from bench.config import BenchConfig
 from bench.effects.contrast import ContrastLeakage
 from bench.effects.integration import (
@@ -112,7 +113,7 @@ class EffectPipeline:
     def inner_products(self) -> np.ndarray:
         """G' (F, P), or (1, P) for a static scene; G cached by the patterns and the optics."""
         o = self.plan.config.optics
-        key = ("effects", _digest(self.weights), self.backend, self.plan.facts.static,
+        key = ("effects", weights_digest(self.weights), self.backend, self.plan.facts.static,
                self.plan.runs("contrast_leakage"), self.plan.runs("optics_blur"),
                self.plan.runs("optics_mapping"), o.blur_sigma_mirrors, o.scale,
                o.rotation_deg, tuple(o.offset_mirrors))
@@ -324,11 +325,3 @@ def gate_windows(schedule: np.ndarray, gate_delay_ns: int) -> np.ndarray:
     out = s.copy()
     out[:, 0] = np.minimum(s[:, 0] + d, s[:, 1] - 1)
     return out
-
-
-def _digest(weights) -> tuple:
-    from bench.emulator import weights_digest
-
-    return weights_digest(weights)
-
-
