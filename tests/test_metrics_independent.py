@@ -397,3 +397,78 @@ def test_frame_starts_inside_a_pass_at_its_edges(s, e, expected):
     starts, ends = np.array([bounds[:3]]), np.array([bounds[1:]])
     assert scene.changed(starts, ends).tolist() == [
         changed_by_loop(light, 1000, scene.step, bounds[:3], bounds[1:])]
+
+
+# --- the field's edges and the fringe checks (controller/plausibility.py) -----------------------
+
+
+def test_the_codes_text_names_every_code_in_order():
+    from controller.plausibility import REASONS, codes_text
+
+    text = codes_text()
+    assert text == ("0 valid, 1 not finite, 2 no light, 3 saturated, 4 light changed, "
+                    "5 outside field, 6 weak fringe, 7 phase wrap")
+    assert len(REASONS) == 8
+
+
+@pytest.mark.parametrize("value,inside", [(0.5 - 1e-9, False), (0.5, True), (0.5 + 1e-9, True),
+                                          (32.0, True), (FIELD_EDGES_PX[1] - 1e-9, True),
+                                          (FIELD_EDGES_PX[1], True),
+                                          (FIELD_EDGES_PX[1] + 1e-9, False)])
+def test_in_field_at_the_fields_edges(value, inside):
+    from controller.plausibility import in_field
+
+    mid = 32.0
+    assert in_field(np.array([[value, mid], [mid, value]])).tolist() == [inside, inside]
+
+
+def fringe_by_loop(reason, xy, modulus, sigma):
+    """The docstring's rules row by row: weak where some axis's |C| <= k·σ; else a wrap where
+    some axis's distance to the nearer field edge is <= N·k·σ/(2π·|C|)."""
+    from contracts.geometry import GRID_N
+    from controller.plausibility import BACKGROUND_SIGMAS, PHASE_WRAP, VALID, WEAK_FRINGE
+
+    lo, hi = FIELD_EDGES_PX
+    out = []
+    for r, p, c, s in zip(reason, xy, modulus, sigma, strict=True):
+        if r != VALID:
+            out.append(int(r))
+            continue
+        k_sigma = [BACKGROUND_SIGMAS * float(v) for v in s]
+        if any(float(c[a]) <= k_sigma[a] for a in range(2)):
+            out.append(WEAK_FRINGE)
+            continue
+        reach = [GRID_N * k_sigma[a] / (2 * math.pi * float(c[a])) for a in range(2)]
+        edge = [min(float(p[a]) - lo, hi - float(p[a])) for a in range(2)]
+        out.append(PHASE_WRAP if any(edge[a] <= reach[a] for a in range(2)) else VALID)
+    return out
+
+
+def test_fringe_reasons_at_their_bounds():
+    from contracts.geometry import GRID_N
+    from controller.plausibility import BACKGROUND_SIGMAS, fringe_reasons
+
+    k = BACKGROUND_SIGMAS
+    sigma = 1.0
+    c_edge = k * sigma  # |C| exactly k·σ: noise
+    rows = []
+    for c in (c_edge * (1 - 1e-12), c_edge, c_edge * (1 + 1e-9), 10 * c_edge, 0.0):
+        rows.append(((32.0, 32.0), (c, 1e6), (sigma, sigma)))
+    c = 20 * c_edge
+    reach = GRID_N * k * sigma / (2 * math.pi * c)
+    # either side of the reach by 1e-9 of it (exactly at it, N·kσ/(2π|C|) and the edge's
+    # distance are each rounded once, in either order: no verdict to test there)
+    for d in (reach * (1 - 1e-9), reach * (1 + 1e-9), 0.0):
+        rows.append(((0.5 + d, 32.0), (c, 1e6), (sigma, sigma)))
+        rows.append(((32.0, FIELD_EDGES_PX[1] - d), (1e6, c), (sigma, sigma)))
+    rows.append(((32.0, 32.0), (1.0, 1.0), (0.0, 0.0)))  # noise not known: |C| > 0 is enough
+    rows.append(((32.0, 32.0), (0.0, 1.0), (0.0, 0.0)))
+    reason = np.zeros(len(rows) + 1, np.uint8)
+    reason[-1] = 3  # an earlier reason stays
+    rows.append(((32.0, 32.0), (0.0, 0.0), (1.0, 1.0)))
+    xy = np.array([r[0] for r in rows])
+    modulus = np.array([r[1] for r in rows])
+    sig = np.array([r[2] for r in rows])
+    got = fringe_reasons(reason, xy, modulus, sig).tolist()
+    assert got == fringe_by_loop(reason, xy, modulus, sig)
+    assert {6, 7, 0, 3} <= set(got)
