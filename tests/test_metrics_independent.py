@@ -290,6 +290,10 @@ def test_only_some_slots_saturated_in_every_pass_leaves_none():
     one = [Block([1.0, 2.0, 3.0, 9.0, 9.0, 9.0], [False, False, False, False, True, False])]
     assert dark_triples(one, 3).tolist() == [[1.0, 2.0, 3.0]]
     assert std_per_pattern(one, 3) == (0.0, 0.0, 0.0)  # one pass: no spread
+    two = [Block([1.0, 2.0, 3.0, 9.0, 9.0, 9.0, 2.0, 4.0, 7.0], [False] * 3 + [True] + [False] * 5)]
+    # two passes kept: the ddof-1 spread of two values is |a − b| / sqrt(2)
+    assert std_per_pattern(two, 3) == pytest.approx([1 / math.sqrt(2), 2 / math.sqrt(2),
+                                                     4 / math.sqrt(2)], rel=1e-12)
 
 
 def frames_for_passes_by_loop(passes, pattern_count, pattern_period_ns, phase_ns,
