@@ -168,6 +168,16 @@ def _root_figure(ax) -> Figure:
         return ax.figure
 
 
+def _one_axes(ax, what: str, width_in: float, height_in: float):
+    """(Figure, Axes) of a one-panel picture: the caller's Axes and the Figure it is in, or a
+    new Figure of that size."""
+    if ax is None:
+        fig = _new_figure(width_in, height_in)
+        return fig, fig.subplots()
+    ax = _given_axes(ax, 1, what)[0]
+    return _root_figure(ax), ax
+
+
 def _new_figure(width_in: float, height_in: float) -> Figure:
     return Figure(figsize=(width_in, height_in), layout="constrained")
 
@@ -341,12 +351,7 @@ def error_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=None,
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig = _new_figure(11, 3.4)
-        ax = fig.subplots()
-    else:
-        ax = _given_axes(ax, 1, "error_figure")[0]
-        fig = _root_figure(ax)
+    fig, ax = _one_axes(ax, "error_figure", 11, 3.4)
     for track, color in zip(tracks, _track_colors(tracks, colors), strict=True):
         raw_label, filtered_label = track.stream_labels()
         t, raw = radial_error_px(track, truth_t_ms, truth_xy, "raw")
@@ -492,12 +497,7 @@ def orientation_figure(truth_t_ms, truth_deg, runs, ax=None, *, title: str = "",
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig = _new_figure(9, 4.2)
-        ax = fig.subplots()
-    else:
-        ax = _given_axes(ax, 1, "orientation_figure")[0]
-        fig = _root_figure(ax)
+    fig, ax = _one_axes(ax, "orientation_figure", 9, 4.2)
     if colors is None:
         colors = rate_colors(run[3] for run in runs if run[3] is not None)
     if truth_deg is not None:
@@ -571,12 +571,7 @@ def tradeoff_figure(report: dict, ax=None) -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig = _new_figure(10, 5.8)
-        ax = fig.subplots()
-    else:
-        ax = _given_axes(ax, 1, "tradeoff_figure")[0]
-        fig = _root_figure(ax)
+    fig, ax = _one_axes(ax, "tradeoff_figure", 10, 5.8)
     curves = _curves([p for p in report.get("points", []) if _has_figure(p)])
     seq, ref = report.get("sequence", ""), report.get("photon_reference_us", 45)
     ax.set_title(f"{seq} ({_bench_text(report)}): tracking RMSE r against centroid rate\n"
@@ -966,12 +961,7 @@ def methods_figure(rows, ax=None, *, title: str = "") -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig = _new_figure(7.5, 5.2)
-        ax = fig.subplots()
-    else:
-        ax = _given_axes(ax, 1, "methods_figure")[0]
-        fig = _root_figure(ax)
+    fig, ax = _one_axes(ax, "methods_figure", 7.5, 5.2)
     ax.set_title(title, fontsize=10)
     shown = [r for r in rows if _finite(r.get("centroid_rate_hz"))
              and (_finite(r.get("rmse_raw_px")) or _finite(r.get("rmse_px")))]
