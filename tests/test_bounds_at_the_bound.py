@@ -327,3 +327,60 @@ def test_this_file_names_every_bound_of_the_protocol_and_files():
     root = Path(__file__).resolve().parents[1]
     for name, where in elsewhere.items():
         assert name in (root / where).read_text()
+
+
+# --- strict TOML numbers: gt, ge, le, inf and the integer widths --------------------------------
+
+
+def number_verdict(number, value) -> bool:
+    try:
+        number.check(value, "f.toml", "key", KIND)
+    except TomlError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("bound", [0.0, 1.0, -3.5, 45_000.0, 1e12])
+def test_number_bounds_at_the_bound(bound):
+    from contracts.strict_toml import Number
+
+    below, above = math.nextafter(bound, -math.inf), math.nextafter(bound, math.inf)
+    for value, gt, ge, le in ((below, False, False, True), (bound, False, True, True),
+                              (above, True, True, False)):
+        assert number_verdict(Number(gt=bound), value) is gt
+        assert number_verdict(Number(ge=bound), value) is ge
+        assert number_verdict(Number(le=bound), value) is le
+    if bound.is_integer():
+        b = int(bound)
+        for value, gt, ge, le in ((b - 1, False, False, True), (b, False, True, True),
+                                  (b + 1, True, True, False)):
+            assert number_verdict(Number(gt=bound, integer=True), value) is gt
+            assert number_verdict(Number(ge=bound, integer=True), value) is ge
+            assert number_verdict(Number(le=bound, integer=True), value) is le
+
+
+def test_inf_keeps_its_sign_without_a_lower_bound():
+    """``inf = True`` takes +inf only: -inf is refused even where no bound would refuse it."""
+    from contracts.strict_toml import Number
+
+    assert number_verdict(Number(inf=True), math.inf)
+    assert not number_verdict(Number(inf=True), -math.inf)
+    assert not number_verdict(Number(inf=True), math.nan)
+    assert not number_verdict(Number(), math.inf)
+    assert not number_verdict(Number(le=5.0, inf=True), math.inf)  # a bound still applies
+    assert parse("x = -inf\n", "f.toml", KIND)["x"] == -math.inf  # tomllib reads it signed
+
+
+@pytest.mark.parametrize("bits,ok", [(62, True), (63, True), (64, False)])
+def test_an_integer_key_at_its_width(bits, ok):
+    from contracts.strict_toml import Number
+
+    for value in (2**bits - 1, -(2**bits - 1)):
+        assert number_verdict(Number(integer=True), value) is ok
+
+
+@pytest.mark.parametrize("bits,ok", [(999, True), (1000, True), (1001, False)])
+def test_an_integer_given_for_a_float_at_its_width(bits, ok):
+    from contracts.strict_toml import Number
+
+    assert number_verdict(Number(), 2**bits - 1) is ok
