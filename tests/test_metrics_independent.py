@@ -476,3 +476,56 @@ def test_fringe_reasons_at_their_bounds():
     got = fringe_reasons(reason, xy, modulus, sig).tolist()
     assert got == fringe_by_loop(reason, xy, modulus, sig)
     assert {6, 7, 0, 3} <= set(got)
+
+
+# --- the dark run's request: its passes checked, its frames (background.py) -------------------
+
+
+@pytest.mark.parametrize("passes", [0, -1, True, False, 1.0, 2.5, "3", np.float64(3.0)])
+def test_background_passes_that_are_not_a_whole_count_are_refused(passes):
+    seq = SimpleNamespace(frame_period_ns=45_000)
+    with pytest.raises(ValueError, match="background passes must be an integer >= 1"):
+        dark_frames_needed(seq, passes, 3, 45_000, 0)
+
+
+def test_background_passes_at_the_run_size_limit():
+    """passes × P slots against MAX_RUN_SAMPLES: at the limit taken, one pass beyond refused,
+    the message naming the passes, the slots a pass and the fix."""
+    from contracts.limits import MAX_RUN_SAMPLES, LimitError
+
+    seq = SimpleNamespace(frame_period_ns=45_000)
+    most = MAX_RUN_SAMPLES // 3
+    assert dark_frames_needed(seq, most, 3, 45_000, 0) == most * 3 + 1
+    assert dark_frames_needed(seq, np.int64(most), 3, 45_000, 0) == most * 3 + 1
+    with pytest.raises(LimitError) as err:
+        dark_frames_needed(seq, most + 1, 3, 45_000, 0)
+    assert str(err.value) == (f"background_passes = {most + 1}: {(most + 1) * 3:,} slots in the "
+                              f"dark run (3 a pass), more than the limit of "
+                              f"{MAX_RUN_SAMPLES:,}; measure the background over fewer passes")
+
+
+def test_a_dark_run_shorter_than_a_frame_is_one_frame():
+    seq = SimpleNamespace(frame_period_ns=1_000_000)
+    assert dark_frames_needed(seq, 1, 3, 7, 0) == 1  # 4 slots of 7 ns inside one frame
+    assert dark_frames_needed(SimpleNamespace(frame_period_ns=28), 1, 3, 7, 0) == 1  # exactly
+    assert dark_frames_needed(SimpleNamespace(frame_period_ns=27), 1, 3, 7, 0) == 2
+    assert dark_frames_needed([0] * 9, None, 3, 7, 0) == 9  # None: as long as the sequence
+
+
+@pytest.mark.parametrize("packing,shape", [("alp_binary_topdown", (768, 128)),
+                                           ("uint8", (768, 1024))])
+def test_the_dark_sequence_is_the_runs_shape_with_nothing_lit(packing, shape):
+    from controller.firmware.background import dark_sequence
+
+    seq = SimpleNamespace(frames=np.ones((4,) + shape, np.uint8), packing=packing,
+                          frame_period_ns=45_000)
+    dark = dark_sequence(seq, 7)
+    assert len(dark) == 7 and dark.frames.shape == (7,) + shape
+    assert dark.frames.dtype == np.uint8 and not dark.frames.any()
+    assert not dark.frames.flags.writeable
+    assert dark.packing == packing and dark.frame_period_ns == 45_000
+    assert dark.duration_ns == 7 * 45_000
+    assert dark.truth_centroid_grid.shape == (7, 2)
+    assert dark.truth_centroid_grid.dtype == np.float64
+    assert np.isnan(dark.truth_centroid_grid).all()
+    assert dark.bbox.shape == (7, 4) and dark.bbox.dtype == np.int32 and not dark.bbox.any()
