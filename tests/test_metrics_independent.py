@@ -529,3 +529,81 @@ def test_the_dark_sequence_is_the_runs_shape_with_nothing_lit(packing, shape):
     assert dark.truth_centroid_grid.dtype == np.float64
     assert np.isnan(dark.truth_centroid_grid).all()
     assert dark.bbox.shape == (7, 4) and dark.bbox.dtype == np.int32 and not dark.bbox.any()
+
+
+# --- the dark level's bound (controller/plausibility.py DarkLevel) ------------------------------
+
+
+def bernstein_bound(weights, std, count, rounding) -> float:
+    """t = b·L + sqrt((b·L)² + 2·v·L) + ρ, v = (Σ|w|σ)², b = max |w|·c, ρ = Σ|w|ρ, written out
+    with Python floats (the module docstring)."""
+    from controller.plausibility import TAIL_LOG
+
+    aw = [abs(w) for w in weights]
+    v = sum(a * s for a, s in zip(aw, std, strict=True)) ** 2
+    b = max(a * c for a, c in zip(aw, count, strict=True))
+    rho = sum(a * r for a, r in zip(aw, rounding, strict=True))
+    return b * TAIL_LOG + math.sqrt((b * TAIL_LOG) ** 2 + 2 * v * TAIL_LOG) + rho
+
+
+@pytest.mark.parametrize("weights", [(1.0, 0.0, 0.0), (1.0, -1.0, 0.5), (2.0, 2.0, 2.0)])
+@pytest.mark.parametrize("count", [(0.0, 0.0, 0.0), (0.5, 3.0, 1.0), (4.0, 4.0, 4.0)])
+def test_the_dark_bound_is_bernsteins(weights, count):
+    from controller.plausibility import DarkLevel
+
+    std, rounding, mean = (2.0, 1.0, 3.0), (0.5, 0.5, 0.0), (10.0, 20.0, 30.0)
+    level = DarkLevel(mean, std, count, rounding)
+    t = bernstein_bound(weights, std, count, rounding)
+    assert level.bound(list(weights)) == pytest.approx(t, rel=1e-12)
+    sub = sum(w * b for w, b in zip(weights, (1.0, 2.0, 4.0), strict=True))
+    mu = sum(w * m for w, m in zip(weights, mean, strict=True))
+    assert level.min_m00(1.5, weights, (1, 2, 4)) == pytest.approx(1.5 * (mu - sub + t),
+                                                                   rel=1e-12)
+    assert level.min_m00(2.0, weights) == pytest.approx(2.0 * (mu + t), rel=1e-12)
+
+
+@pytest.mark.parametrize("a1", [0.0, -1.0, math.nan])
+def test_the_dark_level_needs_a_positive_scale(a1):
+    from controller.plausibility import DarkLevel
+
+    level = DarkLevel((1.0,), (1.0,), (1.0,), (0.0,))
+    with pytest.raises(ValueError, match="positive m00 scale"):
+        level.min_m00(a1, (1.0,))
+    assert level.min_m00(1e-300, (1.0,)) > 0
+
+
+@pytest.mark.parametrize("parts", [((), (), (), ()), ((1.0,), (1.0, 2.0), (1.0,), (1.0,)),
+                                   ((1.0, 2.0), (1.0, 2.0), (1.0, 2.0), (1.0,))])
+def test_a_dark_level_needs_one_value_of_each_per_slot(parts):
+    from controller.plausibility import DarkLevel
+
+    with pytest.raises(ValueError, match="one value per slot"):
+        DarkLevel(*parts)
+
+
+@pytest.mark.parametrize("bad", [("std", -1e-300), ("count", -1.0), ("rounding", -0.5),
+                                 ("mean", math.inf), ("std", math.nan)])
+def test_a_dark_level_refuses_negative_spreads_and_non_finite_values(bad):
+    from controller.plausibility import DarkLevel
+
+    values = {"mean": (-5.0, 1.0), "std": (0.0, 1.0), "count": (0.0, 1.0),
+              "rounding": (0.0, 1.0)}
+    DarkLevel(**values)  # a negative mean (a background above the dark level) is fine
+    key, v = bad
+    values[key] = (1.0, v)
+    with pytest.raises(ValueError, match="finite"):
+        DarkLevel(**values)
+
+
+def test_fringe_reasons_zero_modulus_and_noise_warn_nothing_and_keep_uint8():
+    import warnings
+
+    from controller.plausibility import WEAK_FRINGE, fringe_reasons
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 0/0 and x/0 are computed and must stay silent
+        got = fringe_reasons([0, 0, 2], np.full((3, 2), 32.0),
+                             np.array([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0]]),
+                             np.array([[1.0, 1.0], [0.0, 0.0], [1.0, 1.0]]))
+    assert got.dtype == np.uint8
+    assert got.tolist() == [WEAK_FRINGE, WEAK_FRINGE, 2]
