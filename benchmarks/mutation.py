@@ -316,7 +316,8 @@ def merge_record(old: dict | None, new: dict) -> dict:
     reach; with other digests the old verdicts are dropped."""
     if old and old["source"] == new["source"] and old["tests"] == new["tests"]:
         merged = dict(old, commit=new["commit"])
-        merged["mutants"] = {**old["mutants"], **new["mutants"]}
+        merged["mutants"] = {**old["mutants"], **{k: c for k, c in new["mutants"].items()
+                                                   if c is not None or k not in old["mutants"]}}
         merged["survivors"] = {k: v for k, v in {**old.get("survivors", {}),
                                                    **new.get("survivors", {})}.items()
                                if merged["mutants"].get(k) in SURVIVED}
@@ -327,8 +328,10 @@ def merge_record(old: dict | None, new: dict) -> dict:
 def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
                    results_path: Path = RESULTS_FILE) -> int:
     """Write mutants/'s verdicts of ``modules`` into the committed results; returns how many
-    functions were written. A function whose source changed since mutmut measured it (its
-    hash in the .meta against mutmut's hash of the source now) is left out."""
+    functions were written. Every mutant mutmut made is written, those without a verdict as
+    null, so the table of a fresh clone knows what was not reached. A function whose source
+    changed since mutmut measured it (its hash in the .meta against mutmut's hash of the
+    source now) is left out."""
     from mutmut.mutation.file_mutation import compute_function_hashes
 
     mutants_dir = mutants_dir or ROOT / "mutants"
@@ -347,8 +350,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
         mutmut_now, digests = compute_function_hashes(source), function_digests(source)
         by_function: dict[str, dict[str, int]] = {}
         for mutant, code in meta["exit_code_by_key"].items():
-            if code is not None:
-                by_function.setdefault(function_of(mutant), {})[mutant] = code
+            by_function.setdefault(function_of(mutant), {})[mutant] = code
         commit = git_commit(path)
         for function, codes in by_function.items():
             short = function.rpartition(".")[2]

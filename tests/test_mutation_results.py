@@ -208,6 +208,9 @@ def test_a_remeasured_function_keeps_verdicts_only_with_its_digests():
     assert merged["mutants"] == {"1": 1, "2": 1} and merged["survivors"] == {}
     other = committed_line("m.x_f", "m", "s2", "t1", {"m.x_f__mutmut_1": 1})
     assert mutation.merge_record(old, other) == other
+    unreached = committed_line("m.x_f", "m", "s1", "t1", {"m.x_f__mutmut_2": None,
+                                                          "m.x_f__mutmut_3": None})
+    assert mutation.merge_record(old, unreached)["mutants"] == {"1": 0, "2": 1, "3": None}
 
 
 # --- the table, from committed lines of a real module ---
@@ -301,14 +304,16 @@ def test_record_then_report_round_trip(tmp_path, monkeypatch):
     results = tmp_path / "results.jsonl"
     assert mutation.record_results({MODULE: PATH}, mutants_dir, results) == 2
     lines = [json.loads(x) for x in results.read_text().splitlines()]
-    assert [x["mutants"] for x in lines] == [{"1": 1, "2": 0}, {"1": 1}]
+    assert [x["mutants"] for x in lines] == [{"1": 1, "2": 0}, {"1": 1, "2": None}]
     assert lines[0]["survivors"] == {"2": "+    changed"}
     here = mutation.report({MODULE: PATH}, mutants_dir=mutants_dir, results_path=results)
     clone = mutation.report({MODULE: PATH}, mutants_dir=tmp_path / "none",
                             results_path=results)
     for key in ("killed", "survived", "score"):
         assert here["modules"][MODULE][key] == clone["modules"][MODULE][key]
-    assert here["modules"][MODULE]["not_checked"] == 1  # mutants/ knows the unrun one
+    # the unrun mutant is in the committed line too: a fresh clone counts it as not checked
+    assert here["modules"][MODULE]["not_checked"] == clone["modules"][MODULE]["not_checked"] == 1
+    assert clone["modules"][MODULE]["mutants"] == 4
     # a function whose source changed since mutmut measured it is not recorded
     meta["hash_by_function_name"] = {**hashes, shorts[0]: "changed"}
     (mutants_dir / f"{PATH}.meta").write_text(json.dumps(meta))
