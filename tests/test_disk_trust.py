@@ -74,15 +74,10 @@ def _same(got):
 @pytest.fixture(scope="module")
 def good_bytes(tmp_path_factory):
     folder = tmp_path_factory.mktemp("good")
-    old = os.environ.get(cache.CACHE_ENV)
-    os.environ[cache.CACHE_ENV] = str(folder)
-    try:
+    with pytest.MonkeyPatch.context() as mp:  # module scope: no monkeypatch fixture
+        mp.setenv(cache.CACHE_ENV, str(folder))
+        mp.delenv("MUTANT_UNDER_TEST", raising=False)  # mutmut's runs turn the cache off
         cache.load_or_make(256, Maker())
-    finally:
-        if old is None:
-            del os.environ[cache.CACHE_ENV]
-        else:
-            os.environ[cache.CACHE_ENV] = old
     return _cache_file(folder).read_bytes()
 
 
