@@ -384,3 +384,70 @@ def test_an_integer_given_for_a_float_at_its_width(bits, ok):
     from contracts.strict_toml import Number
 
     assert number_verdict(Number(), 2**bits - 1) is ok
+
+
+# --- protocol texts: a command's label (80 characters), an error's text (400) -------------------
+
+
+@pytest.mark.parametrize("length", [79, 80, 81, 200])
+def test_a_commands_label_is_cut_at_80_characters(length):
+    from contracts.protocol.framing import Command
+
+    arg = "x" * (length - len("CONF:NAME? "))
+    label = Command("CONF:NAME", True, (arg,)).label()
+    full = f"CONF:NAME? {arg}"
+    assert len(full) == length and label == full[:80]
+    assert Command("SEQ:FRAME", False, ("3",), b"abc").label() == "SEQ:FRAME 3,#<3 bytes>"
+    assert Command("*RST", False).label() == "*RST"
+    assert Command("SEQ:FRAME", False, (), b"").label() == "SEQ:FRAME #<0 bytes>"
+
+
+@pytest.mark.parametrize("extra", [-1, 0, 1, 300])
+def test_an_errors_text_is_cut_at_400_characters(extra):
+    from contracts.protocol.spec import error_text
+
+    head = error_text(-222) + "; "
+    message = "m" * (400 - len(head) + extra)
+    detail = framing.error_detail(-222, message)
+    assert detail == (head + message)[:400] and len(detail) == min(400, len(head + message))
+    assert framing.error_detail(-222, "") == error_text(-222)  # no "; " without a message
+    assert framing.error_detail(-222, 'a "b"\nc 5 µs') == error_text(-222) + "; a 'b' c 5 us"
+    assert framing.parse_error(framing.encode_error(-222, 'say "x"')) == \
+        framing.ErrorReply(-222, error_text(-222) + "; say 'x'")
+
+
+def test_a_reply_line_is_ascii_with_its_terminator():
+    assert framing.encode_line("45 µs") == b"45 ?s\n"
+    assert framing.encode_line("") == b"\n"
+    assert framing.encode_line("1,2") == b"1,2\n"
+
+
+@pytest.mark.parametrize("buf,start,after", [(b"abc\ndef", 0, 4), (b"abc\ndef", 3, 4),
+                                             (b"abc\ndef", 4, 7), (b"abc", 0, 3),
+                                             (b"\n", 0, 1), (b"a\n\n", 2, 3)])
+def test_a_refused_line_is_dropped_through_its_line_end(buf, start, after):
+    """consumed = the bytes through the next line end at or after ``start``; without one,
+    the whole buffer, and the rest of the line discarded as it arrives."""
+    assert framing._skip_line(buf, start) == after
+    with pytest.raises(ProtocolError) as err:
+        framing._refuse(buf, start, -102, "bad")
+    assert err.value.consumed == after
+    assert err.value.discard == (b"\n" not in buf[start:])
+    assert (err.value.code, err.value.message) == (-102, "bad")
+
+
+@pytest.mark.parametrize("pending", [MAX_LINE_BYTES - 2, MAX_LINE_BYTES - 1, MAX_LINE_BYTES])
+def test_a_bad_unit_waits_for_its_line_end_only_below_the_limit(pending):
+    """_bad: Incomplete while the line has no end and is shorter than MAX_LINE_BYTES; at the
+    limit refused at once, the rest discarded."""
+    buf = b"x" * pending
+    if pending < MAX_LINE_BYTES:
+        assert framing._bad(buf, 0, -102, "bad", 0) == Incomplete(1)
+    else:
+        with pytest.raises(ProtocolError) as err:
+            framing._bad(buf, 0, -102, "bad", 0)
+        assert err.value.consumed == pending and err.value.discard
+    ended = buf + b"\n"  # its end here: refused through it whatever its length
+    with pytest.raises(ProtocolError) as err:
+        framing._bad(ended, 0, -102, "bad", 0)
+    assert err.value.consumed == pending + 1 and not err.value.discard
