@@ -62,6 +62,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENT_FILE = ROOT / "benchmarks" / "mutation_equivalent.toml"
 RESULTS_FILE = ROOT / "benchmarks" / "mutation_results.jsonl"
+MEASURED_AT = "measured-at"  # in mutants/: the commit the last run started at
 DIGEST_HEX = 16  # 64 bits of sha256: a collision among a few thousand functions is ~1e-12
 GOAL = 0.90
 FAILED = {1, 3, 37}  # a test failed, pytest's internal error, caught by a type check
@@ -119,6 +120,8 @@ def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children
     t0 = time.monotonic()
     log = ROOT / "mutants" / "mutmut-run.log"  # mutmut's own output, for when it fails
     log.parent.mkdir(exist_ok=True)
+    # the commit the run measures (mutmut copies the tree now): what record_results writes
+    (ROOT / "mutants" / MEASURED_AT).write_text(git_commit() + "\n")
     with open(log, "w") as out:
         proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
@@ -307,6 +310,14 @@ def git_commit(path: Path | None = None) -> str:
     return head + ("+" if dirty else "")
 
 
+def measured_commit(mutants_dir: Path, path: Path) -> str:
+    """The commit the last run started at (mutants/measured-at), '+' when ``path`` differs
+    from HEAD now; HEAD when no run left it."""
+    at = mutants_dir / MEASURED_AT
+    now = git_commit(path)
+    return at.read_text().strip() + ("+" if now.endswith("+") else "") if at.exists() else now
+
+
 def module_digests(path: Path) -> dict[str, str]:
     return function_digests((ROOT / path).read_text(encoding="utf-8"))
 
@@ -351,7 +362,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
         by_function: dict[str, dict[str, int]] = {}
         for mutant, code in meta["exit_code_by_key"].items():
             by_function.setdefault(function_of(mutant), {})[mutant] = code
-        commit = git_commit(path)
+        commit = measured_commit(mutants_dir, path)
         for function, codes in by_function.items():
             short = function.rpartition(".")[2]
             if short not in digests or meta["hash_by_function_name"].get(short) != \
