@@ -1,20 +1,23 @@
-"""Mutation testing of the core: mutmut 3 over the modules that hold the physics and arithmetic.
+"""Mutation testing of every product module: mutmut 3, with results committed between machines.
 
     python benchmarks/mutation.py --json [--modules contracts.geometry,controller.dsp]
                                          [--max-minutes 60] [--max-children 2] [--no-run]
+                                         [--record] [--again]
 
 The modules, the tests run against each mutant and the worker set-up are mutmut's
-``[tool.mutmut]`` table in pyproject.toml (``only_mutate``: contracts/geometry.py,
-contracts/timeline/, the host code of bench/compute/ and its numpy reference, the OpenCL
-raster's host code sequences/raster.py, contracts/patterns/ (patterns, dithering,
-bit-planes), bench/pattern_dmd/dmd.py (the DMD 2 schedule), the effect stages
-bench/optics/blur.py, bench/pmt/stages.py, bench/effects/timing.py, controller/dsp.py,
-controller/run_file.py, and the firmware's segmentation, triple assembly, clock and block
-DSP, controller/firmware/{segment,triples,schedule,pipeline}.py). Not in it, on purpose:
-the OpenCL C kernels (mutmut mutates Python; tests/test_compute.py and tests/test_raster.py
-check the kernels against the numpy reference at their limits, e.g. the 16-bit lane flush),
-and error-message text (lines starting with ``raise`` are not mutated; the conditions that
-raise are).
+``[tool.mutmut]`` table in pyproject.toml (``only_mutate``: all of contracts/, sequences/,
+bench/, controller/ and dmdbench/, less ``do_not_mutate``: dmdbench/cli/, the progress bar and
+the console's launcher, argument parsing and printing). Not in it, on purpose: the OpenCL C
+kernels (mutmut mutates Python; tests/test_compute.py and tests/test_raster.py check the
+kernels against the numpy reference at their limits), and error-message text (lines starting
+with ``raise`` are not mutated; the conditions that raise are).
+
+After a run the verdicts go into benchmarks/mutation_results.jsonl (committed; one line per
+function: its digests, the commit, each mutant's exit code, survivors' diffs), and a run gives
+every mutant whose function's source and tests digests match its line the committed verdict
+instead of running it (benchmarks/mutmut_unchecked.py): a fresh clone runs only what changed.
+``--no-run`` reports from the committed results and mutants/ without running anything;
+``--record`` (with it) writes mutants/'s verdicts into the committed results first.
 
 ``--modules`` takes dotted names or prefixes of them (``contracts.timeline`` is its three files);
 without it every module runs. mutmut keeps its results in ``mutants/`` (ignored by git); a run
