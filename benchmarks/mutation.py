@@ -39,9 +39,10 @@ mutant is reported under ``stale_equivalents`` and counts as a survivor.
 score = killed / (killed + survived). Exit status 0 when every selected module was fully
 checked and scores >= 90 %, else 1.
 
-Cost and when to run it: the whole set is ~6000 mutants (1400 of them the firmware's), many
-hours on 2 cores from a cold ``mutants/``; after a change only the touched functions are
-re-tested. It is not part of the pytest suite; .ci/run runs a fast subset (the blur and the
+Cost and when to run it: the whole set is 37 530 mutants (mutmut's count at 28dc627; the core
+modules alone were ~6000), days on 2 cores from nothing; after a change only the touched
+functions are re-tested, and a fresh clone takes the committed verdicts of the rest. It is
+not part of the pytest suite; .ci/run runs a fast subset (the blur and the
 clock, a few minutes); run the rest before merging changes to the modules above
 (docs/testing.md).
 """
