@@ -62,3 +62,11 @@ def test_time_average_skips_dark_frames():
 def test_bad_windows_are_refused():
     with pytest.raises(ValueError, match="window 0"):
         overlap_weights(np.array([5]), np.array([5]), Clock(10), 3)
+
+
+@pytest.mark.parametrize("field, kwargs", [("period_ns", {"period_ns": 45_000.0}),
+                                           ("phase_ns", {"period_ns": 45_000, "phase_ns": 0.5}),
+                                           ("period_ns", {"period_ns": True})])
+def test_a_clock_of_non_integer_ns_is_refused_naming_the_field(field, kwargs):
+    with pytest.raises(TypeError, match=rf"Clock\.{field} \(ns\) must be an integer"):
+        Clock(**kwargs)
