@@ -195,7 +195,7 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
                             config=_config(config, "emulated://"),
                             strategies=(settings.strategy,), gate_delays_us=(
                                 settings.gate_delay_us,),
-                            **_workflow_options(settings, strategy=False, gate=False))
+                            **_tradeoff_options(settings))
     return Tradeoff(report)
 
 
@@ -327,14 +327,9 @@ def _config_name(config) -> str:
     return getattr(config, "name", None) or str(config)
 
 
-def _workflow_options(settings: RunSettings, *, strategy: bool = True, gate: bool = True
-                      ) -> dict:
-    """compare's and tradeoff's keywords for ``settings``."""
+def _tradeoff_options(settings: RunSettings) -> dict:
+    """tradeoff.sweep's filter and corrections for ``settings`` (its strategy and gate are
+    axes of the grid, given apart)."""
     from dmdbench.workflows.run import correction_options
 
-    options = {**settings.median_filter(), "corrections": correction_options(settings)}
-    if strategy:
-        options["strategy"] = settings.strategy
-    if gate:
-        options["gate_delay_us"] = settings.gate_delay_us
-    return options
+    return {**settings.median_filter(), "corrections": correction_options(settings)}
