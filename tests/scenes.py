@@ -26,22 +26,27 @@ def count_g_builds(mp) -> list:
     engine, runs = bench.emulator.InnerProducts, bench.emulator.RunInnerProducts
     device = raster.WeightMaps
 
-    def counting_device(maps):
-        if not _is_truth(maps):  # the renderer's own maps are not a G
-            built.append(tuple(np.shape(maps)))
-        return device(maps)
+    # subclasses, not functions: the code under test also reads the classes' attributes
+    # (RunInnerProducts.device names what computes G)
+    class CountingDevice(device):
+        def __init__(self, maps, *args, **kwargs):
+            if not _is_truth(maps):  # the renderer's own maps are not a G
+                built.append(tuple(np.shape(maps)))
+            super().__init__(maps, *args, **kwargs)
 
-    def counting_engine(patterns, *args, **kwargs):
-        built.append(tuple(patterns.shape))
-        return engine(patterns, *args, **kwargs)
+    class CountingEngine(engine):
+        def __init__(self, patterns, *args, **kwargs):
+            built.append(tuple(patterns.shape))
+            super().__init__(patterns, *args, **kwargs)
 
-    def counting_runs(patterns):
-        built.append(tuple(patterns.values.shape))
-        return runs(patterns)
+    class CountingRuns(runs):
+        def __init__(self, patterns, *args, **kwargs):
+            built.append(tuple(patterns.values.shape))
+            super().__init__(patterns, *args, **kwargs)
 
-    mp.setattr(bench.emulator, "InnerProducts", counting_engine)
-    mp.setattr(bench.emulator, "RunInnerProducts", counting_runs)
-    mp.setattr(raster, "WeightMaps", counting_device)
+    mp.setattr(bench.emulator, "InnerProducts", CountingEngine)
+    mp.setattr(bench.emulator, "RunInnerProducts", CountingRuns)
+    mp.setattr(raster, "WeightMaps", CountingDevice)
     return built
 
 
