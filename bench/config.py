@@ -27,9 +27,9 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
-from contracts.geometry import GRID_N
-from contracts.limits import MAX_JITTER_SLOT_FRACTION
-from contracts.strict_toml import (
+from dmdbench.contracts.geometry import GRID_N
+from dmdbench.contracts.limits import MAX_JITTER_SLOT_FRACTION
+from dmdbench.contracts.strict_toml import (
     NONE,
     Kind,
     Number,
@@ -339,7 +339,7 @@ def _check_bandwidth(cfg: BenchConfig, slot_ns: int, at: str) -> None:
     """ConfigError on pmt.bandwidth_hz when its time constant is so long against the run's
     shortest slot that the slot's reading shows less than MIN_STEP_FRACTION of a change of its
     light (1e-300 Hz included: the fraction is computed without forming τ)."""
-    from bench.pmt.stages import FirstOrderLowPass
+    from dmdbench.bench.pmt.stages import FirstOrderLowPass
 
     bandwidth = cfg.pmt.bandwidth_hz
     if bandwidth is None:

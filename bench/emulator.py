@@ -26,21 +26,20 @@ import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from bench.compute import InnerProducts
-from bench.compute.inputs import prepare_patterns, weights_digest
-from bench.compute.runs import RunInnerProducts
-from bench.config import BenchConfig, ideal_config, load_config
-from bench.effects import EffectPlan
-from bench.effects import plan as plan_effects
-from bench.effects.facts import row_facts
-from bench.effects.integration import InnerProductStage
-from bench.effects.pipeline import EffectPipeline
-from bench.pattern_dmd.dmd import program_schedule
-from bench.pmt import IdealPMT
-from bench.pmt.sampling import sampled_light
-from contracts.limits import STREAM_CHUNK_FRAMES
-from contracts.timeline import Clock, overlap_weights, time_average
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute.inputs import prepare_patterns, weights_digest
+from dmdbench.bench.compute.runs import RunInnerProducts
+from dmdbench.bench.config import BenchConfig, ideal_config, load_config
+from dmdbench.bench.effects import EffectPlan
+from dmdbench.bench.effects import plan as plan_effects
+from dmdbench.bench.effects.facts import row_facts
+from dmdbench.bench.effects.integration import InnerProductStage
+from dmdbench.bench.effects.pipeline import EffectPipeline
+from dmdbench.bench.pattern_dmd.dmd import program_schedule
+from dmdbench.bench.pmt import IdealPMT
+from dmdbench.bench.pmt.sampling import sampled_light
+from dmdbench.contracts.limits import STREAM_CHUNK_FRAMES
+from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
 
 # G per (sequence object, patterns digest, backend); dropped with the sequence.
 _INNER_CACHE: dict[int, dict] = {}

@@ -34,12 +34,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.config import load_config  # noqa: E402
-from controller.plausibility import OUTSIDE_FIELD  # noqa: E402
-from controller.settings import RunSettings  # noqa: E402
+from dmdbench.bench.config import load_config  # noqa: E402
+from dmdbench.controller.plausibility import OUTSIDE_FIELD  # noqa: E402
+from dmdbench.controller.settings import RunSettings  # noqa: E402
+from dmdbench.sequences import load_sequence  # noqa: E402
+
 from dmdbench import progress  # noqa: E402
 from dmdbench.workflows.compare import run_rates  # noqa: E402
-from sequences import load_sequence  # noqa: E402
 
 BOTH = {"background": "measure", "deconvolve_tau_us": "auto"}  # RunSettings keywords
 PAGE_MEDIAN = None  # the page's table is of the commands' default filter (a 400 µs span:

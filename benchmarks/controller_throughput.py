@@ -45,14 +45,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.compute import InnerProducts  # noqa: E402
-from contracts.patterns import moment_patterns  # noqa: E402
-from controller.firmware import Controller  # noqa: E402
-from controller.run_file import RunWriter, read_run  # noqa: E402
+from dmdbench.bench.compute import InnerProducts  # noqa: E402
+from dmdbench.contracts.patterns import moment_patterns  # noqa: E402
+from dmdbench.controller.firmware import Controller  # noqa: E402
+from dmdbench.controller.run_file import RunWriter, read_run  # noqa: E402
+from dmdbench.sequences.sequence_file import Sequence  # noqa: E402
+
 from dmdbench import progress  # noqa: E402
 from dmdbench.hardware import open_hardware  # noqa: E402
 from dmdbench.workflows.selftest import known_scene  # noqa: E402
-from sequences.sequence_file import Sequence  # noqa: E402
 
 PATTERN_PERIOD_NS = 45_000
 TRACKER_HZ = 1e9 / (3 * PATTERN_PERIOD_NS)  # 7407 centroids/s

@@ -36,21 +36,22 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.effects.contrast import ContrastLeakage  # noqa: E402
-from bench.effects.integration import (  # noqa: E402
+from dmdbench.bench.effects.contrast import ContrastLeakage  # noqa: E402
+from dmdbench.bench.effects.integration import (  # noqa: E402
     InnerProductStage,
     LitRows,
     TemporalIntegration,
 )
-from bench.effects.planner import STAGE_ORDER  # noqa: E402
-from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter  # noqa: E402
-from bench.emulator import EmulatedBench  # noqa: E402
-from bench.optics import AffineMapping, ProjectionBlur  # noqa: E402
-from bench.pmt import stages as pmt  # noqa: E402
-from contracts.patterns import moment_patterns  # noqa: E402
-from contracts.timeline import Clock  # noqa: E402
+from dmdbench.bench.effects.planner import STAGE_ORDER  # noqa: E402
+from dmdbench.bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter  # noqa: E402
+from dmdbench.bench.emulator import EmulatedBench  # noqa: E402
+from dmdbench.bench.optics import AffineMapping, ProjectionBlur  # noqa: E402
+from dmdbench.bench.pmt import stages as pmt  # noqa: E402
+from dmdbench.contracts.patterns import moment_patterns  # noqa: E402
+from dmdbench.contracts.timeline import Clock  # noqa: E402
+from dmdbench.sequences import Sequence, load_sequence  # noqa: E402
+
 from dmdbench import progress  # noqa: E402
-from sequences import Sequence, load_sequence  # noqa: E402
 
 STAGE_CLASSES = {
     "optics_blur": ProjectionBlur, "optics_mapping": AffineMapping, "lit_rows": LitRows,

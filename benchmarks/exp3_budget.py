@@ -101,7 +101,7 @@ def budget() -> dict:
 
 
 def check_preset(b: dict) -> list[str]:
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
 
     cfg = load_config("paper-exp3")
     wanted = b["central"]
@@ -121,10 +121,11 @@ def emulate(b: dict, seeds: int) -> list[dict]:
     """fig5 at 45 and 166 µs at each end's Φ (gain g_min, transimpedance and digitizer range of
     that end), through the controller with the commands' default filter: measured background
     + deconvolution, measured background alone, and with a 10 µs gate."""
-    from bench.config import load_config
-    from contracts.limits import DEFAULT_MEDIAN_SPAN_US
+    from dmdbench.bench.config import load_config
+    from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US
+    from dmdbench.sequences import load_sequence
+
     from dmdbench.workflows.run import run_with_controller
-    from sequences import load_sequence
 
     seq, base = load_sequence("fig5"), load_config("paper-exp3")
     setups = {"bg + deconvolution": {"background": "measure", "detector_tau_ns": "auto"},

@@ -25,7 +25,7 @@ TIMES_US = (45.0, 166.0)
 
 def benches():
     """(label, BenchConfig, corrections, noisy) of the benches measured."""
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
 
     paper = load_config("paper")
     bright = paper.with_changes(light={"flux_pe_per_mirror_us": 0.3},
@@ -37,7 +37,8 @@ def benches():
 
 
 def sequences_measured(frames: int):
-    from sequences import load_sequence, parse_scene, render
+    from dmdbench.sequences import load_sequence, parse_scene, render
+
     from tests.scenes import held_out_ellipse
 
     return [("fig5", load_sequence("fig5")),

@@ -55,8 +55,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.compute import InnerProducts  # noqa: E402
-from contracts.geometry import DMD_COLS, DMD_ROWS, ROW_BYTES  # noqa: E402
+from dmdbench.bench.compute import InnerProducts  # noqa: E402
+from dmdbench.contracts.geometry import DMD_COLS, DMD_ROWS, ROW_BYTES  # noqa: E402
+
 from dmdbench import progress  # noqa: E402
 
 NUMPY_CHUNK = 32

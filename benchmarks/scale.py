@@ -54,7 +54,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.run_file import read_run  # noqa: E402
+from dmdbench.controller.run_file import read_run  # noqa: E402
 
 PATTERN_TIME_US = 45
 FRAME_PERIOD_NS = 45_000
@@ -116,8 +116,7 @@ def _scene_file(frames: int, directory: Path, scene: str = "exp2") -> Path:
 def _write_plain(scene_path: Path, out: Path, chunks: int, compression) -> None:
     """The scene's frames as a plain h5py user writes them (frames, packing, period, truth)."""
     import h5py
-
-    from sequences.renderer import render
+    from dmdbench.sequences.renderer import render
 
     seq = render(scene_path)
     with h5py.File(out, "w") as f:
@@ -135,9 +134,8 @@ def _write_plain(scene_path: Path, out: Path, chunks: int, compression) -> None:
 def _write_video(scene_path: Path, out: Path) -> None:
     """The scene's moment field as a 256 × 256 grey H.264 video (3 × 3 mirrors a pixel)."""
     import imageio
-
-    from contracts import geometry
-    from sequences.renderer import render
+    from dmdbench.contracts import geometry
+    from dmdbench.sequences.renderer import render
 
     seq = render(scene_path)
     rows, cols = geometry.FIELD

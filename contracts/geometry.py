@@ -19,8 +19,7 @@ each byte is the leftmost pixel, 128 bytes per 1024-pixel row (``np.packbits(fra
 from __future__ import annotations
 
 import numpy as np
-
-from contracts.limits import DMD_COLS, DMD_ROWS, PACKINGS
+from dmdbench.contracts.limits import DMD_COLS, DMD_ROWS, PACKINGS
 
 ROW_BYTES = PACKINGS["alp_binary_topdown"]
 GRID_N = 256

@@ -33,8 +33,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-
-from contracts.limits import MAX_TOML_BYTES
+from dmdbench.contracts.limits import MAX_TOML_BYTES
 
 Refuse = Callable[[str, str], Exception]
 """``error(field, message)``: the reader's own exception (it names the file)."""

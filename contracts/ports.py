@@ -21,9 +21,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.checks import check_bool, check_int
-from contracts.limits import (
+from dmdbench.contracts.checks import check_bool, check_int
+from dmdbench.contracts.limits import (
     DMD_COLS,
     DMD_ROWS,
     MAX_FETCH_SAMPLES,

@@ -22,7 +22,7 @@ import stat
 import tomllib
 from dataclasses import dataclass
 
-from contracts.limits import MAX_TOML_BYTES, MAX_TOML_DEPTH
+from dmdbench.contracts.limits import MAX_TOML_BYTES, MAX_TOML_DEPTH
 
 NONE = "none"
 """The string an optional quantity takes for "no value" (no photon budget, no bandwidth...)."""

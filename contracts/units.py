@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import numbers
 
-from contracts.limits import MAX_PERIOD_NS
+from dmdbench.contracts.limits import MAX_PERIOD_NS
 
 
 def us_to_ns(value_us, what: str = "time", *, zero: bool = False) -> int:

@@ -42,15 +42,14 @@ import threading
 from collections.abc import Callable
 
 import numpy as np
-
-from contracts.limits import check_median
-from contracts.patterns.bitplanes import check_plane_time
-from contracts.ports import HardwareError
-from contracts.protocol.error_queue import ErrorQueue
-from contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_message
-from contracts.protocol.server import Server
-from contracts.protocol.spec import PROTOCOL_VERSION
-from controller.firmware import Controller, ControllerFault, IllegalTransition, State
+from dmdbench.contracts.limits import check_median
+from dmdbench.contracts.patterns.bitplanes import check_plane_time
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.protocol.error_queue import ErrorQueue
+from dmdbench.contracts.protocol.framing import Block, Incomplete, ProtocolError, parse_message
+from dmdbench.contracts.protocol.server import Server
+from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
+from dmdbench.controller.firmware import Controller, ControllerFault, IllegalTransition, State
 
 FIRMWARE_VERSION = "1.0"
 ASCII_FETCH_MAX = 128  # centroids per ASCII reply (~30 bytes each); FORM REAL has no limit
@@ -232,14 +231,14 @@ class ControllerConsole:
 
     def _pattern_set(self):
         if self._patterns is None:
-            from contracts.patterns import moment_patterns
+            from dmdbench.contracts.patterns import moment_patterns
 
             self._patterns = moment_patterns()
         return self._patterns
 
     def _loader(self):
         if self._load_sequence is None:
-            from sequences.sequence_file import load_sequence
+            from dmdbench.sequences.sequence_file import load_sequence
 
             self._load_sequence = load_sequence
         return self._load_sequence

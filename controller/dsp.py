@@ -15,9 +15,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.limits import MEDIAN_WINDOW_VALUES
-from contracts.timeline import slot_gaps_ns, slot_lengths_ns
+from dmdbench.contracts.limits import MEDIAN_WINDOW_VALUES
+from dmdbench.contracts.timeline import slot_gaps_ns, slot_lengths_ns
 
 
 @dataclass(frozen=True)

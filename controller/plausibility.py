@@ -68,10 +68,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.geometry import GRID_N
-from contracts.limits import MAX_RUN_SAMPLES
-from contracts.timeline import Clock, overlap_weights
+from dmdbench.contracts.geometry import GRID_N
+from dmdbench.contracts.limits import MAX_RUN_SAMPLES
+from dmdbench.contracts.timeline import Clock, overlap_weights
 
 VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD = range(6)
 WEAK_FRINGE, PHASE_WRAP = 6, 7

@@ -28,12 +28,17 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-
-from contracts.files import OutputClaim, held_claim
-from contracts.geometry import in_moment_field
-from contracts.hdf5_inputs import as_int, get_checked, open_failure, read_text, read_text_dataset
-from contracts.limits import DMD_COLS, DMD_ROWS, MAX_PROGRAM_STEPS, MAX_RUN_SAMPLES
-from controller.plausibility import codes_text
+from dmdbench.contracts.files import OutputClaim, held_claim
+from dmdbench.contracts.geometry import in_moment_field
+from dmdbench.contracts.hdf5_inputs import (
+    as_int,
+    get_checked,
+    open_failure,
+    read_text,
+    read_text_dataset,
+)
+from dmdbench.contracts.limits import DMD_COLS, DMD_ROWS, MAX_PROGRAM_STEPS, MAX_RUN_SAMPLES
+from dmdbench.controller.plausibility import codes_text
 
 FORMAT = "dmdbench.run"
 FORMAT_VERSION = 1

@@ -13,10 +13,10 @@ import math
 import numbers
 from dataclasses import asdict, dataclass, replace
 
-from contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
-from contracts.patterns.bitplanes import parse_encoding
-from contracts.patterns.strategies import DEFAULT_STRATEGY, check_strategy, encoding_name
-from contracts.units import us_to_ns
+from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
+from dmdbench.contracts.patterns.bitplanes import parse_encoding
+from dmdbench.contracts.patterns.strategies import DEFAULT_STRATEGY, check_strategy, encoding_name
+from dmdbench.contracts.units import us_to_ns
 
 BACKGROUNDS = ("none", "measure")
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from controller.settings import RunSettings
+from dmdbench.controller.settings import RunSettings
 
 DEFAULT_PATTERN_TIME_US = 45.0
 """The paper's fast rate: 45-µs patterns, ~7400 centroids/s."""
@@ -39,9 +39,9 @@ def load_sequence(spec):
     >>> len(seq), seq.frame_period_ns
     (1609, 45000)
     """
-    from sequences.renderer import render
-    from sequences.scene import Scene
-    from sequences.sequence_file import load_sequence as load
+    from dmdbench.sequences.renderer import render
+    from dmdbench.sequences.scene import Scene
+    from dmdbench.sequences.sequence_file import load_sequence as load
 
     return render(spec) if isinstance(spec, Scene) else load(spec)
 
@@ -62,7 +62,7 @@ def write_sequence(path, sequence, *, force: bool = False) -> Path:
     -------
     Path
     """
-    from sequences.sequence_file import write_sequence as write
+    from dmdbench.sequences.sequence_file import write_sequence as write
 
     return write(path, load_sequence(sequence) if not hasattr(sequence, "frames") else sequence,
                  force=force)
@@ -313,7 +313,7 @@ def _sequence(sequence):
 
 def _config(config, hardware):
     """A BenchConfig for emulated hardware (None for real instruments given "ideal")."""
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
 
     if config is None:
         return None

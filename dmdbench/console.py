@@ -12,9 +12,9 @@ def serve_console(hardware: str = "emulated://", port: str | None = None, *,
     """Open ``hardware``, put a ControllerConsole on ``port`` (a pyserial URL) or, when None,
     on a new pseudo-terminal, print ``console <where>`` to ``out`` (stdout) and answer until
     ``stop`` is set. Returns the exit status, 0."""
-    from controller.console import ConsoleEndpoint, ControllerConsole
-    from controller.console import serve as serve_port
-    from controller.firmware import Controller
+    from dmdbench.controller.console import ConsoleEndpoint, ControllerConsole
+    from dmdbench.controller.console import serve as serve_port
+    from dmdbench.controller.firmware import Controller
     from dmdbench.hardware import open_hardware
 
     out = out if out is not None else sys.stdout
@@ -28,7 +28,7 @@ def serve_console(hardware: str = "emulated://", port: str | None = None, *,
                 print(f"console {port}", file=out, flush=True)
                 serve_port(link, console, stop)
             return 0
-        from bench.serve.links import PtyLink
+        from dmdbench.bench.serve.links import PtyLink
 
         link = PtyLink(ConsoleEndpoint(console))
         link.start()

@@ -39,7 +39,7 @@ MEASURE = "measure"
 def tau_ns_of_config(config) -> float | None:
     """τ = 1e9 / (2π·f_c) ns of the config's detector (None without a bandwidth limit): the
     same number bench.pmt.stages.FirstOrderLowPass uses."""
-    from bench.pmt.stages import FirstOrderLowPass
+    from dmdbench.bench.pmt.stages import FirstOrderLowPass
 
     bandwidth = config.pmt.bandwidth_hz
     return None if bandwidth is None else FirstOrderLowPass(bandwidth).tau_ns
@@ -80,11 +80,11 @@ def dark_level_of_config(config, encoding, sequence, pattern_period_ns: int, *,
     code through the deconvolution's gain."""
     if config is None or config.is_ideal:
         return None
-    from bench.effects import plan as plan_effects
-    from bench.effects.pipeline import EffectPipeline
-    from contracts.timeline import Clock
-    from controller.firmware.background import dark_sequence
-    from controller.plausibility import DarkLevel
+    from dmdbench.bench.effects import plan as plan_effects
+    from dmdbench.bench.effects.pipeline import EffectPipeline
+    from dmdbench.contracts.timeline import Clock
+    from dmdbench.controller.firmware.background import dark_sequence
+    from dmdbench.controller.plausibility import DarkLevel
 
     slots = len(encoding.steps)
     span_ns = (DARK_PASSES + 3) * slots * int(pattern_period_ns)
@@ -131,9 +131,9 @@ def _dark_light(pipe, config, packing: str) -> np.ndarray:
     DMD 1: its off mirrors' leakage through DMD 2 (bench.effects.contrast.ContrastLeakage of
     a frame with no light), through the optics' blur and mapping; cached by the planes and
     the config (a run at each rate shares it, as it shares G)."""
-    from bench.compute.inputs import weights_digest
-    from bench.effects.contrast import ContrastLeakage
-    from bench.effects.pipeline import frame_full_level
+    from dmdbench.bench.compute.inputs import weights_digest
+    from dmdbench.bench.effects.contrast import ContrastLeakage
+    from dmdbench.bench.effects.pipeline import frame_full_level
 
     weights = np.asarray(pipe.weights)
     if not pipe.plan.runs("contrast_leakage"):
@@ -174,7 +174,7 @@ def _noise_free_chain(pipe, schedule, gate_delay_ns: int, dark_light):
     stages = pipe.stages
     windows, plane = schedule, schedule[:, 2]
     if gate_delay_ns:
-        from bench.effects.pipeline import gate_windows  # the bench's own gates
+        from dmdbench.bench.effects.pipeline import gate_windows  # the bench's own gates
 
         gate = gate_windows(schedule, gate_delay_ns)
         lit = schedule[:, 0]
@@ -211,7 +211,7 @@ def _noise_free_chain(pipe, schedule, gate_delay_ns: int, dark_light):
 def _deconvolved(level, period_ns: int, tau_ns: float):
     """(the level as the controller's deconvolution gives it, that inverse's gain on a
     reading's rounding: the sum of its impulse response's magnitudes)."""
-    from controller.dsp import first_order_inverse
+    from dmdbench.controller.dsp import first_order_inverse
 
     lengths = np.full(len(level), period_ns, dtype=np.int64)
     out, _ = first_order_inverse(level, lengths, tau_ns)

@@ -25,7 +25,7 @@ from matplotlib import ticker
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from contracts.files import atomic_path
+from dmdbench.contracts.files import atomic_path
 
 _DPI = 130
 _TRUTH = {"color": "black", "lw": 1.0, "label": "truth"}

@@ -42,15 +42,15 @@ from urllib.parse import parse_qsl, urlsplit
 
 import serial as _pyserial
 
-from bench.instruments.emulated import (
+from dmdbench.bench.instruments.emulated import (
     EmulatedDetector,
     EmulatedPatternDMD,
     EmulatedProjector,
 )
-from bench.instruments.world import EmulatedWorld, Faults
-from contracts.ports import HardwareError
-from contracts.protocol.client import DeviceTimeout, identity_kind, protocol_version
-from contracts.protocol.spec import KINDS, PROTOCOL_VERSION
+from dmdbench.bench.instruments.world import EmulatedWorld, Faults
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.protocol.client import DeviceTimeout, identity_kind, protocol_version
+from dmdbench.contracts.protocol.spec import KINDS, PROTOCOL_VERSION
 
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_BAUD = 115200
@@ -172,8 +172,8 @@ def check_url(url: str, part: str) -> str:
 
 
 def _vendor_options(url: str, part: str) -> dict:
-    from controller.drivers.alp import parse_alp_url
-    from controller.drivers.spcm import parse_spcm_url
+    from dmdbench.controller.drivers.alp import parse_alp_url
+    from dmdbench.controller.drivers.spcm import parse_spcm_url
 
     try:
         return (parse_alp_url if url.startswith("alp://") else parse_spcm_url)(url)
@@ -333,7 +333,7 @@ def _any_emulated(urls: dict) -> bool:
 def refuse_config_for_real_instruments(config, spec) -> None:
     """ValueError unless ``config`` is None or ``ideal``: a bench config is the emulated
     bench's physics, and real instruments are what they are."""
-    from bench.config import given_config
+    from dmdbench.bench.config import given_config
 
     config = given_config(config)
     if config is None or config.is_ideal:
@@ -362,7 +362,7 @@ def _world_for(urls: dict, config=None, seed: int | None = None) -> EmulatedWorl
 def _emulated_config(in_url: str | None, given, url: str):
     """The BenchConfig of the emulated world: the one ``given`` (a BenchConfig), or the one the
     URL names (``config=NAME_OR_FILE``, read here, once); ValueError when they differ."""
-    from bench.config import given_config, load_config
+    from dmdbench.bench.config import given_config, load_config
 
     given = given_config(given)
     named = None if in_url is None else load_config(in_url)
@@ -373,7 +373,7 @@ def _emulated_config(in_url: str | None, given, url: str):
 
 def _check_world(world: EmulatedWorld, config, seed) -> None:
     """A given world must already be what ``config`` and ``seed`` ask for."""
-    from bench.config import given_config
+    from dmdbench.bench.config import given_config
 
     if config is not None and given_config(config) != world.config:
         raise ValueError(f"open_hardware: the world given has bench config "
@@ -397,9 +397,9 @@ def _emulated(kind: str, world: EmulatedWorld, url: str):
 def require_vendor_libraries(urls: dict) -> None:
     """Before anything is opened: every vendor package the spec needs is importable, or one
     MissingDriverLibrary naming each missing one and how to install it."""
-    from controller.drivers.alp import import_alp4
-    from controller.drivers.spcm import import_spcm
-    from controller.drivers.vendor import MissingDriverLibrary
+    from dmdbench.controller.drivers.alp import import_alp4
+    from dmdbench.controller.drivers.spcm import import_spcm
+    from dmdbench.controller.drivers.vendor import MissingDriverLibrary
 
     missing = []
     for scheme, load in (("alp", import_alp4), ("spcm", import_spcm)):
@@ -417,16 +417,16 @@ def _vendor_device(kind: str, url: str):
     """An alp:// or spcm:// driver; MissingDriverLibrary (an OSError: one line, exit 2 in the
     CLI) when the vendor's package or library is not installed."""
     if url.startswith("alp://"):
-        from controller.drivers.alp import open_alp
+        from dmdbench.controller.drivers.alp import open_alp
 
         return open_alp(kind, url)
-    from controller.drivers.spcm import open_spcm
+    from dmdbench.controller.drivers.spcm import open_spcm
 
     return open_spcm(kind, url)
 
 
 def _serial(kind: str, url: str, timeout_s: float, retries: int, slow_timeout_s):
-    from controller.drivers.serial import SerialDetector, SerialPatternDMD, SerialProjector
+    from dmdbench.controller.drivers.serial import SerialDetector, SerialPatternDMD, SerialProjector
 
     classes = {"projector": SerialProjector, "pattern_dmd": SerialPatternDMD,
                "detector": SerialDetector}

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from contracts.geometry import in_moment_field
+from dmdbench.contracts.geometry import in_moment_field
 
 MISSING = "—"
 """What text shows for a figure that is missing (never "nan" or "inf")."""

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contracts.files import write_bytes
+from dmdbench.contracts.files import write_bytes
 
 
 def json_safe(obj):

@@ -242,8 +242,8 @@ def read_run(path, sequence=None) -> Run:
     """
     import tomllib
 
-    from controller.run_file import read_run as read_file
-    from sequences.sequence_file import load_sequence
+    from dmdbench.controller.run_file import read_run as read_file
+    from dmdbench.sequences.sequence_file import load_sequence
 
     f = read_file(path, load_patterns=False)
     config = tomllib.loads(f.config)

@@ -6,10 +6,10 @@
     seq = load_sequence("fig5")            # a preset, a .toml or a sequence file
 """
 
-from sequences.preview import write_preview
-from sequences.renderer import render
-from sequences.scene import Scene, SceneError, SceneObject, load_scene, parse_scene
-from sequences.sequence_file import (
+from dmdbench.sequences.preview import write_preview
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.scene import Scene, SceneError, SceneObject, load_scene, parse_scene
+from dmdbench.sequences.sequence_file import (
     Sequence,
     SequenceFileError,
     UnknownPresetError,

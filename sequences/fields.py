@@ -13,8 +13,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.strict_toml import Kind, Number, Numbers, TomlError
+from dmdbench.contracts.strict_toml import Kind, Number, Numbers, TomlError
 
 PYTHON_SOURCE = "<python>"
 """What a SceneError names as the file of a scene built in Python."""
@@ -105,7 +104,7 @@ def from_table(table, cls, **defaults):
     class's own default, else is required."""
     from dataclasses import MISSING, fields
 
-    from contracts.strict_toml import REQUIRED
+    from dmdbench.contracts.strict_toml import REQUIRED
 
     own = {f.name: f.default for f in fields(cls) if f.default is not MISSING}
     values = {key: table.get(key, rule, defaults.get(key, own.get(key, REQUIRED)))

@@ -26,9 +26,8 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-
-from sequences import measure
-from sequences.measure import LitWords
+from dmdbench.sequences import measure
+from dmdbench.sequences.measure import LitWords
 
 try:  # zlib-ng inflates runs of zeros ~10x faster than zlib 1.2 (README, "Dependencies")
     from zlib_ng import zlib_ng as _inflate_lib

@@ -20,8 +20,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.limits import DMD_COLS, DMD_ROWS, STREAM_CHUNK_FRAMES
+from dmdbench.contracts.limits import DMD_COLS, DMD_ROWS, STREAM_CHUNK_FRAMES
 
 
 class ChunkedFrames:

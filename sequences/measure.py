@@ -13,9 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry
-from contracts.limits import PACKINGS as FRAME_PACKINGS
+from dmdbench.contracts import geometry
+from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
 
 PACKINGS = tuple(FRAME_PACKINGS)  # the frame packings of contracts.limits, in their order
 _CHUNK_BYTES = 16 << 20

@@ -14,10 +14,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from contracts import geometry
-from contracts.files import atomic_path
-from sequences.sequence import Sequence
+from dmdbench.contracts import geometry
+from dmdbench.contracts.files import atomic_path
+from dmdbench.sequences.sequence import Sequence
 
 _PATH = {"color": "#17becf", "lw": 0.6}
 _CENTROID = {"marker": "o", "ms": 9, "mfc": "none", "mec": "red", "mew": 1.2, "ls": "none"}

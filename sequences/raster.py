@@ -29,8 +29,7 @@ import threading
 from importlib import resources
 
 import numpy as np
-
-from contracts import geometry
+from dmdbench.contracts import geometry
 
 MAX_SS = 16
 """The largest supersample the kernel takes (a scene's own bound, sequences.scene)."""

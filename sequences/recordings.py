@@ -39,12 +39,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from contracts import geometry
-from contracts.limits import MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
-from contracts.patterns.moments import floyd_steinberg
-from sequences.frames import ChunkedFrames
-from sequences.sequence_file import write_frames
+from dmdbench.contracts import geometry
+from dmdbench.contracts.limits import MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
+from dmdbench.contracts.patterns.moments import floyd_steinberg
+from dmdbench.sequences.frames import ChunkedFrames
+from dmdbench.sequences.sequence_file import write_frames
 
 STILL_SUFFIXES = (".png", ".tif", ".tiff")
 TIFF_SUFFIXES = (".tif", ".tiff")

@@ -24,13 +24,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry
-from contracts.limits import STREAM_CHUNK_FRAMES
-from sequences import measure, raster
-from sequences.frames import ChunkedFrames, RowRuns
-from sequences.scene import Scene, SceneError, SceneObject, load_scene
-from sequences.sequence import Sequence
+from dmdbench.contracts import geometry
+from dmdbench.contracts.limits import STREAM_CHUNK_FRAMES
+from dmdbench.sequences import measure, raster
+from dmdbench.sequences.frames import ChunkedFrames, RowRuns
+from dmdbench.sequences.scene import Scene, SceneError, SceneObject, load_scene
+from dmdbench.sequences.sequence import Sequence
 
 _CHUNK_SAMPLES = 1 << 21
 _RUNS_KEPT_BYTES = 192 << 20

@@ -38,16 +38,15 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
-
-from contracts.limits import (
+from dmdbench.contracts.limits import (
     MAX_INPUT_BYTES,
     MAX_PERIOD_NS,
     MAX_SCENE_FRAMES,
     MAX_TRAJECTORY_STEPS,
 )
-from contracts.strict_toml import REQUIRED, Number, Table, parse, read_text
-from sequences import shapes, trajectory
-from sequences.fields import (
+from dmdbench.contracts.strict_toml import REQUIRED, Number, Table, parse, read_text
+from dmdbench.sequences import shapes, trajectory
+from dmdbench.sequences.fields import (
     ANY,
     MAX_SIZE_PX,
     PYTHON_SOURCE,
@@ -58,8 +57,8 @@ from sequences.fields import (
     check_fields,
     from_table,
 )
-from sequences.shapes import Shape
-from sequences.trajectory import SpinNoise, Trajectory, Vibration
+from dmdbench.sequences.shapes import Shape
+from dmdbench.sequences.trajectory import SpinNoise, Trajectory, Vibration
 
 DEFAULT_FRAME_PERIOD_US = 45
 ENCODINGS = ("binary", "uint8")

@@ -7,9 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry
-from sequences import measure
+from dmdbench.contracts import geometry
+from dmdbench.sequences import measure
 
 
 def frames_shape_error(frames, packing: str) -> str | None:

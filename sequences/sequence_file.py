@@ -30,21 +30,20 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-
-from contracts import geometry
-from contracts.files import atomic_path, refuse_existing
-from contracts.hdf5_inputs import (
+from dmdbench.contracts import geometry
+from dmdbench.contracts.files import atomic_path, refuse_existing
+from dmdbench.contracts.hdf5_inputs import (
     get_checked,
     int_array,
     open_failure,
     read_text,
 )
-from contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
-from sequences import measure
-from sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
-from sequences.frames import ChunkedFrames
-from sequences.renderer import render
-from sequences.sequence import Sequence, frames_shape_error
+from dmdbench.contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
+from dmdbench.sequences import measure
+from dmdbench.sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
+from dmdbench.sequences.frames import ChunkedFrames
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.sequence import Sequence, frames_shape_error
 
 FORMAT = "dmdbench.sequence"
 FORMAT_VERSION = 1

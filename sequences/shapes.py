@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-
-from contracts.strict_toml import Number
-from sequences.fields import Text, check_fields, size_px
+from dmdbench.contracts.strict_toml import Number
+from dmdbench.sequences.fields import Text, check_fields, size_px
 
 _EMPTY = (np.inf, -np.inf)
 

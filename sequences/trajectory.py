@@ -22,9 +22,8 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-
-from contracts.strict_toml import Number, Numbers
-from sequences.fields import ANY, Choice, Points, check_fields
+from dmdbench.contracts.strict_toml import Number, Numbers
+from dmdbench.sequences.fields import ANY, Choice, Points, check_fields
 
 _POINT = Numbers(2)
 

@@ -29,8 +29,7 @@ moves x by N / (lit mirrors) (x = N·<f, b2>/<f, 1>, and b1 = 1 on the whole fie
 from __future__ import annotations
 
 import numpy as np
-
-from contracts import geometry as geo
+from dmdbench.contracts import geometry as geo
 
 EPSILON = 0.5 + 1e-3
 SPLINE_ERROR = 1e-6  # |upsampled S − exact S|, checked when the patterns are built

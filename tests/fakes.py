@@ -17,9 +17,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, Identity, SampleBlock, pattern_crc
-from contracts.protocol.spec import PROTOCOL_VERSION
+from dmdbench.contracts.ports import (
+    MARK_FIRST,
+    MARK_SLOT,
+    HardwareError,
+    Identity,
+    SampleBlock,
+    pattern_crc,
+)
+from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
 
 
 class FakeClock:
@@ -259,8 +265,8 @@ class FakeWorldDetector(FakeDetector):
         self.world, self.backend = world, backend
 
     def start_playing(self) -> None:
-        from bench.emulator import EmulatedBench
-        from contracts.timeline import Clock
+        from dmdbench.bench.emulator import EmulatedBench
+        from dmdbench.contracts.timeline import Clock
 
         period, phase = self.world.pattern_dmd.timing()
         bench = EmulatedBench(self.world.projector.sequence, self.world.pattern_dmd.patterns,

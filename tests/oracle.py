@@ -14,18 +14,18 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from dmdbench.bench.emulator import Acquisition, EmulatedBench
+from dmdbench.bench.pmt import IdealPMT
+from dmdbench.bench.pmt.stages import ShotNoise
+from dmdbench.contracts.limits import DEFAULT_MEDIAN
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.bitplanes import PlaneEncoding
+from dmdbench.contracts.patterns.strategies import as_encoding
+from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
+from dmdbench.contracts.units import us_to_ns
+from dmdbench.controller.dsp import median_filter, triple_centroids
+from dmdbench.controller.run_file import RunWriter
 
-from bench.emulator import Acquisition, EmulatedBench
-from bench.pmt import IdealPMT
-from bench.pmt.stages import ShotNoise
-from contracts.limits import DEFAULT_MEDIAN
-from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import PlaneEncoding
-from contracts.patterns.strategies import as_encoding
-from contracts.timeline import Clock, overlap_weights, time_average
-from contracts.units import us_to_ns
-from controller.dsp import median_filter, triple_centroids
-from controller.run_file import RunWriter
 from dmdbench.config_text import to_toml
 from dmdbench.metrics import error_summary
 from dmdbench.workflows.run import _bench_tables, _result, _sequence_table, _version
@@ -188,7 +188,7 @@ def evaluate(sequence, acq: Acquisition, encoding: PlaneEncoding, median: int) -
 
 def dark_sequence(sequence):
     """A copy of ``sequence`` with every frame dark (one shared zero frame, read-only)."""
-    from sequences import Sequence
+    from dmdbench.sequences import Sequence
 
     frames = np.broadcast_to(np.zeros_like(sequence.frames[0]), sequence.frames.shape)
     truth = np.full((len(sequence), 2), np.nan)
@@ -205,7 +205,7 @@ def dark_background(sequence, weights, config, pattern_clock: Clock,
     ``transform(values, schedule) -> values`` is what the controller does to the slot values
     before the centroid (e.g. FirstOrderLowPass(...).invert): the background must be measured
     the same way, since the dark run's slots leak into each other through the detector too."""
-    from bench.emulator import EmulatedBench
+    from dmdbench.bench.emulator import EmulatedBench
 
     bench = EmulatedBench(dark_sequence(sequence), weights, backend=backend, config=config)
     acq = bench.acquire(pattern_clock, rng)

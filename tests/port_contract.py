@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts.ports import Detector, HardwareError, PatternDMD, Projector, pattern_crc
+from dmdbench.contracts.ports import Detector, HardwareError, PatternDMD, Projector, pattern_crc
 
 
 def check_ports(hardware) -> None:

@@ -19,8 +19,9 @@ def count_g_builds(mp) -> list:
     scene, and a rendered scene's sums on the OpenCL device, sequences.raster) on ``mp`` (a
     pytest MonkeyPatch) to record the patterns' shape (P, H, W) of each one built; returns
     that list."""
-    import bench.emulator
-    from sequences import raster
+    from dmdbench.sequences import raster
+
+    from dmdbench import bench
 
     built = []
     engine, runs = bench.emulator.InnerProducts, bench.emulator.RunInnerProducts
@@ -51,7 +52,7 @@ def count_g_builds(mp) -> list:
 
 
 def _is_truth(maps) -> bool:
-    from sequences.renderer import _truth_maps
+    from dmdbench.sequences.renderer import _truth_maps
 
     return np.array_equal(np.asarray(maps), _truth_maps())
 
@@ -83,7 +84,7 @@ PATHS = ['kind = "circle"\ncenter_px = [128, 128]\nradius_px = 60\nperiod_us = 2
 def convex_scene(shape: str, path: str, frames: int = 150, supersample: int = 4,
                  brightness: float = 1.0):
     """A parsed binary scene of one object ``shape`` on ``path`` (CONVEX_SHAPES, PATHS)."""
-    from sequences import parse_scene
+    from dmdbench.sequences import parse_scene
 
     return parse_scene(f"[sequence]\nframes = {frames}\nsupersample = {supersample}\n"
                        f"[[objects]]\n{shape}\nbrightness = {brightness}\n"

@@ -8,7 +8,8 @@ import contextlib
 import signal
 from pathlib import Path
 
-from bench.config import load_config
+from dmdbench.bench.config import load_config
+
 from tests.scenes import static_disk
 
 SCENE = static_disk(40, 10, (120.5, 131.5))
@@ -37,8 +38,7 @@ def threads_client():
     """A distributed Client on an in-process LocalCluster (one worker, one thread, TCP on
     127.0.0.1), with the scene rendered on the host as ``--backend numpy`` does."""
     from distributed import Client, LocalCluster
-
-    from sequences import raster
+    from dmdbench.sequences import raster
 
     was = raster.use_device(False)
     cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",

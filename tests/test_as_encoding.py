@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts import geometry
-from contracts.patterns.bitplanes import PlaneEncoding, encoding_for
-from contracts.patterns.moments import PatternSet
-from contracts.patterns.strategies import as_encoding, plan_for
+from dmdbench.contracts import geometry
+from dmdbench.contracts.patterns.bitplanes import PlaneEncoding, encoding_for
+from dmdbench.contracts.patterns.moments import PatternSet
+from dmdbench.contracts.patterns.strategies import as_encoding, plan_for
 
 SHAPE = (3, geometry.DMD_ROWS, geometry.DMD_COLS)
 

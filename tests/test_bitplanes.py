@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import (
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.bitplanes import (
     bit_planes,
     check_plane_time,
     encoding_for,
     parse_encoding,
     quantise,
 )
+from dmdbench.sequences.sequence_file import Sequence
+
 from dmdbench.workflows.tradeoff import inner_for
-from sequences.sequence_file import Sequence
 from tests.oracle import acquire_encoded, detector_for, evaluate, plane_schedule
 
 

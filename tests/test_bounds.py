@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmdbench.contracts.limits import MAX_MEDIAN, MEDIAN_WINDOW_VALUES, LimitError, check_median
+from dmdbench.controller.console import ControllerConsole
+from dmdbench.controller.dsp import StreamingMedian, median_filter
+from dmdbench.controller.firmware import Controller
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from contracts.limits import MAX_MEDIAN, MEDIAN_WINDOW_VALUES, LimitError, check_median
-from controller.console import ControllerConsole
-from controller.dsp import StreamingMedian, median_filter
-from controller.firmware import Controller
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,11 +13,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from contracts import hdf5_inputs
-from contracts.limits import (
+from dmdbench.contracts import hdf5_inputs
+from dmdbench.contracts.limits import (
     MAX_BLOCK_BYTES,
     MAX_JOURNAL_LINE_BYTES,
     MAX_LINE_BYTES,
@@ -29,9 +26,11 @@ from contracts.limits import (
     check_size,
     run_samples,
 )
-from contracts.protocol import framing
-from contracts.protocol.framing import Incomplete, ProtocolError
-from contracts.strict_toml import Kind, TomlError, parse, read_text
+from dmdbench.contracts.protocol import framing
+from dmdbench.contracts.protocol.framing import Incomplete, ProtocolError
+from dmdbench.contracts.strict_toml import Kind, TomlError, parse, read_text
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 # --- protocol lines: MAX_LINE_BYTES counts the terminator --------------------------------------
 
@@ -312,8 +311,7 @@ def test_the_connect_deadline_at_its_bounds(seconds, ok):
 def test_this_file_names_every_bound_of_the_protocol_and_files():
     """The bounds this file tests, each at the bound; a new MAX_* in contracts/limits.py shows
     up here until it is tested at its bound (here or in the file the list names)."""
-    import contracts.limits as limits
-
+    import dmdbench.contracts.limits as limits
     tested_here = {"MAX_LINE_BYTES", "MAX_BLOCK_BYTES", "MAX_TOML_BYTES", "MAX_TOML_DEPTH",
                    "MAX_SWEEP_POINTS", "MAX_JOURNAL_LINE_BYTES", "MAX_SCHEDULER_CONNECT_S"}
     elsewhere = {"MAX_MEDIAN": "tests/test_bounds.py",
@@ -342,7 +340,7 @@ def number_verdict(number, value) -> bool:
 
 @pytest.mark.parametrize("bound", [0.0, 1.0, -3.5, 45_000.0, 1e12])
 def test_number_bounds_at_the_bound(bound):
-    from contracts.strict_toml import Number
+    from dmdbench.contracts.strict_toml import Number
 
     below, above = math.nextafter(bound, -math.inf), math.nextafter(bound, math.inf)
     for value, gt, ge, le in ((below, False, False, True), (bound, False, True, True),
@@ -361,7 +359,7 @@ def test_number_bounds_at_the_bound(bound):
 
 def test_inf_keeps_its_sign_without_a_lower_bound():
     """``inf = True`` takes +inf only: -inf is refused even where no bound would refuse it."""
-    from contracts.strict_toml import Number
+    from dmdbench.contracts.strict_toml import Number
 
     assert number_verdict(Number(inf=True), math.inf)
     assert not number_verdict(Number(inf=True), -math.inf)
@@ -373,7 +371,7 @@ def test_inf_keeps_its_sign_without_a_lower_bound():
 
 @pytest.mark.parametrize("bits,ok", [(62, True), (63, True), (64, False)])
 def test_an_integer_key_at_its_width(bits, ok):
-    from contracts.strict_toml import Number
+    from dmdbench.contracts.strict_toml import Number
 
     for value in (2**bits - 1, -(2**bits - 1)):
         assert number_verdict(Number(integer=True), value) is ok
@@ -381,7 +379,7 @@ def test_an_integer_key_at_its_width(bits, ok):
 
 @pytest.mark.parametrize("bits,ok", [(999, True), (1000, True), (1001, False)])
 def test_an_integer_given_for_a_float_at_its_width(bits, ok):
-    from contracts.strict_toml import Number
+    from dmdbench.contracts.strict_toml import Number
 
     assert number_verdict(Number(), 2**bits - 1) is ok
 
@@ -391,7 +389,7 @@ def test_an_integer_given_for_a_float_at_its_width(bits, ok):
 
 @pytest.mark.parametrize("length", [79, 80, 81, 200])
 def test_a_commands_label_is_cut_at_80_characters(length):
-    from contracts.protocol.framing import Command
+    from dmdbench.contracts.protocol.framing import Command
 
     arg = "x" * (length - len("CONF:NAME? "))
     label = Command("CONF:NAME", True, (arg,)).label()
@@ -404,7 +402,7 @@ def test_a_commands_label_is_cut_at_80_characters(length):
 
 @pytest.mark.parametrize("extra", [-1, 0, 1, 300])
 def test_an_errors_text_is_cut_at_400_characters(extra):
-    from contracts.protocol.spec import error_text
+    from dmdbench.contracts.protocol.spec import error_text
 
     head = error_text(-222) + "; "
     message = "m" * (400 - len(head) + extra)

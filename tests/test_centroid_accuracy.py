@@ -3,13 +3,13 @@ error-diffusion bound derived in tests/dither_bound.py."""
 
 import numpy as np
 import pytest
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.controller.dsp import triple_centroids
+from dmdbench.sequences import parse_scene, render
 from scipy import ndimage
 
-from bench.compute import InnerProducts
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from controller.dsp import triple_centroids
-from sequences import parse_scene, render
 from tests.dither_bound import centroid_error_bound_px
 
 # The dithered centroid's error, per axis, is at most N·ε·B(f)/(lit mirrors): one mirror of

@@ -48,7 +48,7 @@ def test_the_default_shown_is_the_option_s_own(capsys):
 
 
 def test_presets_prints_one_described_line_per_preset(capsys):
-    from sequences.sequence_file import list_presets
+    from dmdbench.sequences.sequence_file import list_presets
 
     assert main(["presets"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -62,8 +62,9 @@ def test_presets_prints_one_described_line_per_preset(capsys):
 
 
 def test_a_preset_without_a_description_says_its_leading_comment(tmp_path, monkeypatch):
+    from dmdbench.sequences import sequence_file
+
     from dmdbench.cli import presets
-    from sequences import sequence_file
 
     (tmp_path / "plain.toml").write_text("# plain — a disk and nothing else\n\n[sequence]\n"
                                          "frames = 3\n")

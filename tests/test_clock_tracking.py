@@ -14,15 +14,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.ports import MARK_SLOT, HardwareError
+from dmdbench.controller.firmware import Controller, ControllerFault, FaultCause
+from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock
+from dmdbench.controller.run_file import RunWriter, read_run
+from dmdbench.sequences import load_sequence, parse_scene, render
 
-from bench.config import load_config
-from contracts.patterns import moment_patterns
-from contracts.ports import MARK_SLOT, HardwareError
-from controller.firmware import Controller, ControllerFault, FaultCause
-from controller.firmware.schedule import ClockMismatch, SlotClock
-from controller.run_file import RunWriter, read_run
 from dmdbench.hardware import Faults, open_hardware
-from sequences import load_sequence, parse_scene, render
 from tests.fakes import FakeSequence, TinyPatterns, stream_hardware, triple_values
 
 PERIOD = 5_000  # ns: 10^5 slots in 0.5 s

@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CHECK = """
 import sys, pytest
 code = pytest.main(["--collect-only", "-q", "-p", "no:cacheprovider", "tests"])
-import bench.compute.opencl as engine, sequences.raster as raster
+import dmdbench.bench.compute.opencl as engine
+import dmdbench.sequences.raster as raster
 print("contexts:", engine._CONTEXT is not None, "ctx" in raster._STATE)
 from tests import memo_stats
 filled = [f"{m.__name__}.{n}" for m, n, fn in memo_stats.memoised(memo_stats.project_modules())

@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import h5py
 import pytest
+from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.cli import build_parser
 from dmdbench.workflows import compare
-from sequences.sequence_file import load_sequence
 from tests.scenes import count_g_builds
 
 RUN_KEYS = {"pattern_time_us", "frame_rate_hz", "centroids", "valid_centroids", "rmse_px",

@@ -6,14 +6,14 @@ import json
 
 import numpy as np
 import pytest
+from dmdbench.controller.settings import RunSettings
+from dmdbench.sequences.sequence_file import load_sequence
 from matplotlib.figure import Figure
 
-from controller.settings import RunSettings
 from dmdbench.cli import build_parser
 from dmdbench.figures import methods_figure
 from dmdbench.workflows import compare
 from dmdbench.workflows.run import run_with_controller, settings_options
-from sequences.sequence_file import load_sequence
 
 STRATEGIES = ("moments1", "complementary", "fourier", "moments2")
 SLOTS = {"moments1": 3, "complementary": 6, "fourier": 6, "moments2": 9}

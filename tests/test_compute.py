@@ -6,12 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmdbench.bench.compute import PACKINGS, InnerProducts, inner_products, opencl_device_info
+from dmdbench.bench.compute import opencl as ocl
+from dmdbench.contracts.geometry import DMD_COLS, DMD_ROWS, FIELD, moment_axes_thirds
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from bench.compute import PACKINGS, InnerProducts, inner_products, opencl_device_info
-from bench.compute import opencl as ocl
-from contracts.geometry import DMD_COLS, DMD_ROWS, FIELD, moment_axes_thirds
 
 KINDS = ("binary", "integer", "float")
 U = 2.0**-24

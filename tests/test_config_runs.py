@@ -11,18 +11,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.bench.pmt.stages import FirstOrderLowPass
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
+from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
+from dmdbench.sequences import Sequence, load_sequence, parse_scene, render
 
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from bench.pmt.stages import FirstOrderLowPass
-from contracts.patterns import moment_patterns
-from contracts.ports import HardwareError
-from contracts.timeline import Clock
-from controller.dsp import StreamingDeconvolution, first_order_inverse, triple_centroids
-from controller.run_file import read_run
-from controller.settings import RunSettings
 from dmdbench.workflows.run import bench_config_of, run_with_controller
-from sequences import Sequence, load_sequence, parse_scene, render
 from tests.oracle import direct_run
 from tests.scenes import static_disk
 
@@ -93,7 +93,7 @@ def test_saturated_slots_reach_the_controller_and_invalidate_their_triples(fig5_
 
 
 def test_over_ptys_the_served_config_equals_the_direct_bench(fig5_head):
-    from bench.serve import serve
+    from dmdbench.bench.serve import serve
 
     with serve("pty", backend="numpy", config="paper", seed=5) as bench:
         ctrl = run_with_controller(fig5_head, 45, hardware=bench.hardware_spec)
@@ -267,7 +267,7 @@ def test_cli_refuses_a_config_on_real_instruments_and_auto_without_one(tmp_path,
 
 
 def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_path):
-    import bench.effects.pipeline
+    from dmdbench import bench
     from dmdbench.workflows import compare
 
     fresh = replace(fig5_head)
@@ -292,7 +292,8 @@ def test_compare_passes_config_seed_and_corrections_and_shares_g(fig5_head, tmp_
 
 
 def test_serve_and_tradeoff_take_a_config():
-    from bench.serve import VirtualBench
+    from dmdbench.bench.serve import VirtualBench
+
     from dmdbench.cli import build_parser
     from dmdbench.workflows import tradeoff
 

@@ -8,11 +8,11 @@ import tty
 import numpy as np
 import pytest
 import serial
+from dmdbench.contracts.protocol.client import ProtocolClient
+from dmdbench.contracts.protocol.framing import Block, parse_reply
+from dmdbench.controller.console import ControllerConsole, serve
+from dmdbench.controller.firmware import Controller
 
-from contracts.protocol.client import ProtocolClient
-from contracts.protocol.framing import Block, parse_reply
-from controller.console import ControllerConsole, serve
-from controller.firmware import Controller
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 
 
@@ -83,7 +83,7 @@ def test_errors_are_answered_and_queued():
 def test_the_console_checks_settings_as_the_command_line_does():
     """CONF:PAT:TIME is refused below the DLP7000's 44 µs with the CLI's message, so ARM is
     refused too; SCPI numbers and quoted paths are taken."""
-    from contracts.patterns.bitplanes import check_plane_time
+    from dmdbench.contracts.patterns.bitplanes import check_plane_time
 
     c = _console()
     with pytest.raises(ValueError) as cli:
@@ -264,8 +264,8 @@ def test_the_console_endpoint_is_the_instruments_stream_server():
     a line split across reads, CR LF, an empty line (-102 on the queue), an overrun (-363,
     once, the rest of its line discarded), one error queue with the console's line
     interface."""
-    from contracts.protocol.spec import MAX_LINE_BYTES
-    from controller.console import ConsoleEndpoint
+    from dmdbench.contracts.protocol.spec import MAX_LINE_BYTES
+    from dmdbench.controller.console import ConsoleEndpoint
 
     c = _console()
     ep = ConsoleEndpoint(c)

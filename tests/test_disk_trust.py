@@ -19,19 +19,23 @@ import tracemalloc
 import warnings
 import zipfile
 
+import dmdbench.controller.run_file as run_file
 import h5py
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry
+from dmdbench.contracts.hdf5_inputs import MAX_TEXT_BYTES, int_array, read_text
+from dmdbench.contracts.patterns import cache
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences import measure
+from dmdbench.sequences.sequence_file import (
+    Sequence,
+    SequenceFileError,
+    read_sequence,
+    write_sequence,
+)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-import controller.run_file as run_file
-from contracts import geometry
-from contracts.hdf5_inputs import MAX_TEXT_BYTES, int_array, read_text
-from contracts.patterns import cache
-from controller.run_file import RunFileError, RunWriter, read_run
-from sequences import measure
-from sequences.sequence_file import Sequence, SequenceFileError, read_sequence, write_sequence
 
 FAST = settings(max_examples=20, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])

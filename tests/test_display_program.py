@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.serve import serve
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.ports import HardwareError
 
-from bench.serve import serve
-from contracts.patterns import moment_patterns
-from contracts.ports import HardwareError
 from dmdbench.hardware import open_hardware
 
 
@@ -46,7 +46,7 @@ def test_the_serial_driver_carries_the_program_over_a_pty(binary):
 
 def test_a_program_shapes_the_slots_the_detector_reports(binary):
     """Per-slot mode: one detector value per step, each as long as its units of ticks."""
-    from sequences.sequence_file import load_sequence
+    from dmdbench.sequences.sequence_file import load_sequence
 
     seq = load_sequence("static-disk")
     with open_hardware("emulated://?backend=numpy") as hw:

@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bench.pattern_dmd.dmd import group_ticks
+from dmdbench.bench.pattern_dmd.dmd import group_ticks
 
 
 def _ticks(passes: int, u_pass: int, period_ns: int = 45_000, t0_ns: int = 7) -> np.ndarray:

@@ -9,20 +9,21 @@ import tty
 
 import numpy as np
 import pytest
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.bench.instruments.emulated import emulated_devices
+from dmdbench.bench.pmt.ideal import slot_sums
+from dmdbench.bench.pmt.sampling import PiecewiseLight, sampled_light
+from dmdbench.bench.serve import serve
+from dmdbench.contracts import geometry
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT, pattern_crc
+from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
+from dmdbench.contracts.timeline import Clock, overlap_weights
+from dmdbench.controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
+from dmdbench.sequences.sequence_file import Sequence
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench.emulator import EmulatedBench
-from bench.instruments.emulated import emulated_devices
-from bench.pmt.ideal import slot_sums
-from bench.pmt.sampling import PiecewiseLight, sampled_light
-from bench.serve import serve
-from contracts import geometry
-from contracts.patterns import moment_patterns
-from contracts.ports import MARK_FIRST, MARK_SLOT, pattern_crc
-from contracts.protocol.spec import PROTOCOL_VERSION
-from contracts.timeline import Clock, overlap_weights
-from controller.drivers.serial import SerialDetector, SerialPatternDMD, upload_boxes
 from dmdbench.hardware import (
     DeviceTimeout,
     EmulatedWorld,
@@ -33,7 +34,6 @@ from dmdbench.hardware import (
     open_port,
     parse_hardware_spec,
 )
-from sequences.sequence_file import Sequence
 from tests.port_contract import (
     acquire_blocks,
     check_bad_arguments_refused_before_any_io,
@@ -224,8 +224,7 @@ def test_emulated_pty_and_tcp_runs_are_identical_to_the_bit(bench, patterns, sam
 
 
 def test_g_is_computed_once_for_two_pattern_periods(monkeypatch, patterns):
-    import bench.emulator as emulator
-
+    import dmdbench.bench.emulator as emulator
     calls = []
     real = emulator.InnerProducts
 

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
-
-from controller.dsp import median_filter, triple_centroids
+from dmdbench.controller.dsp import median_filter, triple_centroids
 
 
 def test_centroid_from_triples_with_scale():

@@ -7,8 +7,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-
-from controller.dsp import triple_centroids
+from dmdbench.controller.dsp import triple_centroids
 
 
 def _quiet(*args, **kwargs):

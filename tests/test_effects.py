@@ -6,16 +6,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.effects import STAGE_ORDER, plan
+from dmdbench.bench.effects.integration import InnerProductStage, LitRows, TemporalIntegration
+from dmdbench.bench.effects.pipeline import EffectPipeline
+from dmdbench.bench.emulator import Acquisition, EmulatedBench
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.dsp import first_order_inverse, triple_centroids
+from dmdbench.sequences import Sequence, load_sequence
 
-from bench.config import load_config
-from bench.effects import STAGE_ORDER, plan
-from bench.effects.integration import InnerProductStage, LitRows, TemporalIntegration
-from bench.effects.pipeline import EffectPipeline
-from bench.emulator import Acquisition, EmulatedBench
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
-from controller.dsp import first_order_inverse, triple_centroids
-from sequences import Sequence, load_sequence
 from tests.oracle import dark_background
 
 N = 256
@@ -78,7 +78,7 @@ def test_acquisition_saturated_defaults_to_all_false():
 
 
 def test_config_and_custom_pmt_are_refused_together(patterns):
-    from bench.pmt import IdealPMT
+    from dmdbench.bench.pmt import IdealPMT
 
     with pytest.raises(ValueError, match="not both"):
         EmulatedBench(_fig5(3), patterns.binary, backend="numpy", config="paper",
@@ -143,10 +143,10 @@ def test_lit_row_inner_products_equal_the_full_frames(patterns, cfg):
 
 
 def _stage_classes():
-    from bench.effects.contrast import ContrastLeakage
-    from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
-    from bench.optics import AffineMapping, ProjectionBlur
-    from bench.pmt import stages as pmt
+    from dmdbench.bench.effects.contrast import ContrastLeakage
+    from dmdbench.bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
+    from dmdbench.bench.optics import AffineMapping, ProjectionBlur
+    from dmdbench.bench.pmt import stages as pmt
 
     return {"optics_blur": ProjectionBlur, "optics_mapping": AffineMapping, "lit_rows": LitRows,
             "inner_products": InnerProductStage, "contrast_leakage": ContrastLeakage,
@@ -328,7 +328,7 @@ def test_guard_tuned_paper_flux_keeps_the_static_disk_spread_of_the_papers_exper
 
 def test_detector_leakage_is_undone_by_the_exact_inverse_and_a_matching_dark_reference(
         patterns):
-    from bench.pmt.stages import FirstOrderLowPass
+    from dmdbench.bench.pmt.stages import FirstOrderLowPass
 
     seq = _fig5(90)
     clock = Clock(45_000)

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.workflows.run import run_with_controller
-from sequences.sequence_file import load_sequence
 from tests.oracle import direct_run
 
 
@@ -39,7 +39,7 @@ def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding, med
 
 
 def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
-    from controller.run_file import read_run
+    from dmdbench.controller.run_file import read_run
 
     out = tmp_path / "run.h5"
     result = run_with_controller(fig5, 44, out, hardware="emulated://",
@@ -57,9 +57,10 @@ def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
 def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
     """One chain: a tradeoff point (dithered, 45 µs, the config's own flux) is the run that
     compare makes at 45 µs on the same bench config and seed, figure for figure."""
-    from bench.config import load_config
-    from contracts.patterns.bitplanes import encoding_for
-    from controller.settings import RunSettings
+    from dmdbench.bench.config import load_config
+    from dmdbench.contracts.patterns.bitplanes import encoding_for
+    from dmdbench.controller.settings import RunSettings
+
     from dmdbench.workflows import tradeoff
     from dmdbench.workflows.compare import run_rates
 

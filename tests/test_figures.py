@@ -207,8 +207,8 @@ _NO_STATE = textwrap.dedent("""
     sys.path.insert(0, {tests!r})
     import test_figures as t
     compare = t.compare
-    from sequences import load_sequence
-    from sequences.preview import write_preview
+    from dmdbench.sequences import load_sequence
+    from dmdbench.sequences.preview import write_preview
     out = tempfile.mkdtemp()
     compare.draw(t.FakeSequence(), [t.fake_run(45.0), t.fake_run(166.0, median=1)], out)
     for name, build, n in t.BUILDERS:

@@ -7,8 +7,7 @@ import os
 import stat
 
 import pytest
-
-from contracts.files import OutputBusy, atomic_path, refuse_existing, write_bytes
+from dmdbench.contracts.files import OutputBusy, atomic_path, refuse_existing, write_bytes
 
 
 def test_a_new_file_appears_whole_with_the_usual_permissions(tmp_path):

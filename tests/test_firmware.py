@@ -2,12 +2,9 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from contracts.ports import MARK_FIRST
-from controller.dsp import StreamingMedian, median_filter
-from controller.firmware import (
+from dmdbench.contracts.ports import MARK_FIRST
+from dmdbench.controller.dsp import StreamingMedian, median_filter
+from dmdbench.controller.firmware import (
     LEGAL,
     Controller,
     ControllerFault,
@@ -17,8 +14,11 @@ from controller.firmware import (
     RingOverflow,
     State,
 )
-from controller.firmware.states import StateMachine
-from controller.run_file import RunWriter, read_run
+from dmdbench.controller.firmware.states import StateMachine
+from dmdbench.controller.run_file import RunWriter, read_run
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from tests.fakes import (
     FakeClock,
     FakeHardware,
@@ -347,8 +347,9 @@ def scene():
 
 
 def _emulated_run(scene, tmp_path=None, *, sample_period_ns=0, **faults):
+    from dmdbench.contracts.patterns import moment_patterns
+
     import dmdbench.hardware as drivers
-    from contracts.patterns import moment_patterns
 
     hw = drivers.open_hardware("emulated://?backend=numpy")
     hw.world.faults = drivers.Faults(**faults)

@@ -11,9 +11,9 @@ import itertools
 from types import SimpleNamespace
 
 import pytest
+from dmdbench.contracts.files import OutputBusy, OutputClaim, claim_folder
+from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US
 
-from contracts.files import OutputBusy, OutputClaim, claim_folder
-from contracts.limits import DEFAULT_MEDIAN_SPAN_US
 from dmdbench.cli import build_parser
 from dmdbench.cli.arguments import run_settings
 from dmdbench.workflows import sweep

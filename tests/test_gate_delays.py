@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.sequences.sequence_file import load_sequence
 
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
 from dmdbench.cli import main
-from sequences.sequence_file import load_sequence
 
 SLOT_NS = 45_000
 TRANSITION_NS = 4_000  # the paper config's DMD 2 transition
@@ -60,7 +60,7 @@ def test_a_transition_only_bench_integrates_what_the_gate_sees(short_fig5, delay
 def test_a_slot_shorter_than_the_gate_keeps_its_last_ns(short_fig5):
     """Trigger jitter can make a slot shorter than a gate of the period less 1 ns: the gate
     then opens 1 ns before the next trigger (never an empty or reversed window)."""
-    from bench.effects.pipeline import gate_windows
+    from dmdbench.bench.effects.pipeline import gate_windows
 
     sched = np.array([[0, 45_000, 0], [45_000, 89_990, 1], [89_990, 135_000, 2]])
     gate = gate_windows(sched, SLOT_NS - 1)
@@ -82,7 +82,7 @@ def test_dmdbench_run_takes_every_gate_up_to_the_slot(tmp_path, capsys, delay_us
     """Each gate runs to the end. Up to 20 µs every figure is there; 1 ns of gate under
     `paper` leaves the static disk too little light to tell from the dark level, which the
     run says (exit 1, the reason), never an internal error."""
-    from controller.run_file import read_run
+    from dmdbench.controller.run_file import read_run
 
     rc, out = _run(tmp_path, delay_us)
     text = capsys.readouterr()

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
-
-from contracts import geometry as geo
+from dmdbench.contracts import geometry as geo
 
 
 def test_superpixel_centres_fall_on_integer_moment_coordinates():

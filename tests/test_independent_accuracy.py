@@ -13,16 +13,16 @@ import math
 import h5py
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.firmware.controller import median_for_span
+from dmdbench.sequences import parse_scene, render
 
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
-from controller.firmware.controller import median_for_span
 from dmdbench.cli import build_parser
 from dmdbench.workflows.run import run_with_controller
 from dmdbench.workflows.tradeoff import gate_budget
-from sequences import parse_scene, render
 from tests.scenes import held_out_ellipse, static_disk
 
 NUMPY = "emulated://?backend=numpy"
@@ -210,7 +210,7 @@ def test_bad_gates_are_refused_before_any_run(disk, kwargs, match):
 
 
 def test_the_gate_crosses_the_serial_protocol_bit_for_bit(disk):
-    from bench.serve import serve
+    from dmdbench.bench.serve import serve
 
     paper = load_config("paper")
     with serve("pty", backend="numpy", config="paper", seed=2) as bench:

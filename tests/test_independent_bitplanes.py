@@ -11,10 +11,9 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-
-from bench.pattern_dmd import PatternDMDModel, pattern_schedule
-from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import (
+from dmdbench.bench.pattern_dmd import PatternDMDModel, pattern_schedule
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.bitplanes import (
     PlaneEncoding,
     bit_planes,
     bitplane_encoding,
@@ -24,7 +23,8 @@ from contracts.patterns.bitplanes import (
     quantise,
     single_plane_encoding,
 )
-from contracts.timeline import Clock
+from dmdbench.contracts.timeline import Clock
+
 from tests.oracle import gains_of, plane_schedule
 from tests.test_bitplanes import grey_equivalent
 

@@ -19,8 +19,7 @@ import math
 
 import numpy as np
 import pytest
-
-from bench.optics import ProjectionBlur
+from dmdbench.bench.optics import ProjectionBlur
 
 TAIL_VARIANCE_SHARE = 2 * (4 * math.exp(-8) / math.sqrt(2 * math.pi)
                            + 0.5 * math.erfc(4 / math.sqrt(2)))

@@ -10,8 +10,7 @@ import math
 
 import numpy as np
 import pytest
-
-from controller.dsp import triple_centroids
+from dmdbench.controller.dsp import triple_centroids
 
 
 def expected_row(row, scale, background, min_m00):

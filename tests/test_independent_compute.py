@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts, inner_products
-from bench.compute import inputs as inputs_module
-from bench.compute import reference as reference_module
-from bench.compute.inputs import (
+from dmdbench.bench.compute import InnerProducts, inner_products
+from dmdbench.bench.compute import inputs as inputs_module
+from dmdbench.bench.compute import reference as reference_module
+from dmdbench.bench.compute.inputs import (
     INT32_MAX,
     as_frames,
     check_rows,

@@ -14,9 +14,8 @@ import math
 
 import numpy as np
 import pytest
+from dmdbench.controller.dsp import StreamingDeconvolution
 from scipy import integrate
-
-from controller.dsp import StreamingDeconvolution
 
 PERIOD = 45_000
 TAU = 1e9 / (2 * math.pi * 20_000.0)

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.moments import grid_patterns, upsample
+from dmdbench.controller.dsp import triple_centroids
 from scipy import ndimage
 
-from bench.compute import InnerProducts
-from contracts.patterns import moment_patterns
-from contracts.patterns.moments import grid_patterns, upsample
-from controller.dsp import triple_centroids
 from tests.dither_bound import (
     SPLINE_ERROR,
     centroid_error_bound_px,
@@ -160,7 +160,7 @@ def reference_floyd_steinberg(image: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 @pytest.mark.parametrize("seed", range(4))
 def test_floyd_steinberg_equals_the_reference_loop(seed):
-    from contracts.patterns.moments import floyd_steinberg
+    from dmdbench.contracts.patterns.moments import floyd_steinberg
 
     rng = np.random.default_rng(seed)
     image = rng.random((17, 23))
@@ -184,7 +184,7 @@ def test_the_moment_patterns_are_the_reference_dither_of_the_ramps():
 
 
 def test_grid_patterns_are_the_paper_definitions():
-    from contracts.patterns.moments import grid_patterns as grids
+    from dmdbench.contracts.patterns.moments import grid_patterns as grids
 
     for n in (4, 256):
         g = grids(n)
@@ -197,7 +197,7 @@ def test_grid_patterns_are_the_paper_definitions():
 
 @pytest.mark.parametrize("pad", [20, 24])  # the spline's edge error decays 0.27× a sample
 def test_upsampling_any_plane_is_the_plane_on_the_mirror_grid(pad):
-    from contracts.patterns.moments import upsample as up
+    from dmdbench.contracts.patterns.moments import upsample as up
 
     n = 20
     i, j = np.indices((n, n), dtype=np.float64)
@@ -218,7 +218,7 @@ def test_pattern_set_views():
     np.testing.assert_array_equal(grey[0], ps.grey_weights[0])
     np.testing.assert_allclose(grey[1:], ps.grey_weights[1:] / (3 * N), rtol=0, atol=0)
     assert grey[1].max() == 769 / 768 and grey[1][:, :COL0].max() == 0
-    from contracts import geometry as geo
+    from dmdbench.contracts import geometry as geo
 
     np.testing.assert_array_equal(ps.packed(), geo.pack_binary(ps.binary))
     assert ps.packed().shape == (3, 768, 128)
@@ -233,7 +233,7 @@ def test_pattern_set_views():
 
 
 def test_place_on_dmd_centres_the_field_in_the_dark():
-    from contracts.patterns.moments import place_on_dmd
+    from dmdbench.contracts.patterns.moments import place_on_dmd
 
     field = np.arange(768 * 768, dtype=np.int32).reshape(768, 768)
     frame = place_on_dmd(field)

@@ -10,9 +10,8 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry as geo
 from scipy import ndimage
-
-from contracts import geometry as geo
 
 
 def x_of(col):

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.dsp import StreamingMedian, median_filter
+from dmdbench.controller.dsp import StreamingMedian, median_filter
 
 SIZES = [1, 2, 3, 4, 5, 6, 7, 9, 11]
 

@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.dsp import triple_centroids
+from dmdbench.sequences import Sequence, measure
 from scipy import stats
-
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
-from controller.dsp import triple_centroids
-from sequences import Sequence, measure
 
 ALPHA = 1e-6  # false-alarm rate of every test below (two-sided)
 WRONG_VARIANCE = 1.25  # the alternative each test must detect
@@ -143,7 +142,7 @@ def test_centroid_variance_is_that_of_shot_and_gain_noise(disk, excess):
 
 
 def _static_preset(frames: int) -> Sequence:
-    from sequences import load_sequence
+    from dmdbench.sequences import load_sequence
 
     s = load_sequence("static-disk")
     shape = (frames,) + s.frames.shape[1:]

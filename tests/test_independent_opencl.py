@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts
-from bench.compute import opencl as ocl
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute import opencl as ocl
 
 
 def test_round_up_and_pattern_padding():

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.controller.firmware import Controller
+from dmdbench.controller.run_file import STREAMS, RunWriter, read_run
 
-from controller.firmware import Controller
-from controller.run_file import STREAMS, RunWriter, read_run
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 
 PERIOD = 45_000
@@ -283,7 +283,7 @@ BAD = {
 
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_a_damaged_file_names_the_field(tmp_path, case):
-    from controller.run_file import RunFileError
+    from dmdbench.controller.run_file import RunFileError
 
     edit, field, words = BAD[case]
     path = _edited(tmp_path, case.replace(" ", "_"), edit)

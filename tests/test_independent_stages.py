@@ -10,8 +10,7 @@ import math
 
 import numpy as np
 import pytest
-
-from bench.pmt.stages import (
+from dmdbench.bench.pmt.stages import (
     ELEMENTARY_CHARGE_C,
     Background,
     Digitizer,
@@ -20,8 +19,8 @@ from bench.pmt.stages import (
     PhotonScaling,
     ShotNoise,
 )
-from contracts.timeline import slot_lengths_ns
-from controller.dsp import first_order_inverse
+from dmdbench.contracts.timeline import slot_lengths_ns
+from dmdbench.controller.dsp import first_order_inverse
 
 
 def test_slot_lengths_from_a_schedule_a_window_list_or_lengths():

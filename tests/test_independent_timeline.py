@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.contracts.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
+from dmdbench.contracts.timeline import overlap as overlap_module
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from contracts.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
-from contracts.timeline import overlap as overlap_module
 
 
 def ticks_inside(period, phase, t0, t1):

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
+from dmdbench.contracts.timeline import Clock
 from scipy import stats
-
-from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
-from contracts.timeline import Clock
 
 ALPHA = 1e-6
 

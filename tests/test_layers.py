@@ -4,6 +4,8 @@ and by a plain scan of the sources, so that a lazy import inside a function coun
 from __future__ import annotations
 
 import ast
+import importlib.util
+import os
 import pathlib
 import shutil
 import subprocess
@@ -22,14 +24,48 @@ ALLOWED = {
 }
 
 
-def test_import_linter_contract_is_kept():
+def _staging():
+    spec = importlib.util.spec_from_file_location("staging", ROOT / "benchmarks" / "staging.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_import_linter_contract_is_kept(tmp_path):
+    """import-linter reads the modules from their files, so it runs on the wheel's layout
+    (benchmarks/staging.py), where bench/ and the rest sit inside dmdbench/."""
     exe = shutil.which("lint-imports") or str(pathlib.Path(sys.executable).with_name(
         "lint-imports"))
-    done = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
+    _staging().stage(tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    done = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "2 kept, 0 broken" in done.stdout  # the layers, and no cycle between modules
     assert "No cycles between the modules of a package" in done.stdout
+
+
+def test_the_application_layer_names_every_module_of_dmdbench():
+    """A module of dmdbench/ left out of the contract's top layer would be checked by nothing."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    layers = next(c for c in config["contracts"] if c["type"] == "layers")["layers"]
+    listed = {name.strip() for name in layers[0].split(":")}
+    present = {p.stem for p in (ROOT / "dmdbench").iterdir()
+               if p.name != "__init__.py" and (p.suffix == ".py" or (p / "__init__.py").is_file())}
+    assert listed == present
+
+
+def _layer(module: str, names=()) -> set[str]:
+    """The layers a module path names: ``dmdbench.bench.x`` is bench, ``dmdbench.api`` the
+    application (dmdbench), ``from dmdbench import bench`` bench."""
+    parts = module.split(".")
+    if parts[0] != "dmdbench":
+        return {parts[0]}
+    if len(parts) > 1:
+        return {parts[1] if parts[1] in ALLOWED else "dmdbench"}
+    return {n if n in ALLOWED else "dmdbench" for n in names} or {"dmdbench"}
 
 
 def _imported_packages(path: pathlib.Path) -> set[tuple[int, str]]:
@@ -37,9 +73,10 @@ def _imported_packages(path: pathlib.Path) -> set[tuple[int, str]]:
     found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found |= {(node.lineno, a.name.split(".")[0]) for a in node.names}
+            found |= {(node.lineno, layer) for a in node.names for layer in _layer(a.name)}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            found.add((node.lineno, node.module.split(".")[0]))
+            found |= {(node.lineno, layer)
+                      for layer in _layer(node.module, [a.name for a in node.names])}
     return found
 
 
@@ -60,13 +97,38 @@ def test_the_firmware_is_written_against_the_ports_only():
         assert all(top != "bench" for _, top in _imported_packages(path)), path
 
 
-def test_only_the_five_layers_are_installed():
-    """pyproject's package list: contracts, sequences, bench, controller, dmdbench and their
-    sub-packages, never benchmarks/ or tests/ (a wheel built from it holds only those)."""
+def test_one_installed_name_and_every_package_folder_listed():
+    """pyproject's package list installs everything inside dmdbench (no top-level name that
+    another distribution also installs) and names every package folder of the five, never
+    benchmarks/ or tests/."""
     import tomllib
 
-    find_packages = pytest.importorskip("setuptools").find_packages
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    packages = find_packages(str(ROOT), include=config["packages"]["find"]["include"])
-    assert {p.split(".")[0] for p in packages} == set(ALLOWED)
-    assert {"dmdbench.cli", "contracts.protocol", "bench.serve"} <= set(packages)
+    listed = set(config["packages"])
+    assert {p.split(".")[0] for p in listed} == {"dmdbench"}
+    folders = set()
+    for top in ALLOWED:
+        for init in (ROOT / top).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT).parts
+            folders.add(".".join(rel if top == "dmdbench" else ("dmdbench", *rel)))
+    assert listed == folders
+    assert {f"dmdbench.{name}": name for name in set(ALLOWED) - {"dmdbench"}} == \
+        config["package-dir"]
+
+
+def test_the_wheel_installs_one_top_level_name(tmp_path):
+    """``pip show -f dmdbench``'s files, from the wheel pip builds: everything under
+    dmdbench/ (the package data too), nothing else at the top."""
+    import zipfile
+
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(ROOT),
+                           "-w", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    (wheel,) = tmp_path.glob("dmdbench-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    dist_info = "-".join(wheel.name.split("-")[:2]) + ".dist-info"
+    assert {n.split("/")[0] for n in names} == {"dmdbench", dist_info}
+    for data in ("dmdbench/bench/compute/integer.cl", "dmdbench/sequences/raster.cl",
+                 "dmdbench/sequences/presets/fig5.toml", "dmdbench/bench/configs/paper.toml",
+                 "dmdbench/controller/firmware/controller.py"):
+        assert data in names

@@ -52,11 +52,11 @@ def test_clearing_the_cache_runs_the_body_again_and_records_it_afresh():
 
 def test_install_wraps_every_reference_empties_the_cache_and_leaves_others_alone(monkeypatch):
     hits, calls = set(), []
-    maker = types.ModuleType("contracts._memo_maker")
+    maker = types.ModuleType("dmdbench.contracts._memo_maker")
     maker.make = _traced(hits, calls)
     maker.make.__module__ = maker.__name__
     maker.plain = lambda n: n
-    user = types.ModuleType("bench._memo_user")
+    user = types.ModuleType("dmdbench.bench._memo_user")
     user.make = maker.make  # `from contracts._memo_maker import make`
     outside = types.ModuleType("numpy_like")  # not the project's: never touched
     outside.make = maker.make
@@ -68,7 +68,7 @@ def test_install_wraps_every_reference_empties_the_cache_and_leaves_others_alone
 
     names = memo_stats.install(lambda: hits)
 
-    assert "contracts._memo_maker.make" in names
+    assert "dmdbench.contracts._memo_maker.make" in names
     assert maker.make is user.make and maker.make is not original
     assert outside.make is original and maker.plain(4) == 4
     assert original.cache_info().currsize == 0
@@ -78,7 +78,8 @@ def test_install_wraps_every_reference_empties_the_cache_and_leaves_others_alone
     hits.clear()
     user.make(1)
     assert hits == {"make_1", "helper"}
-    assert "contracts._memo_maker.make" not in memo_stats.install(lambda: hits)  # once only
+    again = memo_stats.install(lambda: hits)
+    assert "dmdbench.contracts._memo_maker.make" not in again  # once only
 
 
 def test_a_shared_fixture_credits_its_setup_to_every_test_that_uses_it():
@@ -102,9 +103,8 @@ def test_a_shared_fixture_credits_its_setup_to_every_test_that_uses_it():
 
 def test_the_project_memoises_the_moment_patterns_where_install_finds_them():
     # the case that made this necessary: the dithering ran once per process
-    import contracts.patterns.moments as moments
-
+    import dmdbench.contracts.patterns.moments as moments
     found = {f"{m.__name__}.{n}" for m, n, _ in memo_stats.memoised([moments])}
     # (under mutmut's stats run it is already wrapped, and found no more)
-    assert ("contracts.patterns.moments._build_moment_patterns" in found
+    assert ("dmdbench.contracts.patterns.moments._build_moment_patterns" in found
             or getattr(moments._build_moment_patterns, "replaying", False))

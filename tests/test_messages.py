@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences.sequence_file import SequenceFileError, read_sequence
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.hardware import open_port, parse_hardware_spec
-from sequences.sequence_file import SequenceFileError, read_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,7 +78,8 @@ def test_a_file_held_open_by_another_writer_is_in_use_not_damaged(tmp_path, kind
 
 @pytest.mark.parametrize("photons", [1e-6, 1e-300, 1e-12, 1e30])
 def test_a_budget_the_config_cannot_be_scaled_to_blames_the_budget(photons):
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
+
     from dmdbench.workflows.tradeoff import config_for
 
     inner = np.full((4, 3), 1000.0)

@@ -14,17 +14,17 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from controller.firmware.background import (
+from dmdbench.controller.firmware.background import (
     dark_frames_needed,
     dark_triples,
     mean_per_pattern,
     std_per_pattern,
 )
-from controller.firmware.controller import median_for_span
-from controller.plausibility import FIELD_EDGES_PX, SceneLight
+from dmdbench.controller.firmware.controller import median_for_span
+from dmdbench.controller.plausibility import FIELD_EDGES_PX, SceneLight
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from dmdbench.metrics import orientation_errors
 from dmdbench.results import filter_of
 from dmdbench.workflows import tradeoff
@@ -407,7 +407,7 @@ def test_frame_starts_inside_a_pass_at_its_edges(s, e, expected):
 
 
 def test_the_codes_text_names_every_code_in_order():
-    from controller.plausibility import REASONS, codes_text
+    from dmdbench.controller.plausibility import REASONS, codes_text
 
     text = codes_text()
     assert text == ("0 valid, 1 not finite, 2 no light, 3 saturated, 4 light changed, "
@@ -420,7 +420,7 @@ def test_the_codes_text_names_every_code_in_order():
                                           (FIELD_EDGES_PX[1], True),
                                           (FIELD_EDGES_PX[1] + 1e-9, False)])
 def test_in_field_at_the_fields_edges(value, inside):
-    from controller.plausibility import in_field
+    from dmdbench.controller.plausibility import in_field
 
     mid = 32.0
     assert in_field(np.array([[value, mid], [mid, value]])).tolist() == [inside, inside]
@@ -429,8 +429,8 @@ def test_in_field_at_the_fields_edges(value, inside):
 def fringe_by_loop(reason, xy, modulus, sigma):
     """The docstring's rules row by row: weak where some axis's |C| <= k·σ; else a wrap where
     some axis's distance to the nearer field edge is <= N·k·σ/(2π·|C|)."""
-    from contracts.geometry import GRID_N
-    from controller.plausibility import BACKGROUND_SIGMAS, PHASE_WRAP, VALID, WEAK_FRINGE
+    from dmdbench.contracts.geometry import GRID_N
+    from dmdbench.controller.plausibility import BACKGROUND_SIGMAS, PHASE_WRAP, VALID, WEAK_FRINGE
 
     lo, hi = FIELD_EDGES_PX
     out = []
@@ -449,8 +449,8 @@ def fringe_by_loop(reason, xy, modulus, sigma):
 
 
 def test_fringe_reasons_at_their_bounds():
-    from contracts.geometry import GRID_N
-    from controller.plausibility import BACKGROUND_SIGMAS, fringe_reasons
+    from dmdbench.contracts.geometry import GRID_N
+    from dmdbench.controller.plausibility import BACKGROUND_SIGMAS, fringe_reasons
 
     k = BACKGROUND_SIGMAS
     sigma = 1.0
@@ -491,7 +491,7 @@ def test_background_passes_that_are_not_a_whole_count_are_refused(passes):
 def test_background_passes_at_the_run_size_limit():
     """passes × P slots against MAX_RUN_SAMPLES: at the limit taken, one pass beyond refused,
     the message naming the passes, the slots a pass and the fix."""
-    from contracts.limits import MAX_RUN_SAMPLES, LimitError
+    from dmdbench.contracts.limits import MAX_RUN_SAMPLES, LimitError
 
     seq = SimpleNamespace(frame_period_ns=45_000)
     most = MAX_RUN_SAMPLES // 3
@@ -515,7 +515,7 @@ def test_a_dark_run_shorter_than_a_frame_is_one_frame():
 @pytest.mark.parametrize("packing,shape", [("alp_binary_topdown", (768, 128)),
                                            ("uint8", (768, 1024))])
 def test_the_dark_sequence_is_the_runs_shape_with_nothing_lit(packing, shape):
-    from controller.firmware.background import dark_sequence
+    from dmdbench.controller.firmware.background import dark_sequence
 
     seq = SimpleNamespace(frames=np.ones((4,) + shape, np.uint8), packing=packing,
                           frame_period_ns=45_000)
@@ -537,7 +537,7 @@ def test_the_dark_sequence_is_the_runs_shape_with_nothing_lit(packing, shape):
 def bernstein_bound(weights, std, count, rounding) -> float:
     """t = b·L + sqrt((b·L)² + 2·v·L) + ρ, v = (Σ|w|σ)², b = max |w|·c, ρ = Σ|w|ρ, written out
     with Python floats (the module docstring)."""
-    from controller.plausibility import TAIL_LOG
+    from dmdbench.controller.plausibility import TAIL_LOG
 
     aw = [abs(w) for w in weights]
     v = sum(a * s for a, s in zip(aw, std, strict=True)) ** 2
@@ -549,7 +549,7 @@ def bernstein_bound(weights, std, count, rounding) -> float:
 @pytest.mark.parametrize("weights", [(1.0, 0.0, 0.0), (1.0, -1.0, 0.5), (2.0, 2.0, 2.0)])
 @pytest.mark.parametrize("count", [(0.0, 0.0, 0.0), (0.5, 3.0, 1.0), (4.0, 4.0, 4.0)])
 def test_the_dark_bound_is_bernsteins(weights, count):
-    from controller.plausibility import DarkLevel
+    from dmdbench.controller.plausibility import DarkLevel
 
     std, rounding, mean = (2.0, 1.0, 3.0), (0.5, 0.5, 0.0), (10.0, 20.0, 30.0)
     level = DarkLevel(mean, std, count, rounding)
@@ -564,7 +564,7 @@ def test_the_dark_bound_is_bernsteins(weights, count):
 
 @pytest.mark.parametrize("a1", [0.0, -1.0, math.nan])
 def test_the_dark_level_needs_a_positive_scale(a1):
-    from controller.plausibility import DarkLevel
+    from dmdbench.controller.plausibility import DarkLevel
 
     level = DarkLevel((1.0,), (1.0,), (1.0,), (0.0,))
     with pytest.raises(ValueError, match="positive m00 scale"):
@@ -575,7 +575,7 @@ def test_the_dark_level_needs_a_positive_scale(a1):
 @pytest.mark.parametrize("parts", [((), (), (), ()), ((1.0,), (1.0, 2.0), (1.0,), (1.0,)),
                                    ((1.0, 2.0), (1.0, 2.0), (1.0, 2.0), (1.0,))])
 def test_a_dark_level_needs_one_value_of_each_per_slot(parts):
-    from controller.plausibility import DarkLevel
+    from dmdbench.controller.plausibility import DarkLevel
 
     with pytest.raises(ValueError, match="one value per slot"):
         DarkLevel(*parts)
@@ -584,7 +584,7 @@ def test_a_dark_level_needs_one_value_of_each_per_slot(parts):
 @pytest.mark.parametrize("bad", [("std", -1e-300), ("count", -1.0), ("rounding", -0.5),
                                  ("mean", math.inf), ("std", math.nan)])
 def test_a_dark_level_refuses_negative_spreads_and_non_finite_values(bad):
-    from controller.plausibility import DarkLevel
+    from dmdbench.controller.plausibility import DarkLevel
 
     values = {"mean": (-5.0, 1.0), "std": (0.0, 1.0), "count": (0.0, 1.0),
               "rounding": (0.0, 1.0)}
@@ -598,7 +598,7 @@ def test_a_dark_level_refuses_negative_spreads_and_non_finite_values(bad):
 def test_fringe_reasons_zero_modulus_and_noise_warn_nothing_and_keep_uint8():
     import warnings
 
-    from controller.plausibility import WEAK_FRINGE, fringe_reasons
+    from dmdbench.controller.plausibility import WEAK_FRINGE, fringe_reasons
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # 0/0 and x/0 are computed and must stay silent

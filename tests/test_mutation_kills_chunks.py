@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts
-from bench.compute import reference as reference_module
-from contracts.timeline import Clock, overlap_weights, row_sums
-from contracts.timeline import overlap as overlap_module
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute import reference as reference_module
+from dmdbench.contracts.timeline import Clock, overlap_weights, row_sums
+from dmdbench.contracts.timeline import overlap as overlap_module
 
 
 @pytest.mark.parametrize("limit", [1, 7, 64, 1 << 22])

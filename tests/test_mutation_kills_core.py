@@ -11,17 +11,16 @@ import math
 import os
 import warnings
 
+import dmdbench.bench.compute.opencl as ocl
+import dmdbench.controller.run_file as run_file
 import h5py
 import numpy as np
 import pyopencl as cl
 import pytest
-
-import bench.compute.opencl as ocl
-import controller.run_file as run_file
-from bench.compute import InnerProducts, opencl_device_info
-from contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
-from contracts.timeline import slot_gaps_ns
-from controller.dsp import (
+from dmdbench.bench.compute import InnerProducts, opencl_device_info
+from dmdbench.contracts.patterns.moments import STUCKI, floyd_steinberg, stucki_serpentine
+from dmdbench.contracts.timeline import slot_gaps_ns
+from dmdbench.controller.dsp import (
     ANISOTROPY_MIN,
     DITHER_SIGMAS,
     MIN_VARIANCE_PX2,
@@ -30,7 +29,7 @@ from controller.dsp import (
     orientation_of,
     second_moments,
 )
-from controller.run_file import RunFileWriteError, RunWriter
+from dmdbench.controller.run_file import RunFileWriteError, RunWriter
 
 # -- contracts.timeline.slots -----------------------------------------------------------------
 
@@ -618,7 +617,7 @@ def test_the_probe_never_truncates_a_file_that_is_there(tmp_path):
 
 def test_use_device_returns_the_setting_it_replaces(monkeypatch):
     # the CLI's --backend numpy turns the raster off for one command and puts back what it got
-    from sequences import raster
+    from dmdbench.sequences import raster
 
     monkeypatch.delitem(raster._STATE, "off", raising=False)  # a fresh process: on
     assert raster.use_device(False) is True

@@ -10,12 +10,11 @@ import warnings
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts, inner_products
-from bench.compute import opencl as ocl
-from bench.pmt.stages import FirstOrderLowPass
-from contracts import geometry as geo
-from controller.dsp import first_order_inverse
+from dmdbench.bench.compute import InnerProducts, inner_products
+from dmdbench.bench.compute import opencl as ocl
+from dmdbench.bench.pmt.stages import FirstOrderLowPass
+from dmdbench.contracts import geometry as geo
+from dmdbench.controller.dsp import first_order_inverse
 
 
 def test_a_fractional_frame_is_weighted_by_its_values():

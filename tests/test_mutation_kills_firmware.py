@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.firmware.pipeline import TruthTable
-from controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
-from controller.firmware.triples import TripleAssembler
+from dmdbench.controller.firmware.pipeline import TruthTable
+from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
+from dmdbench.controller.firmware.triples import TripleAssembler
 
 PROGRAM = [(0, 1), (1, 2), (2, 1)]  # S1 one tick, S2 two, S3 one: U = 4 ticks, S = 3 steps
 
@@ -210,7 +209,7 @@ def test_an_early_slot_moves_only_less_than_rescue_from_the_free_index(early, mo
 def test_the_flush_at_the_end_of_a_run_has_the_streams_dtypes():
     """The rows flushed at the end carry the same dtypes as a processed block's, so that the
     run file's streams keep theirs (schedule int64, saturated and valid bool)."""
-    from controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP
 
     dsp = BlockDSP(SlotSchedule(45_000), np.ones(3), TruthTable(None, 45_000), median=3)
     out = dsp.flush()
@@ -234,8 +233,8 @@ def test_combined_passes_take_the_background_off_every_slot_before_combining():
     """A pass of S = 4 slots combined into the P = 3 moments (m00 = s0 + s1, m10 = s2,
     m01 = s3), with a dark background of 5 on every slot: the centroid is that of the slots
     minus 5, combined (worked by hand)."""
-    from controller.firmware.pipeline import BlockDSP
-    from controller.firmware.triples import Triples
+    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.triples import Triples
 
     combine = np.array([[1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], float)
     dsp = BlockDSP(SlotSchedule(1000, pattern_count=4), np.ones(3), TruthTable(None, 1000),
@@ -251,7 +250,7 @@ def test_combined_passes_take_the_background_off_every_slot_before_combining():
 
 
 def test_a_block_without_corrections_reports_its_intensities_as_corrected():
-    from controller.firmware.pipeline import BlockOutput
+    from dmdbench.controller.firmware.pipeline import BlockOutput
 
     z = np.zeros((0, 2))
     out = BlockOutput(np.zeros((0, 3), np.int64), np.arange(3.0), np.zeros(3, bool), z,
@@ -303,14 +302,14 @@ def _moments2_readings(var=(30.0, 10.0, 5.0), xy=(100.0, 120.0), m00=1000.0, c=1
 
 
 def _moments2_dsp(background=None):
-    from controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP
 
     return BlockDSP(SlotSchedule(1000, pattern_count=6), np.ones(6), TruthTable(None, 1000),
                     median=1, centre=128.5, background=background)
 
 
 def _six_slot_triples(values, corrected=None):
-    from controller.firmware.triples import Triples
+    from dmdbench.controller.firmware.triples import Triples
 
     start = np.arange(6)[None, :] * 1000
     return Triples(np.array([0]), values[None, :], np.zeros((1, 6), bool),
@@ -338,8 +337,8 @@ def test_the_block_reports_the_corrected_readings_it_was_given():
 
 
 def test_a_centre_without_six_moments_adds_no_orientation():
-    from controller.firmware.pipeline import BlockDSP
-    from controller.firmware.triples import Triples
+    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.triples import Triples
 
     dsp = BlockDSP(SlotSchedule(1000), np.ones(3), TruthTable(None, 1000), median=1,
                    centre=128.5)
@@ -351,9 +350,9 @@ def test_a_centre_without_six_moments_adds_no_orientation():
 
 
 def test_a_pass_with_a_reading_that_is_not_finite_is_the_only_one_refused():
-    from controller.firmware.pipeline import BlockDSP
-    from controller.firmware.triples import Triples
-    from controller.plausibility import NOT_FINITE, VALID
+    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.triples import Triples
+    from dmdbench.controller.plausibility import NOT_FINITE, VALID
 
     dsp = BlockDSP(SlotSchedule(1000), np.ones(3), TruthTable(None, 1000), median=1)
     start = np.array([[0, 1000, 2000], [3000, 4000, 5000]])
@@ -368,7 +367,7 @@ def test_a_saturated_pass_has_no_orientation():
     t = _six_slot_triples(r)
     sat = np.zeros((1, 6), bool)
     sat[0, 4] = True
-    from controller.firmware.triples import Triples
+    from dmdbench.controller.firmware.triples import Triples
 
     out = _moments2_dsp().process(Triples(t.n0, t.values, sat, None, t.start_ns, t.end_ns))
     assert out.valid.tolist() == [False] and np.isnan(out.orientation_deg).all()
@@ -379,7 +378,7 @@ def test_the_truth_orientation_is_over_the_whole_pass():
     """A pass of six 1000 ns slots over six frames, each its own ellipse: the truth is that of
     the window from the first slot's start to the last one's end (window_orientation is
     checked against numpy above), not of any part of it."""
-    from controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP
 
     xy = np.array([[100.0, 120.0], [101.0, 119.0], [103.0, 118.0], [104.0, 116.0],
                    [106.0, 115.0], [107.0, 113.0]])

@@ -9,11 +9,10 @@ import math
 
 import numpy as np
 import pytest
-
-from bench.effects.timing import ClockOffset
-from bench.pmt.stages import FirstOrderLowPass, GainNoise
-from contracts import geometry as geo
-from contracts.timeline import Clock
+from dmdbench.bench.effects.timing import ClockOffset
+from dmdbench.bench.pmt.stages import FirstOrderLowPass, GainNoise
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.timeline import Clock
 
 
 def test_unpacking_takes_bytes_of_any_integer_dtype():
@@ -61,14 +60,14 @@ def test_a_clock_window_shorter_than_a_tick_has_no_slots(t0, t1):
 
 
 def test_shot_noise_names_itself_when_it_has_no_generator():
-    from bench.pmt.stages import ShotNoise
+    from dmdbench.bench.pmt.stages import ShotNoise
 
     with pytest.raises(ValueError, match="^shot_noise is random"):
         ShotNoise().apply(np.ones(2), None, None)
 
 
 def test_the_streaming_deconvolution_edges():
-    from controller.dsp import StreamingDeconvolution
+    from dmdbench.controller.dsp import StreamingDeconvolution
 
     tau = 1e9 / (2 * math.pi * 20_000.0)
     lp = FirstOrderLowPass(20_000.0)
@@ -106,7 +105,7 @@ def test_times_in_any_integer_or_whole_float_form_give_int64_ticks():
 
 
 def test_a_frame_of_the_wrong_width_names_what_its_packing_needs():
-    from bench.compute import InnerProducts
+    from dmdbench.bench.compute import InnerProducts
 
     engine = InnerProducts(np.ones((1, 4, 20), np.uint8), backend="numpy")
     for packing, frames, needs in (("uint8", np.zeros((1, 4, 19), np.uint8), "(F, 4, 20)"),

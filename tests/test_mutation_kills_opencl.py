@@ -8,9 +8,8 @@ from collections import Counter
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts
-from bench.compute import opencl as ocl
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute import opencl as ocl
 
 
 @pytest.mark.parametrize("fp64, form", [(True, "float64"), (False, "float32")])

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 
+import dmdbench.contracts.patterns.moments as moments
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.bitplanes import bitplane_encoding, encoding_for, quantise
+from dmdbench.contracts.patterns.moments import floyd_steinberg, upsample
 
-import contracts.patterns.moments as moments
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from contracts.patterns.bitplanes import bitplane_encoding, encoding_for, quantise
-from contracts.patterns.moments import floyd_steinberg, upsample
 from tests.oracle import plane_schedule
 from tests.test_bitplanes import grey_equivalent
 

@@ -10,12 +10,11 @@ import copy
 import os
 import pickle
 
+import dmdbench.controller.run_file as run_file
 import h5py
 import numpy as np
 import pytest
-
-import controller.run_file as run_file
-from controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
 
 
 def _writer(path, **kw):

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts.patterns import cache, moments
+from dmdbench.contracts.patterns import cache, moments
 
 
 @pytest.fixture
@@ -68,7 +67,8 @@ def test_a_file_of_the_wrong_arrays_is_made_again(tmp_path, monkeypatch, made):
 def test_off_under_mutation_testing_and_when_asked(tmp_path, monkeypatch, made):
     make, calls = made
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path))
-    monkeypatch.setenv("MUTANT_UNDER_TEST", "contracts.patterns.moments.x_upsample__mutmut_1")
+    monkeypatch.setenv("MUTANT_UNDER_TEST",
+                       "dmdbench.contracts.patterns.moments.x_upsample__mutmut_1")
     assert cache.cache_dir() is None
     cache.load_or_make(256, make)
     monkeypatch.delenv("MUTANT_UNDER_TEST")

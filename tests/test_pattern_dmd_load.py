@@ -5,8 +5,7 @@ display program back to each plane once."""
 from __future__ import annotations
 
 import numpy as np
-
-from bench.pattern_dmd.dmd import PatternDMDModel
+from dmdbench.bench.pattern_dmd.dmd import PatternDMDModel
 
 
 def test_load_makes_the_dmd_loaded_with_the_default_program():

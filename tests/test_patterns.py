@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
+from dmdbench.bench.pattern_dmd import PatternDMDModel, export_patterns
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.patterns.moments import floyd_steinberg, grid_patterns, upsample
 from scipy import ndimage
-
-from bench.pattern_dmd import PatternDMDModel, export_patterns
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from contracts.patterns.moments import floyd_steinberg, grid_patterns, upsample
 
 
 @pytest.fixture(scope="module")

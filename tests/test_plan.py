@@ -3,9 +3,9 @@
 import json
 
 import pytest
+from dmdbench.bench.config import BenchConfig, ConfigError, list_configs, load_config, parse_config
+from dmdbench.bench.effects import STAGE_ORDER, plan
 
-from bench.config import BenchConfig, ConfigError, list_configs, load_config, parse_config
-from bench.effects import STAGE_ORDER, plan
 from dmdbench.cli import build_parser
 from dmdbench.cli import main as main_cli
 
@@ -47,8 +47,8 @@ def test_paper_plan_skips_the_identity_mapping_and_no_flux_skips_shot_noise():
 
 
 def test_plan_takes_a_scene_object_and_defaults_to_ideal():
-    from sequences import load_scene
-    from sequences.sequence_file import PRESETS_DIR
+    from dmdbench.sequences import load_scene
+    from dmdbench.sequences.sequence_file import PRESETS_DIR
 
     p = plan(load_scene(PRESETS_DIR / "static-disk.toml"))
     assert p.config.name == "ideal" and p.facts.static
@@ -148,7 +148,8 @@ def test_cli_plan_text_prints_no_empty_heading(capsys):
 
 
 def test_format_plan_says_none_under_an_empty_heading():
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
+
     from dmdbench.workflows.plan import format_plan
 
     text = format_plan({"stages": [], "skipped": []}, "x", load_config("ideal"))

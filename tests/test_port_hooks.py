@@ -5,8 +5,7 @@ from __future__ import annotations
 import inspect
 
 import pytest
-
-from contracts import ports
+from dmdbench.contracts import ports
 
 PORTS = (ports.Projector, ports.PatternDMD, ports.Detector)
 
@@ -43,8 +42,8 @@ def test_a_driver_missing_any_one_hook_cannot_be_made(port):
 
 
 def test_the_real_drivers_fill_in_every_hook():
-    from bench.instruments import emulated
-    from controller.drivers import alp, serial, spcm
+    from dmdbench.bench.instruments import emulated
+    from dmdbench.controller.drivers import alp, serial, spcm
 
     drivers = (emulated.EmulatedProjector, emulated.EmulatedPatternDMD,
                emulated.EmulatedDetector, serial.SerialProjector, serial.SerialPatternDMD,

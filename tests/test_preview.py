@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry
+from dmdbench.sequences import load_sequence
+from dmdbench.sequences.preview import frame_states, preview_figure, preview_frames, write_preview
 from matplotlib.figure import Figure
-
-from contracts import geometry
-from sequences import load_sequence
-from sequences.preview import frame_states, preview_figure, preview_frames, write_preview
 
 
 def circling(frames: int, period_frames: float, radius_px: float = 20.0) -> np.ndarray:

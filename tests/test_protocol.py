@@ -8,15 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from bench.instruments.emulated import emulated_devices
-from bench.instruments.world import EmulatedWorld
-from bench.serve.endpoint import Endpoint
-from bench.serve.handlers import COMMON, HANDLERS
-from contracts.ports import SampleBlock
-from contracts.protocol import (
+from dmdbench.bench.instruments.emulated import emulated_devices
+from dmdbench.bench.instruments.world import EmulatedWorld
+from dmdbench.bench.serve.endpoint import Endpoint
+from dmdbench.bench.serve.handlers import COMMON, HANDLERS
+from dmdbench.contracts.ports import SampleBlock
+from dmdbench.contracts.protocol import (
     COMMANDS,
     KINDS,
     MAX_LINE_BYTES,
@@ -40,6 +37,8 @@ from contracts.protocol import (
     parse_reply,
     unpack_samples,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 PAYLOADS = [b"", b"x", b"\n\n#12\n", bytes(range(256)) * 3, b"#9" + b"\xff" * 1000]

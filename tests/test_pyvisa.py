@@ -13,9 +13,9 @@ import zlib
 
 import numpy as np
 import pytest
+from dmdbench.bench.serve import serve
+from dmdbench.contracts.ports import pattern_bytes
 
-from bench.serve import serve
-from contracts.ports import pattern_bytes
 from dmdbench.hardware import open_hardware
 from tests.test_drivers import FRAME_NS, PATTERN_NS, acquire, joined, moving_box
 
@@ -119,6 +119,6 @@ def test_a_whole_acquisition_through_pyvisa_alone(instruments):
 
 
 def _patterns():
-    from contracts.patterns import moment_patterns
+    from dmdbench.contracts.patterns import moment_patterns
 
     return moment_patterns().binary

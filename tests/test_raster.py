@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute.inputs import prepare_patterns
+from dmdbench.bench.compute.runs import RunInnerProducts
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.sequences import raster
+from dmdbench.sequences import renderer as R
+from dmdbench.sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 
-from bench.compute import InnerProducts
-from bench.compute.inputs import prepare_patterns
-from bench.compute.runs import RunInnerProducts
-from contracts.patterns import moment_patterns
-from sequences import raster
-from sequences import renderer as R
-from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
 
 
@@ -105,7 +105,7 @@ def test_the_device_gives_the_engines_inner_products(shape):
 def test_a_render_hands_its_sums_to_the_bench_and_numpy_gives_the_same_run(monkeypatch):
     """A rendered sequence whose object the device can sum offers lit_sums; the emulator's G
     through it equals G through the host's row runs (the path without a device)."""
-    from bench.emulator import EmulatedBench
+    from dmdbench.bench.emulator import EmulatedBench
 
     scene = _scene(SHAPES[2], PATHS[0], 300)
     seq = R.render(scene)
@@ -136,7 +136,8 @@ def test_only_convex_shapes_within_the_lanes_are_summed_on_the_device():
 def test_the_numpy_backend_touches_no_device(monkeypatch, tmp_path):
     """``--backend numpy``: the renderer's truth and the bench's G both on the host (the same
     numbers), the device turned off for the process."""
-    from bench.emulator import EmulatedBench
+    from dmdbench.bench.emulator import EmulatedBench
+
     from dmdbench.cli import main
 
     monkeypatch.setitem(raster._STATE, "off", False)
@@ -159,7 +160,7 @@ def test_the_numpy_backend_touches_no_device(monkeypatch, tmp_path):
         assert main([*run, "--backend", "numpy", "-o", str(tmp_path / "host.h5")]) == 0
     assert raster.available()  # put back when main returns (called in-process here)
     assert main([*run, "-o", str(tmp_path / "device.h5")]) == 0
-    from controller.run_file import read_run
+    from dmdbench.controller.run_file import read_run
 
     host, device = read_run(tmp_path / "host.h5"), read_run(tmp_path / "device.h5")
     assert set(host.streams) == set(device.streams) and "intensities" in host.streams

@@ -8,8 +8,7 @@ import types
 
 import pyopencl
 import pytest
-
-from sequences import raster, shapes
+from dmdbench.sequences import raster, shapes
 
 
 @pytest.fixture

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.sequences import raster
+from dmdbench.sequences import renderer as R
 
-from sequences import raster
-from sequences import renderer as R
 from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
 
 

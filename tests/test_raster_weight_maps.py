@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts import geometry
-from sequences import raster
+from dmdbench.contracts import geometry
+from dmdbench.sequences import raster
 
 ROWS, COLS = geometry.DMD_ROWS, geometry.DMD_COLS
 

@@ -13,10 +13,8 @@ import math
 import numpy as np
 import pytest
 import tifffile
-
-from dmdbench.cli import main as cli
-from sequences import measure
-from sequences.recordings import (
+from dmdbench.sequences import measure
+from dmdbench.sequences.recordings import (
     Placement,
     RecordingError,
     Timing,
@@ -25,9 +23,11 @@ from sequences.recordings import (
     otsu_threshold,
     parse_binarize,
 )
-from sequences.renderer import render
-from sequences.scene import parse_scene
-from sequences.sequence_file import read_sequence
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.scene import parse_scene
+from dmdbench.sequences.sequence_file import read_sequence
+
+from dmdbench.cli import main as cli
 
 SIDE = 64  # source pixels, one moment px each at ONE_PX
 ONE_PX = Placement(scale=3.0)
@@ -222,8 +222,8 @@ def test_empty_or_malformed_frame_ranges_are_refused(text):
 
 def test_import_reads_chunk_by_chunk(tmp_path, monkeypatch):
     """Memory is bounded by the chunk: no read spans more than STREAM_CHUNK_FRAMES frames."""
-    from contracts.limits import STREAM_CHUNK_FRAMES
-    from sequences import recordings
+    from dmdbench.contracts.limits import STREAM_CHUNK_FRAMES
+    from dmdbench.sequences import recordings
 
     path = tmp_path / "long.tif"
     tifffile.imwrite(path, np.zeros((700, 8, 8), np.uint8))

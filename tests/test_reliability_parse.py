@@ -14,10 +14,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
-from controller.run_file import RunFileError, RunWriter, read_run
-from sequences import load_sequence
-from sequences.sequence_file import SequenceFileError, read_sequence, write_sequence
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences import load_sequence
+from dmdbench.sequences.sequence_file import SequenceFileError, read_sequence, write_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -257,7 +256,7 @@ def test_a_config_changed_in_code_is_checked_as_a_file_is(section, key, value):
     """Every config field is checked where it is set, also by code (a photon budget turned
     into a flux), so nothing out of bounds reaches the physics (numpy's "lam value too
     large" was the message)."""
-    from bench.config import ConfigError, load_config
+    from dmdbench.bench.config import ConfigError, load_config
 
     with pytest.raises(ConfigError) as info:
         load_config("paper").with_changes(**{section: {key: value}})

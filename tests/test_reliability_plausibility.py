@@ -13,9 +13,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
-from contracts.geometry import GRID_N
-from controller.plausibility import (
+from dmdbench.contracts.geometry import GRID_N
+from dmdbench.controller.plausibility import (
     LIGHT_CHANGED,
     NO_LIGHT,
     NOT_FINITE,
@@ -27,10 +26,11 @@ from controller.plausibility import (
     in_field,
     reasons,
 )
-from controller.run_file import read_run
+from dmdbench.controller.run_file import read_run
+from dmdbench.sequences import Sequence, load_sequence, measure
+from dmdbench.sequences.sequence_file import write_sequence
+
 from dmdbench.workflows.run import run_with_controller
-from sequences import Sequence, load_sequence, measure
-from sequences.sequence_file import write_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 NUMPY = "emulated://?backend=numpy"

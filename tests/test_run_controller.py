@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.controller.run_file import read_run
+from dmdbench.sequences.sequence_file import load_sequence
 
-from bench.config import load_config
-from contracts.patterns import moment_patterns
-from controller.run_file import read_run
 from dmdbench.workflows.run import run_with_controller
-from sequences.sequence_file import load_sequence
 from tests.fakes import world_hardware
 from tests.oracle import direct_run
 
@@ -98,7 +98,8 @@ def test_patterns_default_is_the_moment_set(fig5):
 
 
 def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
-    from bench.serve import serve
+    from dmdbench.bench.serve import serve
+
     from dmdbench.workflows.selftest import known_scene
 
     scene = known_scene(120)

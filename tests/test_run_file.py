@@ -5,8 +5,7 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-
-from controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
 
 
 def _writer(path, **kw):
@@ -51,7 +50,7 @@ def test_killed_writer_leaves_a_readable_file_reported_aborted(tmp_path):
     path = tmp_path / "run.h5"
     script = textwrap.dedent(f"""
         import os, numpy as np
-        from controller.run_file import RunWriter
+        from dmdbench.controller.run_file import RunWriter
         w = RunWriter({str(path)!r}, config_toml="", patterns_binary=np.zeros((3, 2, 8)),
                       patterns_scale=np.ones(3))
         w.append(intensities=np.arange(9.0))
@@ -91,7 +90,7 @@ def _root():
 def test_run_files_keep_to_hdf5_1_10_and_say_what_each_stream_holds(tmp_path):
     """issue 10: the lowest library bounds that allow SWMR, units and columns on every stream,
     ``status`` a str while running and after."""
-    from controller.run_file import LIBVER, STREAM_ATTRS
+    from dmdbench.controller.run_file import LIBVER, STREAM_ATTRS
 
     path = tmp_path / "run.h5"
     w = _writer(path)

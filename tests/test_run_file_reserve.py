@@ -14,11 +14,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import dmdbench.controller.run_file as run_file
 import numpy as np
 import pytest
+from dmdbench.controller.run_file import RunWriter, read_run
 
-import controller.run_file as run_file
-from controller.run_file import RunWriter, read_run
 from tests.test_independent_run_file import _left_running
 
 KIB = 1 << 10

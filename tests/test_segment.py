@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from contracts.ports import MARK_FIRST, MARK_SLOT
-from controller.firmware.segment import SLOT_FIELDS, segment_per_slot, segment_sampled
+from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT
+from dmdbench.controller.firmware.segment import SLOT_FIELDS, segment_per_slot, segment_sampled
 
 S, F = MARK_SLOT, MARK_SLOT | MARK_FIRST
 PERIOD = 10  # ns between samples

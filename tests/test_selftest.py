@@ -53,7 +53,7 @@ def test_cli_selftest_exits_1_when_a_check_fails(capsys):
 
 
 def test_selftest_over_ptys_to_the_virtual_instruments():
-    from bench.serve import serve
+    from dmdbench.bench.serve import serve
     with serve("pty", backend="numpy") as bench:
         checks = run_selftest(bench.hardware_spec)
     assert all(c.passed for c in checks), format_table(checks)

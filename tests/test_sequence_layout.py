@@ -6,11 +6,10 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-
-from sequences.frame_chunks import FrameChunks
-from sequences.renderer import render
-from sequences.scene import parse_scene
-from sequences.sequence_file import (
+from dmdbench.sequences.frame_chunks import FrameChunks
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.scene import parse_scene
+from dmdbench.sequences.sequence_file import (
     SequenceFileError,
     read_sequence,
     repack_sequence,

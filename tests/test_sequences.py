@@ -8,9 +8,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
-from contracts import geometry
-from sequences import (
+from dmdbench.contracts import geometry
+from dmdbench.sequences import (
     SceneError,
     Sequence,
     SequenceFileError,
@@ -23,8 +22,8 @@ from sequences import (
     write_preview,
     write_sequence,
 )
-from sequences import renderer as render_module
-from sequences import sequence_file as sequence_file_module
+from dmdbench.sequences import renderer as render_module
+from dmdbench.sequences import sequence_file as sequence_file_module
 
 TRAJECTORIES = {
     "static": 'kind = "static"\nposition_px = [120.3, 130.7]',

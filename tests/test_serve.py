@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+from dmdbench.bench.serve import VirtualBench, serve, serve_forever
 
-from bench.serve import VirtualBench, serve, serve_forever
 from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
 

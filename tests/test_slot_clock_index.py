@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.firmware.schedule import SlotClock
+from dmdbench.controller.firmware.schedule import SlotClock
 
 P = 1000
 START = SlotClock.START_SLOTS

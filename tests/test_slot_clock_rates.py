@@ -15,8 +15,7 @@ import re
 
 import numpy as np
 import pytest
-
-from controller.firmware.schedule import ClockMismatch, SlotClock
+from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock
 
 P = 1000
 

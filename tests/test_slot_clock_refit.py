@@ -20,8 +20,7 @@ import warnings
 
 import numpy as np
 import pytest
-
-from controller.firmware.schedule import ClockMismatch, SlotClock
+from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock
 
 P = 1000
 

@@ -14,8 +14,7 @@ import warnings
 
 import numpy as np
 import pytest
-
-from controller.firmware.schedule import SlotClock, SlotSchedule
+from dmdbench.controller.firmware.schedule import SlotClock, SlotSchedule
 
 NOMINAL = 1000
 N = np.arange(32)

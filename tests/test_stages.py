@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
-
-from bench.effects.contrast import ContrastLeakage
-from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
-from bench.optics import AffineMapping, ProjectionBlur
-from bench.pattern_dmd import pattern_schedule
-from bench.pmt.stages import (
+from dmdbench.bench.effects.contrast import ContrastLeakage
+from dmdbench.bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
+from dmdbench.bench.optics import AffineMapping, ProjectionBlur
+from dmdbench.bench.pattern_dmd import pattern_schedule
+from dmdbench.bench.pmt.stages import (
     ELEMENTARY_CHARGE_C,
     Background,
     Digitizer,
@@ -20,8 +19,8 @@ from bench.pmt.stages import (
     PhotonScaling,
     ShotNoise,
 )
-from contracts.timeline import Clock, slot_lengths_ns
-from controller.dsp import first_order_inverse
+from dmdbench.contracts.timeline import Clock, slot_lengths_ns
+from dmdbench.controller.dsp import first_order_inverse
 
 DRAWS = 20_000
 Z = 5.0  # tolerance in standard errors

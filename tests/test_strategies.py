@@ -6,20 +6,25 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-
-from contracts import geometry as geo
-from contracts.patterns.strategies import (
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns.strategies import (
     CENTRE,
     encoding_name,
     plan_for,
     split_encoding_name,
     strategy_encoding,
 )
-from controller.dsp import Centroids, angle_difference_deg, second_moments, triple_centroids
+from dmdbench.controller.dsp import (
+    Centroids,
+    angle_difference_deg,
+    second_moments,
+    triple_centroids,
+)
+from dmdbench.sequences.measure import lit_bbox, truth_second_moments
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.scene import parse_scene
+
 from dmdbench.workflows.run import run_with_controller
-from sequences.measure import lit_bbox, truth_second_moments
-from sequences.renderer import render
-from sequences.scene import parse_scene
 from tests.scenes import static_disk
 
 BAR = """
@@ -158,7 +163,7 @@ def test_truth_second_moments_match_the_frames(bar):
 
 
 def test_old_sequence_files_load_and_new_ones_keep_the_second_moments(bar, tmp_path):
-    from sequences.sequence_file import read_sequence, write_sequence
+    from dmdbench.sequences.sequence_file import read_sequence, write_sequence
 
     path = tmp_path / "bar.h5"
     write_sequence(path, bar)
@@ -219,7 +224,7 @@ def test_complementary_halves_the_rate_and_tracks(bar):
 
 
 def test_complementary_over_ptys_equals_the_emulated_instruments(bar):
-    from bench.serve import serve
+    from dmdbench.bench.serve import serve
 
     short = _scene(BAR.format(frames=40))
     emulated = run_with_controller(short, 45, None, strategy="complementary", median=1)
@@ -233,7 +238,7 @@ def test_complementary_over_ptys_equals_the_emulated_instruments(bar):
 def _bright_room(tmp_path):
     """The ideal bench with strong stray light (400 pe/µs) and DMD 2 off-state leakage
     (contrast 200), object flux 1 pe/mirror/µs, and no correction."""
-    from bench.config import CONFIGS_DIR, load_config
+    from dmdbench.bench.config import CONFIGS_DIR, load_config
 
     text = (CONFIGS_DIR / "ideal.toml").read_text()
     for old, new in (('name = "ideal"', 'name = "bright-room"'),

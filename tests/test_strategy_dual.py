@@ -7,15 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import ConfigError, load_config, parse_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.contracts.patterns.strategies import readings_per_pass, strategy_encoding
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.dsp import DualGain, dual_centroids
+from dmdbench.controller.settings import RunSettings
+from dmdbench.sequences.sequence_file import load_sequence
 
-from bench.config import ConfigError, load_config, parse_config
-from bench.emulator import EmulatedBench
-from contracts.patterns.strategies import readings_per_pass, strategy_encoding
-from contracts.timeline import Clock
-from controller.dsp import DualGain, dual_centroids
-from controller.settings import RunSettings
 from dmdbench.workflows.run import run_with_controller, settings_options
-from sequences.sequence_file import load_sequence
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "dual"
 
@@ -67,7 +67,7 @@ def test_off_state_light_is_the_field_light_less_the_on_light_exactly(preset, st
 
 
 def _field_mask():
-    from contracts import geometry as geo
+    from dmdbench.contracts import geometry as geo
 
     mask = np.zeros((768, 1024), np.uint8)
     mask[geo.FIELD] = 1

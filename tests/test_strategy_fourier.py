@@ -12,13 +12,13 @@ import math
 
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns.strategies import plan_for, strategy_encoding
+from dmdbench.controller.dsp import fourier_centroids
+from dmdbench.controller.plausibility import PHASE_WRAP, VALID, WEAK_FRINGE, fringe_reasons
+from dmdbench.sequences.sequence_file import _render_preset
 
-from contracts import geometry as geo
-from contracts.patterns.strategies import plan_for, strategy_encoding
-from controller.dsp import fourier_centroids
-from controller.plausibility import PHASE_WRAP, VALID, WEAK_FRINGE, fringe_reasons
 from dmdbench.workflows.run import run_with_controller
-from sequences.sequence_file import _render_preset
 from tests.dither_bound import EPSILON, edge_weight
 
 

@@ -8,12 +8,12 @@ import zlib
 import h5py
 import numpy as np
 import pytest
+from dmdbench.sequences import SequenceFileError, parse_scene, read_sequence, write_sequence
+from dmdbench.sequences import renderer as render_module
+from dmdbench.sequences.frames import ChunkedFrames
+from dmdbench.sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 
 from dmdbench.workflows.run import run_with_controller
-from sequences import SequenceFileError, parse_scene, read_sequence, write_sequence
-from sequences import renderer as render_module
-from sequences.frames import ChunkedFrames
-from sequences.measure import field_light, lit_bbox, truth_centroids, truth_second_moments
 from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
 
 
@@ -184,7 +184,7 @@ def test_a_bbox_short_of_the_light_is_found_in_old_and_banded_files(tmp_path):
 
 
 def test_spin_noise_is_the_recursion_its_docstring_states():
-    from sequences.trajectory import SpinNoise
+    from dmdbench.sequences.trajectory import SpinNoise
 
     noise = SpinNoise(rate_rms_deg_per_ms=15.0, correlation_us=2000.0, step_us=45.0, seed=2)
     t = np.arange(0, 4000) * 45.0
@@ -200,8 +200,8 @@ def test_spin_noise_is_the_recursion_its_docstring_states():
 
 
 def test_exp2_is_the_papers_second_experiment():
-    from sequences import load_scene
-    from sequences.sequence_file import PRESETS_DIR
+    from dmdbench.sequences import load_scene
+    from dmdbench.sequences.sequence_file import PRESETS_DIR
 
     scene = load_scene(PRESETS_DIR / "exp2.toml")
     (bar,) = scene.objects
@@ -229,11 +229,11 @@ def test_runs_kept_from_measuring_draw_the_same_frames(monkeypatch, kept_bytes):
 
 @pytest.mark.parametrize("shape", [SHAPES[0], SHAPES[2], SHAPES[4], SHAPES[5]])
 def test_row_runs_are_the_frames_and_give_the_engines_inner_products(shape):
-    from bench.compute import InnerProducts
-    from bench.compute.inputs import prepare_patterns
-    from bench.compute.runs import RunInnerProducts
-    from contracts.geometry import unpack_binary
-    from contracts.patterns import moment_patterns
+    from dmdbench.bench.compute import InnerProducts
+    from dmdbench.bench.compute.inputs import prepare_patterns
+    from dmdbench.bench.compute.runs import RunInnerProducts
+    from dmdbench.contracts.geometry import unpack_binary
+    from dmdbench.contracts.patterns import moment_patterns
 
     rendering = render_module._Rendering(_scene(shape, PATHS[1], 60))
     frames = rendering.frames(0, 60)
@@ -269,7 +269,7 @@ def test_the_controller_takes_the_renderers_field_light_and_measures_it_when_abs
     measured from its frames."""
     from dataclasses import replace
 
-    from controller.firmware.controller import _scene_light
+    from dmdbench.controller.firmware.controller import _scene_light
 
     seq = render_module.render(_scene(SHAPES[2], PATHS[1], 200))
     frames = np.asarray(seq.frames)

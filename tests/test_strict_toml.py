@@ -8,12 +8,11 @@ import os
 import threading
 
 import pytest
-
-from bench.config import ConfigError, load_config
-from contracts import strict_toml
-from contracts.limits import MAX_TOML_DEPTH
-from contracts.strict_toml import Kind, Number, Numbers, Table, TomlError
-from sequences import SceneError, load_scene
+from dmdbench.bench.config import ConfigError, load_config
+from dmdbench.contracts import strict_toml
+from dmdbench.contracts.limits import MAX_TOML_DEPTH
+from dmdbench.contracts.strict_toml import Kind, Number, Numbers, Table, TomlError
+from dmdbench.sequences import SceneError, load_scene
 
 LOADERS = {"scene": (load_scene, SceneError, "<file>", "<toml>", "the scene file"),
            "config": (load_config, ConfigError, "file", "file", "the bench config")}

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.sequences.sequence_file import load_sequence
 
-from bench.config import load_config
 from dmdbench.cli import main as cli_main
 from dmdbench.workflows.run import run_with_controller
 from dmdbench.workflows.sweep import (
@@ -33,7 +34,6 @@ from dmdbench.workflows.sweep import (
     run_sweep,
     tasks_for,
 )
-from sequences.sequence_file import load_sequence
 from tests.scenes import static_disk
 
 SCENE = static_disk(40, 10, (120.5, 131.5))

@@ -17,10 +17,10 @@ import tracemalloc
 from pathlib import Path
 
 import pytest
+from dmdbench.contracts.limits import MAX_JOURNAL_LINE_BYTES, MAX_SWEEP_POINTS
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from contracts.limits import MAX_JOURNAL_LINE_BYTES, MAX_SWEEP_POINTS
 from dmdbench.cli import main as cli_main
 from dmdbench.scheduler import reach_scheduler, scheduler_address
 from dmdbench.workflows.sweep import (
@@ -312,7 +312,7 @@ def test_a_connect_deadline_out_of_range_is_refused(seconds):
 @pytest.fixture(scope="module")
 def good_row(tmp_path_factory):
     """A row as a worker makes it (one point of the tiny spec, computed here)."""
-    from sequences import raster
+    from dmdbench.sequences import raster
 
     spec = load_spec(write_spec(tmp_path_factory.mktemp("row")))
     was = raster.use_device(False)

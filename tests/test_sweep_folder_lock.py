@@ -16,16 +16,16 @@ import threading
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from contracts.files import (
+from dmdbench.contracts.files import (
     FOLDER_WRITER,
     OutputBusy,
     claim_folder,
     open_regular,
     refuse_busy_folder,
 )
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from dmdbench.cli import main as cli_main
 from dmdbench.workflows.sweep import (
     JOURNAL,
@@ -266,7 +266,7 @@ def _sha256(path: Path) -> str:
 
 
 def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, client):
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
 
     (tmp_path / "cfg.toml").write_text(load_config("paper").to_toml())
     spec = load_spec(write_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"

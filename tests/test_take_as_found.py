@@ -9,10 +9,10 @@ import socket
 
 import numpy as np
 import pytest
+from dmdbench.bench.serve import serve
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.protocol import encode_command
 
-from bench.serve import serve
-from contracts.ports import HardwareError
-from contracts.protocol import encode_command
 from dmdbench.hardware import open_hardware, open_port
 from dmdbench.workflows.selftest import format_table, run_selftest
 
@@ -41,7 +41,8 @@ def test_selftest_passes_right_after_4_kib_of_random_bytes_on_a_pty(bench, seed)
 
 
 def test_selftest_passes_after_a_device_was_left_playing_and_configured(bench):
-    from contracts.patterns import moment_patterns
+    from dmdbench.contracts.patterns import moment_patterns
+
     from tests.test_drivers import moving_box
 
     hw = open_hardware(bench.hardware_spec, timeout_s=2.0)

@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
+from dmdbench.contracts.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from contracts.timeline import Clock, overlap_weights, row_sums, slots_of, time_average
 
 
 def test_clock_rejects_float_and_nonpositive_periods():

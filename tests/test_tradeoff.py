@@ -7,13 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.contracts.patterns.bitplanes import encoding_for
+from dmdbench.sequences.sequence_file import load_sequence
 
-from bench.config import load_config
-from contracts.patterns.bitplanes import encoding_for
 from dmdbench.cli import build_parser
 from dmdbench.workflows import tradeoff
 from dmdbench.workflows.fidelity import effects_report, fidelity_report
-from sequences.sequence_file import load_sequence
 from tests import oracle
 from tests.oracle import direct_run
 from tests.scenes import count_g_builds
@@ -158,7 +158,7 @@ def test_fidelity_float32_of_binary_data_is_exact_and_grey_removes_dither():
 
 
 def test_effects_fidelity_turns_each_planned_effect_off_once():
-    from bench.effects import plan
+    from dmdbench.bench.effects import plan
 
     seq = load_sequence("static-disk")
     report = effects_report(seq, load_config("paper"), (45.0,))

@@ -4,9 +4,8 @@ the field, never an OverflowError or a silently rounded time."""
 import math
 
 import pytest
-
-from contracts.limits import MAX_PERIOD_NS
-from contracts.units import us_to_ns
+from dmdbench.contracts.limits import MAX_PERIOD_NS
+from dmdbench.contracts.units import us_to_ns
 
 
 @pytest.mark.parametrize("us, ns", [(45, 45_000), (45.0, 45_000), (166, 166_000),

@@ -11,22 +11,22 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from bench.config import MIN_STEP_FRACTION, ConfigError, check_run_timing, load_config
-from bench.pmt.stages import FirstOrderLowPass
-from controller.firmware.background import dark_sequence
-from controller.plausibility import (
+from dmdbench.bench.config import MIN_STEP_FRACTION, ConfigError, check_run_timing, load_config
+from dmdbench.bench.pmt.stages import FirstOrderLowPass
+from dmdbench.controller.firmware.background import dark_sequence
+from dmdbench.controller.plausibility import (
     BACKGROUND_SIGMAS,
     NO_LIGHT,
     REASONS,
     TAIL_LOG,
     DarkLevel,
 )
+from dmdbench.sequences import load_sequence, parse_scene, render
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from dmdbench.corrections import count_scale
 from dmdbench.workflows.run import run_with_controller
-from sequences import load_sequence, parse_scene, render
 
 NUMPY = "emulated://?backend=numpy"
 PAPER = load_config("paper")

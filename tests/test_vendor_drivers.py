@@ -11,19 +11,19 @@ from __future__ import annotations
 import os
 import sys
 
+import dmdbench.controller.drivers.spcm as spcm_driver
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, pattern_bytes
+from dmdbench.contracts.protocol.client import DeviceTimeout
+from dmdbench.controller.drivers.spcm import decode
+from dmdbench.controller.drivers.vendor import MissingDriverLibrary
+from dmdbench.sequences.sequence_file import Sequence
 
-import controller.drivers.spcm as spcm_driver
-from contracts import geometry
-from contracts.patterns import moment_patterns
-from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, pattern_bytes
-from contracts.protocol.client import DeviceTimeout
-from controller.drivers.spcm import decode
-from controller.drivers.vendor import MissingDriverLibrary
 from dmdbench.cli import main
 from dmdbench.hardware import open_hardware, parse_hardware_spec
-from sequences.sequence_file import Sequence
 from tests import fakes_alp, fakes_spcm
 from tests.fakes_alp import FakeBoard, fake_alp4_module
 from tests.fakes_spcm import FakeCard, fake_spcm_module

@@ -17,8 +17,7 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.limits import PACKINGS as FRAME_PACKINGS
+from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
 
 PACKINGS = (*FRAME_PACKINGS, "float")  # the sequence packings, and float frames (optics)
 """Frame packings understood by the engines."""

@@ -12,8 +12,7 @@ mirrors, and the same integers as the popcount or integer sum over the frame's b
 from __future__ import annotations
 
 import numpy as np
-
-from bench.compute.inputs import Patterns
+from dmdbench.bench.compute.inputs import Patterns
 
 _EXACT_FLOAT = 2**53
 

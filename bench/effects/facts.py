@@ -11,8 +11,7 @@ import tomllib
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry as geo
+from dmdbench.contracts import geometry as geo
 
 _COMPARE_FRAMES = 64
 ROW_SLACK = 16

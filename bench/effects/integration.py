@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from bench.compute.inputs import result_dtype
-from bench.effects.facts import RowGroup
-from bench.pmt.ideal import slot_sums
-from contracts.timeline import row_sums
+from dmdbench.bench.compute.inputs import result_dtype
+from dmdbench.bench.effects.facts import RowGroup
+from dmdbench.bench.pmt.ideal import slot_sums
+from dmdbench.contracts.timeline import row_sums
 
 CHUNK_FRAMES = 128
 

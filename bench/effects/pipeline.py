@@ -15,25 +15,24 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from bench.compute import InnerProducts
-from bench.compute.inputs import weights_digest
-from bench.config import BenchConfig
-from bench.effects.contrast import ContrastLeakage
-from bench.effects.integration import (
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.compute.inputs import weights_digest
+from dmdbench.bench.config import BenchConfig
+from dmdbench.bench.effects.contrast import ContrastLeakage
+from dmdbench.bench.effects.integration import (
     InnerProductStage,
     LitRows,
     TemporalIntegration,
     static_slot_sums,
 )
-from bench.effects.planner import RANDOM_STAGES, EffectPlan
-from bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
-from bench.optics import AffineMapping, ProjectionBlur
-from bench.pattern_dmd import pattern_schedule
-from bench.pmt import stages as pmt
-from contracts import geometry as geo
-from contracts.patterns.moments import place_on_dmd
-from contracts.timeline import Clock, overlap_weights
+from dmdbench.bench.effects.planner import RANDOM_STAGES, EffectPlan
+from dmdbench.bench.effects.timing import ClockOffset, TransitionDarkTime, TriggerJitter
+from dmdbench.bench.optics import AffineMapping, ProjectionBlur
+from dmdbench.bench.pattern_dmd import pattern_schedule
+from dmdbench.bench.pmt import stages as pmt
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns.moments import place_on_dmd
+from dmdbench.contracts.timeline import Clock, overlap_weights
 
 DETECTOR_CHAIN = ("photon_scaling", "background", "shot_noise", "gain_noise",
                   "detector_bandwidth", "digitizer")

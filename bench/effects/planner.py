@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bench.config import BenchConfig, ideal_config, load_config
-from bench.effects.facts import SceneFacts, scene_facts
+from dmdbench.bench.config import BenchConfig, ideal_config, load_config
+from dmdbench.bench.effects.facts import SceneFacts, scene_facts
 
 STAGE_ORDER = (
     "optics_blur", "optics_mapping", "lit_rows", "inner_products", "contrast_leakage",
@@ -182,7 +182,7 @@ def _as_sequence(sequence_or_scene):
     """A Sequence from a Sequence, a Scene, a preset name or a path."""
     if hasattr(sequence_or_scene, "frames") and hasattr(sequence_or_scene, "packing"):
         return sequence_or_scene
-    from sequences import Scene, load_sequence, render
+    from dmdbench.sequences import Scene, load_sequence, render
 
     if isinstance(sequence_or_scene, Scene):
         return render(sequence_or_scene)

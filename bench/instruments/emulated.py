@@ -16,10 +16,9 @@ from __future__ import annotations
 import zlib
 
 import numpy as np
-
-from bench.instruments.world import EmulatedWorld
-from bench.scene_projector import FrameStore
-from contracts.ports import (
+from dmdbench.bench.instruments.world import EmulatedWorld
+from dmdbench.bench.scene_projector import FrameStore
+from dmdbench.contracts.ports import (
     DMD_COLS,
     DMD_ROWS,
     Detector,
@@ -31,7 +30,7 @@ from contracts.ports import (
     pattern_bytes,
     pattern_crc,
 )
-from contracts.protocol.client import identity_line, parse_identity
+from dmdbench.contracts.protocol.client import identity_line, parse_identity
 
 FIRMWARE_VERSION = "0.1.0"
 

@@ -60,18 +60,17 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from bench.config import BenchConfig, check_run_timing, ideal_config, load_config
-from bench.emulator import EmulatedBench, clocks_only, row_runs_device
-from bench.pattern_dmd import PatternDMDModel
-from bench.pmt.device import PMTDevice
-from bench.pmt.ideal import IdealPMT
-from bench.pmt.sampling import samples_of_slots
-from bench.scene_projector import SceneProjector
-from contracts.limits import MAX_RUN_SAMPLES, check_size, run_samples
-from contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock
-from contracts.protocol.client import DeviceTimeout
-from contracts.timeline import Clock
+from dmdbench.bench.config import BenchConfig, check_run_timing, ideal_config, load_config
+from dmdbench.bench.emulator import EmulatedBench, clocks_only, row_runs_device
+from dmdbench.bench.pattern_dmd import PatternDMDModel
+from dmdbench.bench.pmt.device import PMTDevice
+from dmdbench.bench.pmt.ideal import IdealPMT
+from dmdbench.bench.pmt.sampling import samples_of_slots
+from dmdbench.bench.scene_projector import SceneProjector
+from dmdbench.contracts.limits import MAX_RUN_SAMPLES, check_size, run_samples
+from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock
+from dmdbench.contracts.protocol.client import DeviceTimeout
+from dmdbench.contracts.timeline import Clock
 
 
 @dataclass

@@ -5,7 +5,7 @@ The light reaching the PMT through pattern p from DMD 1 frame f imaged by the op
 patterns Oᵀ p, expressed in DMD 1 coordinates (float weights: the compute float path).
 """
 
-from bench.optics.blur import ProjectionBlur
-from bench.optics.mapping import AffineMapping
+from dmdbench.bench.optics.blur import ProjectionBlur
+from dmdbench.bench.optics.mapping import AffineMapping
 
 __all__ = ["AffineMapping", "ProjectionBlur"]

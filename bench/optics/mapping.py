@@ -6,8 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry as geo
+from dmdbench.contracts import geometry as geo
 
 CENTRE_MIRRORS = ((geo.DMD_ROWS - 1) / 2, (geo.DMD_COLS - 1) / 2)
 """(row, col) of the DMD's centre, about which the mapping scales and rotates."""

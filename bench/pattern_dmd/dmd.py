@@ -12,9 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.limits import DEFAULT_PATTERN_PERIOD_NS
-from contracts.timeline import Clock
+from dmdbench.contracts.limits import DEFAULT_PATTERN_PERIOD_NS
+from dmdbench.contracts.timeline import Clock
 
 
 @dataclass

@@ -5,16 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from contracts import geometry as geo
-from contracts.files import (
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.files import (
     atomic_path,
     claim_outputs,
     refuse_existing,
     refuse_non_folder,
     write_bytes,
 )
-from contracts.patterns.moments import PatternSet
+from dmdbench.contracts.patterns.moments import PatternSet
 
 
 def export_patterns(patterns: PatternSet, out_dir: str | Path, *,

@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-
-from bench.pmt.sampling import sample_slots
+from dmdbench.bench.pmt.sampling import sample_slots
 
 
 def slot_sums(weights, inner: np.ndarray, pattern_index: np.ndarray) -> np.ndarray:

@@ -18,8 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.timeline import Clock
+from dmdbench.contracts.timeline import Clock
 
 
 @dataclass(frozen=True)

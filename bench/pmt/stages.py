@@ -21,8 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.timeline import slot_gaps_ns, slot_lengths_ns
+from dmdbench.contracts.timeline import slot_gaps_ns, slot_lengths_ns
 
 ELEMENTARY_CHARGE_C = 1.602176634e-19
 

@@ -1,5 +1,5 @@
 """DMD 1, the scene projector: the device model the emulated projector holds."""
 
-from bench.scene_projector.projector import FrameStore, SceneProjector, SequenceView
+from dmdbench.bench.scene_projector.projector import FrameStore, SceneProjector, SequenceView
 
 __all__ = ["FrameStore", "SceneProjector", "SequenceView"]

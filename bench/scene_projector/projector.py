@@ -15,16 +15,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.geometry import unpack_binary
-from contracts.limits import (
+from dmdbench.contracts.geometry import unpack_binary
+from dmdbench.contracts.limits import (
     DEFAULT_FRAME_PERIOD_NS,
     DMD_ROWS,
     MAX_SEQUENCE_BYTES,
     PACKINGS,
 )
-from contracts.ports import frames_crc32
-from contracts.timeline.clock import Clock
+from dmdbench.contracts.ports import frames_crc32
+from dmdbench.contracts.timeline.clock import Clock
 
 
 class SceneProjector:

@@ -25,11 +25,11 @@ import sys
 import threading
 from typing import TYPE_CHECKING
 
-from bench.serve.endpoint import Endpoint
-from bench.serve.links import PtyLink, TcpLink
+from dmdbench.bench.serve.endpoint import Endpoint
+from dmdbench.bench.serve.links import PtyLink, TcpLink
 
 if TYPE_CHECKING:  # the emulated devices bring the whole bench: imported when serving, not
-    from bench.instruments.world import EmulatedWorld  # for ``dmdbench --help``
+    from dmdbench.bench.instruments.world import EmulatedWorld  # for ``dmdbench --help``
 
 __all__ = ["Endpoint", "VirtualBench", "serve", "serve_forever"]
 
@@ -48,7 +48,7 @@ class VirtualBench:
             raise ValueError(f"kind must be 'pty' or 'tcp', got {kind!r}")
         if world is not None and config is not None:
             raise ValueError("VirtualBench: give a world or a config, not both")
-        from bench.instruments.world import EmulatedWorld
+        from dmdbench.bench.instruments.world import EmulatedWorld
 
         self.kind, self.port = kind, port
         self.world = world if world is not None else EmulatedWorld(backend=backend, seed=seed,
@@ -58,7 +58,7 @@ class VirtualBench:
         self.links: dict = {}         # holds the other instruments)
 
     def start(self) -> VirtualBench:
-        from bench.instruments.emulated import emulated_devices
+        from dmdbench.bench.instruments.emulated import emulated_devices
 
         try:
             for i, device in enumerate(emulated_devices(self.world)):

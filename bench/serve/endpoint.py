@@ -14,10 +14,10 @@ from __future__ import annotations
 import functools
 import threading
 
-from bench.serve.handlers import COMMON, HANDLERS
-from contracts.ports import HardwareError
-from contracts.protocol.client import DeviceTimeout
-from contracts.protocol.server import Server
+from dmdbench.bench.serve.handlers import COMMON, HANDLERS
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.protocol.client import DeviceTimeout
+from dmdbench.contracts.protocol.server import Server
 
 
 class Endpoint(Server):

@@ -17,10 +17,10 @@ import re
 import zlib
 from decimal import Decimal, InvalidOperation
 
-from contracts.limits import MAX_PROGRAM_STEPS
-from contracts.protocol.framing import Block, ProtocolError
-from contracts.protocol.samples import pack_samples
-from contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
+from dmdbench.contracts.limits import MAX_PROGRAM_STEPS
+from dmdbench.contracts.protocol.framing import Block, ProtocolError
+from dmdbench.contracts.protocol.samples import pack_samples
+from dmdbench.contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
 
 _NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)(\s*[eE]\s*[+-]?\d{1,3})?\Z")
 _MAX_INT = 2**63

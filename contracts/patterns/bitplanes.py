@@ -30,11 +30,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts import geometry as geo
-from contracts.limits import DLP7000_MIN_PLANE_NS, MAX_BITS
-from contracts.patterns.moments import PatternSet, moment_patterns
-from contracts.units import us_to_ns
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.limits import DLP7000_MIN_PLANE_NS, MAX_BITS
+from dmdbench.contracts.patterns.moments import PatternSet, moment_patterns
+from dmdbench.contracts.units import us_to_ns
 
 ENCODING_NAMES = ("dithered", "grey", "bitplanes:k", "bitplanes-equal:k")
 

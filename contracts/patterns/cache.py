@@ -46,9 +46,8 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-
-from contracts import geometry
-from contracts.files import atomic_path
+from dmdbench.contracts import geometry
+from dmdbench.contracts.files import atomic_path
 
 CACHE_ENV = "DMDBENCH_CACHE_DIR"
 OFF_WORDS = ("off", "false", "0", "no", "none")

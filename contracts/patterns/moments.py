@@ -22,9 +22,8 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from contracts import geometry as geo
-from contracts.patterns import cache
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import cache
 
 PATTERN_NAMES = ("S1", "S2", "S3")
 _PAD = 24  # super-pixels of linear continuation each side, so the spline edges stay linear

@@ -72,10 +72,9 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-
-from contracts import geometry as geo
-from contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
-from contracts.patterns.moments import place_on_dmd, stucki_serpentine
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
+from dmdbench.contracts.patterns.moments import place_on_dmd, stucki_serpentine
 
 STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier", "dual")
 TWO_CHANNEL_STRATEGIES = ("dual",)
@@ -280,7 +279,7 @@ def fourier_patterns() -> np.ndarray:
 def _fourier(base: str) -> PlaneEncoding:
     """Zhang 2019's six patterns shown by ``base`` (dithered: Floyd–Steinberg, one binary
     plane each; grey: integer weights W·P) and its reconstruction (module docstring)."""
-    from contracts.patterns.moments import floyd_steinberg
+    from dmdbench.contracts.patterns.moments import floyd_steinberg
 
     grey = fourier_patterns()
     if base == "grey":

@@ -8,7 +8,7 @@ blocks with nothing after them, errors on the queue (docs/protocol.md).
     client    ProtocolClient (timeouts, retries of idempotent queries) and DeviceTimeout
 """
 
-from contracts.protocol.client import (
+from dmdbench.contracts.protocol.client import (
     DeviceTimeout,
     ProtocolClient,
     identity_kind,
@@ -16,7 +16,7 @@ from contracts.protocol.client import (
     parse_identity,
     protocol_version,
 )
-from contracts.protocol.framing import (
+from dmdbench.contracts.protocol.framing import (
     Block,
     Command,
     CrcError,
@@ -35,8 +35,8 @@ from contracts.protocol.framing import (
     parse_message,
     parse_reply,
 )
-from contracts.protocol.samples import pack_samples, unpack_samples
-from contracts.protocol.spec import (
+from dmdbench.contracts.protocol.samples import pack_samples, unpack_samples
+from dmdbench.contracts.protocol.spec import (
     COMMANDS,
     ERRORS,
     KINDS,

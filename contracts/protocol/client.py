@@ -22,9 +22,8 @@ import time
 import zlib
 
 import serial as pyserial
-
-from contracts.ports import HardwareError, Identity
-from contracts.protocol.framing import (
+from dmdbench.contracts.ports import HardwareError, Identity
+from dmdbench.contracts.protocol.framing import (
     Block,
     CrcError,
     ErrorReply,
@@ -36,7 +35,7 @@ from contracts.protocol.framing import (
     parse_error,
     parse_reply,
 )
-from contracts.protocol.spec import PROTOCOL_VERSION, command_spec
+from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION, command_spec
 
 try:  # pyserial's POSIX ports let termios.error (not an OSError) out of reset_input_buffer
     from termios import error as _TermiosError

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections import deque
 
-from contracts.protocol.framing import error_detail
-from contracts.protocol.spec import ERROR_QUEUE_LENGTH, error_text
+from dmdbench.contracts.protocol.framing import error_detail
+from dmdbench.contracts.protocol.spec import ERROR_QUEUE_LENGTH, error_text
 
 
 class ErrorQueue:

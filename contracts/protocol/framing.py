@@ -30,7 +30,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from contracts.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
+from dmdbench.contracts.protocol.spec import MAX_BLOCK_BYTES, MAX_LINE_BYTES, error_text
 
 _MAX_ERROR_TEXT = 400
 _HEADER = re.compile(rb":?(\*[A-Za-z]+|[A-Za-z][A-Za-z0-9]*(?::[A-Za-z][A-Za-z0-9]*)*)\??\Z")

@@ -18,9 +18,8 @@ in float64 up to 2**53 (t_ns: 104 days); anything else is a protocol error.
 from __future__ import annotations
 
 import numpy as np
-
-from contracts.ports import SampleBlock
-from contracts.protocol.framing import ProtocolError
+from dmdbench.contracts.ports import SampleBlock
+from dmdbench.contracts.protocol.framing import ProtocolError
 
 HEADER_VALUES = 3
 VALUES_PER_SAMPLE = 4

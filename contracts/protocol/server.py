@@ -25,8 +25,8 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Mapping
 
-from contracts.protocol.error_queue import ErrorQueue
-from contracts.protocol.framing import (
+from dmdbench.contracts.protocol.error_queue import ErrorQueue
+from dmdbench.contracts.protocol.framing import (
     Block,
     Command,
     Incomplete,
@@ -34,7 +34,7 @@ from contracts.protocol.framing import (
     encode_block,
     parse_message,
 )
-from contracts.protocol.spec import canonical
+from dmdbench.contracts.protocol.spec import canonical
 
 Handler = Callable[[Command], "str | Block | None"]
 

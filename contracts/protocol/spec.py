@@ -16,9 +16,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from contracts.limits import MAX_BLOCK_BYTES as MAX_BLOCK_BYTES  # the protocol's limits
-from contracts.limits import MAX_FETCH_SAMPLES as MAX_FETCH_SAMPLES
-from contracts.limits import MAX_LINE_BYTES as MAX_LINE_BYTES
+from dmdbench.contracts.limits import MAX_BLOCK_BYTES as MAX_BLOCK_BYTES  # the protocol's limits
+from dmdbench.contracts.limits import MAX_FETCH_SAMPLES as MAX_FETCH_SAMPLES
+from dmdbench.contracts.limits import MAX_LINE_BYTES as MAX_LINE_BYTES
 
 PROTOCOL_VERSION = 2
 KINDS = ("projector", "pattern_dmd", "detector")

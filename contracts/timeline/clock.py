@@ -5,8 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.checks import check_int
+from dmdbench.contracts.checks import check_int
 
 
 @dataclass(frozen=True)

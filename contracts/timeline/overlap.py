@@ -12,9 +12,8 @@ sequence (or always, with ``loop``). The matrix is sparse: a window touches
 from __future__ import annotations
 
 import numpy as np
+from dmdbench.contracts.timeline.clock import Clock
 from scipy import sparse
-
-from contracts.timeline.clock import Clock
 
 
 def slots_of(clock: Clock, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:

@@ -37,10 +37,9 @@ import zlib
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
-
-from contracts.limits import DLP7000_MIN_PLANE_NS, DMD_COLS, DMD_ROWS
-from contracts.ports import HardwareError, Identity, PatternDMD, Projector, pattern_bytes
-from controller.drivers.vendor import MissingDriverLibrary, missing_native, vendor_module
+from dmdbench.contracts.limits import DLP7000_MIN_PLANE_NS, DMD_COLS, DMD_ROWS
+from dmdbench.contracts.ports import HardwareError, Identity, PatternDMD, Projector, pattern_bytes
+from dmdbench.controller.drivers.vendor import MissingDriverLibrary, missing_native, vendor_module
 
 # AlpProjInquire(ALP_PROJ_STATE) answers (ALP-4.x API description; alp4lib does not name them)
 ALP_PROJ_ACTIVE = 1200

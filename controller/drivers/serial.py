@@ -21,8 +21,7 @@ from __future__ import annotations
 import zlib
 
 import numpy as np
-
-from contracts.ports import (
+from dmdbench.contracts.ports import (
     Detector,
     HardwareError,
     Identity,
@@ -32,8 +31,8 @@ from contracts.ports import (
     frames_crc32,
     pattern_bytes,
 )
-from contracts.protocol.client import ProtocolClient, parse_identity
-from contracts.protocol.samples import unpack_samples
+from dmdbench.contracts.protocol.client import ProtocolClient, parse_identity
+from dmdbench.contracts.protocol.samples import unpack_samples
 
 DEFAULT_SLOW_TIMEOUT_S = 120.0
 _BBOX_CHUNK_FRAMES = 256

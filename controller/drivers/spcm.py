@@ -40,10 +40,16 @@ from collections import deque
 from urllib.parse import parse_qsl
 
 import numpy as np
-
-from contracts.ports import MARK_FIRST, MARK_SLOT, Detector, HardwareError, Identity, SampleBlock
-from contracts.protocol.client import DeviceTimeout
-from controller.drivers.vendor import MissingDriverLibrary, vendor_module
+from dmdbench.contracts.ports import (
+    MARK_FIRST,
+    MARK_SLOT,
+    Detector,
+    HardwareError,
+    Identity,
+    SampleBlock,
+)
+from dmdbench.contracts.protocol.client import DeviceTimeout
+from dmdbench.controller.drivers.vendor import MissingDriverLibrary, vendor_module
 
 DEFAULT_RANGE_MV = 500  # the bench config's default digitizer input range (±0.5 V)
 DEFAULT_RATE_HZ = 250_000_000

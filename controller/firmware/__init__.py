@@ -1,15 +1,15 @@
 """Firmware-style controller: state machine, integer-ns schedule, ring buffers, segmentation
 by DMD 2's trigger markers, S1 alignment and resync, block-wise DSP and run-file output."""
 
-from controller.firmware.controller import (
+from dmdbench.controller.firmware.controller import (
     Controller,
     RunConfig,
     RunReport,
 )
-from controller.firmware.pipeline import BlockOutput
-from controller.firmware.ring import RingBuffer, RingOverflow
-from controller.firmware.schedule import SlotSchedule
-from controller.firmware.states import (
+from dmdbench.controller.firmware.pipeline import BlockOutput
+from dmdbench.controller.firmware.ring import RingBuffer, RingOverflow
+from dmdbench.controller.firmware.schedule import SlotSchedule
+from dmdbench.controller.firmware.states import (
     LEGAL,
     ControllerFault,
     Fault,
@@ -18,7 +18,7 @@ from controller.firmware.states import (
     State,
     Transition,
 )
-from controller.firmware.triples import AlignStats, TripleAssembler
+from dmdbench.controller.firmware.triples import AlignStats, TripleAssembler
 
 __all__ = [
     "LEGAL",

@@ -23,8 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.limits import MAX_RUN_SAMPLES, check_size
+from dmdbench.contracts.limits import MAX_RUN_SAMPLES, check_size
 
 
 @dataclass(eq=False)

@@ -51,10 +51,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from contracts.checks import check_int
-from contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
-from contracts.patterns.strategies import (
+from dmdbench.contracts.checks import check_int
+from dmdbench.contracts.limits import MAX_RUN_SAMPLES, check_median, check_size, run_samples
+from dmdbench.contracts.patterns.strategies import (
     CENTRE,
     TWO_CHANNEL_STRATEGIES,
     as_encoding,
@@ -62,33 +61,33 @@ from contracts.patterns.strategies import (
     readings_per_pass,
     strategy_of,
 )
-from contracts.ports import HardwareError, pattern_crc
-from controller.dsp import StreamingDeconvolution
-from controller.firmware.background import (
+from dmdbench.contracts.ports import HardwareError, pattern_crc
+from dmdbench.controller.dsp import StreamingDeconvolution
+from dmdbench.controller.firmware.background import (
     dark_frames_needed,
     dark_sequence,
     mean_per_pattern,
     std_per_pattern,
 )
-from controller.firmware.pipeline import BlockDSP, BlockOutput, TruthTable
-from controller.firmware.ring import RingBuffer, RingOverflow
-from controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
-from controller.firmware.segment import (
+from dmdbench.controller.firmware.pipeline import BlockDSP, BlockOutput, TruthTable
+from dmdbench.controller.firmware.ring import RingBuffer, RingOverflow
+from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
+from dmdbench.controller.firmware.segment import (
     SAMPLE_FIELDS,
     SLOT_FIELDS,
     segment_per_slot,
     segment_sampled,
 )
-from controller.firmware.states import (
+from dmdbench.controller.firmware.states import (
     ControllerFault,
     Fault,
     FaultCause,
     State,
     StateMachine,
 )
-from controller.firmware.triples import TripleAssembler
-from controller.plausibility import SceneLight
-from sequences.measure import field_light
+from dmdbench.controller.firmware.triples import TripleAssembler
+from dmdbench.controller.plausibility import SceneLight
+from dmdbench.sequences.measure import field_light
 
 
 @dataclass(frozen=True)

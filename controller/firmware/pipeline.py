@@ -24,10 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from contracts.geometry import GRID_N
-from contracts.timeline import Clock, overlap_weights, time_average
-from controller.dsp import (
+from dmdbench.contracts.geometry import GRID_N
+from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
+from dmdbench.controller.dsp import (
     DualGain,
     StreamingMedian,
     central_from_origin,
@@ -37,9 +36,9 @@ from controller.dsp import (
     second_moments,
     triple_centroids,
 )
-from controller.firmware.schedule import SlotSchedule
-from controller.firmware.triples import Triples
-from controller.plausibility import SceneLight, fringe_reasons, reasons
+from dmdbench.controller.firmware.schedule import SlotSchedule
+from dmdbench.controller.firmware.triples import Triples
+from dmdbench.controller.plausibility import SceneLight, fringe_reasons, reasons
 
 
 @dataclass

@@ -46,8 +46,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from contracts.checks import check_int
+from dmdbench.contracts.checks import check_int
 
 MAX_PPM = 10_000.0
 """The plausibility bound on the observed pattern clock: ±1 % of the configured period."""

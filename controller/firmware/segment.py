@@ -21,8 +21,7 @@ samples it used; no per-sample Python loop.
 from __future__ import annotations
 
 import numpy as np
-
-from contracts.ports import MARK_FIRST, MARK_SLOT
+from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT
 
 SLOT_FIELDS = {"t_ns": np.int64, "value": np.float64, "saturated": np.bool_,
                "first": np.bool_, "ok": np.bool_, "end_ns": np.int64, "value_off": np.float64}

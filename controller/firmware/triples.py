@@ -25,8 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from controller.firmware.schedule import SlotSchedule
+from dmdbench.controller.firmware.schedule import SlotSchedule
 
 
 @dataclass

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "backend", None) != "numpy":
         return _main(args)
-    from sequences import raster
+    from dmdbench.sequences import raster
 
     was = raster.use_device(False)  # the scene's truth and G on the host too: no OpenCL at all
     try:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
+from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
 
 DEFAULT_SEQUENCE = "fig5"
 DEFAULT_HARDWARE = "emulated://"
@@ -162,7 +162,7 @@ def median_options(args) -> dict:
 
 def span_us(text: str) -> float:
     """``--median-us``: a span >= 0 µs, a whole number of ns."""
-    from contracts.units import us_to_ns
+    from dmdbench.contracts.units import us_to_ns
 
     try:
         return us_to_ns(float(text), "--median-us", zero=True) / 1000
@@ -184,7 +184,7 @@ def add_gate_delay(parser, *, several: bool = False) -> None:
 
 def gate_us(text: str) -> float:
     """A gate delay >= 0 µs, a whole number of ns."""
-    from contracts.units import us_to_ns
+    from dmdbench.contracts.units import us_to_ns
 
     try:
         return us_to_ns(float(text), "--gate-delay-us", zero=True) / 1000
@@ -195,7 +195,7 @@ def gate_us(text: str) -> float:
 def add_config(parser) -> None:
     """``--config NAME_OR_FILE`` (bench config preset or TOML; default ideal) and ``--seed N``:
     the emulated bench's physics. The sub-command loads it once with ``bench_config``."""
-    from bench.config import list_configs
+    from dmdbench.bench.config import list_configs
 
     parser.add_argument("--config", default=DEFAULT_CONFIG, metavar="NAME_OR_FILE",
                         help=f"bench config: a preset ({', '.join(list_configs())}) or a TOML "
@@ -246,7 +246,7 @@ def add_json(parser, help: str) -> None:
 def bench_config(args):
     """The BenchConfig of ``--config``, loaded once here at the edge; the workflows get the
     object."""
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
 
     return load_config(args.config)
 
@@ -266,7 +266,7 @@ def run_settings(args):
     """The controller's settings the options give, as one RunSettings (controller.settings):
     the same object ``dmdbench.run(..., settings=...)`` takes, so a command and a notebook with
     the same words give the same run. Options a command does not have take the defaults."""
-    from controller.settings import RunSettings
+    from dmdbench.controller.settings import RunSettings
 
     given = {k: v for k, v in vars(args).items()
              if k in RunSettings.__dataclass_fields__ and v is not None}
@@ -292,7 +292,7 @@ def add_strategy(parser, *, several: bool = False) -> None:
 
 def strategy(text: str) -> str:
     """One pattern strategy, checked."""
-    from contracts.patterns.strategies import check_strategy
+    from dmdbench.contracts.patterns.strategies import check_strategy
 
     try:
         return check_strategy(text)

@@ -18,10 +18,10 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from contracts.files import claim_outputs
     from dmdbench import progress
-    from sequences.preview import write_preview
-    from sequences.sequence_file import load_sequence, write_sequence
+    from dmdbench.contracts.files import claim_outputs
+    from dmdbench.sequences.preview import write_preview
+    from dmdbench.sequences.sequence_file import load_sequence, write_sequence
 
     # both outputs claimed (and their folders proven writable) before either is written
     with claim_outputs([args.output, args.preview], args.force), \

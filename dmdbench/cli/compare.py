@@ -37,6 +37,7 @@ def main(args) -> int:
         return main_methods(args, strategies)
     from dmdbench import progress
     from dmdbench.output_files import to_json
+    from dmdbench.sequences.sequence_file import load_sequence
     from dmdbench.workflows.compare import (
         compare,
         format_table,
@@ -44,7 +45,6 @@ def main(args) -> int:
         preflight,
         run_file_name,
     )
-    from sequences.sequence_file import load_sequence
 
     preflight(args.output, args.pattern_time_us, args.force, args.strategy)
     config = arguments.bench_config(args)
@@ -99,13 +99,13 @@ def main_methods(args, strategies) -> int:
     (dmdbench.workflows.compare.compare_methods): the table of methods, the files."""
     from dmdbench import progress
     from dmdbench.output_files import to_json
+    from dmdbench.sequences.sequence_file import load_sequence
     from dmdbench.workflows.compare import (
         compare_methods,
         format_methods_table,
         methods_output_paths,
         methods_preflight,
     )
-    from sequences.sequence_file import load_sequence
 
     methods_preflight(args.output, strategies, args.pattern_time_us, args.force)
     config = arguments.bench_config(args)

@@ -61,7 +61,7 @@ def _offset(text: str) -> tuple[float, float]:
 
 def frame_period_ns(args) -> int:
     """--frame-period-us as whole ns, else 1/--source-fps (which must be whole ns), else 45 µs."""
-    from contracts.units import us_to_ns
+    from dmdbench.contracts.units import us_to_ns
 
     if args.frame_period_us is not None:
         return us_to_ns(args.frame_period_us, "--frame-period-us")
@@ -74,11 +74,11 @@ def frame_period_ns(args) -> int:
 
 
 def main(args) -> int:
-    from contracts.files import claim_outputs
     from dmdbench import progress
-    from sequences.preview import write_preview
-    from sequences.recordings import Placement, import_sequence
-    from sequences.sequence_file import read_sequence
+    from dmdbench.contracts.files import claim_outputs
+    from dmdbench.sequences.preview import write_preview
+    from dmdbench.sequences.recordings import Placement, import_sequence
+    from dmdbench.sequences.sequence_file import read_sequence
 
     period_ns = frame_period_ns(args)
     placement = Placement(args.fit, args.scale, args.offset_px, args.invert)

@@ -13,8 +13,8 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from bench.pattern_dmd import export_patterns
-    from contracts.patterns import moment_patterns
+    from dmdbench.bench.pattern_dmd import export_patterns
+    from dmdbench.contracts.patterns import moment_patterns
 
     for path in export_patterns(moment_patterns(), args.output, force=args.force):
         print(path)

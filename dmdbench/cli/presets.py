@@ -28,7 +28,7 @@ def preset_descriptions() -> dict[str, str]:
     TOML's leading comment}, in name order."""
     import tomllib
 
-    from sequences.sequence_file import PRESETS_DIR, list_presets
+    from dmdbench.sequences.sequence_file import PRESETS_DIR, list_presets
 
     out = {}
     for name in list_presets():

@@ -43,20 +43,20 @@ def main(args) -> int:
     no binary DMD can show) runs on the emulator's ideal DMD only; ``bitplanes:k`` shows S2
     and S3 as k binary planes held for binary-weighted times (``--pattern-time-us`` is then
     the plane time)."""
-    from contracts.files import claim_outputs
+    from dmdbench.contracts.files import claim_outputs
 
     with claim_outputs([args.output], args.force):  # a second writer of it: refused now
         return _run(args)
 
 
 def _run(args) -> int:
-    from contracts.patterns.bitplanes import check_plane_time
-    from contracts.ports import HardwareError
-    from contracts.units import us_to_ns
-    from controller.firmware import ControllerFault
     from dmdbench import progress
+    from dmdbench.contracts.patterns.bitplanes import check_plane_time
+    from dmdbench.contracts.ports import HardwareError
+    from dmdbench.contracts.units import us_to_ns
+    from dmdbench.controller.firmware import ControllerFault
+    from dmdbench.sequences.sequence_file import load_sequence
     from dmdbench.workflows.run import emulated_spec, run_with_controller, settings_options
-    from sequences.sequence_file import load_sequence
 
     check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
     if args.encoding == "grey":
@@ -139,7 +139,7 @@ def encoding_name(text: str) -> str:
     """``--encoding``: one encoding name, checked (contracts.patterns.bitplanes)."""
     import argparse
 
-    from contracts.patterns.bitplanes import parse_encoding
+    from dmdbench.contracts.patterns.bitplanes import parse_encoding
 
     try:
         parse_encoding(text)
@@ -157,6 +157,6 @@ def _check_grey(args) -> None:
 
 def _check_strategy_encoding(args) -> None:
     """``--strategy moments2|complementary`` are shown dithered or grey (one plane each)."""
-    from contracts.patterns.strategies import encoding_name
+    from dmdbench.contracts.patterns.strategies import encoding_name
 
     encoding_name(args.strategy, args.encoding)

@@ -18,9 +18,9 @@ def add_parser(sub) -> None:
 
 
 def repack(args) -> int:
-    from contracts.files import claim_outputs
     from dmdbench import progress
-    from sequences.sequence_file import repack_sequence
+    from dmdbench.contracts.files import claim_outputs
+    from dmdbench.sequences.sequence_file import repack_sequence
 
     with claim_outputs([args.output], args.force), \
             progress.bar(None, "repack", "frame") as bar:

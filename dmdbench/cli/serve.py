@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    from bench.serve import serve_forever
+    from dmdbench.bench.serve import serve_forever
 
     try:
         config = arguments.bench_config(args)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from contracts.limits import MAX_SCHEDULER_CONNECT_S, SCHEDULER_CONNECT_S
 from dmdbench.cli import arguments
+from dmdbench.contracts.limits import MAX_SCHEDULER_CONNECT_S, SCHEDULER_CONNECT_S
 
 
 def add_parser(sub) -> None:
@@ -39,7 +39,7 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Check the scheduler's address, load the spec and its bench configs (once, here), run
     the sweep (it claims the folder), print the summary."""
-    from bench.config import load_config
+    from dmdbench.bench.config import load_config
     from dmdbench.scheduler import scheduler_address
     from dmdbench.workflows.sweep import (
         format_summary,

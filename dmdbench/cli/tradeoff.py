@@ -6,8 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
-from contracts.limits import DEFAULT_MEDIAN
 from dmdbench.cli import arguments
+from dmdbench.contracts.limits import DEFAULT_MEDIAN
 from dmdbench.workflows.tradeoff import (
     DEFAULT_ENCODINGS,
     DEFAULT_OUTPUT,
@@ -63,7 +63,7 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Run the sweep, write tradeoff.json and tradeoff.png, print the best points."""
-    from contracts.files import claim_folder, claim_outputs
+    from dmdbench.contracts.files import claim_folder, claim_outputs
     from dmdbench.workflows.tradeoff import OUTPUT_NAMES, preflight
 
     out = Path(args.output)
@@ -73,11 +73,11 @@ def main(args) -> int:
 
 
 def _sweep_and_write(args, out) -> int:
-    from bench.config import load_config
     from dmdbench import progress
+    from dmdbench.bench.config import load_config
     from dmdbench.output_files import to_json
+    from dmdbench.sequences.sequence_file import load_sequence
     from dmdbench.workflows.tradeoff import format_report, sweep, sweep_points, write_outputs
-    from sequences.sequence_file import load_sequence
 
     config = arguments.bench_config(args)
     fidelity_config = (None if not args.fidelity or args.fidelity_config.lower() == "none"
@@ -108,7 +108,7 @@ def _sweep_and_write(args, out) -> int:
 
 def encodings(text: str) -> tuple[str, ...]:
     """``--encodings``: comma-separated encoding names, each checked."""
-    from contracts.patterns.bitplanes import parse_encoding
+    from dmdbench.contracts.patterns.bitplanes import parse_encoding
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     try:

@@ -28,14 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from contracts.files import (
+from dmdbench.contracts.files import (
     claim_folder,
     claim_outputs,
     refuse_busy_folder,
     refuse_existing,
     refuse_non_folder,
 )
-from contracts.limits import DEFAULT_MEDIAN_SPAN_US
+from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US
 from dmdbench.metrics import figure_text, is_figure
 from dmdbench.output_files import json_safe, write_json
 
@@ -64,7 +64,7 @@ def runner_options(hardware: str = "emulated://", config=None, settings=None,
     """(run function, its keyword options): ``dmdbench.workflows.run.run_with_controller``, the
     firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
     the controller's ``settings`` (a RunSettings; None: the defaults)."""
-    from controller.settings import RunSettings
+    from dmdbench.controller.settings import RunSettings
     from dmdbench.workflows.run import (  # numpy, scipy, the bench: not for --help
         run_with_controller,
         settings_options,
@@ -123,14 +123,14 @@ def prepare(sequence, hardware: str = "emulated://", config=None,
     Real instruments: the patterns only."""
     import time
 
-    from contracts.patterns.strategies import as_encoding, strategy_encoding
+    from dmdbench.contracts.patterns.strategies import as_encoding, strategy_encoding
 
     t0 = time.perf_counter()
     enc = (strategy_encoding(strategy, "dithered") if strategy != "moments1"
            else as_encoding(None, "dithered"))
     out = {"patterns_s": time.perf_counter() - t0}
     if isinstance(hardware, str) and hardware.startswith("emulated://"):
-        from bench.emulator import EmulatedBench
+        from dmdbench.bench.emulator import EmulatedBench
         from dmdbench.hardware import parse_hardware_spec
 
         url = parse_hardware_spec(hardware)["detector"]
@@ -180,7 +180,7 @@ def draw_orientation(sequence, results, path) -> Path:
     its colour (figures.rate_colors of all the runs, as in the other pictures)."""
     import math
 
-    from controller.dsp import orientation_of
+    from dmdbench.controller.dsp import orientation_of
     from dmdbench.figures import orientation_figure, rate_colors, save_png
 
     second = getattr(sequence, "truth_second_moments", None)
@@ -210,7 +210,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     orientation.png (the angle against time, next to the truth). The one-time costs are paid
     first and reported apart (``prepare``, ``setup_s``). ``progress``: called with the slots
     of every block of every rate (run_with_controller)."""
-    from controller.settings import RunSettings
+    from dmdbench.controller.settings import RunSettings
 
     settings = settings or RunSettings()
     strategy = settings.strategy
@@ -304,8 +304,8 @@ def _check_config_times(config, pattern_times_us) -> None:
     after the runs before it were written."""
     if config is None or isinstance(config, str):
         return
-    from bench.config import check_run_timing
-    from contracts.units import us_to_ns
+    from dmdbench.bench.config import check_run_timing
+    from dmdbench.contracts.units import us_to_ns
 
     for t in pattern_times_us:
         check_run_timing(config, us_to_ns(t, "--pattern-time-us"))
@@ -338,8 +338,8 @@ def filter_line(report: dict) -> str:
 
 
 def _check_times(pattern_times_us) -> None:
-    from contracts.patterns.bitplanes import check_plane_time
-    from contracts.units import us_to_ns
+    from dmdbench.contracts.patterns.bitplanes import check_plane_time
+    from dmdbench.contracts.units import us_to_ns
 
     if not len(pattern_times_us):
         raise ValueError("--pattern-time-us: give at least one pattern time")
@@ -368,7 +368,7 @@ def methods_output_paths(out, strategies, pattern_times_us) -> list[Path]:
 
 def check_strategies(strategies) -> tuple[str, ...]:
     """The strategies of a comparison of methods, each checked, none repeated."""
-    from contracts.patterns.strategies import check_strategy
+    from dmdbench.contracts.patterns.strategies import check_strategy
 
     names = tuple(check_strategy(s) for s in strategies)
     if not names:
@@ -425,8 +425,8 @@ def compare_methods(sequence, strategies, pattern_times_us=DEFAULT_PATTERN_TIMES
     run ``dmdbench run --strategy S`` makes. Writes run_<S>_<T>us.h5 per run, summary.json
     (``methods``: one row per run; ``runs``: each run's full summary) and methods.png (error
     against centroid rate, one mark per method); returns the summary."""
-    from contracts.patterns.strategies import encoding_name, plan_for
-    from controller.settings import RunSettings
+    from dmdbench.contracts.patterns.strategies import encoding_name, plan_for
+    from dmdbench.controller.settings import RunSettings
 
     settings = settings or RunSettings()
     strategies = check_strategies(strategies)

@@ -34,15 +34,15 @@ import time
 
 import numpy as np
 
-from bench.compute import InnerProducts
-from bench.instruments.world import EmulatedWorld
-from contracts.patterns.bitplanes import (
+from dmdbench import DEFAULT_MEDIAN
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.bench.instruments.world import EmulatedWorld
+from dmdbench.contracts.patterns.bitplanes import (
     PlaneEncoding,
     encoding_for,
     plane_time_ns,
     single_plane_encoding,
 )
-from dmdbench import DEFAULT_MEDIAN
 from dmdbench.hardware import open_hardware
 from dmdbench.metrics import figure_text
 from dmdbench.workflows.run import run_with_controller
@@ -221,8 +221,8 @@ def effects_report(sequence, config, pattern_times_us=DEFAULT_TIMES_US, *,
 
     Returns ``{"config", "reference", "variants": [{name, what, wall_s, runs: [...]}],
     "not_planned": [...]}``; each run has rmse_px, delta_rmse_px, centroid_change_px."""
-    from bench.config import given_config
-    from bench.effects import plan
+    from dmdbench.bench.config import given_config
+    from dmdbench.bench.effects import plan
 
     cfg = given_config(config)
     planned = plan(sequence, cfg)

@@ -8,7 +8,7 @@ def plan_report(scene, config, seed: int | None = None) -> dict:
     """``{"stages": [{"name", "reason"}], "skipped": [{"name", "why"}]}`` for ``scene`` (a
     preset name, scene .toml or sequence .h5) under the BenchConfig ``config``; the random
     stages' reasons name the seed (None: not given, runs use 0)."""
-    from bench.effects import RANDOM_STAGES, plan
+    from dmdbench.bench.effects import RANDOM_STAGES, plan
 
     report = plan(scene, config).to_dict()
     note = "no --seed given: runs use seed 0" if seed is None else f"seed {seed}"

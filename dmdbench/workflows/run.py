@@ -17,17 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.config import check_run_timing, given_config
-from contracts.patterns import PatternSet, moment_patterns
-from contracts.patterns.bitplanes import PlaneEncoding
-from contracts.patterns.strategies import as_encoding, strategy_encoding
-from contracts.units import us_to_ns
-from controller.firmware import Controller
-from controller.firmware.pipeline import SECOND_ORDER_STREAMS
-from controller.run_file import RunWriter
-from controller.settings import RunSettings
 from dmdbench import DEFAULT_MEDIAN
+from dmdbench.bench.config import check_run_timing, given_config
 from dmdbench.config_text import to_toml
+from dmdbench.contracts.patterns import PatternSet, moment_patterns
+from dmdbench.contracts.patterns.bitplanes import PlaneEncoding
+from dmdbench.contracts.patterns.strategies import as_encoding, strategy_encoding
+from dmdbench.contracts.units import us_to_ns
+from dmdbench.controller.firmware import Controller
+from dmdbench.controller.firmware.pipeline import SECOND_ORDER_STREAMS
+from dmdbench.controller.run_file import RunWriter
+from dmdbench.controller.settings import RunSettings
 from dmdbench.corrections import corrections_table, dark_level_of_config, resolve_tau_ns
 from dmdbench.metrics import truth_outside_field
 from dmdbench.results import Block, TrackingStreams, filter_of, run_errors
@@ -65,7 +65,7 @@ class RunResult(TrackingStreams):
     def invalid_reasons(self) -> dict[str, int]:
         """{reason name: passes} of the invalid centroids (controller.plausibility), most
         frequent first."""
-        from controller.plausibility import REASONS
+        from dmdbench.controller.plausibility import REASONS
 
         codes = np.zeros(0, np.uint8) if self.reason is None else self.reason
         counts = np.bincount(codes, minlength=len(REASONS))
@@ -258,7 +258,7 @@ def bench_config_of(config_toml: str):
     """The BenchConfig a run file's /config recorded (None when it records none)."""
     import tomllib
 
-    from bench.config import parse_config
+    from dmdbench.bench.config import parse_config
 
     recorded = tomllib.loads(config_toml).get("bench")
     if not recorded:
@@ -388,7 +388,7 @@ def _compute_device(hw) -> str:
         return "n/a"
     if backend != "opencl":
         return str(backend)
-    from bench.compute import opencl_device_info
+    from dmdbench.bench.compute import opencl_device_info
 
     info = opencl_device_info()
     return f"{info['platform']} / {info['device']}"

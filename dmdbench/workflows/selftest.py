@@ -23,10 +23,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from contracts.ports import pattern_crc
-from contracts.protocol.client import identity_kind, protocol_version
-from contracts.protocol.spec import PROTOCOL_VERSION
-from controller.firmware import Controller
+from dmdbench.contracts.ports import pattern_crc
+from dmdbench.contracts.protocol.client import identity_kind, protocol_version
+from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
+from dmdbench.controller.firmware import Controller
 
 KINDS = ("projector", "pattern_dmd", "detector")
 SCENE = "static-disk"
@@ -50,7 +50,7 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
                  controller_options: dict | None = None) -> list[Check]:
     """Every check against ``hardware`` (a spec for ``controller.drivers.open_hardware`` or a
     hardware object); never raises for a failing device, only reports it."""
-    from controller.drivers.vendor import MissingDriverLibrary
+    from dmdbench.controller.drivers.vendor import MissingDriverLibrary
 
     try:
         hw, owned = _open(hardware)
@@ -59,7 +59,7 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
     except Exception as exc:  # a bad spec, a missing port: the first (and only) row says so
         return [Check("open hardware", False, f"{type(exc).__name__}: {exc}")]
     try:
-        from contracts.patterns import moment_patterns
+        from dmdbench.contracts.patterns import moment_patterns
 
         patterns = patterns or moment_patterns()
         checks = [_checked(f"identify {kind}", lambda k=kind: _identity(hw, k)) for kind in KINDS]
@@ -189,7 +189,7 @@ def _scene_checks(hw, sequence, patterns, tolerance_px, options) -> list[Check]:
 
 def known_scene(frames: int = SCENE_FRAMES):
     """The first ``frames`` frames of the static-disk preset (a disk at rest at (128.5, 128.5))."""
-    from sequences.sequence_file import Sequence, load_sequence
+    from dmdbench.sequences.sequence_file import Sequence, load_sequence
 
     full = load_sequence(SCENE)
     bbox = None if full.bbox is None else full.bbox[:frames]

@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contracts.files import (
+from dmdbench.contracts.files import (
     atomic_path,
     claim_folder,
     open_regular,
@@ -63,14 +63,14 @@ from contracts.files import (
     refuse_non_folder,
     write_bytes,
 )
-from contracts.limits import (
+from dmdbench.contracts.limits import (
     DEFAULT_MEDIAN,
     MAX_JOURNAL_LINE_BYTES,
     MAX_SCHEDULER_CONNECT_S,
     MAX_SWEEP_POINTS,
     SCHEDULER_CONNECT_S,
 )
-from contracts.strict_toml import Kind, Number, Table, TomlError, parse, read_text
+from dmdbench.contracts.strict_toml import Kind, Number, Table, TomlError, parse, read_text
 from dmdbench.output_files import json_safe, to_json, write_json
 
 FORMAT = "dmdbench.sweep"
@@ -156,8 +156,8 @@ def resolve_name(folder: Path, name: str, presets=None) -> str:
 
 def preset_names() -> frozenset[str]:
     """The names of the sequence and bench config presets."""
-    from bench.config import list_configs
-    from sequences.sequence_file import list_presets
+    from dmdbench.bench.config import list_configs
+    from dmdbench.sequences.sequence_file import list_presets
 
     return frozenset(list_presets()) | frozenset(list_configs())
 
@@ -217,7 +217,7 @@ def _length(table: Table, key: str) -> int:
 def _pattern_times(table: Table) -> tuple[float, ...]:
     """pattern_times_us, each a plane time the DMD can show; two that are the same whole ns
     are one time given twice."""
-    from contracts.patterns.bitplanes import plane_time_ns
+    from dmdbench.contracts.patterns.bitplanes import plane_time_ns
 
     times = _numbers(table, "pattern_times_us", SweepSpec.pattern_times_us, Number(gt=0),
                      unique=False)
@@ -249,8 +249,12 @@ def canonical_pattern(name: str) -> str:
     without blanks, in lower case, a strategy alone as the encoding that shows it (moments1 →
     dithered, moments2 → moments2+dithered), ``moments1+E`` as ``E``, ``bitplanes:04`` as
     ``bitplanes:4``."""
-    from contracts.patterns.bitplanes import parse_encoding
-    from contracts.patterns.strategies import encoding_name, pattern_name, split_encoding_name
+    from dmdbench.contracts.patterns.bitplanes import parse_encoding
+    from dmdbench.contracts.patterns.strategies import (
+        encoding_name,
+        pattern_name,
+        split_encoding_name,
+    )
 
     text = "".join(str(name).split()).lower()
     strategy, encoding = split_encoding_name(pattern_name(text))
@@ -324,7 +328,7 @@ def point_seed(params: dict) -> int:
 def _sequence(name_or_path: str):
     """A sequence rendered or loaded once per worker process (presets are cached by
     sequences.sequence_file too); its G products are cached with it by the bench."""
-    from sequences.sequence_file import load_sequence
+    from dmdbench.sequences.sequence_file import load_sequence
 
     return load_sequence(name_or_path)
 
@@ -332,7 +336,7 @@ def _sequence(name_or_path: str):
 @functools.lru_cache(maxsize=32)
 def _encoding(name: str):
     """The PlaneEncoding of a pattern choice: an encoding or a strategy (moments2, ...)."""
-    from contracts.patterns.strategies import pattern_name, plan_for
+    from dmdbench.contracts.patterns.strategies import pattern_name, plan_for
 
     return plan_for(pattern_name(name))
 
@@ -419,7 +423,7 @@ def tasks_for(spec: SweepSpec, configs: dict, backend: str = "opencl") -> list[d
     """One task per point: its parameters and key, where its sequence is (a worker loads it
     once), its bench config (``configs``: name -> BenchConfig loaded at the edge; ideal -> None)
     and the digests of both (``DIGESTS``)."""
-    from bench.config import given_config
+    from dmdbench.bench.config import given_config
 
     loaded, config_sha = {}, {}
     for name in spec.configs:
@@ -443,7 +447,7 @@ def task_key(task: dict) -> str:
 def sequence_digest(name_or_path: str) -> str:
     """The SHA-256 (hex) of what a sequence is made from: a preset's scene file, or the bytes
     of the scene .toml or sequence .h5 file (read as a regular file, never waited on)."""
-    from sequences.sequence_file import PRESETS_DIR, list_presets
+    from dmdbench.sequences.sequence_file import PRESETS_DIR, list_presets
 
     path = PRESETS_DIR / f"{name_or_path}.toml" if name_or_path in list_presets() \
         else Path(name_or_path)
@@ -668,7 +672,7 @@ def preflight(spec: SweepSpec, out, *, force: bool = False, resume: bool = False
 
 def check_sequences(spec: SweepSpec) -> None:
     """Refuse sequences that are neither a preset nor an existing file."""
-    from sequences.sequence_file import list_presets
+    from dmdbench.sequences.sequence_file import list_presets
 
     for i, name in enumerate(spec.sequences):
         if name not in list_presets() and not Path(spec.resolve(name)).is_file():

@@ -42,14 +42,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from contracts.files import refuse_busy_folder, refuse_existing, refuse_non_folder
-from contracts.patterns.bitplanes import plane_time_ns
+from dmdbench.contracts.files import refuse_busy_folder, refuse_existing, refuse_non_folder
+from dmdbench.contracts.patterns.bitplanes import plane_time_ns
 from dmdbench.metrics import MISSING as MISSING_MARK
 from dmdbench.metrics import figure_text, is_figure, missing_reason
 from dmdbench.output_files import to_json, write_json
 
 if TYPE_CHECKING:
-    from contracts.patterns.bitplanes import PlaneEncoding
+    from dmdbench.contracts.patterns.bitplanes import PlaneEncoding
 
 # The bench (bench.emulator, .pattern_dmd, .pmt, .timeline) and controller.dsp bring scipy and
 # pyopencl: imported where a sweep needs them, so that ``dmdbench --help`` stays quick.
@@ -80,7 +80,7 @@ class Point:
 def inner_for(sequence, encoding: PlaneEncoding, backend: str = "opencl") -> np.ndarray:
     """G (F, Q) of the sequence with every plane of ``encoding``, cached per sequence object
     (the dithered planes are the PatternSet's binary patterns, shared with every run of them)."""
-    from bench.emulator import EmulatedBench
+    from dmdbench.bench.emulator import EmulatedBench
 
     return EmulatedBench(sequence, encoding.planes, backend=backend).inner_products()
 
@@ -95,7 +95,7 @@ def flux_for(photons: float | None, inner: np.ndarray) -> float:
     lit = float(np.mean(inner[:, 0]))
     if not photons > 0 or lit <= 0:
         raise ValueError(f"photons must be > 0 and the sequence must be lit, got {photons}")
-    from bench.config import MAX_FLUX_PE_PER_MIRROR_US
+    from dmdbench.bench.config import MAX_FLUX_PE_PER_MIRROR_US
 
     flux = float(photons) / (lit * PHOTON_REFERENCE_NS)
     if flux * 1000 > MAX_FLUX_PE_PER_MIRROR_US:  # checked before any Poisson draw
@@ -137,7 +137,7 @@ def config_for(config, photons: float | None, inner: np.ndarray, packing: str):
     flux_us = config.light.flux_pe_per_mirror_us
     if photons is None or flux_us is None:
         return config
-    from bench.effects.pipeline import frame_full_level
+    from dmdbench.bench.effects.pipeline import frame_full_level
 
     lit = float(np.mean(inner[:, 0])) / frame_full_level(packing)
     if not photons > 0 or lit <= 0:
@@ -165,7 +165,7 @@ def config_photons(config, inner: np.ndarray, packing: str) -> float | None:
     flux_us = config.light.flux_pe_per_mirror_us
     if flux_us is None:
         return None
-    from bench.effects.pipeline import frame_full_level
+    from dmdbench.bench.effects.pipeline import frame_full_level
 
     lit = float(np.mean(inner[:, 0])) / frame_full_level(packing)
     return flux_us * config.light.collection_efficiency * lit * PHOTON_REFERENCE_NS / 1000
@@ -174,7 +174,7 @@ def config_photons(config, inner: np.ndarray, packing: str) -> float | None:
 def check_config_encodings(config, encodings) -> None:
     """A bench config (not ideal) runs encodings that show each plane once for one tick (its
     clock effects act on one uniform pattern clock): not bit-planes."""
-    from contracts.patterns.strategies import pattern_name, plan_for
+    from dmdbench.contracts.patterns.strategies import pattern_name, plan_for
 
     if config is None:
         return
@@ -194,8 +194,8 @@ def point_hardware(encoding: PlaneEncoding, point: Point, inner: np.ndarray, pac
     at the config's own flux (budget None) ``numpy.random.default_rng(seed)``, as ``dmdbench
     run`` and ``compare`` seed the same bench, so that every command reports the same figure
     for the same point."""
-    from bench.instruments.world import EmulatedWorld
-    from bench.pmt.stages import PhotonScaling, ShotNoise
+    from dmdbench.bench.instruments.world import EmulatedWorld
+    from dmdbench.bench.pmt.stages import PhotonScaling, ShotNoise
     from dmdbench.hardware import open_hardware
 
     rng = np.random.default_rng(seed) if point.photons is None else point_rng(seed, point)
@@ -264,7 +264,7 @@ def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, *, seed: int
     than the sequence or a gate as long as the slot): its coordinates, no centroid, every
     error figure missing with the reason beside it. Fits, best points, the crossover and the
     pictures leave it out; the table shows it as — and the reason."""
-    from contracts.patterns.strategies import strategy_of
+    from dmdbench.contracts.patterns.strategies import strategy_of
 
     t_ns = plane_time_ns(point.plane_time_us)
     gate_ns = round(point.gate_delay_us * 1000)
@@ -288,8 +288,8 @@ def safe_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarra
     """``run_point``, or the point's row with its reason (``unrun_point``) when the point is
     refused (a ValueError: a pass longer than the sequence, a gate as long as the slot, a
     budget the bench cannot take) or the controller faults: one point never ends a sweep."""
-    from contracts.ports import HardwareError
-    from controller.firmware import ControllerFault
+    from dmdbench.contracts.ports import HardwareError
+    from dmdbench.controller.firmware import ControllerFault
 
     try:
         return run_point(sequence, encoding, point, inner, seed=seed, config=config, **options)
@@ -344,7 +344,7 @@ def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
     None or ideal: the photon-budget detector above). ``corrections``: the controller's, for
     every point. ``progress`` gets a line per point, ``advance`` 1 per point (a bar's update,
     dmdbench.progress; sweep_points says how many)."""
-    from contracts.patterns.strategies import plan_for
+    from dmdbench.contracts.patterns.strategies import plan_for
 
     for t in plane_times_us or ():
         plane_time_ns(t)  # refuse bad times before any work
@@ -424,7 +424,7 @@ def grid_times(sequence, encoding: PlaneEncoding, plane_times_us=None) -> dict:
 
 def sweep_grid(sequence, plane_times_us, encoding_names) -> dict:
     """{encoding name: grid_times} for every encoding a sweep runs."""
-    from contracts.patterns.strategies import plan_for
+    from dmdbench.contracts.patterns.strategies import plan_for
 
     return {name: grid_times(sequence, plan_for(name), plane_times_us)
             for name in encoding_names}
@@ -433,7 +433,7 @@ def sweep_grid(sequence, plane_times_us, encoding_names) -> dict:
 def sweep_encodings(encodings, strategies=("moments1",)) -> list[str]:
     """The encoding names a sweep runs: every encoding for moments1, the single-plane ones
     (contracts.patterns.strategies.STRATEGY_ENCODINGS) for the other strategies."""
-    from contracts.patterns.strategies import STRATEGY_ENCODINGS, encoding_name
+    from dmdbench.contracts.patterns.strategies import STRATEGY_ENCODINGS, encoding_name
 
     return [encoding_name(s, e) for s in strategies for e in encodings
             if s == "moments1" or e in STRATEGY_ENCODINGS]
@@ -453,7 +453,7 @@ def sweep_points(plane_times_us, encodings, photons, strategies=("moments1",),
 
 def _non_ideal(config):
     """The BenchConfig, or None for None and ``ideal`` (the plain photon-budget path)."""
-    from bench.config import given_config
+    from dmdbench.bench.config import given_config
 
     cfg = given_config(config)
     return None if cfg is None or cfg.is_ideal else cfg

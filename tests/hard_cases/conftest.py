@@ -16,12 +16,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts
-from contracts import geometry as geo
-from contracts.patterns import moment_patterns
-from controller.dsp import triple_centroids
-from sequences import Sequence, measure, parse_scene, render
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.controller.dsp import triple_centroids
+from dmdbench.sequences import Sequence, measure, parse_scene, render
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -114,8 +113,7 @@ def run_python(code_or_args, *, timeout=120, **kw) -> subprocess.CompletedProces
 
 CLI_WAITING = textwrap.dedent("""
     import sys, time
-    import controller.run_file as run_file
-
+    import dmdbench.controller.run_file as run_file
     append = run_file.RunWriter.append
 
     def append_then_wait(self, **blocks):  # report the first flushed block, then give a signal

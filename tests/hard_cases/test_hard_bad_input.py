@@ -10,11 +10,11 @@ import shutil
 import h5py
 import numpy as np
 import pytest
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences import SceneError, load_scene, load_sequence, read_sequence, write_sequence
+from dmdbench.sequences.sequence_file import SequenceFileError
 
-from controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.cli import main as cli
-from sequences import SceneError, load_scene, load_sequence, read_sequence, write_sequence
-from sequences.sequence_file import SequenceFileError
 
 GOOD = """\
 [sequence]
@@ -120,7 +120,7 @@ def test_scene_errors_name_the_file_the_field_and_what_is_allowed(tmp_path, what
 
 
 def test_a_binary_scene_too_dim_to_light_a_mirror():
-    from sequences import parse_scene
+    from dmdbench.sequences import parse_scene
 
     text = scene_text('encoding = "uint8"', 'encoding = "binary"').replace(
         "brightness = 1.0", "brightness = 0.3")
@@ -143,7 +143,7 @@ def test_a_missing_scene_file(tmp_path):
      "period_us = 900\ndirection_deg = 0\nphase_deg = 90", "objects[0].vibration"),
 ])
 def test_a_path_that_overflows_is_refused_when_rendering(path_text, field):
-    from sequences import parse_scene, render
+    from dmdbench.sequences import parse_scene, render
 
     text = GOOD.split("[objects.trajectory]")[0] + "[objects.trajectory]\n" + path_text + "\n"
     scene = parse_scene(text, "over.toml")
@@ -154,7 +154,7 @@ def test_a_path_that_overflows_is_refused_when_rendering(path_text, field):
 
 
 def test_random_walk_bounds_are_optional():
-    from sequences import parse_scene, render
+    from dmdbench.sequences import parse_scene, render
 
     text = GOOD.split("[objects.trajectory]")[0] + (
         '[objects.trajectory]\nkind = "random_walk"\nstart_px = [128, 128]\n'
@@ -178,7 +178,8 @@ def test_cli_author_bad_toml_exits_2_with_one_line(hc, tmp_path):
     debug = hc.run_python(["-m", "dmdbench.cli", "--debug", "author", str(bad), "-o",
                            str(out)])
     assert debug.returncode != 0 and debug.stderr.startswith("Traceback")
-    assert debug.stderr.rstrip().splitlines()[-1].startswith("sequences.fields.SceneError: ")
+    last = debug.stderr.rstrip().splitlines()[-1]
+    assert last.startswith("dmdbench.sequences.fields.SceneError: ")
 
 
 def one_error_line(capsys, command) -> str:

@@ -8,8 +8,8 @@ with ``--config bad.toml``) exit status 2, one line, no traceback unless ``--deb
 from __future__ import annotations
 
 import pytest
+from dmdbench.bench.config import ConfigError, load_config, parse_config
 
-from bench.config import ConfigError, load_config, parse_config
 from dmdbench.cli import main as cli
 
 HUGE = "1" + "0" * 400  # an integer beyond any float
@@ -144,7 +144,8 @@ def test_cli_plan_and_run_exit_2_with_one_line(hc, tmp_path, bad):
     debug = hc.run_python(["-m", "dmdbench.cli", "--debug", "plan", "static-disk",
                            "--config", str(bad)])
     assert debug.returncode == 1 and debug.stderr.startswith("Traceback")
-    assert debug.stderr.rstrip().splitlines()[-1] == f"bench.config.ConfigError: {bad}: {EXPECTED}"
+    last = debug.stderr.rstrip().splitlines()[-1]
+    assert last == f"dmdbench.bench.config.ConfigError: {bad}: {EXPECTED}"
 
 
 @pytest.mark.parametrize("command", ["plan", "run", "compare", "tradeoff", "serve"])
@@ -183,7 +184,7 @@ def test_cli_names_a_missing_config_and_the_presets(capsys, tmp_path):
     ("frames = 3", "frames = 1" + "0" * 5000, "<toml>", "not valid TOML"),
 ])
 def test_scene_integers_beyond_a_float_are_refused_by_name(tmp_path, old, new, field, words):
-    from sequences import SceneError, load_scene
+    from dmdbench.sequences import SceneError, load_scene
 
     text = ('[sequence]\nframes = 3\n[[objects]]\nshape = "disk"\nradius_px = 10\n'
             '[objects.trajectory]\nkind = "static"\nposition_px = [128, 128]\n')

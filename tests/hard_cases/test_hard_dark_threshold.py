@@ -11,13 +11,13 @@ import tomllib
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.controller.firmware.background import dark_sequence
+from dmdbench.controller.plausibility import NO_LIGHT, OUTSIDE_FIELD
+from dmdbench.controller.run_file import read_run
+from dmdbench.sequences import load_sequence
 
-from bench.config import load_config
-from controller.firmware.background import dark_sequence
-from controller.plausibility import NO_LIGHT, OUTSIDE_FIELD
-from controller.run_file import read_run
 from dmdbench.workflows.run import run_with_controller
-from sequences import load_sequence
 
 NUMPY = "emulated://?backend=numpy"
 

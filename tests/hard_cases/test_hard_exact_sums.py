@@ -16,9 +16,8 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-
-from bench.compute import InnerProducts
-from contracts import geometry as geo
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.contracts import geometry as geo
 
 F32_EXACT = 2**24
 H, W = geo.DMD_ROWS, geo.DMD_COLS

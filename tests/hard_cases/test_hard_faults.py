@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 import pytest
+from dmdbench.bench.serve import serve
+from dmdbench.controller.firmware import ControllerFault, FaultCause
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences import load_sequence
 
-from bench.serve import serve
-from controller.firmware import ControllerFault, FaultCause
-from controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.workflows.run import run_with_controller
-from sequences import load_sequence
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several
 
@@ -119,8 +119,7 @@ def test_the_cli_reports_a_disconnect_in_one_line_and_exit_1(monkeypatch, tmp_pa
     out = tmp_path / "run.h5"
     with serve("pty", backend="numpy") as bench:
         _count_appends(monkeypatch, 1, bench.links["detector"].stop)
-        import controller.firmware.controller as firmware
-
+        import dmdbench.controller.firmware.controller as firmware
         init = firmware.Controller.__init__
         monkeypatch.setattr(firmware.Controller, "__init__", lambda self, hw, **kw: init(
             self, hw, **{**kw, "block_samples": BLOCK_SAMPLES}))
@@ -138,9 +137,8 @@ def test_the_cli_reports_a_disconnect_in_one_line_and_exit_1(monkeypatch, tmp_pa
 
 SMALL_BLOCKS = textwrap.dedent("""
     import sys, time
-    import controller.firmware.controller as firmware
-    import controller.run_file as run_file
-
+    import dmdbench.controller.firmware.controller as firmware
+    import dmdbench.controller.run_file as run_file
     init, append = firmware.Controller.__init__, run_file.RunWriter.append
 
     def small_blocks(self, hardware, **options):  # several blocks from a short scene

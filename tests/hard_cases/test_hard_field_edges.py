@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry as geo
 from scipy import ndimage
-
-from contracts import geometry as geo
 
 N = geo.GRID_N
 RECT = 'shape = "rectangle"\nwidth_px = {w!r}\nheight_px = {h!r}'

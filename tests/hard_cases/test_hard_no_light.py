@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.pmt import IdealPMT
+from dmdbench.bench.pmt.stages import PhotonScaling
+from dmdbench.controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD
+from dmdbench.controller.run_file import read_run
 
-from bench.pmt import IdealPMT
-from bench.pmt.stages import PhotonScaling
-from controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD
-from controller.run_file import read_run
 from dmdbench.hardware import open_hardware
 from dmdbench.workflows.run import run_with_controller
 from tests.oracle import direct_run

@@ -12,14 +12,14 @@ import textwrap
 
 import numpy as np
 import pytest
+from dmdbench.controller.run_file import RunWriter, read_run
 
-from controller.run_file import RunWriter, read_run
 from dmdbench.cli import main as cli
 
 WRITER = textwrap.dedent("""
     import sys, time
     import numpy as np
-    from controller.run_file import RunWriter
+    from dmdbench.controller.run_file import RunWriter
 
     def blocks(w):
         for i in range(10_000):  # block i: 3·(i + 1) slots of value i, i + 1 centroids
@@ -143,7 +143,7 @@ def test_outputs_are_never_overwritten_without_force(tmp_path, capsys, command):
     if command == "run":
         assert read_run(out).status == "complete"
     else:
-        from sequences import read_sequence
+        from dmdbench.sequences import read_sequence
 
         assert len(read_sequence(out)) == 300
     assert [p.name for p in tmp_path.iterdir()] == ["out.h5"]  # no temporary left over

@@ -22,16 +22,16 @@ import functools
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.bench.pmt import IdealPMT
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.dsp import triple_centroids
+from dmdbench.controller.run_file import read_run
+from dmdbench.sequences import Sequence
 
 import tests.oracle as oracle_module
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from bench.pmt import IdealPMT
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
-from controller.dsp import triple_centroids
-from controller.run_file import read_run
-from sequences import Sequence
 from tests.oracle import direct_run
 
 BUDGETS = (1e-2, 1.0, 1e2, 1e4, 1e6, 1e8, 1e10, 1e12)

@@ -12,11 +12,10 @@
 from __future__ import annotations
 
 import numpy as np
+from dmdbench.bench.compute import InnerProducts
+from dmdbench.contracts import geometry as geo
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from bench.compute import InnerProducts
-from contracts import geometry as geo
 
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow,

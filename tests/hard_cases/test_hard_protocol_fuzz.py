@@ -28,17 +28,14 @@ import struct
 import time
 import zlib
 
+import dmdbench.bench.scene_projector.projector as world_module
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-import bench.scene_projector.projector as world_module
-from bench.instruments.emulated import emulated_devices
-from bench.instruments.world import EmulatedWorld
-from bench.serve.endpoint import Endpoint
-from contracts.ports import HardwareError, SampleBlock
-from contracts.protocol import (
+from dmdbench.bench.instruments.emulated import emulated_devices
+from dmdbench.bench.instruments.world import EmulatedWorld
+from dmdbench.bench.serve.endpoint import Endpoint
+from dmdbench.contracts.ports import HardwareError, SampleBlock
+from dmdbench.contracts.protocol import (
     MAX_BLOCK_BYTES,
     MAX_LINE_BYTES,
     Block,
@@ -58,6 +55,8 @@ from contracts.protocol import (
     parse_reply,
     unpack_samples,
 )
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 FAST_INPUTS = 100_000
 SLOW_INPUTS = 1_000_000
@@ -555,7 +554,7 @@ def test_an_over_long_or_refused_line_is_one_unit_whatever_the_reads(endpoints, 
     """issue 16: a line over MAX_LINE_BYTES, or one whose block header is refused, is
     discarded through its terminator however many reads it spans, with one error; the next
     line is answered."""
-    from contracts.protocol import MAX_LINE_BYTES
+    from dmdbench.contracts.protocol import MAX_LINE_BYTES
 
     projector = endpoints[0]
     _errors(projector)

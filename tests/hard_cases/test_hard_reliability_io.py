@@ -22,18 +22,24 @@ import threading
 import h5py
 import numpy as np
 import pytest
+from dmdbench.bench.instruments.world import Faults
+from dmdbench.bench.serve import serve
+from dmdbench.contracts.files import (
+    OutputBusy,
+    OutputClaim,
+    atomic_path,
+    refuse_existing,
+    write_bytes,
+)
+from dmdbench.contracts.limits import MAX_RUN_SAMPLES, MAX_TRAJECTORY_STEPS
+from dmdbench.contracts.ports import HardwareError
+from dmdbench.controller.firmware import ControllerFault
+from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.sequences import load_sequence
 
-from bench.instruments.world import Faults
-from bench.serve import serve
-from contracts.files import OutputBusy, OutputClaim, atomic_path, refuse_existing, write_bytes
-from contracts.limits import MAX_RUN_SAMPLES, MAX_TRAJECTORY_STEPS
-from contracts.ports import HardwareError
-from controller.firmware import ControllerFault
-from controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
 from dmdbench.workflows.run import run_with_controller
-from sequences import load_sequence
 
 RUN = ["run", "--sequence", "static-disk", "--backend", "numpy", "--pattern-time-us", "45"]
 AUTHOR = ["author", "static-disk"]
@@ -147,7 +153,7 @@ def test_writers_of_one_path_at_once_exactly_one_wins(tmp_path, force):
 
 HOLDER = textwrap.dedent("""
     import sys
-    from contracts.files import claim_outputs
+    from dmdbench.contracts.files import claim_outputs
     with claim_outputs([sys.argv[1]], True):
         print("held", flush=True)
         sys.stdin.readline()
@@ -396,7 +402,7 @@ def test_inputs_that_are_not_regular_files_are_refused_without_waiting(hc, tmp_p
 def test_an_instrument_refuses_a_run_beyond_its_bound_and_stays_responsive():
     seq = load_sequence("static-disk")
     with serve("tcp", backend="numpy") as bench, open_hardware(bench.hardware_spec) as hw:
-        from contracts.patterns import moment_patterns
+        from dmdbench.contracts.patterns import moment_patterns
 
         hw.projector.load_sequence(seq)
         hw.pattern_dmd.load_patterns(moment_patterns().binary)
@@ -433,8 +439,7 @@ def reference(tmp_path_factory):
 
 
 def _small_blocks(monkeypatch):
-    import controller.firmware.controller as firmware
-
+    import dmdbench.controller.firmware.controller as firmware
     init = firmware.Controller.__init__
     monkeypatch.setattr(firmware.Controller, "__init__", lambda self, hw, **kw: init(
         self, hw, **{**kw, "block_samples": BLOCK_SAMPLES}))
@@ -452,8 +457,7 @@ def _check_kept(run, reference, cause: str) -> None:
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO])
 def test_a_disk_that_fills_mid_run_stops_it_in_one_line_keeping_every_block(
         tmp_path, capsys, monkeypatch, reference, code):
-    import controller.run_file as run_file
-
+    import dmdbench.controller.run_file as run_file
     _small_blocks(monkeypatch)
     written, real, append = [], run_file.reserve_space, RunWriter.append
 
@@ -513,9 +517,8 @@ def test_a_folder_that_vanishes_mid_run_stops_it_in_one_line(tmp_path, capsys, m
 
 LIMITED = textwrap.dedent("""
     import os, resource, sys
-    import controller.run_file as run_file
-    import controller.firmware.controller as firmware
-
+    import dmdbench.controller.run_file as run_file
+    import dmdbench.controller.firmware.controller as firmware
     init = firmware.Controller.__init__
     firmware.Controller.__init__ = lambda self, hw, **kw: init(self, hw, **{**kw,
                                                                "block_samples": 60})
@@ -627,7 +630,7 @@ def test_a_run_being_computed_never_holds_the_other_instruments(monkeypatch):
     """INIT on the projector computes the run; meanwhile the pattern DMD and the detector
     answer (a request of one instrument never blocks the others): the computation is held
     until both have answered, so a held lock would time their queries out."""
-    from bench.instruments import world as world_module
+    from dmdbench.bench.instruments import world as world_module
 
     entered, release = threading.Event(), threading.Event()
     real = world_module.EmulatedWorld._acquire
@@ -640,7 +643,7 @@ def test_a_run_being_computed_never_holds_the_other_instruments(monkeypatch):
     monkeypatch.setattr(world_module.EmulatedWorld, "_acquire", slow)
     seq = load_sequence("static-disk")
     with serve("tcp", backend="numpy") as bench, open_hardware(bench.hardware_spec) as hw:
-        from contracts.patterns import moment_patterns
+        from dmdbench.contracts.patterns import moment_patterns
 
         hw.projector.load_sequence(seq)
         hw.pattern_dmd.load_patterns(moment_patterns().binary)
@@ -691,8 +694,7 @@ def test_a_config_one_rate_of_a_comparison_cannot_play_is_refused_before_any_run
 
 def test_a_sequence_that_cannot_be_written_takes_its_new_preview_with_it(tmp_path, capsys,
                                                                          monkeypatch):
-    import sequences.sequence_file as sequence_file
-
+    import dmdbench.sequences.sequence_file as sequence_file
     def full(*_args):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 

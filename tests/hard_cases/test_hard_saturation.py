@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.config import load_config
+from dmdbench.bench.emulator import EmulatedBench
+from dmdbench.bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
+from dmdbench.contracts.patterns import moment_patterns
+from dmdbench.contracts.timeline import Clock
+from dmdbench.controller.run_file import read_run
 
-from bench.config import load_config
-from bench.emulator import EmulatedBench
-from bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
-from contracts.patterns import moment_patterns
-from contracts.timeline import Clock
-from controller.run_file import read_run
 from dmdbench.workflows.run import run_with_controller
 from tests.oracle import direct_run
 
@@ -167,7 +167,7 @@ def test_both_paths_flag_the_same_slots_bit_for_bit(tmp_path, big_then_small, cl
 
 @pytest.mark.parametrize("flux", [1e3, 1e9])  # 1e9 pe per mirror per µs: the config's maximum
 def test_an_absurd_flux_clips_every_slot_to_the_top_code_and_never_wraps(tmp_path, flux):
-    from sequences import load_sequence
+    from dmdbench.sequences import load_sequence
 
     seq = load_sequence("static-disk")
     cfg = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": flux})

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.bench.pattern_dmd import pattern_schedule
+from dmdbench.contracts.timeline import Clock, overlap_weights, row_sums, slots_of
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from bench.pattern_dmd import pattern_schedule
-from contracts.timeline import Clock, overlap_weights, row_sums, slots_of
 
 
 def brute_force_row(s: int, e: int, frames: Clock, n_frames: int, loop: bool = False) -> dict:

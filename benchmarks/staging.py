@@ -1,0 +1,52 @@
+"""The wheel's layout in a folder: dmdbench/ with contracts/, sequences/, bench/ and
+controller/ inside it, as pyproject.toml's package-dir installs them. Tools that find modules
+by their files (import-linter's graph, mutmut's mutant names) read this layout; the checkout
+keeps the four folders beside dmdbench/ (docs/DESIGN.md).
+
+    python benchmarks/staging.py DEST     # writes DEST/dmdbench
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SUBPACKAGES = ("contracts", "sequences", "bench", "controller")
+_SKIP = shutil.ignore_patterns("__pycache__", "*.pyc")
+
+
+def stage(dest: Path, root: Path = ROOT) -> Path:
+    """Copy ``root``'s dmdbench/ and its four sibling packages into ``dest``/dmdbench (replacing
+    what was there); returns ``dest``."""
+    dest = Path(dest)
+    target = dest / "dmdbench"
+    if target.exists():
+        shutil.rmtree(target)
+    shutil.copytree(root / "dmdbench", target, ignore=_SKIP)
+    for name in SUBPACKAGES:
+        shutil.copytree(root / name, target / name, ignore=_SKIP)
+    return dest
+
+
+def repo_path(staged: str) -> str:
+    """The checkout's path of a staged file: ``dmdbench/bench/x.py`` -> ``bench/x.py``."""
+    parts = Path(staged).parts
+    if len(parts) > 2 and parts[0] == "dmdbench" and parts[1] in SUBPACKAGES:
+        return str(Path(*parts[1:]))
+    return str(Path(staged))
+
+
+def staged_path(path: str) -> str:
+    """The staged path of a checkout file: ``bench/x.py`` -> ``dmdbench/bench/x.py``."""
+    parts = Path(path).parts
+    if parts and parts[0] in SUBPACKAGES:
+        return str(Path("dmdbench", *parts))
+    return str(Path(path))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit(__doc__)
+    print(stage(Path(sys.argv[1])) / "dmdbench")
