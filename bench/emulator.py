@@ -40,6 +40,7 @@ from dmdbench.bench.pmt import IdealPMT
 from dmdbench.bench.pmt.sampling import sampled_light
 from dmdbench.contracts.limits import STREAM_CHUNK_FRAMES
 from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
+from dmdbench.sequences.measure import zero_one_planes
 
 # G per (sequence object, patterns digest, backend); dropped with the sequence.
 _INNER_CACHE: dict[int, dict] = {}
@@ -159,10 +160,8 @@ class EmulatedBench:
         device = row_runs_device(self.sequence, self.weights, self.backend)
         if device == RASTER_DEVICE:
             return frames.lit_sums(np.asarray(self.weights, dtype=np.int64)), device
-        words = getattr(frames, "word_sums", None)  # a file decoded once, kept as lit words
-        inner = words(self.weights) if device is None and words is not None else None
-        if inner is not None:
-            return inner, WORDS_DEVICE
+        if device == WORDS_DEVICE:  # a file decoded once, kept as lit words
+            return frames.word_sums(self.weights), WORDS_DEVICE
         if device is not None:
             row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))
             n = len(frames)
@@ -264,12 +263,15 @@ WORDS_DEVICE = "numpy (a file's lit words, popcount)"
 
 
 def row_runs_device(sequence, weights, backend: str) -> str | None:
-    """What computes the exact G of ``sequence`` against ``weights`` from its row runs:
-    RASTER_DEVICE (the renderer's sums on the OpenCL device, sequences.raster) on the opencl
-    backend, "numpy (row runs)" (bench.compute.runs) otherwise, None when there are no runs
-    (an engine over the frames)."""
+    """What computes the exact G of ``sequence`` against ``weights`` without an engine over
+    the frames: from its row runs, RASTER_DEVICE (the renderer's sums on the OpenCL device,
+    sequences.raster) on the opencl backend, "numpy (row runs)" (bench.compute.runs)
+    otherwise; from a file's kept lit words against 0/1 planes, WORDS_DEVICE (popcount on
+    the host, sequences.measure.word_sums); None otherwise (an engine over the frames, the
+    backend's device). The run file's compute_device is this (bench.instruments.world)."""
     if not uses_row_runs(sequence, weights):
-        return None
+        words = getattr(getattr(sequence, "frames", None), "word_sums", None)
+        return WORDS_DEVICE if words is not None and zero_one_planes(weights) else None
     if backend == "opencl" and getattr(sequence.frames, "lit_sums", None) is not None:
         return RASTER_DEVICE
     return RunInnerProducts.device

@@ -94,7 +94,6 @@ class FrameChunks:
         self.chunk_bytes = 0 if self.chunks is None else int(np.prod(self.chunks))
         self._fd: int | None = None
         self._lock = threading.Lock()
-        self._local = threading.local()
         self._h5: h5py.File | None = None
 
     # -- the layout ------------------------------------------------------------------------
@@ -185,13 +184,26 @@ class FrameChunks:
                 continue  # this filter was skipped for this chunk
             code = self.filters[position]
             if code == _DEFLATE:
-                data = _inflate_lib.decompress(data)
+                data = self._inflated(data)
             elif code == _FLETCHER32:
                 data = self._checked_fletcher32(data)
             # shuffle on 1-byte elements is the identity
         want = self.chunk_bytes
         if len(data) != want:
             raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
+        return data
+
+    def _inflated(self, data: bytes) -> bytes:
+        """One deflate stream inflated into an output of the chunk's size, allocated once
+        (``decompress`` would grow its output from 16 KiB, copying it each time: half the
+        cost of a mostly dark chunk); a stream that does not end there (longer than the
+        chunk, or cut short) is a damaged chunk."""
+        limit = self.chunk_bytes + 4 * self.filters.count(_FLETCHER32)  # checksums inside
+        inflate = _inflate_lib.decompressobj()
+        data = inflate.decompress(data, limit)
+        if not inflate.eof:
+            raise ChunkDecodeError(f"a /frames chunk's deflate stream does not end within "
+                                   f"{limit} bytes (longer than the chunk, or cut short)")
         return data
 
     @staticmethod
@@ -214,40 +226,52 @@ class FrameChunks:
 
     def lit_words(self, k0: int, k1: int) -> LitWords:
         """The non-zero words of frames [k0, k1) (sequences.measure.LitWords), taken from
-        the decoded chunks laid one after the other (no frame is assembled, dark bands never
-        stored cost nothing) when the chunks span whole rows and unstored chunks read as 0;
-        from the assembled frames otherwise."""
-        if self.mode != "chunks" or self.chunks[2] != self.shape[2] or self.fill != 0:
+        the decoded chunks where they lie (no frame is assembled, dark bands never stored
+        cost nothing) when the chunks span whole rows and unstored chunks read as 0; from
+        the assembled frames otherwise. Of each decoded chunk only the bytes from its first
+        to its last band (DARK_BANDS) that is not all zeros are looked at word by word
+        (the dark bands around them are found by comparing bytes, in C, while the chunk is
+        still in the cache), the pieces of all the range's chunks at once."""
+        if (self.mode != "chunks" or self.chunks[2] != self.shape[2] or self.fill != 0
+                or self.shape[2] % 8):
             return measure.lit_words(self.read(k0, k1))
         first, last = self._chunk_span(k0, k1)
-        volume = self.chunk_bytes
-        blocks = self._buffer((last - first) * volume)
         fd = self._file()
-        for j, i in enumerate(range(first, last)):
+        pieces, where = [], []  # (chunk, first word) of each piece
+        for i in range(first, last):
             data = self._decode(os.pread(fd, int(self.index.size[i]),
                                          int(self.index.address[i])), int(self.index.mask[i]))
-            blocks[j * volume:(j + 1) * volume] = np.frombuffer(data, np.uint8)
+            a, b = _lit_span(data)
+            if a < b:
+                pieces.append(data[a:b])
+                where.append((i, a // 8))
+        return self._words_of_pieces(pieces, where, k0, k1)
+
+    def _words_of_pieces(self, pieces: list, where: list, k0: int, k1: int) -> LitWords:
+        """LitWords of frames [k0, k1) from pieces of decoded chunks (bytes, whole words),
+        ``where`` each began: (chunk number, word in the chunk)."""
         cf, cr, width = self.chunks
-        offsets = self.index.offset[first:last]
-        rows_per_chunk = cf * cr
-
-        def locate(i):
-            start, local = offsets[i // rows_per_chunk], i % rows_per_chunk
-            frame = start[:, 0] - k0 + local // cr
-            row = start[:, 1] + local % cr
-            outside = (frame < 0) | (frame >= k1 - k0) | (row >= self.shape[1])
-            return np.where(outside, -1, frame), row
-
-        words = blocks[:(last - first) * volume].reshape(-1, width).view(np.uint64)
-        return measure.lit_words_of_rows(words, locate, k1 - k0)
-
-    def _buffer(self, size: int) -> np.ndarray:
-        """This thread's reusable buffer of at least ``size`` bytes (decoded chunks are
-        copied into memory already touched, not into fresh pages every time)."""
-        held = getattr(self._local, "buffer", None)
-        if held is None or len(held) < size:
-            held = self._local.buffer = np.empty(size, np.uint8)
-        return held
+        per_row, rows, n = width // 8, self.shape[1], k1 - k0
+        dtype = np.uint32 if n * rows * per_row < 2**32 else np.int64
+        if not pieces:
+            return LitWords(n, np.zeros(0, dtype), np.zeros(0, np.uint64))
+        words = np.frombuffer(b"".join(pieces), np.uint64)
+        at = np.flatnonzero(words)
+        chunk, word0 = np.asarray(where, np.int64).T
+        sizes = np.array([len(p) // 8 for p in pieces], np.int64)
+        ends = np.cumsum(sizes)
+        piece = np.searchsorted(ends, at, side="right")
+        local = at - ends[piece] + sizes[piece] + word0[piece]  # the word in its chunk
+        offset = self.index.offset[chunk[piece]]
+        frame = offset[:, 0] - k0 + local // per_row // cr
+        row = offset[:, 1] + local // per_row % cr
+        keep = (frame >= 0) & (frame < n) & (row < rows)
+        position = ((frame * rows + row) * per_row + local % per_row)[keep].astype(dtype)
+        word = words[at[keep]]
+        if len(position) > 1 and np.any(position[1:] < position[:-1]):  # chunks across frames
+            order = np.argsort(position, kind="stable")
+            position, word = position[order], word[order]
+        return LitWords(n, position, word)
 
     def _chunk_span(self, k0: int, k1: int) -> tuple[int, int]:
         cf = self.chunks[0]
@@ -267,6 +291,31 @@ class FrameChunks:
             if self._h5 is None:
                 self._h5 = h5py.File(self.path, "r")
             self._h5[self.name].read_direct(out, np.s_[k0:k1])
+
+
+DARK_BANDS = (16384, 2048)
+"""Bytes of a decoded chunk compared with zeros at once to find its dark head and tail:
+whole coarse bands first, then fine ones inside the coarse band where the light begins."""
+_ZEROS = bytes(DARK_BANDS[0])
+
+
+def _lit_span(data: bytes) -> tuple[int, int]:
+    """[a, b) of ``data`` outside which it is zeros, found by whole bands of DARK_BANDS from
+    either end (memcmp); a and b are multiples of 8 when len(data) is; a == b when dark."""
+    n = len(data)
+    a = 0
+    for band in DARK_BANDS:
+        zeros = _ZEROS[:band]
+        while a + band <= n and data.startswith(zeros, a):
+            a += band
+    if n - a < DARK_BANDS[-1] and data.endswith(_ZEROS[:n - a]):  # else light at a
+        return n, n
+    b = n
+    for band in DARK_BANDS:
+        zeros = _ZEROS[:band]
+        while b - band >= a and data.endswith(zeros, 0, b):
+            b -= band
+    return a, b
 
 
 def in_order(ranges, work, threads: int = THREADS):

@@ -344,14 +344,21 @@ def second_moments_of_sums(light: np.ndarray, sums: np.ndarray) -> np.ndarray:
     return out
 
 
+def zero_one_planes(weights) -> bool:
+    """Whether ``weights`` are (P, 768, 1024) 0/1 planes (bool, or integers 0 and 1): what
+    word_sums sums from lit words."""
+    w = np.asarray(weights)
+    return w.ndim == 3 and w.shape[1:] == (geometry.DMD_ROWS, geometry.DMD_COLS) and (
+        w.dtype == bool or (np.issubdtype(w.dtype, np.integer) and w.size > 0
+                            and w.min() >= 0 and w.max() <= 1))
+
+
 def word_sums(kept: list[LitWords], packing: str, weights: np.ndarray) -> np.ndarray | None:
     """G (F, P) int64 = Σ over each frame's lit mirrors of ``weights`` (P, 768, 1024) from
     kept lit words (frames of ``kept[i].n`` each, in order): popcount(word & plane) for binary
     frames, Σ level·plane for grey ones. Only for 0/1 planes (None for other weights)."""
     w = np.asarray(weights)
-    if w.ndim != 3 or w.shape[1:] != (geometry.DMD_ROWS, geometry.DMD_COLS) or not (
-            w.dtype == bool or (np.issubdtype(w.dtype, np.integer) and w.min() >= 0
-                                and w.max() <= 1)):
+    if not zero_one_planes(w):
         return None
     planes = _plane_words(w.astype(bool), packing)
     total = sum(lit.n for lit in kept)

@@ -26,22 +26,24 @@ first.
 
 Levels: ``grey`` keeps the 8-bit levels (a uint8 sequence); else binarized: ``threshold:T``
 (lit where v >= T), ``otsu`` (Otsu's threshold of each placed frame), ``dither``
-(Floyd–Steinberg of v/255, contracts.patterns.moments: about 0.4 s a frame).
+(Floyd–Steinberg of v/255 over the placed frame, as contracts.patterns.moments.floyd_steinberg
+gives it, bit for bit; a chunk's frames at once, on threads).
 
 The frames are read, converted and written chunk by chunk (memory is bounded by the chunk,
-not by the recording), and the truth is measured from the frames as written
-(sequences.sequence_file.write_frames).
+not by the recording; the next chunk is converted while one is written), and the truth is
+measured from the frames as written (sequences.sequence_file.write_frames).
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from dmdbench.contracts import geometry
 from dmdbench.contracts.limits import MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
-from dmdbench.contracts.patterns.moments import floyd_steinberg
+from dmdbench.sequences.frame_chunks import THREADS
 from dmdbench.sequences.frames import ChunkedFrames
 from dmdbench.sequences.sequence_file import write_frames
 
@@ -299,7 +301,11 @@ def parse_binarize(text: str | None) -> tuple[str, int | None]:
 def otsu_threshold(levels: np.ndarray) -> int:
     """Otsu's threshold of uint8 ``levels``: lit where v >= it (the between-class variance
     of [0, t) and [t, 256) largest; 256 when every level is the same: nothing lit)."""
-    hist = np.bincount(levels.reshape(-1), minlength=256).astype(np.float64)
+    return _otsu_of_histogram(np.bincount(levels.reshape(-1), minlength=256).astype(np.float64))
+
+
+def _otsu_of_histogram(hist: np.ndarray) -> int:
+    """otsu_threshold of the levels whose histogram (256,) float64 is ``hist``."""
     total = hist.sum()
     below = np.cumsum(hist)[:-1]  # pixels below t = 1..255
     mass = np.cumsum(hist * np.arange(256))[:-1]
@@ -314,13 +320,34 @@ def otsu_threshold(levels: np.ndarray) -> int:
 # -- the import ---------------------------------------------------------------------------------
 
 class _Converted:
-    """DMD 1's frames [k0, k1) from the recording (ChunkedFrames' producer)."""
+    """DMD 1's frames [k0, k1) from the recording (ChunkedFrames' producer).
+
+    A chunk is converted at once, in the source's own size where the levels allow: a
+    threshold (or Otsu's, from the histogram of the placed image: each source pixel counted
+    as often as mirrors show it) binarizes the source frames, whose bits are then placed
+    (nearest: each mirror the source pixel under its centre) and packed with numpy.packbits;
+    grey levels are placed as they are. Dithering works on the placed frames (the error
+    diffuses across the mirrors, so it cannot come before placing): Floyd-Steinberg of
+    v/255 for every frame of the chunk at once (_floyd_steinberg_frames). The frames are the
+    same, bit for bit, as placing each frame at full size and binarizing it there."""
 
     def __init__(self, recording: Recording, first: int, timing: Timing, placement: Placement,
                  grey: bool, binarize: tuple[str, int | None]):
         self.recording, self.first, self.timing = recording, first, timing
         self.placement, self.grey, self.binarize = placement, grey, binarize
         self.rows, self.cols = placement.index_maps(recording.shape)
+        r, c = np.flatnonzero(self.rows >= 0), np.flatnonzero(self.cols >= 0)
+        # the image's mirrors are one block: the maps are monotonic
+        self.block = (int(r[0]), int(r[-1]) + 1, int(c[0]), int(c[-1]) + 1) \
+            if len(r) and len(c) else None
+        self.source_rows, self.source_cols = self.rows[r], self.cols[c]
+        # the source rows shown, and where each DMD row of the image finds its own among them
+        self.shown_rows = np.unique(self.source_rows)
+        self.row_at = np.searchsorted(self.shown_rows, self.source_rows)
+        # how many mirrors show each source pixel (Otsu's histogram of the placed image)
+        self.shown = np.outer(np.bincount(self.source_rows, minlength=recording.shape[0]),
+                              np.bincount(self.source_cols, minlength=recording.shape[1])
+                              ).astype(np.float64)
 
     def __call__(self, k0: int, k1: int) -> np.ndarray:
         i0, i1, w = self.timing.sources(k0, k1)
@@ -336,31 +363,107 @@ class _Converted:
             levels = source[lo]
         if self.placement.invert:
             levels = 255 - levels
-        step = _CONVERT_FRAMES  # a few frames at a time: full-size grey frames are 786 kB
-        return np.concatenate([self._frames(levels[i:i + step])
-                               for i in range(0, len(levels), step)])
+        return self._frames(levels)
+
+    def _place(self, source: np.ndarray, width: int) -> np.ndarray:
+        """Source frames (n, H, W) (any dtype) on DMD 1's rows: (n, 768, ``width``), the
+        source's columns placed first (on its own rows), then its rows repeated."""
+        n = len(source)
+        out = np.zeros((n, geometry.DMD_ROWS, width), source.dtype)
+        if self.block is not None:
+            r0, r1, c0, c1 = self.block
+            out[:, r0:r1, c0:c1] = np.take(np.take(source, self.source_cols, axis=2),
+                                           self.source_rows, axis=1)
+        return out
 
     def _frames(self, levels: np.ndarray) -> np.ndarray:
-        """Source frames (n, H, W) placed on DMD 1, then binarized (or kept grey)."""
-        r, c = np.flatnonzero(self.rows >= 0), np.flatnonzero(self.cols >= 0)
-        placed = np.zeros((len(levels), geometry.DMD_ROWS, geometry.DMD_COLS), np.uint8)
-        if len(r) and len(c):  # the image's mirrors are one block: the maps are monotonic
-            image = levels[:, self.rows[r]][:, :, self.cols[c]]
-            placed[:, r[0]:r[-1] + 1, c[0]:c[-1] + 1] = image
-        else:
-            image = np.zeros((len(levels), 0, 0), np.uint8)
+        """Source frames (n, H, W) placed on DMD 1, binarized (or kept grey)."""
         if self.grey:
-            return placed
+            return self._place(levels, geometry.DMD_COLS)
         kind, level = self.binarize
         if kind == "dither":
-            return geometry.pack_binary(np.stack([floyd_steinberg(f / 255.0) for f in placed]))
-        thresholds = (np.full(len(levels), level) if kind == "threshold"
-                      else np.array([otsu_threshold(f) for f in image]))
+            placed = self._place(levels, geometry.DMD_COLS)
+            parts = np.array_split(placed, min(THREADS, len(placed)))
+            with ThreadPoolExecutor(len(parts), thread_name_prefix="dither") as pool:
+                # numpy releases the GIL in each wavefront's arithmetic: the parts overlap
+                bits = list(pool.map(_floyd_steinberg_frames, parts))
+            return np.packbits(np.concatenate(bits), axis=-1)
+        if kind == "threshold":
+            thresholds = np.full(len(levels), level)
+        else:
+            thresholds = np.array([_otsu_of_histogram(h) for h in self._histograms(levels)])
         # level 0 is never lit: the DMD around the image stays dark
-        return geometry.pack_binary(placed >= np.maximum(thresholds, 1)[:, None, None])
+        out = np.zeros((len(levels), geometry.DMD_ROWS, geometry.ROW_BYTES), np.uint8)
+        if self.block is None:
+            return out
+        r0, r1, c0, c1 = self.block
+        shown = np.take(levels, self.shown_rows, axis=1)  # the source rows any mirror shows
+        lit = shown >= np.maximum(thresholds, 1)[:, None, None]
+        bits = np.zeros((*lit.shape[:2], geometry.DMD_COLS), bool)
+        bits[:, :, c0:c1] = np.take(lit, self.source_cols, axis=2)
+        packed = np.packbits(bits, axis=-1)  # (n, rows shown, 128)
+        out[:, r0:r1] = np.take(packed, self.row_at, axis=1)
+        return out
+
+    def _histograms(self, levels: np.ndarray) -> np.ndarray:
+        """(n, 256) float64 histograms of the placed images (the mirrors of each level)."""
+        n = len(levels)
+        bins = (np.arange(n, dtype=np.int64)[:, None, None] * 256 + levels).reshape(-1)
+        weights = np.broadcast_to(self.shown, levels.shape).reshape(-1)
+        return np.bincount(bins, weights=weights, minlength=256 * n).reshape(n, 256)
 
 
-_CONVERT_FRAMES = 16
+def _floyd_steinberg_frames(placed: np.ndarray) -> np.ndarray:
+    """contracts.patterns.moments.floyd_steinberg of v/255 for each of the frames ``placed``
+    (n, R, C) uint8, all at once, with the same float64 operations in the same order, so
+    the same bits (n, R, C) uint8 0/1.
+
+    Pixel (r, i) needs the error of (r, i − 1) (the carry, 7/16) and of (r − 1, i − 1),
+    (r − 1, i), (r − 1, i + 1) (1/16, 5/16, 3/16): every pixel of the wavefront i + 2r = t
+    has its inputs from the wavefronts t − 1, t − 2, t − 3, so the C + 2R − 2 wavefronts
+    are done one after the other, each over its pixels of every frame as numpy arrays. The
+    value is summed as the row-by-row loop sums it: ((level/255 + 5/16·e(r−1, i)) +
+    3/16·e(r−1, i+1)) + 1/16·e(r−1, i−1), then the carry; a term of a pixel outside the
+    frame (or a row above the first) is an added 0.0, which changes no value. The frames
+    are laid pixel-major (R, C, n) so that a wavefront is a strided view, not a gather."""
+    n, rows, cols = placed.shape
+    out = np.zeros((rows, cols, n), np.uint8)
+    if n == 0 or rows == 0 or cols == 0:
+        return out.transpose(2, 0, 1)
+    levels = np.ascontiguousarray(placed.transpose(1, 2, 0)).reshape(-1)
+    bits = out.reshape(-1)
+    value_of = np.arange(256) / 255.0  # the same division as frame / 255.0
+    # errors of the last wavefronts by row, index r + 1 (index 0: the row above the first)
+    e1, e2, e3, spare = (np.zeros((rows + 1, n)) for _ in range(4))
+    stale = [(0, 0)] * 4  # the row span each buffer was written over
+    step = (cols - 2) * n  # from pixel (r, t − 2r) to (r + 1, t − 2r − 2)
+    strided = np.lib.stride_tricks.as_strided
+    v = np.empty((rows, n))
+    term = np.empty((rows, n))
+    for t in range(cols + 2 * rows - 2):
+        lo, hi = max(0, -(-(t - cols + 1) // 2)), min(rows - 1, t // 2)  # rows on wavefront t
+        k = hi - lo + 1
+        start = (lo * cols + t - 2 * lo) * n
+        here = (k, n), (step, 1)
+        vk, tk = v[:k], term[:k]
+        np.take(value_of, strided(levels[start:], *here), out=vk)
+        np.multiply(e2[lo:hi + 1], 5 / 16, out=tk)  # e(r − 1, i): row r − 1 is index r
+        vk += tk
+        np.multiply(e1[lo:hi + 1], 3 / 16, out=tk)  # e(r − 1, i + 1)
+        vk += tk
+        np.multiply(e3[lo:hi + 1], 1 / 16, out=tk)  # e(r − 1, i − 1)
+        vk += tk
+        np.multiply(e1[lo + 1:hi + 2], 7 / 16, out=tk)  # the carry e(r, i − 1)
+        vk += tk
+        lit = vk >= 0.5
+        strided(bits[start:], *here)[...] = lit
+        e0 = spare
+        a, b = stale[3]
+        e0[a:b] = 0.0  # what this buffer held three wavefronts ago
+        np.subtract(vk, lit, out=e0[lo + 1:hi + 2])
+        stale = [(lo + 1, hi + 2), *stale[:3]]
+        e1, e2, e3, spare = e0, e1, e2, e3
+    return out.transpose(2, 0, 1)
 
 
 def frame_range(text: str | None, count: int) -> tuple[int, int]:
@@ -420,7 +523,9 @@ def import_sequence(source, out, *, frame_period_ns: int, source_fps: float | No
     packing = "uint8" if grey else "alp_binary_topdown"
     produce = _Converted(recording, first, timing, placement, grey, kind)
     width = geometry.DMD_COLS if grey else geometry.ROW_BYTES
-    frames_in = ChunkedFrames(count, width, produce, STREAM_CHUNK_FRAMES, prefetch=False)
+    # the next chunk is converted on a worker while this one is measured and compressed
+    # (one producer call at a time, in order: a video is still read forward)
+    frames_in = ChunkedFrames(count, width, produce, STREAM_CHUNK_FRAMES)
     return write_frames(out, frames_in, packing, timing.frame_period_ns, force=force,
                         progress=progress)
 

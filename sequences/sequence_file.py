@@ -141,13 +141,20 @@ def _write_frames(f: h5py.File, frames, packing: str, progress=None) -> FileScan
             lit = np.unique(flat_row // rows * (rows // BAND_ROWS) + flat_row % rows // BAND_ROWS)
             where = [(int(b) // (rows // BAND_ROWS), int(b) % (rows // BAND_ROWS)) for b in lit]
             bands_of = [chunk[i, j * BAND_ROWS:(j + 1) * BAND_ROWS] for i, j in where]
-            packed = pool.map(functools.partial(zlib.compress, level=_BAND_GZIP_LEVEL),
-                              bands_of)
+            half = (len(bands_of) + 1) // 2  # two batches: one task per thread, not per band
+            packed = [data for batch in pool.map(_compressed, (bands_of[:half],
+                                                               bands_of[half:]))
+                      for data in batch]
             for (i, j), data in zip(where, packed, strict=True):
                 ds.id.write_direct_chunk((k0 + i, j * BAND_ROWS, 0), data)
             if progress is not None:
                 progress(len(chunk))
     return scan
+
+
+def _compressed(bands: list) -> list[bytes]:
+    """Each band deflated as HDF5's gzip filter stores it (zlib's format, _BAND_GZIP_LEVEL)."""
+    return [zlib.compress(band, _BAND_GZIP_LEVEL) for band in bands]
 
 
 def _open_h5(path: Path) -> h5py.File:
@@ -424,7 +431,8 @@ def read_sequence(path, progress=None) -> Sequence:
     if second is None:
         second = measure.second_moments_of_sums(scan.light, scan.sums)
     producer = _FileFrames(path, packing, scan)
-    frames = ChunkedFrames(n, width, producer, chunk=scan.step, word_sums=producer.word_sums)
+    frames = ChunkedFrames(n, width, producer, chunk=scan.step,
+                           word_sums=producer.word_sums if scan.kept is not None else None)
     return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
                     field_light=scan.light.astype(np.float64))
 
