@@ -1,32 +1,48 @@
-"""Mutation testing of every product module: mutmut 3, with results committed between machines.
+"""Mutation testing of the product modules: mutmut 3, with results committed between machines.
 
-    python benchmarks/mutation.py --json [--modules contracts.geometry,controller.dsp]
+    python benchmarks/mutation.py --json [--modules dmdbench.contracts.geometry,controller.dsp]
                                          [--max-minutes 60] [--max-children 2] [--no-run]
                                          [--record] [--again]
+    python benchmarks/mutation.py --carry-over OLD NEW [--stats FILE]
 
 The modules, the tests run against each mutant and the worker set-up are mutmut's
-``[tool.mutmut]`` table in pyproject.toml (``only_mutate``: all of contracts/, sequences/,
-bench/, controller/ and dmdbench/, less ``do_not_mutate``: dmdbench/cli/, the progress bar and
-the console's launcher, argument parsing and printing). Not in it, on purpose: the OpenCL C
-kernels (mutmut mutates Python; tests/test_compute.py and tests/test_raster.py check the
-kernels against the numpy reference at their limits), and error-message text (lines starting
-with ``raise`` are not mutated; the conditions that raise are).
+``[tool.mutmut]`` table in pyproject.toml, at the checkout's paths (``only_mutate``: the core
+physics and firmware modules and four more; every product module is the goal, and the table
+says why it waits). Not in it, on purpose: the OpenCL C kernels (mutmut mutates Python;
+tests/test_compute.py and tests/test_raster.py check the kernels against the numpy reference
+at their limits), and error-message text (lines starting with ``raise`` are not mutated; the
+conditions that raise are).
+
+mutmut runs on the wheel's layout, never on the checkout: it names a mutant's module after its
+file's path (``bench/optics/blur.py`` would be ``bench.optics.blur``), while the tests import
+``dmdbench.bench.optics.blur``. Each run first writes the stage, build/mutation/ (git-ignored):
+dmdbench/ with the four packages inside (benchmarks/staging.py), tests/, benchmarks/, docs/,
+README.md, and pyproject.toml with the table at the staged paths (``source_paths`` dmdbench/).
+mutmut runs there and keeps its store in build/mutation/mutants/ between runs (the copies keep
+the checkout's modification times, by which mutmut re-makes a changed file's mutants).
 
 After a run the verdicts go into benchmarks/mutation_results.jsonl (committed; one line per
-function: its digests, the commit, each mutant's exit code, survivors' diffs), and a run gives
-every mutant whose function's source and tests digests match its line the committed verdict
-instead of running it (benchmarks/mutmut_unchecked.py): a fresh clone runs only what changed.
-``--no-run`` reports from the committed results and mutants/ without running anything;
-``--record`` (with it) writes mutants/'s verdicts into the committed results first.
+function: its mutmut name, ``dmdbench.bench.optics.blur.x_blur``, its digests, the commit,
+each mutant's exit code, survivors' diffs), and a run gives every mutant whose function's
+source and tests digests match its line the committed verdict instead of running it
+(benchmarks/mutmut_unchecked.py): a fresh clone runs only what changed. ``--no-run`` reports
+from the committed results and the stage's mutants/ without running anything; ``--record``
+(with it) writes the stage's verdicts into the committed results first.
 
-``--modules`` takes dotted names or prefixes of them (``contracts.timeline`` is its three files);
-without it every module runs. mutmut keeps its results in ``mutants/`` (ignored by git); a run
-tests only the mutants without a result there (benchmarks/mutmut_unchecked.py): those of
+``--modules`` takes dotted import names or prefixes of them, with or without the leading
+``dmdbench.`` (``contracts.timeline`` is its files); without it every module runs. A run tests
+only the mutants without a result in mutants/ (benchmarks/mutmut_unchecked.py): those of
 functions whose code or tests changed, the survivors a new test file may kill, and those a
 run cut off did not reach. So runs add up: a module at a time is fine, and a run stopped by
 ``--max-minutes`` (the rest stays "not checked") goes on where it stopped next time.
-``--again`` re-tests every mutant of the modules; ``--no-run`` only reports what
-``mutants/`` holds.
+``--again`` re-tests every mutant of the modules.
+
+``--carry-over OLD NEW`` runs nothing: it rewrites to NEW's digests each committed record that
+was current at commit OLD (its source digest and its tests digest are OLD's; the tests that
+ran a function come from mutmut's stats, ``--stats``, by default the stage's) where NEW is the
+same program modulo a rename (the function's digest context, its tests' files and tests/'s
+helpers compare equal after ``canonical_tree``), and marks it ``carried_over``; it prints how
+many it carried and why it did not carry the rest. For a commit that only renamed imports.
 
 Output (``--json``): ``{"modules": {name: {"killed", "survived", "equivalent", "score", ...}},
 "killed", "survived", "equivalent", "score", "survivors": [...]}``, every surviving mutant with
@@ -39,18 +55,18 @@ mutant is reported under ``stale_equivalents`` and counts as a survivor.
 score = killed / (killed + survived). Exit status 0 when every selected module was fully
 checked and scores >= 90 %, else 1.
 
-Cost and when to run it: the whole set is 37 530 mutants (mutmut's count at 28dc627; the core
-modules alone were ~6000), days on 2 cores from nothing; after a change only the touched
-functions are re-tested, and a fresh clone takes the committed verdicts of the rest. It is
-not part of the pytest suite; .ci/run runs a fast subset (the blur and the
-clock, a few minutes); run the rest before merging changes to the modules above
-(docs/testing.md).
+Cost and when to run it: every product module would be 37 530 mutants (mutmut's count at
+28dc627; the core modules alone were ~6000), days on 2 cores from nothing; after a change only
+the touched functions are re-tested, and a fresh clone takes the committed verdicts of the
+rest. Before the first mutant mutmut runs the whole test selection twice (its stats, then a
+clean run). It is not part of the pytest suite; .ci/run runs a subset (the blur and the
+clock); run the rest before merging changes to the modules above (docs/testing.md).
 """
-
 from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import fnmatch
 import functools
 import hashlib
@@ -63,7 +79,12 @@ import time
 import tomllib
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import staging  # noqa: E402  (benchmarks/staging.py: the wheel's layout)
+
 ROOT = Path(__file__).resolve().parents[1]
+STAGE = ROOT / "build" / "mutation"  # mutmut's tree: the wheel's layout (git-ignored)
+STAGED_BESIDE = ("tests", "benchmarks", "docs", "README.md")  # what the tests read beside it
 EQUIVALENT_FILE = ROOT / "benchmarks" / "mutation_equivalent.toml"
 RESULTS_FILE = ROOT / "benchmarks" / "mutation_results.jsonl"
 MEASURED_AT = "measured-at"  # in mutants/: the commit the last run started at
@@ -81,11 +102,64 @@ def is_killed(code: int) -> bool:
 
 
 def mutmut_config() -> dict:
+    """pyproject.toml's ``[tool.mutmut]``, its paths those of the checkout."""
     return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mutmut"]
 
 
+def staged_mutmut_config(cfg: dict | None = None) -> dict:
+    """The table as mutmut reads it in the stage: the one source path dmdbench/ and every
+    pattern of ``only_mutate`` and ``do_not_mutate`` at its staged path
+    (``bench/optics/blur.py`` -> ``dmdbench/bench/optics/blur.py``); the rest unchanged."""
+    out = dict(mutmut_config() if cfg is None else cfg)
+    out["source_paths"] = ["dmdbench"]
+    for key in ("only_mutate", "do_not_mutate"):
+        if key in out:
+            out[key] = [staging.staged_path(p) for p in out[key]]
+    return out
+
+
+def _toml_value(value) -> str:
+    """A TOML value of the kinds the table holds (JSON's strings, numbers, booleans and
+    arrays of them are TOML's too)."""
+    if isinstance(value, list):
+        return "[\n" + "".join(f"    {_toml_value(v)},\n" for v in value) + "]"
+    return json.dumps(value, ensure_ascii=False)
+
+
+def staged_pyproject(text: str) -> str:
+    """pyproject.toml's text with its ``[tool.mutmut]`` table replaced by the staged one
+    (every other table as it is: tests read some)."""
+    lines = text.splitlines(keepends=True)
+    start = next(i for i, line in enumerate(lines) if line.strip() == "[tool.mutmut]")
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("[")),
+               len(lines))
+    table = staged_mutmut_config(tomllib.loads(text)["tool"]["mutmut"])
+    body = "".join(f"{key} = {_toml_value(value)}\n" for key, value in table.items())
+    return "".join([*lines[:start], "[tool.mutmut]\n",
+                    "# written by benchmarks/mutation.py from the checkout's table, at the "
+                    "wheel's layout\n", body, "\n", *lines[end:]])
+
+
+def stage_for_mutmut(dest: Path = STAGE) -> Path:
+    """mutmut's tree at ``dest``: dmdbench/ with the four packages inside (the wheel's layout,
+    benchmarks/staging.py), tests/, benchmarks/, docs/, README.md and pyproject.toml with the
+    staged ``[tool.mutmut]``. mutmut's store, ``dest``/mutants, is kept: mutmut re-makes the
+    mutants of a file whose modification time changed, and the copies keep the checkout's."""
+    staging.stage_with(dest, STAGED_BESIDE)
+    (dest / "pyproject.toml").write_text(staged_pyproject((ROOT / "pyproject.toml").read_text()),
+                                         encoding="utf-8")
+    return dest
+
+
+def import_name(path: str) -> str:
+    """The dotted name a checkout file is imported as: ``bench/optics/blur.py`` ->
+    ``dmdbench.bench.optics.blur`` (mutmut's name of the staged file)."""
+    return staging.staged_path(path)[:-3].replace("/", ".").removesuffix(".__init__")
+
+
 def module_files() -> dict[str, Path]:
-    """{dotted module name: source path} of every file mutmut mutates."""
+    """{dotted import name: checkout path} of every file mutmut mutates
+    (``dmdbench.bench.optics.blur``: ``bench/optics/blur.py``)."""
     cfg = mutmut_config()
     out = {}
     for base in cfg["source_paths"]:
@@ -93,16 +167,24 @@ def module_files() -> dict[str, Path]:
             rel = path.relative_to(ROOT).as_posix()
             if (any(fnmatch.fnmatch(rel, pattern) for pattern in cfg["only_mutate"])
                     and not any(fnmatch.fnmatch(rel, p) for p in cfg.get("do_not_mutate", []))):
-                name = rel[:-3].replace("/", ".").removesuffix(".__init__")
-                out[name] = Path(rel)
+                out[import_name(rel)] = Path(rel)
     return out
 
 
+def full_name(name: str) -> str:
+    """A dotted name as imported: ``bench.optics.blur`` -> ``dmdbench.bench.optics.blur``
+    (a name already under dmdbench, or of no package of it, as it is)."""
+    return f"dmdbench.{name}" if name.split(".")[0] in staging.SUBPACKAGES else name
+
+
 def select(modules: dict[str, Path], wanted: str | None) -> dict[str, Path]:
+    """The modules ``wanted`` names (comma-separated; a name or a prefix of names, with or
+    without the leading ``dmdbench.``)."""
     if not wanted:
         return modules
     out = {}
     for item in (w.strip() for w in wanted.split(",") if w.strip()):
+        item = full_name(item)
         hits = {n: p for n, p in modules.items() if n == item or n.startswith(item + ".")}
         if not hits:
             raise SystemExit(f"mutation.py: --modules: {item!r} is none of {', '.join(modules)}")
@@ -113,7 +195,10 @@ def select(modules: dict[str, Path], wanted: str | None) -> dict[str, Path]:
 def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children: int,
                again: bool = False) -> dict:
     """``mutmut run`` on the modules' mutants that have no result (``again``: on all of
-    them), stopped after ``max_minutes``."""
+    them), stopped after ``max_minutes``, in the stage (``stage_for_mutmut``, written afresh
+    first): mutmut names a mutant by its file's path, and the tests import the staged
+    dmdbench/ by the same names."""
+    stage = stage_for_mutmut()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                POCL_CACHE_DIR=os.environ.get("POCL_CACHE_DIR", str(ROOT / ".pocl-cache")))
     globs = [f"{name}.*" for name in modules]
@@ -122,12 +207,12 @@ def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children
     runner = ["-m", "mutmut"] if again else [str(ROOT / "benchmarks" / "mutmut_unchecked.py")]
     cmd = [sys.executable, *runner, "run", "--max-children", str(max_children), *globs]
     t0 = time.monotonic()
-    log = ROOT / "mutants" / "mutmut-run.log"  # mutmut's own output, for when it fails
+    log = stage / "mutants" / "mutmut-run.log"  # mutmut's own output, for when it fails
     log.parent.mkdir(exist_ok=True)
     # the commit the run measures (mutmut copies the tree now): what record_results writes
-    (ROOT / "mutants" / MEASURED_AT).write_text(git_commit() + "\n")
+    (stage / "mutants" / MEASURED_AT).write_text(git_commit() + "\n")
     with open(log, "w") as out:
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(cmd, cwd=stage, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         try:
             proc.wait(timeout=None if max_minutes is None else max_minutes * 60)
@@ -215,7 +300,10 @@ def function_digests(source: str) -> dict[str, str]:
     hash), the module's top-level statements (a constant, an import) and, transitively, every
     function of the same module it names, so a change in a helper it calls re-tests its
     mutants too. A function of another module it calls is not seen (as in mutmut): ``--again``."""
-    tree = ast.parse(source)
+    return _tree_digests(ast.parse(source))
+
+
+def _tree_digests(tree: ast.Module) -> dict[str, str]:
     nodes, owner, rest = _units(tree)
     module_part = _sha(ast.dump(stmt) for stmt in rest)
     dumped = {key: ast.dump(node) for key, node in nodes.items()}
@@ -239,13 +327,25 @@ def tests_digest(test_names, tests_root: Path) -> str:
     """Digest of the tests that ran a function: their names, the content of the files they
     live in, and every helper module of tests/ (conftest.py, shared fixtures and data makers,
     which any test may use). A missing file counts as its absence."""
+    root = Path(tests_root).resolve()
+    helpers = [p.relative_to(root).as_posix() for p in (root / "tests").rglob("*.py")
+               if not p.name.startswith("test_")]
+    return _tests_digest(test_names, helpers, lambda f: _file_sha(root / f))
+
+
+def _tests_digest(test_names, helpers, file_sha) -> str:
+    """tests_digest from the helper files' paths and ``file_sha(path)`` (sha256 of a file's
+    bytes, 'absent' for none): of a folder, or of a commit (``carry_over``)."""
     names = sorted(set(test_names))
     files = sorted({_test_file(n) for n in names})
-    root = Path(tests_root).resolve()
-    helpers = sorted(p.relative_to(root).as_posix() for p in (root / "tests").rglob("*.py")
-                     if not p.name.startswith("test_"))
-    return _sha([*names, "|", *(f"{f}={_file_sha(root / f)}" for f in files),
-                 "|", *(f"{f}={_file_sha(root / f)}" for f in helpers)])
+    return _sha([*names, "|", *(f"{f}={file_sha(f)}" for f in files),
+                 "|", *(f"{f}={file_sha(f)}" for f in sorted(helpers))])
+
+
+def is_test_helper(path: str) -> bool:
+    """A file of tests/ that tests_digest counts for every test (not a test_*.py)."""
+    p = Path(path)
+    return p.parts[:1] == ("tests",) and p.suffix == ".py" and not p.name.startswith("test_")
 
 
 @functools.cache
@@ -267,7 +367,7 @@ def mutant_number(mutant: str) -> str:
 
 
 def function_of(mutant: str) -> str:
-    """contracts.protocol.framing.x_read_line for ...x_read_line__mutmut_3."""
+    """dmdbench.contracts.protocol.framing.x_read_line for ...x_read_line__mutmut_3."""
     return mutant.partition("__mutmut_")[0]
 
 
@@ -326,6 +426,11 @@ def module_digests(path: Path) -> dict[str, str]:
     return function_digests((ROOT / path).read_text(encoding="utf-8"))
 
 
+def _meta_file(mutants_dir: Path, path: Path) -> Path:
+    """mutmut's store of a checkout file's mutants, at its staged path."""
+    return Path(mutants_dir) / f"{staging.staged_path(str(path))}.meta"
+
+
 def merge_record(old: dict | None, new: dict) -> dict:
     """A function re-measured with the same digests keeps the verdicts the new run did not
     reach; with other digests the old verdicts are dropped."""
@@ -349,7 +454,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
     source now) is left out."""
     from mutmut.mutation.file_mutation import compute_function_hashes
 
-    mutants_dir = mutants_dir or ROOT / "mutants"
+    mutants_dir = mutants_dir or STAGE / "mutants"
     stats_file = mutants_dir / "mutmut-stats.json"
     if not stats_file.exists():
         return 0
@@ -357,7 +462,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
     records = load_results(results_path)
     written = 0
     for name, path in modules.items():
-        meta_file = mutants_dir / f"{path}.meta"
+        meta_file = _meta_file(mutants_dir, path)
         if not meta_file.exists():
             continue
         meta = json.loads(meta_file.read_text())
@@ -384,6 +489,256 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
     return written
 
 
+# --- carrying the committed results over a rename (benchmarks/mutation.py --carry-over) -------
+# A record's digests are of the code and the tests it was measured on, byte for byte where the
+# tests are concerned. A commit that only renames (be04202: ``contracts`` imported as
+# ``dmdbench.contracts``, ruff re-sorting the imports) changes every digest though the program is
+# the same. carry_over rewrites a record's digests to NEW's only where (a) they are OLD's (the
+# record was current at OLD) and (b) what they cover is the same program at OLD and NEW once
+# canonical_tree has written both the same way.
+
+
+def _unprefixed(name: str) -> str:
+    """``dmdbench.bench.x`` -> ``bench.x`` (the four packages' old names); others unchanged."""
+    parts = name.split(".")
+    if len(parts) > 1 and parts[0] == "dmdbench" and parts[1] in staging.SUBPACKAGES:
+        return ".".join(parts[1:])
+    return name
+
+
+class _Renamed(ast.NodeTransformer):
+    """Imports one name each, the four packages by their old names; ``dmdbench.bench`` as an
+    expression is ``bench`` where an ``import dmdbench...`` binds the name dmdbench."""
+
+    def __init__(self, binds_dmdbench: bool):
+        self.binds_dmdbench = binds_dmdbench
+
+    def visit_Import(self, node):
+        return [ast.Import([ast.alias(_unprefixed(a.name), a.asname)]) for a in node.names]
+
+    def visit_ImportFrom(self, node):
+        if node.level or not node.module:
+            return [ast.ImportFrom(node.module, [a], node.level) for a in node.names]
+        out = []
+        for a in node.names:
+            if node.module == "dmdbench" and a.name in staging.SUBPACKAGES:
+                out.append(ast.Import([ast.alias(a.name, a.asname)]))  # binds the same name
+            else:
+                out.append(ast.ImportFrom(_unprefixed(node.module), [a], 0))
+        return out
+
+    def visit_Attribute(self, node):
+        self.generic_visit(node)
+        if (self.binds_dmdbench and isinstance(node.value, ast.Name)
+                and node.value.id == "dmdbench" and node.attr in staging.SUBPACKAGES):
+            return ast.Name(node.attr, node.ctx)
+        return node
+
+
+def _import_run(run: list[ast.stmt]) -> list[ast.stmt]:
+    """A run of consecutive imports as an unordered set: sorted, each once, and ``import p``
+    left out where an ``import p.sub`` of the run binds ``p`` too."""
+    plain = {a.name for node in run if isinstance(node, ast.Import) for a in node.names
+             if a.asname is None}
+    kept = {}
+    for node in run:
+        if isinstance(node, ast.Import) and node.names[0].asname is None and any(
+                other.startswith(node.names[0].name + ".") for other in plain):
+            continue
+        kept[ast.dump(node)] = node
+    return [kept[k] for k in sorted(kept)]
+
+
+def _sorted_imports(tree: ast.AST) -> None:
+    for node in ast.walk(tree):
+        for field, value in ast.iter_fields(node):
+            if not (isinstance(value, list) and value and isinstance(value[0], ast.stmt)):
+                continue
+            out, run = [], []
+            for stmt in value:
+                if isinstance(stmt, (ast.Import, ast.ImportFrom)):
+                    run.append(stmt)
+                    continue
+                out += _import_run(run) + [stmt]
+                run = []
+            setattr(node, field, out + _import_run(run))
+
+
+def canonical_tree(tree: ast.Module) -> ast.Module:
+    """``tree`` written the same way before and after the rename: in imports, ``dmdbench.<pkg>``
+    is ``<pkg>`` and ``from dmdbench import <pkg>`` is ``import <pkg>`` (for the four packages),
+    one name an import, each run of consecutive imports an unordered set, an ``import <pkg>``
+    that an ``import <pkg>.sub`` makes redundant dropped, and ``dmdbench.<pkg>.x`` in code
+    ``<pkg>.x``. Comments and layout are not in a syntax tree; everything else counts (a
+    string that names a module is a string: a test whose strings were renamed differs)."""
+    binds = any(isinstance(n, ast.Import) and any(
+        a.asname is None and a.name.split(".")[0] == "dmdbench" for a in n.names)
+        for n in ast.walk(tree))
+    tree = _Renamed(binds).visit(tree)
+    _sorted_imports(tree)
+    return tree
+
+
+def canonical_dump(source: str | bytes) -> str:
+    """A module's canonical syntax tree (canonical_tree), dumped: equal for two sources that
+    differ only by the rename, the order of their imports, comments and layout."""
+    return ast.dump(canonical_tree(ast.parse(source)))
+
+
+def canonical_digests(source: str | bytes) -> dict[str, str]:
+    """function_digests of the canonical tree: what each function's digest covers, compared
+    across the rename."""
+    return _tree_digests(canonical_tree(ast.parse(source)))
+
+
+class GitTree:
+    """The files of one commit of the checkout, read with git (cached)."""
+
+    def __init__(self, commit: str, root: Path = ROOT):
+        self.root = root
+        self.commit = self._git("rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}")
+        self.commit = self.commit.decode().strip() if self.commit else None
+        self._files: dict[str, bytes | None] = {}
+
+    def _git(self, *args) -> bytes | None:
+        done = subprocess.run(["git", *args], cwd=self.root, capture_output=True)
+        return done.stdout if done.returncode == 0 else None
+
+    def short(self) -> str:
+        return self.commit[:7] if self.commit else "?"
+
+    def read(self, path: str) -> bytes | None:
+        if path not in self._files:
+            self._files[path] = self._git("cat-file", "blob", f"{self.commit}:{path}")
+        return self._files[path]
+
+    @functools.cached_property
+    def helpers(self) -> list[str]:
+        listed = self._git("ls-tree", "-r", "--name-only", self.commit, "--", "tests") or b""
+        return [p for p in listed.decode().splitlines() if is_test_helper(p)]
+
+    def sha(self, path: str) -> str:
+        data = self.read(path)
+        return "absent" if data is None else hashlib.sha256(data).hexdigest()
+
+
+def _module_path(module: str, tree) -> str | None:
+    """The checkout path of an import name in ``tree`` (a module or a package's __init__)."""
+    stem = staging.repo_path(module.replace(".", "/") + ".py")[:-3]
+    for path in (f"{stem}.py", f"{stem}/__init__.py"):
+        if tree.read(path) is not None:
+            return path
+    return None
+
+
+def _differing(paths, a, b) -> list[str]:
+    return sorted(p for p in set(paths) if a.sha(p) != b.sha(p))
+
+
+def carry_record(rec: dict, old, new, names: list[str] | None, then=None) -> list[str]:
+    """Carry one committed record from commit ``old`` to ``new`` (GitTree or the like):
+    returns the reasons it is not carried (then ``rec`` is as it was), or [] after rewriting
+    its digests to ``new``'s and adding ``carried_over``. ``names`` are the tests that ran the
+    function (mutmut's stats), None where unknown; ``then`` is the commit it was measured at,
+    to say what changed when its tests digest is not ``old``'s."""
+    reasons = []
+    short = rec["function"].rpartition(".")[2]
+    old_path, new_path = _module_path(rec["module"], old), _module_path(rec["module"], new)
+    if old_path is None or new_path is None or old_path != new_path:
+        return [f"its module's file is not at the same path in {old.short()} and {new.short()}"]
+    old_src, new_src = old.read(old_path), new.read(new_path)
+    # (a) current at OLD: its source digest, and its tests digest over OLD's tests
+    if function_digests(old_src).get(short) != rec["source"]:
+        reasons.append(f"source digest not {old.short()}'s (its code changed before it)")
+    if then is not None and then.commit and _differing(set(then.helpers) | set(old.helpers),
+                                                       then, old):
+        changed = _differing(set(then.helpers) | set(old.helpers), then, old)
+        reasons.append(f"tests digest not {old.short()}'s: tests/'s helpers changed between "
+                       f"{then.short()} and {old.short()} ({', '.join(changed)})")
+    elif names is None:
+        reasons.append("tests digest not verifiable: no list of the tests that ran it "
+                       "(mutmut's stats, --stats)")
+    elif _tests_digest(names, old.helpers, old.sha) != rec["tests"]:
+        files = sorted({_test_file(n) for n in names})
+        changed = _differing(files, then, old) if then is not None and then.commit else []
+        reasons.append(f"tests digest not {old.short()}'s"
+                       + (f" ({', '.join(changed)} changed since {then.short()})" if changed
+                          else ""))
+    # (b) the same program at OLD and NEW, modulo the rename
+    if canonical_digests(old_src).get(short) != canonical_digests(new_src).get(short):
+        reasons.append(f"its code differs between {old.short()} and {new.short()} beyond "
+                       "the rename")
+    files = sorted({_test_file(n) for n in names or ()} | set(old.helpers) | set(new.helpers))
+    differ = [f for f in files if _canonical_file(old, f) != _canonical_file(new, f)]
+    if differ:
+        reasons.append(f"tests differ between {old.short()} and {new.short()} beyond the "
+                       f"rename: {', '.join(differ)}")
+    if reasons:
+        return reasons
+    # (c) NEW's digests
+    rec["source"] = function_digests(new_src)[short]
+    rec["tests"] = _tests_digest(names, new.helpers, new.sha)
+    rec["carried_over"] = {
+        "from": old.short(), "to": new.short(),
+        "why": f"current at {old.short()}, and {new.short()} is the same program modulo the "
+               "rename: the function's digest context and its tests' files and tests/'s "
+               "helpers compare equal after benchmarks/mutation.py's canonical_tree"}
+    return []
+
+
+def _canonical_file(tree, path: str) -> str | None:
+    cache = tree.__dict__.setdefault("_canonical", {})
+    if path not in cache:
+        data = tree.read(path)
+        cache[path] = None if data is None else canonical_dump(data)
+    return cache[path]
+
+
+def carry_over(old: str, new: str, stats_file: Path | None = None,
+               results_path: Path = RESULTS_FILE, root: Path = ROOT) -> dict:
+    """Carry every committed record from commit ``old`` to ``new`` of the git checkout
+    ``root`` (carry_record) and write the results; returns the summary: how many were
+    carried, how many not and why."""
+    old_tree, new_tree = GitTree(old, root), GitTree(new, root)
+    for given, tree in ((old, old_tree), (new, new_tree)):
+        if tree.commit is None:
+            raise SystemExit(f"mutation.py: --carry-over: {given!r} is no commit")
+    stats_file = stats_file or STAGE / "mutants" / "mutmut-stats.json"
+    tests_by_function = (json.loads(Path(stats_file).read_text())
+                         ["tests_by_mangled_function_name"] if Path(stats_file).exists()
+                         else {})
+    records = load_results(results_path)
+    measured = {}
+    reasons: dict[str, int] = {}
+    checks = {"source digest not": "source current at OLD", "tests digest not":
+              "tests current at OLD", "its code differs": "code the same at NEW",
+              "tests differ": "tests the same at NEW"}
+    passed = dict.fromkeys(checks.values(), 0)
+    carried = 0
+    for function, rec in sorted(records.items()):
+        if rec.get("carried_over", {}).get("to") == new_tree.short():
+            carried += 1  # carried before: its digests are new's already
+            continue
+        names = tests_by_function.get(function, tests_by_function.get(_unprefixed(function)))
+        at = rec.get("commit", "").rstrip("+")
+        if at not in measured:
+            measured[at] = GitTree(at, root) if at else None
+        why = carry_record(rec, old_tree, new_tree, names, measured[at])
+        carried += not why
+        for reason in why:
+            reasons[reason] = reasons.get(reason, 0) + 1
+        if not any(r.startswith("its module's file") for r in why):
+            for prefix, check in checks.items():
+                passed[check] += not any(r.startswith(prefix) for r in why)
+    save_results(records, results_path)
+    return {"from": old_tree.short(), "to": new_tree.short(), "records": len(records),
+            "carried": carried, "not_carried": len(records) - carried,
+            "stats": str(stats_file) if tests_by_function else None,
+            "passed": {check.replace("OLD", old_tree.short()).replace("NEW", new_tree.short()):
+                       n for check, n in passed.items()},
+            "why_not": dict(sorted(reasons.items(), key=lambda kv: -kv[1]))}
+
+
 def load_equivalents() -> dict[str, dict]:
     if not EQUIVALENT_FILE.exists():
         return {}
@@ -391,11 +746,24 @@ def load_equivalents() -> dict[str, dict]:
     return {e["mutant"]: e for e in data.get("equivalent", [])}
 
 
+@contextlib.contextmanager
+def _in(folder: Path):
+    before = Path.cwd()
+    os.chdir(folder)
+    try:
+        yield
+    finally:
+        os.chdir(before)
+
+
 def mutant_diff(name: str, path: Path) -> str:
+    """mutmut's diff of a mutant of the checkout file ``path``, read from the stage's mutants/
+    (mutmut's helpers read pyproject.toml and mutants/ from the working directory)."""
     from mutmut.mutation.diff_apply import get_diff_for_mutant
 
     try:
-        return get_diff_for_mutant(name, path=path)
+        with _in(STAGE):
+            return get_diff_for_mutant(name, path=staging.staged_path(str(path)))
     except Exception as exc:  # a mutant of an older source: report, do not stop the report
         return f"(no diff: {type(exc).__name__}: {exc})"
 
@@ -416,7 +784,7 @@ def mutant_verdicts(name: str, path: Path, records: dict[str, dict],
     stats_file = mutants_dir / "mutmut-stats.json"
     tests_by_function = (json.loads(stats_file.read_text())["tests_by_mangled_function_name"]
                          if stats_file.exists() else None)
-    meta_file = mutants_dir / f"{path}.meta"
+    meta_file = _meta_file(mutants_dir, path)
     if meta_file.exists():
         universe = json.loads(meta_file.read_text())["exit_code_by_key"]
     else:
@@ -486,13 +854,12 @@ def report(modules: dict[str, Path], mutants_dir: Path | None = None,
     """The table of ``modules`` from the committed results and what ``mutants_dir`` holds.
     A module with no mutant known (never measured, nothing committed) has ``mutants`` 0 and
     ``score`` None; a package ``__init__`` with nothing to mutate is left out."""
-    os.chdir(ROOT)  # mutmut's helpers read pyproject.toml and mutants/ from here
-    mutants_dir = mutants_dir or ROOT / "mutants"
+    mutants_dir = mutants_dir or STAGE / "mutants"
     records, equivalents = load_results(results_path), load_equivalents()
     per_module, survivors, stale = {}, [], []
     for name, path in modules.items():
         verdicts = mutant_verdicts(name, path, records, mutants_dir)
-        if not verdicts and (mutants_dir / f"{path}.meta").exists():
+        if not verdicts and _meta_file(mutants_dir, path).exists():
             continue  # nothing to mutate (a package __init__)
         row, module_survivors, module_stale = tally(verdicts, name, path, records,
                                                     equivalents)
@@ -525,7 +892,17 @@ def main(argv=None) -> int:
     parser.add_argument("--again", action="store_true",
                         help="re-test every mutant of the modules, not only those without a "
                              "result")
+    parser.add_argument("--carry-over", nargs=2, metavar=("OLD", "NEW"),
+                        help="run nothing: rewrite the committed records current at commit OLD "
+                             "to NEW's digests where NEW is the same program modulo the rename")
+    parser.add_argument("--stats", type=Path,
+                        help="with --carry-over: mutmut's stats (which tests ran each function; "
+                             "default: the stage's mutants/mutmut-stats.json)")
     args = parser.parse_args(argv)
+    if args.carry_over:
+        summary = carry_over(*args.carry_over, stats_file=args.stats)
+        print(json.dumps(summary, indent=2))
+        return 0
     modules = select(module_files(), args.modules)
     run = None if args.no_run else run_mutmut(modules, args.max_minutes, args.max_children,
                                                   args.again)

@@ -1,6 +1,11 @@
 """``mutmut run`` on the named mutants that have no result yet (benchmarks/mutation.py).
 
-    python benchmarks/mutmut_unchecked.py run --max-children 2 'sequences.raster.*'
+    cd build/mutation && python ../../benchmarks/mutmut_unchecked.py run --max-children 2 \
+        'dmdbench.sequences.raster.*'
+
+It runs where mutmut does, in benchmarks/mutation.py's stage (the wheel's layout, whose
+pyproject.toml has the staged ``[tool.mutmut]``); the committed results it reads are the
+checkout's.
 
 mutmut re-tests every mutant a name matches, even one it already has a result for; only a
 run without names resumes. mutation.py names its modules, so without this a run cut off by

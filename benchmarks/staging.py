@@ -4,6 +4,9 @@ by their files (import-linter's graph, mutmut's mutant names) read this layout; 
 keeps the four folders beside dmdbench/ (docs/DESIGN.md).
 
     python benchmarks/staging.py DEST     # writes DEST/dmdbench
+
+``stage_with`` adds other paths of the checkout beside it (tests/, docs/, ...), for a tool that
+runs the tests on the staged tree (benchmarks/mutation.py stages mutmut's tree so).
 """
 
 from __future__ import annotations
@@ -27,6 +30,28 @@ def stage(dest: Path, root: Path = ROOT) -> Path:
     shutil.copytree(root / "dmdbench", target, ignore=_SKIP)
     for name in SUBPACKAGES:
         shutil.copytree(root / name, target / name, ignore=_SKIP)
+    return dest
+
+
+def stage_with(dest: Path, extra, root: Path = ROOT) -> Path:
+    """``stage`` plus each path of ``extra`` (relative to ``root``: folders and files, each
+    replacing what ``dest`` had under its name); returns ``dest``. Files are copied with their
+    modification times (a tool that compares them, as mutmut does, sees an unchanged file as
+    unchanged); a name ``root`` lacks is skipped."""
+    dest = stage(dest, root)
+    for rel in extra:
+        source, target = Path(root) / rel, dest / rel
+        if not source.exists():
+            continue
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+        if source.is_dir():
+            shutil.copytree(source, target, ignore=_SKIP)
+        else:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, target)
     return dest
 
 

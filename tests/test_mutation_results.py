@@ -1,13 +1,18 @@
 """The committed mutation results (benchmarks/mutation_results.jsonl, benchmarks/mutation.py):
 a function's digest follows its source (and the module statements and same-module helpers it
 uses), the tests' digest follows the tests that ran it, a mutant whose digests match is not
-run again, and the table's arithmetic. No mutmut run: mutmut's store is written by hand."""
+run again, and the table's arithmetic; mutmut's tree is the wheel's layout, the results are
+keyed by import names, and a record is carried over a rename only where it was current and
+the program is the same. No mutmut run: mutmut's store is written by hand."""
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import os
+import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -215,7 +220,7 @@ def test_a_remeasured_function_keeps_verdicts_only_with_its_digests():
 
 # --- the table, from committed lines of a real module ---
 
-MODULE, PATH = "contracts.limits", Path("contracts/limits.py")
+MODULE, PATH = "dmdbench.contracts.limits", Path("contracts/limits.py")
 
 
 def table_case(tmp_path, monkeypatch, codes_by_function: dict[str, list[int]],
@@ -291,11 +296,12 @@ def test_record_then_report_round_trip(tmp_path, monkeypatch):
     hashes = compute_function_hashes(source)
     shorts = sorted(hashes)[:2]
     mutants_dir = tmp_path / "mutants"
-    (mutants_dir / PATH).parent.mkdir(parents=True)
+    staged = Path("dmdbench") / PATH  # mutmut's store is of the stage's files
+    (mutants_dir / staged).parent.mkdir(parents=True)
     codes = {f"{MODULE}.{shorts[0]}__mutmut_1": 1, f"{MODULE}.{shorts[0]}__mutmut_2": 0,
              f"{MODULE}.{shorts[1]}__mutmut_1": 1, f"{MODULE}.{shorts[1]}__mutmut_2": None}
     meta = {"exit_code_by_key": codes, "hash_by_function_name": hashes}
-    (mutants_dir / f"{PATH}.meta").write_text(json.dumps(meta))
+    (mutants_dir / f"{staged}.meta").write_text(json.dumps(meta))
     write_tests(mutants_dir, {"tests/test_l.py": "def test_1(): pass\n"})
     stats = {"tests_by_mangled_function_name": {f"{MODULE}.{s}": ["tests/test_l.py::test_1"]
                                                 for s in shorts}}
@@ -316,6 +322,336 @@ def test_record_then_report_round_trip(tmp_path, monkeypatch):
     assert clone["modules"][MODULE]["mutants"] == 4
     # a function whose source changed since mutmut measured it is not recorded
     meta["hash_by_function_name"] = {**hashes, shorts[0]: "changed"}
-    (mutants_dir / f"{PATH}.meta").write_text(json.dumps(meta))
+    (mutants_dir / f"{staged}.meta").write_text(json.dumps(meta))
     results.unlink()
     assert mutation.record_results({MODULE: PATH}, mutants_dir, results) == 1
+
+
+# --- the wheel's layout: mutmut's names are the import names ---
+
+
+def test_module_names_are_import_names_and_modules_takes_both_spellings():
+    files = mutation.module_files()
+    assert files["dmdbench.bench.optics.blur"] == Path("bench/optics/blur.py")
+    assert all(name.startswith("dmdbench.") for name in files)
+    assert all((ROOT / path).is_file() for path in files.values())
+    old = mutation.select(files, "bench.optics.blur,contracts.timeline.clock")
+    new = mutation.select(files, "dmdbench.bench.optics.blur,dmdbench.contracts.timeline.clock")
+    assert list(old) == list(new) == ["dmdbench.bench.optics.blur",
+                                      "dmdbench.contracts.timeline.clock"]
+    prefix = mutation.select(files, "contracts.timeline")
+    assert prefix == mutation.select(files, "dmdbench.contracts.timeline")
+    assert "dmdbench.contracts.timeline.clock" in prefix and len(prefix) > 1
+    assert all(n.startswith("dmdbench.contracts.timeline") for n in prefix)
+    with pytest.raises(SystemExit):
+        mutation.select(files, "bench.no_such_module")
+
+
+def test_the_stage_is_the_wheels_layout_with_the_table_mutmut_reads_there(tmp_path,
+                                                                           monkeypatch):
+    from mutmut.configuration import _load_config
+    from mutmut.utils.format_utils import get_mutant_name
+
+    stage = mutation.stage_for_mutmut(tmp_path / "stage")
+    blur = stage / "dmdbench" / "bench" / "optics" / "blur.py"
+    assert blur.read_bytes() == (ROOT / "bench/optics/blur.py").read_bytes()
+    # mutmut re-makes a file's mutants by modification time: the copy keeps the checkout's
+    assert blur.stat().st_mtime_ns == (ROOT / "bench/optics/blur.py").stat().st_mtime_ns
+    for beside in mutation.STAGED_BESIDE:
+        assert (stage / beside).exists(), beside
+    assert not (stage / "bench").exists()
+    staged = tomllib.loads((stage / "pyproject.toml").read_text())
+    here = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert {k: v for k, v in staged.items() if k != "tool"} == \
+        {k: v for k, v in here.items() if k != "tool"}
+    assert {k: v for k, v in staged["tool"].items() if k != "mutmut"} == \
+        {k: v for k, v in here["tool"].items() if k != "mutmut"}
+    table, checkout = staged["tool"]["mutmut"], here["tool"]["mutmut"]
+    assert table["source_paths"] == ["dmdbench"]
+    assert table["only_mutate"] == [f"dmdbench/{p}" if p.split("/")[0] in
+                                    ("contracts", "sequences", "bench", "controller") else p
+                                    for p in checkout["only_mutate"]]
+    assert {k: v for k, v in table.items() if k not in ("source_paths", "only_mutate")} == \
+        {k: v for k, v in checkout.items() if k not in ("source_paths", "only_mutate")}
+    # mutmut, in the stage, mutates exactly module_files() and names them as they are imported
+    monkeypatch.chdir(stage)
+    cfg = _load_config()
+    mutated = {p.as_posix() for p in Path("dmdbench").rglob("*.py") if cfg.should_mutate(p)}
+    files = mutation.module_files()
+    assert mutated == {f"dmdbench/{p}" if not str(p).startswith("dmdbench/") else str(p)
+                       for p in map(str, files.values())}
+    assert {get_mutant_name(Path(p), "x_f").removesuffix(".x_f") for p in mutated} == set(files)
+
+
+def test_the_committed_results_and_equivalents_are_keyed_by_import_names():
+    files = mutation.module_files()
+    records = mutation.load_results()
+    assert records
+    for function, rec in records.items():
+        assert rec["function"] == function and function.startswith(rec["module"] + ".x")
+        assert rec["module"].startswith("dmdbench."), function
+    for mutant in mutation.load_equivalents():
+        module = mutation.function_of(mutant).rpartition(".")[0]
+        assert module.rsplit(".", 1)[0] in files or module in files, mutant
+
+
+# --- the same program modulo the rename (canonical_tree) ---
+
+OLD_MODULE = '''
+"""A module."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import bench.emulator
+from contracts.limits import MAX_RUN_SAMPLES, check_size
+from contracts import timeline
+
+LIMIT = 10
+
+
+def f(x):
+    # a comment
+    return bench.emulator.g(x) < LIMIT and timeline.h(check_size(x), np, math, dataclass)
+
+
+def lazy():
+    from sequences.raster import raster
+    return raster(MAX_RUN_SAMPLES)
+'''
+
+NEW_MODULE = '''
+"""A module."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import dmdbench.bench.emulator
+import numpy as np
+from dmdbench.contracts import timeline
+from dmdbench.contracts.limits import (
+    MAX_RUN_SAMPLES,
+    check_size,
+)
+
+LIMIT = 10
+
+
+def f(x):
+    return dmdbench.bench.emulator.g(x) < LIMIT and timeline.h(check_size(x), np, math,
+                                                              dataclass)
+
+
+def lazy():
+    from dmdbench.sequences.raster import raster
+    return raster(MAX_RUN_SAMPLES)
+'''
+
+OLD_TEST = '''
+import pytest
+from contracts.limits import check_size
+import contracts.timeline.clock
+
+
+def test_small():
+    assert check_size(3) == 3
+
+
+def test_clock():
+    assert contracts.timeline.clock.Clock(1).period_ns > 0
+'''
+
+NEW_TEST = '''
+import dmdbench.contracts.timeline.clock
+import pytest
+from dmdbench.contracts.limits import check_size
+
+
+def test_small():
+    assert check_size(3) == 3
+
+
+def test_clock():
+    assert dmdbench.contracts.timeline.clock.Clock(1).period_ns > 0
+'''
+
+
+def test_a_rename_and_an_import_reorder_are_the_same_program():
+    assert mutation.canonical_dump(OLD_MODULE) == mutation.canonical_dump(NEW_MODULE)
+    assert mutation.canonical_digests(OLD_MODULE) == mutation.canonical_digests(NEW_MODULE)
+    assert mutation.function_digests(OLD_MODULE) != mutation.function_digests(NEW_MODULE)
+    assert mutation.canonical_dump(OLD_TEST) == mutation.canonical_dump(NEW_TEST)
+    # from dmdbench import <pkg> is import <pkg>; an import <pkg> beside import <pkg>.sub
+    assert mutation.canonical_dump("from dmdbench import bench, api\nbench.x(api)\n") == \
+        mutation.canonical_dump("from dmdbench import api\nimport bench\nbench.x(api)\n")
+    assert mutation.canonical_dump("import bench\nimport bench.emulator\n") == \
+        mutation.canonical_dump("import dmdbench.bench.emulator\n")
+
+
+@pytest.mark.parametrize("old, new", [
+    (OLD_MODULE, NEW_MODULE.replace("LIMIT = 10", "LIMIT = 11")),           # a constant
+    (OLD_MODULE, NEW_MODULE.replace("g(x) < LIMIT", "g(x) <= LIMIT")),      # a comparison
+    (OLD_TEST, NEW_TEST.replace("period_ns > 0", "period_ns >= 0")),        # in a test
+    (OLD_TEST, NEW_TEST + "\n\ndef test_more():\n    assert check_size(4) == 4\n"),
+    (OLD_MODULE, NEW_MODULE.replace("import math\n", "")),                  # an import less
+    (OLD_MODULE, NEW_MODULE.replace("from dmdbench.contracts import timeline",
+                                    "from dmdbench.sequences import timeline")),
+    (OLD_TEST, NEW_TEST.replace("import pytest\n", "import pytest\nimport os\n")),
+])
+def test_any_other_change_is_another_program(old, new):
+    assert mutation.canonical_dump(old) != mutation.canonical_dump(new)
+
+
+def test_a_changed_function_differs_and_its_neighbours_do_not():
+    old = mutation.canonical_digests(OLD_MODULE)
+    new = mutation.canonical_digests(NEW_MODULE.replace("raster(MAX_RUN_SAMPLES)",
+                                                        "raster(MAX_RUN_SAMPLES + 1)"))
+    assert old["x_lazy"] != new["x_lazy"] and old["x_f"] == new["x_f"]
+
+
+# --- carrying a record over the rename ---
+
+
+class FakeTree:
+    """A commit's files, as carry_record reads a GitTree."""
+
+    def __init__(self, commit: str, files: dict[str, str]):
+        self.commit = commit
+        self.files = {k: v.encode() for k, v in files.items() if v is not None}
+        self.helpers = [p for p in self.files if mutation.is_test_helper(p)]
+
+    def short(self):
+        return self.commit
+
+    def read(self, path):
+        return self.files.get(path)
+
+    def sha(self, path):
+        import hashlib
+
+        data = self.read(path)
+        return "absent" if data is None else hashlib.sha256(data).hexdigest()
+
+
+NAMES = ["tests/test_mod.py::test_small", "tests/test_mod.py::test_clock"]
+
+
+def trees(old=None, new=None):
+    """OLD and NEW: the module and its test before and after the rename, with ``old`` and
+    ``new``'s files instead where given."""
+    base = {"tests/conftest.py": "X = 1\n"}
+    return (FakeTree("old1234", {**base, "bench/mod.py": OLD_MODULE,
+                                 "tests/test_mod.py": OLD_TEST, **(old or {})}),
+            FakeTree("new5678", {**base, "bench/mod.py": NEW_MODULE,
+                                 "tests/test_mod.py": NEW_TEST, **(new or {})}))
+
+
+def record_at(tree, function="x_f"):
+    source = mutation.function_digests(tree.read("bench/mod.py"))[function]
+    tests = mutation._tests_digest(NAMES, tree.helpers, tree.sha)
+    return {"function": f"dmdbench.bench.mod.{function}", "module": "dmdbench.bench.mod",
+            "commit": tree.commit, "source": source, "tests": tests,
+            "mutants": {"1": 1, "2": 0}, "survivors": {"2": "--- bench/mod.py\n+ x"}}
+
+
+def test_a_record_current_at_old_is_carried_to_new_digests():
+    old, new = trees()
+    rec = record_at(old)
+    assert mutation.carry_record(rec, old, new, NAMES, then=old) == []
+    assert rec["source"] == mutation.function_digests(NEW_MODULE)["x_f"]
+    assert rec["tests"] == mutation._tests_digest(NAMES, new.helpers, new.sha)
+    assert rec["carried_over"]["from"] == "old1234" and rec["carried_over"]["to"] == "new5678"
+    assert rec["mutants"] == {"1": 1, "2": 0} and rec["commit"] == "old1234"
+
+
+@pytest.mark.parametrize("new, names, expect", [
+    ({"bench/mod.py": NEW_MODULE.replace("g(x) < LIMIT", "g(x) <= LIMIT")}, NAMES,
+     "its code differs"),
+    ({"tests/test_mod.py": NEW_TEST.replace("== 3", "!= 3")}, NAMES,
+     "tests differ between old1234 and new5678 beyond the rename: tests/test_mod.py"),
+    ({"tests/conftest.py": "X = 2\n"}, NAMES, "tests/conftest.py"),
+    ({"tests/test_mod.py": NEW_TEST + "\ndef test_new():\n    pass\n"}, NAMES,
+     "tests differ"),
+    ({"bench/mod.py": None, "bench/mod/__init__.py": NEW_MODULE}, NAMES,
+     "its module's file is not at the same path in old1234 and new5678"),
+    ({}, None, "tests digest not verifiable"),
+    ({}, NAMES[:1], "tests digest not old1234's"),  # not the tests it was measured with
+])
+def test_a_record_is_not_carried_when_a_check_fails(new, names, expect):
+    old, new = trees(new=new)
+    rec = record_at(old)
+    before = dict(rec)
+    why = mutation.carry_record(rec, old, new, names, then=old)
+    assert any(expect in reason for reason in why), why
+    assert rec == before
+
+
+def test_a_record_stale_at_old_is_not_carried():
+    measured, _ = trees()
+    rec = record_at(measured)
+    old, new = trees(old={"bench/mod.py": OLD_MODULE.replace("LIMIT = 10", "LIMIT = 9")},
+                     new={"bench/mod.py": NEW_MODULE.replace("LIMIT = 10", "LIMIT = 9")})
+    assert any("source digest not old1234's" in r
+               for r in mutation.carry_record(dict(rec), old, new, NAMES, then=measured))
+    # a helper of tests/ changed between the measurement and OLD: stale, whatever the names
+    then = FakeTree("then999", {**{k: v.decode() for k, v in measured.files.items()},
+                                "tests/conftest.py": "X = 0\n"})
+    old, new = trees()
+    why = mutation.carry_record(dict(rec), old, new, None, then=then)
+    assert why == ["tests digest not old1234's: tests/'s helpers changed between then999 and "
+                   "old1234 (tests/conftest.py)"]
+
+
+def git(root: Path, *args) -> str:
+    env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+           "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    return subprocess.run(["git", *args], cwd=root, env=env, check=True, capture_output=True,
+                          text=True).stdout.strip()
+
+
+def test_carry_over_reads_the_commits_with_git_and_writes_the_results(tmp_path):
+    repo = tmp_path / "repo"
+    write_tests(repo, {"bench/mod.py": OLD_MODULE, "tests/test_mod.py": OLD_TEST,
+                       "tests/conftest.py": "X = 1\n", "tests/data/__init__.py": ""})
+    git(repo, "init", "-q")
+    git(repo, "add", ".")
+    git(repo, "commit", "-qm", "old")
+    old = git(repo, "rev-parse", "--short=7", "HEAD")
+    # the tests digest a commit's files give is the one its checkout gives
+    tree = mutation.GitTree(old, repo)
+    assert mutation._tests_digest(NAMES, tree.helpers, tree.sha) == \
+        mutation.tests_digest(NAMES, repo)
+    records = {}
+    for function in ("x_f", "x_lazy"):
+        rec = record_at(FakeTree(old, {p: (repo / p).read_text() for p in
+                                       ("bench/mod.py", "tests/test_mod.py", "tests/conftest.py",
+                                        "tests/data/__init__.py")}), function)
+        records[rec["function"]] = rec
+    write_tests(repo, {"bench/mod.py": NEW_MODULE.replace("raster(MAX_RUN_SAMPLES)",
+                                                          "raster(MAX_RUN_SAMPLES - 1)"),
+                       "tests/test_mod.py": NEW_TEST})
+    git(repo, "commit", "-qam", "new")
+    new = git(repo, "rev-parse", "--short=7", "HEAD")
+    results, stats = tmp_path / "results.jsonl", tmp_path / "stats.json"
+    mutation.save_results(records, results)
+    stats.write_text(json.dumps({"tests_by_mangled_function_name": {
+        "bench.mod.x_f": NAMES, "dmdbench.bench.mod.x_lazy": NAMES}}))  # either name
+    summary = mutation.carry_over(old, new, stats, results, root=repo)
+    assert summary["carried"] == 1 and summary["not_carried"] == 1
+    assert list(summary["why_not"]) == [f"its code differs between {old} and {new} beyond the "
+                                        "rename"]
+    assert summary["passed"] == {f"source current at {old}": 2, f"tests current at {old}": 2,
+                                 f"code the same at {new}": 1, f"tests the same at {new}": 2}
+    after = mutation.load_results(results)
+    assert after["dmdbench.bench.mod.x_f"]["carried_over"]["to"] == new
+    assert after["dmdbench.bench.mod.x_f"]["source"] == \
+        mutation.function_digests((repo / "bench/mod.py").read_text())["x_f"]
+    assert after["dmdbench.bench.mod.x_f"]["tests"] == mutation.tests_digest(NAMES, repo)
+    assert after["dmdbench.bench.mod.x_lazy"] == records["dmdbench.bench.mod.x_lazy"]
+    # run again: the carried one is counted, nothing else changes
+    assert mutation.carry_over(old, new, stats, results, root=repo)["carried"] == 1
+    assert mutation.load_results(results) == after

@@ -18,7 +18,12 @@ from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
 from dmdbench.sequences import load_sequence
 from dmdbench.sequences.sequence_file import SequenceFileError, read_sequence, write_sequence
 
+from dmdbench import sequences
+
 ROOT = Path(__file__).resolve().parents[1]
+# the presets where the package is (sequences/ in a checkout, dmdbench/sequences/ in the wheel's
+# layout, where mutmut runs these tests)
+STATIC_DISK = Path(sequences.__file__).parent / "presets" / "static-disk.toml"
 
 
 def dmdbench(*args, cwd=None):
@@ -229,7 +234,7 @@ def test_the_seed_is_a_non_negative_integer(tmp_path, capsys, value):
     ("frame_period_us = inf", "sequence.frame_period_us"),
     ("frame_period_ns = 100000000000000000000", "sequence.frame_period_ns")])
 def test_a_scene_period_beyond_any_clock_is_one_line(tmp_path, line, field):
-    scene = (ROOT / "sequences/presets/static-disk.toml").read_text()
+    scene = STATIC_DISK.read_text()
     path = tmp_path / "huge.toml"
     path.write_text(scene.replace("frame_period_us = 45", line))
     rc, out, err = dmdbench("run", "--sequence", path, "-o", tmp_path / "r.h5")
@@ -239,7 +244,7 @@ def test_a_scene_period_beyond_any_clock_is_one_line(tmp_path, line, field):
 def test_a_scene_and_a_bench_config_nested_3000_deep_are_one_line(tmp_path):
     deep = "x = " + "[" * 3000 + "]" * 3000 + "\n"
     scene = tmp_path / "deep-scene.toml"
-    scene.write_text((ROOT / "sequences/presets/static-disk.toml").read_text() + deep)
+    scene.write_text(STATIC_DISK.read_text() + deep)
     config = tmp_path / "deep-config.toml"
     config.write_text(deep)
     for args, path in ((("run", "--sequence", scene), scene),
