@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import fcntl
+import importlib
 import io
 import json
 import os
@@ -169,8 +170,13 @@ def test_author_draws_its_steps(tmp_path, monkeypatch, capsys):
 
 @pytest.mark.parametrize("layer", ["contracts", "sequences", "bench", "controller"])
 def test_the_layers_below_dmdbench_take_a_callback_not_a_bar(layer):
-    """Only dmdbench (and the benchmarks) import tqdm; the layers below take a callback."""
-    for path in (ROOT / layer).rglob("*.py"):
+    """Only dmdbench (and the benchmarks) import tqdm; the layers below take a callback. The
+    layer's files are found where it is imported from (the checkout's folder, or dmdbench/'s
+    in the wheel's layout, where mutmut runs the tests)."""
+    paths = sorted(Path(importlib.import_module(f"dmdbench.{layer}").__file__).parent
+                   .rglob("*.py"))
+    assert paths
+    for path in paths:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])

@@ -69,7 +69,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 def _holder(folder: Path) -> subprocess.Popen:
     """Another process holding ``folder``'s claim until it is killed."""
-    code = ("import sys, time\nfrom contracts.files import claim_folder\n"
+    code = ("import sys, time\nfrom dmdbench.contracts.files import claim_folder\n"
             "with claim_folder(sys.argv[1]):\n    print('held', flush=True)\n"
             "    time.sleep(600)\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE,
