@@ -49,6 +49,7 @@ from dmdbench.bench.compute import InnerProducts  # noqa: E402
 from dmdbench.contracts.patterns import moment_patterns  # noqa: E402
 from dmdbench.controller.firmware import Controller  # noqa: E402
 from dmdbench.controller.run_file import RunWriter, read_run  # noqa: E402
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import Sequence  # noqa: E402
 
 from dmdbench import progress  # noqa: E402
@@ -74,8 +75,8 @@ def one_run(sequence, patterns, out: Path, block_samples: int, sample_period_ns:
     hw = open_hardware("emulated://")
     controller = Controller(hw, block_samples=block_samples, sample_ring=4 * block_samples + 64,
                             slot_ring=4 * block_samples + 64)
-    config = controller.configure(sequence, patterns, PATTERN_PERIOD_NS, median=5,
-                                  detector_sample_period_ns=sample_period_ns)
+    config = controller.configure(sequence, patterns, PATTERN_PERIOD_NS,
+                                  RunSettings(median=5, sample_period_ns=sample_period_ns))
     controller.arm()
     _, scale = patterns.weights(config.encoding)
     t0 = time.perf_counter()

@@ -123,12 +123,13 @@ def emulate(b: dict, seeds: int) -> list[dict]:
     + deconvolution, measured background alone, and with a 10 µs gate."""
     from dmdbench.bench.config import load_config
     from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US
+    from dmdbench.controller.settings import RunSettings
     from dmdbench.sequences import load_sequence
 
     from dmdbench.workflows.run import run_with_controller
 
     seq, base = load_sequence("fig5"), load_config("paper-exp3")
-    setups = {"bg + deconvolution": {"background": "measure", "detector_tau_ns": "auto"},
+    setups = {"bg + deconvolution": {"background": "measure", "deconvolve_tau_us": "auto"},
               "bg": {"background": "measure"},
               "bg + gate 10 µs": {"background": "measure", "gate_delay_us": 10.0}}
     rows = []
@@ -145,9 +146,10 @@ def emulate(b: dict, seeds: int) -> list[dict]:
             for t in (45.0, 166.0):
                 raw, filt = [], []
                 for seed in range(seeds):
-                    r = run_with_controller(seq, t, hardware="emulated://?backend=numpy",
-                                            config=cfg, seed=seed, **options,
-                                            median_us=DEFAULT_MEDIAN_SPAN_US)  # the commands'
+                    r = run_with_controller(  # the commands' default filter
+                        seq, t,
+                        settings=RunSettings(median_us=DEFAULT_MEDIAN_SPAN_US, **options),
+                        hardware="emulated://?backend=numpy", config=cfg, seed=seed)
 
                     raw.append(r.errors["rmse_raw_px"]["r"])
                     filt.append(r.errors["rmse_px"]["r"])

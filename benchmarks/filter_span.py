@@ -30,7 +30,7 @@ def benches():
     paper = load_config("paper")
     bright = paper.with_changes(light={"flux_pe_per_mirror_us": 0.3},
                                 pmt={"gain_e_per_pe": 1e6 / 60})
-    both = {"background": "measure", "detector_tau_ns": "auto"}
+    both = {"background": "measure", "deconvolve_tau_us": "auto"}  # RunSettings keywords
     return [("ideal", load_config("ideal"), {}, False),
             ("paper Φ×60, bg + deconv", bright, both, True),
             ("paper, bg + deconv", paper, both, True)]
@@ -46,6 +46,8 @@ def sequences_measured(frames: int):
 
 
 def measure(seeds: int, frames: int) -> list[dict]:
+    from dmdbench.controller.settings import RunSettings
+
     from dmdbench.workflows.run import run_with_controller
 
     rows = []
@@ -55,8 +57,9 @@ def measure(seeds: int, frames: int) -> list[dict]:
                 for span in SPANS_US:
                     values, raws = [], []
                     for seed in range(seeds if noisy else 1):
-                        r = run_with_controller(seq, t, config=cfg, seed=seed, median_us=span,
-                                                **corr)
+                        r = run_with_controller(
+                            seq, t, settings=RunSettings(median_us=span, **corr), config=cfg,
+                            seed=seed)
                         values.append(r.errors["rmse_px"]["r"])
                         raws.append(r.errors["rmse_raw_px"]["r"])
                         if span == 0 and values[-1] != raws[-1]:

@@ -19,7 +19,9 @@ error queue (-240 for a fault, -222 for a value out of range), never a thread tr
     CONF:SEQ <name|path>  the sequence (a preset name, a scene .toml or a sequence .h5;
                           a path may be quoted, "..." or '...')
     CONF:PAT:TIME <ns>    DMD 2 pattern period (integer ns, >= 44000); CONF:PAT:TIME? reads it
-    CONF:MED <n>          median filter length (1: off); CONF:SAMP <ns> detector sampling
+    CONF:MED <n>          median filter length (1: off; until sent, the run's default
+                          filter: controller.settings.RunSettings, a span of 400 µs, as the
+                          command line and dmdbench.run); CONF:SAMP <ns> detector sampling
     ARM                   configure the devices (upload, timings, read-back) and arm
     INIT                  start the run (in the background; STAT? follows it)
     FETC:CENT? <max>      up to max queued centroids: ASCII "<n>,x,y,valid,…" (at most 128
@@ -50,6 +52,7 @@ from dmdbench.contracts.protocol.framing import Block, Incomplete, ProtocolError
 from dmdbench.contracts.protocol.server import Server
 from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
 from dmdbench.controller.firmware import Controller, ControllerFault, IllegalTransition, State
+from dmdbench.controller.settings import RunSettings
 
 FIRMWARE_VERSION = "1.0"
 ASCII_FETCH_MAX = 128  # centroids per ASCII reply (~30 bytes each); FORM REAL has no limit
@@ -75,8 +78,8 @@ class ControllerConsole:
         self.run_in_thread = run_in_thread
         self.errors = ErrorQueue()
         self._centroids: collections.deque = collections.deque()
-        self._settings = {"sequence": None, "pattern_period_ns": 45_000, "median": 5,
-                          "sample_period_ns": 0}
+        self._settings = {"sequence": None, "pattern_period_ns": 45_000,
+                          "run": RunSettings()}
         self._format = "ASC"
         self._produced = 0
         self._thread: threading.Thread | None = None
@@ -118,8 +121,7 @@ class ControllerConsole:
         self.join()
         self.controller.reset()
         self._centroids.clear()
-        self._settings.update(sequence=None, pattern_period_ns=45_000, median=5,
-                              sample_period_ns=0)
+        self._settings.update(sequence=None, pattern_period_ns=45_000, run=RunSettings())
         self._format = "ASC"
 
     def _cls(self, arg):
@@ -149,20 +151,21 @@ class ControllerConsole:
 
     def _conf_med(self, arg):
         try:
-            self._settings["median"] = check_median(arg)  # the command line's check
+            median = check_median(arg)  # the command line's check
+            self._settings["run"] = self._settings["run"].replace(median=median, median_us=None)
         except ValueError as exc:
             raise ConsoleError(-222, f"CONF:MED {arg}: {exc}") from None
 
     def _conf_samp(self, arg):
-        self._settings["sample_period_ns"] = _positive_int(arg, "CONF:SAMP", allow_zero=True)
+        period = _positive_int(arg, "CONF:SAMP", allow_zero=True)
+        self._settings["run"] = self._settings["run"].replace(sample_period_ns=period)
 
     def _arm(self, arg):
         s = self._settings
         if s["sequence"] is None:
             raise ConsoleError(-221, "no sequence: send CONF:SEQ <preset or path> first")
         self.controller.configure(s["sequence"], self._pattern_set(), s["pattern_period_ns"],
-                                  median=s["median"],
-                                  detector_sample_period_ns=s["sample_period_ns"])
+                                  s["run"])
         self.controller.arm()
 
     def _init(self, arg):

@@ -58,7 +58,7 @@ class RunSettings:
 
     Examples
     --------
-    >>> from controller.settings import RunSettings
+    >>> from dmdbench.controller.settings import RunSettings
     >>> RunSettings(median_us=0).median_filter()
     {'median_us': 0.0}
     >>> RunSettings(median=5).median_filter()
@@ -131,8 +131,8 @@ def _whole(name: str, value, rule=None) -> int:
         return int(value)
     try:
         return rule(value)
-    except ValueError as exc:
-        raise ValueError(f"{name}: {exc}") from None
+    except ValueError as exc:  # a LimitError stays one
+        raise type(exc)(f"{name}: {exc}") from None
 
 
 def _count(name: str, value, least: int = 0) -> int:

@@ -111,14 +111,13 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     >>> round(r.rmse_px.r, 3), int(r.valid.sum())
     (1.26, 536)
     """
-    from dmdbench.workflows.run import run_with_controller, settings_options
+    from dmdbench.workflows.run import RunOptions, run_with_controller
 
-    settings = settings or RunSettings()
     sequence = _sequence(sequence)
     return run_with_controller(
-        sequence, float(pattern_time_us), out, hardware=hardware,
-        **settings_options(settings), config=_config(config, hardware), seed=int(seed),
-        on_block=on_block, settings=settings)
+        sequence, float(pattern_time_us), out, settings=settings or RunSettings(),
+        hardware=hardware, config=_config(config, hardware), seed=int(seed),
+        options=RunOptions(on_block=on_block))
 
 
 def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
@@ -187,15 +186,13 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
     from dmdbench.workflows import tradeoff as workflow
 
     settings = settings or RunSettings()
-    grid = {k: tuple(v) for k, v in (("plane_times_us", plane_times_us),
+    axes = {k: tuple(v) for k, v in (("plane_times_us", plane_times_us),
                                       ("encodings", encodings), ("photons", photons))
             if v is not None}
-    seeds = [int(s) for s in seeds]
-    report = workflow.sweep(_sequence(sequence), **grid, seed=seeds[0], seeds=seeds,
-                            config=_config(config, "emulated://"),
-                            strategies=(settings.strategy,), gate_delays_us=(
-                                settings.gate_delay_us,),
-                            **_tradeoff_options(settings))
+    grid = workflow.Grid(**axes, gate_delays_us=(settings.gate_delay_us,),
+                         strategies=(settings.strategy,), seeds=tuple(int(s) for s in seeds))
+    report = workflow.sweep(_sequence(sequence), grid, settings,
+                            config=_config(config, "emulated://"))
     return Tradeoff(report)
 
 
@@ -224,7 +221,8 @@ def sweep(spec, out, *, workers: int | None = None, resume: bool = False,
 
     loaded = workflow.load_spec(spec)
     configs = {name: _config(loaded.resolve(name), "emulated://") for name in loaded.configs}
-    result = workflow.run_sweep(loaded, out, configs=configs, workers=workers, resume=resume,
+    result = workflow.run_sweep(loaded, out, configs=configs,
+                                cluster=workflow.Cluster(workers=workers), resume=resume,
                                 force=force)
     return SweepResult(result, out)
 
@@ -325,11 +323,3 @@ def _config(config, hardware):
 
 def _config_name(config) -> str:
     return getattr(config, "name", None) or str(config)
-
-
-def _tradeoff_options(settings: RunSettings) -> dict:
-    """tradeoff.sweep's filter and corrections for ``settings`` (its strategy and gate are
-    axes of the grid, given apart)."""
-    from dmdbench.workflows.run import correction_options
-
-    return {**settings.median_filter(), "corrections": correction_options(settings)}

@@ -14,7 +14,7 @@
                                            there, so ``auto`` has nothing to read).
 
 The options are parsed in dmdbench/cli/arguments.py. The controller receives plain numbers
-(controller.firmware.Controller.configure(background=, detector_tau_ns=)): what it corrects is
+(controller.firmware.Controller.configure: its RunSettings and detector_tau_ns): what it corrects is
 its configuration, never knowledge of the emulator.
 
 Whatever the corrections, the controller also learns what the emulated bench reads with DMD 1

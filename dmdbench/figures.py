@@ -375,7 +375,7 @@ def error_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=None,
     return fig
 
 
-def xy_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=None, zoom_ms: float = 6.0,
+def xy_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=6.0,
               error_panel: bool = True, colors: dict | None = None,
               title: str = "") -> Figure:
     """x and y against time where the error shows: the radial error over the whole run on
@@ -391,10 +391,9 @@ def xy_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=None, zoom_ms:
     ax : sequence of Axes, optional
         ``2 × len(tracks)`` Axes (x, y of each rate), preceded by one for the error panel
         when ``error_panel``; None: a new Figure.
-    window_ms : (start, end), optional
-        The zoom; None: ``error_window_ms(..., zoom_ms)``.
-    zoom_ms : float
-        The zoom's length when ``window_ms`` is None.
+    window_ms : (start, end) or float
+        The zoom, or its length (ms), placed where the error is largest
+        (``error_window_ms``; default 6 ms).
     error_panel : bool
         Draw the error against time first.
     colors : dict, optional
@@ -406,7 +405,8 @@ def xy_figure(truth_t_ms, truth_xy, tracks, ax=None, *, window_ms=None, zoom_ms:
     -------
     matplotlib.figure.Figure
     """
-    window = window_ms or error_window_ms(truth_t_ms, truth_xy, tracks, zoom_ms)
+    window = (error_window_ms(truth_t_ms, truth_xy, tracks, float(window_ms))
+              if np.isscalar(window_ms) else window_ms)
     n = len(tracks)
     if ax is None:
         fig, err_ax, rows = _xy_layout(n, error_panel)
@@ -470,7 +470,8 @@ def fig5_trajectory(truth_xy, tracks, path, title: str = "") -> Path:
 
 def fig5_xy(truth_t_ms, truth_xy, tracks, path, title: str = "", zoom_ms: float = 6.0) -> Path:
     """``xy_figure`` written to ``path`` (PNG)."""
-    return save_png(xy_figure(truth_t_ms, truth_xy, tracks, zoom_ms=zoom_ms, title=title), path)
+    return save_png(xy_figure(truth_t_ms, truth_xy, tracks, window_ms=zoom_ms, title=title),
+                    path)
 
 
 def orientation_figure(truth_t_ms, truth_deg, runs, ax=None, *, title: str = "",

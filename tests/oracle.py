@@ -80,9 +80,10 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
         _write_run(out, attrs, to_toml(tables), binary, plan.scale, acq, cents, filtered,
                    force, s)
     pass_ns = clock.period_ns * sum(u for _, u in plan.steps)
-    return _result(sequence, out, pattern_time_us, pass_ns, t0, schedule=acq.schedule,
-                   intensities=acq.intensities, centroid=cents.xy, centroid_filtered=filtered,
-                   valid=cents.valid, truth=acq.truth, saturated=saturated)
+    return _result(sequence, out, (pattern_time_us, pass_ns, t0),
+                   {"schedule": acq.schedule, "intensities": acq.intensities,
+                    "centroid": cents.xy, "centroid_filtered": filtered, "valid": cents.valid,
+                    "truth": acq.truth, "saturated": saturated})
 
 
 def _write_run(out, attrs, config_toml, binary, scale, acq, cents, filtered, force, s):

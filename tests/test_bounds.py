@@ -18,6 +18,7 @@ from dmdbench.contracts.limits import MAX_MEDIAN, MEDIAN_WINDOW_VALUES, LimitErr
 from dmdbench.controller.console import ControllerConsole
 from dmdbench.controller.dsp import StreamingMedian, median_filter
 from dmdbench.controller.firmware import Controller
+from dmdbench.controller.settings import RunSettings
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -59,14 +60,14 @@ def test_configure_refuses_a_median_beyond_its_bounds_before_the_upload(median):
     median = {"passes + 1": passes + 1, "passes * 2": passes * 2}.get(median, median)
     controller = _controller()
     with pytest.raises(LimitError, match="median") as caught:
-        controller.configure(sequence, TinyPatterns(), 45_000, median=median)
+        controller.configure(sequence, TinyPatterns(), 45_000, RunSettings(median=median))
     assert "\n" not in str(caught.value) and controller.state.value == "IDLE"
 
 
 def test_a_median_from_a_span_longer_than_the_run_is_cut_to_the_run():
     sequence = FakeSequence()
     config = _controller().configure(sequence, TinyPatterns(), 45_000,
-                                     median_span_ns=10**15)
+                                     RunSettings(median_us=10**9))  # 1000 s
     passes = _passes(sequence)
     assert config.median == (passes if passes % 2 else passes - 1)
 

@@ -20,6 +20,7 @@ from dmdbench.contracts.ports import MARK_SLOT, HardwareError
 from dmdbench.controller.firmware import Controller, ControllerFault, FaultCause
 from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock
 from dmdbench.controller.run_file import RunWriter, read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import load_sequence, parse_scene, render
 
 from dmdbench.hardware import Faults, open_hardware
@@ -74,8 +75,8 @@ def _run(sequence, config, *, seed=3, sample_period_ns=0, faults=None, block_sam
         hw.world.faults = faults
     controller = Controller(hw, block_samples=block_samples)
     patterns = moment_patterns()
-    controller.configure(sequence, patterns, PERIOD, detector_sample_period_ns=sample_period_ns,
-                         median=1)
+    controller.configure(sequence, patterns, PERIOD,
+                         RunSettings(sample_period_ns=sample_period_ns, median=1))
     controller.arm()
     runs, blocks = [], []
 
@@ -149,14 +150,14 @@ def test_a_clock_near_the_bound_is_followed_and_one_past_it_is_a_fault():
     period = 45_000
     hw = stream_hardware(triple_values(2000), period * 1009 // 1000, phase_ns=321)
     controller = Controller(hw, block_samples=1000)
-    controller.configure(FakeSequence(), TinyPatterns(), period, median=1)
+    controller.configure(FakeSequence(), TinyPatterns(), period, RunSettings(median=1))
     controller.arm()
     report = controller.run()
     assert report.centroids == 2000 and report.stats["clock_ppm"] == pytest.approx(9000, abs=1)
 
     hw = stream_hardware(triple_values(200), period * 102 // 100)
     controller = Controller(hw, block_samples=1000)
-    controller.configure(FakeSequence(), TinyPatterns(), period, median=1)
+    controller.configure(FakeSequence(), TinyPatterns(), period, RunSettings(median=1))
     controller.arm()
     with pytest.raises(ControllerFault, match=r"pattern clock mismatch.*\+20000 ppm"):
         controller.run()
@@ -214,7 +215,7 @@ def test_repeated_and_out_of_order_slots_still_break_under_drift(edit):
 
     hw = stream_hardware(triple_values(passes), period + 9, tamper=tamper)  # +200 ppm
     controller = Controller(hw, block_samples=64)
-    controller.configure(FakeSequence(), TinyPatterns(), period, median=1)
+    controller.configure(FakeSequence(), TinyPatterns(), period, RunSettings(median=1))
     controller.arm()
     blocks = []
     report = controller.run(on_block=blocks.append)
@@ -251,8 +252,8 @@ def test_fig5_on_the_harsh_bench_at_45_us_keeps_its_triples():
     fig5 = load_sequence("fig5")
     harsh = load_config("harsh")
     direct = direct_run(fig5, 45, backend="numpy", config=harsh, seed=0)
-    ctrl = run_with_controller(fig5, 45, hardware="emulated://?backend=numpy", config=harsh,
-                               seed=0)
+    ctrl = run_with_controller(fig5, 45, settings=RunSettings(median=5),
+                               hardware="emulated://?backend=numpy", config=harsh, seed=0)
     passes = len(direct.valid)
     assert passes == 536 and len(ctrl.valid) >= 530
     assert len(ctrl.valid) == passes  # every one, in fact: 200 ppm, 300 ns rms

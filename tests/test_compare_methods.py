@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from dmdbench.cli import build_parser
 from dmdbench.figures import methods_figure
 from dmdbench.workflows import compare
-from dmdbench.workflows.run import run_with_controller, settings_options
+from dmdbench.workflows.run import run_with_controller
 
 STRATEGIES = ("moments1", "complementary", "fourier", "moments2")
 SLOTS = {"moments1": 3, "complementary": 6, "fourier": 6, "moments2": 9}
@@ -28,7 +28,8 @@ def cli(argv):
 def methods(tmp_path_factory):
     out = tmp_path_factory.mktemp("methods") / "out"
     seq = load_sequence("linear-slow")
-    report = compare.compare_methods(seq, STRATEGIES, (45.0,), out)
+    methods = [RunSettings(strategy=s) for s in STRATEGIES]
+    report = compare.compare_methods(seq, methods, (45.0,), out)
     return seq, out, report
 
 
@@ -47,8 +48,7 @@ def test_the_table_matches_the_single_runs(methods):
     seq, _, report = methods
     for row in report["methods"]:
         settings = RunSettings(strategy=row["strategy"])
-        alone = run_with_controller(seq, 45.0, None, seed=0, settings=settings,
-                                    **settings_options(settings))
+        alone = run_with_controller(seq, 45.0, None, seed=0, settings=settings)
         s = alone.summary()
         assert row["valid_centroids"] == s["valid_centroids"]
         assert row["rmse_raw_px"] == s["rmse_raw_px"]["r"]

@@ -22,7 +22,7 @@ from dmdbench.controller.run_file import read_run
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import Sequence, load_sequence, parse_scene, render
 
-from dmdbench.workflows.run import bench_config_of, run_with_controller
+from dmdbench.workflows.run import RunOptions, bench_config_of, run_with_controller
 from tests.oracle import direct_run
 from tests.scenes import static_disk
 
@@ -73,7 +73,8 @@ def _bias(result) -> np.ndarray:
 def test_paper_through_the_controller_equals_the_direct_bench(fig5, how):
     hardware, options = ((f"{NUMPY}&config=paper&seed=3", {}) if how == "url"
                          else (NUMPY, {"config": load_config("paper"), "seed": 3}))
-    ctrl = run_with_controller(fig5, 45, hardware=hardware, **options)
+    ctrl = run_with_controller(fig5, 45, settings=RunSettings(median=5), hardware=hardware,
+                               **options)
     acq = _direct(fig5, 45_000, load_config("paper"), 3)
     assert ctrl.intensities.dtype == acq.intensities.dtype
     np.testing.assert_array_equal(ctrl.intensities, acq.intensities)
@@ -85,7 +86,8 @@ def test_paper_through_the_controller_equals_the_direct_bench(fig5, how):
 
 def test_saturated_slots_reach_the_controller_and_invalidate_their_triples(fig5_head):
     clipping = load_config("paper").with_changes(digitizer={"input_range_v": 0.04})
-    ctrl = run_with_controller(fig5_head, 45, hardware=NUMPY, config=clipping, seed=1)
+    ctrl = run_with_controller(fig5_head, 45, settings=RunSettings(median=5), hardware=NUMPY,
+                               config=clipping, seed=1)
     acq = _direct(fig5_head, 45_000, clipping, 1)
     assert 0 < acq.saturated.sum() < len(acq.saturated)
     np.testing.assert_array_equal(ctrl.intensities, acq.intensities)
@@ -96,25 +98,27 @@ def test_over_ptys_the_served_config_equals_the_direct_bench(fig5_head):
     from dmdbench.bench.serve import serve
 
     with serve("pty", backend="numpy", config="paper", seed=5) as bench:
-        ctrl = run_with_controller(fig5_head, 45, hardware=bench.hardware_spec)
+        ctrl = run_with_controller(fig5_head, 45, settings=RunSettings(median=5),
+                                   hardware=bench.hardware_spec)
     np.testing.assert_array_equal(ctrl.intensities,
                                   _direct(fig5_head, 45_000, load_config("paper"), 5).intensities)
-    corrections = {"background": "measure", "background_passes": 16, "detector_tau_ns": "auto"}
+    corrections = RunSettings(median=5, background="measure", background_passes=16,
+                              deconvolve_tau_us="auto")
     with serve("pty", backend="numpy", config="paper", seed=6) as bench:
-        ctrl = run_with_controller(fig5_head, 45, hardware=bench.hardware_spec,
-                                   detector_tau_ns=FirstOrderLowPass(20_000.0).tau_ns,
-                                   **{k: v for k, v in corrections.items()
-                                      if k != "detector_tau_ns"})
-    local = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("paper"),
-                                seed=6, **corrections)
+        tau_us = FirstOrderLowPass(20_000.0).tau_ns / 1000  # "auto" needs the config: given
+        ctrl = run_with_controller(fig5_head, 45,
+                                   settings=corrections.replace(deconvolve_tau_us=tau_us),
+                                   hardware=bench.hardware_spec)
+    local = run_with_controller(fig5_head, 45, settings=corrections, hardware=NUMPY,
+                                config=load_config("paper"), seed=6)
     assert ctrl.corrections["background_values"] == local.corrections["background_values"]
     np.testing.assert_array_equal(ctrl.centroid, local.centroid)
 
 
 def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
-    plain = run_with_controller(fig5_head, 45, hardware=NUMPY)
-    ideal = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("ideal"),
-                                seed=7)
+    plain = run_with_controller(fig5_head, 45, settings=RunSettings(median=5), hardware=NUMPY)
+    ideal = run_with_controller(fig5_head, 45, settings=RunSettings(median=5), hardware=NUMPY,
+                                config=load_config("ideal"), seed=7)
     for name in ("intensities", "centroid", "centroid_filtered", "valid", "truth", "schedule"):
         a, b = getattr(ideal, name), getattr(plain, name)
         assert a.dtype == b.dtype
@@ -129,8 +133,10 @@ def test_workflows_take_a_loaded_config_not_a_name(fig5_head):
     from dmdbench.workflows import tradeoff
     from dmdbench.workflows.fidelity import effects_report
 
-    calls = [lambda: run_with_controller(fig5_head, 45, hardware=NUMPY, config="paper"),
-             lambda: tradeoff.sweep(fig5_head, (45.0,), ("dithered",), (None,), config="paper"),
+    calls = [lambda: run_with_controller(fig5_head, 45, settings=RunSettings(median=5),
+                                         hardware=NUMPY, config="paper"),
+             lambda: tradeoff.sweep(fig5_head, tradeoff.Grid((45.0,), ("dithered",), (None,)),
+                                    config="paper"),
              lambda: effects_report(fig5_head, "paper", (45.0,)),
              lambda: open_hardware(NUMPY, config="paper")]
     for call in calls:
@@ -150,7 +156,8 @@ def test_a_config_is_refused_on_real_instruments_and_where_it_contradicts():
     with pytest.raises(ValueError, match="seed"):
         open_hardware(f"{NUMPY}&seed=1", seed=2)
     with pytest.raises(ValueError, match="real"):
-        run_with_controller(None, 45, hardware=real, detector_tau_ns="auto")
+        run_with_controller(None, 45, settings=RunSettings(median=5, deconvolve_tau_us="auto"),
+                            hardware=real)
     with open_hardware(f"{NUMPY}&config=paper", config=load_config("paper"), seed=4) as hw:
         assert hw.world.config == load_config("paper") and hw.world.seed == 4
         with pytest.raises(HardwareError, match="per slot"):
@@ -162,9 +169,10 @@ def test_a_config_is_refused_on_real_instruments_and_where_it_contradicts():
 
 def test_measured_background_removes_the_bias_of_a_static_disk(disk, bright):
     no_bandwidth = bright.with_changes(pmt={"bandwidth_hz": None})
-    raw = run_with_controller(disk, 90, hardware=NUMPY, config=no_bandwidth, seed=2, median=1)
-    fixed = run_with_controller(disk, 90, hardware=NUMPY, config=no_bandwidth, seed=2,
-                                median=1, background="measure")
+    raw = run_with_controller(disk, 90, settings=RunSettings(median=1), hardware=NUMPY,
+                              config=no_bandwidth, seed=2)
+    fixed = run_with_controller(disk, 90, settings=RunSettings(median=1, background="measure"),
+                                hardware=NUMPY, config=no_bandwidth, seed=2)
     assert raw.valid.all() and fixed.valid.all() and len(raw.valid) == 66
     assert abs(_bias(raw)[0]) > 5 and np.hypot(*_bias(raw)) > 8  # pulled to the field centre
     assert np.all(np.abs(_bias(fixed)) < 1.0)
@@ -174,11 +182,11 @@ def test_measured_background_removes_the_bias_of_a_static_disk(disk, bright):
 
 
 def test_background_and_deconvolution_remove_the_bias_of_the_detector_too(disk, bright):
-    runs = {name: run_with_controller(disk, 90, hardware=NUMPY, config=bright, seed=2,
-                                      median=1, **options)
+    runs = {name: run_with_controller(disk, 90, settings=RunSettings(median=1, **options),
+                                      hardware=NUMPY, config=bright, seed=2)
             for name, options in [("raw", {}), ("background", {"background": "measure"}),
                                   ("both", {"background": "measure",
-                                            "detector_tau_ns": "auto"})]}
+                                            "deconvolve_tau_us": "auto"})]}
     assert abs(_bias(runs["raw"])[0]) > 15
     assert abs(_bias(runs["background"])[0]) > 10  # the 20 kHz detector's slot leakage stays
     assert np.all(np.abs(_bias(runs["both"])) < 1.0)
@@ -187,16 +195,19 @@ def test_background_and_deconvolution_remove_the_bias_of_the_detector_too(disk, 
 
 
 def test_a_given_background_is_subtracted_as_given(disk, bright):
-    plain = run_with_controller(disk, 90, hardware=NUMPY, config=bright, seed=2, median=1)
-    given = run_with_controller(disk, 90, hardware=NUMPY, config=bright, seed=2, median=1,
-                                background=(200.0, 110.0, 120.0))
+    plain = run_with_controller(disk, 90, settings=RunSettings(median=1), hardware=NUMPY,
+                                config=bright, seed=2)
+    given = run_with_controller(disk, 90,
+                                settings=RunSettings(median=1, background=(200.0, 110.0, 120.0)),
+                                hardware=NUMPY, config=bright, seed=2)
     np.testing.assert_array_equal(given.intensities, plain.intensities)
     expect = triple_centroids(plain.intensities.reshape(-1, 3), moment_patterns().binary_scale,
                               background=np.array([200.0, 110.0, 120.0]))
     np.testing.assert_array_equal(given.centroid, expect.xy)
     assert given.corrections["background"] == "given"
     with pytest.raises(ValueError, match="one per pattern"):
-        run_with_controller(disk, 90, hardware=NUMPY, background=(1.0, 2.0))
+        run_with_controller(disk, 90, settings=RunSettings(median=5, background=(1.0, 2.0)),
+                            hardware=NUMPY)
 
 
 def test_streaming_deconvolution_equals_the_whole_run_inverse():
@@ -218,9 +229,10 @@ def test_streaming_deconvolution_equals_the_whole_run_inverse():
 
 def test_the_controller_deconvolves_block_wise_as_the_whole_run(fig5_head):
     tau = FirstOrderLowPass(20_000.0).tau_ns
-    ctrl = run_with_controller(fig5_head, 45, hardware=NUMPY, config=load_config("paper"),
-                               seed=1, detector_tau_ns=tau, median=1,
-                               controller_options={"block_samples": 7})
+    ctrl = run_with_controller(fig5_head, 45,
+                               settings=RunSettings(deconvolve_tau_us=(tau) / 1000, median=1),
+                               hardware=NUMPY, config=load_config("paper"), seed=1,
+                               options=RunOptions(controller_options={"block_samples": 7}))
     assert ctrl.controller["leading_slots"] == 0 and ctrl.controller["broken_slots"] == 0
     corrected = first_order_inverse(ctrl.intensities, np.full(len(ctrl.intensities), 45_000),
                                     tau)[0]
@@ -301,8 +313,9 @@ def test_serve_and_tradeoff_take_a_config():
     assert args.config == "paper"
     assert VirtualBench(config="paper").world.config == load_config("paper")
     seq = load_sequence("static-disk")
-    report = tradeoff.sweep(seq, (45.0, 90.0), ("dithered",), (None,),
-                            config=load_config("paper"), seed=1, backend="numpy")
+    report = tradeoff.sweep(seq, tradeoff.Grid((45.0, 90.0), ("dithered",), (None,), seeds=(1,)),
+                            config=load_config("paper"), backend="numpy")
     assert report["bench_config"] == "paper" and len(report["points"]) == 2
     with pytest.raises(ValueError, match="uniform pattern clock"):
-        tradeoff.sweep(seq, (45.0,), ("bitplanes:2",), (None,), config=load_config("paper"))
+        tradeoff.sweep(seq, tradeoff.Grid((45.0,), ("bitplanes:2",), (None,)),
+                       config=load_config("paper"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.workflows.run import run_with_controller
@@ -25,8 +26,8 @@ def fig5():
     ("dithered", 3), ("grey", 3), ("bitplanes:2", 3), ("bitplanes:4", 3),
     ("bitplanes-equal:3", 3), ("bitplanes:6", 1)])  # bitplanes:6: 2 passes, a filter of at most 2
 def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding, median):
-    ctrl = run_with_controller(fig5, 44, hardware="emulated://",
-                               encoding=encoding, median=median)
+    ctrl = run_with_controller(fig5, 44, settings=RunSettings(encoding=encoding, median=median),
+                               hardware="emulated://")
     ref = direct_run(fig5, 44, encoding=encoding, median=median)
     assert len(ctrl.valid) == len(ref.valid) > 0
     np.testing.assert_array_equal(ctrl.schedule, ref.schedule)
@@ -42,8 +43,9 @@ def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
     from dmdbench.controller.run_file import read_run
 
     out = tmp_path / "run.h5"
-    result = run_with_controller(fig5, 44, out, hardware="emulated://",
-                                 encoding="bitplanes:2")
+    result = run_with_controller(fig5, 44, out,
+                                 settings=RunSettings(median=5, encoding="bitplanes:2"),
+                                 hardware="emulated://")
     run = read_run(out)
     # S1 held 3 ticks, S2 and S3 as 2 planes of 1 and 2 ticks: 5 slots a pass of 9 ticks
     assert "display_program = [[0, 3], [1, 1], [2, 2], [3, 1], [4, 2]]" in run.config
@@ -56,7 +58,8 @@ def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
 @pytest.mark.parametrize("config", [None, "paper", "harsh"])
 def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
     """One chain: a tradeoff point (dithered, 45 µs, the config's own flux) is the run that
-    compare makes at 45 µs on the same bench config and seed, figure for figure."""
+    compare makes at 45 µs on the same bench config with the point's seed (its row's
+    point_seed: one seeding rule), figure for figure."""
     from dmdbench.bench.config import load_config
     from dmdbench.contracts.patterns.bitplanes import encoding_for
     from dmdbench.controller.settings import RunSettings
@@ -65,10 +68,13 @@ def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
     from dmdbench.workflows.compare import run_rates
 
     cfg = None if config is None else load_config(config)
-    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=3, settings=RunSettings(median=5))
     enc = encoding_for("dithered")
-    point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None),
-                               tradeoff.inner_for(fig5, enc), seed=3, median=5, config=cfg)
+    point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None, seed=3),
+                               tradeoff.inner_for(fig5, enc), settings=RunSettings(median=5),
+                               config=cfg)
+    # the row's point_seed is what `dmdbench run --seed` takes to repeat it (one seeding rule)
+    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=point["point_seed"],
+                       settings=RunSettings(median=5))
     assert point["centroids"] == len(ran.valid) and point["valid_centroids"] == ran.valid.sum()
     assert point["rmse_px"] == ran.errors["rmse_px"]
     assert point["max_error_px"] == ran.errors["max_error_px"]

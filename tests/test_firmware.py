@@ -16,6 +16,7 @@ from dmdbench.controller.firmware import (
 )
 from dmdbench.controller.firmware.states import StateMachine
 from dmdbench.controller.run_file import RunWriter, read_run
+from dmdbench.controller.settings import RunSettings
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -39,8 +40,8 @@ def _controller(hw, clock=None, **kw):
 
 def _configured(hw, *, sample_period_ns=0, median=1, **kw):
     c = _controller(hw, **kw)
-    c.configure(FakeSequence(), TinyPatterns(), PERIOD, detector_sample_period_ns=sample_period_ns,
-                median=median)
+    c.configure(FakeSequence(), TinyPatterns(), PERIOD,
+                RunSettings(sample_period_ns=sample_period_ns, median=median))
     c.arm()
     return c
 
@@ -354,8 +355,8 @@ def _emulated_run(scene, tmp_path=None, *, sample_period_ns=0, **faults):
     hw = drivers.open_hardware("emulated://?backend=numpy")
     hw.world.faults = drivers.Faults(**faults)
     c = _controller(hw, block_samples=40, timeout_ns=10_000_000)
-    c.configure(scene, moment_patterns(), PERIOD, detector_sample_period_ns=sample_period_ns,
-                median=1)
+    c.configure(scene, moment_patterns(), PERIOD,
+                RunSettings(sample_period_ns=sample_period_ns, median=1))
     c.arm()
     blocks = []
     if tmp_path is None:

@@ -82,8 +82,8 @@ def test_start_over_only_with_force_alone(force, resume, monkeypatch, tmp_path):
     resume (the table: only (True, False) starts over)."""
     seen = {}
 
-    def fake_sweep(spec, out, journal, tasks, todo, latest, client, *, start_over, progress):
-        seen["start_over"], seen["resumed"] = start_over, latest
+    def fake_sweep(spec, out, journal, work, client, *, start_over, progress):
+        seen["start_over"], seen["resumed"] = start_over, work[2]  # (tasks, todo, latest)
         return {"points": [], "summary": {}, "computed": 0}
 
     monkeypatch.setattr(sweep, "_sweep", fake_sweep)
@@ -92,7 +92,7 @@ def test_start_over_only_with_force_alone(force, resume, monkeypatch, tmp_path):
     monkeypatch.setattr(sweep, "resumed_rows", lambda journal, tasks, say: {"resumed": 1})
     out = folder_with(tmp_path, "outputs" if force or resume else "nothing")
     sweep.run_sweep(SimpleNamespace(sequences=[], source="s.toml"), out, configs={},
-                    resume=resume, force=force, client=object())
+                    resume=resume, force=force, cluster=sweep.Cluster(client=object()))
     assert seen["start_over"] == (force and not resume)
     assert seen["resumed"] == ({"resumed": 1} if resume else {})
 

@@ -18,6 +18,7 @@ from dmdbench.bench.emulator import EmulatedBench
 from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.contracts.timeline import Clock
 from dmdbench.controller.firmware.controller import median_for_span
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import parse_scene, render
 
 from dmdbench.cli import build_parser
@@ -70,8 +71,9 @@ def test_raw_and_filtered_errors_equal_an_independent_metric_on_the_run_file(
                                               pmt={"gain_e_per_pe": 5e4})
     for i, seq in enumerate(held_out):
         out = tmp_path / f"run{i}.h5"
-        r = run_with_controller(seq, 45, out, hardware=NUMPY, config=paper, seed=i,
-                                background="measure", **options)
+        r = run_with_controller(seq, 45, out,
+                                settings=RunSettings(background="measure", **options),
+                                hardware=NUMPY, config=paper, seed=i)
         with h5py.File(out, "r") as f:
             raw, filt = f["centroid"][:], f["centroid_filtered"][:]
             valid, schedule = f["valid"][:], f["schedule"][:]
@@ -84,13 +86,15 @@ def test_raw_and_filtered_errors_equal_an_independent_metric_on_the_run_file(
 
 
 def test_summary_names_the_filter_and_counts_centroids(held_out):
-    r = run_with_controller(held_out[0], 45, hardware=NUMPY, median_us=700.0)
+    r = run_with_controller(held_out[0], 45, settings=RunSettings(median_us=700.0),
+                            hardware=NUMPY)
     s = r.summary()
     assert s["centroids"] == len(r.valid) and s["valid_centroids"] == int(r.valid.sum())
     assert "frames" not in s and "valid_frames" not in s
     assert s["filter"] == {"name": "median", "centroids": 5, "span_us": 675.0,
                            "asked_span_us": 700.0}
-    slow = run_with_controller(held_out[0], 166, hardware=NUMPY, median_us=700.0)
+    slow = run_with_controller(held_out[0], 166, settings=RunSettings(median_us=700.0),
+                               hardware=NUMPY)
     assert slow.filter["centroids"] == 1 and slow.filter["name"] == "none"
     assert slow.errors["rmse_px"] == slow.errors["rmse_raw_px"]  # no filter: one figure
 
@@ -126,7 +130,9 @@ def disk():
 
 @pytest.mark.parametrize("gate_ns", [0, 1, 7_000, 20_000, 44_999])
 def test_ideal_gate_integrates_the_light_after_the_delay(disk, gate_ns):
-    r = run_with_controller(disk, 45, hardware=NUMPY, gate_delay_us=gate_ns / 1000)
+    r = run_with_controller(disk, 45,
+                            settings=RunSettings(median=5, gate_delay_us=gate_ns / 1000),
+                            hardware=NUMPY)
     s1 = r.intensities[0::3]  # S1 is all ones over the field, the disk lies inside it
     expected = np.unpackbits(disk.frames[0], axis=-1).sum() * (45_000 - gate_ns)
     np.testing.assert_array_equal(s1, np.full(len(s1), float(expected)))
@@ -189,8 +195,9 @@ def test_gating_removes_leakage_at_the_cost_of_noise(disk):
     and keeps less light (a larger relative spread of S1)."""
     paper = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": 0.2},
                                               pmt={"gain_e_per_pe": 2.5e4})
-    runs = {g: run_with_controller(disk, 45, hardware=NUMPY, config=paper, seed=4,
-                                   background="measure", gate_delay_us=g, median=1)
+    runs = {g: run_with_controller(
+                disk, 45, settings=RunSettings(background="measure", gate_delay_us=g, median=1),
+                hardware=NUMPY, config=paper, seed=4)
             for g in (0, 15)}
     bias = {g: abs(np.mean(r.centroid[r.valid, 0] - r.truth[r.valid, 0]))
             for g, r in runs.items()}
@@ -199,14 +206,14 @@ def test_gating_removes_leakage_at_the_cost_of_noise(disk):
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"gate_delay_us": 45}, "shorter than the pattern period"),
-    ({"gate_delay_us": 5, "detector_tau_ns": 8000.0}, "deconvolution"),
-    ({"gate_delay_us": 5, "detector_sample_period_ns": 1000}, "per-slot"),
+    ({"gate_delay_us": 5, "deconvolve_tau_us": 8.0}, "deconvolution"),
+    ({"gate_delay_us": 5, "sample_period_ns": 1000}, "per-slot"),
     ({"gate_delay_us": -1}, "gate_delay_us"),
     ({"gate_delay_us": 0.0001}, "whole number of ns"),
 ])
 def test_bad_gates_are_refused_before_any_run(disk, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        run_with_controller(disk, 45, hardware=NUMPY, **kwargs)
+        run_with_controller(disk, 45, settings=RunSettings(**kwargs), hardware=NUMPY)
 
 
 def test_the_gate_crosses_the_serial_protocol_bit_for_bit(disk):
@@ -214,10 +221,11 @@ def test_the_gate_crosses_the_serial_protocol_bit_for_bit(disk):
 
     paper = load_config("paper")
     with serve("pty", backend="numpy", config="paper", seed=2) as bench:
-        served = run_with_controller(disk, 45, hardware=bench.hardware_spec, gate_delay_us=9)
+        served = run_with_controller(disk, 45, settings=RunSettings(median=5, gate_delay_us=9),
+                                     hardware=bench.hardware_spec)
         assert bench.world.detector.gate_delay_ns == 9_000
-    local = run_with_controller(disk, 45, hardware=NUMPY, config=paper, seed=2,
-                                gate_delay_us=9)
+    local = run_with_controller(disk, 45, settings=RunSettings(median=5, gate_delay_us=9),
+                                hardware=NUMPY, config=paper, seed=2)
     np.testing.assert_array_equal(served.intensities, local.intensities)
 
 

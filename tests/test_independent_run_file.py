@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from dmdbench.controller.firmware import Controller
 from dmdbench.controller.run_file import STREAMS, RunWriter, read_run
+from dmdbench.controller.settings import RunSettings
 
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 
@@ -30,7 +31,7 @@ def _controller(values, *, median, block_samples):
     clock = FakeClock(tick_ns=7)
     c = Controller(stream_hardware(values, PERIOD), clock=clock, sleep_ns=clock.sleep_ns,
                    block_samples=block_samples)
-    c.configure(FakeSequence(), TinyPatterns(), PERIOD, median=median)
+    c.configure(FakeSequence(), TinyPatterns(), PERIOD, RunSettings(median=median))
     c.arm()
     return c
 

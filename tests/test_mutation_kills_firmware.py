@@ -209,9 +209,9 @@ def test_an_early_slot_moves_only_less_than_rescue_from_the_free_index(early, mo
 def test_the_flush_at_the_end_of_a_run_has_the_streams_dtypes():
     """The rows flushed at the end carry the same dtypes as a processed block's, so that the
     run file's streams keep theirs (schedule int64, saturated and valid bool)."""
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
 
-    dsp = BlockDSP(SlotSchedule(45_000), np.ones(3), TruthTable(None, 45_000), median=3)
+    dsp = BlockDSP(SlotSchedule(45_000), TruthTable(None, 45_000), Reconstruction((1.0,) * 3, 3))
     out = dsp.flush()
     assert out.schedule.dtype == np.int64 and out.schedule.shape == (0, 3)
     assert out.saturated.dtype == np.bool_ and out.valid.dtype == np.bool_
@@ -233,12 +233,12 @@ def test_combined_passes_take_the_background_off_every_slot_before_combining():
     """A pass of S = 4 slots combined into the P = 3 moments (m00 = s0 + s1, m10 = s2,
     m01 = s3), with a dark background of 5 on every slot: the centroid is that of the slots
     minus 5, combined (worked by hand)."""
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
     from dmdbench.controller.firmware.triples import Triples
 
     combine = np.array([[1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], float)
-    dsp = BlockDSP(SlotSchedule(1000, pattern_count=4), np.ones(3), TruthTable(None, 1000),
-                   median=1, combine=combine, background=np.full(4, 5.0))
+    dsp = BlockDSP(SlotSchedule(1000, pattern_count=4), TruthTable(None, 1000),
+                   Reconstruction((1.0,) * 3, combine=combine, background=np.full(4, 5.0)))
     values = np.array([[55.0, 55.0, 505.0, 305.0], [25.0, 45.0, 3005.0, 1205.0]])
     start = np.array([[0, 1000, 2000, 3000], [4000, 5000, 6000, 7000]])
     out = dsp.process(Triples(np.array([0, 4]), values, np.zeros((2, 4), bool), None, start,
@@ -302,10 +302,10 @@ def _moments2_readings(var=(30.0, 10.0, 5.0), xy=(100.0, 120.0), m00=1000.0, c=1
 
 
 def _moments2_dsp(background=None):
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
 
-    return BlockDSP(SlotSchedule(1000, pattern_count=6), np.ones(6), TruthTable(None, 1000),
-                    median=1, centre=128.5, background=background)
+    return BlockDSP(SlotSchedule(1000, pattern_count=6), TruthTable(None, 1000),
+                    Reconstruction((1.0,) * 6, centre=128.5, background=background))
 
 
 def _six_slot_triples(values, corrected=None):
@@ -337,11 +337,11 @@ def test_the_block_reports_the_corrected_readings_it_was_given():
 
 
 def test_a_centre_without_six_moments_adds_no_orientation():
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
     from dmdbench.controller.firmware.triples import Triples
 
-    dsp = BlockDSP(SlotSchedule(1000), np.ones(3), TruthTable(None, 1000), median=1,
-                   centre=128.5)
+    dsp = BlockDSP(SlotSchedule(1000), TruthTable(None, 1000),
+                   Reconstruction((1.0,) * 3, centre=128.5))
     start = np.array([[0, 1000, 2000]])
     out = dsp.process(Triples(np.array([0]), np.array([[100.0, 5000.0, 6000.0]]),
                               np.zeros((1, 3), bool), None, start, start + 1000))
@@ -350,11 +350,11 @@ def test_a_centre_without_six_moments_adds_no_orientation():
 
 
 def test_a_pass_with_a_reading_that_is_not_finite_is_the_only_one_refused():
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
     from dmdbench.controller.firmware.triples import Triples
     from dmdbench.controller.plausibility import NOT_FINITE, VALID
 
-    dsp = BlockDSP(SlotSchedule(1000), np.ones(3), TruthTable(None, 1000), median=1)
+    dsp = BlockDSP(SlotSchedule(1000), TruthTable(None, 1000), Reconstruction((1.0,) * 3))
     start = np.array([[0, 1000, 2000], [3000, 4000, 5000]])
     values = np.array([[100.0, 5000.0, 6000.0], [100.0, np.nan, 6000.0]])
     out = dsp.process(Triples(np.array([0, 3]), values, np.zeros((2, 3), bool), None, start,
@@ -378,15 +378,15 @@ def test_the_truth_orientation_is_over_the_whole_pass():
     """A pass of six 1000 ns slots over six frames, each its own ellipse: the truth is that of
     the window from the first slot's start to the last one's end (window_orientation is
     checked against numpy above), not of any part of it."""
-    from dmdbench.controller.firmware.pipeline import BlockDSP
+    from dmdbench.controller.firmware.pipeline import BlockDSP, Reconstruction
 
     xy = np.array([[100.0, 120.0], [101.0, 119.0], [103.0, 118.0], [104.0, 116.0],
                    [106.0, 115.0], [107.0, 113.0]])
     cov = np.array([[40.0, 5.0, 0.0], [30.0, 8.0, 6.0], [20.0, 10.0, 9.0], [12.0, 14.0, 10.0],
                     [8.0, 20.0, 6.0], [5.0, 30.0, -3.0]])
     table = TruthTable(xy, 1000, cov)
-    dsp = BlockDSP(SlotSchedule(1000, pattern_count=6), np.ones(6), table, median=1,
-                   centre=128.5)
+    dsp = BlockDSP(SlotSchedule(1000, pattern_count=6), table,
+                   Reconstruction((1.0,) * 6, centre=128.5))
     out = dsp.process(_six_slot_triples(_moments2_readings()))
     whole = table.window_orientation(np.array([0]), np.array([6000]), 128.5)
     assert np.isfinite(whole).all()

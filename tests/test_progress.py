@@ -148,9 +148,9 @@ def test_compare_json_stays_json_with_a_bar_on_stderr(tmp_path, monkeypatch, cap
 
 def test_tradeoff_bar_counts_every_point(tmp_path, monkeypatch, capsys):
     times, encodings, photons = ("45", "90"), "dithered,bitplanes:2", ("ideal",)
-    assert tradeoff.sweep_points([45.0, 90.0], ("dithered", "bitplanes:2"), (None,)) == 4
-    assert tradeoff.sweep_points([45.0], ("dithered", "bitplanes:2"), (None,),
-                                 ("moments1", "moments2")) == 3  # moments2: single-plane only
+    assert tradeoff.Grid((45.0, 90.0), ("dithered", "bitplanes:2"), (None,)).size() == 4
+    assert tradeoff.Grid((45.0,), ("dithered", "bitplanes:2"), (None,),
+                         strategies=("moments1", "moments2")).size() == 3  # moments2: 1 plane
     with terminal_stderr(monkeypatch) as written:
         assert main(["tradeoff", "--sequence", "static-disk", "--pattern-times-us", *times,
                      "--encodings", encodings, "--photons", *photons,

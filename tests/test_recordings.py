@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 import tifffile
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import measure
 from dmdbench.sequences.recordings import (
     Placement,
@@ -79,7 +80,7 @@ def render_text(text: str):
 def _tracking_rmse(seq) -> float:
     from dmdbench.workflows.run import run_with_controller
 
-    return run_with_controller(seq, 45).summary()["rmse_px"]["r"]
+    return run_with_controller(seq, 45, settings=RunSettings(median=5)).summary()["rmse_px"]["r"]
 
 
 @pytest.fixture(scope="module")

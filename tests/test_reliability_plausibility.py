@@ -27,6 +27,7 @@ from dmdbench.controller.plausibility import (
     reasons,
 )
 from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import Sequence, load_sequence, measure
 from dmdbench.sequences.sequence_file import write_sequence
 
@@ -122,8 +123,8 @@ def test_alternating_dark_and_lit_frames_never_give_a_valid_centroid_off_the_tru
     to the one-grid-unit allowance (δ·x <= 1 px), never at x = 0; every other is invalid,
     with its reason."""
     seq = alternating()
-    r = run_with_controller(seq, pattern_us, None, hardware=NUMPY, encoding="grey",
-                            phase_ns=phase_ns, median=1)
+    settings = RunSettings(encoding="grey", pattern_phase_ns=phase_ns, median=1)
+    r = run_with_controller(seq, pattern_us, None, settings=settings, hardware=NUMPY)
     assert len(r.valid) and r.reason is not None and np.array_equal(r.valid, r.reason == 0)
     np.testing.assert_allclose(r.centroid[r.valid], CENTRE, atol=1.0)
     assert set(r.reason[~r.valid].tolist()) <= {NO_LIGHT, LIGHT_CHANGED, OUTSIDE_FIELD}
@@ -139,7 +140,8 @@ def test_a_blink_invalidates_exactly_the_passes_that_see_it(pattern_us):
     frames[60] = 0  # one dark frame
     blink = Sequence(frames, seq.packing, seq.frame_period_ns, seq.truth_centroid_grid[:120],
                      None, None, "blink")
-    r = run_with_controller(blink, pattern_us, None, hardware=NUMPY, encoding="grey", median=1)
+    r = run_with_controller(blink, pattern_us, None,
+                            settings=RunSettings(encoding="grey", median=1), hardware=NUMPY)
     start, end = r.schedule[:, 0].reshape(len(r.valid), -1), r.schedule[:, 1].reshape(
         len(r.valid), -1)
     dark_start, dark_end = 60 * 45_000, 61 * 45_000
@@ -157,13 +159,15 @@ def test_a_blink_invalidates_exactly_the_passes_that_see_it(pattern_us):
 def test_a_lit_scene_in_motion_keeps_every_pass(preset, pattern_us):
     """No false alarm: a moving, spinning object's own changes of light are what its scene
     allows, on the dithered patterns a DMD shows."""
-    r = run_with_controller(load_sequence(preset), pattern_us, None, hardware=NUMPY, median=1)
+    r = run_with_controller(load_sequence(preset), pattern_us, None,
+                            settings=RunSettings(median=1), hardware=NUMPY)
     assert len(r.valid) > 10 and (r.reason == VALID).all(), r.invalid_reasons()
 
 
 def test_the_run_file_records_a_reason_per_centroid(tmp_path):
     out = tmp_path / "alt.h5"
-    r = run_with_controller(alternating(), 45, out, hardware=NUMPY, encoding="grey", median=1)
+    r = run_with_controller(alternating(), 45, out,
+                            settings=RunSettings(encoding="grey", median=1), hardware=NUMPY)
     run = read_run(out)
     assert run.reason.dtype == np.uint8 and len(run.reason) == len(run.valid)
     assert np.array_equal(run.valid, run.reason == 0) and np.array_equal(run.reason, r.reason)

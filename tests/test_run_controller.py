@@ -5,9 +5,10 @@ import pytest
 from dmdbench.bench.config import load_config
 from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import load_sequence
 
-from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.run import RunOptions, run_with_controller
 from tests.fakes import world_hardware
 from tests.oracle import direct_run
 
@@ -46,9 +47,10 @@ def _assert_same_files(path_a, path_b):
 @pytest.mark.parametrize("pattern_time_us, phase_ns", [(45, 0), (166, 20_000)])
 def test_controller_on_fake_world_equals_direct_path(fig5, tmp_path, pattern_time_us, phase_ns):
     direct = direct_run(fig5, pattern_time_us, tmp_path / "direct.h5", phase_ns=phase_ns)
-    ctrl = run_with_controller(fig5, pattern_time_us, tmp_path / "ctrl.h5", phase_ns=phase_ns,
+    ctrl = run_with_controller(fig5, pattern_time_us, tmp_path / "ctrl.h5",
+                               settings=RunSettings(median=5, pattern_phase_ns=phase_ns),
                                hardware=world_hardware("opencl"),
-                               controller_options={"block_samples": 200})
+                               options=RunOptions(controller_options={"block_samples": 200}))
     _assert_same_results(ctrl, direct)
     _, run = _assert_same_files(tmp_path / "ctrl.h5", tmp_path / "direct.h5")
     assert set(ctrl.summary()) == SUMMARY_KEYS
@@ -58,14 +60,16 @@ def test_controller_on_fake_world_equals_direct_path(fig5, tmp_path, pattern_tim
 
 def test_grey_encoding_and_no_output_file(fig5):
     direct = direct_run(fig5, 45, encoding="grey")
-    ctrl = run_with_controller(fig5, 45, hardware=world_hardware("opencl"), encoding="grey")
+    ctrl = run_with_controller(fig5, 45, settings=RunSettings(median=5, encoding="grey"),
+                               hardware=world_hardware("opencl"))
     _assert_same_results(ctrl, direct)
     assert ctrl.path is None and ctrl.summary()["run_file"] is None
 
 
 def test_emulated_drivers_equal_direct_path(fig5, tmp_path):
     direct = direct_run(fig5, 45, tmp_path / "direct.h5")
-    ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", hardware="emulated://")
+    ctrl = run_with_controller(fig5, 45, tmp_path / "ctrl.h5", settings=RunSettings(median=5),
+                               hardware="emulated://")
     _assert_same_results(ctrl, direct)
     run, _ = _assert_same_files(tmp_path / "ctrl.h5", tmp_path / "direct.h5")
     assert run.attrs["projector_url"].startswith("emulated")
@@ -92,7 +96,8 @@ def test_cli_refuses_a_bad_hardware_spec(tmp_path, capsys):
 
 
 def test_patterns_default_is_the_moment_set(fig5):
-    ctrl = run_with_controller(fig5, 45, hardware=world_hardware("opencl"), median=1)
+    ctrl = run_with_controller(fig5, 45, settings=RunSettings(median=1),
+                               hardware=world_hardware("opencl"))
     assert ctrl.controller["triples"] == 536 and ctrl.frame_rate_hz == pytest.approx(7407.4, 0.1)
     assert moment_patterns().count == 3
 
@@ -106,7 +111,7 @@ def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
     direct = direct_run(scene, 45, tmp_path / "direct.h5", backend="numpy")
     with serve("pty", backend="numpy") as bench:
         ctrl = run_with_controller(scene, 45, tmp_path / "ctrl.h5",
-                                   hardware=bench.hardware_spec)
+                                   settings=RunSettings(median=5), hardware=bench.hardware_spec)
     _assert_same_results(ctrl, direct)
     run, _ = _assert_same_files(tmp_path / "ctrl.h5", tmp_path / "direct.h5")
     assert run.attrs["detector_url"].startswith(("/dev/", "serial://"))
@@ -115,10 +120,12 @@ def test_serial_drivers_over_ptys_equal_direct_path(tmp_path):
 
 def test_a_bench_config_is_refused_on_real_instruments_and_ideal_is_the_controller_path(fig5):
     with pytest.raises(ValueError, match="real instruments"):
-        run_with_controller(fig5, 45, hardware="projector=/dev/a,pattern_dmd=/dev/b,"
-                                               "detector=/dev/c", config=load_config("paper"))
-    ideal = run_with_controller(fig5, 45, hardware=world_hardware("opencl"),
-                                config=load_config("ideal"))
+        run_with_controller(fig5, 45, settings=RunSettings(median=5),
+                            hardware="projector=/dev/a,pattern_dmd=/dev/b,"
+                                               "detector=/dev/c",
+                            config=load_config("paper"))
+    ideal = run_with_controller(fig5, 45, settings=RunSettings(median=5),
+                                hardware=world_hardware("opencl"), config=load_config("ideal"))
     assert ideal.controller is not None
     _assert_same_results(ideal, direct_run(fig5, 45))
 

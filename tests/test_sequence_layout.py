@@ -6,6 +6,7 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.frame_chunks import FrameChunks
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
@@ -81,7 +82,8 @@ def test_a_plain_file_runs_bit_for_bit_as_its_scene(rendered, tmp_path):
 
     plain = read_sequence(_plain(tmp_path / "p.h5", rendered, LAYOUTS["one frame per chunk, "
                                                                        "gzip"]))
-    a, b = run_with_controller(rendered, 45), run_with_controller(plain, 45)
+    a = run_with_controller(rendered, 45, settings=RunSettings(median=5))
+    b = run_with_controller(plain, 45, settings=RunSettings(median=5))
     np.testing.assert_array_equal(a.intensities, b.intensities)
     np.testing.assert_array_equal(a.centroid, b.centroid)
 

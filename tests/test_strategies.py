@@ -20,6 +20,7 @@ from dmdbench.controller.dsp import (
     second_moments,
     triple_centroids,
 )
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.measure import lit_bbox, truth_second_moments
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
@@ -179,7 +180,8 @@ def test_old_sequence_files_load_and_new_ones_keep_the_second_moments(bar, tmp_p
 
 def test_moments2_tracks_a_slowly_turning_bar_through_the_controller(bar, tmp_path):
     out = tmp_path / "m2.h5"
-    r = run_with_controller(bar, 45, out, strategy="moments2", encoding="grey", median=1)
+    r = run_with_controller(bar, 45, out,
+                            settings=RunSettings(strategy="moments2", encoding="grey", median=1))
     assert r.strategy == "moments2" and r.frame_rate_hz == pytest.approx(1e9 / (9 * 45_000))
     assert r.errors["orientation_rmse_deg"] < 0.5
     assert r.errors["orientation_valid_frames"] == len(r.valid)
@@ -195,7 +197,7 @@ def test_moments2_tracks_a_slowly_turning_bar_through_the_controller(bar, tmp_pa
 
 def test_moments2_dithered_on_the_turning_bar_at_45_us(bar):
     """The must-show: dithered (binary) patterns at 45 µs on the ideal bench."""
-    r = run_with_controller(bar, 45, None, strategy="moments2", median=1)
+    r = run_with_controller(bar, 45, None, settings=RunSettings(strategy="moments2", median=1))
     assert r.errors["orientation_rmse_deg"] < 1.5
     assert r.errors["orientation_valid_frames"] == len(r.valid) > 10
 
@@ -210,15 +212,16 @@ def test_moments2_program_is_symmetric_about_s1():
 
 def test_moments1_files_keep_their_streams_and_empty_second_order_ones(bar, tmp_path):
     out = tmp_path / "m1.h5"
-    r = run_with_controller(bar, 45, out, median=1)
+    r = run_with_controller(bar, 45, out, settings=RunSettings(median=1))
     assert "orientation_rmse_deg" not in r.errors and r.second_order is None
     with h5py.File(out, "r") as f:
         assert len(f["orientation_deg"]) == 0 and len(f["centroid"]) == len(r.valid)
 
 
 def test_complementary_halves_the_rate_and_tracks(bar):
-    one = run_with_controller(bar, 45, None, median=1)
-    two = run_with_controller(bar, 45, None, strategy="complementary", median=1)
+    one = run_with_controller(bar, 45, None, settings=RunSettings(median=1))
+    two = run_with_controller(bar, 45, None,
+                              settings=RunSettings(strategy="complementary", median=1))
     assert two.frame_rate_hz == pytest.approx(one.frame_rate_hz / 2)
     assert two.errors["rmse_window_px"]["r"] < 0.5
 
@@ -227,9 +230,11 @@ def test_complementary_over_ptys_equals_the_emulated_instruments(bar):
     from dmdbench.bench.serve import serve
 
     short = _scene(BAR.format(frames=40))
-    emulated = run_with_controller(short, 45, None, strategy="complementary", median=1)
+    emulated = run_with_controller(short, 45, None,
+                                   settings=RunSettings(strategy="complementary", median=1))
     with serve("pty", backend="numpy") as bench:
-        served = run_with_controller(short, 45, None, strategy="complementary", median=1,
+        served = run_with_controller(short, 45, None,
+                                     settings=RunSettings(strategy="complementary", median=1),
                                      hardware=bench.hardware_spec)
     assert len(served.valid) == len(emulated.valid) > 0
     np.testing.assert_allclose(served.centroid, emulated.centroid, rtol=1e-12, atol=1e-12)
@@ -257,7 +262,8 @@ def test_complementary_removes_the_background_bias_that_moments1_shows(bar, tmp_
     cfg = _bright_room(tmp_path)
     bias = {}
     for strategy in ("moments1", "complementary"):
-        r = run_with_controller(bar, 45, None, strategy=strategy, config=cfg, seed=3, median=1)
+        r = run_with_controller(bar, 45, None, settings=RunSettings(strategy=strategy, median=1),
+                                config=cfg, seed=3)
         d = r.centroid[r.valid] - r.truth[r.valid]
         bias[strategy] = float(np.hypot(*d.mean(axis=0)))
     assert bias["moments1"] > 10.0  # pulled towards (N, N) by b in every slot
@@ -295,8 +301,8 @@ DISK = static_disk(30, 10, (128.5, 128.5))
 def test_a_small_disk_gets_no_angle_even_where_dithering_makes_it_look_elongated():
     disk = _scene(DISK)
     for encoding in ("dithered", "grey"):
-        r = run_with_controller(disk, 45, None, strategy="moments2", encoding=encoding,
-                                median=1)
+        settings = RunSettings(strategy="moments2", encoding=encoding, median=1)
+        r = run_with_controller(disk, 45, None, settings=settings)
         so = r.second_order
         assert len(r.valid) > 0 and r.valid.all()
         assert not so["orientation_valid"].any() and np.isnan(so["orientation_deg"]).all()

@@ -15,7 +15,7 @@ from dmdbench.controller.dsp import DualGain, dual_centroids
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import load_sequence
 
-from dmdbench.workflows.run import run_with_controller, settings_options
+from dmdbench.workflows.run import run_with_controller
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "dual"
 
@@ -26,8 +26,7 @@ def ideal_dual():
 
 def run(seq, strategy, config=None, t_us=45.0):
     settings = RunSettings(strategy=strategy)
-    return run_with_controller(seq, t_us, None, config=config, seed=0, settings=settings,
-                               **settings_options(settings))
+    return run_with_controller(seq, t_us, None, config=config, seed=0, settings=settings)
 
 
 def test_pmt_off_table_is_optional_round_trips_and_is_checked():
@@ -92,8 +91,7 @@ def test_dual_refuses_a_detector_of_one_channel_and_a_deconvolution():
         run(seq, "dual")
     settings = RunSettings(strategy="dual", deconvolve_tau_us=5.0)
     with pytest.raises(ValueError, match="deconvolution"):
-        run_with_controller(seq, 45.0, None, config=ideal_dual(), settings=settings,
-                            **settings_options(settings))
+        run_with_controller(seq, 45.0, None, config=ideal_dual(), settings=settings)
 
 
 def test_dual_encoding_has_two_slots_and_four_readings():

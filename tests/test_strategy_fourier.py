@@ -16,6 +16,7 @@ from dmdbench.contracts import geometry as geo
 from dmdbench.contracts.patterns.strategies import plan_for, strategy_encoding
 from dmdbench.controller.dsp import fourier_centroids
 from dmdbench.controller.plausibility import PHASE_WRAP, VALID, WEAK_FRINGE, fringe_reasons
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import _render_preset
 
 from dmdbench.workflows.run import run_with_controller
@@ -111,8 +112,8 @@ def test_weak_fringe_and_phase_wrap_reasons():
 def test_fourier_on_linear_slow_at_45_us_against_moments1():
     """The must-show: ≥ 3600 centroids/s with 6 slots, RMSE within 1.5× moments1's."""
     seq = _render_preset("linear-slow")
-    four = run_with_controller(seq, 45, None, strategy="fourier", median=1)
-    one = run_with_controller(seq, 45, None, median=1)
+    four = run_with_controller(seq, 45, None, settings=RunSettings(strategy="fourier", median=1))
+    one = run_with_controller(seq, 45, None, settings=RunSettings(median=1))
     assert four.frame_rate_hz >= 3600 and four.strategy == "fourier"
     assert four.valid.all() and len(four.schedule) == 6 * len(four.valid)
     assert four.errors["rmse_px"]["r"] <= 1.5 * one.errors["rmse_px"]["r"]

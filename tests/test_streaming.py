@@ -8,6 +8,7 @@ import zlib
 import h5py
 import numpy as np
 import pytest
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import SequenceFileError, parse_scene, read_sequence, write_sequence
 from dmdbench.sequences import renderer as render_module
 from dmdbench.sequences.frames import ChunkedFrames
@@ -159,7 +160,7 @@ def test_a_v1_file_of_one_frame_per_chunk_still_loads_and_runs_the_same(tmp_path
         np.testing.assert_array_equal(np.asarray(back.frames), np.asarray(seq.frames))
         np.testing.assert_array_equal(back.bbox, seq.bbox)
         np.testing.assert_array_equal(back.truth_centroid_grid, seq.truth_centroid_grid)
-    runs = [run_with_controller(s, 45) for s in (seq, old, new)]
+    runs = [run_with_controller(s, 45, settings=RunSettings(median=5)) for s in (seq, old, new)]
     for run in runs[1:]:
         np.testing.assert_array_equal(run.intensities, runs[0].intensities)
         np.testing.assert_array_equal(run.centroid, runs[0].centroid)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from dmdbench.bench.config import load_config
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.cli import main as cli_main
@@ -23,6 +24,7 @@ from dmdbench.workflows.run import run_with_controller
 from dmdbench.workflows.sweep import (
     JOURNAL,
     RESULTS,
+    Cluster,
     SweepSpecError,
     compute_point,
     execute,
@@ -141,8 +143,9 @@ def test_a_point_is_dmdbench_run_with_the_point_seed(tmp_path):
     row = compute_point(task)
     assert row["error"] is None and row["worker"] == "local"
     seq = load_sequence(tmp_path / "disk.toml")
-    run = run_with_controller(seq, 45.0, hardware="emulated://?backend=numpy",
-                              config=load_config("paper"), seed=row["point_seed"])
+    run = run_with_controller(seq, 45.0, settings=RunSettings(median=5),
+                              hardware="emulated://?backend=numpy", config=load_config("paper"),
+                              seed=row["point_seed"])
     assert row["rmse_px"] == run.errors["rmse_px"]
     assert row["max_error_px"] == run.errors["max_error_px"]
     assert row["centroids"] == len(run.valid)
@@ -157,11 +160,11 @@ def test_identical_results_on_1_and_2_workers_and_in_process(tmp_path, cluster2,
 
     spec, reference = small
     two = run_sweep(spec, tmp_path / "two", configs=_configs(spec), backend="numpy",
-                    client=cluster2, progress=lambda _: None)
+                    cluster=Cluster(client=cluster2), progress=lambda _: None)
     one_client = open_client(workers=1)
     try:
         one = run_sweep(spec, tmp_path / "one", configs=_configs(spec), backend="numpy",
-                        client=one_client, progress=lambda _: None)
+                        cluster=Cluster(client=one_client), progress=lambda _: None)
     finally:
         close_client(one_client)
     assert [reproducible(r) for r in two["points"]] == reference
@@ -181,7 +184,7 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, cluster2):
                            "pattern_times_us = [45]\n")
     spec = load_spec(path)
     result = run_sweep(spec, tmp_path / "out", configs=_configs(spec), backend="numpy",
-                       client=cluster2, progress=lambda _: None)
+                       cluster=Cluster(client=cluster2), progress=lambda _: None)
     good, bad = result["points"]
     assert good["error"] is None and np.isfinite(good["rmse_px"]["r"])
     assert bad["sequence"] == "broken.h5" and "broken.h5" in bad["error"]
@@ -189,7 +192,7 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, cluster2):
     table = read_results(tmp_path / "out" / RESULTS)
     assert table[0]["error"] == "" and "broken.h5" in table[1]["error"]
     again = run_sweep(spec, tmp_path / "out", configs=_configs(spec), backend="numpy",
-                      client=cluster2, resume=True, progress=lambda _: None)
+                      cluster=Cluster(client=cluster2), resume=True, progress=lambda _: None)
     assert again["computed"] == 1  # only the failed point is tried again
 
 
@@ -225,15 +228,15 @@ def test_a_point_whose_worker_dies_is_retried_elsewhere(tmp_path, cluster2):
 def test_resume_computes_only_the_missing_points(tmp_path, cluster2, small):
     spec, reference = small
     out = tmp_path / "out"
-    full = run_sweep(spec, out, configs=_configs(spec), backend="numpy", client=cluster2,
-                     progress=lambda _: None)
+    full = run_sweep(spec, out, configs=_configs(spec), backend="numpy",
+                     cluster=Cluster(client=cluster2), progress=lambda _: None)
     lines = (out / JOURNAL).read_text().splitlines(keepends=True)
     (out / JOURNAL).write_text("".join(lines[:5]) + lines[5][:20])  # killed mid-line
     (out / RESULTS).unlink()
     with pytest.raises(FileExistsError):
-        run_sweep(spec, out, configs=_configs(spec), client=cluster2)
-    resumed = run_sweep(spec, out, configs=_configs(spec), backend="numpy", client=cluster2,
-                        resume=True, progress=lambda _: None)
+        run_sweep(spec, out, configs=_configs(spec), cluster=Cluster(client=cluster2))
+    resumed = run_sweep(spec, out, configs=_configs(spec), backend="numpy",
+                        cluster=Cluster(client=cluster2), resume=True, progress=lambda _: None)
     assert resumed["computed"] == len(lines) - 5
     assert [reproducible(r) for r in resumed["points"]] == reference
     assert [reproducible(r) for r in full["points"]] == reference

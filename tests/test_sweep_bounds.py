@@ -27,6 +27,7 @@ from dmdbench.workflows.sweep import (
     JOURNAL,
     PARAMETERS,
     SPEC_KEYS,
+    Cluster,
     Journal,
     SweepSpec,
     SweepSpecError,
@@ -458,7 +459,7 @@ def test_resume_recomputes_the_points_of_bad_rows_and_says_where(tmp_path):
     with threads_client() as client:
         def sweep(**how):
             return run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
-                             client=client, progress=said.append, **how)
+                             cluster=Cluster(client=client), progress=said.append, **how)
 
         clean = sweep()
         lines = (out / JOURNAL).read_bytes().splitlines(keepends=True)

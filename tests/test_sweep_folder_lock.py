@@ -31,6 +31,7 @@ from dmdbench.workflows.sweep import (
     JOURNAL,
     OUTPUT_NAMES,
     RESULTS,
+    Cluster,
     Journal,
     SweepSpecError,
     canonical_pattern,
@@ -148,7 +149,7 @@ def test_two_sweeps_into_one_folder_the_second_is_refused_the_first_finishes(tmp
 
     def sweep_a() -> None:
         result["a"] = run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
-                                client=client, progress=progress)
+                                cluster=Cluster(client=client), progress=progress)
 
     a = threading.Thread(target=sweep_a)
     a.start()
@@ -277,8 +278,8 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
 
     def again():
         said.clear()
-        return run_sweep(spec, out, configs=configs_of(spec), backend="numpy", client=client,
-                         resume=True, progress=said.append)
+        return run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
+                         cluster=Cluster(client=client), resume=True, progress=said.append)
 
     first = again()
     assert first["computed"] == 4
@@ -299,7 +300,7 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
     moved = again()
     assert moved["computed"] == 4 and any("4 rows of sequence 'disk.toml'" in x for x in said)
     fresh = run_sweep(spec, tmp_path / "fresh", configs=configs_of(spec), backend="numpy",
-                      client=client, progress=said.append)
+                      cluster=Cluster(client=client), progress=said.append)
     assert [reproducible(r) for r in moved["points"]] == [reproducible(r)
                                                           for r in fresh["points"]]
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from dmdbench.bench.config import load_config
 from dmdbench.contracts.patterns.bitplanes import encoding_for
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.cli import build_parser
@@ -41,14 +42,14 @@ def test_dithered_point_equals_the_oracle_bit_for_bit(fig5):
     np.testing.assert_array_equal(acq.intensities, ref.intensities)
     np.testing.assert_array_equal(acq.schedule, ref.schedule)
     point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None), inner,
-                               median=5)  # the oracle's filter
+                               settings=RunSettings(median=5))  # the oracle's filter
     assert point["rmse_px"] == ref.errors["rmse_px"]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_best_pattern_time_is_interior_on_fig5_with_a_photon_budget(fig5, seed):
-    report = tradeoff.sweep(fig5, encodings=("dithered",), photons=(BUDGET_PE,), seed=seed,
-                            median=5)  # five centroids at every plane time
+    grid = tradeoff.Grid(encodings=("dithered",), photons=(BUDGET_PE,), seeds=(seed,))
+    report = tradeoff.sweep(fig5, grid, RunSettings(median=5))  # five centroids at every time
     (best,) = report["best"]["curves"]
     rmse = {p["plane_time_us"]: p["rmse_px"]["r"] for p in report["points"]}
     shortest, longest = min(rmse), max(rmse)
@@ -58,7 +59,7 @@ def test_best_pattern_time_is_interior_on_fig5_with_a_photon_budget(fig5, seed):
 
 
 def test_without_noise_the_fastest_patterns_track_best(fig5):
-    report = tradeoff.sweep(fig5, encodings=("dithered",), photons=(None,))
+    report = tradeoff.sweep(fig5, tradeoff.Grid(encodings=("dithered",), photons=(None,)))
     (best,) = report["best"]["curves"]
     assert best["plane_time_us"] == min(tradeoff.DEFAULT_PLANE_TIMES_US)
     assert not best["interior"]
@@ -77,8 +78,8 @@ def test_noise_is_seeded_and_costs_accuracy(fig5):
     enc = encoding_for("dithered")
     inner = tradeoff.inner_for(fig5, enc)
     point = tradeoff.Point("dithered", 44.0, BUDGET_PE)
-    a, b = (tradeoff.run_point(fig5, enc, point, inner, seed=7) for _ in range(2))
-    c = tradeoff.run_point(fig5, enc, point, inner, seed=8)
+    a, b = (tradeoff.run_point(fig5, enc, replace(point, seed=7), inner) for _ in range(2))
+    c = tradeoff.run_point(fig5, enc, replace(point, seed=8), inner)
     ideal = tradeoff.run_point(fig5, enc, replace(point, photons=None), inner)
     assert a["rmse_px"] == b["rmse_px"] != c["rmse_px"]
     assert a["rmse_px"]["r"] > 2 * ideal["rmse_px"]["r"]
@@ -88,8 +89,8 @@ def test_g_is_computed_once_per_encoding(monkeypatch):
     seq = load_sequence("static-disk")
     fresh = replace(seq)  # a new object: its own G cache
     built = count_g_builds(monkeypatch)
-    report = tradeoff.sweep(fresh, (44.0, 90.0, 166.0), ("dithered", "bitplanes:2"),
-                            (None, 1e4))
+    report = tradeoff.sweep(fresh, tradeoff.Grid((44.0, 90.0, 166.0), ("dithered", "bitplanes:2"),
+                                                 (None, 1e4)))
     assert [shape[0] for shape in built] == [3, 5]  # dithered S1–S3, then S1 + 2 × 2 planes
     assert len(report["points"]) == 12
 
@@ -106,7 +107,7 @@ def test_bitplane_pattern_time_and_rate():
 
 def test_sweep_refuses_times_below_the_dlp7000_minimum(fig5):
     with pytest.raises(ValueError, match="DLP7000"):
-        tradeoff.sweep(fig5, (40.0, 45.0), ("dithered",), (None,))
+        tradeoff.sweep(fig5, tradeoff.Grid((40.0, 45.0), ("dithered",), (None,)))
 
 
 def test_cli_json_schema_files_and_progress(tmp_path, capsys):
@@ -187,9 +188,9 @@ def test_impossible_points_are_rows_with_their_reason_and_the_sweep_goes_on(fig5
     """A pass longer than the sequence (bitplanes:8 from 135 µs), one centroid (bitplanes:4 at
     1000 µs), a gate as long as the slot (50 µs at 44 µs): each a row with its reason, left
     out of the best points and the crossover; every other point still runs."""
-    report = tradeoff.sweep(fig5, (44.0, 135.0, 166.0, 1000.0), ("dithered", "bitplanes:4",
-                                                               "bitplanes:8"),
-                            (None, 1e3), gate_delays_us=(0.0, 50.0))
+    grid = tradeoff.Grid((44.0, 135.0, 166.0, 1000.0), ("dithered", "bitplanes:4", "bitplanes:8"),
+                         (None, 1e3), gate_delays_us=(0.0, 50.0))
+    report = tradeoff.sweep(fig5, grid)
     assert len(report["points"]) == 3 * 4 * 2 * 2
     reasons = {(p["encoding"], p["plane_time_us"], p["gate_delay_us"]): p.get("reason")
                for p in report["points"] if p["photons"] is None}
@@ -228,8 +229,7 @@ def test_the_default_grid_adapts_to_the_sequence(fig5):
         assert all(tradeoff.passes_in(fig5, enc, t) < 2 for t in g["left_out_us"])
     given = tradeoff.sweep_grid(fig5, (1000.0, 44.0), ["bitplanes:8"])
     assert given["bitplanes:8"] == {"plane_times_us": [44.0, 1000.0], "left_out_us": []}
-    assert tradeoff.sweep_points(None, tradeoff.DEFAULT_ENCODINGS, (None,), sequence=fig5) \
-        == 9 + 9 + 8 + 1
+    assert tradeoff.Grid(None, tradeoff.DEFAULT_ENCODINGS, (None,)).size(fig5) == 9 + 9 + 8 + 1
 
 
 @pytest.mark.parametrize("argv", [

@@ -21,6 +21,7 @@ from dmdbench.controller.plausibility import (
     TAIL_LOG,
     DarkLevel,
 )
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import load_sequence, parse_scene, render
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -47,8 +48,8 @@ def leaving():
 
 
 def run(sequence, config, seed=0, **options):
-    return run_with_controller(sequence, 45, None, hardware=NUMPY, config=config, seed=seed,
-                               median=1, **options)
+    return run_with_controller(sequence, 45, None, settings=RunSettings(median=1, **options),
+                               hardware=NUMPY, config=config, seed=seed)
 
 
 def truth_outside(result) -> np.ndarray:
@@ -89,7 +90,7 @@ def test_the_paper_bench_keeps_every_pass_of_a_real_object(disk):
 
 
 def test_the_ideal_bench_has_no_dark_level_and_keeps_its_threshold(disk):
-    r = run_with_controller(disk, 45, None, hardware=NUMPY, median=1)
+    r = run_with_controller(disk, 45, None, settings=RunSettings(median=1), hardware=NUMPY)
     assert r.valid.all() and r.controller["min_m00"] == 0.0
     assert r.controller["min_m00_source"] == "default" and "dark_level_mean" not in r.corrections
 
@@ -146,7 +147,8 @@ def test_a_dark_level_that_is_not_one_is_refused(bad, match):
 def test_the_derived_level_is_what_a_dark_run_reads_and_no_dark_pass_passes(disk, changes):
     config = PAPER.with_changes(**changes)
     dark = dark_sequence(disk, 3000)  # 999 passes
-    r = run_with_controller(dark, 45, None, hardware=NUMPY, config=config, seed=7, median=1)
+    r = run_with_controller(dark, 45, None, settings=RunSettings(median=1), hardware=NUMPY,
+                            config=config, seed=7)
     s1 = r.intensities.reshape(-1, 3)[2:, 0]
     assert not r.saturated.any() and not r.valid.any()
     level = run(disk, config).corrections

@@ -20,6 +20,7 @@ from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, patte
 from dmdbench.contracts.protocol.client import DeviceTimeout
 from dmdbench.controller.drivers.spcm import decode
 from dmdbench.controller.drivers.vendor import MissingDriverLibrary
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.sequence_file import Sequence
 
 from dmdbench.cli import main
@@ -513,8 +514,8 @@ def test_the_controller_runs_unchanged_over_the_vendor_drivers(fakes, tmp_path):
     from dmdbench.workflows.run import run_with_controller
 
     _, _, bench = fakes
-    result = run_with_controller(moving_box(20), 45, tmp_path / "run.h5", hardware=fakes[2].spec,
-                                 median=1)
+    result = run_with_controller(moving_box(20), 45, tmp_path / "run.h5",
+                                 settings=RunSettings(median=1), hardware=fakes[2].spec)
     import h5py
 
     with h5py.File(tmp_path / "run.h5") as f:

@@ -62,6 +62,7 @@ from dmdbench.contracts.patterns.strategies import (
     strategy_of,
 )
 from dmdbench.contracts.ports import HardwareError, pattern_crc
+from dmdbench.contracts.units import us_to_ns
 from dmdbench.controller.dsp import StreamingDeconvolution
 from dmdbench.controller.firmware.background import (
     dark_frames_needed,
@@ -69,7 +70,12 @@ from dmdbench.controller.firmware.background import (
     mean_per_pattern,
     std_per_pattern,
 )
-from dmdbench.controller.firmware.pipeline import BlockDSP, BlockOutput, TruthTable
+from dmdbench.controller.firmware.pipeline import (
+    BlockDSP,
+    BlockOutput,
+    Reconstruction,
+    TruthTable,
+)
 from dmdbench.controller.firmware.ring import RingBuffer, RingOverflow
 from dmdbench.controller.firmware.schedule import ClockMismatch, SlotClock, SlotSchedule
 from dmdbench.controller.firmware.segment import (
@@ -87,6 +93,7 @@ from dmdbench.controller.firmware.states import (
 )
 from dmdbench.controller.firmware.triples import TripleAssembler
 from dmdbench.controller.plausibility import SceneLight
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.measure import field_light
 
 
@@ -164,12 +171,11 @@ class Controller:
     def __init__(self, hardware, *, clock: Callable[[], int] = time.monotonic_ns,
                  sleep_ns: Callable[[int], None] | None = None, block_samples: int = 16384,
                  sample_ring: int = 1 << 17, slot_ring: int = 1 << 17,
-                 timeout_ns: int = 2_000_000_000, poll_ns: int = 200_000,
-                 perf_ns: Callable[[], int] = time.perf_counter_ns):
+                 timeout_ns: int = 2_000_000_000, poll_ns: int = 200_000):
         self.hw = hardware
         self.clock = clock
         self._sleep_ns = sleep_ns or (lambda ns: time.sleep(ns / 1e9))
-        self._perf = perf_ns
+        self._perf = time.perf_counter_ns  # the stages' timings (RunReport.stage_ns)
         self.block_samples, self.timeout_ns, self.poll_ns = block_samples, timeout_ns, poll_ns
         self._sm = StateMachine(clock)
         self._samples = RingBuffer("sample", sample_ring, **SAMPLE_FIELDS)
@@ -200,58 +206,57 @@ class Controller:
 
     # -- commands ------------------------------------------------------------------------------
 
-    def configure(self, sequence, patterns, pattern_period_ns: int, phase_ns: int = 0, *,
-                  encoding: str = "dithered", detector_sample_period_ns: int = 0,
-                  median: int = 5, min_m00: float | None = None, background=None,
-                  detector_tau_ns: float | None = None,
-                  background_passes: int | None = None, gate_delay_ns: int = 0,
-                  median_span_ns: int | None = None, dark_level=None) -> RunConfig:
+    def configure(self, sequence, patterns, pattern_period_ns: int,
+                  settings: RunSettings | None = None, *, detector_tau_ns: float | None = None,
+                  dark_level=None) -> RunConfig:
         """Upload the sequence and patterns, set and read back every timing; → CONFIGURED.
 
         ``patterns``: a PlaneEncoding (contracts.patterns.bitplanes: the planes, DMD 2's display
-        program and the reconstruction), or a PatternSet shown by the encoding called
-        ``encoding`` (dithered, grey, bitplanes:k, bitplanes-equal:k). ``pattern_period_ns`` is
-        the tick of DMD 2's clock (the plane time): a step of u units lasts u ticks.
+        program and the reconstruction), or a PatternSet shown by ``settings.encoding``
+        (dithered, grey, bitplanes:k, bitplanes-equal:k). ``pattern_period_ns`` is the tick of
+        DMD 2's clock (the plane time): a step of u units lasts u ticks.
 
-        ``background``: None, (b1, …, bP) to subtract, or ``"measure"``: run
-        ``measure_background`` first (``background_passes`` passes; None: as long as the
-        sequence). ``detector_tau_ns``: deconvolve the detector's first-order response.
-        ``min_m00``: the validity threshold on m00; None: 0, or 5·a1·σ_dark(S1) with a
-        measured background (the module docstring says why). ``gate_delay_ns``: the detector
-        integrates each slot from that delay after its trigger (``_check_gate``).
-        ``median_span_ns``: the median filter given as a span of time instead (``median`` is
-        then ``median_for_span``: both rates filter over about the same time).
+        ``settings`` (controller.settings.RunSettings, None: its defaults, the same as the
+        command line's and the front door's) holds the rest: the phase, the detector's sample
+        period, the median filter (a count, or a span of time: ``median_for_span``, so both
+        rates filter over about the same time), the validity threshold ``min_m00`` (None: 0,
+        or 5·a1·σ_dark(S1) with a measured background: the module docstring says why), the
+        background (None, (b1, …, bP) to subtract, or ``"measure"``: ``measure_background``
+        first, ``background_passes`` passes, None: as long as the sequence), the gate delay
+        (the detector integrates each slot from that delay after its trigger: ``_check_gate``)
+        and the deconvolution's time constant.
+
+        ``detector_tau_ns``: the deconvolution's time constant resolved to ns by the caller
+        (``settings.deconvolve_tau_us = "auto"`` is the bench config's, which the controller
+        does not know: dmdbench.corrections.resolve_tau_ns); None: the settings' own.
         ``dark_level``: what each slot reads with no light in the field (a
         controller.plausibility.DarkLevel, the bench's configured level); unless min_m00 is
         given or the background measured, min_m00 is its bound (source "dark level")."""
         self._sm.require(State.IDLE, State.CONFIGURED, command="configure")
-        _check_ns(pattern_period_ns=pattern_period_ns, phase_ns=phase_ns,
-                  detector_sample_period_ns=detector_sample_period_ns,
-                  gate_delay_ns=gate_delay_ns)
-        tau = _check_tau(detector_tau_ns)
-        _check_run_size(sequence, pattern_period_ns, detector_sample_period_ns)
-        plan = as_encoding(patterns, encoding)
+        settings = RunSettings() if settings is None else settings
+        timing = _timing_of(settings, pattern_period_ns, detector_tau_ns)
+        tau = timing.tau_ns
+        _check_run_size(sequence, pattern_period_ns, timing.sample_period_ns)
+        plan = as_encoding(patterns, settings.encoding)
         weights, scale, program = plan.planes, plan.scale, plan.steps
+        background = settings.background
         if strategy_of(plan) in TWO_CHANNEL_STRATEGIES:  # dual calibrates its background
             background = _check_two_channels(self._guard(self.hw.detector.channels), tau,
                                              background)
-        _check_program_mode(program, detector_sample_period_ns, tau)
-        _check_yields_centroids(sequence, program, int(pattern_period_ns),
-                                int(detector_sample_period_ns))
-        _check_gate(int(gate_delay_ns), int(pattern_period_ns), detector_sample_period_ns, tau)
-        if median_span_ns is not None:
-            median = median_for_span(median_span_ns,
-                                     int(pattern_period_ns) * sum(u for _, u in program))
-        median = _run_median(median, sequence, int(pattern_period_ns) * sum(
-            u for _, u in program), from_span=median_span_ns is not None)
+        _check_program_mode(program, timing.sample_period_ns, tau)
+        _check_yields_centroids(sequence, program, timing.period_ns, timing.sample_period_ns)
+        _check_gate(timing.gate_delay_ns, timing.period_ns, timing.sample_period_ns, tau)
+        pass_ns = timing.period_ns * sum(u for _, u in program)
+        median = (settings.median if timing.median_span_ns is None
+                  else median_for_span(timing.median_span_ns, pass_ns))
+        median = _run_median(median, sequence, pass_ns,
+                             from_span=timing.median_span_ns is not None)
         source, passes, dark_std = _background_source(background), None, None
-        threshold = _check_min_m00(min_m00)
+        threshold = _check_min_m00(settings.min_m00)
         if source == "measured":
-            passes = background_passes
-            background = self.measure_background(
-                sequence, plan, pattern_period_ns, phase_ns, encoding=encoding,
-                detector_sample_period_ns=detector_sample_period_ns, detector_tau_ns=tau,
-                passes=passes, gate_delay_ns=gate_delay_ns)
+            passes = settings.background_passes
+            background = self.measure_background(sequence, plan, pattern_period_ns, settings,
+                                                 detector_tau_ns=tau)
             dark_std = self.background_std
         background = _check_background(background, readings_per_pass(plan))
         threshold, threshold_source = _default_min_m00(threshold, dark_std, float(scale[0]))
@@ -260,40 +265,42 @@ class Controller:
             threshold_source = "dark level"
         frame_period_ns = int(sequence.frame_period_ns)
         crc = self._guard(lambda: self._upload(sequence, weights, program))
-        self._guard(lambda: self._set_timings(frame_period_ns, int(pattern_period_ns),
-                                              int(phase_ns), int(detector_sample_period_ns),
-                                              int(gate_delay_ns)))
+        self._guard(lambda: self._set_timings(frame_period_ns, timing.period_ns,
+                                              timing.phase_ns, timing.sample_period_ns,
+                                              timing.gate_delay_ns))
         self._sequence = sequence
         self.config = RunConfig(
-            int(pattern_period_ns), int(phase_ns), plan.name, int(detector_sample_period_ns),
+            timing.period_ns, timing.phase_ns, plan.name, timing.sample_period_ns,
             int(median), threshold, background, tuple(float(a) for a in scale),
             len(program), frame_period_ns, len(sequence), crc, tau, source, passes,
             dark_std, threshold_source, program, _combine_of(plan), strategy_of(plan),
-            int(gate_delay_ns), None if median_span_ns is None else int(median_span_ns),
-            dark_level)
+            timing.gate_delay_ns, timing.median_span_ns, dark_level)
         self._sm.go(State.CONFIGURED, f"pattern period {pattern_period_ns} ns")
         return self.config
 
-    def measure_background(self, sequence, patterns, pattern_period_ns: int, phase_ns: int = 0,
-                           *, encoding: str = "dithered", detector_sample_period_ns: int = 0,
-                           detector_tau_ns: float | None = None, passes: int | None = None,
-                           gate_delay_ns: int = 0) -> tuple[float, ...]:
+    def measure_background(self, sequence, patterns, pattern_period_ns: int,
+                           settings: RunSettings | None = None, *,
+                           detector_tau_ns: float | None = None) -> tuple[float, ...]:
         """(b1, …, bP): the mean reading of each pattern with DMD 1 dark, on the timing of a run
-        of ``sequence`` (same frame period, pattern period and phase, same slot corrections).
+        of ``sequence`` with ``settings`` (same frame period, pattern period and phase, same
+        slot corrections; ``detector_tau_ns`` as ``configure`` takes it).
 
-        A complete run of an all-dark sequence of ``passes`` passes over the patterns (None: as
-        long as ``sequence``); → IDLE afterwards (its report is ``background_report``, the
-        readings' standard deviations σ_dark are ``background_std``)."""
-        plan = as_encoding(patterns, encoding)
+        A complete run of an all-dark sequence of ``settings.background_passes`` passes over
+        the patterns (None: as long as ``sequence``); → IDLE afterwards (its report is
+        ``background_report``, the readings' standard deviations σ_dark are
+        ``background_std``)."""
+        settings = RunSettings() if settings is None else settings
+        plan = as_encoding(patterns, settings.encoding)
         p = readings_per_pass(plan)  # one per slot; on and off with two channels
         units = sum(u for _, u in plan.steps)
-        frames = dark_frames_needed(sequence, passes, units, int(pattern_period_ns),
-                                    int(phase_ns))
-        self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, phase_ns,
-                       encoding=encoding, detector_sample_period_ns=detector_sample_period_ns,
-                       median=1, detector_tau_ns=detector_tau_ns, gate_delay_ns=gate_delay_ns,
-                       background=((0.0,) * p if strategy_of(plan) in TWO_CHANNEL_STRATEGIES
-                                   else None))  # the dark run itself measures nothing
+        frames = dark_frames_needed(sequence, settings.background_passes, units,
+                                    int(pattern_period_ns), int(settings.pattern_phase_ns))
+        dark = settings.replace(  # the dark run itself measures nothing
+            median=1, median_us=None, min_m00=None, background_passes=None,
+            background=((0.0,) * p if strategy_of(plan) in TWO_CHANNEL_STRATEGIES else None))
+        self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, dark,
+                       detector_tau_ns=_timing_of(settings, pattern_period_ns,
+                                                  detector_tau_ns).tau_ns)
         self.arm()
         blocks: list[BlockOutput] = []
         self.run(on_block=blocks.append)
@@ -442,12 +449,10 @@ class Controller:
         truth = TruthTable(getattr(self._sequence, "truth_centroid_grid", None),
                            c.frame_period_ns,
                            getattr(self._sequence, "truth_second_moments", None))
-        self._dsp = BlockDSP(self._schedule, np.array(c.scale), truth, median=c.median,
-                             min_m00=c.min_m00, background=c.background, combine=c.combine,
-                             centre=CENTRE if c.strategy == "moments2" else None,
-                             dither_px2=dither_px2_of(c.encoding),
-                             light=_scene_light(self._sequence), strategy=c.strategy,
-                             dark_level=c.dark_level)
+        how = Reconstruction(c.scale, c.median, c.min_m00, c.background, c.combine,
+                             c.strategy, CENTRE if c.strategy == "moments2" else None,
+                             dither_px2_of(c.encoding), c.dark_level)
+        self._dsp = BlockDSP(self._schedule, truth, how, _scene_light(self._sequence))
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()
@@ -779,3 +784,35 @@ def _check_ns(**values) -> None:
         check_int(f"{name} (ns)", value)
         if name in floors and value < floors[name]:
             raise ValueError(f"{name} = {value}: must be >= {floors[name]} ns")
+
+
+@dataclass(frozen=True)
+class _Timing:
+    """A run's times in integer ns, from its RunSettings and its plane time."""
+
+    period_ns: int
+    phase_ns: int
+    sample_period_ns: int
+    gate_delay_ns: int
+    median_span_ns: int | None
+    tau_ns: float | None
+
+
+def _timing_of(settings: RunSettings, pattern_period_ns: int, tau_ns) -> _Timing:
+    """The settings' times as the devices take them (integer ns, checked) and the
+    deconvolution's time constant: ``tau_ns`` when the caller resolved it, else the settings'
+    (``"auto"`` needs the bench config: refused here)."""
+    gate_ns = us_to_ns(settings.gate_delay_us, "gate_delay_us", zero=True)
+    _check_ns(pattern_period_ns=pattern_period_ns, phase_ns=settings.pattern_phase_ns,
+              detector_sample_period_ns=settings.sample_period_ns, gate_delay_ns=gate_ns)
+    if tau_ns is None:
+        tau_ns = settings.deconvolve_tau_ns()
+        if tau_ns == "auto":
+            raise ValueError("deconvolve_tau_us = 'auto' is the emulated bench config's time "
+                             "constant, which the controller does not know: resolve it first "
+                             "(dmdbench.corrections.resolve_tau_ns) and pass detector_tau_ns")
+    span = settings.median_filter().get("median_us")
+    return _Timing(int(pattern_period_ns), int(settings.pattern_phase_ns),
+                   int(settings.sample_period_ns), gate_ns,
+                   None if span is None else us_to_ns(span, "median_us", zero=True),
+                   _check_tau(tau_ns))

@@ -111,24 +111,41 @@ class TruthTable:
         return time_average(self.centroid_grid, w)
 
 
+@dataclass(frozen=True)
+class Reconstruction:
+    """How the DSP makes a pass's readings into a centroid: the moments' scale (a_p), the
+    median filter's length, the validity threshold on m00, the background to subtract, the
+    encoding's (P, S) reconstruction (None: one slot per moment), the strategy (fourier
+    decodes phases; the others are ratios), the centre of the second-order patterns
+    (moments2, else None), the dithering's resolution scale (moments2 dithered) and the
+    bench's dark level (controller.plausibility.DarkLevel, None: not known)."""
+
+    scale: tuple
+    median: int = 1
+    min_m00: float = 0.0
+    background: tuple | None = None
+    combine: tuple | None = None
+    strategy: str = "moments1"
+    centre: float | None = None
+    dither_px2: float = 0.0
+    dark_level: object = None
+
+
 class BlockDSP:
     """Stateful across blocks only through the streaming median."""
 
-    def __init__(self, schedule: SlotSchedule, scale: np.ndarray, truth: TruthTable, *,
-                 median: int = 5, min_m00: float = 0.0, background=None, combine=None,
-                 centre: float | None = None, dither_px2: float = 0.0,
-                 light: SceneLight | None = None, strategy: str = "moments1",
-                 dark_level=None):
+    def __init__(self, schedule: SlotSchedule, truth: TruthTable, how: Reconstruction,
+                 light: SceneLight | None = None):
         self.schedule, self.truth = schedule, truth
-        self.strategy = str(strategy)  # fourier decodes phases; the others are ratios
-        self.dark_level = dark_level  # controller.plausibility.DarkLevel or None: the noise
+        self.strategy = str(how.strategy)  # fourier decodes phases; the others are ratios
+        self.dark_level = how.dark_level  # controller.plausibility.DarkLevel or None: the noise
         self.light = light  # the scene's light in the field (None: not known, not checked)
-        self.centre = centre  # moments2: the centre of the second-order patterns (else None)
-        self.dither_px2 = float(dither_px2)  # moments2 dithered: the resolution's scale
-        self.combine = None if combine is None else np.asarray(combine, dtype=np.float64)
-        self.scale = np.asarray(scale, dtype=np.float64)
-        self.min_m00, self.background = float(min_m00), background
-        self.median = StreamingMedian(median)
+        self.centre = how.centre  # moments2: the centre of the second-order patterns (else None)
+        self.dither_px2 = float(how.dither_px2)  # moments2 dithered: the resolution's scale
+        self.combine = None if how.combine is None else np.asarray(how.combine, dtype=np.float64)
+        self.scale = np.asarray(how.scale, dtype=np.float64)
+        self.min_m00, self.background = float(how.min_m00), how.background
+        self.median = StreamingMedian(how.median)
         self.dual_gain = DualGain()  # dual: the off detector's gain, measured as the run goes
 
     def process(self, triples: Triples) -> BlockOutput:

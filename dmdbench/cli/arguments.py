@@ -153,13 +153,6 @@ def add_median(parser) -> None:
                             "centroids at 45 µs, none at 166 µs)")
 
 
-def median_options(args) -> dict:
-    """``median`` or ``median_us`` for run_with_controller (the default span when neither)."""
-    if args.median is not None:
-        return {"median": args.median}
-    return {"median_us": DEFAULT_MEDIAN_SPAN_US if args.median_us is None else args.median_us}
-
-
 def span_us(text: str) -> float:
     """``--median-us``: a span >= 0 µs, a whole number of ns."""
     from dmdbench.contracts.units import us_to_ns
@@ -256,22 +249,18 @@ def seed(args) -> int:
     return args.seed or 0
 
 
-def corrections(args) -> dict:
-    """The correction options as run_with_controller's keyword arguments."""
-    return {"background": args.background, "background_passes": args.background_passes,
-            "detector_tau_ns": args.detector_tau_ns}
-
-
-def run_settings(args):
+def run_settings(args, **fixed):
     """The controller's settings the options give, as one RunSettings (controller.settings):
     the same object ``dmdbench.run(..., settings=...)`` takes, so a command and a notebook with
-    the same words give the same run. Options a command does not have take the defaults."""
+    the same words give the same run. Options a command does not have take the defaults;
+    ``fixed``: settings the command sets itself (tradeoff's strategies are an axis)."""
     from dmdbench.controller.settings import RunSettings
 
     given = {k: v for k, v in vars(args).items()
              if k in RunSettings.__dataclass_fields__ and v is not None}
     tau = vars(args).get("detector_tau_ns")  # --deconvolve-tau-us, parsed to ns
     given["deconvolve_tau_us"] = tau if tau in (None, "auto") else tau / 1000
+    given.update(fixed)
     return RunSettings(**{k: v for k, v in given.items() if v is not None})
 
 

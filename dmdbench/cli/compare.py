@@ -45,6 +45,7 @@ def main(args) -> int:
         preflight,
         run_file_name,
     )
+    from dmdbench.workflows.run import RunOptions
 
     preflight(args.output, args.pattern_time_us, args.force, args.strategy)
     config = arguments.bench_config(args)
@@ -53,8 +54,8 @@ def main(args) -> int:
     with progress.bar(slots, "compare", "slot") as bar:
         report = compare(seq, args.pattern_time_us, args.output,
                          settings=arguments.run_settings(args), hardware=args.hardware,
-                         config=config, force=args.force, seed=arguments.seed(args),
-                         progress=bar.update)
+                         config=config, seed=arguments.seed(args),
+                         options=RunOptions(force=args.force, progress=bar.update))
     if args.json:
         print(to_json(report))
         return _without_error(args.output, report)
@@ -106,16 +107,19 @@ def main_methods(args, strategies) -> int:
         methods_output_paths,
         methods_preflight,
     )
+    from dmdbench.workflows.run import RunOptions
 
     methods_preflight(args.output, strategies, args.pattern_time_us, args.force)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
     slots = len(strategies) * sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
     with progress.bar(slots, "compare", "slot") as bar:
-        report = compare_methods(seq, strategies, args.pattern_time_us, args.output,
-                                 settings=arguments.run_settings(args), hardware=args.hardware,
-                                 config=config, force=args.force, seed=arguments.seed(args),
-                                 progress=bar.update)
+        settings = arguments.run_settings(args)
+        methods = [settings.replace(strategy=s) for s in strategies]
+        report = compare_methods(seq, methods, args.pattern_time_us, args.output,
+                                 hardware=args.hardware, config=config,
+                                 seed=arguments.seed(args),
+                                 options=RunOptions(force=args.force, progress=bar.update))
     if args.json:
         print(to_json(report))
         return _without_error(args.output, report)

@@ -56,7 +56,7 @@ def _run(args) -> int:
     from dmdbench.contracts.units import us_to_ns
     from dmdbench.controller.firmware import ControllerFault
     from dmdbench.sequences.sequence_file import load_sequence
-    from dmdbench.workflows.run import emulated_spec, run_with_controller, settings_options
+    from dmdbench.workflows.run import RunOptions, emulated_spec, run_with_controller
 
     check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
     if args.encoding == "grey":
@@ -69,10 +69,9 @@ def _run(args) -> int:
         with progress.bar(progress.run_slots(seq, args.pattern_time_us), "run",
                           "slot") as bar:
             result = run_with_controller(
-                seq, args.pattern_time_us, args.output,
-                hardware=emulated_spec(args.hardware, args.backend), force=args.force,
-                config=config, seed=args.seed, progress=bar.update, settings=settings,
-                **settings_options(settings))
+                seq, args.pattern_time_us, args.output, settings=settings,
+                hardware=emulated_spec(args.hardware, args.backend), config=config,
+                seed=args.seed, options=RunOptions(force=args.force, progress=bar.update))
     except (ControllerFault, HardwareError) as exc:
         if args.debug:
             raise

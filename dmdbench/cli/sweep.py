@@ -42,6 +42,7 @@ def main(args) -> int:
     from dmdbench.bench.config import load_config
     from dmdbench.scheduler import scheduler_address
     from dmdbench.workflows.sweep import (
+        Cluster,
         format_summary,
         json_report,
         load_spec,
@@ -54,10 +55,10 @@ def main(args) -> int:
     spec = load_spec(args.spec)
     preflight(spec, out, force=args.force, resume=args.resume)  # before any cluster starts
     configs = {name: load_config(spec.resolve(name)) for name in spec.configs}
-    result = run_sweep(spec, out, configs=configs, workers=args.workers, scheduler=scheduler,
-                       backend=args.backend, resume=args.resume, force=args.force,
-                       progress=None if not args.json else _stderr_line,
-                       connect_timeout_s=args.connect_timeout_s)
+    cluster = Cluster(args.workers, scheduler, args.connect_timeout_s)
+    result = run_sweep(spec, out, configs=configs, cluster=cluster, backend=args.backend,
+                       resume=args.resume, force=args.force,
+                       progress=None if not args.json else _stderr_line)
     print(json_report(result) if args.json else format_summary(result, out))
     return 0
 

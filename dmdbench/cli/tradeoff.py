@@ -75,25 +75,25 @@ def main(args) -> int:
 def _sweep_and_write(args, out) -> int:
     from dmdbench import progress
     from dmdbench.bench.config import load_config
+    from dmdbench.contracts.patterns.strategies import DEFAULT_STRATEGY
     from dmdbench.output_files import to_json
     from dmdbench.sequences.sequence_file import load_sequence
-    from dmdbench.workflows.tradeoff import format_report, sweep, sweep_points, write_outputs
+    from dmdbench.workflows.tradeoff import Grid, format_report, sweep, write_outputs
 
     config = arguments.bench_config(args)
     fidelity_config = (None if not args.fidelity or args.fidelity_config.lower() == "none"
                        else load_config(args.fidelity_config))
     seq = load_sequence(args.sequence)
     chosen = args.encodings or (DEFAULT_ENCODINGS if config.is_ideal else CONFIG_ENCODINGS)
-    points = sweep_points(args.pattern_times_us, chosen, args.photons, args.strategy,
-                          args.gate_delays_us, args.seeds, sequence=seq)
-    with progress.bar(points, "tradeoff", "point") as bar:
-        report = sweep(seq, args.pattern_times_us, chosen, args.photons,
-                       seed=arguments.seed(args), backend=args.backend,
-                       progress=progress.say, advance=bar.update,
-                       config=config, strategies=args.strategy, seeds=args.seeds,
-                       gate_delays_us=args.gate_delays_us,
-                       corrections=arguments.corrections(args),
-                       **arguments.median_options(args))
+    grid = Grid(None if args.pattern_times_us is None else tuple(args.pattern_times_us),
+                tuple(chosen), tuple(args.photons), tuple(args.gate_delays_us),
+                tuple(args.strategy),
+                (arguments.seed(args),) if args.seeds is None else tuple(args.seeds))
+    # the strategies are an axis of the grid; the filter and the corrections are settings
+    settings = arguments.run_settings(args, strategy=DEFAULT_STRATEGY)
+    with progress.bar(grid.size(seq), "tradeoff", "point") as bar:
+        report = sweep(seq, grid, settings, config=config, backend=args.backend,
+                       progress=progress.say, advance=bar.update)
     if args.fidelity:
         from dmdbench.workflows.fidelity import fidelity_report
 

@@ -35,7 +35,6 @@ from dmdbench.contracts.files import (
     refuse_existing,
     refuse_non_folder,
 )
-from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US
 from dmdbench.metrics import figure_text, is_figure
 from dmdbench.output_files import json_safe, write_json
 
@@ -59,46 +58,23 @@ def output_paths(out, pattern_times_us, strategy: str = "moments1") -> list[Path
     return runs + [out / SUMMARY] + [out / name for name in figures]
 
 
-def runner_options(hardware: str = "emulated://", config=None, settings=None,
-                   force: bool = False, seed: int = 0):
-    """(run function, its keyword options): ``dmdbench.workflows.run.run_with_controller``, the
-    firmware path on any hardware, with the bench ``config`` (None: the hardware's own) and
-    the controller's ``settings`` (a RunSettings; None: the defaults)."""
-    from dmdbench.controller.settings import RunSettings
-    from dmdbench.workflows.run import (  # numpy, scipy, the bench: not for --help
-        run_with_controller,
-        settings_options,
-    )
-
-    settings = settings or RunSettings()
-    options = {"force": force, "hardware": hardware, "seed": int(seed), "settings": settings,
-               **settings_options(settings)}
-    if config is not None:
-        options["config"] = config
-    return run_with_controller, options
-
-
-def filter_options(median: int | None = None, median_us: float | None = None) -> dict:
-    """run_with_controller's filter keywords: ``median`` centroids when given, else the span
-    ``median_us`` (None: DEFAULT_MEDIAN_SPAN_US)."""
-    if median is not None:
-        return {"median": int(median)}
-    return {"median_us": DEFAULT_MEDIAN_SPAN_US if median_us is None else float(median_us)}
-
-
 def run_rates(sequence, pattern_times_us, out=None, *, settings=None,
-              hardware: str = "emulated://", config=None, force: bool = False, seed: int = 0,
-              progress=None) -> list:
-    """One RunResult per pattern time, all on the same sequence object (G shared); every rate
-    gets the same ``seed`` (used by a bench config's random effects) and the same ``settings``
-    (a RunSettings: strategy, filter, gate, corrections; None: the defaults).
-    ``progress``: run_with_controller's, for every rate in turn."""
+              hardware: str = "emulated://", config=None, seed: int = 0,
+              options=None) -> list:
+    """One RunResult per pattern time, all on the same sequence object (G shared), through
+    ``dmdbench.workflows.run.run_with_controller``; every rate gets the same ``seed`` (used by
+    a bench config's random effects), the same ``settings`` (a RunSettings: strategy, filter,
+    gate, corrections; None: the defaults) and the same ``options`` (RunOptions: force,
+    progress)."""
+    from dmdbench.workflows.run import run_with_controller  # numpy, the bench: not for --help
+
     _check_times(pattern_times_us)
-    run, options = runner_options(hardware, config, settings, force, seed)
     results = []
     for t in pattern_times_us:
         path = Path(out) / run_file_name(t) if out is not None else None
-        results.append(run(sequence, float(t), path, progress=progress, **options))
+        results.append(run_with_controller(sequence, float(t), path, settings=settings,
+                                           hardware=hardware, config=config, seed=int(seed),
+                                           options=options))
     return results
 
 
@@ -203,16 +179,20 @@ def draw_orientation(sequence, results, path) -> Path:
 
 
 def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUTPUT, *,
-            settings=None, hardware: str = "emulated://", config=None, force: bool = False,
-            seed: int = 0, progress=None) -> dict:
+            settings=None, hardware: str = "emulated://", config=None, seed: int = 0,
+            options=None) -> dict:
     """Run every rate with the same ``settings`` (a RunSettings; None: the defaults), write
     the run files, summary.json and the figures; return the summary. Strategy moments2 adds
     orientation.png (the angle against time, next to the truth). The one-time costs are paid
-    first and reported apart (``prepare``, ``setup_s``). ``progress``: called with the slots
-    of every block of every rate (run_with_controller)."""
+    first and reported apart (``prepare``, ``setup_s``). ``options``: RunOptions
+    (``force``: replace existing outputs; ``progress``: called with the slots of every block
+    of every rate)."""
     from dmdbench.controller.settings import RunSettings
+    from dmdbench.workflows.run import RunOptions
 
     settings = settings or RunSettings()
+    options = options or RunOptions()
+    force = options.force
     strategy = settings.strategy
     out = Path(out)
     preflight(out, pattern_times_us, force, strategy)
@@ -220,8 +200,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     with claim_folder(out), claim_outputs(output_paths(out, pattern_times_us, strategy), force):
         setup = prepare(sequence, hardware, config, strategy)
         results = run_rates(sequence, pattern_times_us, out, settings=settings,
-                            hardware=hardware, config=config, force=force, seed=seed,
-                            progress=progress)
+                            hardware=hardware, config=config, seed=seed, options=options)
         report = summary(sequence, results, config, seed, setup)
         write_json(out / SUMMARY, report, force)
         draw(sequence, results, out)
@@ -417,33 +396,35 @@ def method_row(strategy: str, result, slots_per_pass: int) -> dict:
             "wall_s": float(result.wall_s), "run_file": summary_["run_file"]}
 
 
-def compare_methods(sequence, strategies, pattern_times_us=DEFAULT_PATTERN_TIMES_US,
-                    out=DEFAULT_OUTPUT, *, settings=None, hardware: str = "emulated://",
-                    config=None, force: bool = False, seed: int = 0, progress=None) -> dict:
-    """Each strategy run at each pattern time with the same sequence, bench config, seed and
-    ``settings`` (its ``strategy`` replaced): one comparison per strategy, each exactly the
-    run ``dmdbench run --strategy S`` makes. Writes run_<S>_<T>us.h5 per run, summary.json
-    (``methods``: one row per run; ``runs``: each run's full summary) and methods.png (error
-    against centroid rate, one mark per method); returns the summary."""
+def compare_methods(sequence, methods, pattern_times_us=DEFAULT_PATTERN_TIMES_US,
+                    out=DEFAULT_OUTPUT, *, hardware: str = "emulated://", config=None,
+                    seed: int = 0, options=None) -> dict:
+    """Each method (a RunSettings, one per strategy: ``settings.replace(strategy=S)``) run at
+    each pattern time with the same sequence, bench config and seed: one comparison per
+    strategy, each exactly the run ``dmdbench run --strategy S`` makes. Writes
+    run_<S>_<T>us.h5 per run, summary.json (``methods``: one row per run; ``runs``: each run's
+    full summary) and methods.png (error against centroid rate, one mark per method); returns
+    the summary. ``options``: RunOptions (force, progress), for every run."""
     from dmdbench.contracts.patterns.strategies import encoding_name, plan_for
-    from dmdbench.controller.settings import RunSettings
+    from dmdbench.workflows.run import RunOptions, run_with_controller
 
-    settings = settings or RunSettings()
-    strategies = check_strategies(strategies)
+    options = options or RunOptions()
+    force = options.force
+    strategies = check_strategies([m.strategy for m in methods])
     out = Path(out)
     methods_preflight(out, strategies, pattern_times_us, force)
     _check_config_times(config, pattern_times_us)
     with claim_folder(out), claim_outputs(
             methods_output_paths(out, strategies, pattern_times_us), force):
         rows, runs, setup = [], [], {}
-        for strategy in strategies:
-            own = settings.replace(strategy=strategy)
+        for strategy, own in zip(strategies, methods, strict=True):
             setup[strategy] = prepare(sequence, hardware, config, strategy)
             slots = len(plan_for(encoding_name(strategy, own.encoding)).steps)
-            run, options = runner_options(hardware, config, own, force, seed)
             for t in pattern_times_us:
-                result = run(sequence, float(t), out / method_run_name(strategy, t),
-                             progress=progress, **options)
+                result = run_with_controller(sequence, float(t),
+                                             out / method_run_name(strategy, t), settings=own,
+                                             hardware=hardware, config=config, seed=int(seed),
+                                             options=options)
                 rows.append(method_row(strategy, result, slots))
                 runs.append(result)
         report = {**summary(sequence, runs, config, seed), "setup_s": setup,

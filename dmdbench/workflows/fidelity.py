@@ -43,9 +43,11 @@ from dmdbench.contracts.patterns.bitplanes import (
     plane_time_ns,
     single_plane_encoding,
 )
+from dmdbench.controller.settings import RunSettings
 from dmdbench.hardware import open_hardware
 from dmdbench.metrics import figure_text
-from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.points import point_rng
+from dmdbench.workflows.run import RunOptions, run_with_controller
 
 DEFAULT_TIMES_US = (45.0, 166.0)
 _CHUNK_FRAMES = 128
@@ -127,7 +129,8 @@ def _measure(sequence, v: dict, pattern_times_us, rows, median: int, backend: st
         t0 = time.perf_counter()
         world = EmulatedWorld(backend=backend, compute=v["compute"])
         with open_hardware("emulated://", world=world) as hw:
-            res = run_with_controller(sequence, t, hardware=hw, patterns=enc, median=median)
+            res = run_with_controller(sequence, t, settings=RunSettings(median=median),
+                                      hardware=hw, options=RunOptions(patterns=enc))
         runs.append({"pattern_time_us": float(t), "rmse_px": res.errors["rmse_px"],
                      "rmse_window_px": res.errors["rmse_window_px"], "acquire_s":
                      time.perf_counter() - t0, "_xy": res.centroid})
@@ -251,18 +254,21 @@ def effects_report(sequence, config, pattern_times_us=DEFAULT_TIMES_US, *,
 def _effect_row(sequence, name, what, cfg, pattern_times_us, median, seed, backend) -> dict:
     """One config on a fresh copy of the sequence (its own G, so the wall time includes it),
     through the controller with a measured background (a dark run of the same config, clock
-    and seed first, as a bench is calibrated; none for the plain bench)."""
+    and seed first, as a bench is calibrated; none for the plain bench). Every variant of a
+    plane time draws the same noise (``point_rng`` of the sequence, the plane time and the
+    seed: dmdbench.workflows.points), so that the deltas are the effects' own."""
     from dataclasses import replace
 
     t0 = time.perf_counter()
     fresh = replace(sequence)
     runs = []
     for t in pattern_times_us:
-        rng = np.random.default_rng([seed, plane_time_ns(t)])
+        rng = point_rng({"sequence": str(getattr(sequence, "source", "")),
+                         "plane_time_us": plane_time_ns(t) / 1000, "seed": int(seed)})
         world = EmulatedWorld(backend=backend, config=cfg, rng=rng)
+        settings = RunSettings(median=median, background=None if cfg is None else "measure")
         with open_hardware("emulated://", world=world) as hw:
-            res = run_with_controller(fresh, t, hardware=hw, median=median,
-                                      background=None if cfg is None else "measure")
+            res = run_with_controller(fresh, t, settings=settings, hardware=hw)
         runs.append({"pattern_time_us": float(t), "rmse_px": res.errors["rmse_px"],
                      "rmse_window_px": res.errors["rmse_window_px"],
                      "valid_centroids": int(res.valid.sum()), "_xy": res.centroid})

@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dmdbench import DEFAULT_MEDIAN
 from dmdbench.bench.config import check_run_timing, given_config
 from dmdbench.config_text import to_toml
-from dmdbench.contracts.patterns import PatternSet, moment_patterns
+from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.contracts.patterns.bitplanes import PlaneEncoding
 from dmdbench.contracts.patterns.strategies import as_encoding, strategy_encoding
 from dmdbench.contracts.units import us_to_ns
@@ -81,16 +80,19 @@ class RunResult(TrackingStreams):
                 "run_file": str(self.path) if self.path else None}
 
 
-def _result(sequence, out, pattern_time_us: float, centroid_period_ns: int, t0: float, *,
-            schedule, intensities, centroid, centroid_filtered, valid, truth, **extras
-            ) -> RunResult:
-    """The RunResult of either path: its streams, the error figures against the sequence's
-    truth and the wall time since ``t0``."""
-    errors = run_errors(sequence, schedule, centroid, centroid_filtered, valid, truth,
-                        extras.get("second_order"))
+def _result(sequence, out, timing: tuple, streams: dict, **extras) -> RunResult:
+    """The RunResult of a run: its ``streams`` (schedule, intensities, centroid,
+    centroid_filtered, valid, truth; saturated, reason, centroid_time_ns when known), the
+    error figures against the sequence's truth and the wall time; ``timing`` is (the plane
+    time in µs, the centroid period in ns, the perf_counter the run started at)."""
+    pattern_time_us, centroid_period_ns, t0 = timing
+    core = [streams[k] for k in ("schedule", "intensities", "centroid", "centroid_filtered",
+                                 "valid", "truth")]
+    errors = run_errors(sequence, core[0], *core[2:], extras.get("second_order"))
     return RunResult(Path(out) if out else None, float(pattern_time_us),
-                     1e9 / centroid_period_ns, schedule, intensities, centroid,
-                     centroid_filtered, valid, truth, errors, time.perf_counter() - t0, **extras)
+                     1e9 / centroid_period_ns, *core, errors, time.perf_counter() - t0,
+                     saturated=streams.get("saturated"), reason=streams.get("reason"),
+                     centroid_time_ns=streams.get("centroid_time_ns"), **extras)
 
 
 def _sequence_table(sequence) -> dict:
@@ -115,82 +117,78 @@ def _version() -> str:
         return "unknown"
 
 
-def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None = None, *,
-                        hardware="emulated://", patterns: PatternSet | None = None,
-                        encoding: str = "dithered", median: int = DEFAULT_MEDIAN,
-                        force: bool = False, phase_ns: int = 0,
-                        detector_sample_period_ns: int = 0, min_m00: float | None = None,
-                        background=None, detector_tau_ns=None,
-                        background_passes: int | None = None,
-                        extra_config: dict | None = None,
-                        controller_options: dict | None = None, config=None,
-                        seed: int | None = None, strategy: str = "moments1",
-                        gate_delay_us: float = 0.0, median_us: float | None = None,
-                        progress: Callable[[int], None] | None = None,
-                        on_block: Callable | None = None, settings: RunSettings | None = None
-                        ) -> RunResult:
-    """Acquire the sequence through the firmware controller on ``hardware`` (a spec for
-    ``controller.drivers.open_hardware``, or an object with projector, pattern_dmd, detector)
-    and write the run file as it goes.
+@dataclass(frozen=True)
+class RunOptions:
+    """What a run does beside measuring, none of it physics or the controller's settings.
 
-    ``patterns``: a PatternSet shown by ``encoding`` (dithered, grey — emulated instruments
-    only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k) or a PlaneEncoding;
-    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock. ``strategy``
-    (moments1, moments2, complementary: contracts.patterns.strategies) picks the pattern set
-    and its reconstruction, shown by ``encoding`` (moments2 and complementary: dithered or
-    grey); a PlaneEncoding given as ``patterns`` carries its own.
+    ``patterns``: a PatternSet (shown by the settings' encoding) or a PlaneEncoding (with its
+    own) instead of the settings' strategy's; ``force``: replace an existing run file;
+    ``extra_config``: more tables for the run file's /config; ``controller_options``: the
+    Controller's keywords (block size, rings, clocks); ``progress``: called with the slot count
+    of every block the controller hands on (a bar's update, dmdbench.progress);
+    ``on_block``: called with a dmdbench.results.Block of every block's centroids as the
+    controller makes them (the front door's live hook)."""
+
+    patterns: object = None
+    force: bool = False
+    extra_config: dict | None = None
+    controller_options: dict | None = None
+    progress: Callable[[int], None] | None = None
+    on_block: Callable | None = None
+
+
+def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None = None, *,
+                        settings: RunSettings | None = None, hardware="emulated://",
+                        config=None, seed: int | None = None,
+                        options: RunOptions | None = None) -> RunResult:
+    """Acquire the sequence through the firmware controller on ``hardware`` (a spec for
+    ``dmdbench.hardware.open_hardware``, or an object with projector, pattern_dmd, detector)
+    and write the run file as it goes (``out``; None: nothing written).
+
+    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock. ``settings`` (a
+    RunSettings; None: its defaults, the same as the command line's and ``dmdbench.run``'s)
+    holds the strategy (moments1, moments2, complementary, fourier, dual:
+    contracts.patterns.strategies) and its encoding (dithered, grey — emulated instruments
+    only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k), the median
+    filter, the gate, the sampling and the corrections (dmdbench.corrections): a background
+    (``"measure"``: a dark run first) and a deconvolution (``"auto"``: from the emulated bench
+    config's detector bandwidth). /config records the bench config and the corrections.
 
     ``config`` (a BenchConfig, bench.config.load_config) and ``seed`` are the
     emulated bench's physics: ``emulated://`` instruments are built with them, so with the same
     seed a run equals the bench's direct acquisition bit for bit (tests/oracle.py); real
     instruments are their own physics and refuse a config other than ``ideal``. A hardware
-    object must already hold that config (its ``world``).
-
-    Corrections (dmdbench.corrections): ``background`` None, (b1, b2, b3) or ``"measure"``
-    (a dark run of ``background_passes`` passes first, None: as long as the sequence);
-    ``detector_tau_ns`` None, a time constant in ns, or ``"auto"`` (from the emulated bench
-    config's detector bandwidth). /config records the bench config and the corrections.
-
-    ``min_m00``: the controller's validity threshold on m00 (None: 0, or 5·a1·σ_dark(S1) of
-    the dark run when ``background="measure"``); /config's [run] records it and its source.
-
-    ``gate_delay_us``: the detector integrates each slot from that delay after its trigger
-    (gated integration). ``median_us``: the median filter as a span of time (None: ``median``
-    centroids); the controller takes the odd number of centroids nearest to it.
-    ``progress``: called with the slot count of every block the controller hands on (a bar's
-    update, dmdbench.progress). ``on_block``: called with a dmdbench.results.Block of every
-    block's centroids as the controller makes them (the front door's live hook);
-    ``settings``: the RunSettings the front door built these keywords from, kept in the
-    result."""
+    object must already hold that config (its ``world``). ``options``: RunOptions (a pattern
+    set of one's own, the run file's force and extra tables, the Controller's keywords, a
+    progress bar and the live hook)."""
     t0 = time.perf_counter()
+    settings = RunSettings() if settings is None else settings
+    options = RunOptions() if options is None else options
     period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
-    if strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
-        patterns = strategy_encoding(strategy, encoding)
-    patterns = as_encoding(patterns or moment_patterns(), encoding)
+    patterns = options.patterns
+    if settings.strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
+        patterns = strategy_encoding(settings.strategy, settings.encoding)
+    patterns = as_encoding(patterns or moment_patterns(), settings.encoding)
     cfg = given_config(config)
-    if detector_tau_ns == "auto" and _real_spec(hardware):
-        resolve_tau_ns(detector_tau_ns, None)  # refused before any port is opened
+    asked_tau = settings.deconvolve_tau_ns()
+    if asked_tau == "auto" and _real_spec(hardware):
+        resolve_tau_ns(asked_tau, None)  # refused before any port is opened
     hw, owned = _open_hardware(hardware, cfg, seed)
     try:
         if _world_config(hw) is not None:  # a config that cannot run: before any output
             check_run_timing(_world_config(hw), period_ns, patterns.steps)
-        tau = resolve_tau_ns(detector_tau_ns, _world_config(hw))
-        controller = Controller(hw, **(controller_options or {}))
+        tau = resolve_tau_ns(asked_tau, _world_config(hw))
+        controller = Controller(hw, **(options.controller_options or {}))
         run_config = controller.configure(
-            sequence, patterns, period_ns, phase_ns, encoding=encoding, median=median,
-            min_m00=min_m00, detector_sample_period_ns=detector_sample_period_ns,
-            background=background, detector_tau_ns=tau, background_passes=background_passes,
-            gate_delay_ns=us_to_ns(gate_delay_us, "gate_delay_us", zero=True),
-            median_span_ns=(None if median_us is None
-                            else us_to_ns(median_us, "median_us", zero=True)),
+            sequence, patterns, period_ns, settings, detector_tau_ns=tau,
             dark_level=dark_level_of_config(
                 _world_config(hw), patterns, sequence, period_ns, detector_tau_ns=tau,
-                gate_delay_ns=us_to_ns(gate_delay_us, "gate_delay_us", zero=True)))
-        extra = {**_bench_tables(_world_config(hw)), "corrections": corrections_table(run_config,
-                                                                       detector_tau_ns),
-                 **(extra_config or {})}
-        collected = _acquire(controller, out, sequence, patterns, run_config, hw, force, extra,
-                             _hooks(progress, on_block))
+                gate_delay_ns=us_to_ns(settings.gate_delay_us, "gate_delay_us", zero=True)))
+        extra = {**_bench_tables(_world_config(hw)),
+                 "corrections": corrections_table(run_config, asked_tau),
+                 **(options.extra_config or {})}
+        collected = _acquire(controller, out, (sequence, patterns, run_config, hw),
+                             options.force, extra, _hooks(options.progress, options.on_block))
         attrs = _result_attrs(run_config, hw)
     finally:
         if owned and hasattr(hw, "close"):
@@ -198,36 +196,14 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     streams = {k: np.concatenate(v) for k, v in collected.items()}
     second = ({k: streams[k] for k in SECOND_ORDER_STREAMS}
               if run_config.strategy == "moments2" else None)
-    return _result(sequence, out, pattern_time_us, period_ns * run_config.pass_units, t0,
-                   strategy=run_config.strategy, second_order=second,
-                   schedule=streams["schedule"], intensities=streams["intensities"],
-                   centroid=streams["centroid"],
-                   centroid_filtered=streams["centroid_filtered"],
-                   valid=streams["valid"], truth=streams["truth"],
+    return _result(sequence, out, (pattern_time_us, period_ns * run_config.pass_units, t0),
+                   streams, strategy=run_config.strategy, second_order=second,
                    controller=_report_dict(controller.report),
-                   corrections=corrections_table(run_config, detector_tau_ns),
-                   saturated=streams["saturated"],
+                   corrections=corrections_table(run_config, asked_tau),
                    filter=filter_of(run_config.median, period_ns * run_config.pass_units,
                                     run_config.median_span_ns),
-                   gate_delay_us=run_config.gate_delay_ns / 1000, reason=streams["reason"],
-                   centroid_time_ns=streams["centroid_time_ns"],
+                   gate_delay_us=run_config.gate_delay_ns / 1000,
                    attrs_extra=attrs, settings=settings)
-
-
-def settings_options(settings: RunSettings) -> dict:
-    """run_with_controller's keywords for ``settings`` (the front door and the command line
-    both run through this, so the same words give the same run)."""
-    return {"strategy": settings.strategy, "encoding": settings.encoding,
-            "phase_ns": settings.pattern_phase_ns,
-            "detector_sample_period_ns": settings.sample_period_ns,
-            "gate_delay_us": settings.gate_delay_us, "min_m00": settings.min_m00,
-            **settings.median_filter(), **correction_options(settings)}
-
-
-def correction_options(settings: RunSettings) -> dict:
-    """The corrections of ``settings`` as run_with_controller's keywords."""
-    return {"background": settings.background, "background_passes": settings.background_passes,
-            "detector_tau_ns": settings.deconvolve_tau_ns()}
 
 
 def _result_attrs(config, hw) -> dict:
@@ -295,10 +271,12 @@ def _hooks(progress, on_block) -> Callable | None:
     return each
 
 
-def _acquire(controller, out, sequence, patterns, config, hw, force, extra_config,
+def _acquire(controller, out, run: tuple, force: bool, extra_config: dict,
              each_block=None) -> dict:
-    """Arm and run, collecting every block (and writing it when ``out``); ``each_block``
-    is called with every block after it is kept."""
+    """Arm and run, collecting every block (and writing it when ``out``); ``run`` is
+    (sequence, patterns, run config, hardware); ``each_block`` is called with every block
+    after it is kept."""
+    sequence, patterns, config, hw = run
     collected = {k: [np.zeros((0,) + shape, dtype)] for k, (shape, dtype) in _COLLECTED.items()}
 
     def keep(block):

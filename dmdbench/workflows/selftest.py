@@ -27,6 +27,7 @@ from dmdbench.contracts.ports import pattern_crc
 from dmdbench.contracts.protocol.client import identity_kind, protocol_version
 from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
 from dmdbench.controller.firmware import Controller
+from dmdbench.controller.settings import RunSettings
 
 KINDS = ("projector", "pattern_dmd", "detector")
 SCENE = "static-disk"
@@ -158,7 +159,7 @@ def _scene_checks(hw, sequence, patterns, tolerance_px, options) -> list[Check]:
     def run():
         seq = sequence if sequence is not None else known_scene()
         controller = Controller(hw, **options)
-        controller.configure(seq, patterns, PATTERN_PERIOD_NS, median=1)
+        controller.configure(seq, patterns, PATTERN_PERIOD_NS, RunSettings(median=1))
         controller.arm()
         blocks = []
         report = controller.run(on_block=blocks.append)

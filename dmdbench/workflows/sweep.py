@@ -7,12 +7,13 @@ EmulatedWorld with its own seeded Generator (``tradeoff.point_hardware``), then
 
     sequence, pattern_time_us, config, photons, pattern, seed, median
 
-Seeding: the point's Generator is seeded with ``point_seed``, the first 63 bits of the SHA-256
-of the point's parameters as canonical JSON (never Python's ``hash()``), so a point gives the
-same numbers whatever the number of workers, the scheduler and the order; the row records
-``point_seed``, and ``dmdbench run --config C --seed <point_seed>`` (budget ``none``) reproduces
-it. Sequences are rendered or loaded once per worker process (``_sequence``, cached by path),
-never shipped with a task; bench configs are loaded once on the client (they are small).
+Seeding: the one rule of every grid (dmdbench.workflows.points): the point's Generator is
+``default_rng(point_seed(params))``, the first 63 bits of the SHA-256 of the point's
+parameters as canonical JSON, so a point gives the same numbers whatever the number of
+workers, the scheduler and the order; the row records ``point_seed``, and ``dmdbench run
+--config C --seed <point_seed>`` (budget ``none``) reproduces it. Sequences are rendered or
+loaded once per worker process (``_sequence``, cached by path), never shipped with a task;
+bench configs are loaded once on the client (they are small).
 
 Outputs in DIR:
 
@@ -72,6 +73,7 @@ from dmdbench.contracts.limits import (
 )
 from dmdbench.contracts.strict_toml import Kind, Number, Table, TomlError, parse, read_text
 from dmdbench.output_files import json_safe, to_json, write_json
+from dmdbench.workflows.points import point_key, point_seed
 
 FORMAT = "dmdbench.sweep"
 FORMAT_VERSION = 1
@@ -311,19 +313,6 @@ def _unique(table: Table, key: str, values: list, identities: list | None = None
 # -- one point (runs on a worker) ---------------------------------------------------------------
 
 
-def point_key(params: dict) -> str:
-    """The SHA-256 (hex) of a point's parameters as canonical JSON: its identity in the journal
-    and on the scheduler, the same on every machine and in every process."""
-    text = json.dumps(json_safe(dict(params)), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def point_seed(params: dict) -> int:
-    """The point's seed: the first 63 bits of ``point_key`` (numpy seeds its SeedSequence with
-    it), so noise depends on the point's parameters only."""
-    return int(point_key(params)[:16], 16) >> 1
-
-
 @functools.lru_cache(maxsize=8)
 def _sequence(name_or_path: str):
     """A sequence rendered or loaded once per worker process (presets are cached by
@@ -366,32 +355,26 @@ def row_head(task: dict) -> dict:
 
 
 def _measure(task: dict, seed: int) -> dict:
-    from dmdbench.workflows.run import run_with_controller
-    from dmdbench.workflows.tradeoff import (
-        Point,
-        check_config_encodings,
-        inner_for,
-        plane_time_ns,
-        point_hardware,
-    )
+    """The point's figures from the one point engine (``tradeoff.run_point``), with the
+    point's own seed; a point that cannot run raises (its row gets the error)."""
+    from dmdbench.controller.settings import RunSettings
+    from dmdbench.workflows.tradeoff import Point, check_config_encodings, inner_for, run_point
 
     params, backend, config = task["params"], task["backend"], task["config"]
     seq = _sequence(task["sequence_path"])
     enc = _encoding(params["pattern"])
     check_config_encodings(config, [params["pattern"]])  # strategies and encodings alike
     inner = inner_for(seq, enc, backend)
-    t_ns = plane_time_ns(params["pattern_time_us"])
-    point = Point(enc.name, t_ns / 1000, params["photons"])
-    with point_hardware(enc, point, inner, seq.packing, seed=seed, config=config,
-                        backend=backend) as hw:
-        result = run_with_controller(seq, t_ns / 1000, hardware=hw, patterns=enc,
-                                     median=params["median"])
-    pattern_ns = enc.pattern_time_ns(t_ns)
-    return {"pattern_period_us": pattern_ns / 1000,
-            "frame_rate_hz": result.frame_rate_hz,
-            "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
-            "rmse_px": result.errors["rmse_px"], "rmse_raw_px": result.errors["rmse_raw_px"],
-            "max_error_px": result.errors["max_error_px"]}
+    point = Point(enc.name, float(params["pattern_time_us"]), params["photons"], 0.0,
+                  int(params["seed"]))
+    row = run_point(seq, enc, point, inner, settings=RunSettings(median=params["median"]),
+                    config=config, backend=backend, noise_seed=seed)
+    return {"pattern_period_us": row["pattern_time_us"],
+            "frame_rate_hz": row["frame_rate_hz"],
+            "centroids": row["centroids"], "valid_centroids": row["valid_centroids"],
+            "rmse_px": {k: row["rmse_px"][k] for k in XYR},
+            "rmse_raw_px": {k: row["rmse_raw_px"][k] for k in XYR},
+            "max_error_px": row["max_error_px"]}
 
 
 def failed_figures(error: str) -> dict:
@@ -768,15 +751,26 @@ def execute(client, tasks: list[dict], on_row, fn=compute_point,
             client.cancel(list(live.values()))
 
 
-def run_sweep(spec: SweepSpec, out, *, configs: dict, workers: int | None = None,
-              scheduler: str | None = None, backend: str = "opencl", resume: bool = False,
-              force: bool = False, progress=None, client=None,
-              connect_timeout_s: float = SCHEDULER_CONNECT_S) -> dict:
+@dataclass(frozen=True)
+class Cluster:
+    """Where a sweep's points run: an open distributed ``client``; else the scheduler at
+    ``scheduler`` (tcp://HOST:PORT), reached within ``connect_timeout_s``; else a new
+    LocalCluster of ``workers`` single-threaded processes (None: one per core)."""
+
+    workers: int | None = None
+    scheduler: str | None = None
+    connect_timeout_s: float = SCHEDULER_CONNECT_S
+    client: object = None
+
+
+def run_sweep(spec: SweepSpec, out, *, configs: dict, cluster: Cluster | None = None,
+              backend: str = "opencl", resume: bool = False, force: bool = False,
+              progress=None) -> dict:
     """The sweep of ``spec`` into ``out``; only points without a good row made from the same
     inputs in the journal run when ``resume``. Returns ``{"points": rows in spec order,
-    "summary": ..., "computed": n}``. ``client``: an open distributed Client to use (default:
-    ``open_client``). ``progress(line)`` gets the progress lines and what the journal said
-    (default: a bar, and the lines, on stderr).
+    "summary": ..., "computed": n}``. ``cluster``: where the points run (a Cluster; None: a
+    LocalCluster of one worker per core, ``open_client``). ``progress(line)`` gets the
+    progress lines and what the journal said (default: a bar, and the lines, on stderr).
 
     The folder's claim is held from before the first check to the end (``claim_folder``: a
     second writer is refused at once, naming this one's pid); nothing in the folder changes
@@ -791,11 +785,13 @@ def run_sweep(spec: SweepSpec, out, *, configs: dict, workers: int | None = None
         journal = Journal(out / JOURNAL)
         latest = resumed_rows(journal, tasks, say) if resume else {}
         todo = [t for t in tasks if _to_compute(t, latest)]
+        cluster = cluster or Cluster()
+        client = cluster.client
         own = client is None and bool(todo)
         if own:
-            client = open_client(workers, scheduler, connect_timeout_s)
+            client = open_client(cluster.workers, cluster.scheduler, cluster.connect_timeout_s)
         try:
-            return _sweep(spec, out, journal, tasks, todo, latest, client,
+            return _sweep(spec, out, journal, (tasks, todo, latest), client,
                           start_over=force and not resume, progress=progress)
         finally:
             if own:
@@ -836,11 +832,13 @@ def _to_compute(task: dict, rows: dict) -> bool:
     return row is None or bool(row.get("error"))  # failed points are tried again
 
 
-def _sweep(spec: SweepSpec, out: Path, journal: Journal, tasks: list[dict], todo: list[dict],
-           latest: dict, client, *, start_over: bool, progress) -> dict:
+def _sweep(spec: SweepSpec, out: Path, journal: Journal, work: tuple, client, *,
+           start_over: bool, progress) -> dict:
     """The sweep once it can start: the folder's outputs replaced (``start_over``) or the
     journal's torn last line dropped, the points of ``todo`` computed and appended, the
-    results written from every row (``latest``, updated) even when interrupted."""
+    results written from every row (``latest``, updated) even when interrupted; ``work`` is
+    (every task, the tasks to compute, the rows there are)."""
+    tasks, todo, latest = work
     if start_over:
         for name in OUTPUT_NAMES:
             (out / name).unlink(missing_ok=True)

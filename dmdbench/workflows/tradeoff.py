@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -69,12 +68,50 @@ OUTPUT_NAMES = ("tradeoff.json", "tradeoff.png", "crossover.png")
 
 @dataclass(frozen=True)
 class Point:
-    """One sweep point: an encoding shown with plane time ``plane_time_us`` and a budget."""
+    """One sweep point: an encoding shown with plane time ``plane_time_us``, a photon budget
+    (None: the bench config's own flux), a gate delay and the seed it is repeated with."""
 
     encoding: str
     plane_time_us: float
     photons: float | None
     gate_delay_us: float = 0.0
+    seed: int = 0
+
+    def params(self, sequence, config=None) -> dict:
+        """What names the point (dmdbench.workflows.points: its seed is ``point_seed`` of
+        these): the sequence, the bench config, the encoding, the plane time, the budget,
+        the gate delay and the seed."""
+        return {"sequence": str(getattr(sequence, "source", "")),
+                "config": "ideal" if config is None else config.name,
+                "encoding": self.encoding, "plane_time_us": float(self.plane_time_us),
+                "photons": self.photons, "gate_delay_us": float(self.gate_delay_us),
+                "seed": int(self.seed)}
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The axes of a trade-off: plane times (None: the default grid, adapted to the sequence:
+    ``grid_times``), encodings, photon budgets (None: the bench config's own flux), gate
+    delays, strategies (those other than moments1 take the single-plane encodings only) and
+    the seeds every point is repeated with."""
+
+    plane_times_us: tuple | None = None
+    encodings: tuple = DEFAULT_ENCODINGS
+    photons: tuple = DEFAULT_PHOTONS
+    gate_delays_us: tuple = (0.0,)
+    strategies: tuple = ("moments1",)
+    seeds: tuple = (0,)
+
+    def size(self, sequence=None) -> int:
+        """How many points ``sweep`` runs over this grid (the default plane times adapted to
+        ``sequence``)."""
+        names = sweep_encodings(self.encodings, self.strategies)
+        if self.plane_times_us is None:
+            times = sum(len(g["plane_times_us"])
+                        for g in sweep_grid(sequence, None, names).values())
+        else:
+            times = len(names) * len(self.plane_times_us)
+        return times * len(self.photons) * len(self.gate_delays_us) * len(self.seeds)
 
 
 def inner_for(sequence, encoding: PlaneEncoding, backend: str = "opencl") -> np.ndarray:
@@ -106,16 +143,6 @@ def flux_for(photons: float | None, inner: np.ndarray) -> float:
 
 
 
-
-
-def point_rng(seed: int, point: Point) -> np.random.Generator:
-    """An independent, reproducible Generator per (seed, encoding, plane time, budget)."""
-    photons = 0 if point.photons is None else int(round(point.photons))
-    key = [int(seed), zlib.crc32(point.encoding.encode()), round(point.plane_time_us * 1000),
-           photons]
-    if point.gate_delay_us:  # ungated points keep the draws they always had
-        key.append(round(point.gate_delay_us * 1000))
-    return np.random.default_rng(key)
 
 
 def check_budgets(photons, inner: np.ndarray, config, packing: str) -> None:
@@ -186,19 +213,18 @@ def check_config_encodings(config, encodings) -> None:
                              "encodings (dithered, grey) or --config ideal")
 
 
-def point_hardware(encoding: PlaneEncoding, point: Point, inner: np.ndarray, packing: str, *,
-                   seed: int = 0, config=None, backend: str = "opencl"):
+def point_hardware(point: Point, inner: np.ndarray, packing: str, *, noise_seed: int,
+                   config=None, backend: str = "opencl"):
     """The emulated instruments of one point: the bench config's physics with its flux set to
     the point's budget (``config_for``), or the ideal bench with the photon-budget detector
-    (photon scaling and shot noise). Noise: ``point_rng(seed, point)`` for a photon budget;
-    at the config's own flux (budget None) ``numpy.random.default_rng(seed)``, as ``dmdbench
-    run`` and ``compare`` seed the same bench, so that every command reports the same figure
-    for the same point."""
+    (photon scaling and shot noise). Noise: ``numpy.random.default_rng(noise_seed)``, the
+    point's ``point_seed`` (dmdbench.workflows.points: the one rule of every grid), so that
+    ``dmdbench run --config C --seed <point_seed>`` repeats a point at the config's flux."""
     from dmdbench.bench.instruments.world import EmulatedWorld
     from dmdbench.bench.pmt.stages import PhotonScaling, ShotNoise
     from dmdbench.hardware import open_hardware
 
-    rng = np.random.default_rng(seed) if point.photons is None else point_rng(seed, point)
+    rng = np.random.default_rng(int(noise_seed))
     if config is not None:
         world = EmulatedWorld(backend=backend, rng=rng,
                               config=config_for(config, point.photons, inner, packing))
@@ -210,32 +236,34 @@ def point_hardware(encoding: PlaneEncoding, point: Point, inner: np.ndarray, pac
 
 
 def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray, *,
-              seed: int = 0, median: int | None = None, config=None,
-              backend: str = "opencl", median_us: float | None = None,
-              corrections: dict | None = None) -> dict:
-    """One sweep point through the one chain: the controller on the point's emulated
-    instruments (``point_hardware``), its centroids and errors (raw and filtered), and its
-    wall time (G, shared by every point of the encoding, excluded). ``config``: a
-    BenchConfig other than ideal, or None. The filter: ``median`` centroids, else the span
-    ``median_us`` (neither: DEFAULT_MEDIAN_SPAN_US). ``corrections``: the controller's
-    (``background``, ``background_passes``, ``detector_tau_ns`` of run_with_controller)."""
-    from dmdbench.workflows.compare import filter_options
-    from dmdbench.workflows.run import run_with_controller
+              settings=None, config=None, backend: str = "opencl",
+              noise_seed: int | None = None) -> dict:
+    """One point through the one chain, the engine of ``tradeoff`` and of every ``sweep``
+    point: the controller on the point's emulated instruments (``point_hardware``), its
+    centroids and errors (raw and filtered), and its wall time (G, shared by every point of
+    the encoding, excluded). ``config``: a BenchConfig other than ideal, or None.
+    ``settings``: the RunSettings of every point (the filter and the corrections; the point
+    gives the gate delay, the encoding its strategy). ``noise_seed``: the point's seed (None:
+    ``point_seed`` of ``point.params``)."""
+    from dmdbench.controller.settings import RunSettings
+    from dmdbench.workflows.points import point_seed
+    from dmdbench.workflows.run import RunOptions, run_with_controller
 
     t0 = time.perf_counter()
     t_ns = plane_time_ns(point.plane_time_us)
-    with point_hardware(encoding, point, inner, sequence.packing, seed=seed, config=config,
+    noise_seed = (point_seed(point.params(sequence, config)) if noise_seed is None
+                  else int(noise_seed))
+    own = (settings or RunSettings()).replace(gate_delay_us=point.gate_delay_us)
+    with point_hardware(point, inner, sequence.packing, noise_seed=noise_seed, config=config,
                         backend=backend) as hw:
-        result = run_with_controller(sequence, t_ns / 1000, hardware=hw, patterns=encoding,
-                                     gate_delay_us=point.gate_delay_us,
-                                     **filter_options(median, median_us),
-                                     **{k: v for k, v in (corrections or {}).items()
-                                        if v is not None})
+        result = run_with_controller(sequence, t_ns / 1000, settings=own, hardware=hw,
+                                     options=RunOptions(patterns=encoding))
         flux = _flux_of(hw)
     pattern_ns = encoding.pattern_time_ns(t_ns)
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
             "encoding": encoding.name, "strategy": result.strategy, "photons": point.photons,
-            "seed": int(seed), "gate_delay_us": point.gate_delay_us,
+            "seed": int(point.seed), "point_seed": noise_seed,
+            "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, round(point.gate_delay_us * 1000), config),
             "flux_pe_per_mirror_us": flux, "filter": result.filter,
             "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
@@ -258,8 +286,7 @@ def _with_reasons(result) -> dict:
     return {**errors, "reason": why}
 
 
-def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, *, seed: int = 0,
-                config=None) -> dict:
+def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, config=None) -> dict:
     """The row of a point that could not run (``reason``: the refusal, e.g. a pass longer
     than the sequence or a gate as long as the slot): its coordinates, no centroid, every
     error figure missing with the reason beside it. Fits, best points, the crossover and the
@@ -272,7 +299,8 @@ def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, *, seed: int
     missing = {"x": float("nan"), "y": float("nan"), "r": float("nan"), "reason": reason}
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
             "encoding": encoding.name, "strategy": strategy_of(encoding),
-            "photons": point.photons, "seed": int(seed), "gate_delay_us": point.gate_delay_us,
+            "photons": point.photons, "seed": int(point.seed),
+            "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, gate_ns, config) if gate_ns < t_ns else None,
             "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
             "centroids": 0, "valid_centroids": 0,
@@ -284,7 +312,7 @@ def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, *, seed: int
 
 
 def safe_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray, *,
-               seed: int = 0, config=None, **options) -> dict:
+               settings=None, config=None, backend: str = "opencl") -> dict:
     """``run_point``, or the point's row with its reason (``unrun_point``) when the point is
     refused (a ValueError: a pass longer than the sequence, a gate as long as the slot, a
     budget the bench cannot take) or the controller faults: one point never ends a sweep."""
@@ -292,9 +320,10 @@ def safe_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarra
     from dmdbench.controller.firmware import ControllerFault
 
     try:
-        return run_point(sequence, encoding, point, inner, seed=seed, config=config, **options)
+        return run_point(sequence, encoding, point, inner, settings=settings, config=config,
+                         backend=backend)
     except (ValueError, ControllerFault, HardwareError) as exc:
-        return unrun_point(encoding, point, str(exc), seed=seed, config=config)
+        return unrun_point(encoding, point, str(exc), config)
 
 
 def _flux_of(hw) -> float | None:
@@ -324,39 +353,38 @@ def gate_budget(slot_ns: int, gate_ns: int, config=None) -> dict:
     return {"light_kept": kept, "leakage": leak}
 
 
-def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
-          photons=DEFAULT_PHOTONS, *, seed: int = 0, median: int | None = None,
-          backend: str = "opencl", progress=None, config=None,
-          strategies=("moments1",), median_us: float | None = None,
-          gate_delays_us=(0.0,), seeds=None, corrections: dict | None = None,
-          advance=None) -> dict:
-    """Every (strategy × encoding, budget, gate delay, plane time, seed) point; G once per
-    encoding. ``plane_times_us`` None: the default grid, adapted to the sequence
-    (``grid_times``: each encoding keeps the default plane times at which two passes fit).
-    The strategies other than moments1 take the single-plane encodings only
-    (dithered, grey: the others are skipped for them); their points carry ``strategy`` and,
-    for moments2, ``orientation_rmse_deg``. ``seeds`` (None: ``seed`` alone) repeats every
-    point with each seed, so that ``crossover`` can show their spread. A point that cannot
-    give an error figure (refused, one centroid, none valid) is a row with its ``reason``
-    (``safe_point``), left out of ``best`` and ``crossover``; the sweep goes on. Returns the
-    report ``{"sequence", "bench_config", "photon_reference_us", "grid", "encodings",
-    "points", "best", "crossover"}``. ``config``: a BenchConfig (bench.config.load_config;
-    None or ideal: the photon-budget detector above). ``corrections``: the controller's, for
-    every point. ``progress`` gets a line per point, ``advance`` 1 per point (a bar's update,
-    dmdbench.progress; sweep_points says how many)."""
+def sweep(sequence, grid: Grid | None = None, settings=None, *, config=None,
+          backend: str = "opencl", progress=None, advance=None) -> dict:
+    """Every (strategy × encoding, budget, gate delay, plane time, seed) point of ``grid``
+    (a Grid; None: the default one), each ``run_point``; G once per encoding. The strategies
+    other than moments1 take the single-plane encodings only (dithered, grey: the others are
+    skipped for them); their points carry ``strategy`` and, for moments2,
+    ``orientation_rmse_deg``. Several seeds repeat every point, so that ``crossover`` can
+    show their spread. A point that cannot give an error figure (refused, one centroid, none
+    valid) is a row with its ``reason`` (``safe_point``), left out of ``best`` and
+    ``crossover``; the sweep goes on. Returns the report ``{"sequence", "bench_config",
+    "photon_reference_us", "grid", "encodings", "points", "best", "crossover"}``.
+    ``settings``: the RunSettings of every point (the filter and the corrections; None: the
+    defaults). ``config``: a BenchConfig (bench.config.load_config; None or ideal: the
+    photon-budget detector above). ``progress`` gets a line per point, ``advance`` 1 per
+    point (a bar's update, dmdbench.progress; ``Grid.size`` says how many)."""
     from dmdbench.contracts.patterns.strategies import plan_for
+    from dmdbench.controller.settings import RunSettings
 
-    for t in plane_times_us or ():
+    axes = grid or Grid()
+    settings = settings or RunSettings()
+    for t in axes.plane_times_us or ():
         plane_time_ns(t)  # refuse bad times before any work
     config = _non_ideal(config)
-    check_config_encodings(config, encodings)
-    names = sweep_encodings(encodings, strategies)
+    check_config_encodings(config, axes.encodings)
+    names = sweep_encodings(axes.encodings, axes.strategies)
     if not names:
-        raise ValueError(f"--strategy {','.join(strategies)} are shown dithered or grey: add "
-                         "one of those to --encodings")
-    grid = sweep_grid(sequence, plane_times_us, names)
-    seeds = [int(seed)] if seeds is None else [int(s) for s in seeds]
-    gates = [float(g) for g in gate_delays_us]
+        raise ValueError(f"--strategy {','.join(axes.strategies)} are shown dithered or grey: "
+                         "add one of those to --encodings")
+    photons = axes.photons
+    grid = sweep_grid(sequence, axes.plane_times_us, names)
+    seeds = [int(s) for s in axes.seeds]
+    gates = [float(g) for g in axes.gate_delays_us]
     points, info, own = [], {}, None
     total = sum(len(g["plane_times_us"]) for g in grid.values()) * len(photons) * len(gates) \
         * len(seeds)
@@ -374,10 +402,9 @@ def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
             for gate in gates:
                 for t in grid[enc.name]["plane_times_us"]:
                     for s in seeds:
-                        row = safe_point(sequence, enc, Point(enc.name, float(t), budget, gate),
-                                         inner, seed=s, median=median, config=config,
-                                         backend=backend, median_us=median_us,
-                                         corrections=corrections)
+                        row = safe_point(sequence, enc,
+                                         Point(enc.name, float(t), budget, gate, s), inner,
+                                         settings=settings, config=config, backend=backend)
                         points.append(row)
                         if progress:
                             progress(_progress_line(len(points), total, row, label))
@@ -388,7 +415,7 @@ def sweep(sequence, plane_times_us=None, encodings=DEFAULT_ENCODINGS,
             "seeds": seeds, "gate_delays_us": gates,
             "bench_config": label, "config_photons": own,
             "filter": figured[0]["filter"] if figured else None,
-            "corrections": {k: v for k, v in (corrections or {}).items() if v is not None},
+            "corrections": _corrections_of(settings),
             "photon_reference_us": PHOTON_REFERENCE_NS / 1000,
             "rmse": "rmse_px: tracking error (a) {x, y, r} in moment-grid px of the filtered "
                     "centroids (the point's filter); rmse_raw_px: of the raw ones; a point "
@@ -439,16 +466,12 @@ def sweep_encodings(encodings, strategies=("moments1",)) -> list[str]:
             if s == "moments1" or e in STRATEGY_ENCODINGS]
 
 
-def sweep_points(plane_times_us, encodings, photons, strategies=("moments1",),
-                 gate_delays_us=(0.0,), seeds=None, sequence=None) -> int:
-    """How many points ``sweep`` runs with these arguments (``plane_times_us`` None: the
-    default grid adapted to ``sequence``, ``grid_times``)."""
-    names = sweep_encodings(encodings, strategies)
-    if plane_times_us is None:
-        times = sum(len(g["plane_times_us"]) for g in sweep_grid(sequence, None, names).values())
-    else:
-        times = len(names) * len(plane_times_us)
-    return times * len(photons) * len(gate_delays_us) * (1 if seeds is None else len(seeds))
+def _corrections_of(settings) -> dict:
+    """The report's ``corrections``: the controller's corrections the settings ask for
+    (background, background_passes, detector_tau_ns; the ones not asked left out)."""
+    asked = {"background": settings.background, "background_passes": settings.background_passes,
+             "detector_tau_ns": settings.deconvolve_tau_ns()}
+    return {k: v for k, v in asked.items() if v is not None}
 
 
 def _non_ideal(config):

@@ -15,6 +15,7 @@ from dmdbench.bench.config import load_config
 from dmdbench.controller.firmware.background import dark_sequence
 from dmdbench.controller.plausibility import NO_LIGHT, OUTSIDE_FIELD
 from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import load_sequence
 
 from dmdbench.workflows.run import run_with_controller
@@ -33,8 +34,8 @@ def dark(disk):
 
 
 def run(sequence, out=None, **options):
-    return run_with_controller(sequence, 45, out, hardware=NUMPY, config=load_config("paper"),
-                               seed=3, median=1, **options)
+    return run_with_controller(sequence, 45, out, settings=RunSettings(median=1, **options),
+                               hardware=NUMPY, config=load_config("paper"), seed=3)
 
 
 def test_without_a_threshold_background_light_alone_gives_valid_centroids(dark, disk):
@@ -43,11 +44,13 @@ def test_without_a_threshold_background_light_alone_gives_valid_centroids(dark, 
     # the object's light lost on the way (the scene lights the field, the detector sees
     # background only): the bench config's dark level bounds it (controller.plausibility)
     lost = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": 1e-300})
-    unlit = run_with_controller(disk, 45, None, hardware=NUMPY, config=lost, seed=3, median=1)
+    unlit = run_with_controller(disk, 45, None, settings=RunSettings(median=1), hardware=NUMPY,
+                                config=lost, seed=3)
     assert unlit.controller["min_m00_source"] == "dark level" and not unlit.valid.any()
     assert (unlit.intensities.reshape(-1, 3)[:, 0] > 0).all()  # every m00 > 0 all the same
-    subtracted = run_with_controller(disk, 45, None, hardware=NUMPY, config=lost, seed=3,
-                                     median=1, background="measure", min_m00=0.0)  # given 0
+    given = RunSettings(median=1, background="measure", min_m00=0.0)
+    subtracted = run_with_controller(disk, 45, None, settings=given,
+                                     hardware=NUMPY, config=lost, seed=3)  # given 0
     assert subtracted.controller["min_m00_source"] == "given"
     tossed = subtracted.reason != NO_LIGHT
     assert 0.25 < tossed.mean() < 0.75  # noise about 0: m00 > 0 is a coin toss per triple
@@ -91,7 +94,9 @@ def test_a_given_threshold_or_none_measured_is_not_replaced(dark):
     # bench config's dark level bounds it (issue 28), as without any background
     assert plain.controller["min_m00_source"] == "dark level"
     assert plain.controller["min_m00"] == run(dark).controller["min_m00"] > 0
-    ideal = run_with_controller(dark, 45, None, hardware=NUMPY, median=1, background=(0, 0, 0))
+    ideal = run_with_controller(dark, 45, None,
+                                settings=RunSettings(median=1, background=(0, 0, 0)),
+                                hardware=NUMPY)
     assert ideal.controller["min_m00"] == 0.0 and ideal.controller["min_m00_source"] == "default"
-    with pytest.raises(ValueError, match="min_m00 must be a finite number"):
+    with pytest.raises(ValueError, match="min_m00.*must be a finite number"):
         run(dark, min_m00=float("nan"))

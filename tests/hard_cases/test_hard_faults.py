@@ -20,9 +20,10 @@ import pytest
 from dmdbench.bench.serve import serve
 from dmdbench.controller.firmware import ControllerFault, FaultCause
 from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import load_sequence
 
-from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.run import RunOptions, run_with_controller
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several
 
@@ -46,8 +47,9 @@ def disk():
 def reference(disk, tmp_path_factory):
     """The same run without a fault, in process: every stream of the whole run."""
     path = tmp_path_factory.mktemp("reference") / "run.h5"
-    run_with_controller(disk, 45, path, hardware="emulated://?backend=numpy",
-                        controller_options={"block_samples": BLOCK_SAMPLES})
+    run_with_controller(disk, 45, path, settings=RunSettings(median=5),
+                        hardware="emulated://?backend=numpy",
+                        options=RunOptions(controller_options={"block_samples": BLOCK_SAMPLES}))
     run = read_run(path)
     assert run.status == "complete" and len(run.valid) == 100
     return run
@@ -99,8 +101,9 @@ def test_a_detector_that_disconnects_mid_run_faults_and_keeps_every_block(
 
         blocks = _count_appends(monkeypatch, 2, disconnect)
         with pytest.raises(ControllerFault) as info:
-            run_with_controller(disk, 45, out, hardware=spec,
-                                controller_options={"block_samples": BLOCK_SAMPLES})
+            run_with_controller(disk, 45, out, settings=RunSettings(median=5), hardware=spec,
+                                options=RunOptions(
+                                    controller_options={"block_samples": BLOCK_SAMPLES}))
     fault = info.value.fault
     assert fault.cause is FaultCause.DEVICE_ERROR
     assert fault.detail.startswith(f"HardwareError: detector: FETC? {BLOCK_SAMPLES},")

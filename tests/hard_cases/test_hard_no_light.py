@@ -13,6 +13,7 @@ from dmdbench.bench.pmt import IdealPMT
 from dmdbench.bench.pmt.stages import PhotonScaling
 from dmdbench.controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD
 from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
 
 from dmdbench.hardware import open_hardware
 from dmdbench.workflows.run import run_with_controller
@@ -23,7 +24,9 @@ def product_run(seq, out, *, encoding="dithered", median=5, stages=()):
     """The one product path: the controller on emulated instruments (detector ``stages``)."""
     hw = open_hardware("emulated://?backend=numpy")
     hw.world.stages = list(stages)
-    return run_with_controller(seq, 45, out, hardware=hw, encoding=encoding, median=median)
+    return run_with_controller(seq, 45, out,
+                               settings=RunSettings(encoding=encoding, median=median),
+                               hardware=hw)
 
 PACKED_COLS = {"alp_binary_topdown": 128, "uint8": 1024}
 

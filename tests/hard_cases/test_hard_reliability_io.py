@@ -35,11 +35,12 @@ from dmdbench.contracts.limits import MAX_RUN_SAMPLES, MAX_TRAJECTORY_STEPS
 from dmdbench.contracts.ports import HardwareError
 from dmdbench.controller.firmware import ControllerFault
 from dmdbench.controller.run_file import RunFileError, RunWriter, read_run
+from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import load_sequence
 
 from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
-from dmdbench.workflows.run import run_with_controller
+from dmdbench.workflows.run import RunOptions, run_with_controller
 
 RUN = ["run", "--sequence", "static-disk", "--backend", "numpy", "--pattern-time-us", "45"]
 AUTHOR = ["author", "static-disk"]
@@ -242,7 +243,8 @@ def test_a_device_fault_before_the_first_block_leaves_nothing(tmp_path):
         with open_hardware("emulated://?backend=numpy") as hw:
             hw.world.faults = Faults(stall_after_samples=0)
             with pytest.raises(ControllerFault, match="stalled"):
-                run_with_controller(seq, 45, out, hardware=hw, force=force)
+                run_with_controller(seq, 45, out, settings=RunSettings(median=5), hardware=hw,
+                                    options=RunOptions(force=force))
     assert os.listdir(tmp_path) == ["old.h5"] and old.read_bytes() == b"old results"
 
 
@@ -432,9 +434,9 @@ BLOCK_SAMPLES = 60
 def reference(tmp_path_factory):
     """The same run without a fault: every stream of the whole run."""
     path = tmp_path_factory.mktemp("reference") / "run.h5"
-    run_with_controller(load_sequence("static-disk"), 45, path,
+    run_with_controller(load_sequence("static-disk"), 45, path, settings=RunSettings(median=5),
                         hardware="emulated://?backend=numpy",
-                        controller_options={"block_samples": BLOCK_SAMPLES})
+                        options=RunOptions(controller_options={"block_samples": BLOCK_SAMPLES}))
     return read_run(path)
 
 
@@ -601,8 +603,9 @@ def _intrude(port: int, stop: threading.Event, replies: list) -> None:
 
 def test_clients_connecting_during_a_run_never_drop_it(tmp_path):
     seq = load_sequence("static-disk")
-    expected = run_with_controller(seq, 45, hardware="emulated://?backend=numpy",
-                                   controller_options={"block_samples": BLOCK_SAMPLES})
+    small_blocks = RunOptions(controller_options={"block_samples": BLOCK_SAMPLES})
+    expected = run_with_controller(seq, 45, settings=RunSettings(median=5),
+                                   hardware="emulated://?backend=numpy", options=small_blocks)
     out = tmp_path / "run.h5"
     with serve("tcp", backend="numpy") as bench, open_hardware(bench.hardware_spec) as hw:
         stop, replies = threading.Event(), []
@@ -612,8 +615,8 @@ def test_clients_connecting_during_a_run_never_drop_it(tmp_path):
         for t in intruders:
             t.start()
         try:
-            result = run_with_controller(seq, 45, out, hardware=hw,
-                                         controller_options={"block_samples": BLOCK_SAMPLES})
+            result = run_with_controller(seq, 45, out, settings=RunSettings(median=5),
+                                         hardware=hw, options=small_blocks)
         finally:
             stop.set()
             for t in intruders:

@@ -14,6 +14,7 @@ from dmdbench.bench.pmt.stages import ELEMENTARY_CHARGE_C, Digitizer
 from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.contracts.timeline import Clock
 from dmdbench.controller.run_file import read_run
+from dmdbench.controller.settings import RunSettings
 
 from dmdbench.workflows.run import run_with_controller
 from tests.oracle import direct_run
@@ -128,8 +129,8 @@ def test_a_saturated_triple_is_invalid_and_flagged_in_the_run_file(tmp_path, big
     if path == "direct_run":
         result = direct_run(big_then_small, 45, out, backend="numpy", config=clipping, seed=4)
     else:
-        result = run_with_controller(big_then_small, 45, out, hardware=NUMPY, config=clipping,
-                                     seed=4)
+        result = run_with_controller(big_then_small, 45, out, settings=RunSettings(median=5),
+                                     hardware=NUMPY, config=clipping, seed=4)
     acq = _direct(big_then_small, clipping, 4)
     run = read_run(out)
     assert run.status == "complete"
@@ -155,8 +156,9 @@ def test_a_saturated_triple_is_invalid_and_flagged_in_the_run_file(tmp_path, big
 def test_both_paths_flag_the_same_slots_bit_for_bit(tmp_path, big_then_small, clipping):
     direct = direct_run(big_then_small, 45, tmp_path / "a.h5", backend="numpy",
                           config=clipping, seed=9)
-    ctrl = run_with_controller(big_then_small, 45, tmp_path / "b.h5", hardware=NUMPY,
-                               config=clipping, seed=9)
+    ctrl = run_with_controller(big_then_small, 45, tmp_path / "b.h5",
+                               settings=RunSettings(median=5), hardware=NUMPY, config=clipping,
+                               seed=9)
     a, b = read_run(tmp_path / "a.h5"), read_run(tmp_path / "b.h5")
     # (not /schedule: the direct path records the slots as they happened, jitter included;
     # the controller knows only its configured clock)
@@ -171,7 +173,8 @@ def test_an_absurd_flux_clips_every_slot_to_the_top_code_and_never_wraps(tmp_pat
 
     seq = load_sequence("static-disk")
     cfg = load_config("paper").with_changes(light={"flux_pe_per_mirror_us": flux})
-    run_with_controller(seq, 45, tmp_path / "run.h5", hardware=NUMPY, config=cfg, seed=1)
+    run_with_controller(seq, 45, tmp_path / "run.h5", settings=RunSettings(median=5),
+                        hardware=NUMPY, config=cfg, seed=1)
     run = read_run(tmp_path / "run.h5")
     top = cfg.digitizer.samples_per_slot * (2 ** (cfg.digitizer.bits - 1) - 1)
     assert np.isfinite(run.intensities).all() and run.intensities.min() > 0  # never wraps

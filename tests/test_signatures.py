@@ -1,0 +1,42 @@
+"""Every function of the application (dmdbench/) and the controller (controller/) takes at most
+MAX_PARAMETERS parameters (``self``/``cls`` not counted, ``*args`` and ``**kwargs`` one each):
+options that travel together are one object (RunSettings, RunOptions, tradeoff.Grid,
+sweep.Cluster, pipeline.Reconstruction), never a long list passed down a chain."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MAX_PARAMETERS = 8
+
+
+def parameter_counts(source: str) -> dict[str, int]:
+    """{function name with its line: parameters} of every function in ``source``."""
+    out = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            a = node.args
+            names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+            if names and names[0] in ("self", "cls"):
+                names = names[1:]
+            out[f"{node.name}:{node.lineno}"] = (len(names) + (a.vararg is not None)
+                                                 + (a.kwarg is not None))
+    return out
+
+
+def test_the_count_counts_every_kind_of_parameter():
+    source = ("def f(a, /, b, *args, c, d=1, **kw): pass\n"
+              "class K:\n    def m(self, x): pass\n")
+    assert parameter_counts(source) == {"f:1": 6, "m:3": 1}
+
+
+@pytest.mark.parametrize("package", ["dmdbench", "controller"])
+def test_no_function_takes_more_than_eight_parameters(package):
+    long = [f"{path.relative_to(ROOT)}:{name} takes {n}"
+            for path in sorted((ROOT / package).rglob("*.py"))
+            for name, n in parameter_counts(path.read_text()).items() if n > MAX_PARAMETERS]
+    assert not long, "\n".join(long)
