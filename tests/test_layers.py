@@ -7,6 +7,7 @@ import ast
 import importlib.util
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -132,3 +133,22 @@ def test_the_wheel_installs_one_top_level_name(tmp_path):
                  "dmdbench/sequences/presets/fig5.toml", "dmdbench/bench/configs/paper.toml",
                  "dmdbench/controller/firmware/controller.py"):
         assert data in names
+
+
+OLD_NAME = re.compile(r"(?:^|\\n|[\"'(])\s*(?:from|import) (?:contracts|bench|controller|sequences)"
+                      r"\b", re.M)
+
+
+def test_nothing_imports_a_package_by_its_old_top_level_name():
+    """In a checkout, ``import controller`` still finds the folder (a second copy of the
+    module, beside dmdbench.controller); installed, it fails. Code and code in strings (a
+    child process's script) use the dmdbench.* names. tests/test_mutation_results.py is left
+    out: it checks that the mutation digests read the old and the new names alike."""
+    found = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        if rel.parts[0] in (".venv", "build", "mutants") or rel.name == "test_mutation_results.py":
+            continue
+        for m in OLD_NAME.finditer(path.read_text()):
+            found.append(f"{rel}: {m.group(0).strip()!r}")
+    assert not found, "\n".join(found)

@@ -386,7 +386,7 @@ def test_truncated_or_non_hdf5_run_files(hc, good_run, tmp_path, damage):
     if damage != "missing":
         path.write_bytes({"half": data[:len(data) // 2], "one byte short": data[:-1],
                           "text": b"[run]\n"}[damage])
-    code = ("import sys\nfrom controller.run_file import RunFileError, read_run\n"
+    code = ("import sys\nfrom dmdbench.controller.run_file import RunFileError, read_run\n"
             "try:\n    read_run(sys.argv[1])\nexcept RunFileError as e:\n"
             "    print(e.field, '|', e)\n")
     proc = hc.run_python(["-c", code, str(path)], timeout=60)
