@@ -10,6 +10,9 @@ import numpy as np
 from dmdbench.contracts import geometry
 from dmdbench.sequences import measure
 
+TRUTH_OF = ("field light", "whole object")
+"""What a sequence's truth is the centroid of (a sequence file's ``/truth`` attr truth_of)."""
+
 
 def frames_shape_error(frames, packing: str) -> str | None:
     """Why ``frames`` does not fit ``packing``, or None when it does."""
@@ -38,6 +41,12 @@ class Sequence:
     # (F,) the light of each frame inside the moment field, as sequences.measure.field_light
     # gives it (known to a renderer from the pass that measures the truth; not stored in files)
     field_light: np.ndarray | None = None
+    # what the truth is of (TRUTH_OF): the light inside the moment field (the renderer's), or
+    # the whole object (a file's, an external tool's); for the whole object, ``whole_truth``
+    # (F, 2) is the file's truth as it is, and truth_centroid_grid the same with NaN where the
+    # frame's light in the field is partial (nothing there to compare with it)
+    truth_of: str = "field light"
+    whole_truth: np.ndarray | None = None
 
     def __post_init__(self):
         problem = frames_shape_error(self.frames, self.packing)
@@ -63,6 +72,23 @@ class Sequence:
             elif self.field_light.shape != (len(self),):
                 raise ValueError(f"field_light must be ({len(self)},), "
                                  f"got {self.field_light.shape}")
+
+        if self.truth_of not in TRUTH_OF:
+            raise ValueError(f"Sequence {self.source!r}: truth_of must be one of "
+                             f"{', '.join(map(repr, TRUTH_OF))}, got {self.truth_of!r}")
+        if self.whole_truth is not None:
+            self.whole_truth = np.asarray(self.whole_truth, dtype=np.float64)
+            if self.whole_truth.shape != (len(self), 2):
+                self.whole_truth = None  # frames sliced without it: it no longer describes them
+
+    @property
+    def truth_partial(self) -> np.ndarray:
+        """(F,) bool: frames whose truth is the whole object's while their light in the field
+        is partial (their truth withheld: NaN in truth_centroid_grid)."""
+        if self.whole_truth is None:
+            return np.zeros(len(self), bool)
+        return np.isfinite(self.whole_truth).all(axis=1) & np.isnan(
+            self.truth_centroid_grid).any(axis=1)
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])

@@ -11,6 +11,11 @@ File layout (a contract other tools read; add, never rename):
                  otherwise (one frame per chunk, as earlier versions wrote) read the same
     /bbox        (F, 4) int32 [row0, row1, col0, col1) of each frame's lit mirrors (optional)
     /truth/centroid_grid   (F, 2) float64 (x, y) moment coordinates of each frame (optional)
+    /truth attr truth_of   "field light" (the centroid of the light inside the moment field:
+                 what the renderer and import write, and what a reader measures) or
+                 "whole object" (an external tool's centroid of the whole object); absent:
+                 "field light". A whole object's truth is withheld (NaN) for the run where
+                 the frame's light in the field is partial (partial_light_frames)
 
 A file holding only the required parts (format attrs, frame_period_ns, /frames with packing)
 loads: the missing bbox and truth are measured from its frames.
@@ -43,9 +48,10 @@ from dmdbench.sequences import measure
 from dmdbench.sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from dmdbench.sequences.frames import ChunkedFrames
 from dmdbench.sequences.renderer import render
-from dmdbench.sequences.sequence import Sequence, frames_shape_error
+from dmdbench.sequences.sequence import TRUTH_OF, Sequence, frames_shape_error
 
 FORMAT = "dmdbench.sequence"
+TRUTH_OF_FIELD, TRUTH_OF_WHOLE = TRUTH_OF
 FORMAT_VERSION = 1
 PRESETS_DIR = Path(__file__).parent / "presets"
 _BAND_GZIP_LEVEL = 1  # the fastest deflate: bands are mostly runs of 0x00 and 0xFF
@@ -74,9 +80,12 @@ def write_sequence(path, seq: Sequence, *, force: bool = False, progress=None) -
     once, chunk by chunk (the bbox, when ``seq`` has none, measured from the same pass).
 
     Refuses to replace an existing file unless ``force``. Returns the path written."""
+    whole = seq.truth_of == TRUTH_OF_WHOLE and seq.whole_truth is not None
     return _write(path, seq.frames, seq.packing, seq.frame_period_ns, scene=seq.scene,
                   force=force, progress=progress,
-                  stored=(seq.bbox, seq.truth_centroid_grid, seq.truth_second_moments))
+                  stored=(seq.bbox, seq.whole_truth if whole else seq.truth_centroid_grid,
+                          seq.truth_second_moments),
+                  truth_of=TRUTH_OF_WHOLE if whole else TRUTH_OF_FIELD)
 
 
 def write_frames(path, frames, packing: str, frame_period_ns: int, *, scene: str | None = None,
@@ -90,7 +99,7 @@ def write_frames(path, frames, packing: str, frame_period_ns: int, *, scene: str
 
 
 def _write(path, frames, packing: str, frame_period_ns: int, *, scene, force, progress,
-           stored) -> Path:
+           stored, truth_of: str = "field light") -> Path:
     path = Path(path)
     problem = frames_shape_error(frames, packing)
     if problem:
@@ -110,6 +119,7 @@ def _write(path, frames, packing: str, frame_period_ns: int, *, scene, force, pr
             truth = measure.centroids_of_sums(scan.light, scan.sums)
             second = measure.second_moments_of_sums(scan.light, scan.sums)
         f.create_dataset("truth/centroid_grid", data=np.asarray(truth, dtype=np.float64))
+        f["truth"].attrs["truth_of"] = truth_of
         if second is not None:
             f.create_dataset("truth/second_moments", data=np.asarray(second, dtype=np.float64))
     return path
@@ -416,6 +426,7 @@ def read_sequence(path, progress=None) -> Sequence:
             truth = _read_optional(path, f, "truth/centroid_grid", (n, 2), np.float64)
             second = _read_optional(path, f, "truth/second_moments", (n, 3), np.float64)
             scene = _text_attr(path, f, "scene")
+            truth_of = _truth_of(path, f) if truth is not None else TRUTH_OF_FIELD
         except OSError as exc:
             raise SequenceFileError(path, "file", f"cannot be read (truncated or damaged?): "
                                                   f"{exc}; write it again") from None
@@ -430,11 +441,42 @@ def read_sequence(path, progress=None) -> Sequence:
         _check_truth(path, truth, scan.light)
     if second is None:
         second = measure.second_moments_of_sums(scan.light, scan.sums)
+    whole = None
+    if truth_of == TRUTH_OF_WHOLE:
+        whole, truth = truth, np.where(partial_light_frames(scan.bbox)[:, None], np.nan, truth)
     producer = _FileFrames(path, packing, scan)
     frames = ChunkedFrames(n, width, producer, chunk=scan.step,
                            word_sums=producer.word_sums if scan.kept is not None else None)
     return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
-                    field_light=scan.light.astype(np.float64))
+                    field_light=scan.light.astype(np.float64), truth_of=truth_of,
+                    whole_truth=whole)
+
+
+def partial_light_frames(bbox: np.ndarray) -> np.ndarray:
+    """(F,) bool: frames whose lit box (``bbox``, every lit mirror: sequences.measure) reaches
+    the moment field's edge or beyond it: an object there may have light outside the field
+    (or beyond the DMD's edge, which the field's rows reach), so the light inside it is not
+    known to be the whole object's. An object touching the edge from inside counts too."""
+    b = np.asarray(bbox, dtype=np.int64).reshape(-1, 4)
+    rows, cols = geometry.FIELD
+    lit = (b[:, 1] > b[:, 0]) & (b[:, 3] > b[:, 2])
+    return lit & ((b[:, 0] <= rows.start) | (b[:, 1] >= rows.stop)
+                  | (b[:, 2] <= cols.start) | (b[:, 3] >= cols.stop))
+
+
+def _truth_of(path: Path, f: h5py.File) -> str:
+    """/truth attr truth_of (TRUTH_OF; absent: the light in the field), else
+    SequenceFileError naming the values it may take."""
+    value = _text_attr(path, f["truth"], "truth_of", "/truth attr truth_of")
+    if value is None:
+        return TRUTH_OF_FIELD
+    if value not in TRUTH_OF:
+        raise SequenceFileError(path, "/truth attr truth_of", f"must be one of "
+                                f"{', '.join(map(repr, TRUTH_OF))}, got {value!r}: "
+                                f"{TRUTH_OF_FIELD!r} when /truth/centroid_grid is the centroid "
+                                f"of the light inside the moment field, {TRUTH_OF_WHOLE!r} "
+                                "when it is the whole object's")
+    return value
 
 
 def repack_sequence(source, out, *, force: bool = False, progress=None) -> Path:
