@@ -5,8 +5,11 @@ core and pays the library's overhead per chunk (a 3 s file of 66 600 one-frame g
 ~20 s a pass). ``FrameChunks`` reads the chunk index once (``chunk_iter``: each stored chunk's
 offset, filter mask, file address and size), then reads each chunk's raw bytes with
 ``os.pread`` and undoes the filter pipeline itself, in a thread pool: deflate (zlib-ng when it
-is installed, else zlib; both release the GIL), shuffle (the identity for uint8), fletcher32
-(its checksum checked and dropped). Chunks never written read as the dataset's fill value.
+is installed, else zlib; both release the GIL; inflated into an output of the chunk's size at
+once), shuffle (the identity for uint8), fletcher32 (its checksum checked and dropped). Chunks
+never written read as the dataset's fill value. For the lit words (``lit_words``) each decoded
+chunk's dark head and tail are found by comparing its bytes with zeros, and only the bytes
+between are looked at word by word.
 Any chunk shape runs: one frame per chunk, row bands, several frames per chunk, partial edge
 chunks.
 
