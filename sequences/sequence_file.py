@@ -80,10 +80,11 @@ def write_sequence(path, seq: Sequence, *, force: bool = False, progress=None) -
     once, chunk by chunk (the bbox, when ``seq`` has none, measured from the same pass).
 
     Refuses to replace an existing file unless ``force``. Returns the path written."""
-    whole = seq.truth_of == TRUTH_OF_WHOLE and seq.whole_truth is not None
+    whole_truth = getattr(seq, "whole_truth", None)  # a Sequence's; other views hold none
+    whole = getattr(seq, "truth_of", TRUTH_OF_FIELD) == TRUTH_OF_WHOLE and whole_truth is not None
     return _write(path, seq.frames, seq.packing, seq.frame_period_ns, scene=seq.scene,
                   force=force, progress=progress,
-                  stored=(seq.bbox, seq.whole_truth if whole else seq.truth_centroid_grid,
+                  stored=(seq.bbox, whole_truth if whole else seq.truth_centroid_grid,
                           seq.truth_second_moments),
                   truth_of=TRUTH_OF_WHOLE if whole else TRUTH_OF_FIELD)
 

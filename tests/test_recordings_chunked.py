@@ -123,3 +123,21 @@ def test_a_long_import_holds_one_chunk_not_the_recording(tmp_path):
     with h5py.File(out) as f:
         assert f["frames"].shape == (3 * STREAM_CHUNK_FRAMES + 5, geometry.DMD_ROWS,
                                      geometry.ROW_BYTES)
+
+
+def test_the_cli_line_counts_the_lit_frames_without_decoding_them_again(tmp_path, capsys,
+                                                                        monkeypatch):
+    from dmdbench.sequences import sequence_file
+
+    from dmdbench.cli import main as cli
+
+    frames = np.zeros((7, 16, 16), np.uint8)
+    frames[[0, 3, 4], 5:9, 5:9] = 200  # three frames lit, four dark
+    source = tmp_path / "few.tif"
+    tifffile.imwrite(source, frames, photometric="minisblack")
+    monkeypatch.setattr(sequence_file, "scan_frames", lambda *a, **k: pytest.fail("decoded"))
+    assert cli(["import", str(source), "-o", str(tmp_path / "few.h5"),
+                "--binarize", "threshold:100"]) == 0
+    line = capsys.readouterr().out
+    assert "7 alp_binary_topdown frames at 45000 ns" in line
+    assert "; 3 lit in the moment field" in line

@@ -89,17 +89,29 @@ def main(args) -> int:
                                   source_fps=args.source_fps, time_map=args.time_map,
                                   binarize=args.binarize, grey=args.grey, placement=placement,
                                   frames=args.frames, force=args.force, progress=bar.update)
-        seq = read_sequence(out)
         if args.preview:
             try:
-                write_preview(seq, args.preview)
+                write_preview(read_sequence(out), args.preview)
             except BaseException:  # a preview that fails leaves no sequence behind
                 os.unlink(out)
                 if new_preview and os.path.lexists(args.preview):
                     os.unlink(args.preview)
                 raise
-    lit = int((seq.field_light > 0).sum())
-    print(f"{out}: {len(seq)} {seq.packing} frames at {seq.frame_period_ns} ns from "
+    count, packing, period_ns, lit = _written(out)
+    print(f"{out}: {count} {packing} frames at {period_ns} ns from "
           f"{args.source}; {lit} lit in the moment field"
           + (f"; preview {args.preview}" if args.preview else ""))
     return 0
+
+
+def _written(path) -> tuple[int, str, int, int]:
+    """(frames, packing, frame period ns, frames lit in the moment field) of the file just
+    written, from its attrs and truth (NaN exactly where a frame is dark in the field): the
+    frames are not decoded again."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(path, "r") as f:
+        truth = f["truth/centroid_grid"][()]
+        return (int(f["frames"].shape[0]), str(f["frames"].attrs["packing"]),
+                int(f.attrs["frame_period_ns"]), int(np.isfinite(truth).all(axis=1).sum()))
