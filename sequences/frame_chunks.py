@@ -241,10 +241,11 @@ class FrameChunks:
         first, last = self._chunk_span(k0, k1)
         fd = self._file()
         pieces, where = [], []  # (chunk, first word) of each piece
+        a = b = 0
         for i in range(first, last):
             data = self._decode(os.pread(fd, int(self.index.size[i]),
                                          int(self.index.address[i])), int(self.index.mask[i]))
-            a, b = _lit_span(data)
+            a, b = _lit_span(data, (a, b) if a < b else None)  # the chunk before's, if any
             if a < b:
                 pieces.append(data[a:b])
                 where.append((i, a // 8))
@@ -302,10 +303,29 @@ whole coarse bands first, then fine ones inside the coarse band where the light 
 _ZEROS = bytes(DARK_BANDS[0])
 
 
-def _lit_span(data: bytes) -> tuple[int, int]:
+def _zeros(n: int) -> memoryview:
+    """A view of n zero bytes (one buffer, grown when a longer one is asked for)."""
+    global _ZERO_VIEW
+    if len(_ZERO_VIEW) < n:
+        _ZERO_VIEW = memoryview(bytes(n))
+    return _ZERO_VIEW[:n]
+
+
+_ZERO_VIEW = memoryview(bytes(1 << 17))
+
+
+def _lit_span(data: bytes, hint: tuple[int, int] | None = None) -> tuple[int, int]:
     """[a, b) of ``data`` outside which it is zeros, found by whole bands of DARK_BANDS from
-    either end (memcmp); a and b are multiples of 8 when len(data) is; a == b when dark."""
+    either end (memcmp); a and b are multiples of 8 when len(data) is (and the hint's are);
+    a == b when dark. ``hint``, the span of the chunk before, is taken when the bytes outside
+    it are zeros too (two comparisons: an object that moved little keeps its rows; the span
+    need not be the narrowest, only hold every non-zero byte)."""
     n = len(data)
+    if hint is not None:
+        a, b = hint
+        if (0 <= a < b <= n and data.startswith(_zeros(a))
+                and data.endswith(_zeros(n - b))):
+            return a, b
     a = 0
     for band in DARK_BANDS:
         zeros = _ZEROS[:band]
