@@ -15,6 +15,10 @@
     7     phase wrap     ``fourier``: the decoded position lies within the noise's bound of
                          the field's edge, where the phase wraps: it may belong to the other
                          side
+    8     unresolved     the object is below the dithering's resolution: the error the
+                         dithered S2 and S3 planes alone give its centroid (standard deviation,
+                         either axis) exceeds RESOLUTION_PX (below: "The dithering's
+                         resolution")
 
 The first that applies is recorded. Three of them are physical bounds, not tuned thresholds
 (the moment field, the scene's light and, below, the dark level):
@@ -60,6 +64,37 @@ most FALSE_VALID_PER_RUN passes of dark light alone are expected valid. For larg
 t ≈ k·σ with k = sqrt(2L) = BACKGROUND_SIGMAS (6.2); for few counts the b·L term keeps one
 stray photoelectron from being an object. The controller turns it into min_m00 (``min_m00``
 below); a measured dark run gives its own threshold (controller.firmware.background).
+
+The dithering's resolution. A binary plane shows a grey pattern w by error diffusion
+(Floyd–Steinberg for S1–S3, contracts.patterns.moments): mirror i shows b_i = w_i + d_i − q_i,
+d_i the error diffused into it from its neighbours already dithered and q_i its own
+quantization error, passed on to its neighbours j with the kernel's weights c_ij (7/16 right,
+3/16 down-left, 5/16 down, 1/16 down-right; they sum to 1). For light f on the field the
+dithered inner product's error sums by parts to
+
+    Σ_i f_i·(b_i − w_i) = Σ_i q_i·g_i,   g_i = Σ_j c_ij·(f_j − f_i)
+
+(f = 0 beyond the field, where the diffused error is dropped): the error stays only where the
+light changes within the kernel's reach, at the object's edge; inside a uniform region it
+cancels. Since |q_i| <= ½, the centroid's error along x (x = N·I2/I1, S1's plane exact) is at
+most N·½·Σ|g_i|/Σ f_i wherever the object lies (``edge_sum``): a frame for which that is within
+RESOLUTION_PX is resolved outright. For the others the q_i are not independent (Floyd–Steinberg
+on a slowly varying ramp leaves errors correlated along whole rows: a horizontal line three
+mirrors thick and 700 long errs 2.4 px RMS in y where independent q would give 0.9), so the
+controller measures the frame's shape against the encoding's own error field e = b − w of S2
+and S3 (contracts.patterns.strategies ``centroid_dither_errors``): the RMS of N·<f_t, e>/Σf over
+a lattice of up to PLACEMENTS² placements t of its lit box on the field (``placed_error_px``;
+what the encoding does to that shape, not where the object is). A pass takes its frames'
+errors weighted by their light and their overlap with its window (added as if fully
+correlated). A centroid is resolved when that RMS is at most RESOLUTION_PX, one moment-grid px
+(a super-pixel of 3 × 3 mirrors, the patterns' own unit), on both axes; otherwise the pass is
+``unresolved``. Measured (tests/test_resolution_validity.py): one mirror ≈ 105 px RMS, a 2 × 2
+block ≈ 30 px, one-mirror lines of 150 mirrors 5–15 px (unresolved in every direction), a line
+three mirrors thick and 150 long ≈ 2 px (unresolved; its errors reach 10 px), one 700 long
+vertical 0.8–1.0 px (resolved; single placements still err up to 3.3 px: an RMS, not a bound),
+fig5's disk of radius 15 mirrors 0.65–0.79 px (resolved, every pass as before). Only
+encodings whose centroid comes from Floyd–Steinberg planes are checked (grey is exact;
+bit-plane sums and fourier's fringes are not modelled here).
 """
 
 from __future__ import annotations
@@ -73,11 +108,11 @@ from dmdbench.contracts.limits import MAX_RUN_SAMPLES
 from dmdbench.contracts.timeline import Clock, overlap_weights
 
 VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD = range(6)
-WEAK_FRINGE, PHASE_WRAP = 6, 7
+WEAK_FRINGE, PHASE_WRAP, UNRESOLVED = 6, 7, 8
 REASONS = {VALID: "valid", NOT_FINITE: "not finite", NO_LIGHT: "no light",
            SATURATED: "saturated", LIGHT_CHANGED: "light changed",
            OUTSIDE_FIELD: "outside field", WEAK_FRINGE: "weak fringe",
-           PHASE_WRAP: "phase wrap"}
+           PHASE_WRAP: "phase wrap", UNRESOLVED: "unresolved"}
 """The codes of ``/reason`` and their names (the run file's ``/reason`` attribute ``codes``)."""
 FIELD_EDGES_PX = (0.5, GRID_N + 0.5)
 """The moment field's outer edges in moment coordinates (x and y alike)."""
@@ -104,14 +139,34 @@ class SceneLight:
     per_frame: np.ndarray
     frame_period_ns: int
     step: float
+    resolution: np.ndarray | None = None  # (F, 2) dither_resolution, None: not known
 
     @classmethod
-    def of(cls, per_frame, frame_period_ns: int) -> SceneLight:
+    def of(cls, per_frame, frame_period_ns: int, resolution=None) -> SceneLight:
         light = np.asarray(per_frame, dtype=np.float64).reshape(-1)
         lit = light > 0
         both = lit[1:] & lit[:-1]
         steps = np.abs(np.diff(light))[both]
-        return cls(light, int(frame_period_ns), float(steps.max()) if steps.size else 0.0)
+        res = None if resolution is None else np.asarray(resolution, np.float64).reshape(-1, 2)
+        if res is not None and len(res) != len(light):
+            raise ValueError(f"resolution has {len(res)} frames, the light {len(light)}")
+        return cls(light, int(frame_period_ns), float(steps.max()) if steps.size else 0.0,
+                   res)
+
+    def dither_sigma(self, start_ns: np.ndarray, end_ns: np.ndarray) -> np.ndarray:
+        """(k, 2) the dithering's RMS error on x and y (px) of each pass's centroid: its
+        frames' (``resolution``) weighted by their light times their overlap with the pass's
+        window [start of its first slot, end of its last) (k, P) (errors added as if fully
+        correlated); 0 where the window saw no light or the resolution is not known."""
+        s = np.asarray(start_ns, dtype=np.int64)
+        e = np.asarray(end_ns, dtype=np.int64)
+        if self.resolution is None or s.size == 0:
+            return np.zeros((len(s), 2))
+        w = overlap_weights(s[:, 0], e[:, -1], Clock(self.frame_period_ns),
+                            len(self.per_frame))
+        light = w @ self.per_frame
+        error = w @ (self.per_frame[:, None] * self.resolution)
+        return error / np.where(light > 0, light, np.inf)[:, None]
 
     def dark(self, start_ns: np.ndarray, end_ns: np.ndarray) -> np.ndarray:
         """(k,) bool: DMD 1 shows no light inside the field during the whole pass [start of
@@ -144,13 +199,105 @@ class SceneLight:
 
 
 def reasons(finite: np.ndarray, lit: np.ndarray, saturated: np.ndarray,
-            changed: np.ndarray, xy: np.ndarray) -> np.ndarray:
+            changed: np.ndarray, xy: np.ndarray, unresolved: np.ndarray | None = None
+            ) -> np.ndarray:
     """(m,) uint8 reason codes: the first that applies of not finite, no light (``lit``
-    False), saturated, light changed, outside field; VALID otherwise."""
-    return np.select([~np.asarray(finite, bool), ~np.asarray(lit, bool),
-                      np.asarray(saturated, bool), np.asarray(changed, bool), ~in_field(xy)],
-                     [NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD],
-                     VALID).astype(np.uint8)
+    False), saturated, light changed, unresolved (None: not known, none), outside field
+    (a one-mirror object's centroid can fall outside it: unresolved says why); VALID
+    otherwise."""
+    finite = np.asarray(finite, bool)
+    unresolved = (np.zeros(len(finite), bool) if unresolved is None
+                  else np.asarray(unresolved, bool))
+    return np.select([~finite, ~np.asarray(lit, bool), np.asarray(saturated, bool),
+                      np.asarray(changed, bool), unresolved, ~in_field(xy)],
+                     [NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, UNRESOLVED,
+                      OUTSIDE_FIELD], VALID).astype(np.uint8)
+
+
+RESOLUTION_PX = 1.0
+"""The most dithering error (RMS, each axis, moment-grid px) a valid centroid may carry (the
+module docstring, "The dithering's resolution")."""
+FLOYD_STEINBERG = ((0, 1, 7 / 16), (1, -1, 3 / 16), (1, 0, 5 / 16), (1, 1, 1 / 16))
+"""(row step, column step, weight) of Floyd–Steinberg's kernel, as contracts.patterns.moments
+diffuses S1–S3's errors."""
+PLACEMENTS = 32
+"""The placements per axis (32 × 32 at most) over which a frame's dithering error is taken."""
+
+
+def edge_sum(light: np.ndarray, kernel=FLOYD_STEINBERG) -> float:
+    """Σ_i |g_i|, g_i = Σ_j c_ij·(f_j − f_i), of ``light`` (2-D, everything beyond it dark)
+    under an error-diffusion ``kernel``: with |q_i| <= ½ the dithering error of <f, pattern>,
+    Σ q_i·g_i, is at most half of it (the module docstring)."""
+    f = np.asarray(light, dtype=np.float64)
+    reach = max(max(abs(dr), abs(dc)) for dr, dc, _ in kernel)
+    padded = np.pad(f, 2 * reach)
+    rows, cols = f.shape[0] + 2 * reach, f.shape[1] + 2 * reach  # every i with a g_i ≠ 0
+    core = padded[reach:reach + rows, reach:reach + cols]
+    g = np.zeros((rows, cols))
+    for dr, dc, weight in kernel:
+        g += weight * (padded[reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
+                       - core)
+    return float(np.abs(g).sum())
+
+
+def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np.ndarray:
+    """(2,) the RMS centroid error (px) the dithering gives the light ``crop`` (h, w) over up
+    to PLACEMENTS² placements on the field (a lattice spanning every position it fits):
+    N·sqrt(mean_t <f_t, e>²)/Σf, e = b − w of S2 and S3 on the field, from ``prefix``
+    (2, rows, cols + 1), e's sums along each row (``error_prefix``), so a crop costs one look-up
+    per run of equal levels in its rows and placement. Not where the object is: what the
+    encoding does to its shape."""
+    f = np.asarray(crop, dtype=np.float64)
+    h, w = f.shape
+    rows, cols = prefix.shape[1], prefix.shape[2] - 1
+    r0 = np.unique(np.linspace(0, rows - h, PLACEMENTS).round().astype(np.int64))
+    c0 = np.unique(np.linspace(0, cols - w, PLACEMENTS).round().astype(np.int64))
+    change = np.ones((h, w + 1), bool)  # run boundaries: where a row's level changes
+    change[:, 1:w] = f[:, 1:] != f[:, :-1]
+    at = np.flatnonzero(change)  # row-major: each row's boundaries, ending with column w
+    row, col = at // (w + 1), at % (w + 1)
+    first = col < w  # a run starts at every boundary but the row's last; it stops at the next
+    run_row, start, stop = row[first], col[first], col[np.flatnonzero(first) + 1]
+    level = f[run_row, start]
+    keep = level != 0
+    run_row, start, stop, level = run_row[keep], start[keep], stop[keep], level[keep]
+    width = cols + 1
+    base = ((r0[:, None] * width + c0[None, :]).reshape(-1, 1)
+            + (run_row * width)[None, :])  # (placements, runs) at each run's row
+    flat = prefix.reshape(2, -1)
+    out = np.empty(2)
+    for axis in (0, 1):
+        sums = (flat[axis].take(base + stop) - flat[axis].take(base + start)) @ level
+        out[axis] = np.sqrt(np.mean(sums**2))
+    return n * out / f.sum()
+
+
+def error_prefix(errors: np.ndarray) -> np.ndarray:
+    """(2, rows, cols + 1) float64 the running sums of ``errors`` (2, rows, cols) along each
+    row, from 0 (``placed_error_px``)."""
+    e = np.asarray(errors, dtype=np.float64)
+    return np.concatenate([np.zeros(e.shape[:2] + (1,)), np.cumsum(e, axis=2)], axis=2)
+
+
+def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
+                      errors: np.ndarray) -> np.ndarray:
+    """(F, 2) each frame's dithering error on x and y (px, RMS; 0 where dark in the field):
+    0 where the hard bound N·½·Σ|g|/Σf (``edge_sum``) is within RESOLUTION_PX (its error is
+    then at most that, wherever it is), else ``placed_error_px`` of its lit box (frames of
+    the same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
+    from dmdbench.sequences.measure import lit_field_crops
+
+    prefix = error_prefix(errors)
+    out = np.zeros((len(bbox), 2))
+    seen: dict = {}
+    for k, crop, _box, total in lit_field_crops(frames, packing, bbox):
+        key = (crop.shape, crop.tobytes())
+        if key not in seen:
+            bound = GRID_N * 0.5 * edge_sum(crop) / float(total)
+            seen[key] = (np.zeros(2) if bound <= RESOLUTION_PX
+                         else placed_error_px(crop, prefix))
+        out[k] = seen[key]
+    return out
 
 
 FALSE_VALID_PER_RUN = 0.01

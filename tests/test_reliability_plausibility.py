@@ -21,6 +21,7 @@ from dmdbench.controller.plausibility import (
     OUTSIDE_FIELD,
     REASONS,
     SATURATED,
+    UNRESOLVED,
     VALID,
     SceneLight,
     in_field,
@@ -79,7 +80,11 @@ def test_the_first_reason_that_applies_is_recorded():
     finite[1], lit[1:3], sat[1:4], changed[1:5] = False, False, True, True
     assert reasons(finite, lit, sat, changed, xy).tolist() == [
         VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD]
-    assert len(REASONS) == 8 and REASONS[VALID] == "valid"  # 6, 7: fourier (issue 27)
+    assert len(REASONS) == 9 and REASONS[VALID] == "valid"  # 6, 7: fourier; 8 unresolved
+    unresolved = np.zeros(6, bool)
+    unresolved[4:] = True  # after light changed, before outside field
+    assert reasons(finite, lit, sat, changed, xy, unresolved).tolist() == [
+        VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, UNRESOLVED]
 
 
 def _windows(starts, slot=45_000, p=3):

@@ -170,6 +170,30 @@ def dither_px2_of(name: str) -> float:
     return float(HALF**2) if str(name) == "moments2+dithered" else 0.0
 
 
+CENTROID_DITHERED = ("dithered", "moments2+dithered", "complementary+dithered",
+                     "dual+dithered")
+"""The encodings whose centroid comes from S1–S3's Floyd–Steinberg planes (the others: exact
+grey weights, bit-plane sums, or fourier's fringes, which have their own validity)."""
+
+
+def centroid_dither_errors(name: str) -> np.ndarray | None:
+    """(2, 768, 768) float32 b − w of S2 and S3 on the field (the shown bit minus the grey
+    value, Floyd–Steinberg's error) for an encoding of CENTROID_DITHERED, whose x and y are
+    N·I(S2)/I(S1) and N·I(S3)/I(S1) with those planes (complementary and dual too); None for
+    the others (controller.plausibility, "The dithering's resolution")."""
+    return _centroid_dither_errors() if str(name) in CENTROID_DITHERED else None
+
+
+@functools.cache
+def _centroid_dither_errors() -> np.ndarray:
+    from dmdbench.contracts.patterns.moments import moment_patterns
+
+    patterns = moment_patterns()
+    errors = np.stack([patterns.binary[p][geo.FIELD].astype(np.float64)
+                       - patterns.grey[p][geo.FIELD] for p in (1, 2)])
+    return _frozen(errors.astype(np.float32))
+
+
 def strategy_of(plan) -> str:
     """The strategy of a PlaneEncoding (by its name)."""
     return split_encoding_name(getattr(plan, "name", "dithered"))[0]

@@ -57,6 +57,7 @@ from dmdbench.contracts.patterns.strategies import (
     CENTRE,
     TWO_CHANNEL_STRATEGIES,
     as_encoding,
+    centroid_dither_errors,
     dither_px2_of,
     readings_per_pass,
     strategy_of,
@@ -92,9 +93,9 @@ from dmdbench.controller.firmware.states import (
     StateMachine,
 )
 from dmdbench.controller.firmware.triples import TripleAssembler
-from dmdbench.controller.plausibility import SceneLight
+from dmdbench.controller.plausibility import SceneLight, dither_resolution
 from dmdbench.controller.settings import RunSettings
-from dmdbench.sequences.measure import field_light
+from dmdbench.sequences.measure import field_light, lit_bbox
 
 
 @dataclass(frozen=True)
@@ -452,7 +453,8 @@ class Controller:
         how = Reconstruction(c.scale, c.median, c.min_m00, c.background, c.combine,
                              c.strategy, CENTRE if c.strategy == "moments2" else None,
                              dither_px2_of(c.encoding), c.dark_level)
-        self._dsp = BlockDSP(self._schedule, truth, how, _scene_light(self._sequence))
+        self._dsp = BlockDSP(self._schedule, truth, how,
+                             _scene_light(self._sequence, centroid_dither_errors(c.encoding)))
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()
@@ -751,17 +753,24 @@ def _check_yields_centroids(sequence, program, pattern_period_ns: int,
             f"sample at most every {slot_ns} ns, or 0 (one integrated sample per slot)")
 
 
-def _scene_light(sequence) -> SceneLight | None:
+def _scene_light(sequence, dither_errors=None) -> SceneLight | None:
     """What DMD 1 shows inside the moment field, frame by frame (None for a sequence without
     frames: the light-change check is then off): the sequence's own ``field_light`` where its
-    renderer measured it, else measured here from the frames."""
+    renderer measured it, else measured here from the frames; with ``dither_errors`` (the
+    dithered centroid planes' errors) each frame's resolution too
+    (controller.plausibility.dither_resolution)."""
     frames = getattr(sequence, "frames", None)
     if frames is None:
         return None
     light = getattr(sequence, "field_light", None)
+    bbox = getattr(sequence, "bbox", None)
     if light is None:  # not known from the sequence's making: measured from its frames
-        light = field_light(frames, sequence.packing, getattr(sequence, "bbox", None))
-    return SceneLight.of(light, int(sequence.frame_period_ns))
+        light = field_light(frames, sequence.packing, bbox)
+    resolution = None
+    if dither_errors is not None:
+        bbox = lit_bbox(frames, sequence.packing) if bbox is None else bbox
+        resolution = dither_resolution(frames, sequence.packing, bbox, dither_errors)
+    return SceneLight.of(light, int(sequence.frame_period_ns), resolution)
 
 
 def _check_run_size(sequence, pattern_period_ns: int, sample_period_ns: int) -> None:

@@ -38,7 +38,12 @@ from dmdbench.controller.dsp import (
 )
 from dmdbench.controller.firmware.schedule import SlotSchedule
 from dmdbench.controller.firmware.triples import Triples
-from dmdbench.controller.plausibility import SceneLight, fringe_reasons, reasons
+from dmdbench.controller.plausibility import (
+    RESOLUTION_PX,
+    SceneLight,
+    fringe_reasons,
+    reasons,
+)
 
 
 @dataclass
@@ -118,7 +123,9 @@ class Reconstruction:
     encoding's (P, S) reconstruction (None: one slot per moment), the strategy (fourier
     decodes phases; the others are ratios), the centre of the second-order patterns
     (moments2, else None), the dithering's resolution scale (moments2 dithered) and the
-    bench's dark level (controller.plausibility.DarkLevel, None: not known)."""
+    bench's dark level (controller.plausibility.DarkLevel, None: not known). The centroid's
+    own resolution comes with the scene's light (SceneLight.resolution: the controller
+    measures it for dithered centroid planes)."""
 
     scale: tuple
     median: int = 1
@@ -229,7 +236,12 @@ class BlockDSP:
                    else self.light.changed(triples.start_ns, triples.end_ns))
         lit = (cents.valid if self.light is None  # and DMD 1 lights the field in the pass
                else cents.valid & ~self.light.dark(triples.start_ns, triples.end_ns))
-        return reasons(finite, lit, triples.saturated.any(axis=1), changed, cents.xy)
+        unresolved = None
+        if self.light is not None and self.light.resolution is not None:
+            sigma = self.light.dither_sigma(triples.start_ns, triples.end_ns)
+            unresolved = (sigma > RESOLUTION_PX).any(axis=1)
+        return reasons(finite, lit, triples.saturated.any(axis=1), changed, cents.xy,
+                       unresolved)
 
     def flush(self) -> BlockOutput:
         """The filtered rows still held back by the median's window, at the end of the run."""
