@@ -78,9 +78,10 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     sequence : Sequence, Scene or str
         What DMD 1 plays (anything :func:`load_sequence` takes).
     pattern_time_us : float
-        How long DMD 2 shows each plane (the tick of its clock), µs: 45 gives ~7400
-        centroids/s with the paper's S1-S3, 166 ~2000. A bit-plane encoding shows a pattern
-        as several planes.
+        How long DMD 2 shows each pattern, µs: 45 gives ~7400 centroids/s with the paper's
+        S1-S3, 166 ~2000. A pattern is one binary plane (dithered, grey) or U planes of a
+        bit-plane encoding (bitplanes:k: U = 2^k − 1), each shown for the plane time,
+        ``pattern_time_us / U`` (the tick of DMD 2's clock: ``RunResult.plane_time_us``).
     settings : RunSettings, optional
         Strategy, encoding, filter, gate, corrections (None: the defaults).
     hardware : str or object
@@ -111,11 +112,12 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     >>> round(r.rmse_px.r, 3), int(r.valid.sum())
     (1.26, 536)
     """
-    from dmdbench.workflows.run import RunOptions, run_with_controller
+    from dmdbench.workflows.run import RunOptions, plane_time_of, run_with_controller
 
     sequence = _sequence(sequence)
+    settings = settings or RunSettings()
     return run_with_controller(
-        sequence, float(pattern_time_us), out, settings=settings or RunSettings(),
+        sequence, plane_time_of(pattern_time_us, settings), out, settings=settings,
         hardware=hardware, config=_config(config, hardware), seed=int(seed),
         options=RunOptions(on_block=on_block))
 
@@ -130,7 +132,8 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
     sequence : Sequence, Scene or str
         What DMD 1 plays (default the paper's ``"fig5"``).
     pattern_times_us : sequence of float
-        The plane times to compare (default 45 and 166 µs: ~7400 and ~2000 Hz).
+        The pattern times to compare (default 45 and 166 µs: ~7400 and ~2000 Hz), as
+        ``pattern_time_us`` of :func:`run`.
     settings, hardware, config, seed
         As for :func:`run`; every rate gets the same.
     out : str or Path, optional

@@ -881,21 +881,21 @@ def _crossover_ratio(ax, budgets, photons, times, crossings) -> None:
 
 
 def sweep_panels(summary: list[dict]) -> dict[tuple, dict[tuple, list[dict]]]:
-    """{(scene, bench config): {(pattern, photons, median): groups}} of the groups with a
+    """{(scene, bench config): {(encoding, photons, median): groups}} of the groups with a
     figure (a group whose every point failed is left out)."""
     panels: dict[tuple, dict[tuple, list[dict]]] = {}
     for g in summary:
         if not (_finite(g.get("rmse_r_mean")) and _finite(g.get("frame_rate_hz"))):
             continue
         curves = panels.setdefault((g["sequence"], g["config"]), {})
-        curves.setdefault((g["pattern"], g["photons"], g["median"]), []).append(g)
+        curves.setdefault((g["encoding"], g["photons"], g["median"]), []).append(g)
     return panels
 
 
 def sweep_figure(summary: list[dict], ax=None) -> Figure:
     """A sweep's summary: radial tracking RMSE against centroid rate.
 
-    One panel per (scene, bench config), one curve per (pattern, photons, median), the mean
+    One panel per (scene, bench config), one curve per (encoding, photons, median), the mean
     over seeds with a ±1 std band.
 
     Parameters
@@ -921,7 +921,7 @@ def sweep_figure(summary: list[dict], ax=None) -> Figure:
         if key not in panels:
             _say(a, "no point of the sweep gave an error figure")
             continue
-        for j, ((pattern, photons, median), rows) in enumerate(panels[key].items()):
+        for j, ((encoding, photons, median), rows) in enumerate(panels[key].items()):
             rows = sorted(rows, key=lambda g: g["frame_rate_hz"])
             rate = np.array([g["frame_rate_hz"] for g in rows])
             mean = np.array([g["rmse_r_mean"] for g in rows])
@@ -929,7 +929,8 @@ def sweep_figure(summary: list[dict], ax=None) -> Figure:
             budget = "own flux" if photons is None else f"{photons:.0e} pe"
             color = _DARK2[j % len(_DARK2)]
             a.plot(rate, mean, "o-", ms=3, color=color,
-                   label=f"{pattern}, {budget}, median {median}")
+                   label=f"{encoding}, {budget}, "
+                         + (f"median {median}" if median else "the run's default filter"))
             a.fill_between(rate, mean - std, mean + std, color=color, alpha=0.25)
         a.set_title(f"{key[0]} on {key[1]}: mean over seeds ± 1 std", fontsize=10)
         a.set_xlabel("centroid rate (Hz)")

@@ -217,6 +217,7 @@ class Run(TrackingStreams):
     filter: dict
     second_order: dict | None
     attrs_extra: dict
+    plane_time_us: float | None = None  # DMD 2's tick (pattern_time_us: U of them)
 
     @property
     def status(self) -> str:
@@ -248,13 +249,16 @@ def read_run(path, sequence=None) -> Run:
     f = read_file(path, load_patterns=False)
     config = tomllib.loads(f.config)
     run = config.get("run", {})
-    period_ns = int(run["pattern_period_ns"])
+    period_ns = int(run["plane_time_ns"] if "plane_time_ns" in run  # older files:
+                    else run["pattern_period_ns"])  # the plane time was pattern_period_ns
+    pattern_ns = int(run.get("pattern_time_ns") or _pattern_time_ns(run, period_ns))
+    strategy = run.get("strategy", run.get("patterns", "moments1"))  # older files: "patterns"
     program = run.get("display_program") or [[p, 1] for p in range(3)]
     slots = len(program)
     streams = f.streams
     truth = np.where(streams.get("truth_valid", np.ones(len(f.valid), bool))[:, None],
                      streams["truth"], np.nan)
-    second = _second_order(streams) if run.get("patterns") == "moments2" else None
+    second = _second_order(streams) if strategy == "moments2" else None
     if sequence is None:
         sequence = load_sequence(config["sequence"]["source"])
     errors = run_errors(sequence, f.schedule, f.centroid, f.centroid_filtered, f.valid, truth,
@@ -263,12 +267,24 @@ def read_run(path, sequence=None) -> Run:
     return Run(str(path), f.attrs, f.config, f.schedule, f.intensities, f.centroid,
                f.centroid_filtered, f.valid, truth,
                streams.get("reason", np.where(f.valid, 0, 1).astype(np.uint8)),
-               _centroid_times(streams, slots), errors, run.get("patterns", "moments1"),
-               period_ns / 1000, 1e9 / pass_ns,
+               _centroid_times(streams, slots), errors, strategy,
+               pattern_ns / 1000, 1e9 / pass_ns,
                filter_of(int(run.get("median_filter", 1)), pass_ns, run.get("median_span_ns")),
                second, {"encoding": run.get("encoding", ""), "plane_time_us": period_ns / 1000,
                         **{k: run[k] for k in ("bench_config", "seed") if k in run},
-                        "dmdbench_version": str(f.attrs.get("dmdbench_version", ""))})
+                        "dmdbench_version": str(f.attrs.get("dmdbench_version", ""))},
+               period_ns / 1000)
+
+
+def _pattern_time_ns(run: dict, plane_ns: int) -> int:
+    """A pattern's time in a file that does not record it (older files): U plane times, U of
+    its encoding (1 for dithered and grey)."""
+    from dmdbench.contracts.patterns.strategies import plan_for
+
+    try:
+        return plan_for(run.get("encoding") or "dithered").pattern_time_ns(plane_ns)
+    except ValueError:  # an encoding this version does not know: one plane a pattern
+        return plane_ns
 
 
 def _centroid_times(streams: dict, slots: int) -> np.ndarray:

@@ -67,6 +67,8 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
     cents = Centroids(readings, plan.scale, saturated.reshape(-1, s).any(axis=1))
     filtered = median_filter(cents.xy, cents.valid, median)
     if out is not None:
+        # the older [run] keys (pattern_period_ns for the plane time, no pattern_time_ns):
+        # read_run reads them as the files of earlier versions
         tables = {"run": {"pattern_period_ns": clock.period_ns, "pattern_phase_ns": phase_ns,
                           "encoding": plan.name, "backend": backend, "median_filter": median},
                   "sequence": _sequence_table(sequence)}
@@ -80,7 +82,8 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
         _write_run(out, attrs, to_toml(tables), binary, plan.scale, acq, cents, filtered,
                    force, s)
     pass_ns = clock.period_ns * sum(u for _, u in plan.steps)
-    return _result(sequence, out, (pattern_time_us, pass_ns, t0),
+    plane_ns = clock.period_ns
+    return _result(sequence, out, (plane_ns, plan.pattern_time_ns(plane_ns), pass_ns, t0),
                    {"schedule": acq.schedule, "intensities": acq.intensities,
                     "centroid": cents.xy, "centroid_filtered": filtered, "valid": cents.valid,
                     "truth": acq.truth, "saturated": saturated})

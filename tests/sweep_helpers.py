@@ -16,7 +16,7 @@ SCENE = static_disk(40, 10, (120.5, 131.5))
 """40 frames of a static disk: at 45 µs enough centroids for the default median of 5."""
 TINY = """[sweep]
 sequences = ["disk.toml"]
-pattern_times_us = [45]
+plane_times_us = [45]
 seeds = [0, 1]
 """
 """Two points."""

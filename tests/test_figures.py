@@ -140,7 +140,7 @@ def render(fig: Figure) -> bytes:
 def sweep_summary(failed: bool = False):
     rows = []
     for t in (45.0, 90.0):
-        rows.append({"sequence": "circle", "config": "ideal", "pattern": "moments1",
+        rows.append({"sequence": "circle", "config": "ideal", "encoding": "dithered",
                      "photons": None, "median": 3, "frame_rate_hz": 1e6 / (3 * t),
                      "rmse_r_mean": None if failed else t / 40, "rmse_r_std": 0.1})
     return rows

@@ -254,7 +254,7 @@ def test_tradeoff_sweeps_gate_delays(disk, tmp_path, capsys):
     scene = tmp_path / "disk.toml"
     scene.write_text(static_disk(60, 10, (100.5, 140.5)))
     assert cli(["tradeoff", "--sequence", str(scene), "--config", "paper", "--gate-delays-us",
-                "0", "10", "--pattern-times-us", "45", "166", "--encodings", "dithered",
+                "0", "10", "--plane-times-us", "45", "166", "--encodings", "dithered",
                 "--photons", "1e3", "1e4", "--seeds", "0", "1", "--json", "-o",
                 str(tmp_path / "t")]) == 0
     report = json.loads(capsys.readouterr().out)
@@ -312,7 +312,7 @@ def test_tradeoff_under_a_config_defaults_to_the_encodings_it_runs(tmp_path, cap
     scene = tmp_path / "disk.toml"
     scene.write_text(static_disk(30, 10, (100.5, 140.5)))
     assert cli(["tradeoff", "--sequence", str(scene), "--config", "paper", "--gate-delays-us",
-                "0", "10", "--pattern-times-us", "45", "--photons", "1e3", "--json", "-o",
+                "0", "10", "--plane-times-us", "45", "--photons", "1e3", "--json", "-o",
                 str(tmp_path / "t")]) == 0
     report = json.loads(capsys.readouterr().out)
     assert {(p["encoding"], p["gate_delay_us"]) for p in report["points"]} == {

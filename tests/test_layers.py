@@ -122,7 +122,12 @@ def test_the_wheel_installs_one_top_level_name(tmp_path):
     dmdbench/ (the package data too), nothing else at the top."""
     import zipfile
 
-    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(ROOT),
+    # built from a copy: setuptools leaves build/ beside the sources it builds
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "mutants", "__pycache__", ".pocl-cache", ".hypothesis",
+        "*.egg-info", "*.h5", "compare-out", "tradeoff-out"))
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(src),
                            "-w", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     (wheel,) = tmp_path.glob("dmdbench-*.whl")

@@ -152,7 +152,7 @@ def test_tradeoff_bar_counts_every_point(tmp_path, monkeypatch, capsys):
     assert tradeoff.Grid((45.0,), ("dithered", "bitplanes:2"), (None,),
                          strategies=("moments1", "moments2")).size() == 3  # moments2: 1 plane
     with terminal_stderr(monkeypatch) as written:
-        assert main(["tradeoff", "--sequence", "static-disk", "--pattern-times-us", *times,
+        assert main(["tradeoff", "--sequence", "static-disk", "--plane-times-us", *times,
                      "--encodings", encodings, "--photons", *photons,
                      "-o", str(tmp_path / "t"), "--json"]) == 0
         text = written()

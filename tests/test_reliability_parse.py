@@ -201,7 +201,7 @@ def test_the_cli_refuses_a_virtual_sequence_with_a_missing_source(good_sequence,
 
 NOT_FINITE = ["inf", "nan", "1e300", "-inf", "1e309", "0", "-45"]
 OPTIONS = [("run", "--pattern-time-us"), ("compare", "--pattern-time-us"),
-           ("tradeoff", "--pattern-times-us"), ("run", "--deconvolve-tau-us")]
+           ("tradeoff", "--plane-times-us"), ("run", "--deconvolve-tau-us")]
 
 
 @pytest.mark.parametrize("value", NOT_FINITE)
@@ -271,7 +271,7 @@ def test_a_config_changed_in_code_is_checked_as_a_file_is(section, key, value):
 @pytest.mark.parametrize("config", ["ideal", "paper"])
 def test_a_photon_budget_beyond_any_bench_is_one_line(tmp_path, config):
     rc, out, err = dmdbench("tradeoff", "--sequence", "static-disk", "--photons", "1e300",
-                            "--pattern-times-us", "45", "--encodings", "dithered",
+                            "--plane-times-us", "45", "--encodings", "dithered",
                             "--config", config, "-o", tmp_path / "t")
     one_line_error(rc, err, "1e+09")
     assert "lam value" not in err and not (tmp_path / "t").exists()

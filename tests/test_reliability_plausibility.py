@@ -188,7 +188,7 @@ def test_the_run_file_records_a_reason_per_centroid(tmp_path):
     (("--pattern-time-us", "5000"), "one pass of the 3 patterns takes 15000 µs, longer than "
                                     "the sequence (300 frames × 45 µs = 13500 µs)"),
     (("--pattern-time-us", "100000"), "takes 300000 µs, longer than the sequence"),
-    (("--pattern-time-us", "1000", "--encoding", "bitplanes:4"), "longer than the sequence"),
+    (("--pattern-time-us", "15000", "--encoding", "bitplanes:4"), "longer than the sequence"),
     (("--sample-period-ns", "45001"), "detector_sample_period_ns = 45001 is longer than a "
                                       "pattern slot (45000 ns)"),
     (("--sample-period-ns", "1000000", "--pattern-time-us", "90"), "slot (90000 ns)")])

@@ -15,8 +15,9 @@ from tests.oracle import direct_run
 STREAMS = ("schedule", "intensities", "centroid", "centroid_filtered", "valid", "truth")
 RESULT_FIELDS = {"schedule": "schedule", "intensities": "intensities", "centroid": "centroid",
                  "centroid_filtered": "centroid_filtered", "valid": "valid", "truth": "truth"}
-SUMMARY_KEYS = {"pattern_time_us", "frame_rate_hz", "centroids", "valid_centroids", "rmse_px",
-                "rmse_mid_px", "rmse_window_px", "max_error_px", "wall_s", "run_file",
+SUMMARY_KEYS = {"pattern_time_us", "plane_time_us", "frame_rate_hz", "centroids",
+                "valid_centroids", "rmse_px", "rmse_mid_px", "rmse_window_px", "max_error_px",
+                "wall_s", "run_file",
                 "rmse_raw_px", "rmse_mid_raw_px", "rmse_window_raw_px", "max_error_raw_px",
                 "filter", "gate_delay_us", "truth_outside_field"}
 

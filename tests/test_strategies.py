@@ -280,7 +280,7 @@ def test_compare_draws_the_angle_against_time_and_records_the_strategy(tmp_path)
                 "--pattern-time-us", "45", "-o", str(out)]) == 0
     assert (out / "orientation.png").stat().st_size > 0
     with h5py.File(out / "run_45us.h5", "r") as f:
-        assert 'patterns = "moments2"' in f["config"][()].decode()
+        assert 'strategy = "moments2"' in f["config"][()].decode()
         assert len(f["orientation_deg"]) == len(f["centroid"]) > 0
 
 

@@ -270,17 +270,17 @@ def test_the_controller_takes_the_renderers_field_light_and_measures_it_when_abs
     measured from its frames."""
     from dataclasses import replace
 
-    from dmdbench.controller.firmware.controller import _scene_light
+    from dmdbench.controller.firmware.controller import scene_light
 
     seq = render_module.render(_scene(SHAPES[2], PATHS[1], 200))
     frames = np.asarray(seq.frames)
     want = field_light(frames, seq.packing)
     np.testing.assert_array_equal(seq.field_light, want)
     assert want[0] > 0 and want[-1] == 0  # the bar leaves the field: the light changes
-    np.testing.assert_array_equal(_scene_light(seq).per_frame, want)
+    np.testing.assert_array_equal(scene_light(seq).per_frame, want)
     sliced = replace(seq, frames=frames[50:150], bbox=seq.bbox[50:150],
                      truth_centroid_grid=seq.truth_centroid_grid[50:150])
     assert sliced.field_light is None
-    np.testing.assert_array_equal(_scene_light(sliced).per_frame, want[50:150])
+    np.testing.assert_array_equal(scene_light(sliced).per_frame, want[50:150])
     with pytest.raises(ValueError, match="field_light"):
         replace(seq, field_light=np.zeros((200, 2)))

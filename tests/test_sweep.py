@@ -51,7 +51,7 @@ def _spec(folder: Path, body: str, name: str = "spec.toml") -> Path:
 
 SMALL = """[sweep]
 sequences = ["disk.toml"]
-pattern_times_us = [45, 90]
+plane_times_us = [45, 90]
 configs = ["ideal", "paper"]
 photons = ["none", 1e3]
 seeds = [0, 1]
@@ -92,20 +92,20 @@ def test_spec_is_the_full_product_in_order(tmp_path):
     spec = load_spec(_spec(tmp_path, SMALL))
     points = spec.points()
     assert len(points) == 1 * 2 * 2 * 2 * 2
-    assert points[0] == {"sequence": "disk.toml", "pattern_time_us": 45.0, "config": "ideal",
-                         "photons": None, "pattern": "dithered", "seed": 0, "median": 5}
+    assert points[0] == {"sequence": "disk.toml", "plane_time_us": 45.0, "config": "ideal",
+                         "photons": None, "encoding": "dithered", "seed": 0, "median": None}
     assert [p["seed"] for p in points[:2]] == [0, 1]
     assert spec.resolve("disk.toml") == str((tmp_path / "disk.toml").resolve())
     assert spec.resolve("paper") == "paper"
 
 
 @pytest.mark.parametrize("body, field", [
-    ("[sweep]\npattern_times_us = [30]\n", "sweep.pattern_times_us[0]"),
-    ("[sweep]\npattern_times_us = []\n", "sweep.pattern_times_us"),
+    ("[sweep]\nplane_times_us = [30]\n", "sweep.plane_times_us[0]"),
+    ("[sweep]\nplane_times_us = []\n", "sweep.plane_times_us"),
     ("[sweep]\nseeds = [1, 1]\n", "sweep.seeds"),
     ("[sweep]\nseeds = [-1]\n", "sweep.seeds[0]"),
     ("[sweep]\nphotons = [0]\n", "sweep.photons[0]"),
-    ("[sweep]\npatterns = [\"bitplanes:99\"]\n", "sweep.patterns[0]"),
+    ("[sweep]\nencodings = [\"bitplanes:99\"]\n", "sweep.encodings[0]"),
     ("[sweep]\ngate_delays_us = [1]\n", "sweep.gate_delays_us"),
     ("[sweep]\nframes = 3\n", "sweep.frames"),
     ("[sweep]\n[other]\n", "other"),
@@ -129,7 +129,7 @@ def test_cli_input_errors_exit_2_with_one_line(tmp_path, capsys):
 
 def test_point_seed_is_a_stable_hash_of_the_parameters():
     p = {"sequence": "fig5", "pattern_time_us": 45.0, "config": "paper", "photons": None,
-         "pattern": "dithered", "seed": 0, "median": 5}
+         "pattern": "dithered", "seed": 0, "median": 5}  # a dict: the hash of any parameters
     assert point_key(p) == point_key(dict(reversed(list(p.items()))))
     assert point_seed(p) == int(point_key(p)[:16], 16) >> 1
     assert point_seed(p) == 9061414032956912683  # the same in every process and release
@@ -143,13 +143,37 @@ def test_a_point_is_dmdbench_run_with_the_point_seed(tmp_path):
     row = compute_point(task)
     assert row["error"] is None and row["worker"] == "local"
     seq = load_sequence(tmp_path / "disk.toml")
-    run = run_with_controller(seq, 45.0, settings=RunSettings(median=5),
+    run = run_with_controller(seq, 45.0, settings=RunSettings(),  # the default filter, both
                               hardware="emulated://?backend=numpy", config=load_config("paper"),
                               seed=row["point_seed"])
     assert row["rmse_px"] == run.errors["rmse_px"]
     assert row["max_error_px"] == run.errors["max_error_px"]
     assert row["centroids"] == len(run.valid)
     assert row["valid_centroids"] == int(run.valid.sum())
+
+
+@pytest.mark.parametrize("photons", [None, 1e3])
+def test_a_sweep_point_is_the_tradeoff_point(tmp_path, photons):
+    """One point engine and one seeding rule: the sweep's row of a point and the tradeoff's
+    (dmdbench.workflows.tradeoff.run_point) of the same point have the same seed and figures,
+    at the config's own flux and with a photon budget."""
+    from dmdbench.contracts.patterns.strategies import plan_for
+
+    from dmdbench.workflows import tradeoff
+
+    spec = load_spec(_spec(tmp_path, SMALL))
+    task = next(t for t in tasks_for(spec, _configs(spec), "numpy")
+                if t["params"]["config"] == "paper" and t["params"]["photons"] == photons
+                and t["params"]["plane_time_us"] == 90.0 and t["params"]["seed"] == 1)
+    row = compute_point(task)
+    seq = load_sequence(tmp_path / "disk.toml")
+    enc = plan_for("dithered")
+    point = tradeoff.Point("dithered", 90.0, photons, seed=1)
+    own = tradeoff.run_point(seq, enc, point, tradeoff.inner_for(seq, enc, "numpy"),
+                             config=load_config("paper"), backend="numpy")
+    assert row["error"] is None and own["point_seed"] == row["point_seed"]
+    assert {k: own["rmse_px"][k] for k in "xyr"} == row["rmse_px"]
+    assert own["centroids"] == row["centroids"] and own["pattern_time_us"] == 90.0
 
 
 # -- on the cluster -----------------------------------------------------------------------------
@@ -181,7 +205,7 @@ def test_identical_results_on_1_and_2_workers_and_in_process(tmp_path, cluster2,
 def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, cluster2):
     (tmp_path / "broken.h5").write_bytes(b"not an HDF5 file")
     path = _spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\", \"broken.h5\"]\n"
-                           "pattern_times_us = [45]\n")
+                           "plane_times_us = [45]\n")
     spec = load_spec(path)
     result = run_sweep(spec, tmp_path / "out", configs=_configs(spec), backend="numpy",
                        cluster=Cluster(client=cluster2), progress=lambda _: None)
@@ -215,7 +239,7 @@ def _dies_once(task):
 
 def test_a_point_whose_worker_dies_is_retried_elsewhere(tmp_path, cluster2):
     spec = load_spec(_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"
-                                     "pattern_times_us = [45]\n"))
+                                     "plane_times_us = [45]\n"))
     task = {**tasks_for(spec, _configs(spec), "numpy")[0], "marker": str(tmp_path / "died")}
     rows = []
     execute(cluster2, [task], rows.append, fn=_dies_once)
@@ -318,14 +342,15 @@ def test_a_scheduler_started_by_hand_gives_the_same_results(tmp_path, small):
 
 
 def test_a_sweep_spec_takes_pattern_strategies(tmp_path):
-    """``patterns`` takes the strategies as well as the encodings; a bad one names the key."""
+    """``encodings`` takes the strategies (each as its dithered encoding) as well as the
+    encodings; a bad one names the key."""
     from dmdbench.workflows.sweep import _encoding, load_spec
 
     spec = tmp_path / "s.toml"
-    spec.write_text('[sweep]\nsequences = ["static-disk"]\npatterns = ["dithered", "moments2", '
+    spec.write_text('[sweep]\nsequences = ["static-disk"]\nencodings = ["dithered", "moments2", '
                     '"complementary+grey", "bitplanes:2"]\n')
-    names = load_spec(spec).patterns
+    names = load_spec(spec).encodings
     assert [len(_encoding(n).steps) for n in names] == [3, 9, 6, 5]
-    spec.write_text('[sweep]\npatterns = ["moments3"]\n')
-    with pytest.raises(ValueError, match=r"patterns\[0\]"):
+    spec.write_text('[sweep]\nencodings = ["moments3"]\n')
+    with pytest.raises(ValueError, match=r"encodings\[0\]"):
         load_spec(spec)

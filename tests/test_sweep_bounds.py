@@ -35,9 +35,9 @@ from dmdbench.workflows.sweep import (
     compute_point,
     journal_row,
     load_spec,
+    noise_seed,
     open_client,
     point_key,
-    point_seed,
     reproducible,
     run_sweep,
     tasks_for,
@@ -49,7 +49,7 @@ from tests.sweep_helpers import configs_of, threads_client, write_spec
 VALUES = {  # key -> the i-th distinct valid value of its list (none is checked on disk here)
     "sequences": lambda i: f"s{i}.h5",
     "configs": lambda i: f"c{i}.toml",
-    "pattern_times_us": lambda i: 44 + i,
+    "plane_times_us": lambda i: 44 + i,
     "photons": lambda i: 1.0 + i,
     "seeds": lambda i: i,
     "median": lambda i: 1 + i,
@@ -90,7 +90,7 @@ def test_sweep_sizes_near_the_bound(keys, a, b, delta):
 def test_the_issues_4_kb_spec_of_27_million_points_is_refused_before_allocation(tmp_path):
     path = tmp_path / "spec.toml"
     path.write_text(_spec_text({"seeds": 300, "median": 300, "photons": 300,
-                                "pattern_times_us": 1}))
+                                "plane_times_us": 1}))
     assert path.stat().st_size < 8192
     tracemalloc.start()
     try:
@@ -106,7 +106,7 @@ def test_the_issues_4_kb_spec_of_27_million_points_is_refused_before_allocation(
 
 def test_a_spec_built_in_code_is_bounded_before_its_points_are(tmp_path):
     huge = SweepSpec(str(tmp_path / "s.toml"), "", seeds=tuple(range(1000)),
-                     median=tuple(range(1, 1001)), pattern_times_us=(45.0, 90.0))
+                     median=tuple(range(1, 1001)), plane_times_us=(45.0, 90.0))
     assert huge.size == 2_000_000
     tracemalloc.start()
     try:
@@ -116,13 +116,13 @@ def test_a_spec_built_in_code_is_bounded_before_its_points_are(tmp_path):
     finally:
         tracemalloc.stop()
     assert peak < 1 << 20
-    assert SPEC_KEYS == ("sequences", "pattern_times_us", "configs", "photons", "patterns",
+    assert SPEC_KEYS == ("sequences", "plane_times_us", "configs", "photons", "encodings",
                          "seeds", "median")
 
 
 def test_the_cli_says_the_size_in_one_line(tmp_path, capsys):
     path = tmp_path / "spec.toml"
-    path.write_text(_spec_text({"seeds": 1001, "pattern_times_us": 1000}))
+    path.write_text(_spec_text({"seeds": 1001, "plane_times_us": 1000}))
     assert cli_main(["sweep", str(path), "-o", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "1,001,000 points" in err and "sweep:" in err
@@ -328,15 +328,16 @@ def good_row(tmp_path_factory):
 
 ALLOWED = {  # an oracle written apart from sweep._ROW_RULES: what each field may hold
     "sequence": lambda v: type(v) is str, "config": lambda v: type(v) is str,
-    "pattern": lambda v: type(v) is str, "worker": lambda v: type(v) is str,
-    "pattern_time_us": lambda v: type(v) in (int, float) and math.isfinite(v) and v > 0,
+    "encoding": lambda v: type(v) is str, "worker": lambda v: type(v) is str,
+    "plane_time_us": lambda v: type(v) in (int, float) and math.isfinite(v) and v > 0,
     "photons": lambda v: v is None or type(v) in (int, float) and math.isfinite(v) and v > 0,
-    "seed": lambda v: type(v) is int and v >= 0, "median": lambda v: type(v) is int and v >= 1,
+    "seed": lambda v: type(v) is int and v >= 0,
+    "median": lambda v: v is None or type(v) is int and v >= 1,
     "centroids": lambda v: type(v) is int and v >= 0,
     "valid_centroids": lambda v: type(v) is int and v >= 0,
     "point_seed": lambda v: type(v) is int and v >= 0,
     **{name: (lambda v: v is None or type(v) in (int, float) and math.isfinite(v))
-       for name in ("pattern_period_us", "frame_rate_hz", "max_error_px", "wall_s", "cpu_s")},
+       for name in ("pattern_time_us", "frame_rate_hz", "max_error_px", "wall_s", "cpu_s")},
     **{name: (lambda v: type(v) is dict and all(
         c in v and (v[c] is None or type(v[c]) in (int, float)) for c in "xyr"))
        for name in ("rmse_px", "rmse_raw_px")},
@@ -420,7 +421,7 @@ def _rows_with_seeds(good_row, seeds) -> list[dict]:
     for s in seeds:
         params = {**{p: good_row[p] for p in PARAMETERS}, "seed": s}
         out.append({**good_row, **params, "key": point_key(params),
-                    "point_seed": point_seed(params)})
+                    "point_seed": noise_seed(params)})
     return out
 
 
@@ -454,7 +455,7 @@ def test_resume_recomputes_the_points_of_bad_rows_and_says_where(tmp_path):
     number (an AttributeError traceback), and one not UTF-8: each named with its file, line
     and field, its point computed again, the results those of a clean sweep."""
     spec = load_spec(write_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"
-                                          "pattern_times_us = [45, 90]\nseeds = [0, 1]\n"))
+                                          "plane_times_us = [45, 90]\nseeds = [0, 1]\n"))
     out, said = tmp_path / "out", []
     with threads_client() as client:
         def sweep(**how):

@@ -34,7 +34,7 @@ from dmdbench.workflows.sweep import (
     Cluster,
     Journal,
     SweepSpecError,
-    canonical_pattern,
+    canonical_encoding,
     load_spec,
     point_key,
     read_results,
@@ -139,7 +139,7 @@ def test_two_sweeps_into_one_folder_the_second_is_refused_the_first_finishes(tmp
     --force, --resume and neither is refused naming A's pid, and A then completes with every
     point (the issue: B --force unlinked A's journal and A lost 83 points)."""
     spec = load_spec(write_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"
-                                          "pattern_times_us = [45, 90]\nseeds = [0, 1, 2]\n"))
+                                          "plane_times_us = [45, 90]\nseeds = [0, 1, 2]\n"))
     out = tmp_path / "out"
     first_row, go_on, result = threading.Event(), threading.Event(), {}
 
@@ -271,7 +271,7 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
 
     (tmp_path / "cfg.toml").write_text(load_config("paper").to_toml())
     spec = load_spec(write_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"
-                                          "pattern_times_us = [45]\n"
+                                          "plane_times_us = [45]\n"
                                           "configs = [\"ideal\", \"cfg.toml\"]\n"
                                           "seeds = [0, 1]\n"))
     out, said = tmp_path / "out", []
@@ -309,11 +309,11 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
 
 
 def test_the_issues_patterns_are_two_choices_given_twice(tmp_path):
-    path = write_spec(tmp_path, '[sweep]\npatterns = ["dithered", " dithered", "moments1", '
+    path = write_spec(tmp_path, '[sweep]\nencodings = ["dithered", " dithered", "moments1", '
                                 '"moments1+dithered"]\n')
     with pytest.raises(SweepSpecError, match="the same") as err:
         load_spec(path)
-    assert err.value.field == "sweep.patterns"
+    assert err.value.field == "sweep.encodings"
 
 
 SPELLINGS = {  # the one spelling -> ways of writing it
@@ -339,20 +339,20 @@ def test_generated_spellings_of_one_pattern_are_a_duplicate(tmp_path, data):
     canonical = data.draw(st.sampled_from(sorted(SPELLINGS)))
     a, b = (_blanks(data.draw, data.draw(st.sampled_from(SPELLINGS[canonical])))
             for _ in range(2))
-    assert canonical_pattern(a) == canonical_pattern(b) == canonical
-    assert canonical_pattern(canonical) == canonical  # one spelling is its own
+    assert canonical_encoding(a) == canonical_encoding(b) == canonical
+    assert canonical_encoding(canonical) == canonical  # one spelling is its own
     others = [c for c in sorted(SPELLINGS) if c != canonical]
-    body = "[sweep]\npatterns = " + json.dumps([a, *others, b]) + "\n"
+    body = "[sweep]\nencodings = " + json.dumps([a, *others, b]) + "\n"
     with pytest.raises(SweepSpecError) as err:
         load_spec(write_spec(tmp_path, body))
-    assert err.value.field == "sweep.patterns" and f"entries 0 and {len(others) + 1}" in str(
+    assert err.value.field == "sweep.encodings" and f"entries 0 and {len(others) + 1}" in str(
         err.value)
-    distinct = "[sweep]\npatterns = " + json.dumps([a, *others]) + "\n"
-    assert load_spec(write_spec(tmp_path, distinct)).patterns == (canonical, *others)
+    distinct = "[sweep]\nencodings = " + json.dumps([a, *others]) + "\n"
+    assert load_spec(write_spec(tmp_path, distinct)).encodings == (canonical, *others)
 
 
 @pytest.mark.parametrize("key, values", [
-    ("pattern_times_us", [45, 45.0000000000001]),  # the same whole ns
+    ("plane_times_us", [45, 45.0000000000001]),  # the same whole ns
     ("sequences", ["disk.toml", "./disk.toml"]),
     ("configs", ["cfg.toml", "sub/../cfg.toml"]),
     ("configs", ["paper", "paper"]),
@@ -368,6 +368,6 @@ def test_two_spellings_of_one_time_or_file_are_a_duplicate(tmp_path, key, values
 
 def test_points_of_normalised_patterns_keep_their_seed_as_dithered(tmp_path):
     """A spelling is the point its one spelling is: the same key, so the same seed."""
-    spec = load_spec(write_spec(tmp_path, '[sweep]\npatterns = [" Moments1 "]\n'))
-    plain = load_spec(write_spec(tmp_path, '[sweep]\npatterns = ["dithered"]\n', "b.toml"))
+    spec = load_spec(write_spec(tmp_path, '[sweep]\nencodings = [" Moments1 "]\n'))
+    plain = load_spec(write_spec(tmp_path, '[sweep]\nencodings = ["dithered"]\n', "b.toml"))
     assert [point_key(p) for p in spec.points()] == [point_key(p) for p in plain.points()]

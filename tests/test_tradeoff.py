@@ -112,7 +112,7 @@ def test_sweep_refuses_times_below_the_dlp7000_minimum(fig5):
 
 def test_cli_json_schema_files_and_progress(tmp_path, capsys):
     out = tmp_path / "t"
-    argv = ["--sequence", "static-disk", "--pattern-times-us", "45", "90", "--encodings",
+    argv = ["--sequence", "static-disk", "--plane-times-us", "45", "90", "--encodings",
             "dithered,bitplanes:2", "--photons", "ideal", "1e3",
             "-o", str(out), "--json"]
     assert cli(argv) == 0
@@ -134,7 +134,7 @@ def test_cli_json_schema_files_and_progress(tmp_path, capsys):
 
 def test_cli_refuses_below_44us_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="DLP7000"):
-        cli(["--pattern-times-us", "30", "-o", str(tmp_path / "x")])
+        cli(["--plane-times-us", "30", "-o", str(tmp_path / "x")])
     assert not (tmp_path / "x").exists()
 
 
@@ -240,7 +240,7 @@ def test_the_default_grid_adapts_to_the_sequence(fig5):
 ])
 def test_documented_sweeps_exit_0_and_write_everything(tmp_path, capsys, argv):
     out = tmp_path / "t"
-    assert cli([*argv, "--pattern-times-us", "44", "166", "-o", str(out)]) == 0
+    assert cli([*argv, "--plane-times-us", "44", "166", "-o", str(out)]) == 0
     captured = capsys.readouterr()
     for name in tradeoff.OUTPUT_NAMES:
         assert (out / name).stat().st_size > 1000

@@ -165,13 +165,17 @@ def plane_time_ns(plane_time_us: float) -> int:
     return check_plane_time(us_to_ns(plane_time_us, "pattern time"))
 
 
-def check_plane_time(plane_time_ns: int) -> int:
-    """Refuse plane times below the DLP7000's binary minimum; returns the time as int."""
+def check_plane_time(plane_time_ns: int, pattern_time_us: float | None = None) -> int:
+    """Refuse plane times below the DLP7000's binary minimum; returns the time as int.
+    ``pattern_time_us``: the pattern time the plane time was divided from, named in the
+    message when it differs."""
     t = int(plane_time_ns)
     if t < DLP7000_MIN_PLANE_NS:
-        raise ValueError(f"pattern (plane) time {t / 1000:g} µs is below the DLP7000 / V7000 "
+        of = ("" if pattern_time_us is None or pattern_time_us * 1000 == t
+              else f" (a pattern of {pattern_time_us:g} µs divided into its planes)")
+        raise ValueError(f"plane time {t / 1000:g} µs{of} is below the DLP7000 / V7000 "
                          f"binary minimum of {DLP7000_MIN_PLANE_NS / 1000:g} µs (mirror global "
-                         "reset and settling); use >= 44 µs")
+                         "reset and settling); use >= 44 µs a plane")
     return t
 
 

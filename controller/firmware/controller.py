@@ -454,7 +454,7 @@ class Controller:
                              c.strategy, CENTRE if c.strategy == "moments2" else None,
                              dither_px2_of(c.encoding), c.dark_level)
         self._dsp = BlockDSP(self._schedule, truth, how,
-                             _scene_light(self._sequence, centroid_dither_errors(c.encoding)))
+                             scene_light(self._sequence, c.encoding))
         self._deconvolution = (None if c.detector_tau_ns is None
                                else StreamingDeconvolution(c.detector_tau_ns, c.pattern_period_ns))
         self._samples.clear()
@@ -753,12 +753,13 @@ def _check_yields_centroids(sequence, program, pattern_period_ns: int,
             f"sample at most every {slot_ns} ns, or 0 (one integrated sample per slot)")
 
 
-def _scene_light(sequence, dither_errors=None) -> SceneLight | None:
+def scene_light(sequence, encoding: str | None = None) -> SceneLight | None:
     """What DMD 1 shows inside the moment field, frame by frame (None for a sequence without
     frames: the light-change check is then off): the sequence's own ``field_light`` where its
-    renderer measured it, else measured here from the frames; with ``dither_errors`` (the
-    dithered centroid planes' errors) each frame's resolution too
-    (controller.plausibility.dither_resolution)."""
+    renderer measured it, else measured here from the frames; for an encoding whose centroid
+    comes from dithered planes (``centroid_dither_errors``), each frame's resolution too
+    (controller.plausibility.dither_resolution), measured once per sequence object and
+    encoding: every rate of a comparison and every point of a trade-off share it."""
     frames = getattr(sequence, "frames", None)
     if frames is None:
         return None
@@ -767,9 +768,14 @@ def _scene_light(sequence, dither_errors=None) -> SceneLight | None:
     if light is None:  # not known from the sequence's making: measured from its frames
         light = field_light(frames, sequence.packing, bbox)
     resolution = None
-    if dither_errors is not None:
-        bbox = lit_bbox(frames, sequence.packing) if bbox is None else bbox
-        resolution = dither_resolution(frames, sequence.packing, bbox, dither_errors)
+    errors = None if encoding is None else centroid_dither_errors(encoding)
+    if errors is not None:
+        # kept with the sequence object, as its G is (a sequence without a __dict__: not kept)
+        kept = getattr(sequence, "__dict__", {}).setdefault("_dither_resolution", {})
+        if encoding not in kept:
+            bbox = lit_bbox(frames, sequence.packing) if bbox is None else bbox
+            kept[encoding] = dither_resolution(frames, sequence.packing, bbox, errors)
+        resolution = kept[encoding]
     return SceneLight.of(light, int(sequence.frame_period_ns), resolution)
 
 

@@ -45,15 +45,17 @@ def main(args) -> int:
         preflight,
         run_file_name,
     )
-    from dmdbench.workflows.run import RunOptions
+    from dmdbench.workflows.run import RunOptions, plane_time_of
 
     preflight(args.output, args.pattern_time_us, args.force, args.strategy)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
-    slots = sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
+    settings = arguments.run_settings(args)
+    slots = sum(progress.run_slots(seq, plane_time_of(t, settings, "--pattern-time-us"))
+                for t in args.pattern_time_us)
     with progress.bar(slots, "compare", "slot") as bar:
         report = compare(seq, args.pattern_time_us, args.output,
-                         settings=arguments.run_settings(args), hardware=args.hardware,
+                         settings=settings, hardware=args.hardware,
                          config=config, seed=arguments.seed(args),
                          options=RunOptions(force=args.force, progress=bar.update))
     if args.json:
@@ -107,15 +109,16 @@ def main_methods(args, strategies) -> int:
         methods_output_paths,
         methods_preflight,
     )
-    from dmdbench.workflows.run import RunOptions
+    from dmdbench.workflows.run import RunOptions, plane_time_of
 
     methods_preflight(args.output, strategies, args.pattern_time_us, args.force)
     config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
-    slots = len(strategies) * sum(progress.run_slots(seq, t) for t in args.pattern_time_us)
+    settings = arguments.run_settings(args)
+    methods = [settings.replace(strategy=s) for s in strategies]
+    slots = sum(progress.run_slots(seq, plane_time_of(t, m, "--pattern-time-us"))
+                for m in methods for t in args.pattern_time_us)
     with progress.bar(slots, "compare", "slot") as bar:
-        settings = arguments.run_settings(args)
-        methods = [settings.replace(strategy=s) for s in strategies]
         report = compare_methods(seq, methods, args.pattern_time_us, args.output,
                                  hardware=args.hardware, config=config,
                                  seed=arguments.seed(args),

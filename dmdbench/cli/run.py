@@ -12,7 +12,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser("run", help="one run of a sequence on the bench, written to a run file")
     arguments.add_sequence(p)
     arguments.add_pattern_time(p, default=45.0,
-                               help="DMD 2 pattern period in µs (45 → ~7400 Hz, 166 → ~2000 Hz)")
+                               help="how long DMD 2 shows each pattern, µs (45 → ~7400 Hz, "
+                                    "166 → ~2000 Hz); a bitplanes:k pattern is 2^k − 1 plane "
+                                    "times, each >= 44 µs")
     p.add_argument("--pattern-phase-ns", type=int, default=0,
                    help="start of the first pattern slot in ns on the projector's time axis "
                         "(default 0: with frame 0)")
@@ -41,8 +43,8 @@ def main(args) -> int:
     unless ``ideal``); ``--background`` and ``--deconvolve-tau-us`` the controller's
     corrections (dmdbench.corrections). ``--encoding grey`` (ideal undithered patterns, which
     no binary DMD can show) runs on the emulator's ideal DMD only; ``bitplanes:k`` shows S2
-    and S3 as k binary planes held for binary-weighted times (``--pattern-time-us`` is then
-    the plane time)."""
+    and S3 as k binary planes held for binary-weighted times (a pattern of ``--pattern-time-us``
+    is then 2^k − 1 plane times: each at least the DLP7000's 44 µs)."""
     from dmdbench.contracts.files import claim_outputs
 
     with claim_outputs([args.output], args.force):  # a second writer of it: refused now
@@ -56,20 +58,25 @@ def _run(args) -> int:
     from dmdbench.contracts.units import us_to_ns
     from dmdbench.controller.firmware import ControllerFault
     from dmdbench.sequences.sequence_file import load_sequence
-    from dmdbench.workflows.run import RunOptions, emulated_spec, run_with_controller
+    from dmdbench.workflows.run import (
+        RunOptions,
+        emulated_spec,
+        plane_time_of,
+        run_with_controller,
+    )
 
-    check_plane_time(us_to_ns(args.pattern_time_us, "--pattern-time-us"))
     if args.encoding == "grey":
         _check_grey(args)
     _check_strategy_encoding(args)
-    config = arguments.bench_config(args)
     settings = arguments.run_settings(args)  # what dmdbench.run(..., settings=) takes
+    plane_us = plane_time_of(args.pattern_time_us, settings, "--pattern-time-us")
+    check_plane_time(us_to_ns(plane_us, "--pattern-time-us"), args.pattern_time_us)
+    config = arguments.bench_config(args)
     seq = load_sequence(args.sequence)
     try:
-        with progress.bar(progress.run_slots(seq, args.pattern_time_us), "run",
-                          "slot") as bar:
+        with progress.bar(progress.run_slots(seq, plane_us), "run", "slot") as bar:
             result = run_with_controller(
-                seq, args.pattern_time_us, args.output, settings=settings,
+                seq, plane_us, args.output, settings=settings,
                 hardware=emulated_spec(args.hardware, args.backend), config=config,
                 seed=args.seed, options=RunOptions(force=args.force, progress=bar.update))
     except (ControllerFault, HardwareError) as exc:

@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="the full product of a sweep spec's lists, each point one "
                                      "run through the chain, on Dask (here or on a cluster)")
     p.add_argument("spec", help="sweep spec TOML: a [sweep] table of lists (sequences, "
-                                "pattern_times_us, configs, photons, patterns, seeds, median)")
+                                "plane_times_us, configs, photons, encodings, seeds, median)")
     arguments.add_output(p, "folder for points.jsonl, results.h5, summary.json, summary.png")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=arguments.positive_int, default=None, metavar="N",

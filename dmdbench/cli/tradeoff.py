@@ -23,10 +23,10 @@ clock, so bit-plane programs are refused (tradeoff.check_config_encodings)."""
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("tradeoff", help="sweep pattern time, encoding and photon budget: "
+    p = sub.add_parser("tradeoff", help="sweep plane time, encoding and photon budget: "
                                         "tracking RMSE against centroid rate")
     arguments.add_sequence(p)
-    p.add_argument("--pattern-times-us", type=arguments.time_us, nargs="+", default=None,
+    p.add_argument("--plane-times-us", type=arguments.time_us, nargs="+", default=None,
                    help="plane times t in µs (>= 44, the DLP7000 binary minimum); a dithered "
                         "pattern takes t, a bitplanes:k one (2^k − 1)·t (default "
                         f"{' '.join(f'{t:g}' for t in DEFAULT_PLANE_TIMES_US)}, each encoding "
@@ -67,7 +67,7 @@ def main(args) -> int:
     from dmdbench.workflows.tradeoff import OUTPUT_NAMES, preflight
 
     out = Path(args.output)
-    preflight(out, args.pattern_times_us, args.force)  # before the sweep, not after it
+    preflight(out, args.plane_times_us, args.force)  # before the sweep, not after it
     with claim_folder(out), claim_outputs([out / name for name in OUTPUT_NAMES], args.force):
         return _sweep_and_write(args, out)
 
@@ -85,7 +85,7 @@ def _sweep_and_write(args, out) -> int:
                        else load_config(args.fidelity_config))
     seq = load_sequence(args.sequence)
     chosen = args.encodings or (DEFAULT_ENCODINGS if config.is_ideal else CONFIG_ENCODINGS)
-    grid = Grid(None if args.pattern_times_us is None else tuple(args.pattern_times_us),
+    grid = Grid(None if args.plane_times_us is None else tuple(args.plane_times_us),
                 tuple(chosen), tuple(args.photons), tuple(args.gate_delays_us),
                 tuple(args.strategy),
                 (arguments.seed(args),) if args.seeds is None else tuple(args.seeds))

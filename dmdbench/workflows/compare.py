@@ -61,20 +61,24 @@ def output_paths(out, pattern_times_us, strategy: str = "moments1") -> list[Path
 def run_rates(sequence, pattern_times_us, out=None, *, settings=None,
               hardware: str = "emulated://", config=None, seed: int = 0,
               options=None) -> list:
-    """One RunResult per pattern time, all on the same sequence object (G shared), through
+    """One RunResult per pattern time (a pattern's whole exposure: ``plane_time_of``), all on
+    the same sequence object (G shared), through
     ``dmdbench.workflows.run.run_with_controller``; every rate gets the same ``seed`` (used by
     a bench config's random effects), the same ``settings`` (a RunSettings: strategy, filter,
     gate, corrections; None: the defaults) and the same ``options`` (RunOptions: force,
     progress)."""
-    from dmdbench.workflows.run import run_with_controller  # numpy, the bench: not for --help
+    from dmdbench.workflows.run import (  # numpy, the bench: not for --help
+        plane_time_of,
+        run_with_controller,
+    )
 
     _check_times(pattern_times_us)
     results = []
     for t in pattern_times_us:
         path = Path(out) / run_file_name(t) if out is not None else None
-        results.append(run_with_controller(sequence, float(t), path, settings=settings,
-                                           hardware=hardware, config=config, seed=int(seed),
-                                           options=options))
+        results.append(run_with_controller(sequence, plane_time_of(t, settings), path,
+                                           settings=settings, hardware=hardware,
+                                           config=config, seed=int(seed), options=options))
     return results
 
 
@@ -91,19 +95,22 @@ def summary(sequence, results, config=None, seed: int = 0, setup: dict | None = 
             "runs": json_safe(runs)}
 
 
-def prepare(sequence, hardware: str = "emulated://", config=None,
-            strategy: str = "moments1") -> dict:
+def prepare(sequence, hardware: str = "emulated://", config=None, settings=None) -> dict:
     """Pay the one-time costs before the first rate, timed apart: the pattern planes
-    (dithering) and, on emulated instruments, the inner products G of the sequence with
-    them (OpenCL program build included), which every rate then shares from the cache.
-    Real instruments: the patterns only."""
+    (dithering) of the settings' strategy and encoding (None: the defaults); on emulated
+    instruments, the inner products G of the sequence with them (OpenCL program build
+    included); and, where the centroid comes from dithered planes, each frame's resolution
+    under them (``controller.firmware.controller.scene_light``). Every rate then shares them
+    from the cache."""
     import time
 
-    from dmdbench.contracts.patterns.strategies import as_encoding, strategy_encoding
+    from dmdbench.contracts.patterns.strategies import strategy_encoding
+    from dmdbench.controller.firmware.controller import scene_light
+    from dmdbench.controller.settings import RunSettings
 
+    settings = settings or RunSettings()
     t0 = time.perf_counter()
-    enc = (strategy_encoding(strategy, "dithered") if strategy != "moments1"
-           else as_encoding(None, "dithered"))
+    enc = strategy_encoding(settings.strategy, settings.encoding)
     out = {"patterns_s": time.perf_counter() - t0}
     if isinstance(hardware, str) and hardware.startswith("emulated://"):
         from dmdbench.bench.emulator import EmulatedBench
@@ -115,6 +122,10 @@ def prepare(sequence, hardware: str = "emulated://", config=None,
         t1 = time.perf_counter()
         _ = EmulatedBench(sequence, enc.planes, backend=backend, config=cfg).device
         out["inner_products_s"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    light = scene_light(sequence, enc.name)
+    if light is not None and light.resolution is not None:
+        out["resolution_s"] = time.perf_counter() - t2
     return out
 
 
@@ -198,7 +209,7 @@ def compare(sequence, pattern_times_us=DEFAULT_PATTERN_TIMES_US, out=DEFAULT_OUT
     preflight(out, pattern_times_us, force, strategy)
     _check_config_times(config, pattern_times_us)
     with claim_folder(out), claim_outputs(output_paths(out, pattern_times_us, strategy), force):
-        setup = prepare(sequence, hardware, config, strategy)
+        setup = prepare(sequence, hardware, config, settings)
         results = run_rates(sequence, pattern_times_us, out, settings=settings,
                             hardware=hardware, config=config, seed=seed, options=options)
         report = summary(sequence, results, config, seed, setup)
@@ -406,7 +417,7 @@ def compare_methods(sequence, methods, pattern_times_us=DEFAULT_PATTERN_TIMES_US
     full summary) and methods.png (error against centroid rate, one mark per method); returns
     the summary. ``options``: RunOptions (force, progress), for every run."""
     from dmdbench.contracts.patterns.strategies import encoding_name, plan_for
-    from dmdbench.workflows.run import RunOptions, run_with_controller
+    from dmdbench.workflows.run import RunOptions, plane_time_of, run_with_controller
 
     options = options or RunOptions()
     force = options.force
@@ -418,10 +429,10 @@ def compare_methods(sequence, methods, pattern_times_us=DEFAULT_PATTERN_TIMES_US
             methods_output_paths(out, strategies, pattern_times_us), force):
         rows, runs, setup = [], [], {}
         for strategy, own in zip(strategies, methods, strict=True):
-            setup[strategy] = prepare(sequence, hardware, config, strategy)
+            setup[strategy] = prepare(sequence, hardware, config, own)
             slots = len(plan_for(encoding_name(strategy, own.encoding)).steps)
             for t in pattern_times_us:
-                result = run_with_controller(sequence, float(t),
+                result = run_with_controller(sequence, plane_time_of(t, own),
                                              out / method_run_name(strategy, t), settings=own,
                                              hardware=hardware, config=config, seed=int(seed),
                                              options=options)

@@ -38,7 +38,7 @@ class RunResult(TrackingStreams):
     shares with a run file read back; ``summary()`` is what the CLI and compare print)."""
 
     path: Path | None
-    pattern_time_us: float
+    pattern_time_us: float  # one pattern's whole exposure: U plane times (plane_time_us)
     frame_rate_hz: float
     schedule: np.ndarray
     intensities: np.ndarray
@@ -59,6 +59,7 @@ class RunResult(TrackingStreams):
     reason: np.ndarray | None = None  # (m,) uint8 controller.plausibility code per centroid
     centroid_time_ns: np.ndarray | None = None  # (m,) int64 mid time of each pass's window
     settings: RunSettings | None = None  # the settings of a run made by dmdbench.workflows.run
+    plane_time_us: float | None = None  # DMD 2's tick: one plane's time
     attrs_extra: dict = field(default_factory=dict)  # encoding, config, seed, versions
 
     def invalid_reasons(self) -> dict[str, int]:
@@ -72,7 +73,8 @@ class RunResult(TrackingStreams):
                 if c and counts[c]}
 
     def summary(self) -> dict:
-        return {"pattern_time_us": self.pattern_time_us, "frame_rate_hz": self.frame_rate_hz,
+        return {"pattern_time_us": self.pattern_time_us, "plane_time_us": self.plane_time_us,
+                "frame_rate_hz": self.frame_rate_hz,
                 "centroids": int(len(self.valid)), "valid_centroids": int(self.valid.sum()),
                 "truth_outside_field": int(truth_outside_field(self.truth).sum()),
                 "filter": self.filter, "gate_delay_us": self.gate_delay_us,
@@ -84,15 +86,45 @@ def _result(sequence, out, timing: tuple, streams: dict, **extras) -> RunResult:
     """The RunResult of a run: its ``streams`` (schedule, intensities, centroid,
     centroid_filtered, valid, truth; saturated, reason, centroid_time_ns when known), the
     error figures against the sequence's truth and the wall time; ``timing`` is (the plane
-    time in µs, the centroid period in ns, the perf_counter the run started at)."""
-    pattern_time_us, centroid_period_ns, t0 = timing
+    time and the pattern time in ns, the centroid period in ns, the perf_counter the run
+    started at)."""
+    plane_ns, pattern_ns, centroid_period_ns, t0 = timing
     core = [streams[k] for k in ("schedule", "intensities", "centroid", "centroid_filtered",
                                  "valid", "truth")]
     errors = run_errors(sequence, core[0], *core[2:], extras.get("second_order"))
-    return RunResult(Path(out) if out else None, float(pattern_time_us),
+    return RunResult(Path(out) if out else None, pattern_ns / 1000,
                      1e9 / centroid_period_ns, *core, errors, time.perf_counter() - t0,
                      saturated=streams.get("saturated"), reason=streams.get("reason"),
-                     centroid_time_ns=streams.get("centroid_time_ns"), **extras)
+                     centroid_time_ns=streams.get("centroid_time_ns"),
+                     plane_time_us=plane_ns / 1000, **extras)
+
+
+def pattern_units(encoding) -> int:
+    """U, the plane times of one pattern as DMD 2 shows it: its encoding's (1 for dithered and
+    grey, 2^k − 1 for bitplanes:k, k for bitplanes-equal:k). ``encoding``: a PlaneEncoding or
+    an encoding name; a strategy's own patterns (complementary's complements, fourier's
+    phases) are patterns of their own, so ``moments2+grey`` is 1 too."""
+    from dmdbench.contracts.patterns.strategies import plan_for, split_encoding_name
+
+    name = encoding if isinstance(encoding, str) else encoding.name
+    return plan_for(split_encoding_name(name)[1]).pattern_units
+
+
+def plane_time_of(pattern_time_us: float, settings: RunSettings | None = None,
+                  what: str = "pattern_time_us") -> float:
+    """The plane time (µs) of a pattern time: a pattern of the settings' encoding is U plane
+    times long (``pattern_units``), so its plane time is pattern time / U, which must be a
+    whole number of ns (ValueError naming ``what``)."""
+    settings = RunSettings() if settings is None else settings
+    plan = strategy_encoding(settings.strategy, settings.encoding)
+    units = pattern_units(plan)
+    pattern_ns = us_to_ns(pattern_time_us, what)
+    if pattern_ns % units:
+        raise ValueError(f"{what} = {pattern_time_us:g} µs: a {plan.name} pattern is {units} "
+                         f"plane times, and {pattern_time_us:g} µs / {units} is not a whole "
+                         f"number of ns; give a multiple of {units} ns (e.g. "
+                         f"{units * 44:g} µs: {units} × 44 µs)")
+    return pattern_ns // units / 1000
 
 
 def _sequence_table(sequence) -> dict:
@@ -137,7 +169,7 @@ class RunOptions:
     on_block: Callable | None = None
 
 
-def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None = None, *,
+def run_with_controller(sequence, plane_time_us: float, out: str | Path | None = None, *,
                         settings: RunSettings | None = None, hardware="emulated://",
                         config=None, seed: int | None = None,
                         options: RunOptions | None = None) -> RunResult:
@@ -145,7 +177,9 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     ``dmdbench.hardware.open_hardware``, or an object with projector, pattern_dmd, detector)
     and write the run file as it goes (``out``; None: nothing written).
 
-    ``pattern_time_us`` is the plane time, the tick of DMD 2's clock. ``settings`` (a
+    ``plane_time_us`` is the plane time, the tick of DMD 2's clock (a pattern of U planes'
+    times takes U of them: ``pattern_units``; the front door and the command line take the
+    pattern time and divide it, ``plane_time_of``). ``settings`` (a
     RunSettings; None: its defaults, the same as the command line's and ``dmdbench.run``'s)
     holds the strategy (moments1, moments2, complementary, fourier, dual:
     contracts.patterns.strategies) and its encoding (dithered, grey — emulated instruments
@@ -164,7 +198,7 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     t0 = time.perf_counter()
     settings = RunSettings() if settings is None else settings
     options = RunOptions() if options is None else options
-    period_ns = us_to_ns(pattern_time_us, "pattern_time_us")
+    period_ns = us_to_ns(plane_time_us, "plane_time_us")
     patterns = options.patterns
     if settings.strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
         patterns = strategy_encoding(settings.strategy, settings.encoding)
@@ -196,7 +230,8 @@ def run_with_controller(sequence, pattern_time_us: float, out: str | Path | None
     streams = {k: np.concatenate(v) for k, v in collected.items()}
     second = ({k: streams[k] for k in SECOND_ORDER_STREAMS}
               if run_config.strategy == "moments2" else None)
-    return _result(sequence, out, (pattern_time_us, period_ns * run_config.pass_units, t0),
+    return _result(sequence, out, (period_ns, pattern_units(patterns) * period_ns,
+                                   period_ns * run_config.pass_units, t0),
                    streams, strategy=run_config.strategy, second_order=second,
                    controller=_report_dict(controller.report),
                    corrections=corrections_table(run_config, asked_tau),
@@ -290,7 +325,8 @@ def _acquire(controller, out, run: tuple, force: bool, extra_config: dict,
     if out is None:
         controller.run(on_block=keep)
         return collected
-    with RunWriter(out, config_toml=to_toml(_config_tables(sequence, config, hw, extra_config)),
+    tables = _config_tables(sequence, (patterns, config), hw, extra_config)
+    with RunWriter(out, config_toml=to_toml(tables),
                    patterns_binary=_shown_planes(patterns), patterns_scale=patterns.scale,
                    attrs=_run_attrs(config, hw), force=force) as writer:
         controller.run(writer, on_block=keep)
@@ -304,10 +340,15 @@ def _shown_planes(encoding) -> np.ndarray:
     return planes if planes.max() <= 1 else moment_patterns().binary
 
 
-def _config_tables(sequence, config, hw, extra_config) -> dict:
-    tables = {"run": {"pattern_period_ns": config.pattern_period_ns,
+def _config_tables(sequence, run: tuple, hw, extra_config) -> dict:
+    """/config's tables: [run] (the plane and pattern times, the strategy, the encoding, the
+    filter, the display program, ...), [hardware], [sequence], and the caller's; ``run`` is
+    (the shown PlaneEncoding, the controller's RunConfig)."""
+    patterns, config = run
+    tables = {"run": {"plane_time_ns": config.pattern_period_ns,
+                      "pattern_time_ns": pattern_units(patterns) * config.pattern_period_ns,
                       "pattern_phase_ns": config.phase_ns, "encoding": config.encoding,
-                      "patterns": config.strategy,
+                      "strategy": config.strategy,
                       "median_filter": config.median,
                       **({} if config.median_span_ns is None
                          else {"median_span_ns": config.median_span_ns}),

@@ -5,15 +5,16 @@ A point is what ``dmdbench tradeoff`` runs for one (encoding, plane time, budget
 EmulatedWorld with its own seeded Generator (``tradeoff.point_hardware``), then
 ``run_with_controller``. Its parameters:
 
-    sequence, pattern_time_us, config, photons, pattern, seed, median
+    sequence, plane_time_us, config, photons, encoding, seed, median
 
 Seeding: the one rule of every grid (dmdbench.workflows.points): the point's Generator is
-``default_rng(point_seed(params))``, the first 63 bits of the SHA-256 of the point's
-parameters as canonical JSON, so a point gives the same numbers whatever the number of
-workers, the scheduler and the order; the row records ``point_seed``, and ``dmdbench run
---config C --seed <point_seed>`` (budget ``none``) reproduces it. Sequences are rendered or
-loaded once per worker process (``_sequence``, cached by path), never shipped with a task;
-bench configs are loaded once on the client (they are small).
+``default_rng(point_seed(...))`` of what names its noise (``noise_seed``: the sequence, the
+config, the encoding, the plane time, the budget and the seed, as ``tradeoff`` names the same
+point), so a point gives the same numbers whatever the number of workers, the scheduler and
+the order, and the same as ``dmdbench tradeoff`` gives it; the row records ``point_seed``,
+and ``dmdbench run --config C --seed <point_seed>`` (budget ``none``) reproduces it.
+Sequences are rendered or loaded once per worker process (``_sequence``, cached by path),
+never shipped with a task; bench configs are loaded once on the client (they are small).
 
 Outputs in DIR:
 
@@ -65,7 +66,6 @@ from dmdbench.contracts.files import (
     write_bytes,
 )
 from dmdbench.contracts.limits import (
-    DEFAULT_MEDIAN,
     MAX_JOURNAL_LINE_BYTES,
     MAX_SCHEDULER_CONNECT_S,
     MAX_SWEEP_POINTS,
@@ -76,14 +76,16 @@ from dmdbench.output_files import json_safe, to_json, write_json
 from dmdbench.workflows.points import point_key, point_seed
 
 FORMAT = "dmdbench.sweep"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: a point's plane time is plane_time_us and its encoding encoding (1: pattern_time_us,
+pattern), a row's pattern time (U plane times) pattern_time_us (1: pattern_period_us)."""
 JOURNAL = "points.jsonl"
 RESULTS = "results.h5"
 SUMMARY = "summary.json"
 FIGURE = "summary.png"
 SPEC_COPY = "spec.toml"
 OUTPUT_NAMES = (JOURNAL, RESULTS, SUMMARY, FIGURE, SPEC_COPY)
-PARAMETERS = ("sequence", "pattern_time_us", "config", "photons", "pattern", "seed", "median")
+PARAMETERS = ("sequence", "plane_time_us", "config", "photons", "encoding", "seed", "median")
 """A point's parameters, in the order of the product (the table's row order)."""
 XYR = ("x", "y", "r")
 WRITE_EVERY_S = 10.0
@@ -101,27 +103,30 @@ class SweepSpecError(TomlError):
 
 
 SPEC = Kind(SweepSpecError, "the sweep spec", "a sweep spec")
-UNAVAILABLE = {"gate_delays_us": "gating is not in this version of dmdbench"}
+UNAVAILABLE = {"gate_delays_us": "gating is not in this version of dmdbench; remove the key",
+               "pattern_times_us": "it is plane_times_us now (DMD 2's tick; a bitplanes:k "
+                                   "pattern takes 2^k − 1 of them): rename the key",
+               "patterns": "it is encodings now: rename the key"}
 
 
-SPEC_KEYS = ("sequences", "pattern_times_us", "configs", "photons", "patterns", "seeds", "median")
+SPEC_KEYS = ("sequences", "plane_times_us", "configs", "photons", "encodings", "seeds", "median")
 """The spec's lists, one per entry of PARAMETERS, in the same order."""
 
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """The lists of a ``[sweep]`` table (defaults: fig5, 45 and 166 µs, ideal, no budget,
-    seed 0, dithered, the default median) and where the file is."""
+    """The lists of a ``[sweep]`` table (defaults: fig5, plane times 45 and 166 µs, ideal, no
+    budget, seed 0, dithered, the run's default filter) and where the file is."""
 
     source: str
     text: str
     sequences: tuple[str, ...] = ("fig5",)
-    pattern_times_us: tuple[float, ...] = (45.0, 166.0)
+    plane_times_us: tuple[float, ...] = (45.0, 166.0)
     configs: tuple[str, ...] = ("ideal",)
     photons: tuple[float | None, ...] = (None,)
-    patterns: tuple[str, ...] = ("dithered",)
+    encodings: tuple[str, ...] = ("dithered",)
     seeds: tuple[int, ...] = (0,)
-    median: tuple[int, ...] = (DEFAULT_MEDIAN,)
+    median: tuple[int | None, ...] = (None,)  # None: the run's default filter (RunSettings)
 
     @property
     def folder(self) -> Path:
@@ -189,7 +194,7 @@ def load_spec(path) -> SweepSpec:
     root.finish()
     for key, why in UNAVAILABLE.items():
         if key in table.data:
-            raise table.error(key, f"{why}; remove the key")
+            raise table.error(key, why)
     check_sweep_size(source, [_length(table, key) for key in SPEC_KEYS])
     folder, presets = Path(source).parent, preset_names()
 
@@ -199,10 +204,10 @@ def load_spec(path) -> SweepSpec:
     spec = SweepSpec(
         source, text,
         sequences=_strings(table, "sequences", SweepSpec.sequences, identity=identity),
-        pattern_times_us=_pattern_times(table),
+        plane_times_us=_plane_times(table),
         configs=_strings(table, "configs", SweepSpec.configs, identity=identity),
         photons=_numbers(table, "photons", SweepSpec.photons, Number(gt=0, optional=True)),
-        patterns=_patterns(table),
+        encodings=_encodings(table),
         seeds=_numbers(table, "seeds", SweepSpec.seeds, Number(ge=0, integer=True)),
         median=_numbers(table, "median", SweepSpec.median, Number(ge=1, integer=True)))
     table.finish()
@@ -216,38 +221,38 @@ def _length(table: Table, key: str) -> int:
     return len(value) if isinstance(value, list | tuple) else 1
 
 
-def _pattern_times(table: Table) -> tuple[float, ...]:
-    """pattern_times_us, each a plane time the DMD can show; two that are the same whole ns
+def _plane_times(table: Table) -> tuple[float, ...]:
+    """plane_times_us, each a plane time the DMD can show; two that are the same whole ns
     are one time given twice."""
     from dmdbench.contracts.patterns.bitplanes import plane_time_ns
 
-    times = _numbers(table, "pattern_times_us", SweepSpec.pattern_times_us, Number(gt=0),
+    times = _numbers(table, "plane_times_us", SweepSpec.plane_times_us, Number(gt=0),
                      unique=False)
     ns = []
     for i, t in enumerate(times):
         try:
             ns.append(plane_time_ns(t))
         except ValueError as exc:
-            raise table.error(f"pattern_times_us[{i}]", str(exc)) from None
-    return _unique(table, "pattern_times_us", times, ns)
+            raise table.error(f"plane_times_us[{i}]", str(exc)) from None
+    return _unique(table, "plane_times_us", times, ns)
 
 
-def _patterns(table: Table) -> tuple[str, ...]:
-    """patterns, each in its one spelling (canonical_pattern), so that two spellings of one
+def _encodings(table: Table) -> tuple[str, ...]:
+    """encodings, each in its one spelling (canonical_encoding), so that two spellings of one
     choice are a duplicate, not two points."""
-    given = _strings(table, "patterns", SweepSpec.patterns, unique=False)
+    given = _strings(table, "encodings", SweepSpec.encodings, unique=False)
     names = []
     for i, name in enumerate(given):
         try:
-            names.append(canonical_pattern(name))
+            names.append(canonical_encoding(name))
         except ValueError as exc:
-            raise table.error(f"patterns[{i}]", str(exc)) from None
-    _unique(table, "patterns", list(given), names)
+            raise table.error(f"encodings[{i}]", str(exc)) from None
+    _unique(table, "encodings", list(given), names)
     return tuple(names)
 
 
-def canonical_pattern(name: str) -> str:
-    """The one spelling of a pattern choice (ValueError naming the choices if it is none):
+def canonical_encoding(name: str) -> str:
+    """The one spelling of an encoding (ValueError naming the choices if it is none):
     without blanks, in lower case, a strategy alone as the encoding that shows it (moments1 →
     dithered, moments2 → moments2+dithered), ``moments1+E`` as ``E``, ``bitplanes:04`` as
     ``bitplanes:4``."""
@@ -324,7 +329,8 @@ def _sequence(name_or_path: str):
 
 @functools.lru_cache(maxsize=32)
 def _encoding(name: str):
-    """The PlaneEncoding of a pattern choice: an encoding or a strategy (moments2, ...)."""
+    """The PlaneEncoding of an encoding name, or of a strategy alone (moments2: its dithered
+    encoding)."""
     from dmdbench.contracts.patterns.strategies import pattern_name, plan_for
 
     return plan_for(pattern_name(name))
@@ -350,8 +356,19 @@ def row_head(task: dict) -> dict:
     """What a row says of its point before any figure: the parameters, the key, the seed and
     the digests of the inputs it is made from (checked on --resume)."""
     params = task["params"]
-    return {**params, "key": point_key(params), "point_seed": point_seed(params),
+    return {**params, "key": point_key(params), "point_seed": noise_seed(params),
             **{name: task.get(name) for name in DIGESTS}}
+
+
+def noise_seed(params: dict) -> int:
+    """The point's seed: ``point_seed`` of what names its noise, as ``tradeoff`` names the same
+    point (``tradeoff.Point.params``: the filter, ``median``, draws nothing), so a sweep row
+    and a tradeoff row of one point are the same run."""
+    from dmdbench.workflows.tradeoff import Point
+
+    point = Point(canonical_encoding(params["encoding"]), float(params["plane_time_us"]),
+                  params["photons"], 0.0, int(params["seed"]))
+    return point_seed(point.params(params["sequence"], params["config"]))
 
 
 def _measure(task: dict, seed: int) -> dict:
@@ -362,14 +379,14 @@ def _measure(task: dict, seed: int) -> dict:
 
     params, backend, config = task["params"], task["backend"], task["config"]
     seq = _sequence(task["sequence_path"])
-    enc = _encoding(params["pattern"])
-    check_config_encodings(config, [params["pattern"]])  # strategies and encodings alike
+    enc = _encoding(params["encoding"])
+    check_config_encodings(config, [params["encoding"]])  # strategies and encodings alike
     inner = inner_for(seq, enc, backend)
-    point = Point(enc.name, float(params["pattern_time_us"]), params["photons"], 0.0,
+    point = Point(enc.name, float(params["plane_time_us"]), params["photons"], 0.0,
                   int(params["seed"]))
     row = run_point(seq, enc, point, inner, settings=RunSettings(median=params["median"]),
                     config=config, backend=backend, noise_seed=seed)
-    return {"pattern_period_us": row["pattern_time_us"],
+    return {"pattern_time_us": row["pattern_time_us"],
             "frame_rate_hz": row["frame_rate_hz"],
             "centroids": row["centroids"], "valid_centroids": row["valid_centroids"],
             "rmse_px": {k: row["rmse_px"][k] for k in XYR},
@@ -380,7 +397,7 @@ def _measure(task: dict, seed: int) -> dict:
 def failed_figures(error: str) -> dict:
     """The figures of a point that produced none, and its error."""
     nan = float("nan")
-    return {"pattern_period_us": nan, "frame_rate_hz": nan, "centroids": 0,
+    return {"pattern_time_us": nan, "frame_rate_hz": nan, "centroids": 0,
             "valid_centroids": 0, "rmse_px": dict.fromkeys(XYR, nan),
             "rmse_raw_px": dict.fromkeys(XYR, nan), "max_error_px": nan, "error": error}
 
@@ -587,15 +604,16 @@ def _hex64(v) -> bool:
 
 _ROW_RULES = (
     *((name, "a string", lambda v: isinstance(v, str)) for name in ("sequence", "config",
-                                                                      "pattern", "worker")),
-    ("pattern_time_us", "a number > 0", lambda v: _is_number(v) and v > 0),
+                                                                      "encoding", "worker")),
+    ("plane_time_us", "a number > 0", lambda v: _is_number(v) and v > 0),
     ("photons", "a number > 0 or null", lambda v: v is None or _is_number(v) and v > 0),
     ("seed", "an integer >= 0", lambda v: _is_int(v, 0)),
-    ("median", "an integer >= 1", lambda v: _is_int(v, 1)),
+    ("median", "an integer >= 1, or null (the run's default filter)",
+     lambda v: v is None or _is_int(v, 1)),
     *((name, "an integer >= 0", lambda v: _is_int(v, 0)) for name in ("centroids",
                                                                        "valid_centroids")),
     *((name, "a number or null", lambda v: v is None or _is_number(v))
-      for name in ("pattern_period_us", "frame_rate_hz", "max_error_px", "wall_s", "cpu_s")),
+      for name in ("pattern_time_us", "frame_rate_hz", "max_error_px", "wall_s", "cpu_s")),
     *((name, "{x, y, r}, each a number or null", lambda v: isinstance(v, dict) and all(
         c in v and (v[c] is None or _is_number(v[c])) for c in XYR))
       for name in ("rmse_px", "rmse_raw_px")),
@@ -625,7 +643,7 @@ def check_row(row) -> str | None:
     params = {p: row[p] for p in PARAMETERS}
     if row["key"] != point_key(params):
         return "key: not the one of the row's parameters (the row was edited or is damaged)"
-    if row["point_seed"] != point_seed(params):
+    if row["point_seed"] != noise_seed(params):
         return "point_seed: not the one of the row's parameters"
     if row["valid_centroids"] > row["centroids"]:
         return f"valid_centroids: {row['valid_centroids']} of {row['centroids']} centroids"
@@ -900,8 +918,8 @@ class Progress:
         r = row["rmse_px"]["r"]
         what = (f"failed: {row['error']}" if row.get("error")
                 else f"RMSE r {r:.3f} px" if r is not None and math.isfinite(r) else "no RMSE")
-        line = (f"[{self.done}/{self.total}] {row['sequence']} {row['pattern_time_us']:g} µs "
-                f"{row['config']} {row['pattern']} seed {row['seed']}: {what}")
+        line = (f"[{self.done}/{self.total}] {row['sequence']} {row['plane_time_us']:g} µs "
+                f"{row['config']} {row['encoding']} seed {row['seed']}: {what}")
         if self.progress is not None:
             self.progress(line)
         elif self.tty:
@@ -921,13 +939,14 @@ class Progress:
 
 # -- results ------------------------------------------------------------------------------------
 
-COLUMNS = (*PARAMETERS, "pattern_period_us", "frame_rate_hz", "centroids", "valid_centroids",
+COLUMNS = (*PARAMETERS, "pattern_time_us", "frame_rate_hz", "centroids", "valid_centroids",
            *(f"rmse_px_{c}" for c in XYR), *(f"rmse_raw_px_{c}" for c in XYR), "max_error_px",
            "wall_s", "cpu_s", "worker", "error", "key", "point_seed", "sequence_sha256",
            "config_sha256")
 """The columns of results.h5's /points: photons NaN = none (the config's own flux, or the ideal
-detector); error "" = the point succeeded."""
-_STRINGS = ("sequence", "config", "pattern", "worker", "error", "key", "sequence_sha256",
+detector); median 0 = the run's default filter (RunSettings: a 400 µs span); error "" = the
+point succeeded."""
+_STRINGS = ("sequence", "config", "encoding", "worker", "error", "key", "sequence_sha256",
             "config_sha256")
 _INTS = ("seed", "median", "centroids", "valid_centroids", "point_seed")
 
@@ -991,7 +1010,7 @@ def reproducible(row: dict) -> dict:
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """Mean and spread over seeds of each (sequence, config, photons, pattern, median, time):
+    """Mean and spread over seeds of each (sequence, config, photons, encoding, median, time):
     n, failed, rate, rmse_px r mean/std/min/max, rmse_raw_px r mean/std."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -1032,14 +1051,14 @@ def json_report(result: dict) -> str:
 
 def format_summary(result: dict, out: Path) -> str:
     """One line per summary group, then where the files are."""
-    lines = [f"{'sequence':<14}{'config':<10}{'pattern':<14}{'photons':>9}{'µs':>8}"
+    lines = [f"{'sequence':<14}{'config':<10}{'encoding':<14}{'photons':>9}{'plane µs':>9}"
              f"{'rate Hz':>9}{'seeds':>6}{'RMSE r':>9}{'± std':>8}"]
     for g in result["summary"]:
         budget = "none" if g["photons"] is None else f"{g['photons']:.0e}"
         mean, std = g["rmse_r_mean"], g["rmse_r_std"]
         rate = g["frame_rate_hz"]
-        lines.append(f"{g['sequence'][:13]:<14}{g['config'][:9]:<10}{g['pattern'][:13]:<14}"
-                     f"{budget:>9}{g['pattern_time_us']:>8g}"
+        lines.append(f"{g['sequence'][:13]:<14}{g['config'][:9]:<10}{g['encoding'][:13]:<14}"
+                     f"{budget:>9}{g['plane_time_us']:>9g}"
                      f"{'-' if rate is None else f'{rate:.0f}':>9}{g['seeds']:>6}"
                      f"{'-' if mean is None else f'{mean:.3f}':>9}"
                      f"{'-' if std is None else f'{std:.3f}':>8}"

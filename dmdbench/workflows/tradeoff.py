@@ -79,10 +79,17 @@ class Point:
 
     def params(self, sequence, config=None) -> dict:
         """What names the point (dmdbench.workflows.points: its seed is ``point_seed`` of
-        these): the sequence, the bench config, the encoding, the plane time, the budget,
-        the gate delay and the seed."""
-        return {"sequence": str(getattr(sequence, "source", "")),
-                "config": "ideal" if config is None else config.name,
+        these): the sequence and the bench config by the last part of their name (a preset's
+        name, a file's name: the same whatever the working folder; a Sequence or a
+        BenchConfig by its source; None: ideal), the encoding, the plane time, the budget,
+        the gate delay and the seed. ``tradeoff`` and ``sweep`` name a point alike, so the
+        same point draws the same noise in both."""
+        def name(thing) -> str:
+            return Path(str(thing if isinstance(thing, str)
+                            else getattr(thing, "source", ""))).name
+
+        return {"sequence": name(sequence),
+                "config": "ideal" if config is None else name(config),
                 "encoding": self.encoding, "plane_time_us": float(self.plane_time_us),
                 "photons": self.photons, "gate_delay_us": float(self.gate_delay_us),
                 "seed": int(self.seed)}
@@ -247,7 +254,7 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
     ``point_seed`` of ``point.params``)."""
     from dmdbench.controller.settings import RunSettings
     from dmdbench.workflows.points import point_seed
-    from dmdbench.workflows.run import RunOptions, run_with_controller
+    from dmdbench.workflows.run import RunOptions, pattern_units, run_with_controller
 
     t0 = time.perf_counter()
     t_ns = plane_time_ns(point.plane_time_us)
@@ -259,14 +266,14 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
         result = run_with_controller(sequence, t_ns / 1000, settings=own, hardware=hw,
                                      options=RunOptions(patterns=encoding))
         flux = _flux_of(hw)
-    pattern_ns = encoding.pattern_time_ns(t_ns)
+    pattern_ns = pattern_units(encoding) * t_ns
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
             "encoding": encoding.name, "strategy": result.strategy, "photons": point.photons,
             "seed": int(point.seed), "point_seed": noise_seed,
             "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, round(point.gate_delay_us * 1000), config),
             "flux_pe_per_mirror_us": flux, "filter": result.filter,
-            "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
+            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.steps)),
             "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
             **_with_reasons(result), "wall_s": time.perf_counter() - t0}
 
@@ -292,17 +299,18 @@ def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, config=None)
     error figure missing with the reason beside it. Fits, best points, the crossover and the
     pictures leave it out; the table shows it as — and the reason."""
     from dmdbench.contracts.patterns.strategies import strategy_of
+    from dmdbench.workflows.run import pattern_units
 
     t_ns = plane_time_ns(point.plane_time_us)
     gate_ns = round(point.gate_delay_us * 1000)
-    pattern_ns = encoding.pattern_time_ns(t_ns)
+    pattern_ns = pattern_units(encoding) * t_ns
     missing = {"x": float("nan"), "y": float("nan"), "r": float("nan"), "reason": reason}
     return {"pattern_time_us": pattern_ns / 1000, "plane_time_us": t_ns / 1000,
             "encoding": encoding.name, "strategy": strategy_of(encoding),
             "photons": point.photons, "seed": int(point.seed),
             "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, gate_ns, config) if gate_ns < t_ns else None,
-            "frame_rate_hz": 1e9 / (pattern_ns * encoding.pattern_count),
+            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.steps)),
             "centroids": 0, "valid_centroids": 0,
             **{k: dict(missing) for k in ("rmse_px", "rmse_mid_px", "rmse_window_px",
                                           "rmse_raw_px", "rmse_mid_raw_px",

@@ -16,7 +16,7 @@ PRECIOUS = b"precious results"
 COMMANDS = {
     "compare": ["compare", "--sequence", "static-disk", "--hardware",
                 "emulated://?backend=numpy", "--pattern-time-us", "45"],
-    "tradeoff": ["tradeoff", "--sequence", "static-disk", "--pattern-times-us", "45",
+    "tradeoff": ["tradeoff", "--sequence", "static-disk", "--plane-times-us", "45",
                  "--encodings", "dithered", "--photons", "ideal", "--backend", "numpy"],
     "patterns": ["patterns"],
 }
