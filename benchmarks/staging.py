@@ -3,7 +3,11 @@ controller/ inside it, as pyproject.toml's package-dir installs them. Tools that
 by their files (import-linter's graph, mutmut's mutant names) read this layout; the checkout
 keeps the four folders beside dmdbench/ (docs/DESIGN.md).
 
-    python benchmarks/staging.py DEST     # writes DEST/dmdbench
+    python benchmarks/staging.py DEST            # writes DEST/dmdbench
+    python benchmarks/staging.py --lint-imports  # import-linter's contracts on a staged copy
+
+(plain ``lint-imports`` in the checkout cannot see the four folders inside ``dmdbench`` and
+says "module dmdbench.contracts does not exist": run it through this.)
 
 ``stage_with`` adds other paths of the checkout beside it (tests/, docs/, ...), for a tool that
 runs the tests on the staged tree (benchmarks/mutation.py stages mutmut's tree so).
@@ -71,7 +75,24 @@ def staged_path(path: str) -> str:
     return str(Path(path))
 
 
+def lint_imports() -> int:
+    """``lint-imports`` with pyproject.toml's contracts on a staged copy (a temporary folder);
+    returns its exit status, its report printed."""
+    import os
+    import subprocess
+    import tempfile
+
+    exe = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
+    with tempfile.TemporaryDirectory() as folder:
+        stage(Path(folder))
+        env = {**os.environ, "PYTHONPATH": folder}
+        return subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=folder,
+                              env=env).returncode
+
+
 if __name__ == "__main__":
+    if sys.argv[1:] == ["--lint-imports"]:
+        sys.exit(lint_imports())
     if len(sys.argv) != 2:
         sys.exit(__doc__)
     print(stage(Path(sys.argv[1])) / "dmdbench")
