@@ -242,7 +242,8 @@ def test_compare_records_the_gate_per_run_in_json_and_run_files(disk, tmp_path, 
                 "10", "--json", "--hardware", NUMPY, "--seed", "1", "-o", str(out)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert [r["gate_delay_us"] for r in report["runs"]] == [10.0, 10.0]
-    assert set(report["setup_s"]) == {"patterns_s", "inner_products_s"}
+    # the one-time costs: dithering, G, and each frame's resolution under dithered patterns
+    assert set(report["setup_s"]) == {"patterns_s", "inner_products_s", "resolution_s"}
     for r in report["runs"]:
         assert {"rmse_raw_px", "rmse_px", "filter", "centroids"} <= set(r)
         with h5py.File(r["run_file"], "r") as f:

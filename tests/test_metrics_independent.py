@@ -411,8 +411,8 @@ def test_the_codes_text_names_every_code_in_order():
 
     text = codes_text()
     assert text == ("0 valid, 1 not finite, 2 no light, 3 saturated, 4 light changed, "
-                    "5 outside field, 6 weak fringe, 7 phase wrap")
-    assert len(REASONS) == 8
+                    "5 outside field, 6 weak fringe, 7 phase wrap, 8 unresolved")
+    assert len(REASONS) == 9
 
 
 @pytest.mark.parametrize("value,inside", [(0.5 - 1e-9, False), (0.5, True), (0.5 + 1e-9, True),

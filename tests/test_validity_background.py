@@ -101,7 +101,7 @@ def test_the_ideal_bench_has_no_dark_level_and_keeps_its_threshold(disk):
 def test_k_is_derived_from_the_longest_run_and_stated():
     assert TAIL_LOG == pytest.approx(math.log((1 << 23) // 3 / 0.01))
     assert BACKGROUND_SIGMAS == pytest.approx(6.2368, abs=1e-4)
-    assert set(REASONS) == set(range(8))  # no code for background: it is "no light"
+    assert set(REASONS) == set(range(9))  # no code for background: it is "no light"
     # (6 weak fringe and 7 phase wrap are fourier's own: issue 27)
 
 

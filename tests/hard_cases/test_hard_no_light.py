@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from dmdbench.bench.pmt import IdealPMT
 from dmdbench.bench.pmt.stages import PhotonScaling
-from dmdbench.controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD
+from dmdbench.controller.plausibility import LIGHT_CHANGED, NO_LIGHT, OUTSIDE_FIELD, UNRESOLVED
 from dmdbench.controller.run_file import read_run
 from dmdbench.controller.settings import RunSettings
 
@@ -75,12 +75,18 @@ def test_an_object_leaving_the_field_is_invalid_exactly_while_it_is_out(hc, tmp_
     lit_in_field = ~outside.reshape(20, 3).all(axis=1)  # 45 µs slots on 45 µs frames
     all_lit = ~outside.reshape(20, 3).any(axis=1)
     crossing = lit_in_field & ~all_lit  # the pass whose slots see it leave
-    assert crossing.sum() == 1 and np.array_equal(run.valid[~crossing], all_lit[~crossing])
+    # dithered patterns: the sliver of disk a pass sees at the edge can be below their
+    # resolution (reason 8, unresolved); grey patterns have no such limit
+    unresolved = run.reason == UNRESOLVED
+    assert not unresolved.any() if encoding == "grey" else unresolved.sum() <= 2
+    kept = ~crossing & ~unresolved
+    assert crossing.sum() == 1 and np.array_equal(run.valid[kept], all_lit[kept])
     assert np.array_equal(run.truth_valid, lit_in_field)
     assert (run.reason[~lit_in_field] == NO_LIGHT).all()
     # issue 16: the pass it leaves in sees S1 light its S3 slot no longer has, so its centroid
     # (y -> 0) is outside the field: invalid, with the reason, never a "valid" y far from 100
-    assert run.valid[crossing] or run.reason[crossing] in (LIGHT_CHANGED, OUTSIDE_FIELD)
+    assert run.valid[crossing] or run.reason[crossing] in (LIGHT_CHANGED, OUTSIDE_FIELD,
+                                                           UNRESOLVED)
     assert (run.centroid[run.valid] < 256.5).all() and (run.centroid[run.valid] > 0.5).all()
     assert (run.intensities.reshape(-1, 3)[~lit_in_field] == 0).all()
 
