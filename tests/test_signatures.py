@@ -34,9 +34,24 @@ def test_the_count_counts_every_kind_of_parameter():
     assert parameter_counts(source) == {"f:1": 6, "m:3": 1}
 
 
+def _files(package: str) -> list[pathlib.Path]:
+    """The package's own .py files, found where it is imported from: the application
+    (dmdbench/ less the four packages, which the wheel's layout puts inside it: mutmut's
+    copy) or the controller."""
+    import importlib
+
+    import dmdbench
+
+    folder = pathlib.Path(importlib.import_module(f"dmdbench.{package}").__file__).parent \
+        if package != "dmdbench" else pathlib.Path(dmdbench.__file__).parent
+    inside = {folder / name for name in dmdbench.SUBPACKAGES}
+    return sorted(p for p in folder.rglob("*.py") if not any(d in p.parents for d in inside))
+
+
 @pytest.mark.parametrize("package", ["dmdbench", "controller"])
 def test_no_function_takes_more_than_eight_parameters(package):
-    long = [f"{path.relative_to(ROOT)}:{name} takes {n}"
-            for path in sorted((ROOT / package).rglob("*.py"))
+    files = _files(package)
+    assert len(files) > 10
+    long = [f"{path}:{name} takes {n}" for path in files
             for name, n in parameter_counts(path.read_text()).items() if n > MAX_PARAMETERS]
     assert not long, "\n".join(long)
