@@ -97,7 +97,7 @@ class RunSettings:
                   _count("background_passes", self.background_passes, least=1))
         check(self, "deconvolve_tau_us", _tau(self.deconvolve_tau_us))
         if self.min_m00 is not None:
-            _finite("min_m00", self.min_m00, least=0.0)
+            check(self, "min_m00", _finite("min_m00", self.min_m00, least=0.0))
 
     def replace(self, **changes) -> RunSettings:
         """A copy with ``changes``, validated again."""

@@ -253,7 +253,7 @@ class Controller:
         median = _run_median(median, sequence, pass_ns,
                              from_span=timing.median_span_ns is not None)
         source, passes, dark_std = _background_source(background), None, None
-        threshold = _check_min_m00(settings.min_m00)
+        threshold = settings.min_m00  # checked by RunSettings: finite, >= 0, or None
         if source == "measured":
             passes = settings.background_passes
             background = self.measure_background(sequence, plan, pattern_period_ns, settings,
@@ -701,16 +701,6 @@ def _check_background(background, pattern_count: int) -> tuple | None:
 
 DARK_SIGMAS = 5.0
 """min_m00 = DARK_SIGMAS · a1 · σ_dark(S1) by default when the background is measured."""
-
-
-def _check_min_m00(min_m00) -> float | None:
-    if min_m00 is None:
-        return None
-    if isinstance(min_m00, bool) or not isinstance(min_m00, int | float | np.number) \
-            or not math.isfinite(min_m00):
-        raise ValueError(f"min_m00 must be a finite number (or None: automatic), got "
-                         f"{min_m00!r}")
-    return float(min_m00)
 
 
 def _default_min_m00(min_m00: float | None, dark_std, a1: float) -> tuple[float, str]:
