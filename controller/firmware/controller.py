@@ -25,6 +25,9 @@ response slot by slot (controller.dsp.StreamingDeconvolution, state carried acro
 ``background`` — given as (b1, b2, b3), or ``"measure"``: a dark run of the same timing first
 (``measure_background``) — is subtracted from every triple before the centroid. The run file's
 ``/intensities`` are the values as measured; the centroids are made of the corrected ones.
+``dual`` (two detectors) also calibrates the off detector's gain against the on one before its
+run (``calibrate_dual``: two runs of the sequence with DMD 2's field all on, then all off;
+controller.firmware.calibration) and uses that gain for the whole run.
 
 A triple is valid when m00 = a1·(I1 − b1) > ``min_m00``. Given (a number), it is used as it is;
 left None it is 0, except with a measured background, or a dark level the bench's
@@ -45,6 +48,7 @@ counted in the report, not written. A triple with a saturated slot is written, v
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -68,8 +72,14 @@ from dmdbench.controller.dsp import StreamingDeconvolution
 from dmdbench.controller.firmware.background import (
     dark_frames_needed,
     dark_sequence,
+    dark_triples,
     mean_per_pattern,
     std_per_pattern,
+)
+from dmdbench.controller.firmware.calibration import (
+    DualCalibration,
+    calibration_planes,
+    dual_calibration,
 )
 from dmdbench.controller.firmware.pipeline import (
     BlockDSP,
@@ -128,6 +138,8 @@ class RunConfig:
     # then the odd number of centroids nearest to it: median_for_span)
     dark_level: object = None  # controller.plausibility.DarkLevel the bench's configuration
     # gave (min_m00_source "dark level": its bound), None: not known
+    dual_calibration: object = None  # dual: controller.firmware.calibration.DualCalibration
+    # (the off detector's gain g from the runs with DMD 2 all on and all off), else None
 
     @property
     def pass_units(self) -> int:
@@ -189,6 +201,7 @@ class Controller:
         self._deconvolution: StreamingDeconvolution | None = None
         self.background_report: RunReport | None = None
         self.background_std: tuple[float, ...] | None = None
+        self._inner_run = False  # a dark or calibration run: no dual calibration of its own
 
     # -- state ---------------------------------------------------------------------------------
 
@@ -260,6 +273,10 @@ class Controller:
                                                  detector_tau_ns=tau)
             dark_std = self.background_std
         background = _check_background(background, readings_per_pass(plan))
+        calibration = None
+        if strategy_of(plan) in TWO_CHANNEL_STRATEGIES and not self._inner_run:
+            calibration = self.calibrate_dual(sequence, plan, pattern_period_ns, settings,
+                                              detector_tau_ns=tau)
         threshold, threshold_source = _default_min_m00(threshold, dark_std, float(scale[0]))
         if threshold_source == "default" and dark_level is not None:  # light, not dark level
             threshold = dark_level.min_m00(float(scale[0]), plan.combine[0], background)
@@ -275,7 +292,7 @@ class Controller:
             int(median), threshold, background, tuple(float(a) for a in scale),
             len(program), frame_period_ns, len(sequence), crc, tau, source, passes,
             dark_std, threshold_source, program, _combine_of(plan), strategy_of(plan),
-            timing.gate_delay_ns, timing.median_span_ns, dark_level)
+            timing.gate_delay_ns, timing.median_span_ns, dark_level, calibration)
         self._sm.go(State.CONFIGURED, f"pattern period {pattern_period_ns} ns")
         return self.config
 
@@ -299,9 +316,13 @@ class Controller:
         dark = settings.replace(  # the dark run itself measures nothing
             median=1, median_us=None, min_m00=None, background_passes=None,
             background=((0.0,) * p if strategy_of(plan) in TWO_CHANNEL_STRATEGIES else None))
-        self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, dark,
-                       detector_tau_ns=_timing_of(settings, pattern_period_ns,
-                                                  detector_tau_ns).tau_ns)
+        inner, self._inner_run = self._inner_run, True
+        try:
+            self.configure(dark_sequence(sequence, frames), plan, pattern_period_ns, dark,
+                           detector_tau_ns=_timing_of(settings, pattern_period_ns,
+                                                      detector_tau_ns).tau_ns)
+        finally:
+            self._inner_run = inner
         self.arm()
         blocks: list[BlockOutput] = []
         self.run(on_block=blocks.append)
@@ -311,6 +332,36 @@ class Controller:
             return mean_per_pattern(blocks, p)
         except ValueError as exc:
             raise HardwareError("detector", "measure_background", str(exc)) from None
+
+    def calibrate_dual(self, sequence, patterns, pattern_period_ns: int,
+                       settings: RunSettings | None = None, *,
+                       detector_tau_ns: float | None = None) -> DualCalibration:
+        """``dual``'s gain calibration (controller.firmware.calibration): two complete runs of
+        ``sequence`` on the timing of a run with ``settings``, DMD 2's field all on, then all
+        off; g from their whole passes' mean readings. → IDLE afterwards.
+
+        HardwareError (detector) when a run gives no whole pass or a detector saw no light."""
+        settings = RunSettings() if settings is None else settings
+        plan = as_encoding(patterns, settings.encoding)
+        p = readings_per_pass(plan)
+        quiet = settings.replace(median=1, median_us=None, min_m00=None,
+                                 background_passes=None, background=(0.0,) * p)
+        tau = _timing_of(settings, pattern_period_ns, detector_tau_ns).tau_ns
+        readings = []
+        self._inner_run = True
+        try:
+            for planes in calibration_planes(plan.planes):
+                self.configure(sequence, dataclasses.replace(plan, planes=planes),
+                               pattern_period_ns, quiet, detector_tau_ns=tau)
+                self.arm()
+                blocks: list[BlockOutput] = []
+                self.run(on_block=blocks.append)
+                readings.append(dark_triples(blocks, p))
+            return dual_calibration(*readings)
+        except ValueError as exc:
+            raise HardwareError("detector", "calibrate_dual", str(exc)) from None
+        finally:
+            self._inner_run = False
 
     def arm(self) -> None:
         """Arm the detector (it waits for DMD 2's first trigger); → ARMED."""
@@ -452,7 +503,8 @@ class Controller:
                            getattr(self._sequence, "truth_second_moments", None))
         how = Reconstruction(c.scale, c.median, c.min_m00, c.background, c.combine,
                              c.strategy, CENTRE if c.strategy == "moments2" else None,
-                             dither_px2_of(c.encoding), c.dark_level)
+                             dither_px2_of(c.encoding), c.dark_level,
+                             None if c.dual_calibration is None else c.dual_calibration.gain)
         self._dsp = BlockDSP(self._schedule, truth, how,
                              scene_light(self._sequence, c.encoding))
         self._deconvolution = (None if c.detector_tau_ns is None

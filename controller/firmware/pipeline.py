@@ -125,7 +125,9 @@ class Reconstruction:
     (moments2, else None), the dithering's resolution scale (moments2 dithered) and the
     bench's dark level (controller.plausibility.DarkLevel, None: not known). The centroid's
     own resolution comes with the scene's light (SceneLight.resolution: the controller
-    measures it for dithered centroid planes)."""
+    measures it for dithered centroid planes). ``dual_gain``: dual's off detector's gain g
+    as calibrated (controller.firmware.calibration); None: estimated from the run's own
+    passes as they come (controller.dsp.DualGain)."""
 
     scale: tuple
     median: int = 1
@@ -136,6 +138,7 @@ class Reconstruction:
     centre: float | None = None
     dither_px2: float = 0.0
     dark_level: object = None
+    dual_gain: float | None = None
 
 
 class BlockDSP:
@@ -154,6 +157,7 @@ class BlockDSP:
         self.min_m00, self.background = float(how.min_m00), how.background
         self.median = StreamingMedian(how.median)
         self.dual_gain = DualGain()  # dual: the off detector's gain, measured as the run goes
+        self.calibrated_gain = how.dual_gain  # dual: g as calibrated before the run, or None
 
     def process(self, triples: Triples) -> BlockOutput:
         p = self.schedule.pattern_count
@@ -203,14 +207,16 @@ class BlockDSP:
 
     def _dual_centroids(self, slots: np.ndarray):
         """``dual``: the background (2S values, on then off) subtracted, the off detector's
-        gain g updated from this block's passes (controller.dsp.DualGain), then each slot's
-        own S1 (controller.dsp.dual_centroids)."""
+        gain g as calibrated (else updated from this block's passes: controller.dsp.DualGain),
+        then each slot's own S1 (controller.dsp.dual_centroids)."""
         values = np.asarray(slots, dtype=np.float64)
         if self.background is not None:
             values = values - np.asarray(self.background, dtype=np.float64)
         s = values.shape[1] // 2
         on, off = values[:, :s], values[:, s:]
         gain = self.dual_gain.update(on, off)
+        if self.calibrated_gain is not None:
+            gain = float(self.calibrated_gain)
         tops = 0.5 / self.combine[0, :s]
         return dual_centroids(on, off, self.scale, tops, gain, min_m00=self.min_m00)
 
