@@ -82,19 +82,21 @@ RESOLUTION_PX is resolved outright. For the others the q_i are not independent (
 on a slowly varying ramp leaves errors correlated along whole rows: a horizontal line three
 mirrors thick and 700 long errs 2.4 px RMS in y where independent q would give 0.9), so the
 controller measures the frame's shape against the encoding's own error field e = b − w of S2
-and S3 (contracts.patterns.strategies ``centroid_dither_errors``): the RMS of N·<f_t, e>/Σf over
-a lattice of up to PLACEMENTS² placements t of its lit box on the field (``placed_error_px``;
-what the encoding does to that shape, not where the object is). A pass takes its frames'
-errors weighted by their light and their overlap with its window (added as if fully
-correlated). A centroid is resolved when that RMS is at most RESOLUTION_PX, one moment-grid px
-(a super-pixel of 3 × 3 mirrors, the patterns' own unit), on both axes; otherwise the pass is
-``unresolved``. Measured (tests/test_resolution_validity.py): one mirror ≈ 105 px RMS, a 2 × 2
-block ≈ 30 px, one-mirror lines of 150 mirrors 5–15 px (unresolved in every direction), a line
-three mirrors thick and 150 long ≈ 2 px (unresolved; its errors reach 10 px), one 700 long
-vertical 0.8–1.0 px (resolved; single placements still err up to 3.3 px: an RMS, not a bound),
-fig5's disk of radius 15 mirrors 0.65–0.79 px (resolved, every pass as before). Only
-encodings whose centroid comes from Floyd–Steinberg planes are checked (grey is exact;
-bit-plane sums and fourier's fringes are not modelled here).
+and S3 (contracts.patterns.strategies ``centroid_dither_errors``): the RMS of N·<f_t, e>/Σf
+over a lattice of up to PLACEMENTS² placements t of its lit box on the field
+(``placed_error_px``; what the encoding does to that shape, not where the object is), first on
+a coarse lattice of SCREEN_PLACEMENTS², whose estimate a frame keeps when it is within
+SCREEN_PX (half the resolution: over the shapes measured the coarse estimate was at least 0.49
+of the full one). A pass takes its frames' errors weighted by their light and their overlap
+with its window (added as if fully correlated). A centroid is resolved when that RMS is at most
+RESOLUTION_PX, one moment-grid px (a super-pixel of 3 × 3 mirrors, the patterns' own unit), on
+both axes; otherwise the pass is ``unresolved``. Measured (tests/test_resolution_validity.py):
+one mirror ≈ 105 px RMS, a 2 × 2 block ≈ 30 px, one-mirror lines of 150 mirrors 5–15 px
+(unresolved in every direction), a line three mirrors thick and 150 long ≈ 2 px (unresolved;
+its errors reach 10 px), one 700 long vertical 0.8–1.0 px (resolved; single placements still
+err up to 3.3 px: an RMS, not a bound), fig5's disk of radius 15 mirrors 0.65–0.79 px
+(resolved, every pass as before). Only encodings whose centroid comes from Floyd–Steinberg
+planes are checked (grey is exact; bit-plane sums and fourier's fringes are not modelled here).
 """
 
 from __future__ import annotations
@@ -246,12 +248,84 @@ def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np
     N·sqrt(mean_t <f_t, e>²)/Σf, e = b − w of S2 and S3 on the field, from ``prefix``
     (2, rows, cols + 1), e's sums along each row (``error_prefix``), so a crop costs one look-up
     per run of equal levels in its rows and placement. Not where the object is: what the
-    encoding does to its shape."""
-    f = np.asarray(crop, dtype=np.float64)
+    encoding does to its shape. (One crop; ``PlacedErrors`` measures many faster.)"""
+    return PlacedErrors(prefix).px(crop, n=n)
+
+
+SCREEN_PLACEMENTS = 8
+"""The coarse lattice (8 × 8 placements) that screens a frame before the full one."""
+SCREEN_PX = RESOLUTION_PX / 2
+"""A frame whose coarse estimate is within this on both axes keeps it (``dither_resolution``):
+over disks, rectangles, lines and random blobs the coarse estimate was at least 0.49 of the
+full one (tests/test_resolution_validity.py), so such a frame is resolved on the full lattice
+too."""
+LATTICE_BYTES = 64 << 20
+"""The most memory (64 MiB) PlacedErrors keeps for its by-width column lattices."""
+
+
+class PlacedErrors:
+    """``placed_error_px`` for many crops: the error's row sums at each crop width's lattice of
+    columns are kept, laid out (axis, row, column offset, placement), so a crop's look-ups read
+    whole placement rows at once (the same values as one crop's, to the bit)."""
+
+    def __init__(self, prefix: np.ndarray):
+        self.prefix = np.asarray(prefix, dtype=np.float64)
+        self._columns: dict = {}
+
+    def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
+        rows, cols = self.prefix.shape[1], self.prefix.shape[2] - 1
+        r0 = np.unique(np.linspace(0, rows - h, placements).round().astype(np.int64))
+        c0 = np.unique(np.linspace(0, cols - w, placements).round().astype(np.int64))
+        return r0, c0
+
+    def _columns_at(self, w: int, c0: np.ndarray, placements: int) -> np.ndarray | None:
+        """(2, rows, w + 1, len(c0)) the row sums at columns c0 + j, kept while they fit in
+        LATTICE_BYTES (oldest dropped first); None for a width too wide to keep."""
+        key = (w, placements)
+        got = self._columns.get(key)
+        if got is None:
+            size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
+            if size > LATTICE_BYTES:
+                return None
+            while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
+                    > LATTICE_BYTES:
+                self._columns.pop(next(iter(self._columns)))
+            got = np.ascontiguousarray(
+                self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
+            self._columns[key] = got
+        return got
+
+    def px(self, crop: np.ndarray, placements: int = PLACEMENTS, n: int = GRID_N) -> np.ndarray:
+        """(2,) the RMS centroid error (px) of ``crop`` over up to placements² placements."""
+        f = np.asarray(crop, dtype=np.float64)
+        h, w = f.shape
+        r0, c0 = self._lattice(h, w, placements)
+        run_row, start, stop, level = _level_runs(f)
+        columns = self._columns_at(w, c0, placements)
+        at = r0[:, None] + run_row[None, :]  # (A, runs): each placement row's rows
+        out = np.empty(2)
+        for axis in (0, 1):
+            if columns is None:  # gathered one placement at a time: (A·B, runs)
+                width = self.prefix.shape[2]
+                base = ((r0[:, None] * width + c0[None, :]).reshape(-1, 1)
+                        + (run_row * width)[None, :])
+                flat = self.prefix[axis].reshape(-1)
+                spans = flat.take(base + stop) - flat.take(base + start)
+            else:  # (A, runs, B) read a placement row at a time, then as (A·B, runs)
+                q = columns[axis].reshape(-1, len(c0))  # (rows·(w + 1), B)
+                row = (at * (w + 1)).ravel()
+                spans = (q.take(row + np.tile(stop, len(r0)), axis=0)
+                         - q.take(row + np.tile(start, len(r0)), axis=0))
+                spans = spans.reshape(len(r0), len(level), len(c0)).transpose(0, 2, 1)
+                spans = np.ascontiguousarray(spans).reshape(-1, len(level))
+            sums = spans @ level
+            out[axis] = np.sqrt(np.mean(sums**2))
+        return n * out / f.sum()
+
+
+def _level_runs(f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(row, start, stop, level) of every run of equal non-zero levels along the rows of f."""
     h, w = f.shape
-    rows, cols = prefix.shape[1], prefix.shape[2] - 1
-    r0 = np.unique(np.linspace(0, rows - h, PLACEMENTS).round().astype(np.int64))
-    c0 = np.unique(np.linspace(0, cols - w, PLACEMENTS).round().astype(np.int64))
     change = np.ones((h, w + 1), bool)  # run boundaries: where a row's level changes
     change[:, 1:w] = f[:, 1:] != f[:, :-1]
     at = np.flatnonzero(change)  # row-major: each row's boundaries, ending with column w
@@ -260,16 +334,7 @@ def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np
     run_row, start, stop = row[first], col[first], col[np.flatnonzero(first) + 1]
     level = f[run_row, start]
     keep = level != 0
-    run_row, start, stop, level = run_row[keep], start[keep], stop[keep], level[keep]
-    width = cols + 1
-    base = ((r0[:, None] * width + c0[None, :]).reshape(-1, 1)
-            + (run_row * width)[None, :])  # (placements, runs) at each run's row
-    flat = prefix.reshape(2, -1)
-    out = np.empty(2)
-    for axis in (0, 1):
-        sums = (flat[axis].take(base + stop) - flat[axis].take(base + start)) @ level
-        out[axis] = np.sqrt(np.mean(sums**2))
-    return n * out / f.sum()
+    return run_row[keep], start[keep], stop[keep], level[keep]
 
 
 def error_prefix(errors: np.ndarray) -> np.ndarray:
@@ -283,21 +348,28 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
                       errors: np.ndarray) -> np.ndarray:
     """(F, 2) each frame's dithering error on x and y (px, RMS; 0 where dark in the field):
     0 where the hard bound N·½·Σ|g|/Σf (``edge_sum``) is within RESOLUTION_PX (its error is
-    then at most that, wherever it is), else ``placed_error_px`` of its lit box (frames of
-    the same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
+    then at most that, wherever it is); else the estimate on SCREEN_PLACEMENTS² placements
+    where that is within SCREEN_PX, else ``placed_error_px`` of its lit box (frames of the
+    same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
     from dmdbench.sequences.measure import lit_field_crops
 
-    prefix = error_prefix(errors)
+    placed = PlacedErrors(error_prefix(errors))
     out = np.zeros((len(bbox), 2))
     seen: dict = {}
     for k, crop, _box, total in lit_field_crops(frames, packing, bbox):
         key = (crop.shape, crop.tobytes())
         if key not in seen:
-            bound = GRID_N * 0.5 * edge_sum(crop) / float(total)
-            seen[key] = (np.zeros(2) if bound <= RESOLUTION_PX
-                         else placed_error_px(crop, prefix))
+            seen[key] = _frame_resolution(crop, float(total), placed)
         out[k] = seen[key]
     return out
+
+
+def _frame_resolution(crop: np.ndarray, total: float, placed: PlacedErrors) -> np.ndarray:
+    """(2,) one lit box's dithering error (``dither_resolution``'s three steps)."""
+    if GRID_N * 0.5 * edge_sum(crop) / total <= RESOLUTION_PX:
+        return np.zeros(2)
+    coarse = placed.px(crop, SCREEN_PLACEMENTS)
+    return coarse if np.all(coarse <= SCREEN_PX) else placed.px(crop)
 
 
 FALSE_VALID_PER_RUN = 0.01
