@@ -71,6 +71,7 @@ STREAMS = {
     "truth_orientation_deg": ((), np.float64),
     "reason": ((), np.uint8),  # controller.plausibility's code per pass, 0 where valid
     "centroid_time_ns": ((), np.int64),  # mid time of each pass's window (older files: none)
+    "intensities_off": ((), np.float64),  # a two-channel detector's off channel (else empty)
 }
 REQUIRED = ("config", "patterns/scale", "schedule", "intensities", "centroid", "valid")
 STATUSES = ("running", "complete", "aborted")
@@ -82,6 +83,11 @@ STREAM_ATTRS = {
                              "lit-mirror-ns on the ideal bench",
                     "description": "the light measured in each slot of /schedule"},
     "saturated": {"units": "", "description": "the ADC clipped in that slot of /schedule"},
+    "intensities_off": {"units": "as /intensities, of the off-state detector",
+                        "description": "the light the second detector on DMD 2's off-state "
+                                       "path measured in each slot of /schedule (strategy "
+                                       "dual); empty with one detector, absent in older "
+                                       "files"},
     "centroid": {"units": "px (moment grid)", "columns": ["x", "y"],
                  "description": "centroid of each pass of S slots, x = N*I2/I1, y = N*I3/I1; "
                                 "(0, 0) where /valid is False"},
@@ -101,7 +107,7 @@ STREAM_ATTRS = {
 }
 """The attributes each stream dataset carries (units and meaning, for any HDF5 tool)."""
 _MAX_PLANE_BYTES = MAX_PROGRAM_STEPS * DMD_ROWS * DMD_COLS
-_SAME_LENGTH = (("schedule", "intensities", "saturated"),
+_SAME_LENGTH = (("schedule", "intensities", "saturated", "intensities_off"),
                 ("centroid", "valid", "truth", "truth_valid", "centroid_filtered",
                  "orientation_deg", "axes_px", "orientation_valid", "truth_orientation_deg",
                  "reason", "centroid_time_ns"))

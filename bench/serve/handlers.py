@@ -17,7 +17,9 @@ import re
 import zlib
 from decimal import Decimal, InvalidOperation
 
+import numpy as np
 from dmdbench.contracts.limits import MAX_PROGRAM_STEPS
+from dmdbench.contracts.ports import SampleBlock
 from dmdbench.contracts.protocol.framing import Block, ProtocolError
 from dmdbench.contracts.protocol.samples import pack_samples
 from dmdbench.contracts.protocol.spec import MAX_FETCH_SAMPLES, PROTOCOL_VERSION
@@ -159,6 +161,7 @@ pat_prog_q = _query(lambda ep: ",".join(f"{q},{u}" for q, u in ep.device.program
 conf_gain_q = _query(lambda ep: repr(float(ep.device.configuration()["gain"])))
 conf_samp_q = _query(lambda ep: ep.device.configuration()["sample_period_ns"])
 conf_gate_q = _query(lambda ep: ep.device.gate_delay_ns())
+conf_chan_q = _query(lambda ep: int(ep.device.channels()))
 arm = _command(lambda ep: ep.device.arm())
 
 
@@ -181,18 +184,33 @@ def conf_samp(ep, cmd):
 
 
 def _fetch_payload(ep, cmd) -> bytes:
-    args = params(cmd, 1, optional=1)
+    args = params(cmd, 1, optional=2)
     n = as_int(args[0], "max")
     if not 1 <= n <= MAX_FETCH_SAMPLES:
         raise CommandError(-222, f"max must be in [1, {MAX_FETCH_SAMPLES}], got {n}")
-    if len(args) == 2:
+    channel = _channel(ep, args[2]) if len(args) == 3 else 0
+    if len(args) >= 2:
         start = as_int(args[1], "start")
         block = ep.device.fetch_at(start, n)
     else:
         run = ep.device.world.run
         start = run.cursor if run is not None else 0
         block = ep.device.fetch(n)
+    if channel == 1:  # the off-state detector's values; markers, times, saturation shared
+        block = SampleBlock(np.asarray(block.values_off, dtype=np.float64), block.markers,
+                            block.t_ns, block.saturated, block.last)
     return pack_samples(block, start)
+
+
+def _channel(ep, text: str) -> int:
+    """A fetch's channel: 0, or 1 on a detector of two channels."""
+    channel = as_int(text, "channel")
+    if channel not in (0, 1):
+        raise CommandError(-222, f"channel must be 0 or 1, got {channel}")
+    if channel == 1 and ep.device.channels() < 2:
+        raise CommandError(-221, "channel 1 (the off-state detector): this detector has one "
+                                 "channel (CONF:CHAN? 1)")
+    return channel
 
 
 def fetc(ep, cmd):
@@ -200,8 +218,10 @@ def fetc(ep, cmd):
 
 
 def fetc_crc(ep, cmd):
-    params(cmd, 2)  # with its start only: asking for the CRC must not move the cursor
+    params(cmd, 2, optional=1)  # with its start: asking for the CRC must not move the cursor
     return f"{zlib.crc32(_fetch_payload(ep, cmd)):08X}"
+
+
 
 
 COMMON = {"*IDN?": idn, "*RST": rst, "STAT?": stat, "PROT:VERS?": prot_vers, "ABOR": abor}
@@ -214,5 +234,6 @@ HANDLERS = {
                     "PAT:PROG?": pat_prog_q, "INIT": init},
     "detector": {"CONF:GAIN": conf_gain, "CONF:GAIN?": conf_gain_q, "CONF:SAMP": conf_samp,
                  "CONF:SAMP?": conf_samp_q, "CONF:GATE": conf_gate,
-                 "CONF:GATE?": conf_gate_q, "ARM": arm, "FETC?": fetc, "FETC:CRC?": fetc_crc},
+                 "CONF:GATE?": conf_gate_q, "ARM": arm, "FETC?": fetc, "FETC:CRC?": fetc_crc,
+                 "CONF:CHAN?": conf_chan_q},
 }

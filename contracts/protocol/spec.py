@@ -126,18 +126,22 @@ COMMANDS: tuple[CommandSpec, ...] = (
     _S("CONF:GATE?", ("detector",), "", "<gate_delay_ns>", True, "read back the gate delay"),
     _S("ARM", ("detector",), "", "", False,
        "start a run: samples accumulate once both DMDs play"),
-    _S("FETC?", ("detector",), "<max>[,<start>]", "<block of samples>", True,
+    _S("FETC?", ("detector",), "<max>[,<start>[,<channel>]]", "<block of samples>", True,
        "samples [start, start+n), n <= max; with <start> it is idempotent, and acknowledges "
        "(may free) every sample before start; the block is float64 little-endian "
-       "(contracts/protocol/samples.py)"),
-    _S("FETC:CRC?", ("detector",), "<max>,<start>", "<crc32 of that FETC? payload, 8 hex>",
-       True, "CRC-32 of the payload FETC? <max>,<start> answers"),
+       "(contracts/protocol/samples.py); <channel> 0 (the default) the on-state detector's "
+       "values, 1 the off-state detector's (CONF:CHAN? 2), the other columns the same"),
+    _S("FETC:CRC?", ("detector",), "<max>,<start>[,<channel>]",
+       "<crc32 of that FETC? payload, 8 hex>", True,
+       "CRC-32 of the payload FETC? <max>,<start>[,<channel>] answers"),
+    _S("CONF:CHAN?", ("detector",), "", "<channels 1|2>", True,
+       "the detector's channels: 1, or 2 with a second detector on DMD 2's off-state path"),
 )
 
 _LONG_FORMS = (
     "SYSTem", "ERRor", "STATus", "PROTocol", "VERSion", "SEQuence", "CLEar", "FRAMe", "COUNt",
     "CONFigure", "TIMing", "PATTern", "PROGram", "INITiate", "ABORt", "SAMPle", "FETCh",
-    "MEDian", "CENTroids", "FORMat", "LOAD", "GAIN", "GATE", "ARM", "CRC", "TIME",
+    "MEDian", "CENTroids", "FORMat", "LOAD", "GAIN", "GATE", "ARM", "CRC", "TIME", "CHANnel",
 )
 """Every header keyword, SCPI style: the upper-case part is the short form."""
 _ALIASES = {"CLEAR": "CLE", "FRAME": "FRAM", "COUNT": "COUN", "PAT": "PATT", "SAMPLING": "SAMP",

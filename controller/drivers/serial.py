@@ -206,11 +206,31 @@ class SerialPatternDMD(_SerialLink, PatternDMD):
 
 class SerialDetector(_SerialLink, Detector):
     """The PMT over the protocol. ``fetch`` always sends its cursor (``FETC? max,start``), so a
-    fetch whose reply was lost or corrupted is asked again without losing samples."""
+    fetch whose reply was lost or corrupted is asked again without losing samples.
+
+    A detector of two channels (``CONF:CHAN?`` 2: a second PMT on DMD 2's off-state path) is
+    fetched twice a block, ``FETC? max,start,0`` then ``FETC? n,start,1`` for the n samples the
+    first gave (both with their CRC); the second's markers, times and flags must be the
+    first's, and its values are the block's ``values_off``. An instrument that does not know
+    ``CONF:CHAN?`` (-113) has one channel."""
 
     def __init__(self, port, **options):
         super().__init__(port, **options)
         self._cursor = 0
+        self._two = False  # the last channels() said 2: fetch channel 1 as well
+
+    def _channels_hw(self) -> int:
+        try:
+            (channels,) = self._ints("CONF:CHAN?", 1)
+        except HardwareError as exc:
+            if "-113" not in str(exc):  # undefined header: an instrument of one channel
+                raise
+            channels = 1
+        if channels not in (1, 2):
+            raise HardwareError(self.kind, "CONF:CHAN?", f"unexpected reply {channels}: a "
+                                f"detector has 1 or 2 channels [{self.url}]")
+        self._two = channels == 2
+        return channels
 
     def _configure_hw(self, gain: float, sample_period_ns: int) -> None:
         self.client.command("CONF:GAIN", repr(gain))
@@ -243,8 +263,29 @@ class SerialDetector(_SerialLink, Detector):
             return block
 
         block = self._parsed("FETC?", parse, max_samples, start, block=True, crc=True)
+        if self._two and len(block):
+            block = self._with_channel_1(block, start)
         self._cursor = start + len(block)
         return block
+
+    def _with_channel_1(self, block: SampleBlock, start: int) -> SampleBlock:
+        """``block`` (channel 0, samples from ``start``) with channel 1's values of the same
+        samples as its ``values_off``."""
+        n = len(block)
+
+        def parse(payload: bytes) -> SampleBlock:
+            off, got = unpack_samples(payload)
+            if got != start or len(off) != n or off.last != block.last:
+                raise ValueError(f"channel 1: asked for the {n} samples from {start}, got "
+                                 f"{len(off)} from {got}")
+            for name in ("markers", "t_ns", "saturated"):
+                if not np.array_equal(getattr(off, name), getattr(block, name)):
+                    raise ValueError(f"channel 1's {name} differ from channel 0's")
+            return off
+
+        off = self._parsed("FETC?", parse, n, start, 1, block=True, crc=True)
+        return SampleBlock(block.values, block.markers, block.t_ns, block.saturated,
+                           block.last, values_off=off.values)
 
     def _stop_hw(self) -> None:
         self.client.command("ABOR")

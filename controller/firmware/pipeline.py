@@ -66,6 +66,7 @@ class BlockOutput:
     reason: np.ndarray | None = None  # (k,) uint8 controller.plausibility code, 0 where valid
     centroid_time_ns: np.ndarray | None = None  # (k,) int64 mid time of each pass's window:
     # (first slot's start + last slot's end) // 2, on the projector's time axis
+    intensities_off: np.ndarray | None = None  # (Sk,) dual: the off-state detector's readings
 
     def __post_init__(self):
         if self.corrected is None:
@@ -74,7 +75,7 @@ class BlockOutput:
     def streams(self) -> dict[str, np.ndarray]:
         out = {k: getattr(self, k) for k in ("schedule", "intensities", "saturated",
                                              "centroid", "centroid_filtered", "valid", "truth")}
-        for k in (*SECOND_ORDER_STREAMS, "reason", "centroid_time_ns"):
+        for k in (*SECOND_ORDER_STREAMS, "reason", "centroid_time_ns", "intensities_off"):
             if getattr(self, k) is not None:
                 out[k] = getattr(self, k)
         return out
@@ -195,6 +196,8 @@ class BlockDSP:
                           truth, self.median.push(xy, valid), corrected,
                           reason=reason,
                           centroid_time_ns=(triples.start_ns[:, 0] + triples.end_ns[:, -1]) // 2)
+        if self.strategy == "dual":  # the run file keeps the off channel beside the on one
+            out.intensities_off = np.asarray(triples.off, dtype=np.float64).ravel()
         if self.centre is not None and len(self.scale) == 6:
             moments = (np.asarray(readings, dtype=np.float64).reshape(-1, 6)
                        - (0.0 if background is None else np.asarray(background))) * self.scale
