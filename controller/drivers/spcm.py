@@ -26,6 +26,11 @@ The card samples; it does not integrate. So:
     (at least two samples), so the samples an edge passes through on its way between levels
     are never taken for lines of their own; the edge is then timed to its first settled
     sample.
+- ``off=ch1`` (with ``markers=x``: a 16-bit card of two channels or more): a second PMT, on
+  DMD 2's off-state path, on channel 1 at ±``off_range_mv`` (default ``range_mv``); the
+  detector then has two channels (``channels()`` 2, ``SampleBlock.values_off``, the ``dual``
+  strategy), summed per slot like channel 0, a sample saturated when either channel clips.
+  With ``markers=ch1`` the ladder holds channel 1, so a second PMT is refused.
 - ``configure(sample_period_ns=P > 0)`` samples at 10^9/P Hz and hands out every sample;
   ``sample_period_ns=0`` (per-slot) samples at ``rate_hz`` and sums each slot's samples on the
   host (a slot runs from one X1 edge to the next); samples before the first slot are dropped.
@@ -68,12 +73,13 @@ MARKER_SETTLE_NS = 20  # a ladder level counts once it has held this long (>= 2 
 
 __all__ = ["LadderMarkers", "MissingDriverLibrary", "SpcmDetector", "decode", "open_spcm",
            "parse_spcm_url"]
-_NUMERIC_OPTIONS = ("range_mv", "rate_hz", "marker_range_mv", "marker_step_mv")
+_NUMERIC_OPTIONS = ("range_mv", "rate_hz", "marker_range_mv", "marker_step_mv", "off_range_mv")
+OFF = ("none", "ch1")  # where a second detector (the off-state path's PMT) is wired
 
 
 def parse_spcm_url(url: str) -> dict:
-    """{"identifier", "range_mv", "rate_hz", "markers", "marker_range_mv", "marker_step_mv"}
-    of a ``spcm://ID[?...]`` URL."""
+    """{"identifier", "range_mv", "rate_hz", "markers", "marker_range_mv", "marker_step_mv",
+    "off", "off_range_mv"} of a ``spcm://ID[?...]`` URL (off_range_mv None: range_mv)."""
     if not url.startswith("spcm://"):
         raise ValueError(f"{url!r}: not a spcm:// URL")
     ident, _, query = url[len("spcm://"):].partition("?")
@@ -82,15 +88,20 @@ def parse_spcm_url(url: str) -> dict:
                          "spcm://TCPIP::HOST::inst0::INSTR")
     options = {"identifier": ident, "range_mv": DEFAULT_RANGE_MV, "rate_hz": DEFAULT_RATE_HZ,
                "markers": "x", "marker_range_mv": DEFAULT_MARKER_RANGE_MV,
-               "marker_step_mv": DEFAULT_MARKER_STEP_MV}
+               "marker_step_mv": DEFAULT_MARKER_STEP_MV, "off": "none", "off_range_mv": None}
     for key, value in parse_qsl(query, keep_blank_values=True):
         if key in _NUMERIC_OPTIONS and value.isdigit() and int(value) > 0:
             options[key] = int(value)
-        elif key == "markers" and value in MARKERS:
+        elif (key == "markers" and value in MARKERS) or (key == "off" and value in OFF):
             options[key] = value
         else:
             raise ValueError(f"{url!r}: bad option {key}={value!r} (range_mv=N, rate_hz=N, "
-                             "markers=x|ch1, marker_range_mv=N, marker_step_mv=N)")
+                             "markers=x|ch1, marker_range_mv=N, marker_step_mv=N, "
+                             "off=none|ch1, off_range_mv=N)")
+    if options["off"] == "ch1" and options["markers"] == "ch1":
+        raise ValueError(f"{url!r}: off=ch1 and markers=ch1 both want channel 1: a second "
+                         "detector needs the markers on X0..X2 (markers=x, a 16-bit card; "
+                         "docs/hardware.md)")
     if options["markers"] == "ch1" and 7 * options["marker_step_mv"] > options["marker_range_mv"]:
         raise ValueError(f"{url!r}: all three lines make 7 x marker_step_mv = "
                          f"{7 * options['marker_step_mv']} mV, beyond marker_range_mv = "
@@ -103,7 +114,11 @@ def open_spcm(kind: str, url: str, module=None) -> SpcmDetector:
     if kind != "detector":
         raise ValueError(f"{url!r}: a Spectrum digitizer is the detector, not the {kind}")
     spcm = module if module is not None else import_spcm(url)
-    return SpcmDetector(spcm, url=url, **options)
+    off, off_range_mv = options.pop("off"), options.pop("off_range_mv")
+    detector = SpcmDetector(spcm, url=url, **options)
+    if off == "ch1":  # a second PMT on channel 1, at its own range (default channel 0's)
+        detector.off_range_mv = options["range_mv"] if off_range_mv is None else off_range_mv
+    return detector
 
 
 def import_spcm(url: str):
@@ -181,6 +196,9 @@ class SpcmDetector(Detector):
         self.url, self.api, self.range_mv, self.rate_hz = url, spcm, range_mv, rate_hz
         self.markers, self.marker_range_mv = markers, marker_range_mv
         self.marker_step_mv = marker_step_mv
+        self.off_range_mv: int | None = None  # ?off=ch1: a second PMT on channel 1 at this
+        # range (open_spcm sets it; with markers=x only); None: one channel
+        self._off_full = 0  # channel 1's end of scale with off=ch1 (read at arm)
         self._full = (1 << (ANALOG_BITS - 1)) - 1  # channel 0's end of scale (read at arm)
         self._ladder = None
         self.card = None
@@ -207,8 +225,9 @@ class SpcmDetector(Detector):
         self._seen = 0  # samples read from the card, counted from the trigger (t = 0)
         self._prev_x = 0  # X bits of the last sample read
         self._frame_edges: list[int] = []
-        self._slot = None  # per-slot mode: [start, marker, sum, saturated] of the open slot
-        self._out: deque = deque()  # (values, markers, t_ns, saturated) ready to hand out
+        self._slot = None  # per-slot mode: [start, marker, sum, saturated, off sum] of the
+        # open slot
+        self._out: deque = deque()  # (values, markers, t_ns, saturated, off) ready to hand out
         self._end = None  # sample index where the run ends, once known
         self._ladder = None  # markers=ch1: the channel-1 decoder of this acquisition
 
@@ -230,6 +249,14 @@ class SpcmDetector(Detector):
 
     def _status_hw(self) -> str:
         return self.state
+
+    @property
+    def off(self) -> bool:
+        """A second PMT (DMD 2's off-state path) on channel 1."""
+        return self.off_range_mv is not None
+
+    def _channels_hw(self) -> int:
+        return 2 if self.off else 1
 
     def _configure_hw(self, gain: float, sample_period_ns: int) -> None:
         if self.state in ("armed", "running"):
@@ -256,11 +283,12 @@ class SpcmDetector(Detector):
         spcm, card, call = self.api, self.card, self._card_call
         ladder = self.markers == "ch1"
         call("card_mode", card.card_mode, spcm.SPC_REC_FIFO_SINGLE)
+        two = ladder or self.off
         channels = call("channels", spcm.Channels, card,
-                        spcm.CHANNEL0 | spcm.CHANNEL1 if ladder else spcm.CHANNEL0)
+                        spcm.CHANNEL0 | spcm.CHANNEL1 if two else spcm.CHANNEL0)
         call("amp", channels[0].amp, self.range_mv)
-        if ladder:
-            call("amp", channels[1].amp, self.marker_range_mv)
+        if two:
+            call("amp", channels[1].amp, self.marker_range_mv if ladder else self.off_range_mv)
         clock = call("clock", spcm.Clock, card)
         call("clock mode", clock.mode, spcm.SPC_CM_INTPLL)
         got = call("sample_rate", clock.sample_rate, self._rate())
@@ -291,6 +319,8 @@ class SpcmDetector(Detector):
                 call("x_mode", lines[x].x_mode, spcm.SPCM_XMODE_DIGIN)
             call("digital mode", card.set_i, spcm.SPC_DIGMODE0, digmode_word(spcm))
             self._full = (1 << (ANALOG_BITS - 1)) - 1
+            if self.off:  # channel 1's words are all analog (the lines ride in channel 0's)
+                self._off_full = int(call("max_sample_value", card.max_sample_value))
         self.transfer = call("DataTransfer", spcm.DataTransfer, card)
         call("allocate_buffer", self.transfer.allocate_buffer, BUFFER_SAMPLES)
         call("loops", card.loops, 0)  # FIFO until stopped
@@ -330,16 +360,16 @@ class SpcmDetector(Detector):
         self.state = "running"
         data = np.asarray(data)
         if self._ladder is None:
-            self._take(*decode(data[0]))
+            self._take(*decode(data[0]), off=data[1].astype(np.int64) if self.off else None)
             return
         try:
             self._take(*self._ladder(data[0], data[1]))
         except ValueError as exc:
             self._refuse("fetch", str(exc))
 
-    def _take(self, analog: np.ndarray, x: np.ndarray) -> None:
-        """Turn the next samples (channel-0 codes, X bits) into samples or slots, and notice
-        the run's end."""
+    def _take(self, analog: np.ndarray, x: np.ndarray, off: np.ndarray | None = None) -> None:
+        """Turn the next samples (channel-0 codes, X bits; channel 1's codes with off=ch1)
+        into samples or slots, and notice the run's end."""
         n0, n = self._seen, len(analog)
         if not n:
             return
@@ -357,16 +387,20 @@ class SpcmDetector(Detector):
         hi = n if end is None else max(lo, min(n, end - n0))
         keep = slice(lo, hi)
         analog, x, rising, index = analog[keep], x[keep], rising[keep], index[keep]
+        off = None if off is None else off[keep]
         slot_edge = (rising >> X_SLOT) & 1 == 1
         markers = np.where(slot_edge, MARK_SLOT, 0) | np.where(
             slot_edge & ((x >> X_FIRST) & 1 == 1), MARK_FIRST, 0)
         full = int(self._max_code())
         clipped = (analog >= full) | (analog <= -full - 1)
+        if off is not None:  # a sample is saturated when either channel clips
+            clipped |= (off >= self._off_full) | (off <= -self._off_full - 1)
         if self._period_ns:
             self._emit(analog.astype(np.float64), markers.astype(np.uint8),
-                       index * self._period_ns, clipped)
+                       index * self._period_ns, clipped,
+                       None if off is None else off.astype(np.float64))
         else:
-            self._integrate(analog, markers, index, clipped)
+            self._integrate(analog, markers, index, clipped, off)
         if end is not None:
             if not self._period_ns:
                 self._close_slot()
@@ -390,28 +424,34 @@ class SpcmDetector(Detector):
     def _t_ns(self, index: np.ndarray) -> np.ndarray:
         return np.asarray(index, np.int64) * 10**9 // self._rate()
 
-    def _integrate(self, analog, markers, index, clipped) -> None:
-        """Per-slot sums on the host: each slot from its X1 edge to the next one."""
+    def _integrate(self, analog, markers, index, clipped, off=None) -> None:
+        """Per-slot sums on the host: each slot from its X1 edge to the next one (channel 1's
+        too with off=ch1)."""
         starts = np.flatnonzero(markers & MARK_SLOT)
-        cuts = [0, *starts.tolist(), len(analog)]
+        # a block that opens on a slot's edge (sample 0 of a run whose first slot starts with
+        # frame 0) cuts there once: [0, 0) would close that slot empty and open it again
+        cuts = sorted({0, *starts.tolist(), len(analog)})
         for a, b in zip(cuts[:-1], cuts[1:], strict=True):
             if a in starts:
                 self._close_slot()
-                self._slot = [int(index[a]), int(markers[a]), 0, False]
+                self._slot = [int(index[a]), int(markers[a]), 0, False, 0]
             if self._slot is not None and b > a:
                 self._slot[2] += int(analog[a:b].sum())
                 self._slot[3] |= bool(clipped[a:b].any())
+                if off is not None:
+                    self._slot[4] += int(off[a:b].sum())
 
     def _close_slot(self) -> None:
         if self._slot is not None:
-            start, marker, total, sat = self._slot
+            start, marker, total, sat, off_total = self._slot
             self._emit(np.array([float(total)]), np.array([marker], np.uint8),
-                       self._t_ns(np.array([start])), np.array([sat]))
+                       self._t_ns(np.array([start])), np.array([sat]),
+                       np.array([float(off_total)]) if self.off else None)
             self._slot = None
 
-    def _emit(self, values, markers, t_ns, saturated) -> None:
+    def _emit(self, values, markers, t_ns, saturated, off=None) -> None:
         if len(values):
-            self._out.append((values, markers, np.asarray(t_ns, np.int64), saturated))
+            self._out.append((values, markers, np.asarray(t_ns, np.int64), saturated, off))
 
     def _finish(self) -> None:
         self._card_call("stop", self.card.stop, self.api.M2CMD_DATA_STOPDMA)
@@ -420,12 +460,14 @@ class SpcmDetector(Detector):
     def _hand_out(self, max_samples: int) -> SampleBlock:
         parts, count = [], 0
         while self._out and count < max_samples:
-            v, m, t, s = self._out.popleft()
+            v, m, t, s, o = self._out.popleft()
             take = max_samples - count
             if len(v) > take:
-                self._out.appendleft((v[take:], m[take:], t[take:], s[take:]))
+                self._out.appendleft((v[take:], m[take:], t[take:], s[take:],
+                                      None if o is None else o[take:]))
                 v, m, t, s = v[:take], m[:take], t[:take], s[:take]
-            parts.append((v, m, t, s))
+                o = None if o is None else o[:take]
+            parts.append((v, m, t, s, o))
             count += len(v)
         last = self.state == "done" and not self._out
 
@@ -434,7 +476,8 @@ class SpcmDetector(Detector):
                     else np.zeros(0, dtype))
 
         return SampleBlock(cat(0, np.float64), cat(1, np.uint8), cat(2, np.int64),
-                           cat(3, bool), last=last)
+                           cat(3, bool), last=last,
+                           values_off=cat(4, np.float64) if self.off else None)
 
     def _stop_hw(self) -> None:
         if self.state in ("armed", "running"):
