@@ -193,7 +193,8 @@ class BenchConfig:
         for name, values in sections.items():
             for key, value in values.items():
                 rule = _RULES.get(f"{name}.{key}")
-                if rule is not None and not (getattr(rule, "optional", False) and value is None):
+                if rule is not None and not (isinstance(rule, Number) and rule.optional
+                                              and value is None):
                     rule.check(NONE if value is None else value, self.name, f"{name}.{key}",
                                CONFIG)
         changed = {name: replace(getattr(self, name) or _SECTIONS[name](), **values)

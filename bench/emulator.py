@@ -22,28 +22,33 @@ each the exact light integral over its interval (bench.pmt.sampling).
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
-from dmdbench.bench.compute import InnerProducts
-from dmdbench.bench.compute.inputs import prepare_patterns, weights_digest
-from dmdbench.bench.compute.runs import RunInnerProducts
+from dmdbench.bench.compute.inputs import weights_digest
 from dmdbench.bench.config import BenchConfig, ideal_config, load_config
 from dmdbench.bench.effects import EffectPlan
 from dmdbench.bench.effects import plan as plan_effects
-from dmdbench.bench.effects.facts import row_facts
-from dmdbench.bench.effects.integration import InnerProductStage
 from dmdbench.bench.effects.pipeline import EffectPipeline
+from dmdbench.bench.g_methods import (
+    METHODS,
+    RASTER_DEVICE,
+    WORDS_DEVICE,
+    check_method_name,
+    g_cache,
+    row_runs_device,
+    validate_method,
+)
 from dmdbench.bench.pattern_dmd.dmd import program_schedule
 from dmdbench.bench.pmt import IdealPMT
 from dmdbench.bench.pmt.sampling import sampled_light
-from dmdbench.contracts.limits import STREAM_CHUNK_FRAMES
 from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
-from dmdbench.sequences.measure import zero_one_planes
+from dmdbench.sequences.protocol import SequenceLike
 
-# G per (sequence object, patterns digest, backend); dropped with the sequence.
-_INNER_CACHE: dict[int, dict] = {}
+# RASTER_DEVICE, WORDS_DEVICE and row_runs_device live in bench.g_methods, named here too for
+# the callers that import them from the emulator (bench.instruments.world)
+__all__ = ["RASTER_DEVICE", "WORDS_DEVICE", "Acquisition", "EmulatedBench", "clocks_only",
+           "gate_windows", "row_runs_device"]
 
 
 @dataclass
@@ -75,24 +80,33 @@ class EmulatedBench:
     the bench physics (then ``pmt`` must stay the default: the config describes the detector).
     """
 
-    sequence: object  # sequences.Sequence
+    sequence: SequenceLike
     weights: np.ndarray
     backend: str = "opencl"
     pmt: IdealPMT = field(default_factory=IdealPMT)
     config: BenchConfig | None = None
     program: tuple | None = None  # DMD 2's display program ((plane, units), ...); None: each
     # plane once for one tick
-    compute: str = "exact"  # "float32": G by the compensated float32 path (a device without
-    # fp64), the emulator-fidelity option dmdbench tradeoff --fidelity weighs
+    compute: str = "exact"  # "float32": the same as method="float32" (kept for its callers)
+    method: str = "auto"  # how G is computed: "auto" or a name of bench.g_methods.METHODS
+    # ("float32": the compensated float32 path of a device without fp64, the emulator-fidelity
+    # option dmdbench tradeoff --fidelity weighs)
     _device: str = field(default="", repr=False)
+    _method_used: str = field(default="", repr=False)
     _pipeline: EffectPipeline | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.compute not in ("exact", "float32"):
             raise ValueError(f"EmulatedBench: compute must be 'exact' or 'float32', got "
                              f"{self.compute!r}")
-        if self.config is not None and self.compute != "exact":
-            raise ValueError("EmulatedBench: compute='float32' is an option of the ideal bench")
+        check_method_name(self.method)
+        if self.compute == "float32":
+            if self.method not in ("auto", "float32"):
+                raise ValueError(f"EmulatedBench: compute='float32' and method={self.method!r} "
+                                 "disagree; give method='float32' alone")
+            self.method = "float32"
+        if self.config is not None and self.method == "float32":
+            raise ValueError("EmulatedBench: method='float32' is an option of the ideal bench")
         if self.config is not None:
             self.config = load_config(self.config)
             if self.pmt != IdealPMT():
@@ -108,7 +122,7 @@ class EmulatedBench:
         if self._pipeline is None:
             p = plan_effects(self.sequence, self.config or ideal_config())
             self._pipeline = EffectPipeline(self.sequence, self.weights, self.backend, p,
-                                            cache=_cached_inner(self.sequence))
+                                            cache=g_cache(self.sequence))
         return self._pipeline
 
     @property
@@ -132,46 +146,26 @@ class EmulatedBench:
 
     def inner_products(self) -> np.ndarray:
         """G (F, P), computed once per sequence and patterns (exact int64 for binary/uint8
-        frames with integer patterns), shared by every bench built on the same pair. This is
-        the ideal G whatever the config (the effects' G' lives in the plan's pipeline: static
-        collapse, optics, leakage), over each frame's lit rows when the sequence has a bbox
-        (bench.effects.facts.row_facts: exact, the other rows are dark), read chunk by chunk
-        so a streamed sequence's frames never exist whole."""
-        per_seq = _cached_inner(self.sequence)
-        key = (weights_digest(self.weights), self.backend, self.compute)
+        frames with integer patterns) by ``method`` (bench.g_methods: ``auto`` takes the
+        fastest exact one), shared by every bench built on the same pair and kept on the
+        sequence. This is the ideal G whatever the config (the effects' G' lives in the plan's
+        pipeline: static collapse, optics, leakage); the engine reads the frames chunk by
+        chunk over their lit rows, so a streamed sequence's frames never exist whole."""
+        method = self.g_method
+        per_seq = g_cache(self.sequence)
+        key = (weights_digest(self.weights), self.backend, method)
         if key not in per_seq:
-            if self.compute == "float32":
-                engine = InnerProducts(self.weights.astype(np.float32), backend=self.backend,
-                                       **({"fp64": False} if self.backend == "opencl" else {}))
-                inner = InnerProductStage(engine).apply(self.sequence.frames,
-                                                        self.sequence.packing)
-                per_seq[key] = (inner, engine.device)
-            else:
-                per_seq[key] = self._exact_inner_products()
+            per_seq[key] = METHODS[method].compute(self.sequence, self.weights, self.backend)
         inner, self._device = per_seq[key]
         return inner
 
-    def _exact_inner_products(self) -> tuple[np.ndarray, str]:
-        """(G, device): from the frames' row runs when the renderer gives them (exact
-        integers, the cost of the rows: summed on the device from the object's pose,
-        sequences.raster, or from the runs on the host, bench.compute.runs), else with the
-        engine over each chunk's lit rows (bench.effects.facts.row_facts, from the bbox)."""
-        frames = self.sequence.frames
-        device = row_runs_device(self.sequence, self.weights, self.backend)
-        if device == RASTER_DEVICE:
-            return frames.lit_sums(np.asarray(self.weights, dtype=np.int64)), device
-        if device == WORDS_DEVICE:  # a file decoded once, kept as lit words
-            return frames.word_sums(self.weights), WORDS_DEVICE
-        if device is not None:
-            row_runs, runs = frames.row_runs, RunInnerProducts(prepare_patterns(self.weights))
-            n = len(frames)
-            parts = [runs(row_runs(k0, min(k0 + STREAM_CHUNK_FRAMES, n)))
-                     for k0 in range(0, n, STREAM_CHUNK_FRAMES)]
-            return np.concatenate(parts), runs.device
-        engine = InnerProducts(self.weights, backend=self.backend)
-        groups, _ = row_facts(self.sequence, len(self.sequence))
-        return (InnerProductStage(engine).apply(frames, self.sequence.packing, groups),
-                engine.device)
+    @property
+    def g_method(self) -> str:
+        """The name of the method that computes G (``method``, with ``auto`` resolved)."""
+        if not self._method_used:
+            self._method_used = validate_method(self.method, self.sequence, self.weights,
+                                                self.backend)
+        return self._method_used
 
     @property
     def device(self) -> str:
@@ -258,35 +252,6 @@ class EmulatedBench:
                              "bench only")
 
 
-RASTER_DEVICE = "OpenCL (row spans from the pose)"
-WORDS_DEVICE = "numpy (a file's lit words, popcount)"
-
-
-def row_runs_device(sequence, weights, backend: str) -> str | None:
-    """What computes the exact G of ``sequence`` against ``weights`` without an engine over
-    the frames: from its row runs, RASTER_DEVICE (the renderer's sums on the OpenCL device,
-    sequences.raster) on the opencl backend, "numpy (row runs)" (bench.compute.runs)
-    otherwise; from a file's kept lit words against 0/1 planes, WORDS_DEVICE (popcount on
-    the host, sequences.measure.word_sums); None otherwise (an engine over the frames, the
-    backend's device). The run file's compute_device is this (bench.instruments.world)."""
-    if not uses_row_runs(sequence, weights):
-        words = getattr(getattr(sequence, "frames", None), "word_sums", None)
-        return WORDS_DEVICE if words is not None and zero_one_planes(weights) else None
-    if backend == "opencl" and getattr(sequence.frames, "lit_sums", None) is not None:
-        return RASTER_DEVICE
-    return RunInnerProducts.device
-
-
-def uses_row_runs(sequence, weights) -> bool:
-    """True when the exact G of ``sequence`` against ``weights`` comes from its frames' row
-    runs (a renderer that knows them, binary or integer patterns: bench.compute.runs), not
-    from an engine over the frames."""
-    if getattr(getattr(sequence, "frames", None), "row_runs", None) is None:
-        return False
-    w = np.asarray(weights)
-    return w.dtype == bool or np.issubdtype(w.dtype, np.integer)
-
-
 def gate_windows(schedule: np.ndarray, gate_delay_ns: int) -> np.ndarray:
     """The schedule with each slot's start moved ``gate_delay_ns`` later: the windows a gated
     integrator sums. The delay must be shorter than every slot (ValueError names the first
@@ -315,12 +280,3 @@ def clocks_only(config: BenchConfig) -> bool:
     ideal = load_config("ideal")
     return replace(config, name=ideal.name, description=ideal.description,
                    clocks=ideal.clocks) == ideal
-
-
-def _cached_inner(sequence) -> dict:
-    """The G cache of one sequence object, dropped when the sequence is garbage-collected."""
-    key = id(sequence)
-    if key not in _INNER_CACHE:
-        _INNER_CACHE[key] = {}
-        weakref.finalize(sequence, _INNER_CACHE.pop, key, None)
-    return _INNER_CACHE[key]

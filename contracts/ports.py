@@ -87,13 +87,18 @@ def check_timing(period_name: str, period_ns, phase_ns) -> tuple[int, int]:
 
 
 def check_sequence(sequence) -> None:
-    """A sequences.Sequence-like: ``frames`` (F >= 1, 768, W) uint8 for its ``packing``."""
-    packing = getattr(sequence, "packing", None)
+    """A sequences.Sequence-like: ``frames`` (F >= 1, 768, W) uint8 for its ``packing``.
+
+    The probes here check a caller's object at the port, so a missing attribute is named in a
+    ValueError, not met later as an AttributeError (contracts sits below sequences and cannot
+    use sequences.protocol.SequenceLike)."""
+    packing = getattr(sequence, "packing", None)  # optional: checked, named when missing
     if packing not in PACKINGS:
         raise ValueError(f"sequence.packing must be one of {', '.join(PACKINGS)}, got "
                          f"{packing!r}")
-    frames = getattr(sequence, "frames", None)
+    frames = getattr(sequence, "frames", None)  # optional: checked, named when missing
     want = (DMD_ROWS, PACKINGS[packing])
+    # an array or an array-like (h5py dataset, memmap, ChunkedFrames): checked here
     array_like = all(hasattr(frames, a) for a in ("shape", "dtype", "__getitem__"))
     if (not array_like or frames.dtype != np.uint8 or len(frames.shape) != 3
             or tuple(frames.shape[1:]) != want or frames.shape[0] < 1):
@@ -159,7 +164,7 @@ def check_program(steps) -> tuple[tuple[int, int], ...]:
 def frames_crc32(frames: np.ndarray) -> int:
     """CRC-32 of the (F, 768, W) stored frame bytes, C order, as ``SEQ:CRC?`` answers (frames
     made chunk by chunk give their own, ``frames.crc32()``, without being built whole)."""
-    if hasattr(frames, "crc32"):
+    if hasattr(frames, "crc32"):  # optional: a ChunkedFrames' own, without building them whole
         return int(frames.crc32())
     return zlib.crc32(np.ascontiguousarray(frames, dtype=np.uint8))
 

@@ -64,8 +64,7 @@ def write_sequence(path, sequence, *, force: bool = False) -> Path:
     """
     from dmdbench.sequences.sequence_file import write_sequence as write
 
-    return write(path, load_sequence(sequence) if not hasattr(sequence, "frames") else sequence,
-                 force=force)
+    return write(path, _sequence(sequence), force=force)
 
 
 def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
@@ -309,7 +308,10 @@ def plan(sequence, config="ideal") -> dict:
 
 
 def _sequence(sequence):
-    return sequence if hasattr(sequence, "truth_centroid_grid") else load_sequence(sequence)
+    """``sequence`` as it is when it is one (sequences.protocol.SequenceLike), else loaded."""
+    from dmdbench.sequences.protocol import SequenceLike
+
+    return sequence if isinstance(sequence, SequenceLike) else load_sequence(sequence)
 
 
 def _config(config, hardware):
@@ -325,4 +327,7 @@ def _config(config, hardware):
 
 
 def _config_name(config) -> str:
-    return getattr(config, "name", None) or str(config)
+    """A BenchConfig's name, or the preset name or path it was given as."""
+    from dmdbench.bench.config import BenchConfig
+
+    return (config.name if isinstance(config, BenchConfig) else None) or str(config)

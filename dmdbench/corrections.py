@@ -232,7 +232,7 @@ def corrections_table(run_config, requested_tau) -> dict:
         table["background_passes"] = "sequence" if passes is None else int(passes)
         if run_config.background_std is not None:  # σ_dark: sets the default min_m00
             table["background_std"] = list(run_config.background_std)
-    dark = getattr(run_config, "dark_level", None)
+    dark = run_config.dark_level
     if dark is not None:  # the bench config's dark level, what min_m00 "dark level" bounds
         table.update({f"dark_level_{k}": list(getattr(dark, k))
                       for k in ("mean", "std", "count", "rounding")})

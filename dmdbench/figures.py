@@ -121,6 +121,7 @@ def run_track(result) -> Track:
 
     valid = np.asarray(result.valid, dtype=bool)
     t_ms = window_mid_ns(result.schedule, len(result.schedule) // max(len(valid), 1)) / 1e6
+    # optional: a RunResult or Run has centroid_filtered, a caller's own result may give filtered
     filtered = getattr(result, "centroid_filtered", None)
     filtered = result.filtered if filtered is None else filtered
     f = result.filter or {}

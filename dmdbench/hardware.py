@@ -48,7 +48,7 @@ from dmdbench.bench.instruments.emulated import (
     EmulatedProjector,
 )
 from dmdbench.bench.instruments.world import EmulatedWorld, Faults
-from dmdbench.contracts.ports import HardwareError
+from dmdbench.contracts.ports import Detector, HardwareError, PatternDMD, Projector
 from dmdbench.contracts.protocol.client import DeviceTimeout, identity_kind, protocol_version
 from dmdbench.contracts.protocol.spec import KINDS, PROTOCOL_VERSION
 
@@ -68,12 +68,13 @@ __all__ = ["DeviceTimeout", "EmulatedWorld", "Faults", "Hardware", "HardwareErro
 
 @dataclass
 class Hardware:
-    """The three instruments, the URL each was opened from, and the EmulatedWorld behind the
-    emulated ones (None for serial instruments; set its ``faults`` to inject faults)."""
+    """The three instruments (each a subclass of its port in contracts.ports), the URL each
+    was opened from, and the EmulatedWorld behind the emulated ones (None for serial
+    instruments; set its ``faults`` to inject faults)."""
 
-    projector: object
-    pattern_dmd: object
-    detector: object
+    projector: Projector
+    pattern_dmd: PatternDMD
+    detector: Detector
     urls: dict = field(default_factory=dict)
     world: EmulatedWorld | None = None
 

@@ -177,7 +177,7 @@ class TrackingStreams:
 
     def __repr__(self) -> str:
         kind = type(self).__name__
-        where = f" {self.path}" if getattr(self, "path", None) else ""
+        where = f" {self.path}" if isinstance(self, Run) and self.path else ""
         return (f"<{kind}{where}: {self.strategy} at {self.pattern_time_us:g} µs "
                 f"({self.frame_rate_hz:.0f} Hz), {int(np.count_nonzero(self.valid))}/"
                 f"{len(self.valid)} valid, tracking RMSE {error_words(self.rmse_raw_px)} raw, "

@@ -143,8 +143,8 @@ def _resolve(address: str, host: str, port: int, timeout_s: float) -> list:
         raise TimeoutError(f"--scheduler {address}: the host {host} did not resolve within "
                            f"{timeout_s:g} s; check the name or give its IP address")
     if isinstance(found, BaseException):
-        raise OSError(f"--scheduler {address}: unknown host {host} "
-                      f"({getattr(found, 'strerror', None) or found}); check the address")
+        why = (found.strerror if isinstance(found, OSError) else None) or found
+        raise OSError(f"--scheduler {address}: unknown host {host} ({why}); check the address")
     return found
 
 

@@ -30,6 +30,7 @@ from dmdbench.sequences import measure, raster
 from dmdbench.sequences.frames import ChunkedFrames, RowRuns
 from dmdbench.sequences.scene import Scene, SceneError, SceneObject, load_scene
 from dmdbench.sequences.sequence import Sequence
+from dmdbench.sequences.shapes import ROW_SPAN_SHAPES
 
 _CHUNK_SAMPLES = 1 << 21
 _RUNS_KEPT_BYTES = 192 << 20
@@ -84,7 +85,7 @@ def _coverage(obj: SceneObject, rows0, cols0, x_px, y_px, theta, size_rc, ss,
     _, ys = geometry.mirror_to_moment(sub_rows, 0.0)
     dx = xs - x_px[:, None]
     dy = ys - y_px[:, None]
-    if hasattr(obj.shape, "row_span_px"):
+    if isinstance(obj.shape, ROW_SPAN_SHAPES):
         lo, hi = obj.shape.row_span_px(dy, theta[:, None])
         if step is None:
             step = (dx[0, -1] - dx[0, 0]) / (dx.shape[1] - 1)
@@ -374,7 +375,7 @@ class _Rendering:
         self.plans = [_plan_object(o, t_us, scene.supersample, self.binary)
                       for o in scene.objects]
         self.runs = (self.binary and len(self.plans) == 1
-                     and hasattr(self.plans[0].obj.shape, "row_span_px"))
+                     and isinstance(self.plans[0].obj.shape, ROW_SPAN_SHAPES))
         # the runs summed on the OpenCL device from the pose (sequences.raster), where it can
         self.raster = self.runs and raster.available(self.plans[0].obj, scene.supersample)
         self._kept: dict[tuple[int, int], _RowRuns] = {}

@@ -47,6 +47,7 @@ from dmdbench.contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CH
 from dmdbench.sequences import measure
 from dmdbench.sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from dmdbench.sequences.frames import ChunkedFrames
+from dmdbench.sequences.protocol import SequenceLike, SequenceTruth
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.sequence import TRUTH_OF, Sequence, frames_shape_error
 
@@ -75,17 +76,20 @@ class UnknownPresetError(ValueError):
     """A name that is neither a preset nor an existing file."""
 
 
-def write_sequence(path, seq: Sequence, *, force: bool = False, progress=None) -> Path:
+def write_sequence(path, seq: SequenceLike, *, force: bool = False, progress=None) -> Path:
     """Write ``seq`` to ``path`` atomically (contracts.files.atomic_path), its frames read
     once, chunk by chunk (the bbox, when ``seq`` has none, measured from the same pass).
 
+    The second moments and the whole object's truth are written when ``seq`` holds them
+    (sequences.protocol.SequenceTruth: a Sequence); other sequences have them measured.
     Refuses to replace an existing file unless ``force``. Returns the path written."""
-    whole_truth = getattr(seq, "whole_truth", None)  # a Sequence's; other views hold none
-    whole = getattr(seq, "truth_of", TRUTH_OF_FIELD) == TRUTH_OF_WHOLE and whole_truth is not None
+    detail = seq if isinstance(seq, SequenceTruth) else None
+    whole = (detail is not None and detail.truth_of == TRUTH_OF_WHOLE
+             and detail.whole_truth is not None)
     return _write(path, seq.frames, seq.packing, seq.frame_period_ns, scene=seq.scene,
                   force=force, progress=progress,
-                  stored=(seq.bbox, whole_truth if whole else seq.truth_centroid_grid,
-                          seq.truth_second_moments),
+                  stored=(seq.bbox, detail.whole_truth if whole else seq.truth_centroid_grid,
+                          None if detail is None else detail.truth_second_moments),
                   truth_of=TRUTH_OF_WHOLE if whole else TRUTH_OF_FIELD)
 
 
@@ -447,7 +451,8 @@ def read_sequence(path, progress=None) -> Sequence:
         whole, truth = truth, np.where(partial_light_frames(scan.bbox)[:, None], np.nan, truth)
     producer = _FileFrames(path, packing, scan)
     frames = ChunkedFrames(n, width, producer, chunk=scan.step,
-                           word_sums=producer.word_sums if scan.kept is not None else None)
+                           word_sums=producer.word_sums if scan.kept is not None else None,
+                           lit_words=scan.kept.__getitem__ if scan.kept is not None else None)
     return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
                     field_light=scan.light.astype(np.float64), truth_of=truth_of,
                     whole_truth=whole)

@@ -148,3 +148,6 @@ class Sprite:
 
 
 Shape = Disk | Rectangle | Ellipse | Sprite
+
+ROW_SPAN_SHAPES = (Disk, Rectangle, Ellipse)
+"""The shapes that give ``row_span_px`` (convex: each row of the shape is one interval)."""

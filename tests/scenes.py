@@ -15,16 +15,15 @@ def static_disk(frames: int, radius_px: float, position_px, frame_period_us: flo
 
 
 def count_g_builds(mp) -> list:
-    """Patch bench.emulator's G builders (the engine over frames, the row runs of a rendered
+    """Patch bench.g_methods' G builders (the engine over frames, the row runs of a rendered
     scene, and a rendered scene's sums on the OpenCL device, sequences.raster) on ``mp`` (a
     pytest MonkeyPatch) to record the patterns' shape (P, H, W) of each one built; returns
     that list."""
+    from dmdbench.bench import g_methods
     from dmdbench.sequences import raster
 
-    from dmdbench import bench
-
     built = []
-    engine, runs = bench.emulator.InnerProducts, bench.emulator.RunInnerProducts
+    engine, runs = g_methods.InnerProducts, g_methods.RunInnerProducts
     device = raster.WeightMaps
 
     # subclasses, not functions: the code under test also reads the classes' attributes
@@ -45,8 +44,8 @@ def count_g_builds(mp) -> list:
             built.append(tuple(patterns.values.shape))
             super().__init__(patterns, *args, **kwargs)
 
-    mp.setattr(bench.emulator, "InnerProducts", CountingEngine)
-    mp.setattr(bench.emulator, "RunInnerProducts", CountingRuns)
+    mp.setattr(g_methods, "InnerProducts", CountingEngine)
+    mp.setattr(g_methods, "RunInnerProducts", CountingRuns)
     mp.setattr(raster, "WeightMaps", CountingDevice)
     return built
 

@@ -224,15 +224,15 @@ def test_emulated_pty_and_tcp_runs_are_identical_to_the_bit(bench, patterns, sam
 
 
 def test_g_is_computed_once_for_two_pattern_periods(monkeypatch, patterns):
-    import dmdbench.bench.emulator as emulator
+    import dmdbench.bench.g_methods as g_methods
     calls = []
-    real = emulator.InnerProducts
+    real = g_methods.InnerProducts
 
     def counting(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(emulator, "InnerProducts", counting)
+    monkeypatch.setattr(g_methods, "InnerProducts", counting)
     sequence = moving_box(9)
     with open_hardware("emulated://?backend=numpy") as hardware:
         for period in (7_000, 5_000):

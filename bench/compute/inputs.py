@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
+from dmdbench.sequences.protocol import FramesLike
 
 PACKINGS = (*FRAME_PACKINGS, "float")  # the sequence packings, and float frames (optics)
 """Frame packings understood by the engines."""
@@ -102,7 +103,7 @@ def as_frames(frames):
     """
     if isinstance(frames, np.ndarray):
         return frames
-    if all(hasattr(frames, a) for a in ("shape", "dtype", "__getitem__")) and len(frames.shape):
+    if isinstance(frames, FramesLike) and len(frames.shape):
         return frames
     return np.asarray(frames)
 

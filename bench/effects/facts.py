@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts import geometry as geo
+from dmdbench.sequences.protocol import SequenceLike
 
 _COMPARE_FRAMES = 64
 ROW_SLACK = 16
@@ -78,11 +79,11 @@ def scene_says_static(scene_text: str | None) -> bool | None:
                and not o.get("spin_deg_per_ms", 0) for o in objects)
 
 
-def static_facts(sequence) -> tuple[bool, str]:
+def static_facts(sequence: SequenceLike) -> tuple[bool, str]:
     """(static, reason) from the frames (authoritative) and the scene's trajectories."""
     n = len(sequence)
     diff = _first_difference(sequence) if n > 1 else None
-    says = scene_says_static(getattr(sequence, "scene", None))
+    says = scene_says_static(sequence.scene)
     if diff is not None:
         k, what = diff
         return False, f"frames change: frame {k} differs from frame 0 ({what})"
@@ -114,9 +115,9 @@ def lit_row_groups(bbox: np.ndarray, height: int = geo.DMD_ROWS) -> tuple[RowGro
     return tuple(groups)
 
 
-def row_facts(sequence, frames: int) -> tuple[tuple[RowGroup, ...] | None, str]:
+def row_facts(sequence: SequenceLike, frames: int) -> tuple[tuple[RowGroup, ...] | None, str]:
     """(row groups or None, reason) for the first ``frames`` frames of the sequence."""
-    bbox = getattr(sequence, "bbox", None)
+    bbox = sequence.bbox
     if bbox is None:
         return None, "the sequence has no bbox of its lit mirrors: full frames"
     groups = lit_row_groups(np.asarray(bbox)[:frames])
@@ -130,7 +131,7 @@ def row_facts(sequence, frames: int) -> tuple[tuple[RowGroup, ...] | None, str]:
                     "average (exact: the other rows are dark)")
 
 
-def scene_facts(sequence) -> SceneFacts:
+def scene_facts(sequence: SequenceLike) -> SceneFacts:
     """Static? Which rows are lit? For the planner."""
     static, static_reason = static_facts(sequence)
     frames = 1 if static else len(sequence)

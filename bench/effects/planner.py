@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from dmdbench.bench.config import BenchConfig, ideal_config, load_config
 from dmdbench.bench.effects.facts import SceneFacts, scene_facts
+from dmdbench.sequences.protocol import SequenceLike
 
 STAGE_ORDER = (
     "optics_blur", "optics_mapping", "lit_rows", "inner_products", "contrast_leakage",
@@ -180,7 +181,7 @@ _RULES = {
 
 def _as_sequence(sequence_or_scene):
     """A Sequence from a Sequence, a Scene, a preset name or a path."""
-    if hasattr(sequence_or_scene, "frames") and hasattr(sequence_or_scene, "packing"):
+    if isinstance(sequence_or_scene, SequenceLike):
         return sequence_or_scene
     from dmdbench.sequences import Scene, load_sequence, render
 

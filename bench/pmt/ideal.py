@@ -102,7 +102,7 @@ class IdealPMT:
         """(n,) bool: the values a stage flags as clipped (``stage.saturated(values)``)."""
         mask = np.zeros(len(values), bool)
         for stage in self.stages:
-            flag = getattr(stage, "saturated", None)
+            flag = getattr(stage, "saturated", None)  # optional: a stage that clips (Digitizer)
             if callable(flag):
                 mask |= np.asarray(flag(values), bool)
         return mask

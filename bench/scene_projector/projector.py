@@ -72,7 +72,7 @@ class SceneProjector:
             return src
         if self._retimed is None or self._retimed[0] is not src or self._retimed[1] != period:
             view = SequenceView(src.frames, src.packing, period, src.truth_centroid_grid,
-                                getattr(src, "bbox", None), source=getattr(src, "source", ""))
+                                src.bbox, source=src.source)
             self._retimed = (src, period, view)
         return self._retimed[2]
 

@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "backend", None) != "numpy":
+    if getattr(args, "backend", None) != "numpy":  # optional: not every command has --backend
         return _main(args)
     from dmdbench.sequences import raster
 

@@ -88,7 +88,7 @@ def summary(sequence, results, config=None, seed: int = 0, setup: dict | None = 
     first rate (``prepare``), so that each run's ``wall_s`` is its own."""
     name = getattr(config, "name", config) or "ideal"
     runs = [{**r.summary(), "bench_config": name, "seed": int(seed),
-             "corrections": getattr(r, "corrections", None)} for r in results]
+             "corrections": r.corrections} for r in results]
     return {"sequence": str(getattr(sequence, "source", "")), "setup_s": setup or {},
             "rmse": "rmse_raw_px: tracking error (a) of /centroid; rmse_px: of "
                     "/centroid_filtered (the run's filter); {x, y, r} in moment-grid px",
@@ -156,7 +156,7 @@ def draw(sequence, results, out) -> list[Path]:
                                 title=f"{name}: radial error against time; x and y over the "
                                       "6 ms where it is largest"),
                       Path(out) / FIGURES[1])]
-    if any(getattr(r, "second_order", None) for r in results):
+    if any(r.second_order for r in results):
         paths.append(draw_orientation(sequence, results, Path(out) / ORIENTATION_FIGURE))
     return paths
 
@@ -169,8 +169,9 @@ def draw_orientation(sequence, results, path) -> Path:
 
     from dmdbench.controller.dsp import orientation_of
     from dmdbench.figures import orientation_figure, rate_colors, save_png
+    from dmdbench.sequences.protocol import SequenceTruth
 
-    second = getattr(sequence, "truth_second_moments", None)
+    second = sequence.truth_second_moments if isinstance(sequence, SequenceTruth) else None
     truth = None if second is None else orientation_of(second)
     t_ms = (np.arange(len(sequence)) + 0.5) * sequence.frame_period_ns / 1e6
     runs = []

@@ -56,7 +56,7 @@ _CHUNK_FRAMES = 128
 def lit_rows(sequence) -> tuple[int, int]:
     """[r0, r1) covering every frame's lit mirrors (frames are dark outside, so sums over
     this band equal the full sums)."""
-    bbox = getattr(sequence, "bbox", None)
+    bbox = sequence.bbox
     if bbox is None or len(bbox) == 0:
         return 0, int(sequence.frames.shape[1])
     bbox = np.asarray(bbox)

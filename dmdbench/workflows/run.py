@@ -225,7 +225,7 @@ def run_with_controller(sequence, plane_time_us: float, out: str | Path | None =
                              options.force, extra, _hooks(options.progress, options.on_block))
         attrs = _result_attrs(run_config, hw)
     finally:
-        if owned and hasattr(hw, "close"):
+        if owned and hasattr(hw, "close"):  # optional: a caller's own instruments may not close
             hw.close()
     streams = {k: np.concatenate(v) for k, v in collected.items()}
     second = ({k: streams[k] for k in SECOND_ORDER_STREAMS}
@@ -262,6 +262,7 @@ def _real_spec(hardware) -> bool:
 
 def _world_config(hw):
     """The BenchConfig behind emulated instruments (None for real ones)."""
+    # optional: only a Hardware has a world (None for real instruments); a caller's has none
     return getattr(getattr(hw, "world", None), "config", None)
 
 
@@ -389,7 +390,7 @@ def _run_attrs(config, hw) -> dict:
 
 
 def _urls(hw) -> dict:
-    urls = getattr(hw, "urls", None) or {}
+    urls = getattr(hw, "urls", None) or {}  # optional: a caller's instruments may name none
     if isinstance(urls, dict):
         return {k: str(v) for k, v in urls.items()}
     return dict(zip(("projector", "pattern_dmd", "detector"), map(str, urls), strict=False))
@@ -398,6 +399,8 @@ def _urls(hw) -> dict:
 def _compute_device(hw) -> str:
     """The compute device behind an emulated bench, as the direct path records it ("numpy", or
     "<platform> / <device>" for OpenCL); "n/a" for instruments on serial links."""
+    # optional, all three: only a Hardware has a world (None for real instruments), only an
+    # EmulatedWorld names its compute device, and only an emulated detector its backend
     world = getattr(hw, "world", None)
     runs = getattr(world, "compute_device", None)
     if callable(runs) and runs():

@@ -70,7 +70,7 @@ def run_selftest(hardware="emulated://", *, sequence=None, patterns=None,
                                     controller_options or {}))
         return checks
     finally:
-        if owned and hasattr(hw, "close"):
+        if owned and hasattr(hw, "close"):  # optional: a caller's own instruments may not close
             hw.close()
 
 

@@ -721,7 +721,7 @@ def check_connect_timeout(seconds) -> float:
 
 
 def close_client(client) -> None:
-    cluster = getattr(client, "_dmdbench_cluster", None)
+    cluster = getattr(client, "_dmdbench_cluster", None)  # optional: set on the clients we start
     client.close()
     if cluster is not None:
         cluster.close()

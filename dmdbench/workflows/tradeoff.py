@@ -336,6 +336,7 @@ def safe_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarra
 
 def _flux_of(hw) -> float | None:
     """The photon flux (pe per lit mirror per µs) of the point's bench config, if any."""
+    # optional: only a Hardware has a world (None for real instruments); a caller's has none
     cfg = getattr(getattr(hw, "world", None), "config", None)
     return None if cfg is None or cfg.is_ideal else cfg.light.flux_pe_per_mirror_us
 
