@@ -101,6 +101,7 @@ planes are checked (grey is exact; bit-plane sums and fourier's fringes are not 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -232,7 +233,8 @@ def edge_sum(light: np.ndarray, kernel=FLOYD_STEINBERG) -> float:
     Σ q_i·g_i, is at most half of it (the module docstring)."""
     f = np.asarray(light, dtype=np.float64)
     reach = max(max(abs(dr), abs(dc)) for dr, dc, _ in kernel)
-    padded = np.pad(f, 2 * reach)
+    padded = np.zeros((f.shape[0] + 4 * reach, f.shape[1] + 4 * reach))
+    padded[2 * reach:2 * reach + f.shape[0], 2 * reach:2 * reach + f.shape[1]] = f
     rows, cols = f.shape[0] + 2 * reach, f.shape[1] + 2 * reach  # every i with a g_i ≠ 0
     core = padded[reach:reach + rows, reach:reach + cols]
     g = np.zeros((rows, cols))
@@ -273,10 +275,7 @@ class PlacedErrors:
         self._columns: dict = {}
 
     def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = self.prefix.shape[1], self.prefix.shape[2] - 1
-        r0 = np.unique(np.linspace(0, rows - h, placements).round().astype(np.int64))
-        c0 = np.unique(np.linspace(0, cols - w, placements).round().astype(np.int64))
-        return r0, c0
+        return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
 
     def _columns_at(self, w: int, c0: np.ndarray, placements: int) -> np.ndarray | None:
         """(2, rows, w + 1, len(c0)) the row sums at columns c0 + j, kept while they fit in
@@ -321,6 +320,16 @@ class PlacedErrors:
             sums = spans @ level
             out[axis] = np.sqrt(np.mean(sums**2))
         return n * out / f.sum()
+
+
+@functools.lru_cache(maxsize=256)
+def _lattice(rows: int, cols: int, h: int, w: int, placements: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The placements' first rows and columns: up to ``placements`` each, spanning the field."""
+    r0 = np.unique(np.linspace(0, rows - h, placements).round().astype(np.int64))
+    c0 = np.unique(np.linspace(0, cols - w, placements).round().astype(np.int64))
+    r0.flags.writeable = c0.flags.writeable = False
+    return r0, c0
 
 
 def _level_runs(f: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

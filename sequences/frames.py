@@ -32,7 +32,8 @@ class ChunkedFrames:
     ndim = 3
 
     def __init__(self, count: int, width: int, produce, chunk: int = STREAM_CHUNK_FRAMES,
-                 *, prefetch: bool = True, row_runs=None, lit_sums=None, word_sums=None):
+                 *, prefetch: bool = True, row_runs=None, lit_sums=None, word_sums=None,
+                 lit_words=None):
         if count < 1 or chunk < 1:
             raise ValueError(f"ChunkedFrames: need count >= 1 and chunk >= 1, got {count}, {chunk}")
         self.shape = (int(count), DMD_ROWS, int(width))
@@ -45,6 +46,9 @@ class ChunkedFrames:
         # (P, 768, 1024) 0/1 planes -> (F, P) int64 sums, or None, when the producer holds
         # the frames as their lit words (a file decoded once: sequences.sequence_file)
         self.word_sums = word_sums
+        # i -> the lit words of chunk i (sequences.measure.LitWords), or None, when the
+        # producer holds them: crops are then cut from the words (measure.lit_field_crops)
+        self.lit_words = lit_words
         self._lock = threading.Lock()
         self._held: dict[int, np.ndarray] = {}
         self._ahead: dict[int, Future] = {}

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from dmdbench.contracts import geometry
 from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
+from dmdbench.sequences.frames import ChunkedFrames
 
 PACKINGS = tuple(FRAME_PACKINGS)  # the frame packings of contracts.limits, in their order
 _CHUNK_BYTES = 16 << 20
@@ -82,17 +83,69 @@ def field_light(frames: np.ndarray, packing: str, bbox: np.ndarray | None = None
 
 def lit_field_crops(frames: np.ndarray, packing: str, bbox: np.ndarray):
     """(k, crop, (r0, r1, c0, c1), total) of every frame lit inside the moment field: its lit
-    box clipped to the field, unpacked, and the sum of its levels (> 0)."""
-    rows, cols = geometry.FIELD
-    for k, (r0, r1, c0, c1) in enumerate(np.asarray(bbox, dtype=np.int64)):
-        r0, r1 = max(r0, rows.start), min(r1, rows.stop)
-        c0, c1 = max(c0, cols.start), min(c1, cols.stop)
-        if r0 >= r1 or c0 >= c1:
-            continue
-        crop = _crop(frames[k], packing, r0, r1, c0, c1)
+    box clipped to the field, unpacked, and the sum of its levels (> 0). Frames held as their
+    lit words (a file's ChunkedFrames: ``lit_words``) are cropped from the words, never drawn
+    whole."""
+    if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
+        bbox = np.asarray(bbox, dtype=np.int64)
+        for i in range(-(-len(frames) // frames.chunk)):
+            k0 = i * frames.chunk
+            for k, crop, box, total in word_crops(frames.lit_words(i), packing,
+                                                   bbox[k0:k0 + frames.chunk]):
+                yield k0 + k, crop, box, total
+        return
+    for k, box in _field_boxes(bbox):
+        crop = _crop(frames[k], packing, *box)
         total = crop.sum()
         if total > 0:
-            yield k, crop, (r0, r1, c0, c1), total
+            yield k, crop, box, total
+
+
+def _field_boxes(bbox: np.ndarray):
+    """(k, (r0, r1, c0, c1)) of every frame whose lit box meets the moment field, clipped."""
+    rows, cols = geometry.FIELD
+    box = np.asarray(bbox, dtype=np.int64).reshape(-1, 4)
+    clipped = np.stack([np.maximum(box[:, 0], rows.start), np.minimum(box[:, 1], rows.stop),
+                        np.maximum(box[:, 2], cols.start), np.minimum(box[:, 3], cols.stop)],
+                       axis=1)
+    meets = (clipped[:, 0] < clipped[:, 1]) & (clipped[:, 2] < clipped[:, 3])
+    for k in np.flatnonzero(meets).tolist():
+        yield k, tuple(clipped[k].tolist())
+
+
+def word_crops(lit: LitWords, packing: str, bbox: np.ndarray):
+    """lit_field_crops of the frames ``lit`` holds (``bbox`` theirs), from the words alone:
+    each crop the same int64 values as cropping the drawn frame."""
+    mirrors = _WORD_MIRRORS[packing]
+    per_row = geometry.DMD_COLS // mirrors
+    frame, cell = np.divmod(lit.position.astype(np.int64), geometry.DMD_ROWS * per_row)
+    row, column = np.divmod(cell, per_row)
+    box = np.asarray(bbox, dtype=np.int64)
+    rows, cols = geometry.FIELD
+    r0 = np.maximum(box[:, 0], rows.start)
+    c0 = np.maximum(box[:, 2], cols.start)
+    w0 = c0 // mirrors
+    # each word's place in its frame's crop grid; words outside the field's part of the box
+    # are dropped (a grid spans the box's words, rows r0..r1 and words w0..w1)
+    w1 = (np.minimum(box[:, 3], cols.stop) - 1) // mirrors + 1
+    r1 = np.minimum(box[:, 1], rows.stop)
+    inside = ((row >= r0[frame]) & (row < r1[frame]) & (column >= w0[frame])
+              & (column < w1[frame]))
+    frame, word = frame[inside], lit.word[inside]
+    local_row, local_col = row[inside] - r0[frame], column[inside] - w0[frame]
+    bounds = np.searchsorted(frame, np.arange(len(box) + 1))
+    binary = packing == "alp_binary_topdown"
+    for k, (fr0, fr1, fc0, fc1) in _field_boxes(box):
+        a, b = bounds[k], bounds[k + 1]
+        grid = np.zeros((fr1 - fr0, w1[k] - w0[k]), np.uint64)
+        grid[local_row[a:b], local_col[a:b]] = word[a:b]
+        raw = grid.view(np.uint8)  # each word's bytes in the frame's order
+        values = np.unpackbits(raw, axis=1) if binary else raw
+        offset = fc0 - w0[k] * mirrors
+        crop = values[:, offset:offset + fc1 - fc0].astype(np.int64)
+        total = crop.sum()
+        if total > 0:
+            yield k, crop, (fr0, fr1, fc0, fc1), total
 
 
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:

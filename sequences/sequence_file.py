@@ -451,7 +451,8 @@ def read_sequence(path, progress=None) -> Sequence:
         whole, truth = truth, np.where(partial_light_frames(scan.bbox)[:, None], np.nan, truth)
     producer = _FileFrames(path, packing, scan)
     frames = ChunkedFrames(n, width, producer, chunk=scan.step,
-                           word_sums=producer.word_sums if scan.kept is not None else None)
+                           word_sums=producer.word_sums if scan.kept is not None else None,
+                           lit_words=scan.kept.__getitem__ if scan.kept is not None else None)
     return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
                     field_light=scan.light.astype(np.float64), truth_of=truth_of,
                     whole_truth=whole)
