@@ -90,8 +90,9 @@ def test_calibration_planes_light_the_field_or_nothing_of_it():
             assert on[q].sum(dtype=np.int64) == top * geo.FIELD_ROWS ** 2
             assert off[q][OFF_MARK] == top  # one mirror, outside the field
             assert off[q].sum(dtype=np.int64) == top
-    # fig5, paper light, 4 pe/µs stray: 143 pe a slot, v = 1.2·(143 + 210), 1.2·210 pe²
-    assert calibration_slots_needed(0.0016, 143.0, 424.0, 252.0) == pytest.approx(25_800, rel=0.01)
+    # fig5, paper light, 4 pe/µs stray: ~205 pe a slot through DMD 2 (the disk and DMD 1's
+    # leakage), ~210 pe of background; v = 1.2·(205 + 210), 1.2·210 pe² (measured: ~12 000)
+    assert calibration_slots_needed(0.0016, 205.0, 498.0, 252.0) == pytest.approx(13_940, rel=0.01)
 
 
 def _config(stray, off_gain=1.0e6, off_efficiency=1.0):

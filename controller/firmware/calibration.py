@@ -34,11 +34,22 @@ with s² from the spread of batch means of consecutive slots (a detector's bandw
 slot's noise into the next ones). With g ≈ 1, lit readings (A_on, B_off) of variance v_lit and
 background readings (A_off, B_on) of variance v_dark, (σ_g/g)² ≈ 2·(v_lit + v_dark)/(n·F²)
 (``calibration_slots_needed``). In photoelectrons, v_lit ≈ F_PMT·(F + b), v_dark ≈ F_PMT·b
-(shot and gain noise, excess noise factor F_PMT): fig5 under the paper's light with 4 pe/µs of
-stray light at each PMT (about 140 pe of light and 180 pe of stray light a 45 µs slot) gives
-σ_g/g ≈ 0.6 % for runs as long as the sequence (1608 slots: 0.4 px of bias a run), and 0.16 %
-needs about 26 000 slots a run. The estimate is unbiased (to (σ/F)², 2e-5 there), so a mean
-over runs, seeds or repeats converges to the truth; one run's offset is its σ_g.
+(shot and gain noise, excess noise factor F_PMT).
+
+Measured, fig5 under the paper's light with 4 pe/µs of stray light at each PMT
+(docs/dual/paper-dual-stray.toml, 45 µs; docs/dual/bias.py): F ≈ 750 codes a slot (the disk's
+~140 pe and DMD 1's leakage through the field, ~60 pe) over ~660 codes of background; runs as
+long as the sequence (1608 slots each) give σ_g/g = 0.44 % (reported; the spread over 1000
+seeds 0.44 %), 0.28 px a run mid-field; 0.16 % would take about 12 000 slots a run. The
+estimate is unbiased (to (σ/F)², ~1e-5 there): the calibrated g's mean over those seeds is
+1.00002 ± 0.00014 (the truth 1), so a mean over runs, seeds or repeats converges to the truth;
+one run's offset is of its σ_g.
+
+What it leaves: DMD 2's leakage into its on path, ε·(1 − w) of the light (ε = 1/contrast),
+pulls the centroid to x + ε·(N − x) (bench.effects.contrast), +0.064 px mid-field at a
+contrast of 2000. Correcting it needs ε, and runs as long as these (with a third, DMD 1 dark,
+for the on detector's own background) would measure it only to ~±0.002 (εF is ~0.4 codes a
+slot under ~50 codes of noise); it is left.
 
 Nothing here knows what is behind the instruments: the calibration runs are ordinary runs with
 other planes, so the same code calibrates the emulated bench and the real one.
