@@ -6,6 +6,8 @@ pattern p> once per (sequence, patterns) and reuses it for every pattern clock:
     I[n] = flux · Σ_k W[n, k] · G[k, p(n)]            (bench.pmt.ideal)
 
 with W the exact ns overlaps of pattern slot n with projector frame k (contracts.timeline).
+How G is computed is a named method (bench.g_methods; ``method="auto"``: the fastest exact one
+that can), and G is kept on the sequence object.
 
 With a ``config`` (bench.config.BenchConfig), the bench runs exactly the effect stages that
 bench.effects.plan(sequence, config) lists (optics, contrast leakage, clock drift and jitter,
