@@ -231,17 +231,23 @@ def edge_sum(light: np.ndarray, kernel=FLOYD_STEINBERG) -> float:
     """Σ_i |g_i|, g_i = Σ_j c_ij·(f_j − f_i), of ``light`` (2-D, everything beyond it dark)
     under an error-diffusion ``kernel``: with |q_i| <= ½ the dithering error of <f, pattern>,
     Σ q_i·g_i, is at most half of it (the module docstring)."""
+    return float(edge_sums(np.asarray(light, dtype=np.float64)[None], kernel)[0])
+
+
+def edge_sums(light: np.ndarray, kernel=FLOYD_STEINBERG) -> np.ndarray:
+    """(n,) ``edge_sum`` of each of the n crops of ``light`` (n, h, w)."""
     f = np.asarray(light, dtype=np.float64)
+    n, h, w = f.shape
     reach = max(max(abs(dr), abs(dc)) for dr, dc, _ in kernel)
-    padded = np.zeros((f.shape[0] + 4 * reach, f.shape[1] + 4 * reach))
-    padded[2 * reach:2 * reach + f.shape[0], 2 * reach:2 * reach + f.shape[1]] = f
-    rows, cols = f.shape[0] + 2 * reach, f.shape[1] + 2 * reach  # every i with a g_i ≠ 0
-    core = padded[reach:reach + rows, reach:reach + cols]
-    g = np.zeros((rows, cols))
+    padded = np.zeros((n, h + 4 * reach, w + 4 * reach))
+    padded[:, 2 * reach:2 * reach + h, 2 * reach:2 * reach + w] = f
+    rows, cols = h + 2 * reach, w + 2 * reach  # every i with a g_i ≠ 0
+    core = padded[:, reach:reach + rows, reach:reach + cols]
+    g = np.zeros((n, rows, cols))
     for dr, dc, weight in kernel:
-        g += weight * (padded[reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
+        g += weight * (padded[:, reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
                        - core)
-    return float(np.abs(g).sum())
+    return np.abs(g).reshape(n, -1).sum(axis=1)
 
 
 def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np.ndarray:
@@ -322,6 +328,28 @@ class PlacedErrors:
         return n * out / f.sum()
 
 
+    def coarse(self, crops: np.ndarray, placements: int = SCREEN_PLACEMENTS,
+               n: int = GRID_N) -> np.ndarray:
+        """(m, 2) ``px`` of each of the m crops (m, h, w) of one shape at once, on up to
+        placements² placements: <f_t, e> = Σ_j P_j·(f_(j−1) − f_j) along each row (P the row
+        sums, f beyond the crop 0) as one product of the crops' coefficients and the
+        lattice's row sums (the same estimate as px's, not its bits)."""
+        f = np.asarray(crops, dtype=np.float64)
+        m, h, w = f.shape
+        r0, c0 = self._lattice(h, w, placements)
+        coefficients = np.zeros((m, h, w + 1))
+        coefficients[:, :, 1:] += f
+        coefficients[:, :, :w] -= f
+        rows = r0[:, None, None, None] + np.arange(h)[None, :, None, None]
+        cols = c0[None, None, None, :] + np.arange(w + 1)[None, None, :, None]
+        out = np.empty((m, 2))
+        for axis in (0, 1):
+            window = self.prefix[axis][rows, cols]  # (A, h, w + 1, B)
+            window = window.transpose(1, 2, 0, 3).reshape(h * (w + 1), -1)
+            sums = coefficients.reshape(m, -1) @ window
+            out[:, axis] = np.sqrt(np.mean(sums**2, axis=1))
+        return n * out / f.reshape(m, -1).sum(axis=1)[:, None]
+
 @functools.lru_cache(maxsize=256)
 def _lattice(rows: int, cols: int, h: int, w: int, placements: int
              ) -> tuple[np.ndarray, np.ndarray]:
@@ -362,23 +390,50 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
     same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
     from dmdbench.sequences.measure import lit_field_crops
 
-    placed = PlacedErrors(error_prefix(errors))
+    index = np.full(len(bbox), -1, np.int64)
+    shapes: dict = {}  # a lit box's values -> its place in crops
+    crops: list[np.ndarray] = []
+    for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
+        small = crop.astype(np.uint8)  # 0/1 or grey levels: exact, and a small key
+        index[k] = shapes.setdefault((crop.shape, small.tobytes()), len(crops))
+        if index[k] == len(crops):
+            crops.append(small)
+    values = _crop_resolutions(crops, PlacedErrors(error_prefix(errors)))
     out = np.zeros((len(bbox), 2))
-    seen: dict = {}
-    for k, crop, _box, total in lit_field_crops(frames, packing, bbox):
-        key = (crop.shape, crop.tobytes())
-        if key not in seen:
-            seen[key] = _frame_resolution(crop, float(total), placed)
-        out[k] = seen[key]
+    lit = index >= 0
+    out[lit] = values[index[lit]]
     return out
 
 
-def _frame_resolution(crop: np.ndarray, total: float, placed: PlacedErrors) -> np.ndarray:
-    """(2,) one lit box's dithering error (``dither_resolution``'s three steps)."""
-    if GRID_N * 0.5 * edge_sum(crop) / total <= RESOLUTION_PX:
-        return np.zeros(2)
-    coarse = placed.px(crop, SCREEN_PLACEMENTS)
-    return coarse if np.all(coarse <= SCREEN_PX) else placed.px(crop)
+BATCH_CROPS = 256
+"""Crops of one shape measured together (``_crop_resolutions``)."""
+
+
+def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors) -> np.ndarray:
+    """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps,
+    the first two for the crops of one shape at once."""
+    out = np.zeros((len(crops), 2))
+    by_shape: dict = {}
+    for i, crop in enumerate(crops):
+        by_shape.setdefault(crop.shape, []).append(i)
+    for ids in by_shape.values():
+        for start in range(0, len(ids), BATCH_CROPS):
+            batch = np.asarray(ids[start:start + BATCH_CROPS])
+            f = np.stack([crops[i] for i in batch]).astype(np.float64)
+            total = f.reshape(len(f), -1).sum(axis=1)
+            measured = batch[GRID_N * 0.5 * edge_sums(f) / total > RESOLUTION_PX]
+            if not len(measured):
+                continue
+            h, w = crops[measured[0]].shape
+            if len(measured) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay off
+                coarse = placed.coarse(np.stack([crops[i] for i in measured]))
+            else:
+                coarse = np.array([placed.px(crops[i], SCREEN_PLACEMENTS) for i in measured])
+            out[measured] = coarse
+            for i, estimate in zip(measured, coarse, strict=True):
+                if not np.all(estimate <= SCREEN_PX):
+                    out[i] = placed.px(crops[i])
+    return out
 
 
 FALSE_VALID_PER_RUN = 0.01

@@ -110,3 +110,35 @@ def test_a_screened_frame_carries_its_coarse_estimate(prefix):
     want0 = placed.px(crop0, SCREEN_PLACEMENTS)
     assert np.all(want0 <= SCREEN_PX) and np.array_equal(got[0], want0)
     assert np.array_equal(got[1], placed.px(np.ones((1, 1)))) and np.all(got[1] > 50)
+
+
+def test_the_batched_coarse_estimate_is_px_on_each_crop(prefix):
+    """PlacedErrors.coarse (one product for crops of one shape) against px crop by crop."""
+    rng = np.random.default_rng(4)
+    placed = PlacedErrors(prefix)
+    for h, w in [(1, 1), (3, 40), (31, 30), (60, 61)]:
+        crops = (rng.random((9, h, w)) < 0.6) * rng.integers(1, 256, (9, h, w))
+        crops[:, 0, 0] = 7  # lit, as every lit box is
+        crops[0] = 1  # a full box: one run a row
+        got = placed.coarse(crops.astype(float))
+        want = np.array([placed.px(c, SCREEN_PLACEMENTS) for c in crops])
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+
+
+def test_many_frames_of_one_shape_take_the_batched_path(prefix, monkeypatch):
+    """A sequence of many same-shape frames (a large disk moving by whole mirrors and at
+    sub-mirror phases) gives the crop-by-crop values whichever path measures them."""
+    frames = np.zeros((40, 768, 1024), np.uint8)
+    rng = np.random.default_rng(9)
+    for k, f in enumerate(frames):
+        crop = disk(29.5, *rng.random(2))
+        f[250 + k:250 + k + crop.shape[0], 350 + 2 * k:350 + 2 * k + crop.shape[1]] = crop * 255
+    from dmdbench.sequences import measure
+
+    bbox = measure.lit_bbox(frames, "uint8")
+    errors = centroid_dither_errors("dithered")
+    batched = plausibility.dither_resolution(frames, "uint8", bbox, errors)
+    monkeypatch.setattr(plausibility, "BATCH_CROPS", 1)  # one crop a batch: crop by crop
+    single = plausibility.dither_resolution(frames, "uint8", bbox, errors)
+    np.testing.assert_allclose(batched, single, rtol=1e-10)
+    assert np.all(batched > 0) and np.all(batched <= SCREEN_PX)
