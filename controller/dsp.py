@@ -161,6 +161,135 @@ definite: a one-mirror object (λ = 0) or noise can give λ2 <= 0."""
 DITHER_SIGMAS = 4.0
 """The orientation needs λ1 − λ2 above this many σ of the dithering (``second_moments``)."""
 
+ORIENTED, NO_AXES, ROUND, WITHIN_DITHERING, WITHIN_MOTION = range(5)
+ORIENTATION_REASONS = {ORIENTED: "oriented", NO_AXES: "no axes", ROUND: "round",
+                       WITHIN_DITHERING: "within dithering", WITHIN_MOTION: "within motion"}
+"""Why a pass has no orientation (``SecondMoments.orientation_reason``): no axes (the pass
+invalid, or its moment matrix not positive definite), round ((λ1 − λ2)/(λ1 + λ2) <=
+ANISOTROPY_MIN), within dithering (λ1 − λ2 <= DITHER_SIGMAS·σ) or within motion (λ1 − λ2 <=
+DITHER_SIGMAS·σ + 2·B, B the anisotropy the object's motion within the pass can put in:
+``motion_anisotropy``)."""
+
+
+@dataclass(frozen=True)
+class PassTimes:
+    """When a second-order pass's slots see the object, in slots from the pass's middle:
+    S2's and S3's slots (``x``, ``y``) and the half-separations of the symmetric pairs that
+    measure a20, a02 and the cross pattern (``t20``, ``t02``, ``t11``; RMS over the pair)."""
+
+    x: float
+    y: float
+    t20: float
+    t02: float
+    t11: float
+
+
+def pass_times(combine: np.ndarray) -> PassTimes:
+    """The PassTimes of a (6, S) second-order ``combine`` (rows m00, m10, m01, a20, a02, a11;
+    contracts.patterns.strategies ``moments2``): a slot's time is its index less (S − 1)/2;
+    a row's time is the weighted mean of its slots' times (m10, m01) or the RMS of them (the
+    pairs; for a11, over its own positive weights, the cross pattern's pair)."""
+    c = np.asarray(combine, dtype=np.float64)
+    t = np.arange(c.shape[1]) - (c.shape[1] - 1) / 2
+
+    def mean(row):
+        return float(row @ t / row.sum())
+
+    def rms(row):
+        row = np.clip(row, 0.0, None)
+        return float(np.sqrt(row @ t**2 / row.sum()))
+
+    return PassTimes(mean(c[1]), mean(c[2]), rms(c[3]), rms(c[4]), rms(c[5]))
+
+
+def motion_anisotropy(xy: np.ndarray, speed: np.ndarray, accel: np.ndarray, centre: float,
+                      times: PassTimes) -> np.ndarray:
+    """(m,) B: the most the object's motion within a pass can add to the anisotropy
+    sqrt(((μ20 − μ02)/2)² + μ11²) (px²), for a rigid body whose centroid moves by
+    d(t) = v·t + a·t²/2 at slot time t (``speed`` (m, 2) |v| px per slot, ``accel`` (m, 2)
+    |a| px per slot²), measured at X = x − c, Y = y − c from ``centre`` (``xy``, (m, 2)).
+
+    A pair at ±T reads the moment about c at var + mean over ±T of (X + d)²
+    = var + X² + X·a·T² + Q(T), Q(T) = v²·T² + a²·T⁴/4 (the odd terms cancel), but the
+    centring takes the centroid from S2's slot (d_x = d(t_x)) and S3's (d_y), so
+
+        δ20 = X·(a_x·t20² − 2·d_x) + Q_x(t20) − d_x²        (δ02 likewise in y)
+        δ11 = ½·(S·a_s·t11² − X·a_x·t20² − Y·a_y·t02²) − X·d_y − Y·d_x − d_x·d_y
+              + ½·(Q_s(t11) − Q_x(t20) − Q_y(t02))
+
+    (S = X + Y, a_s = a_x + a_y, v_s = v_x + v_y: the cross pattern reads the sum
+    coordinate; a11 = 2·E[((dx + dy)/2)²] − (E[dx²] + E[dy²])/2). The signs of v and a are
+    not known, so every term is taken at its largest (|S·a_s| ≤ (|X| + |Y|)·(|a_x| + |a_y|),
+    |Q − d²| ≤ max(Q, d²), ...): B = sqrt(((|δ20| + |δ02|)/2)² + |δ11|²), an upper bound."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    v = np.abs(np.asarray(speed, dtype=np.float64).reshape(-1, 2))
+    a = np.abs(np.asarray(accel, dtype=np.float64).reshape(-1, 2))
+    big_x, big_y = np.abs(xy[:, 0] - centre), np.abs(xy[:, 1] - centre)
+    vx, vy, ax, ay = v[:, 0], v[:, 1], a[:, 0], a[:, 1]
+    dx = vx * abs(times.x) + ax * times.x**2 / 2
+    dy = vy * abs(times.y) + ay * times.y**2 / 2
+
+    def q(speed_, accel_, t):
+        return speed_**2 * t**2 + accel_**2 * t**4 / 4
+
+    qx, qy = q(vx, ax, times.t20), q(vy, ay, times.t02)
+    d20 = big_x * (ax * times.t20**2 + 2 * dx) + np.maximum(qx, dx**2)  # |Q − d²| ≤ max
+    d02 = big_y * (ay * times.t02**2 + 2 * dy) + np.maximum(qy, dy**2)
+    d11 = ((big_x + big_y) * (ax + ay) * times.t11**2 + big_x * ax * times.t20**2
+           + big_y * ay * times.t02**2) / 2 + big_x * dy + big_y * dx + dx * dy \
+        + np.maximum(q(vx + vy, ax + ay, times.t11), qx + qy) / 2
+    return np.hypot((d20 + d02) / 2, d11)
+
+
+def light_anisotropy(about_c: np.ndarray, xy: np.ndarray, change: np.ndarray,
+                     centre: float) -> np.ndarray:
+    """(m,) the most a change of the object's light between the pass's slots can add to the
+    anisotropy (px²). ``change`` (m, 5): |ℓ/ℓ1 − 1| for S2's slot, S3's, and the a20, a02 and
+    cross pairs' mean (ℓ the field's light a slot saw, ℓ1 S1's: what DMD 1 showed, known to
+    the controller); ``about_c`` (m, 3) the normalised moments about (c, c) (E20 = E[(x −
+    c)²], E02, E11), ``xy`` the centroid.
+
+    Each slot reads its own frame's light: x = N·I2/I1 is off by ε_x·x (S2 weighs the whole
+    coordinate x, not x − c), a pair by ε_20·E20, the cross pattern's reading
+    2·E_w − (E20 + E02)/2 (E_w = E[((dx + dy)/2)²]) by 2·ε_w·E_w − (ε_20·E20 + ε_02·E02)/2,
+    so with X = x − c, Y = y − c
+
+        |δ20| <= ε_20·E20 + 2·|X|·ε_x·x + (ε_x·x)²       (δ02 likewise in y)
+        |δ11| <= 2·ε_w·|E_w| + (ε_20·E20 + ε_02·E02)/2 + |X|·ε_y·y + |Y|·ε_x·x + ε_x·ε_y·x·y
+
+    and the bound is sqrt(((|δ20| + |δ02|)/2)² + |δ11|²), as ``motion_anisotropy``'s."""
+    about = np.asarray(about_c, dtype=np.float64).reshape(-1, 3)
+    xy = np.abs(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+    eps = np.abs(np.asarray(change, dtype=np.float64).reshape(-1, 5))
+    e20, e02 = np.abs(about[:, 0]), np.abs(about[:, 1])
+    ew = np.abs(about[:, 0] + about[:, 1] + 2 * about[:, 2]) / 4
+    big_x, big_y = np.abs(xy[:, 0] - centre), np.abs(xy[:, 1] - centre)
+    ex, ey = eps[:, 0] * xy[:, 0], eps[:, 1] * xy[:, 1]
+    d20 = eps[:, 2] * e20 + 2 * big_x * ex + ex**2
+    d02 = eps[:, 3] * e02 + 2 * big_y * ey + ey**2
+    d11 = (2 * eps[:, 4] * ew + (eps[:, 2] * e20 + eps[:, 3] * e02) / 2 + big_x * ey
+           + big_y * ex + ex * ey)
+    return np.hypot((d20 + d02) / 2, d11)
+
+
+def pair_speeds(slots: np.ndarray, combine: np.ndarray, scale: np.ndarray, cents: Centroids,
+                centre: float) -> np.ndarray:
+    """(m, 2) |v_x|, |v_y| (px per slot) that the pass's own pairs show: the a20 pair at ±t20
+    reads var_x + (X + v_x·t)², so half its difference, over m00, is 2·X·v_x·t20 (a02's
+    likewise), hence |v_x| = |half difference| / (2·t20·max(|X|, 1 px)). ``slots`` (m, S)
+    are the pass's slot readings less the background; the dithering's difference between the
+    two planes of a pair reads as speed too (the bound only grows). 0 where m00 <= 0."""
+    c = np.asarray(combine, dtype=np.float64)
+    t = np.arange(c.shape[1]) - (c.shape[1] - 1) / 2
+    times = pass_times(c)
+    values = np.asarray(slots, dtype=np.float64).reshape(-1, c.shape[1])
+    half = values @ (c[3:5] * np.sign(t)).T * np.asarray(scale, dtype=np.float64)[3:5]
+    m00 = np.where(cents.m00 > 0, cents.m00, np.inf)
+    arm = np.maximum(np.abs(np.asarray(cents.xy, dtype=np.float64) - centre), 1.0)
+    with np.errstate(invalid="ignore"):
+        speed = np.abs(half) / m00[:, None] / (2 * np.array([times.t20, times.t02]) * arm)
+    return np.where(np.isfinite(speed), speed, 0.0)
+
 
 @dataclass(frozen=True)
 class SecondMoments:
@@ -171,6 +300,7 @@ class SecondMoments:
     covariance: np.ndarray  # (m, 3) var_x, var_y, cov_xy (px²); NaN where not valid
     axes_valid: np.ndarray  # (m,) bool: the matrix is positive definite (and the pass valid)
     orientation_valid: np.ndarray  # (m,) bool: axes_valid and not round
+    orientation_reason: np.ndarray | None = None  # (m,) uint8 ORIENTATION_REASONS code
 
 
 def central_from_origin(mean_xy: np.ndarray, about_c: np.ndarray, centre: float
@@ -183,7 +313,8 @@ def central_from_origin(mean_xy: np.ndarray, about_c: np.ndarray, centre: float
 
 
 def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
-                   valid: np.ndarray | None = None, dither_px2: float = 0.0) -> SecondMoments:
+                   valid: np.ndarray | None = None, dither_px2: float = 0.0,
+                   motion_px2: np.ndarray | None = None) -> SecondMoments:
     """Orientation and semi-axes from (m, 6) moments (m00, m10, m01, a20, a02, a11), the a's
     about (centre, centre) in px², and the passes' centroids.
 
@@ -199,6 +330,11 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     mirrors of the equivalent ellipse (9π·4·sqrt(λ1·λ2)). The axes then need λ2 > σ and the
     orientation λ1 − λ2 > DITHER_SIGMAS·σ, so a small round object whose dithering makes it
     look elongated gets NaN, not an angle.
+
+    ``motion_px2`` (m,) (None: 0) is B, the anisotropy the object's motion within the pass can
+    put in (``motion_anisotropy``): the orientation then needs λ1 − λ2 > DITHER_SIGMAS·σ + 2·B
+    (λ1 − λ2 is twice the anisotropy), so a fast round object whose slots saw different
+    frames gets NaN. ``orientation_reason`` says which rule failed (ORIENTATION_REASONS).
     """
     m = np.asarray(moments, dtype=np.float64).reshape(-1, 6)
     ok = cents.valid.copy() if valid is None else np.asarray(valid, bool).copy()
@@ -214,9 +350,13 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     sigma = float(dither_px2) / np.where(mirrors > 0, mirrors, np.inf) if dither_px2 else 0.0
     sigma = np.where((mirrors > 0) | (not dither_px2), sigma, np.inf)
     axes_ok = ok & (lam2 > MIN_VARIANCE_PX2) & (lam2 > sigma)
-    round_ = (2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)) \
-        | (2 * root <= DITHER_SIGMAS * sigma)
-    orient_ok = axes_ok & ~round_
+    motion = 0.0 if motion_px2 is None else np.asarray(motion_px2, dtype=np.float64)
+    shape_round = 2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)
+    dithered = 2 * root <= DITHER_SIGMAS * sigma
+    moved = ~(2 * root > DITHER_SIGMAS * sigma + 2 * motion)  # NaN bound: not oriented
+    orient_ok = axes_ok & ~shape_round & ~dithered & ~moved
+    why = np.select([~axes_ok, shape_round, dithered, moved],
+                    [NO_AXES, ROUND, WITHIN_DITHERING, WITHIN_MOTION], ORIENTED)
     theta = np.degrees(0.5 * np.arctan2(2 * cov[:, 2], cov[:, 0] - cov[:, 1]))
     theta = np.where(theta <= -90.0, theta + 180.0, theta)
     axes = 2 * np.sqrt(np.stack([np.where(axes_ok, lam1, 0.0), np.where(axes_ok, lam2, 0.0)],
@@ -226,7 +366,8 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
         orientation_deg=np.where(orient_ok, theta, nan),
         axes_px=np.where(axes_ok[:, None], axes, nan),
         covariance=np.where(axes_ok[:, None], cov, nan),
-        axes_valid=axes_ok, orientation_valid=orient_ok)
+        axes_valid=axes_ok, orientation_valid=orient_ok,
+        orientation_reason=why.astype(np.uint8))
 
 
 def orientation_of(covariance: np.ndarray) -> np.ndarray:

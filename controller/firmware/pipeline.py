@@ -32,7 +32,11 @@ from dmdbench.controller.dsp import (
     central_from_origin,
     dual_centroids,
     fourier_centroids,
+    light_anisotropy,
+    motion_anisotropy,
     orientation_of,
+    pair_speeds,
+    pass_times,
     second_moments,
     triple_centroids,
 )
@@ -62,6 +66,7 @@ class BlockOutput:
     orientation_deg: np.ndarray | None = None  # (k,) moments2 only: NaN where undefined
     axes_px: np.ndarray | None = None  # (k, 2) major, minor semi-axes; NaN where undefined
     orientation_valid: np.ndarray | None = None  # (k,)
+    orientation_reason: np.ndarray | None = None  # (k,) controller.dsp.ORIENTATION_REASONS
     truth_orientation_deg: np.ndarray | None = None  # (k,) NaN where the sequence has none
     reason: np.ndarray | None = None  # (k,) uint8 controller.plausibility code, 0 where valid
     centroid_time_ns: np.ndarray | None = None  # (k,) int64 mid time of each pass's window:
@@ -158,6 +163,9 @@ class BlockDSP:
         self.min_m00, self.background = float(how.min_m00), how.background
         self.median = StreamingMedian(how.median)
         self.dual_gain = DualGain()  # dual: the off detector's gain, measured as the run goes
+        self.times = (pass_times(self.combine) if self.centre is not None
+                      and self.combine is not None and self.combine.shape[0] == 6 else None)
+        self.last_passes = None  # moments2: the last two valid passes' (x, y, mid ns)
         self.calibrated_gain = how.dual_gain  # dual: g as calibrated before the run, or None
 
     def process(self, triples: Triples) -> BlockOutput:
@@ -201,12 +209,78 @@ class BlockDSP:
         if self.centre is not None and len(self.scale) == 6:
             moments = (np.asarray(readings, dtype=np.float64).reshape(-1, 6)
                        - (0.0 if background is None else np.asarray(background))) * self.scale
-            sm = second_moments(moments, cents, self.centre, valid, self.dither_px2)
+            bound = None
+            if self.times is not None:
+                slots = np.asarray(triples.corrected, dtype=np.float64)
+                if self.background is not None:
+                    slots = slots - np.asarray(self.background, dtype=np.float64)
+                speed, accel = self._motion(cents.xy, valid, triples)
+                speed = np.maximum(speed, pair_speeds(slots, self.combine, self.scale, cents,
+                                                      self.centre))
+                bound = motion_anisotropy(cents.xy, speed, accel, self.centre, self.times)
+                if self.light is not None:
+                    about = moments[:, 3:6] / np.where(cents.m00 > 0, cents.m00, 1.0)[:, None]
+                    bound = bound + light_anisotropy(about, cents.xy,
+                                                     self._light_change(triples), self.centre)
+            sm = second_moments(moments, cents, self.centre, valid, self.dither_px2, bound)
             out.orientation_deg, out.axes_px = sm.orientation_deg, sm.axes_px
             out.orientation_valid = sm.orientation_valid
+            out.orientation_reason = sm.orientation_reason
             out.truth_orientation_deg = self.truth.window_orientation(
                 triples.start_ns[:, 0], triples.end_ns[:, -1], self.centre)
         return out
+
+    def _motion(self, xy: np.ndarray, valid: np.ndarray, triples: Triples):
+        """(k, 2) |v| px per slot and (k, 2) |a| px per slot² of each valid pass from its
+        neighbours' centroids (0 for the others): the largest of the mean speeds from the
+        previous valid pass (this block's or the last blocks') and to the next valid pass of
+        this block, and the largest of the second differences centred on the pass, ending on it
+        and starting on it, each in the pass's own slot pitch. A pass without the neighbours
+        a difference needs gets 0 from it."""
+        k = len(valid)
+        speed, accel = np.zeros((k, 2)), np.zeros((k, 2))
+        mid = (triples.start_ns[:, 0] + triples.end_ns[:, -1]) / 2.0
+        pitch = (triples.end_ns[:, -1] - triples.start_ns[:, 0]) / triples.start_ns.shape[1]
+        idx = np.flatnonzero(valid)
+        if len(idx) == 0:
+            return speed, accel
+        pts = np.column_stack([xy[idx], mid[idx]])
+        if self.last_passes is not None:
+            pts = np.vstack([self.last_passes, pts])
+        self.last_passes = pts[-2:].copy()
+        lead = len(pts) - len(idx)  # the last blocks' passes that lead (0, 1 or 2)
+        n = len(pts)
+        pad = np.zeros((2, 2))
+        rate = np.diff(pts[:, :2], axis=0) / np.diff(pts[:, 2])[:, None]  # (n − 1, 2) px/ns
+        rate_p = np.vstack([pad[:1], rate, pad[:1]])  # rate_p[j]: into point j; [j + 1]: out
+        mids = (pts[2:, 2] - pts[:-2, 2]) / 2
+        second = np.diff(rate, axis=0) / mids[:, None] if n > 2 else np.zeros((0, 2))
+        second_p = np.vstack([pad, second, pad])  # second_p[j + 1]: centred on point j
+        at = np.arange(lead, n)
+        speed[idx] = np.maximum(np.abs(rate_p[at]), np.abs(rate_p[at + 1])) * pitch[idx, None]
+        acc = np.maximum.reduce([np.abs(second_p[at]), np.abs(second_p[at + 1]),
+                                 np.abs(second_p[at + 2])])
+        accel[idx] = acc * (pitch[idx] ** 2)[:, None]
+        return speed, accel
+
+    def _light_change(self, triples: Triples) -> np.ndarray:
+        """(k, 5) |ℓ/ℓ1 − 1| of S2's slot, S3's, and the a20, a02 and cross pairs' mean (the
+        combine rows' slots: m10, m01, a20, a02, and a11's positive weights), ℓ the field's
+        light a slot saw (DMD 1's frames, the slots' exact ns overlaps), ℓ1 S1's slot's; 0
+        where S1 saw none (controller.dsp.light_anisotropy)."""
+        s, e = np.asarray(triples.start_ns), np.asarray(triples.end_ns)
+        if s.size == 0:
+            return np.zeros((len(s), 5))
+        frames = self.light.per_frame
+        w = overlap_weights(s.ravel(), e.ravel(), Clock(self.light.frame_period_ns),
+                            len(frames))
+        mean = (w @ frames / (e - s).ravel()).reshape(s.shape)
+        rows = np.clip(self.combine[1:6], 0.0, None)  # a11's S6 pair: its positive weights
+        rows = rows / rows.sum(axis=1, keepdims=True)
+        s1 = mean[:, int(np.argmax(self.combine[0]))]  # the slot that reads S1
+        lit = s1 > 0
+        ratio = (mean @ rows.T) / np.where(lit, s1, 1.0)[:, None]
+        return np.where(lit[:, None], np.abs(ratio - 1.0), 0.0)
 
     def _dual_centroids(self, slots: np.ndarray):
         """``dual``: the background (2S values, on then off) subtracted, the off detector's
