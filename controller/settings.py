@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 
 from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
@@ -155,7 +156,7 @@ def _background(value):
         return None
     if value == "measure":
         return value
-    if isinstance(value, str) or not hasattr(value, "__iter__"):
+    if isinstance(value, str) or not isinstance(value, Iterable):
         raise ValueError(f"background = {value!r}: must be None, 'measure' or one number per "
                          "slot of a pass")
     values = tuple(_finite("background", v, least=-math.inf) for v in value)

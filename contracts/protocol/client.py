@@ -156,7 +156,7 @@ class ProtocolClient:
             try:
                 self._write(b"\n", "*CLS;*OPC?")
                 reply = self._exchange(b"*CLS;*OPC?\n", "*CLS;*OPC?", None)
-                if [getattr(u, "text", None) for u in reply.units] == ["1"]:
+                if [u.text if isinstance(u, Line) else None for u in reply.units] == ["1"]:
                     return
                 last = ProtocolError(-102, f"*OPC? answered {reply.text[:60]!r}")
             except (DeviceTimeout, ProtocolError) as exc:

@@ -106,6 +106,7 @@ from dmdbench.controller.firmware.triples import TripleAssembler
 from dmdbench.controller.plausibility import SceneLight, dither_resolution
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.measure import field_light, lit_bbox
+from dmdbench.sequences.protocol import SequenceLike, SequenceTruth
 
 
 @dataclass(frozen=True)
@@ -498,9 +499,9 @@ class Controller:
         self._schedule = SlotSchedule(c.pattern_period_ns, c.phase_ns, c.pattern_count)
         self._slot_clock = SlotClock(c.pattern_period_ns)
         self._assembler = TripleAssembler(self._schedule, c.program)
-        truth = TruthTable(getattr(self._sequence, "truth_centroid_grid", None),
-                           c.frame_period_ns,
-                           getattr(self._sequence, "truth_second_moments", None))
+        seq = self._sequence
+        truth = TruthTable(seq.truth_centroid_grid, c.frame_period_ns,
+                           seq.truth_second_moments if isinstance(seq, SequenceTruth) else None)
         how = Reconstruction(c.scale, c.median, c.min_m00, c.background, c.combine,
                              c.strategy, CENTRE if c.strategy == "moments2" else None,
                              dither_px2_of(c.encoding), c.dark_level,
@@ -802,11 +803,10 @@ def scene_light(sequence, encoding: str | None = None) -> SceneLight | None:
     comes from dithered planes (``centroid_dither_errors``), each frame's resolution too
     (controller.plausibility.dither_resolution), measured once per sequence object and
     encoding: every rate of a comparison and every point of a trade-off share it."""
-    frames = getattr(sequence, "frames", None)
-    if frames is None:
+    if not isinstance(sequence, SequenceLike):  # the clock and the truth only: no frames
         return None
-    light = getattr(sequence, "field_light", None)
-    bbox = getattr(sequence, "bbox", None)
+    frames, bbox = sequence.frames, sequence.bbox
+    light = sequence.field_light if isinstance(sequence, SequenceTruth) else None
     if light is None:  # not known from the sequence's making: measured from its frames
         light = field_light(frames, sequence.packing, bbox)
     resolution = None
