@@ -215,3 +215,14 @@ def test_a_slow_ellipse_stays_oriented():
     assert len(r.valid) == 44
     assert r.errors["orientation_valid_frames"] >= 43  # one pass: no axes (dithering), as before
     assert r.errors["orientation_rmse_deg"] < 5.0
+
+
+def test_the_held_out_off_centre_bar_as_it_stands():
+    """Issue 27's held-out case (tests/orientation_off_centre_bar.toml): every pass keeps its
+    orientation under the guard, 2.34° RMS at 2469 Hz: above the issue's 1.0° (not reached:
+    docs/strategies.md, "Off the field's centre"), pinned so a change shows."""
+    r = _run((Path(__file__).parent / "orientation_off_centre_bar.toml").read_text())
+    assert len(r.valid) == 44 and r.valid.all()
+    assert r.frame_rate_hz == pytest.approx(1e9 / (9 * 45_000))
+    assert r.errors["orientation_valid_frames"] == 44
+    assert r.errors["orientation_rmse_deg"] == pytest.approx(2.339, abs=0.01)
