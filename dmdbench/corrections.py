@@ -236,6 +236,8 @@ def corrections_table(run_config, requested_tau) -> dict:
     if dark is not None:  # the bench config's dark level, what min_m00 "dark level" bounds
         table.update({f"dark_level_{k}": list(getattr(dark, k))
                       for k in ("mean", "std", "count", "rounding")})
+    if run_config.dual_calibration is not None:  # dual: the off detector's gain, measured
+        table.update({f"dual_{k}": v for k, v in run_config.dual_calibration.as_dict().items()})
     if run_config.detector_tau_ns is None:
         table["deconvolution"] = NONE if requested_tau != AUTO else "auto: no bandwidth limit"
     else:

@@ -151,3 +151,32 @@ def test_dual_under_paper_light_with_stray_light_has_no_bias():
     bias, se = means.mean(axis=0), means.std(axis=0, ddof=1) / np.sqrt(len(means))
     assert np.all(np.abs(bias) < 3 * se + 0.1), (bias, se)
     assert np.all(se < 0.4)
+
+
+def test_the_run_file_records_the_calibrated_gain(tmp_path):
+    """The calibration a dual run made is in its /config [corrections] (dual_gain and its
+    standard error, the lights and backgrounds measured, the slots), as the run used it."""
+    import tomllib
+
+    from dmdbench.results import read_run
+
+    out = tmp_path / "dual.h5"
+    run_with_controller(load_sequence("static-disk"), 45.0, out,
+                        config=load_config(DOCS / "paper-dual-stray.toml"), seed=0,
+                        settings=RunSettings(strategy="dual"))
+    table = tomllib.loads(read_run(out).config)["corrections"]
+    assert abs(table["dual_gain"] - 1.0) < 5 * table["dual_gain_std"] < 0.05
+    assert table["dual_slots"] > 0 and table["dual_on_light"] > 0 and table["dual_off_light"] > 0
+    assert {"dual_on_background", "dual_off_background"} <= set(table)
+
+
+def test_a_run_of_another_strategy_records_no_calibration(tmp_path):
+    import tomllib
+
+    from dmdbench.results import read_run
+
+    out = tmp_path / "m1.h5"
+    run_with_controller(load_sequence("static-disk"), 45.0, out,
+                        config=load_config(DOCS / "paper-dual-stray.toml"), seed=0)
+    assert not any(k.startswith("dual_")
+                   for k in tomllib.loads(read_run(out).config)["corrections"])
