@@ -17,9 +17,12 @@ emulated or real DMD run it unchanged:
   moments about c, in px²:  a20 = h²·M4,  a02 = h²·M5,  a11 = h²·(2·M6 − (M4 + M5)/2), and
   from them the
   central second moments (``controller.dsp.second_moments``): orientation and the equivalent
-  ellipse's semi-axes. Centring the patterns keeps the quantity measured near the quantity
-  wanted: a raw x² pattern would measure E[x²] ≈ x_c² (≈ 16 000 px² mid-field) to get a
-  variance of a few hundred px², and its dithering error would be multiplied by that ratio.
+  ellipse's semi-axes. The slots see different frames, so a pass has an orientation only where
+  its anisotropy exceeds what the dithering and the object's motion within the pass can put
+  in (``controller.dsp.motion_anisotropy``, from this program's slot times).
+  Centring the patterns keeps the quantity measured near the quantity wanted: a raw x²
+  pattern would measure E[x²] ≈ x_c² (≈ 16 000 px² mid-field) to get a variance of a
+  few hundred px², and its dithering error would be multiplied by that ratio.
 - ``complementary``: each of S1–S3 followed by its complement 1 − S on the field; the
   controller uses the differences D_p = I(S_p) − I(1 − S_p):
 
