@@ -34,11 +34,8 @@ from dmdbench.bench.effects import plan as plan_effects
 from dmdbench.bench.effects.pipeline import EffectPipeline
 from dmdbench.bench.g_methods import (
     METHODS,
-    RASTER_DEVICE,
-    WORDS_DEVICE,
     check_method_name,
     g_cache,
-    row_runs_device,
     validate_method,
 )
 from dmdbench.bench.pattern_dmd.dmd import program_schedule
@@ -47,10 +44,7 @@ from dmdbench.bench.pmt.sampling import sampled_light
 from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
 from dmdbench.sequences.protocol import SequenceLike
 
-# RASTER_DEVICE, WORDS_DEVICE and row_runs_device live in bench.g_methods, named here too for
-# the callers that import them from the emulator (bench.instruments.world)
-__all__ = ["RASTER_DEVICE", "WORDS_DEVICE", "Acquisition", "EmulatedBench", "clocks_only",
-           "gate_windows", "row_runs_device"]
+__all__ = ["Acquisition", "EmulatedBench", "clocks_only", "gate_windows"]
 
 
 @dataclass
@@ -89,7 +83,6 @@ class EmulatedBench:
     config: BenchConfig | None = None
     program: tuple | None = None  # DMD 2's display program ((plane, units), ...); None: each
     # plane once for one tick
-    compute: str = "exact"  # "float32": the same as method="float32" (kept for its callers)
     method: str = "auto"  # how G is computed: "auto" or a name of bench.g_methods.METHODS
     # ("float32": the compensated float32 path of a device without fp64, the emulator-fidelity
     # option dmdbench tradeoff --fidelity weighs)
@@ -98,15 +91,7 @@ class EmulatedBench:
     _pipeline: EffectPipeline | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        if self.compute not in ("exact", "float32"):
-            raise ValueError(f"EmulatedBench: compute must be 'exact' or 'float32', got "
-                             f"{self.compute!r}")
         check_method_name(self.method)
-        if self.compute == "float32":
-            if self.method not in ("auto", "float32"):
-                raise ValueError(f"EmulatedBench: compute='float32' and method={self.method!r} "
-                                 "disagree; give method='float32' alone")
-            self.method = "float32"
         if self.config is not None and self.method == "float32":
             raise ValueError("EmulatedBench: method='float32' is an option of the ideal bench")
         if self.config is not None:

@@ -113,16 +113,12 @@ def test_every_exact_method_gives_the_same_integers(rendered, weights, tmp_path)
         assert got.dtype == np.int64 and np.array_equal(got, want), (method, backend)
 
 
-def test_float32_is_close_not_exact_and_is_compute_float32(rendered, weights):
+def test_float32_is_close_not_exact(rendered, weights):
     g = EmulatedBench(_plain(rendered), weights, backend="numpy").inner_products()
     f32 = EmulatedBench(_plain(rendered), weights, backend="numpy", method="float32")
-    old = EmulatedBench(_plain(rendered), weights, backend="numpy", compute="float32")
-    assert old.method == "float32" and f32.g_method == "float32"
+    assert f32.g_method == "float32"
     assert f32.inner_products().dtype == np.float64
     np.testing.assert_allclose(f32.inner_products(), g, rtol=1e-6)
-    assert np.array_equal(old.inner_products(), f32.inner_products())
-    with pytest.raises(ValueError, match="disagree"):
-        EmulatedBench(rendered, weights, backend="numpy", compute="float32", method="engine")
     with pytest.raises(ValueError, match="ideal bench"):
         EmulatedBench(rendered, weights, backend="numpy", method="float32", config="paper")
 

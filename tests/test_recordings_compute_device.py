@@ -1,12 +1,12 @@
 """issue 26: a run file's compute_device names what computed G. A sequence file read once keeps
-its frames' lit words and G is their popcounts on the host (bench.emulator.WORDS_DEVICE), not
+its frames' lit words and G is their popcounts on the host (bench.g_methods.WORDS_DEVICE), not
 the OpenCL device that computes it for a file too large to keep."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from dmdbench.bench.emulator import WORDS_DEVICE, row_runs_device
+from dmdbench.bench.g_methods import WORDS_DEVICE, row_runs_device
 from dmdbench.controller.run_file import read_run
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences import sequence_file

@@ -61,7 +61,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from dmdbench.bench.config import BenchConfig, check_run_timing, ideal_config, load_config
-from dmdbench.bench.emulator import EmulatedBench, clocks_only, row_runs_device
+from dmdbench.bench.emulator import EmulatedBench, clocks_only
+from dmdbench.bench.g_methods import row_runs_device
 from dmdbench.bench.pattern_dmd import PatternDMDModel
 from dmdbench.bench.pmt.device import PMTDevice
 from dmdbench.bench.pmt.ideal import IdealPMT
@@ -117,7 +118,8 @@ class EmulatedWorld:
     faults: Faults = field(default_factory=Faults)
     serial: str = "000001"
     config: BenchConfig | str | None = None
-    compute: str = "exact"  # or "float32": G by the compensated float32 path (ideal bench)
+    method: str = "auto"  # how G is computed (bench.g_methods): "auto", or "float32" (the
+    # compensated float32 path of a device without fp64, ideal bench only)
     lock: object = field(default=None, repr=False, compare=False)  # the instruments' shared
     # lock when they serve links (bench.serve): released while a run is computed
 
@@ -158,9 +160,9 @@ class EmulatedWorld:
 
     def compute_device(self) -> str | None:
         """What will compute G for what is loaded: a rendered scene's row runs on the ideal
-        bench (bench.emulator.row_runs_device: on the device, or on the host), else None (the
+        bench (bench.g_methods.row_runs_device: on the device, or on the host), else None (the
         backend's engine)."""
-        if (self.ideal and self.compute == "exact" and self.projector.source is not None
+        if (self.ideal and self.method == "auto" and self.projector.source is not None
                 and self.pattern.binary is not None):
             return row_runs_device(self.sequence(), self.pattern.binary, self.backend)
         return None
@@ -255,7 +257,7 @@ class EmulatedWorld:
         if self.ideal:
             pmt = IdealPMT(flux_pe_per_mirror_ns=self.detector.gain, stages=list(self.stages))
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
-                                  pmt=pmt, program=self.pattern.program, compute=self.compute)
+                                  pmt=pmt, program=self.pattern.program, method=self.method)
         else:
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
                                   config=self.config, program=self.pattern.program)

@@ -79,16 +79,16 @@ def variants(backend: str) -> list[dict]:
     """The options compared: name, what it means, the encoding and how G is computed."""
     out = [
         {"name": "reference", "what": "dithered binary patterns, exact integer popcount",
-         "encoding": encoding_for("dithered"), "compute": "exact"},
+         "encoding": encoding_for("dithered"), "method": "auto"},
         {"name": "grey patterns", "what": "ideal grey S2, S3 (exact integer weights)",
-         "encoding": single_plane_encoding("grey"), "compute": "exact"},
+         "encoding": single_plane_encoding("grey"), "method": "auto"},
     ]
     if backend == "opencl":
         out += [
             {"name": "float32 compute", "what": "dithered patterns, compensated float32 sums",
-             "encoding": encoding_for("dithered"), "compute": "float32", "twin": "reference"},
+             "encoding": encoding_for("dithered"), "method": "float32", "twin": "reference"},
             {"name": "grey patterns, float32", "what": "grey weights in float32, compensated",
-             "encoding": single_plane_encoding("grey"), "compute": "float32",
+             "encoding": single_plane_encoding("grey"), "method": "float32",
              "twin": "grey patterns"},
         ]
     return out
@@ -121,13 +121,13 @@ def fidelity_report(sequence, pattern_times_us=DEFAULT_TIMES_US, *, median: int 
 
 def _measure(sequence, v: dict, pattern_times_us, rows, median: int, backend: str) -> dict:
     enc: PlaneEncoding = v["encoding"]
-    planes = enc.planes.astype(np.float32) if v["compute"] == "float32" else enc.planes
-    options = {"fp64": False} if v["compute"] == "float32" else {}
+    planes = enc.planes.astype(np.float32) if v["method"] == "float32" else enc.planes
+    options = {"fp64": False} if v["method"] == "float32" else {}
     inner, inner_s = timed_inner(sequence, planes, backend, rows, **options)
     runs = []
     for t in pattern_times_us:
         t0 = time.perf_counter()
-        world = EmulatedWorld(backend=backend, compute=v["compute"])
+        world = EmulatedWorld(backend=backend, method=v["method"])
         with open_hardware("emulated://", world=world) as hw:
             res = run_with_controller(sequence, t, settings=RunSettings(median=median),
                                       hardware=hw, options=RunOptions(patterns=enc))
