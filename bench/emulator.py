@@ -108,9 +108,31 @@ class EmulatedBench:
     def _effects(self) -> EffectPipeline:
         if self._pipeline is None:
             p = plan_effects(self.sequence, self.config or ideal_config())
-            self._pipeline = EffectPipeline(self.sequence, self.weights, self.backend, p,
+            order = self._plane_order()
+            weights = self.weights if order is None else np.asarray(self.weights)[order]
+            self._pipeline = EffectPipeline(self.sequence, weights, self.backend, p,
                                             cache=g_cache(self.sequence))
         return self._pipeline
+
+    def _plane_order(self) -> np.ndarray | None:
+        """The planes in the order the program shows them, when it shows each plane once for
+        one tick in another order than theirs (moments2's symmetric pass); None otherwise. The
+        effect pipeline, which shows plane s in slot s, is given the planes in that order."""
+        planes = [q for q, _units in self.steps]
+        if (all(units == 1 for _q, units in self.steps)
+                and sorted(planes) == list(range(int(self.weights.shape[0])))
+                and planes != sorted(planes)):
+            return np.asarray(planes, dtype=np.int64)
+        return None
+
+    def _effects_schedule(self, schedule: np.ndarray) -> np.ndarray:
+        """The effect pipeline's schedule with each slot's plane as the program names it."""
+        order = self._plane_order()
+        if order is None:
+            return schedule
+        out = np.array(schedule, copy=True)
+        out[:, 2] = order[out[:, 2]]
+        return out
 
     @property
     def projector_clock(self) -> Clock:
@@ -190,6 +212,7 @@ class EmulatedBench:
                 raise ValueError("EmulatedBench: the off-state detector ([pmt_off]) integrates "
                                  "whole slots; use gate_delay_ns=0 or a config without it")
             schedule, values, clipped = self._effects().acquire_channels(pattern_clock, rng)
+            schedule = self._effects_schedule(schedule)
             return Acquisition(schedule, values[:, 0].copy(),
                                self.pass_truth(schedule) if truth else None,
                                clipped[:, 0].copy(), intensities_off=values[:, 1].copy(),
@@ -198,6 +221,7 @@ class EmulatedBench:
             self._refuse_program_with_config()
             schedule, intensities, saturated = self._effects().acquire(pattern_clock, rng,
                                                                        gate_delay_ns)
+            schedule = self._effects_schedule(schedule)
         return Acquisition(schedule, intensities, self.pass_truth(schedule) if truth else None,
                            saturated)
 
@@ -214,7 +238,7 @@ class EmulatedBench:
             schedule = self.schedule(pattern_clock)
         else:  # the config's clock stages, with the same draws as its per-slot path
             self._refuse_program_with_config()
-            schedule = self._effects().schedule(pattern_clock, rng)
+            schedule = self._effects_schedule(self._effects().schedule(pattern_clock, rng))
         frames = self.projector_clock
         w = overlap_weights(schedule[:, 0], schedule[:, 1], frames, len(self.sequence))
         t_ns, light = sampled_light(schedule, w, self.inner_products(), frames,
@@ -232,7 +256,7 @@ class EmulatedBench:
 
     def _refuse_program_with_config(self) -> None:
         default = tuple((q, 1) for q in range(int(self.weights.shape[0])))
-        if self.steps != default:
+        if self.steps != default and self._plane_order() is None:
             raise ValueError(f"the bench config {self.config.name!r} acts on one uniform "
                              "pattern clock showing each plane once: display programs that "
                              "hold a plane for several ticks (bit-planes) run on the ideal "
