@@ -1,107 +1,56 @@
 """The physics behind the emulated instruments: one object the three devices share.
 
 ``EmulatedWorld`` holds what each instrument was told (the projector's frames and clock, the
-pattern DMD's patterns and clock, the detector's configuration) and, once the detector is armed
-and both DMDs play, computes the run with ``bench.emulator.EmulatedBench``:
+pattern DMD's patterns and program, the detector's setup) and, once the detector is armed and
+both DMDs play, has the run computed (bench.instruments.acquisition, on
+``bench.emulator.EmulatedBench``) and hands its samples out (``fetch_at``):
 
     I[n] = gain · Σ_k W[n, k] · G[k, p(n)]      (per-slot mode, then any detector stages)
 
-on the pattern clock Clock(pattern_period_ns, pattern_phase_ns − projector_phase_ns) — the
+on the pattern clock Clock(pattern_period_ns, pattern_phase_ns − projector_phase_ns): the
 projector's time axis has t = 0 at the start of frame 0, so only the difference of the two
-phases matters. The run covers every whole pass over the patterns inside one play of the
-sequence (``loop`` is held and read back, but a run never wraps). G is cached per sequence
-object, so runs of one sequence at several pattern periods compute it once. A run beyond
-contracts.limits.MAX_RUN_SAMPLES, or one the bench config cannot play at this timing, is
-refused at the start (HardwareError) before anything is allocated. Served on links
-(bench.serve, ``lock``), the run is computed with the instruments' shared lock released, so the
-request that starts it never holds the other instruments.
+phases matters. The run covers every whole pass inside one play of the sequence (``loop`` is
+held and read back, but a run never wraps).
 
-A gate (``detector.gate_delay_ns`` D > 0, per-slot mode) makes each slot's value the detector's
-output integrated over [start + D, end) of that slot (bench.emulator, ``gate_delay_ns``).
-
-In sampled mode (``sample_period_ns`` > 0) sample j covers [t0 + jT, t0 + (j+1)T) from the
-first slot's start t0 until the last slot's end is covered, and receives the exact light
-integral (bench.pmt.sampling); markers sit on the sample containing each slot's start.
-
-Fault injection (for tests of the firmware), set at any time before the run starts::
-
-    world.faults = Faults(drop_marker_at=7,           # slot 7's marker is lost (int or ints)
-                          skip_slots=1,               # the detector starts 1 slot late
-                          stall_after_samples=100)    # then stops answering: DeviceTimeout
-
-``skip_slots`` drops the samples before slot k (mid-triple when k is not a multiple of P);
-``drop_marker_at`` counts slots of the full schedule, before skipping; ``stall_after_samples``
-counts delivered samples: fetches past it raise DeviceTimeout (over a serial link the server
-does not answer, so the host's own timeout fires).
-
-The bench's physics is a ``bench.config.BenchConfig`` (``config``, default ``ideal``): the run is
-then ``EmulatedBench(..., config=config).acquire(clock, rng)``, exactly the effect stages
-bench.effects.plan lists (clock drift and jitter, leakage, optics, photons, background, noise,
-detector bandwidth, ADC), with the digitizer's clipped slots flagged in SampleBlock.saturated.
-The config models the detector per slot: sampled mode (``sample_period_ns`` > 0) and custom
-``stages`` are for the ideal config only, and the detector refuses them otherwise — except that
-sampled mode also runs under a config that is ideal but for its ``[clocks]`` (DMD 2's phase,
-drift and trigger jitter: the schedule changes, the detector stays ideal), so the firmware's
-clock tracking can be tested on the sample stream.
-
-Random effects draw from the world's seeded ``numpy.random.Generator`` (``seed``), which
-advances run after run: the first run of a world with seed s equals the direct
-``EmulatedBench(config=...).acquire(clock, numpy.random.default_rng(s))`` bit for bit; build a
-new world with the same seed to repeat a run.
-
-Custom detector stages (``bench.pmt.ideal.DetectorStage``: noise, bandwidth, ADC; ideal config
-only) run in order on the values with that Generator; a stage may also define
-``saturated(values) -> bool array`` to flag clipped samples. None by default (ideal detector).
+Notes
+-----
+The bench's physics is a ``bench.config.BenchConfig`` (``config``, default ``ideal``): the run
+is then ``EmulatedBench(..., config=config).acquire(clock, rng)``, the effect stages
+bench.effects.plan lists. A config models the detector per slot: sampled mode and custom
+``stages`` (``bench.pmt.ideal.DetectorStage``, run in order on the values) are for the ideal
+config, or, for sampled mode, one that is ideal but for its ``[clocks]``. Random effects draw
+from the world's seeded Generator (``seed``), which advances run after run: the first run of a
+world with seed s equals ``EmulatedBench(config=...).acquire(clock, default_rng(s))`` bit for
+bit. Served on links (bench.serve, ``lock``), the run is computed with the instruments' shared
+lock released. Faults for tests of the firmware: ``world.faults`` (acquisition.Faults).
 """
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass, field
 
 import numpy as np
 from dmdbench.bench.config import BenchConfig, check_run_timing, ideal_config, load_config
 from dmdbench.bench.emulator import EmulatedBench, clocks_only
 from dmdbench.bench.g_methods import row_runs_device
+from dmdbench.bench.instruments.acquisition import (
+    Faults,
+    Run,
+    check_run_size,
+    computed_unlocked,
+    empty_block,
+    per_slot_run,
+    sampled_run,
+)
 from dmdbench.bench.pattern_dmd import PatternDMDModel
 from dmdbench.bench.pmt.device import PMTDevice
 from dmdbench.bench.pmt.ideal import IdealPMT
-from dmdbench.bench.pmt.sampling import samples_of_slots
 from dmdbench.bench.scene_projector import SceneProjector
-from dmdbench.contracts.limits import MAX_RUN_SAMPLES, check_size, run_samples
-from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT, HardwareError, SampleBlock
+from dmdbench.contracts.ports import HardwareError, SampleBlock
 from dmdbench.contracts.protocol.client import DeviceTimeout
 from dmdbench.contracts.timeline import Clock
 
-
-@dataclass
-class Faults:
-    """Faults the emulated detector injects (see the module docstring)."""
-
-    drop_marker_at: int | tuple[int, ...] | None = None
-    skip_slots: int = 0
-    stall_after_samples: int | None = None
-
-    def dropped_slots(self) -> np.ndarray:
-        d = self.drop_marker_at
-        return np.atleast_1d(np.asarray([] if d is None else d, dtype=np.int64))
-
-
-@dataclass
-class Run:
-    """One acquisition: the samples of the whole run, handed out by ``fetch_at``."""
-
-    schedule: np.ndarray
-    values: np.ndarray
-    markers: np.ndarray
-    t_ns: np.ndarray
-    saturated: np.ndarray
-    cursor: int = 0
-    released: int = 0
-    values_off: np.ndarray | None = None  # the off-state detector's channel ([pmt_off])
-
-    def __len__(self) -> int:
-        return len(self.values)
+__all__ = ["EmulatedWorld", "Faults", "Run"]
 
 
 @dataclass
@@ -198,48 +147,18 @@ class EmulatedWorld:
                 and self.pattern.state == "running")
 
     def _computed_unlocked(self) -> Run:
-        """``_acquire()``; with a shared ``lock`` (held by this thread's request), computed
-        by a worker while the lock is released, so the other instruments go on answering."""
-        if self.lock is None:
-            return self._acquire()
-        done: dict = {}
-        ready = threading.Condition(self.lock)
-
-        def work():
-            try:
-                done["run"] = self._acquire()
-            except BaseException as exc:  # handed to the request that started the run
-                done["error"] = exc
-            with ready:
-                ready.notify_all()
-
+        """``_acquire()``, by a worker while a shared ``lock`` is released (acquisition)."""
         self._computing = True
         try:
-            with ready:
-                threading.Thread(target=work, daemon=True, name="world-acquire").start()
-                ready.wait_for(lambda: done)  # releases the lock (every level) meanwhile
+            return computed_unlocked(self.lock, self._acquire)
         finally:
             self._computing = False
-        if "error" in done:
-            raise done["error"]
-        return done["run"]
 
     def _check_run_size(self) -> None:
-        """HardwareError (the run not started) when the run would yield more samples than
-        contracts.limits.MAX_RUN_SAMPLES: decided before anything is allocated, so no request
-        can hold the instruments for long or exhaust memory."""
-        sample_period = self.detector.sample_period_ns
-        period = sample_period or self.pattern.pattern_period_ns
-        duration = self.frame_count() * int(self.projector.frame_period_ns)
-        try:
-            check_size(f"{'sample_period_ns' if sample_period else 'pattern_period_ns'} = "
-                       f"{period}", run_samples(duration, period), MAX_RUN_SAMPLES,
-                       f"{'samples' if sample_period else 'slots'} in a run of "
-                       f"{self.frame_count()} frames of {self.projector.frame_period_ns} ns",
-                       "set a longer period (CONF:TIM) or load fewer frames")
-        except ValueError as exc:
-            raise HardwareError("detector" if sample_period else "pattern_dmd", "start",
-                                str(exc)) from None
+        """The run's samples within contracts.limits.MAX_RUN_SAMPLES, before anything is
+        allocated (acquisition.check_run_size)."""
+        check_run_size(self.frame_count(), int(self.projector.frame_period_ns),
+                       self.pattern.pattern_period_ns, self.detector.sample_period_ns)
 
     def drop_run(self) -> None:
         """No run (the detector re-armed, stopped or reset): one being computed is dropped."""
@@ -262,11 +181,11 @@ class EmulatedWorld:
             bench = EmulatedBench(self.sequence(), self.pattern.binary, backend=self.backend,
                                   config=self.config, program=self.pattern.program)
         if period == 0:
-            return self._per_slot_run(bench.acquire(clock, self.rng, truth=False,
-                                                    gate_delay_ns=self.detector.gate_delay_ns),
-                                      bench.pattern_count)
-        return self._sampled_run(bench.acquire_sampled(clock, period, self.rng),
-                                 bench.pattern_count, period)
+            return per_slot_run(bench.acquire(clock, self.rng, truth=False,
+                                              gate_delay_ns=self.detector.gate_delay_ns),
+                                bench.pattern_count, self.faults)
+        return sampled_run(bench.acquire_sampled(clock, period, self.rng), bench.pattern_count,
+                           period, self.faults)
 
     def refuse_detector_setup(self, gain: float, sample_period_ns: int) -> str | None:
         """Why the bench config cannot model this detector setup (None: it can)."""
@@ -281,40 +200,6 @@ class EmulatedWorld:
             return (f"the bench config {self.config.name!r} models the detector per slot (its "
                     "digitizer sums each slot's samples): use sample_period_ns=0")
         return None
-
-    def _per_slot_run(self, acq, steps_per_pass: int) -> Run:
-        schedule = acq.schedule
-        markers = slot_markers(len(schedule), steps_per_pass)
-        markers[self._dropped(len(schedule))] = 0
-        first = min(self.faults.skip_slots, len(schedule))
-        saturated = np.asarray(acq.saturated, dtype=bool)
-        off = acq.intensities_off
-        if off is not None:  # a pass whose off channel clipped is as lost as its on one
-            saturated = saturated | np.asarray(acq.saturated_off, dtype=bool)
-            off = off[first:]
-        return Run(schedule, acq.intensities[first:], markers[first:],
-                   schedule[first:, 0].copy(), saturated[first:], values_off=off)
-
-    def _sampled_run(self, acq, steps_per_pass: int, period: int) -> Run:
-        schedule, t_ns = acq.schedule, acq.t_ns
-        markers = np.zeros(len(t_ns), np.uint8)
-        if len(schedule):
-            where = samples_of_slots(schedule, int(t_ns[0]), period)
-            keep = np.ones(len(schedule), bool)
-            keep[self._dropped(len(schedule))] = False
-            marks = slot_markers(len(schedule), steps_per_pass)
-            np.bitwise_or.at(markers, where[keep], marks[keep])
-            skip = self.faults.skip_slots
-            first = int(where[skip]) if skip < len(schedule) else len(t_ns)
-        else:
-            first = 0
-        saturated = np.asarray(acq.saturated, dtype=bool)
-        return Run(schedule, acq.intensities[first:], markers[first:], t_ns[first:],
-                   saturated[first:])
-
-    def _dropped(self, n_slots: int) -> np.ndarray:
-        d = self.faults.dropped_slots()
-        return d[(d >= 0) & (d < n_slots)]
 
     def fetch_at(self, start: int, max_samples: int) -> SampleBlock:
         """Samples [start, start + n) of the run, n <= max_samples; acknowledges (frees) the
@@ -350,14 +235,3 @@ class EmulatedWorld:
         if self.projector.state == "running" and not self.projector.loop:
             self.projector.state = "done"
 
-
-def slot_markers(slots: int, steps_per_pass: int) -> np.ndarray:
-    """MARK_SLOT on every slot, | MARK_FIRST on the first step of each pass (S1), uint8: the
-    schedule is whole passes from its first slot."""
-    first = np.arange(slots) % steps_per_pass == 0
-    return (MARK_SLOT | np.where(first, MARK_FIRST, 0)).astype(np.uint8)
-
-
-def empty_block(last: bool) -> SampleBlock:
-    return SampleBlock(np.zeros(0), np.zeros(0, np.uint8), np.zeros(0, np.int64),
-                       np.zeros(0, bool), last)
