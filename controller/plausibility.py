@@ -20,83 +20,35 @@
                          either axis) exceeds RESOLUTION_PX (below: "The dithering's
                          resolution")
 
-The first that applies is recorded. Three of them are physical bounds, not tuned thresholds
-(the moment field, the scene's light and, below, the dark level):
+The first that applies is recorded. Four of them are physical bounds, not tuned thresholds;
+their derivations are in docs/validity.md.
 
-- The moment field. Every moment pattern covers the field's mirrors only, so the centroid of
-  any light the patterns see lies within the field: x and y in [0.5, N + 0.5] px (the outer
-  edges of the first and last super-pixel). A centroid beyond them is no position an object
-  can have: the estimate is broken (light that changed between the slots, noise, a
-  background larger than the light), whatever its value.
-- The scene's light. x = N·I2/I1 assumes that the S2 slot sees the light the S1 slot saw
-  (and S3 likewise): a change δ of the S1 light between the slots moves x by δ·x. The
-  controller knows what DMD 1 plays (it uploaded the sequence), so for every pass it takes
-  the light L_k of each frame inside the field (lit mirrors; grey levels) and, with the exact
-  ns overlaps of the pass's observed slots, the mean light ℓ_s each slot s saw. What the
-  scene allows is what it does while its object stays lit: between two consecutive frames
-  that both have light the field's light changes by at most ΔL = max_k |L_{k+1} − L_k|
-  (a moving object's rasterisation, an object crossing the field's edge, a fade), so over a
-  pass whose window holds b frame boundaries the slots' means differ by at most b·ΔL. A
-  change below the grid's own unit is no error either: one of ℓ/(N + 0.5) moves no centroid
-  (x <= N + 0.5) by as much as one moment-grid pixel. So a pass with
-  max_s ℓ_s − min_s ℓ_s > b·ΔL + max_s ℓ_s/(N + 0.5) saw light appear or vanish within it (a
-  frame dark between lit ones, a blink, the sequence's end): its centroid mixes light from
-  different scenes. A static scene has ΔL = 0, and a pass within one frame (b = 0) must see
-  one light, both to within that unit.
+Notes
+-----
+The moment field. The patterns cover the field's mirrors only, so a centroid of any light
+they see lies in [0.5, N + 0.5] px on both axes (``in_field``).
 
-A third bound says when the light is the object's at all, whatever was subtracted: the dark
-level. With DMD 1 dark each slot s still reads a level μ_s (stray light, dark counts, off
-mirrors leaking: what the bench config implies, or the configured level of a real bench) with
-a spread: its standard deviation σ_s, the scale c_s of one detected count (its Poisson
-counts are multiplied by the PMT's gain; Bernstein's moment condition holds for the reading
-of one count times max((2F − 1)/3, F − 1), F the excess noise factor: dmdbench.corrections
-derives it), and the most the reading's rounding adds, ρ_s (half an ADC code, through a
-deconvolution's gain). The pass's m00 reading R = Σ_s w_s·I_s (w the first row of the encoding's
-reconstruction: I1 for S1–S3) is then light in the field only if
+The scene's light. With ℓ_s the mean light in the field slot s saw (exact ns overlaps of the
+frames the controller uploaded), b the frame boundaries inside the pass's window and ΔL the
+largest change between consecutive lit frames, the pass saw light appear or vanish when
+(``SceneLight.changed``)
+
+    max_s ℓ_s − min_s ℓ_s > b·ΔL + max_s ℓ_s/(N + 0.5)
+
+The dark level. The pass's m00 reading R = Σ_s w_s·I_s is light in the field only if
+(``DarkLevel``; Bernstein's bound on gamma-multiplied Poisson counts)
 
     R − Σ_s w_s·μ_s > t,   t = b·L + sqrt((b·L)² + 2·v·L) + ρ,
     v = (Σ_s |w_s|·σ_s)², b = max_s |w_s|·c_s, ρ = Σ_s |w_s|·ρ_s,
+    L = ln(LONGEST_RUN_PASSES / FALSE_VALID_PER_RUN)
 
-Bernstein's bound on a sum of gamma-multiplied Poisson counts (P(R − μ >= t − ρ) <= e^(−L);
-v takes the slots as fully correlated, as the detector's memory can make them), with
-L = ln(passes / FALSE_VALID_PER_RUN) for the longest run contracts.limits allows: over it, at
-most FALSE_VALID_PER_RUN passes of dark light alone are expected valid. For large counts
-t ≈ k·σ with k = sqrt(2L) = BACKGROUND_SIGMAS (6.2); for few counts the b·L term keeps one
-stray photoelectron from being an object. The controller turns it into min_m00 (``min_m00``
-below); a measured dark run gives its own threshold (controller.firmware.background).
-
-The dithering's resolution. A binary plane shows a grey pattern w by error diffusion
-(Floyd–Steinberg for S1–S3, contracts.patterns.moments): mirror i shows b_i = w_i + d_i − q_i,
-d_i the error diffused into it from its neighbours already dithered and q_i its own
-quantization error, passed on to its neighbours j with the kernel's weights c_ij (7/16 right,
-3/16 down-left, 5/16 down, 1/16 down-right; they sum to 1). For light f on the field the
-dithered inner product's error sums by parts to
-
-    Σ_i f_i·(b_i − w_i) = Σ_i q_i·g_i,   g_i = Σ_j c_ij·(f_j − f_i)
-
-(f = 0 beyond the field, where the diffused error is dropped): the error stays only where the
-light changes within the kernel's reach, at the object's edge; inside a uniform region it
-cancels. Since |q_i| <= ½, the centroid's error along x (x = N·I2/I1, S1's plane exact) is at
-most N·½·Σ|g_i|/Σ f_i wherever the object lies (``edge_sum``): a frame for which that is within
-RESOLUTION_PX is resolved outright. For the others the q_i are not independent (Floyd–Steinberg
-on a slowly varying ramp leaves errors correlated along whole rows: a horizontal line three
-mirrors thick and 700 long errs 2.4 px RMS in y where independent q would give 0.9), so the
-controller measures the frame's shape against the encoding's own error field e = b − w of S2
-and S3 (contracts.patterns.strategies ``centroid_dither_errors``): the RMS of N·<f_t, e>/Σf
-over a lattice of up to PLACEMENTS² placements t of its lit box on the field
-(``placed_error_px``; what the encoding does to that shape, not where the object is), first on
-a coarse lattice of SCREEN_PLACEMENTS², whose estimate a frame keeps when it is within
-SCREEN_PX (half the resolution: over the shapes measured the coarse estimate was at least 0.49
-of the full one). A pass takes its frames' errors weighted by their light and their overlap
-with its window (added as if fully correlated). A centroid is resolved when that RMS is at most
-RESOLUTION_PX, one moment-grid px (a super-pixel of 3 × 3 mirrors, the patterns' own unit), on
-both axes; otherwise the pass is ``unresolved``. Measured (tests/test_resolution_validity.py):
-one mirror ≈ 105 px RMS, a 2 × 2 block ≈ 30 px, one-mirror lines of 150 mirrors 5–15 px
-(unresolved in every direction), a line three mirrors thick and 150 long ≈ 2 px (unresolved;
-its errors reach 10 px), one 700 long vertical 0.8–1.0 px (resolved; single placements still
-err up to 3.3 px: an RMS, not a bound), fig5's disk of radius 15 mirrors 0.65–0.79 px
-(resolved, every pass as before). Only encodings whose centroid comes from Floyd–Steinberg
-planes are checked (grey is exact; bit-plane sums and fourier's fringes are not modelled here).
+The dithering's resolution. Floyd–Steinberg's error on <f, pattern> sums by parts to
+Σ_i q_i·g_i, g_i = Σ_j c_ij·(f_j − f_i), |q_i| <= ½: a frame is resolved outright when
+N·½·Σ|g_i|/Σf_i <= RESOLUTION_PX (``edge_sum``); else its error is the RMS of N·<f_t, e>/Σf over
+a lattice of placements t of its lit box against the planes' own error e = b − w
+(``placed_error_px``, ``dither_resolution``: a coarse lattice first, ``SCREEN_PX``). A pass
+takes its frames' errors weighted by light and overlap, and is ``unresolved`` above
+RESOLUTION_PX on either axis.
 """
 
 from __future__ import annotations
