@@ -2,8 +2,10 @@
 
 A strategy is a pattern set plus its reconstruction, built as a PlaneEncoding (the planes DMD 2
 stores, its display program and the (P, S) ``combine`` matrix), so the controller and the
-emulated or real DMD run it unchanged:
+emulated or real DMD run it unchanged. docs/strategies.md compares them and gives the figures.
 
+Notes
+-----
 - ``moments1``: the paper's S1, S2, S3 (m00, m10, m01): the centroid. The default.
 - ``moments2``: S1–S3 and three second-order patterns on centred coordinates
   u = (x − c)/h, v = (y − c)/h (c = (N + 1)/2, h = N/2, so u, v ∈ [−1, 1] on the field):
@@ -57,8 +59,10 @@ emulated or real DMD run it unchanged:
   I1_j = (A_j − b_j + (B_j − b'_j)/g)/top_j, so x = N·A_2/I1_2 (the (on − off)/(on + off)
   moment: (A − B/g)/(A + B/g) = 2x/N − 1), y = N·A_3/I1_3, and S1 never comes from another
   slot (another frame). The controller measures the backgrounds b, b' (a dark run of the
-  same timing: the strategy always calibrates it) and g (``controller.dsp.dual_gain``: the
-  slots' differences A_2 − A_3 and B_2 − B_3 = −g·(A_2 − A_3) are free of any background).
+  same timing: the strategy always calibrates it) and g before the run, from two runs with
+  DMD 2's field all on and all off (controller.firmware.calibration: g = (mean B_off −
+  mean B_on)/(mean A_on − mean A_off)); without that calibration, from the slots'
+  differences B_2 − B_3 = −g·(A_2 − A_3), free of any background (``controller.dsp.DualGain``).
   The ``combine`` rows are over the pass's 2S readings, on then off: (on S2, on S3, off S2,
   off S3), with g = 1 (the DSP divides the off readings by g first). 11.1 kHz at 45 µs.
 
