@@ -9,9 +9,9 @@ The modules, the tests run against each mutant and the worker set-up are mutmut'
 ``[tool.mutmut]`` table in pyproject.toml, at the checkout's paths (``only_mutate``: the core
 physics and firmware modules and four more; every product module is the goal, and the table
 says why it waits). Not in it, on purpose: the OpenCL C kernels (mutmut mutates Python;
-tests/test_compute.py and tests/test_raster.py check the kernels against the numpy reference
-at their limits), and error-message text (lines starting with ``raise`` are not mutated; the
-conditions that raise are).
+tests/bench/test_compute.py and tests/sequences/test_raster.py check the kernels against the
+numpy reference at their limits), and error-message text (lines starting with ``raise`` are
+not mutated; the conditions that raise are).
 
 mutmut runs on the wheel's layout, never on the checkout: it names a mutant's module after its
 file's path (``bench/optics/blur.py`` would be ``bench.optics.blur``), while the tests import

@@ -217,8 +217,8 @@ SCREEN_PLACEMENTS = 8
 SCREEN_PX = RESOLUTION_PX / 2
 """A frame whose coarse estimate is within this on both axes keeps it (``dither_resolution``):
 over disks, rectangles, lines and random blobs the coarse estimate was at least 0.49 of the
-full one (tests/test_resolution_validity.py), so such a frame is resolved on the full lattice
-too."""
+full one (tests/controller/test_resolution_validity.py), so such a frame is resolved on the
+full lattice too."""
 LATTICE_BYTES = 64 << 20
 """The most memory (64 MiB) PlacedErrors keeps for its by-width column lattices."""
 

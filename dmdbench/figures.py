@@ -40,7 +40,7 @@ _TAB10_LIGHT = ("#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94"
 _DARK2 = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d",
           "#666666")
 # The times the defaults use (compare's 45 and 166 µs, tradeoff's plane times) keep their own
-# colour in every picture, whatever is drawn beside them (tests/test_figures.py checks that
+# colour in every picture, whatever is drawn beside them (tests/app/test_figures.py checks that
 # this covers the defaults).
 _STANDARD_TIMES_US = (45.0, 166.0, 44.0, 60.0, 90.0, 135.0, 250.0, 400.0, 650.0, 1000.0)
 _STYLES = ("o-", "s--", "^:", "d-.", "v-")

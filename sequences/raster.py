@@ -11,13 +11,13 @@ turns these into the truth (maps 1, 3x, 9x² over the moment field, weighted by 
 row) and the bench into G (maps: the patterns), at the cost of the rows and never of the
 mirrors; the frames exist only if something asks to see them.
 
-Exact: the spans are the same IEEE double operations as the numpy reference, in the same
-order, without fused multiply-adds (the kernel turns contraction off), so the lit mirrors are
-the same bits and the sums the same integers (tests/test_raster.py, against renderer._row_runs
-and sequences.measure). A device without double precision, or a supersample beyond MAX_SS,
-has no raster (``available`` is False; ``_STATE["why"]`` keeps the reason): the renderer
-then stays on numpy. A process that forks must not hold the context (a forked child would
-wait forever on the device's threads): the renderer asks for it only when it renders.
+Exact: the spans are the same IEEE double operations as the numpy reference, in the same order,
+without fused multiply-adds (the kernel turns contraction off), so the lit mirrors are the same
+bits and the sums the same integers (tests/sequences/test_raster.py, against renderer._row_runs
+and sequences.measure). A device without double precision, or a supersample beyond MAX_SS, has
+no raster (``available`` is False; ``_STATE["why"]`` keeps the reason): the renderer then stays
+on numpy. A process that forks must not hold the context (a forked child would wait forever on
+the device's threads): the renderer asks for it only when it renders.
 
 The context is this module's own, made like bench.compute.opencl's (PYOPENCL_CTX if set,
 else the first device, never prompting): the sequences layer sits below the bench.

@@ -9,6 +9,7 @@ import os
 import pytest
 
 from tests import memo_stats
+from tests.hard_cases_helpers import hc, patterns  # noqa: F401 (fixtures of the hard cases)
 
 
 def _stats_run() -> bool:

@@ -24,6 +24,10 @@ first row (769/768), where at most 13/16 (7/16) of the weights arrive, so those 
 moves x by N / (lit mirrors) (x = N·<f, b2>/<f, 1>, and b1 = 1 on the whole field), so
 
     |x_dithered − x_grey| <= N · (ε · B(f) + 1e-6 · Σ f) / Σ f          (and y with S3)
+
+What it expects: the largest moment error Floyd–Steinberg can leave: ε·B(f) mirrors, B(f) from
+the frame's edges, ε = 1/2 + 1e-3 (derived in its docstring); one mirror of error moves x by N
+/ lit mirrors
 """
 
 from __future__ import annotations

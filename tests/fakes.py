@@ -320,3 +320,22 @@ def triple_values(n_triples: int, xy=(128.0, 64.0), m00: float = 1000.0,
     """Slot intensities of ``n_triples`` passes whose centroid is ``xy`` (exact in binary)."""
     one = [m00, xy[0] * m00 / scale[1], xy[1] * m00 / scale[2]]
     return np.tile(one, n_triples)
+
+
+def small_run_writer(path, **kw):
+    """A RunWriter of a one-line config and one 8-mirror pattern."""
+    from dmdbench.controller.run_file import RunWriter
+
+    return RunWriter(path, config_toml="[run]\nx = 1\n", patterns_binary=np.eye(8)[None],
+                     patterns_scale=np.array([1.0]), **kw)
+
+
+def left_running(path, **attrs):
+    """A closed run file at ``path`` whose status says "running", with ``attrs`` set."""
+    import h5py
+
+    small_run_writer(path).close()
+    with h5py.File(path, "r+") as f:
+        f.attrs["status"] = "running"
+        for key, value in attrs.items():
+            f.attrs[key] = value

@@ -23,7 +23,7 @@ and the constants' values from spcm_core, over fake M4i cards that enforce the m
 
 What the card records is the test's: ``FakeCard.source(first, n, rate_hz)`` returns the ADC
 codes of channel 0 and the X0..X2 bits of the n samples from sample ``first`` on
-(tests/test_vendor_drivers.py wires it to the fake ALP boards).
+(tests/controller/test_vendor_drivers.py wires it to the fake ALP boards).
 """
 
 from __future__ import annotations

@@ -215,3 +215,13 @@ def dark_background(sequence, weights, config, pattern_clock: Clock,
     acq = bench.acquire(pattern_clock, rng)
     values = acq.intensities if transform is None else transform(acq.intensities, acq.schedule)
     return np.asarray(values).reshape(-1, bench.pattern_count).mean(axis=0)
+
+
+def grey_equivalent(enc) -> np.ndarray:
+    """(P, 768, 1024) int64 Σ_j d·u·b_j: what each pattern of ``enc`` integrates, in
+    t · mirrors."""
+    out = np.zeros((enc.pattern_count, *enc.planes.shape[1:]), dtype=np.int64)
+    for p, planes in enumerate(enc.layout):
+        for index, units, gain in planes:
+            out[p] += gain * units * enc.planes[index].astype(np.int64)
+    return out

@@ -1,12 +1,14 @@
 """The port contract every driver passes, whatever is behind it: the emulated and serial
-drivers (tests/test_drivers.py) and the vendor drivers over fakes of alp4lib and spcm
-(tests/test_vendor_drivers.py) call these same checks."""
+drivers (tests/controller/test_drivers.py) and the vendor drivers over fakes of alp4lib and spcm
+(tests/controller/test_vendor_drivers.py) call these same checks."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.contracts import geometry
 from dmdbench.contracts.ports import Detector, HardwareError, PatternDMD, Projector, pattern_crc
+from dmdbench.sequences.sequence_file import Sequence
 
 
 def check_ports(hardware) -> None:
@@ -70,3 +72,25 @@ def acquire_blocks(hardware, sequence, patterns, *, pattern_ns: int, phase_ns: i
 def joined(blocks, field):
     """One field of every block, concatenated."""
     return np.concatenate([np.asarray(getattr(b, field)) for b in blocks])
+
+
+# The drivers' shared run: a box drifting over a sequence of 15 frames, acquired in blocks.
+FRAME_NS = 10_000
+PATTERN_NS = 7_000
+
+
+def moving_box(n_frames: int = 15, packing: str = "alp_binary_topdown") -> Sequence:
+    """A lit box drifting right and down, one step per frame, with a dark last frame."""
+    frames = np.zeros((n_frames, 768, 1024), np.uint8)
+    for k in range(n_frames - 1):
+        frames[k, 300 + 5 * k : 340 + 5 * k, 401 + 7 * k : 450 + 7 * k] = 1 + (k % 3)
+    if packing == "alp_binary_topdown":
+        stored = geometry.pack_binary(frames)
+    else:
+        stored = frames * 40
+    return Sequence(stored, packing, FRAME_NS, np.zeros((n_frames, 2)), None, None, "box")
+
+
+def acquire(hardware, sequence, patterns, *, phase_ns=300, sample_period_ns=0, chunk=40):
+    return acquire_blocks(hardware, sequence, patterns, pattern_ns=PATTERN_NS,
+                          phase_ns=phase_ns, sample_period_ns=sample_period_ns, chunk=chunk)

@@ -1,0 +1,1 @@
+"""The test suite: tests/<package>/ by what they test, shared helpers here (docs/testing.md)."""

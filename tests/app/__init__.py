@@ -1,0 +1,1 @@
+"""Tests of the application layer: dmdbench/ itself (cli, workflows, api, figures, results, ...)."""

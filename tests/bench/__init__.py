@@ -1,0 +1,1 @@
+"""Tests of dmdbench.bench (the bench/ folder)."""

@@ -1,0 +1,1 @@
+"""Tests of dmdbench.contracts (the contracts/ folder)."""

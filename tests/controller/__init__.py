@@ -1,0 +1,1 @@
+"""Tests of dmdbench.controller (the controller/ folder)."""

@@ -1,0 +1,151 @@
+"""The dithering's resolution measured fast (controller.plausibility.PlacedErrors and the
+coarse screen of dither_resolution): the by-width column lattices give placed_error_px's
+values to the bit, on both of their paths; the coarse screen keeps only shapes that are
+resolved on the full lattice too, over a generated family of shapes.
+
+What it expects: the resolution's by-width column lattices = the one-placement-at-a-time
+gather, to the bit; the batched coarse estimate = px crop by crop; every generated shape
+(disks, rectangles, lines of four directions and five thicknesses, blobs) the coarse screen
+keeps is resolved on the full lattice; a file's crops cut from its kept lit words = crops of
+the drawn frames (binary and grey, boxes past the field)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from dmdbench.contracts.patterns.strategies import centroid_dither_errors
+from dmdbench.controller import plausibility
+from dmdbench.controller.plausibility import (
+    PLACEMENTS,
+    RESOLUTION_PX,
+    SCREEN_PLACEMENTS,
+    SCREEN_PX,
+    PlacedErrors,
+    error_prefix,
+)
+
+
+@pytest.fixture(scope="module")
+def prefix():
+    return error_prefix(centroid_dither_errors("dithered"))
+
+
+def disk(radius: float, dr: float, dc: float) -> np.ndarray:
+    r = int(np.ceil(radius)) + 1
+    rr, cc = np.mgrid[-r:r + 1, -r:r + 1]
+    return ((rr - dr) ** 2 + (cc - dc) ** 2 <= radius * radius).astype(float)
+
+
+def line(length: int, thickness: int, direction: str) -> np.ndarray:
+    if direction == "horizontal":
+        return np.ones((thickness, length))
+    if direction == "vertical":
+        return np.ones((length, thickness))
+    out = np.zeros((length + thickness, length + thickness))
+    k = np.arange(length)
+    for t in range(thickness):
+        cols = k + t if direction == "diagonal" else length + thickness - 1 - k - t
+        out[k, cols] = 1
+    return out
+
+
+def family(rng) -> list[tuple[str, np.ndarray]]:
+    """Disks at sub-mirror offsets, rectangles, lines of every direction and thickness 1-5,
+    grey blobs and random binary blobs."""
+    out = [(f"disk {r}", disk(r, *rng.random(2))) for r in (1, 2, 3, 5, 8, 12, 15, 20, 30, 45)
+           for _ in range(2)]
+    out += [(f"rect {h}x{w}", np.ones((h, w))) for h in (1, 2, 5, 17, 51) for w in (1, 3, 40, 141)]
+    out += [(f"line {n} {t} {d}", line(n, t, d)) for n in (20, 150, 400)
+            for t in (1, 2, 3, 5) for d in ("horizontal", "vertical", "diagonal", "anti")]
+    for _ in range(4):
+        blob = rng.random((30, 40))
+        out.append(("grey", np.where(blob > 0.4, np.floor(blob * 255), 0)))
+        out.append(("binary", (rng.random((25, 35)) < 0.7).astype(float)))
+    return out
+
+
+def test_the_column_lattice_gives_the_gathered_values_to_the_bit(prefix, monkeypatch):
+    rng = np.random.default_rng(11)
+    shapes = family(rng) + [("wide", np.ones((4, 200))), ("one", np.ones((1, 1)))]
+    fast = PlacedErrors(prefix)
+    monkeypatch.setattr(plausibility, "LATTICE_BYTES", 0)  # every width gathered
+    gathered = PlacedErrors(prefix)
+    for name, crop in shapes:
+        for placements in (PLACEMENTS, SCREEN_PLACEMENTS):
+            monkeypatch.setattr(plausibility, "LATTICE_BYTES", 64 << 20)
+            a = fast.px(crop, placements)
+            monkeypatch.setattr(plausibility, "LATTICE_BYTES", 0)
+            b = gathered.px(crop, placements)
+            assert np.array_equal(a, b), (name, placements, a, b)
+
+
+def test_the_kept_lattices_stay_within_their_bound(prefix):
+    placed = PlacedErrors(prefix)
+    for w in range(20, 160, 7):
+        placed.px(np.ones((3, w)))
+        assert sum(a.nbytes for a in placed._columns.values()) <= plausibility.LATTICE_BYTES
+
+
+def test_the_screen_keeps_only_shapes_resolved_on_the_full_lattice(prefix):
+    """Every shape whose coarse estimate passes SCREEN_PX is within RESOLUTION_PX on the full
+    lattice, and the family has both outcomes (the screen is not vacuous either way)."""
+    rng = np.random.default_rng(3)
+    placed = PlacedErrors(prefix)
+    screened = kept = 0
+    for name, crop in family(rng):
+        coarse, full = placed.px(crop, SCREEN_PLACEMENTS), placed.px(crop)
+        if np.all(coarse <= SCREEN_PX):
+            screened += 1
+            assert np.all(full <= RESOLUTION_PX), (name, coarse, full)
+        elif np.all(full <= RESOLUTION_PX):
+            kept += 1
+    assert screened >= 5 and kept >= 1, (screened, kept)
+
+
+def test_a_screened_frame_carries_its_coarse_estimate(prefix):
+    frames = np.zeros((2, 768, 1024), np.uint8)
+    frames[0, 300:360, 400:460] = disk(29.5, 0.2, 0.4)[:60, :60] * 255  # a large disk
+    frames[1, 300:301, 400:401] = 255  # one mirror
+    from dmdbench.sequences import measure
+
+    bbox = measure.lit_bbox(frames, "uint8")
+    got = plausibility.dither_resolution(frames, "uint8", bbox, centroid_dither_errors("dithered"))
+    placed = PlacedErrors(prefix)
+    r0, r1, c0, c1 = bbox[0]
+    crop0 = frames[0, r0:r1, c0:c1].astype(float)
+    want0 = placed.px(crop0, SCREEN_PLACEMENTS)
+    assert np.all(want0 <= SCREEN_PX) and np.array_equal(got[0], want0)
+    assert np.array_equal(got[1], placed.px(np.ones((1, 1)))) and np.all(got[1] > 50)
+
+
+def test_the_batched_coarse_estimate_is_px_on_each_crop(prefix):
+    """PlacedErrors.coarse (one product for crops of one shape) against px crop by crop."""
+    rng = np.random.default_rng(4)
+    placed = PlacedErrors(prefix)
+    for h, w in [(1, 1), (3, 40), (31, 30), (60, 61)]:
+        crops = (rng.random((9, h, w)) < 0.6) * rng.integers(1, 256, (9, h, w))
+        crops[:, 0, 0] = 7  # lit, as every lit box is
+        crops[0] = 1  # a full box: one run a row
+        got = placed.coarse(crops.astype(float))
+        want = np.array([placed.px(c, SCREEN_PLACEMENTS) for c in crops])
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+
+
+def test_many_frames_of_one_shape_take_the_batched_path(prefix, monkeypatch):
+    """A sequence of many same-shape frames (a large disk moving by whole mirrors and at
+    sub-mirror phases) gives the crop-by-crop values whichever path measures them."""
+    frames = np.zeros((40, 768, 1024), np.uint8)
+    rng = np.random.default_rng(9)
+    for k, f in enumerate(frames):
+        crop = disk(29.5, *rng.random(2))
+        f[250 + k:250 + k + crop.shape[0], 350 + 2 * k:350 + 2 * k + crop.shape[1]] = crop * 255
+    from dmdbench.sequences import measure
+
+    bbox = measure.lit_bbox(frames, "uint8")
+    errors = centroid_dither_errors("dithered")
+    batched = plausibility.dither_resolution(frames, "uint8", bbox, errors)
+    monkeypatch.setattr(plausibility, "BATCH_CROPS", 1)  # one crop a batch: crop by crop
+    single = plausibility.dither_resolution(frames, "uint8", bbox, errors)
+    np.testing.assert_allclose(batched, single, rtol=1e-10)
+    assert np.all(batched > 0) and np.all(batched <= SCREEN_PX)

@@ -1,0 +1,1 @@
+"""Tests that the documents hold: their commands, the API reference, the notebooks."""

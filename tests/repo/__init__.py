@@ -1,0 +1,2 @@
+"""Checks of the repository itself: layers, dead code, signatures, the test collection,
+the mutation tooling and the benchmark scripts."""

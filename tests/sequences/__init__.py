@@ -1,0 +1,1 @@
+"""Tests of dmdbench.sequences (the sequences/ folder)."""
