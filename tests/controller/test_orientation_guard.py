@@ -30,11 +30,12 @@ from dmdbench.controller.dsp import (
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
+from dmdbench.sequences.sequence_file import PRESETS_DIR
 
 from dmdbench.workflows.run import run_with_controller
-from tests.paths import REPO_ROOT, TESTS
+from tests.paths import TESTS
 
-PRESETS = REPO_ROOT / "sequences" / "presets"
+PRESETS = PRESETS_DIR  # the installed package's presets (the wheel's layout too)
 N = geo.GRID_N
 
 FAST_DISK = """
