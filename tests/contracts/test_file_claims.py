@@ -1,7 +1,7 @@
-"""Held-out hand mutants of contracts/files.py (issue 30): a flag lost in combination. A file
-another writer puts at a claimed path before the commit is kept, with ``force`` as without it
-(force replaces the file that was there when claimed, not one that came later); the claim's
-own earlier commit is replaced by its next one."""
+"""What hand-made mutants of contracts/files.py (issue 30) showed untested: a flag lost in
+combination. A file another writer puts at a claimed path before the commit is kept, with
+``force`` as without it (force replaces the file that was there when claimed, not one that came
+later); the claim's own earlier commit is replaced by its next one."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import os
 
 import pytest
 from dmdbench.contracts.files import OutputClaim
+
+pytestmark = pytest.mark.mutation  # found by hand-made mutants (issue 30)
 
 
 def _another_writer(path, data: bytes) -> None:

@@ -1,8 +1,8 @@
-"""Held-out hand mutants of contracts/ (issue 30): the bounds and terms the suite did not look
-at, each tested at the bound or against a value computed another way. HDF5 text strings of
-exactly their limit, an integer array whose lowest value alone is out of range, external raw
-data declared longer than the dataset (H5F_UNLIMITED), a TOML list of exactly its fewest
-points, a pattern cache file of exactly its size limit and a Fortran-ordered member."""
+"""What hand-made mutants of contracts/ (issue 30) showed untested: the bounds and terms the suite
+did not look at, each tested at the bound or against a value computed another way. HDF5 text
+strings of exactly their limit, an integer array whose lowest value alone is out of range,
+external raw data declared longer than the dataset (H5F_UNLIMITED), a TOML list of exactly its
+fewest points, a pattern cache file of exactly its size limit and a Fortran-ordered member."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from dmdbench.contracts.limits import MAX_LINE_BYTES as MAX_LINE
 from dmdbench.contracts.patterns import cache
 from dmdbench.contracts.protocol import framing
 from dmdbench.contracts.strict_toml import Kind, Table, TomlError
+
+pytestmark = pytest.mark.mutation  # found by hand-made mutants (issue 30)
 
 
 class Refused(Exception):

@@ -1,6 +1,6 @@
-"""Held-out hand mutants of dmdbench/metrics.py (issue 30): the tracking error's frames at
-both ends of the centroids' span (a frame whose mid time is a centroid's own mid time is
-compared, at the first as at the last) against a brute-force loop, and a pass whose window
+"""What hand-made mutants of dmdbench/metrics.py (issue 30) showed untested: the tracking error's
+frames at both ends of the centroids' span (a frame whose mid time is a centroid's own mid time
+is compared, at the first as at the last) against a brute-force loop, and a pass whose window
 truth lies off the moment field left out of every figure."""
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from dmdbench.metrics import error_summary, tracking_differences
+
+pytestmark = pytest.mark.mutation  # found by hand-made mutants (issue 30)
 
 
 def brute_tracking(xy, mids, truth, period):

@@ -1,4 +1,4 @@
-"""Held-out hand mutants of the controller outside mutmut's list (issue 30):
+"""What hand-made mutants of the controller outside mutmut's list (issue 30) showed untested:
 controller/firmware/background.py's spread of the dark triples (the sample standard deviation,
 ddof = 1, from two triples on) against a brute-force loop, and controller/plausibility.py's
 light step ΔL against its definition (only pairs of frames that both have light)."""
@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from dmdbench.controller.firmware import background
+
+pytestmark = pytest.mark.mutation  # found by hand-made mutants (issue 30)
 
 
 @dataclass
