@@ -340,16 +340,9 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
     then at most that, wherever it is); else the estimate on SCREEN_PLACEMENTS² placements
     where that is within SCREEN_PX, else ``placed_error_px`` of its lit box (frames of the
     same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
-    from dmdbench.sequences.measure import lit_field_crops
+    from dmdbench.sequences.measure import distinct_lit_crops
 
-    index = np.full(len(bbox), -1, np.int64)
-    shapes: dict = {}  # a lit box's values -> its place in crops
-    crops: list[np.ndarray] = []
-    for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
-        small = crop.astype(np.uint8)  # 0/1 or grey levels: exact, and a small key
-        index[k] = shapes.setdefault((crop.shape, small.tobytes()), len(crops))
-        if index[k] == len(crops):
-            crops.append(small)
+    index, crops = distinct_lit_crops(frames, packing, bbox)
     values = _crop_resolutions(crops, PlacedErrors(error_prefix(errors)))
     out = np.zeros((len(bbox), 2))
     lit = index >= 0

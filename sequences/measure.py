@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from dmdbench.contracts import geometry
 from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
-from dmdbench.sequences.frames import ChunkedFrames
+from dmdbench.sequences.frames import ChunkedFrames, RowRuns
 
 PACKINGS = tuple(FRAME_PACKINGS)  # the frame packings of contracts.limits, in their order
 _CHUNK_BYTES = 16 << 20
@@ -86,12 +86,16 @@ def lit_field_crops(frames: np.ndarray, packing: str, bbox: np.ndarray):
     box clipped to the field, unpacked, and the sum of its levels (> 0). Frames held as their
     lit words (a file's ChunkedFrames: ``lit_words``) are cropped from the words, never drawn
     whole."""
-    if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
+    if isinstance(frames, ChunkedFrames) and (
+            frames.lit_words is not None
+            or (frames.row_runs is not None and packing == "alp_binary_topdown")):
         bbox = np.asarray(bbox, dtype=np.int64)
         for i in range(-(-len(frames) // frames.chunk)):
-            k0 = i * frames.chunk
-            for k, crop, box, total in word_crops(frames.lit_words(i), packing,
-                                                   bbox[k0:k0 + frames.chunk]):
+            k0, k1 = i * frames.chunk, min((i + 1) * frames.chunk, len(frames))
+            crops = (word_crops(frames.lit_words(i), packing, bbox[k0:k1])
+                     if frames.lit_words is not None
+                     else run_crops(frames.row_runs(k0, k1), bbox[k0:k1]))
+            for k, crop, box, total in crops:
                 yield k0 + k, crop, box, total
         return
     for k, box in _field_boxes(bbox):
@@ -111,6 +115,102 @@ def _field_boxes(bbox: np.ndarray):
     meets = (clipped[:, 0] < clipped[:, 1]) & (clipped[:, 2] < clipped[:, 3])
     for k in np.flatnonzero(meets).tolist():
         yield k, tuple(clipped[k].tolist())
+
+
+def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
+                       ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(index (F,) int64, crops): every distinct crop of lit_field_crops, as uint8 (0/1 or
+    grey levels), and for each frame the place of its crop in that list (−1: dark in the
+    field). Binary frames a renderer knows as row runs are told apart by their runs relative
+    to their lit box before any crop is cut, so a crop is cut once per distinct set of runs."""
+    index = np.full(len(bbox), -1, np.int64)
+    crops: list[np.ndarray] = []
+    by_values: dict = {}
+
+    def place(crop: np.ndarray) -> int:
+        small = crop.astype(np.uint8)  # 0/1 or grey levels: exact, and a small key
+        return by_values.setdefault((small.shape, small.tobytes()), len(crops))
+
+    if (isinstance(frames, ChunkedFrames) and frames.lit_words is None
+            and frames.row_runs is not None and packing == "alp_binary_topdown"):
+        box = np.asarray(bbox, dtype=np.int64)
+        by_runs: dict = {}
+        for k0 in range(0, len(frames), frames.chunk):
+            k1 = min(k0 + frames.chunk, len(frames))
+            runs = frames.row_runs(k0, k1)
+            for k, key, crop_of in _run_keys(runs, box[k0:k1]):
+                u = by_runs.get(key)
+                if u is None:
+                    crop = crop_of()
+                    if crop is None:
+                        by_runs[key] = u = -1
+                    else:
+                        u = by_runs[key] = place(crop)
+                        if u == len(crops):
+                            crops.append(crop.astype(np.uint8))
+                index[k0 + k] = u
+        return index, crops
+    for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
+        index[k] = place(crop)
+        if index[k] == len(crops):
+            crops.append(crop.astype(np.uint8))
+    return index, crops
+
+
+def _run_keys(runs: RowRuns, bbox: np.ndarray):
+    """(k, key, crop_of) of every frame whose lit box meets the field: its runs relative to
+    its field-clipped box (rows, core spans clipped to it, lit flags, edge mirrors; reckoned
+    for the whole chunk at once), and a function cutting its crop (None when nothing is lit
+    in the field)."""
+    rows, cols = geometry.FIELD
+    box = np.asarray(bbox, dtype=np.int64).reshape(-1, 4)
+    r0 = np.maximum(box[:, 0], rows.start)[:, None]
+    r1 = np.minimum(box[:, 1], rows.stop)[:, None]
+    c0 = np.maximum(box[:, 2], cols.start)[:, None]
+    w = np.minimum(box[:, 3], cols.stop)[:, None] - c0
+    inside = (runs.rows >= r0) & (runs.rows < r1)
+    a = np.minimum(np.maximum(runs.core_a - c0, 0), w)
+    b = np.minimum(np.maximum(runs.core_b - c0, 0), w)
+    on = inside & runs.core_lit & (a < b)
+    spans = np.stack([np.where(inside, runs.rows - r0, -1), np.where(on, a, 0),
+                      np.where(on, b, 0)], axis=1).astype(np.int32)  # (n, 3, R)
+    f = runs.edge_frame
+    er, ec = runs.edge_row - r0[f, 0], runs.edge_col - c0[f, 0]
+    keep = (er >= 0) & (er < (r1 - r0)[f, 0]) & (ec >= 0) & (ec < w[f, 0])
+    edges = np.stack([er[keep], ec[keep]], axis=1).astype(np.int32)
+    kept = np.searchsorted(f[keep], np.arange(runs.n + 1))
+    bounds = np.searchsorted(f, np.arange(runs.n + 1))
+    for k, crop_box in _field_boxes(box):
+        key = (crop_box[1] - crop_box[0], crop_box[3] - crop_box[2],
+               spans[k][:, inside[k]].tobytes(), edges[kept[k]:kept[k + 1]].tobytes())
+        yield k, key, (lambda k=k, cb=crop_box: _run_crop(runs, k, cb, bounds))
+
+
+def _run_crop(runs: RowRuns, k: int, box: tuple, bounds: np.ndarray) -> np.ndarray | None:
+    """Frame k's crop of ``box`` from its runs (run_crops' values), None when it is dark."""
+    r0, r1, c0, c1 = box
+    crop = np.zeros((r1 - r0, c1 - c0), np.int64)
+    rows = runs.rows[k]
+    inside = (rows >= r0) & (rows < r1)
+    cols = np.arange(c0, c1)[None, :]
+    lit = ((cols >= runs.core_a[k][inside, None]) & (cols < runs.core_b[k][inside, None])
+           & runs.core_lit[k][inside, None])
+    crop[rows[inside] - r0] = lit  # as RowRuns.frames assigns its rows, in order
+    a, b = bounds[k], bounds[k + 1]
+    er, ec = runs.edge_row[a:b], runs.edge_col[a:b]
+    keep = (er >= r0) & (er < r1) & (ec >= c0) & (ec < c1)
+    crop[er[keep] - r0, ec[keep] - c0] = 1
+    return crop if crop.any() else None
+
+
+def run_crops(runs: RowRuns, bbox: np.ndarray):
+    """lit_field_crops of the binary frames ``runs`` holds (``bbox`` theirs), from their row
+    runs alone: each crop the same int64 values as cropping RowRuns.frames()."""
+    bounds = np.searchsorted(runs.edge_frame, np.arange(runs.n + 1))
+    for k, box in _field_boxes(bbox):
+        crop = _run_crop(runs, k, box, bounds)
+        if crop is not None:
+            yield k, crop, box, crop.sum()
 
 
 def word_crops(lit: LitWords, packing: str, bbox: np.ndarray):

@@ -70,3 +70,78 @@ def test_a_file_read_back_is_cropped_from_its_words(tmp_path, packing):
     words = list(measure.lit_field_crops(seq.frames, packing, seq.bbox))
     drawn = list(measure.lit_field_crops(frames, packing, seq.bbox))
     assert crops_equal(words, drawn) and len(drawn) > 100
+
+
+@pytest.mark.parametrize("scene", ["fig5", "turning-bar", "static-disk"])
+def test_a_rendered_scene_is_cropped_from_its_row_runs(scene, monkeypatch):
+    """A rendered binary scene's crops cut from the renderer's row runs (core spans and edge
+    mirrors, measure.run_crops) equal the crops of its drawn frames, value for value."""
+    from dmdbench.sequences.sequence_file import load_sequence
+
+    seq = load_sequence(scene)
+    assert seq.frames.row_runs is not None and seq.packing == "alp_binary_topdown"
+    runs = list(measure.lit_field_crops(seq.frames, seq.packing, seq.bbox))
+    monkeypatch.setattr(seq.frames, "row_runs", None)
+    drawn = list(measure.lit_field_crops(seq.frames, seq.packing, seq.bbox))
+    assert crops_equal(runs, drawn) and len(drawn) > 100
+
+
+def test_row_runs_with_edge_mirrors_and_boxes_past_the_field():
+    """Runs whose edge mirrors and rows reach past the moment field: run_crops = cropping the
+    frames the runs draw."""
+    from dmdbench.sequences.frames import RowRuns
+
+    rng = np.random.default_rng(12)
+    n, rows_per = 6, 40
+    rows = np.stack([np.sort(rng.choice(np.arange(geo.ROW0 + 700, geo.DMD_ROWS), rows_per,
+                                        replace=False)) if k % 2 else
+                     np.arange(300, 300 + rows_per) for k in range(n)])
+    core_a = rng.integers(geo.COL0 - 30, geo.COL0 + geo.FIELD_COLS, (n, rows_per))
+    core_b = core_a + rng.integers(0, 60, (n, rows_per))
+    core_lit = rng.random((n, rows_per)) < 0.8
+    edge_frame = np.repeat(np.arange(n), 5)
+    edge_row = rows[edge_frame, rng.integers(0, rows_per, len(edge_frame))]
+    edge_col = rng.integers(geo.COL0 - 10, geo.DMD_COLS, len(edge_frame))
+    runs = RowRuns(n, rows, core_a, np.minimum(core_b, geo.DMD_COLS), core_lit, edge_frame,
+                   edge_row, edge_col)
+    frames = runs.frames()
+    bbox = measure.lit_bbox(frames, "uint8")
+    drawn = list(measure.lit_field_crops(frames, "uint8", bbox))
+    assert crops_equal(list(measure.run_crops(runs, bbox)), drawn) and len(drawn) >= 4
+
+
+@pytest.mark.parametrize("shape", range(4))
+def test_convex_scenes_are_cropped_from_their_row_runs(shape, monkeypatch):
+    from dmdbench.sequences.renderer import render
+
+    from tests.scenes import CONVEX_SHAPES, PATHS, convex_scene
+
+    for path in PATHS[:2]:
+        seq = render(convex_scene(CONVEX_SHAPES[shape], path, frames=60, supersample=3))
+        assert seq.frames.row_runs is not None
+        runs = list(measure.lit_field_crops(seq.frames, seq.packing, seq.bbox))
+        monkeypatch.setattr(seq.frames, "row_runs", None)
+        assert crops_equal(runs, list(measure.lit_field_crops(seq.frames, seq.packing,
+                                                              seq.bbox)))
+        monkeypatch.undo()
+
+
+@pytest.mark.parametrize("scene", ["fig5", "turning-bar"])
+def test_distinct_crops_name_each_frames_crop(scene, monkeypatch):
+    """distinct_lit_crops: for every frame lit in the field, the crop its index names is its
+    drawn crop, value for value, whether the crops came from the row runs (told apart by the
+    runs) or from the drawn frames; dark frames have −1; no two distinct crops are equal."""
+    from dmdbench.sequences.sequence_file import load_sequence
+
+    seq = load_sequence(scene)
+    index, crops = measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox)
+    monkeypatch.setattr(seq.frames, "row_runs", None)
+    drawn = {k: c for k, c, _box, _t in measure.lit_field_crops(seq.frames, seq.packing,
+                                                                 seq.bbox)}
+    assert set(np.flatnonzero(index >= 0)) == set(drawn)
+    for k, crop in drawn.items():
+        assert crops[index[k]].dtype == np.uint8 and np.array_equal(crops[index[k]], crop)
+    assert len({(c.shape, c.tobytes()) for c in crops}) == len(crops) < len(drawn)
+    again, crops_drawn = measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox)
+    assert np.array_equal(again, index) and all(
+        np.array_equal(a, b) for a, b in zip(crops, crops_drawn, strict=True))
