@@ -3,8 +3,7 @@ ints (binary and uint8 frames) and a left-to-right, top-to-bottom float sum (the
 order), for every pattern kind and frame packing, whole frames and row bands, in any chunking;
 the classification of patterns and the limits the engines promise (int32 weights, int64 sums).
 
-What it expects: the reference against Python sums for every kind and packing; the OpenCL host
-side's layouts, options, caches
+What it expects: the reference against Python sums for every kind and packing.
 """
 
 from __future__ import annotations

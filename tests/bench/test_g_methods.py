@@ -1,8 +1,6 @@
 """bench.g_methods: the named ways G is computed, ``auto``'s choice, the refusals, the cache.
 
-What it expects: G bit for bit the same by every method and backend; a program showing each
-plane once in its own order = the planes stored in that order under the plain program, draw for
-draw, on configs with random stages
+What it expects: G bit for bit the same by every method and backend.
 """
 
 from __future__ import annotations

@@ -3,8 +3,7 @@ layouts of the patterns written out by hand, the options (fp64, zero copy, chunk
 what they say and agreeing with each other and with the numpy reference, the caches being
 caches, and the device timings being seconds of this call.
 
-What it expects: the reference against Python sums for every kind and packing; the OpenCL host
-side's layouts, options, caches
+What it expects: the OpenCL host side's layouts, options, caches.
 """
 
 from __future__ import annotations

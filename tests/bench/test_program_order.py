@@ -4,9 +4,8 @@ in the program's order, and the schedule names each slot's plane as the program 
 run as the planes stored in that order under the plain program, draw for draw; on an effect-free
 config, the ideal bench's reading bit for bit; a program that holds a plane is still refused.
 
-What it expects: G bit for bit the same by every method and backend; a program showing each
-plane once in its own order = the planes stored in that order under the plain program, draw for
-draw, on configs with random stages
+What it expects: a program showing each plane once in its own order = the planes stored in that
+order under the plain program, draw for draw, on configs with random stages.
 """
 
 from __future__ import annotations

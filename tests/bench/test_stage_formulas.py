@@ -3,7 +3,7 @@ against the stated formula: slot lengths from either form of schedule, defaults 
 value alone, what a random stage refuses, the detector response and its inverse in blocks and
 across gaps, and the digitizer's code range for other word lengths and sample counts.
 
-What it expects: the detector stages at their edges; triple centroids row by row
+What it expects: the detector stages at their edges.
 """
 
 from __future__ import annotations

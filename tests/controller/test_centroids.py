@@ -3,7 +3,7 @@ m00 = a1·(I1 − b1), x = a2·(I2 − b2)/m00, y = a3·(I3 − b3)/m00; a row i
 moments are finite and m00 > min_m00, and an invalid row is (0, 0) — and a bad row never
 spoils the rows around it.
 
-What it expects: the detector stages at their edges; triple centroids row by row
+What it expects: triple centroids row by row.
 """
 
 from __future__ import annotations

@@ -3,8 +3,7 @@ the on one from two runs over the scene, DMD 2's field all on and all off (issue
 
 What it expects: dual's gain from the two calibration runs within its own standard errors of
 the bench's true gain (two gains, two stray levels), its slots-needed formula, the bias over
-seeds; a served run = the in-process one bit for bit, `/intensities_off` too; the spcm fake
-card's second channel
+seeds.
 """
 
 from __future__ import annotations

@@ -2,10 +2,7 @@
 ``CONF:CHAN?`` and the fetch queries' channel argument against the served emulator, and the
 run file's /intensities_off.
 
-What it expects: dual's gain from the two calibration runs within its own standard errors of
-the bench's true gain (two gains, two stray levels), its slots-needed formula, the bias over
-seeds; a served run = the in-process one bit for bit, `/intensities_off` too; the spcm fake
-card's second channel
+What it expects: a served dual run = the in-process one bit for bit, `/intensities_off` too.
 """
 
 from __future__ import annotations

@@ -2,10 +2,7 @@
 off-state path, on channel 1 of a 16-bit card whose markers ride in channel 0's top bits
 (docs/hardware.md; issue 27, step 1), on the fake of Spectrum's package.
 
-What it expects: dual's gain from the two calibration runs within its own standard errors of
-the bench's true gain (two gains, two stray levels), its slots-needed formula, the bias over
-seeds; a served run = the in-process one bit for bit, `/intensities_off` too; the spcm fake
-card's second channel
+What it expects: the spcm fake card's second channel.
 """
 
 from __future__ import annotations

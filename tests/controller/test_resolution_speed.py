@@ -6,8 +6,7 @@ resolved on the full lattice too, over a generated family of shapes.
 What it expects: the resolution's by-width column lattices = the one-placement-at-a-time
 gather, to the bit; the batched coarse estimate = px crop by crop; every generated shape
 (disks, rectangles, lines of four directions and five thicknesses, blobs) the coarse screen
-keeps is resolved on the full lattice; a file's crops cut from its kept lit words = crops of
-the drawn frames (binary and grey, boxes past the field)
+keeps is resolved on the full lattice.
 """
 
 from __future__ import annotations

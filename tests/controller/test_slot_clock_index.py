@@ -5,14 +5,8 @@ marker); per slot (end_ns −1) the next slot's own start, so the last one is he
 next block (or the end of the run), as are the first START_SLOTS." Only slots flagged ok
 give the first line.
 
-What it expects: the slot clock's first line case by case (span over whole periods, the median
-step, ok slots, one or two slots); the refit against np.polyfit and the posterior of a slope
-under its prior: when it fits (three slots, two indices), when it refuses the clock (from
-CHECK_SLOTS on, naming them), the next chunk's length, the ppm; slot numbering against the rule
-written out, at chunk and run edges, however the run is cut into blocks, a rescued slot kept
-out of the fit; which slots `index` numbers at once and which it holds (the first START_SLOTS,
-a run of one slot), and not-ok slots kept out of the first line; clocks far off the configured
-period (0.1× to 1.3×) refused naming their own rate, not an alias
+What it expects: which slots `index` numbers at once and which it holds (the first START_SLOTS,
+a run of one slot), and not-ok slots kept out of the first line.
 """
 
 from __future__ import annotations

@@ -8,13 +8,7 @@ ok take part, unless fewer than two are. Each case below is built so that the ru
 answer, written here from the slot times, not from the clock's code.
 
 What it expects: the slot clock's first line case by case (span over whole periods, the median
-step, ok slots, one or two slots); the refit against np.polyfit and the posterior of a slope
-under its prior: when it fits (three slots, two indices), when it refuses the clock (from
-CHECK_SLOTS on, naming them), the next chunk's length, the ppm; slot numbering against the rule
-written out, at chunk and run edges, however the run is cut into blocks, a rescued slot kept
-out of the fit; which slots `index` numbers at once and which it holds (the first START_SLOTS,
-a run of one slot), and not-ok slots kept out of the first line; clocks far off the configured
-period (0.1× to 1.3×) refused naming their own rate, not an alias
+step, ok slots, one or two slots).
 """
 
 from __future__ import annotations

@@ -3,11 +3,9 @@ word_crops, lit_field_crops through ChunkedFrames.lit_words) give what cropping 
 gives, value for value: binary and grey, boxes reaching past the field's edges, frames dark in
 the field or lit only outside it, and a file read back by read_sequence.
 
-What it expects: the resolution's by-width column lattices = the one-placement-at-a-time
-gather, to the bit; the batched coarse estimate = px crop by crop; every generated shape
-(disks, rectangles, lines of four directions and five thicknesses, blobs) the coarse screen
-keeps is resolved on the full lattice; a file's crops cut from its kept lit words = crops of
-the drawn frames (binary and grey, boxes past the field)
+What it expects: a file's crops cut from its kept lit words, and a rendered scene's cut from its
+row runs (measure.run_crops, distinct_lit_crops), = crops of the drawn frames (binary and grey,
+boxes and runs past the field).
 """
 
 from __future__ import annotations
