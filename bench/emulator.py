@@ -31,7 +31,7 @@ from dmdbench.bench.compute.inputs import weights_digest
 from dmdbench.bench.config import BenchConfig, ideal_config, load_config
 from dmdbench.bench.effects import EffectPlan
 from dmdbench.bench.effects import plan as plan_effects
-from dmdbench.bench.effects.pipeline import EffectPipeline
+from dmdbench.bench.effects.pipeline import EffectPipeline, gate_windows
 from dmdbench.bench.g_methods import (
     METHODS,
     check_method_name,
@@ -44,7 +44,7 @@ from dmdbench.bench.pmt.sampling import sampled_light
 from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
 from dmdbench.sequences.protocol import SequenceLike
 
-__all__ = ["Acquisition", "EmulatedBench", "clocks_only", "gate_windows"]
+__all__ = ["Acquisition", "EmulatedBench", "clocks_only"]
 
 
 @dataclass
@@ -201,7 +201,7 @@ class EmulatedBench:
         frames, n_frames = self.projector_clock, len(self.sequence)
         if self.config is None:
             schedule = self.schedule(pattern_clock)
-            gated = gate_windows(schedule, gate_delay_ns)
+            gated = gate_windows(schedule, gate_delay_ns, refuse_short=True)
             w = overlap_weights(gated[:, 0], gated[:, 1], frames, n_frames)
             intensities = self.pmt.intensities(w, self.inner_products(), schedule[:, 2],
                                                gated, rng)
@@ -261,26 +261,6 @@ class EmulatedBench:
                              "pattern clock showing each plane once: display programs that "
                              "hold a plane for several ticks (bit-planes) run on the ideal "
                              "bench only")
-
-
-def gate_windows(schedule: np.ndarray, gate_delay_ns: int) -> np.ndarray:
-    """The schedule with each slot's start moved ``gate_delay_ns`` later: the windows a gated
-    integrator sums. The delay must be shorter than every slot (ValueError names the first
-    slot it is not)."""
-    s = np.asarray(schedule, dtype=np.int64)
-    d = int(gate_delay_ns)
-    if d == 0:
-        return s
-    if d < 0:
-        raise ValueError(f"gate_delay_ns must be >= 0, got {d}")
-    short = (s[:, 1] - s[:, 0]) <= d
-    if np.any(short):
-        n = int(np.argmax(short))
-        raise ValueError(f"gate delay {d} ns is not shorter than slot {n} "
-                         f"({s[n, 1] - s[n, 0]} ns): the gate would never open")
-    out = s.copy()
-    out[:, 0] += d
-    return out
 
 
 def clocks_only(config: BenchConfig) -> bool:

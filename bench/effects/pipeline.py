@@ -314,13 +314,42 @@ class EffectPipeline:
         return schedule, values, saturated
 
 
-def gate_windows(schedule: np.ndarray, gate_delay_ns: int) -> np.ndarray:
-    """Each slot [s, e) as its gate [min(s + D, e − 1), e): D after the trigger, or the slot's
-    last ns where jitter made the slot no longer than D. D must be >= 0."""
+def gate_windows(schedule: np.ndarray, gate_delay_ns: int, *,
+                 refuse_short: bool = False) -> np.ndarray:
+    """The windows a gated integrator sums: each slot [s, e) as [s + D, e).
+
+    Parameters
+    ----------
+    schedule : (n, 3) int array
+        The slots ``[start_ns, end_ns, plane]``.
+    gate_delay_ns : int
+        D, the gate's delay after each trigger; >= 0.
+    refuse_short : bool
+        What to do with a slot no longer than D. False (the effect pipeline's, where trigger
+        jitter can shorten a slot): keep its last ns as the gate, [e - 1, e). True (the ideal
+        bench's, whose slots are as programmed): refuse it.
+
+    Returns
+    -------
+    (n, 3) int64 array
+        The gates, plane column unchanged; for D > 0 never an empty or reversed window.
+
+    Raises
+    ------
+    ValueError
+        D < 0, or with ``refuse_short`` a slot no longer than D (naming the first one).
+    """
     s = np.asarray(schedule, dtype=np.int64)
     d = int(gate_delay_ns)
     if d < 0:
         raise ValueError(f"gate_delay_ns must be >= 0, got {d}")
+    if d == 0:  # no gate: the slots themselves, even an empty one
+        return s.copy()
+    short = (s[:, 1] - s[:, 0]) <= d
+    if refuse_short and np.any(short):
+        n = int(np.argmax(short))
+        raise ValueError(f"gate delay {d} ns is not shorter than slot {n} "
+                         f"({s[n, 1] - s[n, 0]} ns): the gate would never open")
     out = s.copy()
     out[:, 0] = np.minimum(s[:, 0] + d, s[:, 1] - 1)
     return out

@@ -70,6 +70,24 @@ def test_a_slot_shorter_than_the_gate_keeps_its_last_ns(short_fig5):
         gate_windows(sched, -1)
 
 
+def test_the_ideal_bench_refuses_a_gate_as_long_as_a_slot(short_fig5):
+    """The ideal bench's slots are as programmed, so one no longer than the gate is refused
+    (``refuse_short``), naming the first such slot; one ns shorter runs, a 1 ns gate."""
+    from dmdbench.bench.effects.pipeline import gate_windows
+
+    sched = np.array([[0, 45_000, 0], [45_000, 89_990, 1], [89_990, 135_000, 2]])
+    with pytest.raises(ValueError, match=r"not shorter than slot 1 \(44990 ns\)"):
+        gate_windows(sched, 44_990, refuse_short=True)
+    assert gate_windows(sched, 44_989, refuse_short=True)[:, 0].tolist() == [
+        44_989, 89_989, 134_979]
+    np.testing.assert_array_equal(gate_windows(sched, 0, refuse_short=True), sched)
+    bench = _bench(short_fig5, None)
+    with pytest.raises(ValueError, match="not shorter than slot 0"):
+        bench.acquire(Clock(SLOT_NS, 0), truth=False, gate_delay_ns=SLOT_NS)
+    one_ns = bench.acquire(Clock(SLOT_NS, 0), truth=False, gate_delay_ns=SLOT_NS - 1)
+    assert np.all(one_ns.intensities >= 0)
+
+
 def _run(tmp_path, delay_us, config="paper"):
     out = tmp_path / f"gate_{delay_us}.h5"
     rc = main(["run", "--sequence", "static-disk", "--config", config, "--gate-delay-us",
