@@ -5,8 +5,10 @@ from __future__ import annotations
 DMD_ROWS, DMD_COLS = 768, 1024
 """DMD 2 (DLP Discovery V7000 / DLP7000): 768 rows × 1024 columns of mirrors."""
 PACKINGS = {"alp_binary_topdown": DMD_COLS // 8, "uint8": DMD_COLS}
-"""Stored bytes per row for each frame packing: ALP_DATA_BINARY_TOPDOWN (rows top first, bit 7
-= leftmost pixel, ``np.packbits(axis=-1)``) or one uint8 grey level per mirror."""
+"""The packings a sequence's frames may have, each with its stored bytes per row:
+ALP_DATA_BINARY_TOPDOWN (rows top first, bit 7 = leftmost pixel, ``np.packbits(axis=-1)``) or
+one uint8 grey level per mirror. The one definition of the set: its keys, in this order, are
+what a sequence's packing is checked against; bench.compute.COMPUTE_PACKINGS adds float frames."""
 
 DLP7000_MIN_PLANE_NS = 44_000
 """The DLP7000's binary pattern minimum (its global reset takes ~43–44 µs): no pattern or

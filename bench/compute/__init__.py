@@ -6,7 +6,7 @@ gives G (F, P); ``backend="numpy"`` is the reference. See bench.compute.engine f
 """
 
 from .engine import BACKENDS, InnerProducts, inner_products
-from .inputs import PACKINGS
+from .inputs import COMPUTE_PACKINGS
 
 
 def opencl_device_info(context=None) -> dict:
@@ -16,4 +16,6 @@ def opencl_device_info(context=None) -> dict:
     return info(context)
 
 
-__all__ = ["BACKENDS", "PACKINGS", "InnerProducts", "inner_products", "opencl_device_info"]
+__all__ = [
+    "BACKENDS", "COMPUTE_PACKINGS", "InnerProducts", "inner_products", "opencl_device_info",
+]

@@ -6,8 +6,8 @@ Patterns are classified once into one of three kinds:
 - ``"integer"``: other integer arrays, weights that fit int32 (exact int64 path);
 - ``"float"``: floating arrays, upcast to float64 (float path).
 
-Frames come in one of ``PACKINGS``: ``"alp_binary_topdown"`` (F, H, ceil(W/8)) uint8 bit-packed,
-``"uint8"`` (F, H, W) uint8 grey, ``"float"`` (F, H, W) float32 or float64.
+Frames come in one of ``COMPUTE_PACKINGS``: ``"alp_binary_topdown"`` (F, H, ceil(W/8)) uint8
+bit-packed, ``"uint8"`` (F, H, W) uint8 grey, ``"float"`` (F, H, W) float32 or float64.
 """
 
 from __future__ import annotations
@@ -17,11 +17,12 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
-from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
+from dmdbench.contracts.limits import PACKINGS
 from dmdbench.sequences.protocol import FramesLike
 
-PACKINGS = (*FRAME_PACKINGS, "float")  # the sequence packings, and float frames (optics)
-"""Frame packings understood by the engines."""
+COMPUTE_PACKINGS = (*PACKINGS, "float")
+"""Frame packings the engines take: a sequence's (contracts.limits.PACKINGS, in its order) and
+float frames (the optics' blurred frames)."""
 
 INT32_MAX = np.iinfo(np.int32).max
 INT64_MAX = np.iinfo(np.int64).max
@@ -89,9 +90,11 @@ def _integer_patterns(arr: np.ndarray) -> Patterns:
 
 
 def check_packing(packing: str) -> str:
-    """Return ``packing`` if it is one of PACKINGS, else raise naming the allowed values."""
-    if packing not in PACKINGS:
-        raise ValueError(f"packing: {packing!r} not allowed; use one of {', '.join(PACKINGS)}")
+    """Return ``packing`` if it is one of COMPUTE_PACKINGS, else raise naming the allowed
+    values."""
+    if packing not in COMPUTE_PACKINGS:
+        raise ValueError(f"packing: {packing!r} not allowed; use one of "
+                         f"{', '.join(COMPUTE_PACKINGS)}")
     return packing
 
 

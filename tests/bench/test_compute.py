@@ -14,7 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dmdbench.bench.compute import PACKINGS, InnerProducts, inner_products, opencl_device_info
+from dmdbench.bench.compute import (
+    COMPUTE_PACKINGS,
+    InnerProducts,
+    inner_products,
+    opencl_device_info,
+)
 from dmdbench.bench.compute import opencl as ocl
 from dmdbench.contracts.geometry import DMD_COLS, DMD_ROWS, FIELD, moment_axes_thirds
 from hypothesis import HealthCheck, given, settings
@@ -56,7 +61,7 @@ def both(patterns, frames, packing, rows=None, **options):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     kind=st.sampled_from(KINDS),
-    packing=st.sampled_from(PACKINGS),
+    packing=st.sampled_from(COMPUTE_PACKINGS),
     n=st.integers(0, 3),
     h=st.integers(1, 6),
     w=st.integers(1, 80),
@@ -89,7 +94,7 @@ def test_awkward_widths(w, kind, packing, dtype):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("packing", PACKINGS)
+@pytest.mark.parametrize("packing", COMPUTE_PACKINGS)
 def test_zero_and_one_frame(kind, packing):
     rng = np.random.default_rng(1)
     patterns = make_patterns(rng, kind, (2, 5, 21))
@@ -138,7 +143,7 @@ def test_all_lit_full_frames_exact_beyond_float32():
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("packing", PACKINGS)
+@pytest.mark.parametrize("packing", COMPUTE_PACKINGS)
 def test_rows_restriction(kind, packing):
     rng = np.random.default_rng(7)
     h, w = 11, 45
@@ -155,7 +160,7 @@ def test_rows_restriction(kind, packing):
 
 
 @pytest.mark.parametrize("zero_copy", [False, True])
-@pytest.mark.parametrize("packing", PACKINGS)
+@pytest.mark.parametrize("packing", COMPUTE_PACKINGS)
 def test_chunking_and_staging(zero_copy, packing):
     """One frame per launch, both frame transports: same bits as one launch."""
     rng = np.random.default_rng(3)
