@@ -301,14 +301,14 @@ def parse_config(text: str, source: str = "<string>") -> BenchConfig:
     return cfg
 
 
-def check_run_timing(cfg: BenchConfig, pattern_period_ns: int, steps=((0, 1),)) -> None:
+def check_run_timing(cfg: BenchConfig, pattern_period_ns: int, program=((0, 1),)) -> None:
     """ConfigError naming the field when ``cfg`` cannot run at this timing (DMD 2's tick
-    ``pattern_period_ns``, display program ``steps`` of (plane, ticks)): a transition that
+    ``pattern_period_ns``, display ``program`` of (plane, ticks)): a transition that
     leaves its shortest slot no light, or a trigger jitter beyond MAX_JITTER_SLOT_FRACTION of
     that slot's light time (slot edges would cross), or a detector bandwidth whose time
     constant makes consecutive slots indistinguishable (``_check_bandwidth``). Checked before
     a run starts, so a config that cannot work is refused before any output is created."""
-    slot_ns = min((int(u) for _, u in steps), default=1) * int(pattern_period_ns)
+    slot_ns = min((int(u) for _, u in program), default=1) * int(pattern_period_ns)
     drifted = int(slot_ns * (1.0 + min(cfg.clocks.drift_ppm, 0.0) * 1e-6))  # a fast clock
     transition = cfg.pattern_dmd.transition_ns
     at = f"the run's shortest slot ({slot_ns} ns at a pattern period of {pattern_period_ns} ns)"

@@ -118,8 +118,8 @@ class EmulatedBench:
         """The planes in the order the program shows them, when it shows each plane once for
         one tick in another order than theirs (moments2's symmetric pass); None otherwise. The
         effect pipeline, which shows plane s in slot s, is given the planes in that order."""
-        planes = [q for q, _units in self.steps]
-        if (all(units == 1 for _q, units in self.steps)
+        planes = [q for q, _units in self.shown_program]
+        if (all(units == 1 for _q, units in self.shown_program)
                 and sorted(planes) == list(range(int(self.weights.shape[0])))
                 and planes != sorted(planes)):
             return np.asarray(planes, dtype=np.int64)
@@ -145,10 +145,10 @@ class EmulatedBench:
     @property
     def pattern_count(self) -> int:
         """Steps of one pass of the display program (slots per pass)."""
-        return len(self.steps)
+        return len(self.shown_program)
 
     @property
-    def steps(self) -> tuple:
+    def shown_program(self) -> tuple:
         if self.program is not None:
             return tuple(self.program)
         return tuple((q, 1) for q in range(int(self.weights.shape[0])))
@@ -187,7 +187,7 @@ class EmulatedBench:
 
     def schedule(self, pattern_clock: Clock) -> np.ndarray:
         """Every whole pass of the display program inside the sequence, on ``pattern_clock``."""
-        return program_schedule(self.steps, pattern_clock, 0, self.duration_ns)
+        return program_schedule(self.shown_program, pattern_clock, 0, self.duration_ns)
 
     def acquire(self, pattern_clock: Clock, rng: np.random.Generator | None = None, *,
                 truth: bool = True, gate_delay_ns: int = 0) -> Acquisition:
@@ -256,7 +256,7 @@ class EmulatedBench:
 
     def _refuse_program_with_config(self) -> None:
         default = tuple((q, 1) for q in range(int(self.weights.shape[0])))
-        if self.steps != default and self._plane_order() is None:
+        if self.shown_program != default and self._plane_order() is None:
             raise ValueError(f"the bench config {self.config.name!r} acts on one uniform "
                              "pattern clock showing each plane once: display programs that "
                              "hold a plane for several ticks (bit-planes) run on the ideal "

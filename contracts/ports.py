@@ -147,16 +147,16 @@ def pattern_crc(patterns: np.ndarray) -> int:
     return zlib.crc32(pattern_bytes(patterns)) & 0xFFFFFFFF
 
 
-def check_program(steps) -> tuple[tuple[int, int], ...]:
+def check_program(program) -> tuple[tuple[int, int], ...]:
     """1..MAX_PROGRAM_STEPS steps (plane >= 0, 1 <= units <= MAX_PROGRAM_UNITS) as int pairs."""
     try:
-        pairs = [tuple(step) for step in steps]
+        pairs = [tuple(step) for step in program]
     except TypeError:
-        raise TypeError(f"a display program is a sequence of (plane, units), got {steps!r}"
+        raise TypeError(f"a display program is a sequence of (plane, units), got {program!r}"
                         ) from None
     if not 1 <= len(pairs) <= MAX_PROGRAM_STEPS or any(len(p) != 2 for p in pairs):
         raise ValueError(f"a display program is 1..{MAX_PROGRAM_STEPS} (plane, units) pairs, "
-                         f"got {steps!r}")
+                         f"got {program!r}")
     return tuple((check_int("program plane", q, 0),
                   check_int("program units", u, 1, MAX_PROGRAM_UNITS)) for q, u in pairs)
 
@@ -287,11 +287,11 @@ class PatternDMD(Player):
     def set_timing(self, pattern_period_ns: int, phase_ns: int = 0) -> None:
         self._set_timing_hw(*check_timing("pattern_period_ns", pattern_period_ns, phase_ns))
 
-    def set_program(self, steps) -> None:
-        """The display program: step j shows plane ``steps[j][0]`` for ``steps[j][1]`` ticks
+    def set_program(self, program) -> None:
+        """The display program: step j shows plane ``program[j][0]`` for ``program[j][1]`` ticks
         of the pattern clock, repeating, one trigger out per step. ``load_patterns`` resets it
         to each plane once for one tick."""
-        self._set_program_hw(check_program(steps))
+        self._set_program_hw(check_program(program))
 
     def program(self) -> tuple[tuple[int, int], ...]:
         """Read back the display program as the device holds it."""
@@ -306,7 +306,7 @@ class PatternDMD(Player):
         """CRC-32 of the planes the device holds."""
 
     @abstractmethod
-    def _set_program_hw(self, steps) -> None:
+    def _set_program_hw(self, program) -> None:
         """Hold the display program ((plane, units), ...; checked)."""
 
     @abstractmethod

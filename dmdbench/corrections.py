@@ -86,7 +86,7 @@ def dark_level_of_config(config, encoding, sequence, pattern_period_ns: int, *,
     from dmdbench.controller.firmware.background import dark_sequence
     from dmdbench.controller.plausibility import DarkLevel
 
-    slots = len(encoding.steps)
+    slots = len(encoding.program)
     span_ns = (DARK_PASSES + 3) * slots * int(pattern_period_ns)
     dark = dark_sequence(sequence, math.ceil(span_ns / int(sequence.frame_period_ns)) + 1)
     pipe = EffectPipeline(dark, encoding.planes, "numpy", plan_effects(dark, config))

@@ -59,9 +59,9 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
     clock = Clock(us_to_ns(pattern_time_us, "pattern_time_us"), phase_ns)
     plan = as_encoding(patterns or moment_patterns(), encoding)
     bench = EmulatedBench(sequence, plan.planes, backend=backend, config=config,
-                          program=plan.steps)
+                          program=plan.program)
     acq = bench.acquire(clock, np.random.default_rng(seed) if config is not None else None)
-    s = len(plan.steps)
+    s = len(plan.program)
     readings = acq.intensities.reshape(-1, s) @ plan.combine.T
     saturated = np.asarray(acq.saturated, dtype=bool)
     cents = Centroids(readings, plan.scale, saturated.reshape(-1, s).any(axis=1))
@@ -81,7 +81,7 @@ def direct_run(sequence, pattern_time_us: float, out: str | Path | None = None, 
         binary = plan.planes if plan.planes.max() <= 1 else moment_patterns().binary
         _write_run(out, attrs, to_toml(tables), binary, plan.scale, acq, cents, filtered,
                    force, s)
-    pass_ns = clock.period_ns * sum(u for _, u in plan.steps)
+    pass_ns = clock.period_ns * sum(u for _, u in plan.program)
     plane_ns = clock.period_ns
     return _result(sequence, out, (plane_ns, plan.pattern_time_ns(plane_ns), pass_ns, t0),
                    {"schedule": acq.schedule, "intensities": acq.intensities,

@@ -165,17 +165,17 @@ class EmulatedPatternDMD(_Emulated, PatternDMD):
     def _timing_hw(self) -> tuple[int, int]:
         return self._state.pattern_period_ns, self._state.phase_ns
 
-    def _set_program_hw(self, steps: tuple[tuple[int, int], ...]) -> None:
+    def _set_program_hw(self, program: tuple[tuple[int, int], ...]) -> None:
         self._check_stopped("set_program")
         count = self.pattern_count()
         self._refuse("set_program", count > 0, "no patterns loaded")
-        bad = [q for q, _ in steps if q >= count]
+        bad = [q for q, _ in program if q >= count]
         self._refuse("set_program", not bad, f"plane {bad[0] if bad else 0} does not exist: "
                                              f"{count} planes are loaded")
-        self._state.program = steps
+        self._state.program = program
 
     def _program_hw(self) -> tuple[tuple[int, int], ...]:
-        return self._state.steps()
+        return self._state.shown_program()
 
     def _start_hw(self) -> None:
         self._refuse("start", self._state.binary is not None, "no patterns loaded")

@@ -130,7 +130,7 @@ class EmulatedWorld:
             self._check_run_size()
             try:
                 check_run_timing(self.config, self.pattern.pattern_period_ns,
-                                 self.pattern.steps())
+                                 self.pattern.shown_program())
             except ValueError as exc:
                 raise HardwareError("pattern_dmd", "start", str(exc)) from None
             self.require("detector", "start", not self._computing,

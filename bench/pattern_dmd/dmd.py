@@ -41,9 +41,9 @@ class PatternDMDModel:
     @property
     def frame_rate_hz(self) -> float:
         """Passes over the program per second (centroids per second for the moments)."""
-        return 1e9 / (self.pattern_period_ns * program_units(self.steps()))
+        return 1e9 / (self.pattern_period_ns * program_units(self.shown_program()))
 
-    def steps(self) -> tuple[tuple[int, int], ...]:
+    def shown_program(self) -> tuple[tuple[int, int], ...]:
         """The display program as shown: the default one when none was set."""
         if self.program is not None:
             return self.program
@@ -56,7 +56,7 @@ class PatternDMDModel:
     def schedule(self, t0_ns: int, t1_ns: int, clock: Clock | None = None) -> np.ndarray:
         """The steps of whole passes of the program inside [t0, t1) (see ``program_schedule``)
         on ``clock`` (default: the DMD's own clock on its own axis)."""
-        return program_schedule(self.steps(), clock or self.clock, t0_ns, t1_ns)
+        return program_schedule(self.shown_program(), clock or self.clock, t0_ns, t1_ns)
 
 
 def pattern_schedule(pattern_count: int, clock: Clock, t0_ns: int, t1_ns: int) -> np.ndarray:
@@ -71,24 +71,24 @@ def pattern_schedule(pattern_count: int, clock: Clock, t0_ns: int, t1_ns: int) -
     return np.stack([start, start + clock.period_ns, ticks % p], axis=1).astype(np.int64)
 
 
-def program_units(steps) -> int:
+def program_units(program) -> int:
     """Ticks of one pass of the program."""
-    return int(sum(units for _, units in steps))
+    return int(sum(units for _, units in program))
 
 
-def program_schedule(steps, clock: Clock, t0_ns: int, t1_ns: int) -> np.ndarray:
+def program_schedule(program, clock: Clock, t0_ns: int, t1_ns: int) -> np.ndarray:
     """(n, 3) int64 ``[start_ns, end_ns, plane_index]`` of every step of the whole passes of
     the program inside [t0, t1): the tick schedule of U = Σ units ticks per pass, grouped."""
-    ticks = pattern_schedule(program_units(steps), clock, t0_ns, t1_ns)
-    return group_ticks(ticks, steps)
+    ticks = pattern_schedule(program_units(program), clock, t0_ns, t1_ns)
+    return group_ticks(ticks, program)
 
 
-def group_ticks(ticks: np.ndarray, steps) -> np.ndarray:
+def group_ticks(ticks: np.ndarray, program) -> np.ndarray:
     """Steps from a schedule of ticks (whole passes of U ticks, ``ticks[:, 2]`` = tick mod U,
     as drifting or jittered clocks give them): step j of a pass starts with its first tick and
     ends with its last. The identity when every step is one tick."""
-    units = np.array([u for _, u in steps], dtype=np.int64)
-    order = np.array([q for q, _ in steps], dtype=np.int64)
+    units = np.array([u for _, u in program], dtype=np.int64)
+    order = np.array([q for q, _ in program], dtype=np.int64)
     u_pass = int(units.sum())
     if np.all(units == 1):
         out = ticks.copy()

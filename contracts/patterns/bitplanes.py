@@ -67,10 +67,16 @@ class PlaneEncoding:
         return units.pop()
 
     @property
-    def steps(self) -> tuple[tuple[int, int], ...]:
+    def program(self) -> tuple[tuple[int, int], ...]:
         """DMD 2's display program: (plane index, units of the plane time) in display order,
         one detector slot each (the pattern DMD port's ``set_program``)."""
         return tuple((index, units) for planes in self.layout for index, units, _ in planes)
+
+    @property
+    def steps(self) -> tuple[tuple[int, int], ...]:
+        """The old name of ``program``, kept only while contracts/patterns/strategies.py (being
+        edited by another developer now) still reads it; drop it once that says ``program``."""
+        return self.program
 
     @property
     def combine(self) -> np.ndarray:
@@ -79,7 +85,7 @@ class PlaneEncoding:
         unless the encoding gives its own: contracts.patterns.strategies)."""
         if self.combine_matrix is not None:
             return np.array(self.combine_matrix, dtype=np.float64)
-        out = np.zeros((self.pattern_count, len(self.steps)))
+        out = np.zeros((self.pattern_count, len(self.program)))
         j = 0
         for p, planes in enumerate(self.layout):
             for _, _, gain in planes:

@@ -288,51 +288,51 @@ class AlpPatternDMD(_AlpBoard, PatternDMD):
     def _reset_state(self) -> None:
         self._packed = None  # (Q, 768, 128) planes as uploaded
         self._crc = 0
-        self._steps: tuple[tuple[int, int], ...] = ()
+        self._program: tuple[tuple[int, int], ...] = ()
         self._timing = (DLP7000_MIN_PLANE_NS + 1000, 0)
 
     def _load_patterns_hw(self, binary: np.ndarray) -> int:
         self._check_stopped("load_patterns")
         data = pattern_bytes(binary)
         packed = np.frombuffer(data, np.uint8).reshape(-1, DMD_ROWS, DMD_COLS // 8)
-        steps = tuple((q, 1) for q in range(len(packed)))
-        self._check_program("load_patterns", steps, len(packed))
-        self._upload(packed[[q for q, _ in steps]])
-        self._packed, self._crc, self._steps = packed, zlib.crc32(data) & 0xFFFFFFFF, steps
+        program = tuple((q, 1) for q in range(len(packed)))
+        self._check_program("load_patterns", program, len(packed))
+        self._upload(packed[[q for q, _ in program]])
+        self._packed, self._crc, self._program = packed, zlib.crc32(data) & 0xFFFFFFFF, program
         return self._crc
 
     def _patterns_crc_hw(self) -> int:
         return self._crc
 
-    def _check_program(self, command: str, steps, planes: int) -> None:
-        if len(steps) > MAX_SYNCH_GATE:
-            self._refuse(command, f"{len(steps)} steps: the ALP marks the first of at most "
+    def _check_program(self, command: str, program, planes: int) -> None:
+        if len(program) > MAX_SYNCH_GATE:
+            self._refuse(command, f"{len(program)} steps: the ALP marks the first of at most "
                                   f"{MAX_SYNCH_GATE} (its synch-out gate period)")
-        if len({u for _, u in steps}) > 1:
+        if len({u for _, u in program}) > 1:
             self._refuse(command, "steps of different lengths (a bitplanes encoding) need one "
                                   "ALP sequence per step in queue mode, which this driver does "
                                   "not do: use steps of equal units (the dithered encoding)")
-        bad = [q for q, _ in steps if q >= planes]
+        bad = [q for q, _ in program if q >= planes]
         if bad:
             self._refuse(command, f"plane {bad[0]} does not exist: {planes} planes are loaded")
 
-    def _set_program_hw(self, steps: tuple[tuple[int, int], ...]) -> None:
+    def _set_program_hw(self, program: tuple[tuple[int, int], ...]) -> None:
         self._check_stopped("set_program")
         if self._packed is None:
             self._refuse("set_program", "no patterns loaded")
-        self._check_program("set_program", steps, len(self._packed))
-        self._upload(self._packed[[q for q, _ in steps]])
-        self._steps = steps
+        self._check_program("set_program", program, len(self._packed))
+        self._upload(self._packed[[q for q, _ in program]])
+        self._program = program
 
     def _program_hw(self) -> tuple[tuple[int, int], ...]:
-        return self._steps
+        return self._program
 
     def _set_timing_hw(self, period_ns: int, phase_ns: int) -> None:
         self._check_stopped("set_timing")
         if period_ns < DLP7000_MIN_PLANE_NS:
             self._refuse("set_timing", f"{period_ns} ns is below the DLP7000's "
                                        f"{DLP7000_MIN_PLANE_NS} ns binary-pattern minimum")
-        units = self._steps[0][1] if self._steps else 1
+        units = self._program[0][1] if self._program else 1
         self._picture_us("set_timing", period_ns, units)
         if self.trigger == "in" and (phase_ns < 0 or phase_ns % NS_PER_US):
             self._refuse("set_timing", f"with trigger=in the phase is the trigger-in delay: "
@@ -344,7 +344,7 @@ class AlpPatternDMD(_AlpBoard, PatternDMD):
 
     def _synch_gates(self) -> None:
         """SYNCH OUT 1 on every picture, SYNCH OUT 2 on the first step of the program."""
-        n = len(self._steps)
+        n = len(self._program)
         for control, period, gate in ((self.api.ALP_DEV_DYN_SYNCH_OUT1_GATE, 1, [1]),
                                       (self.api.ALP_DEV_DYN_SYNCH_OUT2_GATE, n,
                                        [1] + [0] * (n - 1))):
@@ -358,7 +358,7 @@ class AlpPatternDMD(_AlpBoard, PatternDMD):
         if self.sequence is None:
             self._refuse("start", "no patterns loaded")
         period_ns, phase_ns = self._timing
-        us = self._picture_us("start", period_ns, self._steps[0][1])
+        us = self._picture_us("start", period_ns, self._program[0][1])
         b, api = self.board, self.api
         slave = self.trigger == "in"
         self._call("AlpProjControl", b.ProjControl, api.ALP_PROJ_MODE,

@@ -97,7 +97,7 @@ def _int_fields(text: str, count: int) -> tuple[int, ...]:
     return tuple(int(f) for f in fields)
 
 
-def _program_steps(text: str) -> tuple[tuple[int, int], ...]:
+def _parse_program(text: str) -> tuple[tuple[int, int], ...]:
     values = _int_fields(text, text.count(",") + 1)
     if len(values) % 2:
         raise ValueError(f"a program is pairs plane,units, got {text!r}")
@@ -191,11 +191,11 @@ class SerialPatternDMD(_SerialLink, PatternDMD):
         period, phase = self._ints("CONF:TIM?", 2)
         return period, phase
 
-    def _set_program_hw(self, steps: tuple[tuple[int, int], ...]) -> None:
-        self.client.command("PAT:PROG", *(v for step in steps for v in step))
+    def _set_program_hw(self, program: tuple[tuple[int, int], ...]) -> None:
+        self.client.command("PAT:PROG", *(v for step in program for v in step))
 
     def _program_hw(self) -> tuple[tuple[int, int], ...]:
-        return self._parsed("PAT:PROG?", _program_steps)
+        return self._parsed("PAT:PROG?", _parse_program)
 
     def _start_hw(self) -> None:
         self.client.command("INIT", timeout_s=self.slow_timeout_s)

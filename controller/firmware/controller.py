@@ -253,7 +253,7 @@ class Controller:
         tau = timing.tau_ns
         _check_run_size(sequence, pattern_period_ns, timing.sample_period_ns)
         plan = as_encoding(patterns, settings.encoding)
-        weights, scale, program = plan.planes, plan.scale, plan.steps
+        weights, scale, program = plan.planes, plan.scale, plan.program
         background = settings.background
         if strategy_of(plan) in TWO_CHANNEL_STRATEGIES:  # dual calibrates its background
             background = _check_two_channels(self._guard(self.hw.detector.channels), tau,
@@ -311,7 +311,7 @@ class Controller:
         settings = RunSettings() if settings is None else settings
         plan = as_encoding(patterns, settings.encoding)
         p = readings_per_pass(plan)  # one per slot; on and off with two channels
-        units = sum(u for _, u in plan.steps)
+        units = sum(u for _, u in plan.program)
         frames = dark_frames_needed(sequence, settings.background_passes, units,
                                     int(pattern_period_ns), int(settings.pattern_phase_ns))
         dark = settings.replace(  # the dark run itself measures nothing

@@ -431,7 +431,7 @@ def compare_methods(sequence, methods, pattern_times_us=DEFAULT_PATTERN_TIMES_US
         rows, runs, setup = [], [], {}
         for strategy, own in zip(strategies, methods, strict=True):
             setup[strategy] = prepare(sequence, hardware, config, own)
-            slots = len(plan_for(encoding_name(strategy, own.encoding)).steps)
+            slots = len(plan_for(encoding_name(strategy, own.encoding)).program)
             for t in pattern_times_us:
                 result = run_with_controller(sequence, plane_time_of(t, own),
                                              out / method_run_name(strategy, t), settings=own,

@@ -210,7 +210,7 @@ def run_with_controller(sequence, plane_time_us: float, out: str | Path | None =
     hw, owned = _open_hardware(hardware, cfg, seed)
     try:
         if _world_config(hw) is not None:  # a config that cannot run: before any output
-            check_run_timing(_world_config(hw), period_ns, patterns.steps)
+            check_run_timing(_world_config(hw), period_ns, patterns.program)
         tau = resolve_tau_ns(asked_tau, _world_config(hw))
         controller = Controller(hw, **(options.controller_options or {}))
         run_config = controller.configure(

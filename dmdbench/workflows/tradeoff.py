@@ -214,7 +214,7 @@ def check_config_encodings(config, encodings) -> None:
         return
     for name in encodings:
         enc = plan_for(pattern_name(name))
-        if enc.steps != tuple((q, 1) for q in range(enc.planes.shape[0])):
+        if enc.program != tuple((q, 1) for q in range(enc.planes.shape[0])):
             raise ValueError(f"--encodings {name} with --config {config.name}: the config's "
                              "clock effects act on one uniform pattern clock; use single-plane "
                              "encodings (dithered, grey) or --config ideal")
@@ -273,7 +273,7 @@ def run_point(sequence, encoding: PlaneEncoding, point: Point, inner: np.ndarray
             "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, round(point.gate_delay_us * 1000), config),
             "flux_pe_per_mirror_us": flux, "filter": result.filter,
-            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.steps)),
+            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.program)),
             "centroids": int(len(result.valid)), "valid_centroids": int(result.valid.sum()),
             **_with_reasons(result), "wall_s": time.perf_counter() - t0}
 
@@ -310,7 +310,7 @@ def unrun_point(encoding: PlaneEncoding, point: Point, reason: str, config=None)
             "photons": point.photons, "seed": int(point.seed),
             "gate_delay_us": point.gate_delay_us,
             "gate": gate_budget(t_ns, gate_ns, config) if gate_ns < t_ns else None,
-            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.steps)),
+            "frame_rate_hz": 1e9 / (t_ns * sum(u for _, u in encoding.program)),
             "centroids": 0, "valid_centroids": 0,
             **{k: dict(missing) for k in ("rmse_px", "rmse_mid_px", "rmse_window_px",
                                           "rmse_raw_px", "rmse_mid_raw_px",
@@ -436,7 +436,7 @@ def sweep(sequence, grid: Grid | None = None, settings=None, *, config=None,
 def passes_in(sequence, encoding: PlaneEncoding, plane_time_us: float) -> int:
     """Whole passes of the encoding's display program at this plane time that fit in the
     sequence (the controller refuses a pass longer than the sequence)."""
-    pass_ns = sum(units for _, units in encoding.steps) * plane_time_ns(plane_time_us)
+    pass_ns = sum(units for _, units in encoding.program) * plane_time_ns(plane_time_us)
     return int(len(sequence) * int(sequence.frame_period_ns) // pass_ns)
 
 
@@ -452,7 +452,7 @@ def grid_times(sequence, encoding: PlaneEncoding, plane_times_us=None) -> dict:
     out = {"plane_times_us": fits,
            "left_out_us": [t for t in DEFAULT_PLANE_TIMES_US if t not in fits]}
     if out["left_out_us"]:
-        out["why"] = (f"fewer than {MIN_PASSES} passes of its {len(encoding.steps)} patterns "
+        out["why"] = (f"fewer than {MIN_PASSES} passes of its {len(encoding.program)} patterns "
                       f"fit in the sequence ({len(sequence)} frames × "
                       f"{int(sequence.frame_period_ns) / 1000:g} µs)")
     return out

@@ -350,7 +350,7 @@ def test_a_sweep_spec_takes_pattern_strategies(tmp_path):
     spec.write_text('[sweep]\nsequences = ["static-disk"]\nencodings = ["dithered", "moments2", '
                     '"complementary+grey", "bitplanes:2"]\n')
     names = load_spec(spec).encodings
-    assert [len(_encoding(n).steps) for n in names] == [3, 9, 6, 5]
+    assert [len(_encoding(n).program) for n in names] == [3, 9, 6, 5]
     spec.write_text('[sweep]\nencodings = ["moments3"]\n')
     with pytest.raises(ValueError, match=r"encodings\[0\]"):
         load_spec(spec)

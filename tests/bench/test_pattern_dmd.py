@@ -19,4 +19,4 @@ def test_load_makes_the_dmd_loaded_with_the_default_program():
     planes = np.zeros((3, 768, 1024), np.uint8)
     dmd.load(planes, 0x1234ABCD)
     assert dmd.state == "loaded" and dmd.crc == 0x1234ABCD and dmd.binary is planes
-    assert dmd.program is None and dmd.steps() == ((0, 1), (1, 1), (2, 1))
+    assert dmd.program is None and dmd.shown_program() == ((0, 1), (1, 1), (2, 1))

@@ -26,7 +26,7 @@ CLOCK = Clock(45_000, 0)
 
 
 def _program(plan):
-    return tuple(plan.steps)
+    return tuple(plan.program)
 
 
 @pytest.mark.parametrize("config", ["paper", "harsh"])

@@ -67,7 +67,7 @@ def _frame(rows, cols):
 def _readings(plan, frame):
     """One pass's slot readings of a static frame, in display order."""
     return np.array([(frame * plan.planes[plane].astype(np.float64)).sum()
-                     for plane, _ in plan.steps])
+                     for plane, _ in plan.program])
 
 
 def _moments(plan, frame):
@@ -98,7 +98,7 @@ def test_grey_strategies_reconstruct_exact_moments(name):
 
 def test_complementary_cancels_a_background_and_scales_out_leakage():
     plan = strategy_encoding("complementary", "dithered")
-    assert plan.pattern_count == 3 and len(plan.steps) == 6
+    assert plan.pattern_count == 3 and len(plan.program) == 6
     np.testing.assert_allclose(plan.combine.sum(axis=1), 0.0, atol=1e-12)
     frame = _frame(slice(200, 260), slice(300, 330))
     readings = _readings(plan, frame)
@@ -204,7 +204,7 @@ def test_moments2_dithered_on_the_turning_bar_at_45_us(bar):
 
 def test_moments2_program_is_symmetric_about_s1():
     plan = strategy_encoding("moments2", "dithered")
-    assert len(plan.steps) == 9 and plan.steps[4] == (0, 1) and plan.combine.shape == (6, 9)
+    assert len(plan.program) == 9 and plan.program[4] == (0, 1) and plan.combine.shape == (6, 9)
     mid = np.arange(9) - 4
     for row in plan.combine[3:5]:
         assert row @ mid == 0  # each pair's mean time is the pass's middle

@@ -58,7 +58,7 @@ def test_off_state_light_is_the_field_light_less_the_on_light_exactly(preset, st
     one = EmulatedBench(seq, plan.planes, backend="numpy").acquire(clock)
     assert np.array_equal(two.intensities, one.intensities)
     field = EmulatedBench(seq, np.ones((1, 768, 1024), np.uint8) * _field_mask(),
-                          backend="numpy", program=((0, 1),) * len(plan.steps)).acquire(clock)
+                          backend="numpy", program=((0, 1),) * len(plan.program)).acquire(clock)
     total = two.intensities + two.intensities_off
     assert np.array_equal(total, field.intensities)  # top = 1: binary planes
     assert np.all(two.intensities_off == np.rint(two.intensities_off))
@@ -96,7 +96,7 @@ def test_dual_refuses_a_detector_of_one_channel_and_a_deconvolution():
 def test_dual_encoding_has_two_slots_and_four_readings():
     for base in ("dithered", "grey"):
         plan = strategy_encoding("dual", base)
-        assert len(plan.steps) == 2 and readings_per_pass(plan) == 4
+        assert len(plan.program) == 2 and readings_per_pass(plan) == 4
         assert plan.combine.shape == (3, 4)
 
 

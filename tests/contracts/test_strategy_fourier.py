@@ -33,7 +33,7 @@ def _square(x_px, y_px, half_mirrors):
 
 
 def _readings(plan, frame):
-    return np.array([(frame * plan.planes[p].astype(np.float64)).sum() for p, _ in plan.steps])
+    return np.array([(frame * plan.planes[p].astype(np.float64)).sum() for p, _ in plan.program])
 
 
 def _decoded(plan, frame):
@@ -88,7 +88,7 @@ def test_dithered_decoding_is_within_the_dithering_bound_of_the_dft(xy, half):
 
 def test_the_plan_six_binary_planes_five_rows_and_m00():
     plan = strategy_encoding("fourier", "dithered")
-    assert plan.name == "fourier+dithered" and len(plan.steps) == 6
+    assert plan.name == "fourier+dithered" and len(plan.program) == 6
     assert plan.combine.shape == (5, 6) and set(np.unique(plan.planes)) == {0, 1}
     np.testing.assert_allclose(plan.combine[1:].sum(axis=1), 0.0, atol=1e-12)
     frame = _square(100.0, 100.0, 20)

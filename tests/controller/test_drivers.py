@@ -415,7 +415,7 @@ class _Stub:
 
     def __init__(self, n_frames, frame_ns, n_patterns):
         self.duration_ns, self.pattern_count = n_frames * frame_ns, n_patterns
-        self.steps = tuple((q, 1) for q in range(n_patterns))
+        self.shown_program = tuple((q, 1) for q in range(n_patterns))
 
 
 def test_piecewise_light_cumulative_is_exact_at_breakpoints():

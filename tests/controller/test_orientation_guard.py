@@ -96,9 +96,9 @@ def _pass_of(cloud, xc, v, a):
     """One pass of moments2's program (dithered scale, exact weights) over a rigid point
     cloud whose centroid moves by v·t + a·t²/2 at slot time t (slots from the middle)."""
     plan = strategy_encoding("moments2", "dithered")
-    t = np.arange(len(plan.steps)) - (len(plan.steps) - 1) / 2
+    t = np.arange(len(plan.program)) - (len(plan.program) - 1) / 2
     readings = []
-    for (plane, _), ts in zip(plan.steps, t, strict=True):
+    for (plane, _), ts in zip(plan.program, t, strict=True):
         shift = np.asarray(xc) + np.asarray(v) * ts + np.asarray(a) * ts**2 / 2
         readings.append(_pattern(plane, cloud[:, 0] + shift[0], cloud[:, 1] + shift[1]).sum())
     readings = np.asarray(readings)
