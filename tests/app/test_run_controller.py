@@ -12,6 +12,9 @@ from dmdbench.workflows.run import RunOptions, run_with_controller
 from tests.fakes import world_hardware
 from tests.oracle import direct_run
 
+# not_under_mutants: `dmdbench run` through the CLI and served instruments
+pytestmark = pytest.mark.not_under_mutants
+
 STREAMS = ("schedule", "intensities", "centroid", "centroid_filtered", "valid", "truth")
 RESULT_FIELDS = {"schedule": "schedule", "intensities": "intensities", "centroid": "centroid",
                  "centroid_filtered": "centroid_filtered", "valid": "valid", "truth": "truth"}

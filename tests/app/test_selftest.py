@@ -2,9 +2,14 @@
 
 import json
 
+import pytest
+
 from dmdbench.cli import main
 from dmdbench.workflows.selftest import Check, format_table, run_selftest
 from tests.fakes import FakePatternDMD, FakeProjector, world_hardware
+
+# not_under_mutants: `dmdbench selftest` through the CLI and served instruments
+pytestmark = pytest.mark.not_under_mutants
 
 NAMES = ["identify projector", "identify pattern_dmd", "identify detector", "timing read-back",
          "pattern round trip", "static scene run", "static scene centroid"]

@@ -38,6 +38,9 @@ from dmdbench.workflows.sweep import (
 )
 from tests.scenes import static_disk
 
+# not_under_mutants: the sweep's CLI in subprocesses, which import the unmutated code
+pytestmark = pytest.mark.not_under_mutants
+
 SCENE = static_disk(40, 10, (120.5, 131.5))
 CLUSTER_TIMEOUT_S = 180  # generous, bounded: the machine is shared
 

@@ -12,7 +12,8 @@ from dmdbench.bench.config import ConfigError, load_config, parse_config
 
 from dmdbench.cli import main as cli
 
-pytestmark = pytest.mark.hard
+# not_under_mutants: the error messages through the CLI
+pytestmark = [pytest.mark.hard, pytest.mark.not_under_mutants]
 
 HUGE = "1" + "0" * 400  # an integer beyond any float
 

@@ -26,6 +26,9 @@ from dmdbench.workflows.run import RunOptions, bench_config_of, run_with_control
 from tests.oracle import direct_run
 from tests.scenes import static_disk
 
+# not_under_mutants: bench configs through the CLI and served instruments
+pytestmark = pytest.mark.not_under_mutants
+
 NUMPY = "emulated://?backend=numpy"
 OFF_CENTRE_DISK = static_disk(400, 10, (60.5, 190.5))
 

@@ -19,6 +19,9 @@ from dmdbench.contracts.ports import pattern_bytes
 from dmdbench.hardware import open_hardware
 from tests.port_contract import FRAME_NS, PATTERN_NS, acquire, joined, moving_box
 
+# not_under_mutants: pyvisa against served instruments (no mutated arithmetic)
+pytestmark = pytest.mark.not_under_mutants
+
 pyvisa = pytest.importorskip("pyvisa")
 pytest.importorskip("pyvisa_py")
 

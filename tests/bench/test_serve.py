@@ -19,6 +19,9 @@ from dmdbench.cli import main as cli
 from dmdbench.hardware import open_hardware
 from tests.paths import REPO_ROOT
 
+# not_under_mutants: serves the instruments in threads and as `dmdbench serve` subprocesses
+pytestmark = pytest.mark.not_under_mutants
+
 ROOT = REPO_ROOT
 KINDS = ("projector", "pattern_dmd", "detector")
 

@@ -58,7 +58,8 @@ from dmdbench.contracts.protocol import (
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-pytestmark = pytest.mark.hard
+# not_under_mutants: 10^5 fuzzed inputs, minutes a mutant (framing's mutants run test_protocol.py)
+pytestmark = [pytest.mark.hard, pytest.mark.not_under_mutants]
 
 FAST_INPUTS = 100_000
 SLOW_INPUTS = 1_000_000

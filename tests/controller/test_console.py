@@ -16,6 +16,9 @@ from dmdbench.controller.firmware import Controller
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
 from tests.paths import REPO_ROOT
 
+# not_under_mutants: the console's loop over a real pty, in threads
+pytestmark = pytest.mark.not_under_mutants
+
 
 def _console(values=None, *, run_in_thread=False, **detector):
     values = triple_values(20) if values is None else values

@@ -44,6 +44,9 @@ from tests.port_contract import (
     moving_box,
 )
 
+# not_under_mutants: the drivers against the virtual instruments over pty and TCP
+pytestmark = pytest.mark.not_under_mutants
+
 
 @pytest.fixture(scope="module")
 def sequence():

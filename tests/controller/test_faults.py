@@ -25,7 +25,8 @@ from dmdbench.sequences import load_sequence
 
 from dmdbench.workflows.run import RunOptions, run_with_controller
 
-pytestmark = pytest.mark.hard
+# not_under_mutants: faults over a real pty and in subprocesses
+pytestmark = [pytest.mark.hard, pytest.mark.not_under_mutants]
 
 BLOCK_SAMPLES = 60  # small detector blocks: a 300-frame scene gives several
 

@@ -16,6 +16,9 @@ from dmdbench.contracts.protocol import encode_command
 from dmdbench.hardware import open_hardware, open_port
 from dmdbench.workflows.selftest import format_table, run_selftest
 
+# not_under_mutants: instruments served over pty and TCP (no mutated arithmetic)
+pytestmark = pytest.mark.not_under_mutants
+
 
 @pytest.fixture
 def bench():

@@ -37,6 +37,9 @@ from tests.port_contract import (
     joined,
 )
 
+# not_under_mutants: the vendor drivers over fake vendor libraries (no mutated arithmetic)
+pytestmark = pytest.mark.not_under_mutants
+
 RATE_HZ = 50_000_000  # 20 ns samples
 SAMPLE_NS = 10**9 // RATE_HZ
 FRAME_NS = 50_000

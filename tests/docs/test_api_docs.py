@@ -6,7 +6,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from tests.paths import REPO_ROOT
+
+# not_under_mutants: the Sphinx build: a subprocess, minutes
+pytestmark = pytest.mark.not_under_mutants
 
 DOCS = REPO_ROOT / "docs" / "api"
 

@@ -46,7 +46,11 @@ from pathlib import Path
 
 import pytest
 
+from dmdbench import sequences
 from tests.paths import REPO_ROOT
+
+# not_under_mutants: the documents' shell blocks: subprocesses, minutes
+pytestmark = pytest.mark.not_under_mutants
 
 ROOT = REPO_ROOT
 SHELLS = {"bash", "sh", "shell", "console"}
@@ -59,9 +63,11 @@ SERVE_START_S = 30
 
 
 def documents() -> list[Path]:
-    """Every page whose commands are tests: the README, docs/*.md, the scene reference."""
+    """Every page whose commands are tests: the README, docs/*.md, the scene reference (found
+    through its package: in mutmut's staged layout, which collects this file, it is not at
+    sequences/)."""
     return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")),
-            ROOT / "sequences" / "SCENES.md"]
+            Path(sequences.__file__).parent / "SCENES.md"]
 
 
 @dataclass

@@ -8,6 +8,9 @@ from nbclient import NotebookClient
 
 from tests.paths import REPO_ROOT
 
+# not_under_mutants: the notebooks run in kernels: subprocesses, minutes
+pytestmark = pytest.mark.not_under_mutants
+
 NOTEBOOKS = sorted((REPO_ROOT / "docs" / "examples").glob("*.ipynb"))
 
 

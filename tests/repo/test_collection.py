@@ -20,7 +20,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from tests.paths import REPO_ROOT
+
+# not_under_mutants: collects the tests in a subprocess, unmutated
+pytestmark = pytest.mark.not_under_mutants
 
 ROOT = REPO_ROOT
 

@@ -7,7 +7,12 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from tests.paths import REPO_ROOT
+
+# not_under_mutants: checks the source tree, which mutmut's trampolined copy is not
+pytestmark = pytest.mark.not_under_mutants
 
 ROOT = REPO_ROOT
 PACKAGES = ["contracts", "sequences", "bench", "controller", "dmdbench"]

@@ -16,6 +16,9 @@ import pytest
 
 from tests.paths import REPO_ROOT
 
+# not_under_mutants: checks the source tree, which mutmut's trampolined copy is not
+pytestmark = pytest.mark.not_under_mutants
+
 ROOT = REPO_ROOT
 # package -> the top-level packages it may import (its own included)
 ALLOWED = {

@@ -23,6 +23,9 @@ import pytest
 
 from tests.paths import REPO_ROOT
 
+# not_under_mutants: reads the sources that mutmut's copy has rewritten
+pytestmark = pytest.mark.not_under_mutants
+
 ROOT = REPO_ROOT
 
 

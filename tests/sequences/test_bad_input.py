@@ -16,7 +16,8 @@ from dmdbench.sequences.sequence_file import SequenceFileError
 
 from dmdbench.cli import main as cli
 
-pytestmark = pytest.mark.hard
+# not_under_mutants: the error messages through the CLI
+pytestmark = [pytest.mark.hard, pytest.mark.not_under_mutants]
 
 GOOD = """\
 [sequence]

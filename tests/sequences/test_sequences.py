@@ -25,6 +25,9 @@ from dmdbench.sequences import (
 from dmdbench.sequences import renderer as render_module
 from dmdbench.sequences import sequence_file as sequence_file_module
 
+# not_under_mutants: out of mutmut's selection since it was first made (e6b591c, with the CLI tests)
+pytestmark = pytest.mark.not_under_mutants
+
 TRAJECTORIES = {
     "static": 'kind = "static"\nposition_px = [120.3, 130.7]',
     "linear": 'kind = "linear"\nstart_px = [100, 100]\nvelocity_px_per_ms = [20, -10]',
