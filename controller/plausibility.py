@@ -55,6 +55,9 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -188,18 +191,25 @@ def edge_sum(light: np.ndarray, kernel=FLOYD_STEINBERG) -> float:
 
 def edge_sums(light: np.ndarray, kernel=FLOYD_STEINBERG) -> np.ndarray:
     """(n,) ``edge_sum`` of each of the n crops of ``light`` (n, h, w)."""
-    f = np.asarray(light, dtype=np.float64)
+    f = np.asarray(light)
     n, h, w = f.shape
+    # uint8 levels under a kernel of sixteenths (Floyd–Steinberg's): 16·g in int16, exact,
+    # and the same sums as in float64 (multiples of 1/16), with an eighth of the memory
+    sixteenths = [16 * weight for _, _, weight in kernel]
+    exact = (f.dtype == np.uint8 and all(float(v).is_integer() for v in sixteenths))
+    dtype, scale = (np.int16, 16) if exact else (np.float64, 1)
+    weights = [int(v) for v in sixteenths] if exact else [weight for _, _, weight in kernel]
     reach = max(max(abs(dr), abs(dc)) for dr, dc, _ in kernel)
-    padded = np.zeros((n, h + 4 * reach, w + 4 * reach))
+    padded = np.zeros((n, h + 4 * reach, w + 4 * reach), dtype)
     padded[:, 2 * reach:2 * reach + h, 2 * reach:2 * reach + w] = f
     rows, cols = h + 2 * reach, w + 2 * reach  # every i with a g_i ≠ 0
     core = padded[:, reach:reach + rows, reach:reach + cols]
-    g = np.zeros((n, rows, cols))
-    for dr, dc, weight in kernel:
+    g = np.zeros((n, rows, cols), dtype)
+    for (dr, dc, _), weight in zip(kernel, weights, strict=True):
         g += weight * (padded[:, reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
                        - core)
-    return np.abs(g).reshape(n, -1).sum(axis=1)
+    return np.abs(g).reshape(n, -1).sum(axis=1, dtype=np.float64 if scale == 1 else np.int64
+                                        ) / scale
 
 
 def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np.ndarray:
@@ -231,6 +241,7 @@ class PlacedErrors:
     def __init__(self, prefix: np.ndarray):
         self.prefix = np.asarray(prefix, dtype=np.float64)
         self._columns: dict = {}
+        self._lock = threading.Lock()  # the lattices are shared by _crop_resolutions' threads
 
     def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
         return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
@@ -239,17 +250,18 @@ class PlacedErrors:
         """(2, rows, w + 1, len(c0)) the row sums at columns c0 + j, kept while they fit in
         LATTICE_BYTES (oldest dropped first); None for a width too wide to keep."""
         key = (w, placements)
-        got = self._columns.get(key)
-        if got is None:
-            size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
-            if size > LATTICE_BYTES:
-                return None
-            while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
-                    > LATTICE_BYTES:
-                self._columns.pop(next(iter(self._columns)))
-            got = np.ascontiguousarray(
-                self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
-            self._columns[key] = got
+        size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
+        if size > LATTICE_BYTES:
+            return None
+        with self._lock:
+            got = self._columns.get(key)
+            if got is None:
+                while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
+                        > LATTICE_BYTES:
+                    self._columns.pop(next(iter(self._columns)))
+                got = np.ascontiguousarray(
+                    self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
+                self._columns[key] = got
         return got
 
     def px(self, crop: np.ndarray, placements: int = PLACEMENTS, n: int = GRID_N) -> np.ndarray:
@@ -352,33 +364,46 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
 
 BATCH_CROPS = 256
 """Crops of one shape measured together (``_crop_resolutions``)."""
+RESOLUTION_THREADS = min(2, os.cpu_count() or 1)
+"""Threads measuring batches of crops at once (numpy's array work releases the GIL)."""
 
 
 def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors) -> np.ndarray:
     """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps,
-    the first two for the crops of one shape at once."""
+    the first two for the crops of one shape at once, batches on RESOLUTION_THREADS threads
+    (each batch writes its own rows: the values do not depend on the threads)."""
     out = np.zeros((len(crops), 2))
     by_shape: dict = {}
     for i, crop in enumerate(crops):
         by_shape.setdefault(crop.shape, []).append(i)
-    for ids in by_shape.values():
-        for start in range(0, len(ids), BATCH_CROPS):
-            batch = np.asarray(ids[start:start + BATCH_CROPS])
-            f = np.stack([crops[i] for i in batch]).astype(np.float64)
-            total = f.reshape(len(f), -1).sum(axis=1)
-            measured = batch[GRID_N * 0.5 * edge_sums(f) / total > RESOLUTION_PX]
-            if not len(measured):
-                continue
-            h, w = crops[measured[0]].shape
-            if len(measured) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay off
-                coarse = placed.coarse(np.stack([crops[i] for i in measured]))
-            else:
-                coarse = np.array([placed.px(crops[i], SCREEN_PLACEMENTS) for i in measured])
-            out[measured] = coarse
-            for i, estimate in zip(measured, coarse, strict=True):
-                if not np.all(estimate <= SCREEN_PX):
-                    out[i] = placed.px(crops[i])
+    batches = [np.asarray(ids[start:start + BATCH_CROPS]) for ids in by_shape.values()
+               for start in range(0, len(ids), BATCH_CROPS)]
+    if RESOLUTION_THREADS > 1 and len(batches) > 1:
+        with ThreadPoolExecutor(RESOLUTION_THREADS) as pool:
+            list(pool.map(lambda batch: _batch_resolutions(crops, batch, placed, out), batches))
+    else:
+        for batch in batches:
+            _batch_resolutions(crops, batch, placed, out)
     return out
+
+
+def _batch_resolutions(crops: list[np.ndarray], batch: np.ndarray, placed: PlacedErrors,
+                       out: np.ndarray) -> None:
+    """``_crop_resolutions``' steps for the crops ``batch`` (one shape), into out[batch]."""
+    f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
+    total = f.reshape(len(f), -1).sum(axis=1, dtype=np.int64)
+    measured = batch[GRID_N * 0.5 * edge_sums(f) / total > RESOLUTION_PX]
+    if not len(measured):
+        return
+    h, w = crops[measured[0]].shape
+    if len(measured) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay off
+        coarse = placed.coarse(np.stack([crops[i] for i in measured]))
+    else:
+        coarse = np.array([placed.px(crops[i], SCREEN_PLACEMENTS) for i in measured])
+    out[measured] = coarse
+    for i, estimate in zip(measured, coarse, strict=True):
+        if not np.all(estimate <= SCREEN_PX):
+            out[i] = placed.px(crops[i])
 
 
 FALSE_VALID_PER_RUN = 0.01
