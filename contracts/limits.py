@@ -43,6 +43,7 @@ def check_median(text, centroids: int | None = None) -> int:
     controller's ``median``): a whole number in [1, MAX_MEDIAN], 1 turning the filter off, and
     at most ``centroids`` (the run's, when known); ValueError with the one message otherwise,
     checked before anything is allocated."""
+    # text or a number (a CLI or console argument) parsed, so not check_int
     if isinstance(text, bool) or (isinstance(text, float) and not text.is_integer()):
         raise ValueError(f"must be a whole number >= 1, got {text!r}")
     try:

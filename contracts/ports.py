@@ -323,6 +323,7 @@ class Detector(Device):
     kind = "detector"
 
     def configure(self, *, gain: float = 1.0, sample_period_ns: int = 0) -> None:
+        # a real number, not an integer: outside check_int
         if isinstance(gain, bool) or not isinstance(gain, int | float | np.number):
             raise TypeError(f"gain must be a number, got {gain!r}")
         if not math.isfinite(gain) or gain <= 0:

@@ -158,6 +158,7 @@ class Number:
                   else allowed)
         if self.optional and value == NONE:
             return None
+        # int or float, and the error names the TOML file and key (kind.error): not check_int
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise kind.error(file, field, f"must be {allowed}, got {_shown(value)}")
         if isinstance(value, int):

@@ -14,6 +14,7 @@ def us_to_ns(value_us, what: str = "time", *, zero: bool = False) -> int:
 
     ``what`` names the field in the error (e.g. ``"--pattern-time-us"``). The checks come
     before any conversion, so inf, nan or 1e300 give a ValueError, never an OverflowError."""
+    # a real number, not an integer: outside check_int
     if isinstance(value_us, bool) or not isinstance(value_us, numbers.Real):
         raise ValueError(f"{what} = {value_us!r}: must be a number of µs")
     value = float(value_us)

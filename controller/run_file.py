@@ -529,6 +529,7 @@ def _check_attrs(path, attrs) -> None:
     if attrs.get("format") != FORMAT:
         raise RunFileError(path, "attrs.format", f"is {attrs.get('format')!r}, expected {FORMAT!r}")
     version = attrs.get("format_version")
+    # a RunFileError naming the file's attribute, not check_int's TypeError or ValueError
     if isinstance(version, bool) or not isinstance(version, int | np.integer) or version < 1:
         raise RunFileError(path, "attrs.format_version",
                            f"is {version!r}; expected an integer >= 1 (this dmdbench writes "

@@ -14,6 +14,7 @@ import numbers
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 
+from dmdbench.contracts.checks import check_int
 from dmdbench.contracts.limits import DEFAULT_MEDIAN_SPAN_US, MAX_PERIOD_NS, check_median
 from dmdbench.contracts.patterns.bitplanes import parse_encoding
 from dmdbench.contracts.patterns.strategies import DEFAULT_STRATEGY, check_strategy, encoding_name
@@ -126,10 +127,11 @@ class RunSettings:
 
 
 def _whole(name: str, value, rule=None) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} = {value!r}: must be a whole number")
+    whole = check_int(name, value, error=ValueError,
+                      message=name.replace("{", "{{").replace("}", "}}")
+                      + " = {value!r}: must be a whole number")
     if rule is None:
-        return int(value)
+        return whole
     try:
         return rule(value)
     except ValueError as exc:  # a LimitError stays one
@@ -144,6 +146,7 @@ def _count(name: str, value, least: int = 0) -> int:
 
 
 def _finite(name: str, value, least: float) -> float:
+    # a real number, not an integer: outside check_int
     if isinstance(value, bool) or not isinstance(value, numbers.Real) \
             or not math.isfinite(value) or value < least:
         raise ValueError(f"{name} = {value!r}: must be a finite number >= {least:g}")
@@ -171,6 +174,7 @@ def _tau(value):
         return None
     if value == "auto":
         return value
+    # a real number, not an integer: outside check_int
     if isinstance(value, bool) or not isinstance(value, numbers.Real) \
             or not math.isfinite(value) or not 0 < value <= MAX_PERIOD_NS / 1000:
         raise ValueError(f"deconvolve_tau_us = {value!r}: must be 'auto', None or a time "

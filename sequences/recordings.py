@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 from dmdbench.contracts import geometry
+from dmdbench.contracts.checks import check_int
 from dmdbench.contracts.limits import MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
 from dmdbench.sequences.frame_chunks import THREADS
 from dmdbench.sequences.frames import ChunkedFrames
@@ -531,10 +532,9 @@ def import_sequence(source, out, *, frame_period_ns: int, source_fps: float | No
 
 
 def _checked_timing(frame_period_ns, source_fps, time_map: str) -> Timing:
-    if isinstance(frame_period_ns, bool) or not isinstance(frame_period_ns, int | np.integer) \
-            or not 0 < frame_period_ns <= 10**12:
-        raise ValueError(f"frame period {frame_period_ns!r} ns: give a whole number of ns in "
-                         "(0, 10^12] (--frame-period-us 45 is 45000 ns)")
+    check_int("frame period", frame_period_ns, 1, 10**12, error=ValueError,
+              message="frame period {value!r} ns: give a whole number of ns in (0, 10^12] "
+                      "(--frame-period-us 45 is 45000 ns)")
     if time_map not in TIME_MAPS:
         raise ValueError(f"time map {time_map!r}: give one of {', '.join(TIME_MAPS)}")
     if source_fps is not None and not (np.isfinite(source_fps) and 0 < source_fps <= 1e9):

@@ -65,6 +65,7 @@ class IdealPMT:
 
     def __post_init__(self):
         flux = self.flux_pe_per_mirror_ns
+        # a real number, not an integer: outside check_int
         if (isinstance(flux, bool) or not isinstance(flux, int | float | np.integer | np.floating)
                 or not math.isfinite(flux) or flux < 0):
             raise ValueError(f"IdealPMT: flux_pe_per_mirror_ns must be a finite number >= 0 "

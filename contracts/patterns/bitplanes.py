@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts import geometry as geo
+from dmdbench.contracts.checks import check_int
 from dmdbench.contracts.limits import DLP7000_MIN_PLANE_NS, MAX_BITS
 from dmdbench.contracts.patterns.moments import PatternSet, moment_patterns
 from dmdbench.contracts.units import us_to_ns
@@ -189,10 +190,9 @@ def check_plane_time(plane_time_ns: int, pattern_time_us: float | None = None) -
 
 
 def _levels(bits: int) -> int:
-    if isinstance(bits, bool) or not isinstance(bits, int | np.integer) or not (
-            1 <= bits <= MAX_BITS):
-        raise ValueError(f"bit-plane count must be an integer 1..{MAX_BITS}, got {bits!r}")
-    return 2 ** int(bits) - 1
+    n = check_int("bits", bits, 1, MAX_BITS, error=ValueError,
+                  message=f"bit-plane count must be an integer 1..{MAX_BITS}, got {{value!r}}")
+    return 2 ** n - 1
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from dmdbench.contracts.checks import check_int
 from dmdbench.contracts.limits import MAX_RUN_SAMPLES, check_size
 
 
@@ -52,8 +53,8 @@ def dark_frames_needed(sequence, passes: int | None, pattern_count: int,
     one slot to spare for a clock that runs a little slow); None: as many as ``sequence``."""
     if passes is None:
         return len(sequence)
-    if isinstance(passes, bool) or not isinstance(passes, int | np.integer) or passes < 1:
-        raise ValueError(f"background passes must be an integer >= 1, got {passes!r}")
+    check_int("background passes", passes, 1, error=ValueError,
+              message="background passes must be an integer >= 1, got {value!r}")
     check_size(f"background_passes = {passes}", int(passes) * pattern_count, MAX_RUN_SAMPLES,
                f"slots in the dark run ({pattern_count} a pass)",
                "measure the background over fewer passes")

@@ -708,8 +708,8 @@ def median_for_span(span_ns: int, centroid_period_ns: int) -> int:
     ``span_ns`` (at least 1: no filter): 675 µs is 5 centroids at 135 µs each (45-µs
     patterns) and 1 at 498 µs (166 µs). Odd, so that the median is a sample's value and not
     biased to the upper of two middle ones."""
-    if isinstance(span_ns, bool) or not isinstance(span_ns, int | np.integer) or span_ns < 0:
-        raise ValueError(f"median_span_ns must be a whole number of ns >= 0, got {span_ns!r}")
+    check_int("median_span_ns", span_ns, 0, error=ValueError,
+              message="median_span_ns must be a whole number of ns >= 0, got {value!r}")
     half = math.floor((span_ns / centroid_period_ns - 1) / 2 + 0.5)
     return 2 * max(half, 0) + 1
 
@@ -768,6 +768,7 @@ def _default_min_m00(min_m00: float | None, dark_std, a1: float) -> tuple[float,
 def _check_tau(tau_ns) -> float | None:
     if tau_ns is None:
         return None
+    # a real number, not an integer: outside check_int
     if isinstance(tau_ns, bool) or not isinstance(tau_ns, int | float | np.number) \
             or not math.isfinite(tau_ns) or tau_ns <= 0:
         raise ValueError(f"detector_tau_ns must be a number of ns > 0, got {tau_ns!r}")

@@ -591,10 +591,12 @@ def _no_constant(name: str):
 
 
 def _is_number(v) -> bool:
+    # a test of a row's JSON value (True or False), not a check that raises
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _is_int(v, low: int) -> bool:
+    # a test of a row's JSON value (True or False), not a check that raises
     return isinstance(v, int) and not isinstance(v, bool) and v >= low
 
 
