@@ -150,7 +150,16 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
                             crops.append(crop.astype(np.uint8))
                 index[k0 + k] = u
         return index, crops
-    for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
+    if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
+        box = np.asarray(bbox, dtype=np.int64)
+        chunk = frames.chunk
+        crops_of = ((k0 + k, crop) for k0 in range(0, len(frames), chunk)
+                    for k, crop, _box in _word_crop_values(frames.lit_words(k0 // chunk),
+                                                           packing, box[k0:k0 + chunk]))
+    else:
+        crops_of = ((k, crop) for k, crop, _box, _total in lit_field_crops(frames, packing,
+                                                                          bbox))
+    for k, crop in crops_of:
         index[k] = place(crop)
         if index[k] == len(crops):
             crops.append(crop.astype(np.uint8))
@@ -216,6 +225,14 @@ def run_crops(runs: RowRuns, bbox: np.ndarray):
 def word_crops(lit: LitWords, packing: str, bbox: np.ndarray):
     """lit_field_crops of the frames ``lit`` holds (``bbox`` theirs), from the words alone:
     each crop the same int64 values as cropping the drawn frame."""
+    for k, values, box in _word_crop_values(lit, packing, bbox):
+        crop = values.astype(np.int64)
+        yield k, crop, box, crop.sum()
+
+
+def _word_crop_values(lit: LitWords, packing: str, bbox: np.ndarray):
+    """(k, crop, box) of word_crops, the crop as the frame's own uint8 levels (a view of
+    the words unpacked; not copied), for every frame lit inside the field."""
     mirrors = _WORD_MIRRORS[packing]
     per_row = geometry.DMD_COLS // mirrors
     frame, cell = np.divmod(lit.position.astype(np.int64), geometry.DMD_ROWS * per_row)
@@ -242,10 +259,9 @@ def word_crops(lit: LitWords, packing: str, bbox: np.ndarray):
         raw = grid.view(np.uint8)  # each word's bytes in the frame's order
         values = np.unpackbits(raw, axis=1) if binary else raw
         offset = fc0 - w0[k] * mirrors
-        crop = values[:, offset:offset + fc1 - fc0].astype(np.int64)
-        total = crop.sum()
-        if total > 0:
-            yield k, crop, (fr0, fr1, fc0, fc1), total
+        crop = values[:, offset:offset + fc1 - fc0]
+        if crop.any():
+            yield k, crop, (fr0, fr1, fc0, fc1)
 
 
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:

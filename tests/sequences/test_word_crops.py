@@ -68,6 +68,12 @@ def test_a_file_read_back_is_cropped_from_its_words(tmp_path, packing):
     words = list(measure.lit_field_crops(seq.frames, packing, seq.bbox))
     drawn = list(measure.lit_field_crops(frames, packing, seq.bbox))
     assert crops_equal(words, drawn) and len(drawn) > 100
+    # distinct_lit_crops cuts a file's crops from its words too: the same index and crops
+    index, crops = measure.distinct_lit_crops(seq.frames, packing, seq.bbox)
+    index_drawn, crops_drawn = measure.distinct_lit_crops(frames, packing, seq.bbox)
+    assert np.array_equal(index, index_drawn) and (index >= 0).any() and (index < 0).any()
+    assert len(crops) == len(crops_drawn) and all(
+        a.dtype == np.uint8 and np.array_equal(a, b) for a, b in zip(crops, crops_drawn))
 
 
 @pytest.mark.parametrize("scene", ["fig5", "turning-bar", "static-disk"])
