@@ -326,12 +326,12 @@ def test_this_file_names_every_bound_of_the_protocol_and_files():
                    "MAX_SWEEP_POINTS", "MAX_JOURNAL_LINE_BYTES", "MAX_SCHEDULER_CONNECT_S"}
     elsewhere = {"MAX_MEDIAN": "tests/controller/test_median_bounds.py",
                  "MEDIAN_WINDOW_VALUES": "tests/controller/test_median_bounds.py"}
-    untested = {"MAX_BITS", "MAX_PROGRAM_STEPS", "MAX_PROGRAM_UNITS", "MAX_PERIOD_NS",
-                "MAX_PHASE_NS", "MAX_SEQUENCE_BYTES", "MAX_SCENE_FRAMES", "MAX_RUN_SAMPLES",
-                "MAX_TRAJECTORY_STEPS", "MAX_INPUT_BYTES", "MAX_JITTER_SLOT_FRACTION",
-                "MAX_FETCH_SAMPLES"}  # issue 30: still to test at the bound
+    elsewhere |= {name: "tests/contracts/test_limits_at_the_bound.py" for name in (
+        "MAX_BITS", "MAX_PROGRAM_STEPS", "MAX_PROGRAM_UNITS", "MAX_PERIOD_NS", "MAX_PHASE_NS",
+        "MAX_SEQUENCE_BYTES", "MAX_SCENE_FRAMES", "MAX_RUN_SAMPLES", "MAX_TRAJECTORY_STEPS",
+        "MAX_INPUT_BYTES", "MAX_JITTER_SLOT_FRACTION", "MAX_FETCH_SAMPLES")}
     names = {n for n in dir(limits) if n.startswith("MAX_") or n == "MEDIAN_WINDOW_VALUES"}
-    assert names == tested_here | set(elsewhere) | untested
+    assert names == tested_here | set(elsewhere)
     root = REPO_ROOT
     for name, where in elsewhere.items():
         assert name in (root / where).read_text()
