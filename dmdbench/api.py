@@ -32,6 +32,17 @@ def load_sequence(spec):
     Sequence
         Frames (streamed chunk by chunk), their clock and the truth.
 
+    Raises
+    ------
+    UnknownPresetError
+        A name that is no preset and no file (a ValueError; the message lists the presets).
+    FileNotFoundError
+        A ``.toml`` or ``.h5`` path that does not exist.
+    SceneError
+        A scene TOML or Scene with a bad field (a ValueError naming the file and field).
+    SequenceFileError
+        A sequence file that is not one dmdbench can read (a ValueError naming the dataset).
+
     Examples
     --------
     >>> import dmdbench as db
@@ -61,6 +72,14 @@ def write_sequence(path, sequence, *, force: bool = False) -> Path:
     Returns
     -------
     Path
+        The file written.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists and ``force`` is False.
+    ValueError
+        A sequence that cannot be stored (its frames' shape, packing or size).
     """
     from dmdbench.sequences.sequence_file import write_sequence as write
 
@@ -104,6 +123,19 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     RunResult
         The streams, ``rmse_px`` / ``rmse_raw_px`` (TrackingError), ``to_xarray()``, ``plot()``.
 
+    Raises
+    ------
+    ValueError
+        A setting, pattern time, hardware spec or seed out of its bounds, or a config that
+        cannot run at this pattern time: before any work or output.
+    FileNotFoundError
+        A bench config or sequence that does not exist.
+    FileExistsError
+        ``out`` exists.
+    HardwareError
+        An instrument refused a command or failed during the run (a RuntimeError naming the
+        instrument and the command).
+
     Examples
     --------
     >>> import dmdbench as db
@@ -143,6 +175,14 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
     -------
     Comparison
         ``runs`` (one RunResult per rate), ``table()``, ``to_dataframe()``, ``plot()``.
+
+    Raises
+    ------
+    ValueError, FileNotFoundError, HardwareError
+        As :func:`run`, for any of the pattern times, before the first run where the
+        check needs no run.
+    FileExistsError
+        ``out`` holds the files a comparison writes.
     """
     from dmdbench.reports import Comparison
 
@@ -183,6 +223,14 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
     -------
     Tradeoff
         ``points``, ``best``, ``crossover``, ``table()``, ``to_dataframe()``, ``plot()``.
+
+    Raises
+    ------
+    ValueError
+        A grid value out of its bounds (a plane time, an encoding, a photon budget) or a grid
+        of too many points, before any run.
+    FileNotFoundError
+        A bench config or sequence that does not exist.
     """
     from dmdbench.reports import Tradeoff
     from dmdbench.workflows import tradeoff as workflow
@@ -217,6 +265,13 @@ def sweep(spec, out, *, workers: int | None = None, resume: bool = False,
     -------
     SweepResult
         ``rows``, ``summary``, ``table()``, ``to_dataframe()``.
+
+    Raises
+    ------
+    SweepSpecError
+        A spec that cannot be read or has a bad key (a ValueError naming the file and key).
+    FileExistsError
+        ``out`` holds an earlier sweep and neither ``resume`` nor ``force`` is given.
     """
     from dmdbench.reports import SweepResult
     from dmdbench.workflows import sweep as workflow
@@ -242,6 +297,13 @@ def read_run(path, sequence=None):
     Returns
     -------
     Run
+        The run's streams and figures, as the RunResult that wrote it gives them.
+
+    Raises
+    ------
+    RunFileError
+        No file, or one that is not a dmdbench run file of a version this dmdbench reads (a
+        ValueError naming the file and the dataset or attribute).
 
     Examples
     --------
@@ -274,6 +336,13 @@ def open_hardware(spec: str = "emulated://", *, config="ideal", seed: int = 0):
     -------
     Hardware
         ``projector``, ``pattern_dmd``, ``detector`` ports; ``close()`` when done.
+
+    Raises
+    ------
+    ValueError
+        A spec of an unknown scheme or a bad field (the message lists what is allowed).
+    HardwareError
+        An instrument that does not answer or identifies as another one.
     """
     from dmdbench.hardware import open_hardware as open_spec
 
@@ -283,6 +352,12 @@ def open_hardware(spec: str = "emulated://", *, config="ideal", seed: int = 0):
 def selftest(hardware: str = "emulated://"):
     """The swap-in check of ``dmdbench selftest``: identity, timing read-back, pattern CRC and
     a known static scene.
+
+    Parameters
+    ----------
+    hardware : str
+        The instruments, as ``spec`` of :func:`open_hardware`. A spec that cannot be opened
+        is no exception: its check fails, with the reason in ``detail``.
 
     Returns
     -------
@@ -297,10 +372,24 @@ def selftest(hardware: str = "emulated://"):
 def plan(sequence, config="ideal") -> dict:
     """Which effect stages a scene and bench config run, and why the others do not.
 
+    Parameters
+    ----------
+    sequence : Sequence, Scene or str
+        What DMD 1 plays (anything :func:`load_sequence` takes).
+    config : str, Path or BenchConfig
+        The bench config (default ``"ideal"``, which runs none).
+
     Returns
     -------
     dict
         ``{"stages": [{"name", "reason"}], "skipped": [{"name", "why"}]}``.
+
+    Raises
+    ------
+    UnknownPresetError, FileNotFoundError
+        A sequence or bench config name that is no preset and no file.
+    ConfigError
+        A bench config TOML with a bad key (a ValueError naming the file and key).
     """
     from dmdbench.workflows.plan import plan_report
 
