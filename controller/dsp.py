@@ -150,6 +150,149 @@ def fourier_centroids(moments: np.ndarray, n: int, *, min_m00: float = 0.0
                            modulus / safe[:, None])
 
 
+@dataclass(frozen=True)
+class Fourier2Moments:
+    """``fourier2``: the centroids from the fringes' phases, the central second moments from
+    their moduli, and per fringe |G_w| and its visibility |G_w|/m00 (<= 1 for any
+    non-negative light)."""
+
+    centroids: Centroids
+    covariance: np.ndarray  # (m, 3) var_x, var_y, cov (px²); 0 where not valid
+    modulus: np.ndarray  # (m, 3) |G_w| in moment units (light)
+    visibility: np.ndarray  # (m, 3); 0 where m00 <= 0
+
+    def about(self, centre: float) -> np.ndarray:
+        """(m, 6) m00, m10, m01 and the moments about (centre, centre) that give this
+        covariance about the phases' centroid (``second_moments``' input)."""
+        c = self.centroids
+        d = c.xy - centre
+        about = self.covariance + np.stack([d[:, 0] ** 2, d[:, 1] ** 2, d[:, 0] * d[:, 1]],
+                                           axis=1)
+        return np.column_stack([c.m00, c.m00[:, None] * c.xy, c.m00[:, None] * about])
+
+
+def fourier2_moments(moments: np.ndarray, n: int, waves, gamma: float, *,
+                     min_m00: float = 0.0) -> Fourier2Moments:
+    """``fourier2``'s decoding of (m, 7) moments (m00, then Re G_w, Im G_w for each of the
+    three ``waves`` w, G_w = Σ f·e^{iθ_w}, θ_w = 2π·w·(r − ½)/N; contracts.patterns.strategies).
+
+    Centroid: φ_w = arg G_w = w·(a, b) mod 2π, a = 2π(x − ½)/N, b likewise. An integer
+    (2, 3) C with C·W = I (W the waves' rows) gives a coarse (a, b) = C·φ mod 2π, unique on
+    the field; each φ_w is then unwrapped to the nearest w·(a, b) and (a, b) refit by least
+    squares weighted by |G_w|² (a phase's noise goes as 1/|G_w|). For a centrally symmetric
+    object this is its centroid; otherwise the phase adds its odd cumulants, −(2π|k|)²·κ3/6
+    along each k to leading order.
+
+    Covariance: q_w = −ln(|G_w|/m00) = u/2 + γ·u²/24 + O(u³), u = (2π)²·kᵀΣk (k = w/N; the
+    fourth cumulant taken as −γ·κ2² along k), solved for u; then wᵀΣw = N²·u/(2π)² for the
+    three waves, a 3 × 3 linear system for (σxx, σyy, σxy). It does not depend on where the
+    object is. ``valid`` as ``fourier_centroids``: m00 > min_m00, every moment finite and every
+    |G_w| > 0; invalid rows get xy = 0 and covariance 0."""
+    w = np.asarray(waves, dtype=np.float64).reshape(3, 2)
+    m = np.asarray(moments, dtype=np.float64).reshape(-1, 7)
+    finite = np.all(np.isfinite(m), axis=1)
+    m = np.where(finite[:, None], m, 0.0)
+    m00 = m[:, 0]
+    g = m[:, 1::2] + 1j * m[:, 2::2]
+    modulus = np.abs(g)
+    valid = finite & (m00 > min_m00) & np.all(modulus > 0, axis=1)
+    phase = np.angle(g)
+    coarse = np.mod(phase @ wave_inverse(w).T, 2 * np.pi)  # (m, 2) a, b
+    turns = np.round((coarse @ w.T - phase) / (2 * np.pi))
+    unwrapped = phase + 2 * np.pi * turns
+    weight = modulus**2
+    normal = np.einsum("mj,ja,jb->mab", weight, w, w)
+    rhs = np.einsum("mj,mj,ja->ma", weight, unwrapped, w)
+    normal[~valid] = np.eye(2)
+    ab = np.linalg.solve(normal, rhs[..., None])[..., 0]
+    xy = np.where(valid[:, None], 0.5 + n * np.mod(ab, 2 * np.pi) / (2 * np.pi), 0.0)
+    safe = np.where(m00 > 0, m00, np.inf)
+    visibility = modulus / safe[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = -np.log(np.where(valid[:, None], visibility, 1.0))
+    u = 2 * q if not gamma else (np.sqrt(0.25 + gamma * q / 6) - 0.5) * 12 / gamma
+    quad = n**2 * u / (2 * np.pi) ** 2  # wᵀΣw
+    rows = np.column_stack([w[:, 0] ** 2, w[:, 1] ** 2, 2 * w[:, 0] * w[:, 1]])
+    cov = quad @ np.linalg.inv(rows).T
+    cov = np.where(valid[:, None] & np.isfinite(cov), cov, 0.0)
+    return Fourier2Moments(Centroids(xy=xy, valid=valid, m00=np.where(valid, m00, 0.0)),
+                           cov, modulus, visibility)
+
+
+def wave_inverse(w: np.ndarray) -> np.ndarray:
+    """(2, 3) integer C with C·w = I (w (3, 2) integer waves spanning Z²), by search over
+    small coefficients; raises if the waves do not span Z² (two positions per phase set)."""
+    import itertools
+
+    found = {}
+    for c in itertools.product(range(-3, 4), repeat=3):
+        row = np.asarray(c, dtype=np.float64) @ w
+        for axis in (0, 1):
+            unit = np.eye(2)[axis]
+            if axis not in found and np.array_equal(row, unit):
+                found[axis] = c
+    if len(found) < 2:
+        raise ValueError(f"the waves {w.tolist()} do not span Z²: the phases give no one "
+                         f"position on the field")
+    return np.asarray([found[0], found[1]], dtype=np.float64)
+
+
+def fourier2_motion(speed: np.ndarray, accel: np.ndarray, waves, slot_times: np.ndarray,
+                    n: int) -> np.ndarray:
+    """(m,) B: the most a rigid motion within a ``fourier2`` pass can add to the anisotropy
+    sqrt(((σxx − σyy)/2)² + σxy²) (px²). ``slot_times`` (3, 2): each wave's cos and sin
+    slots, in slots from the pass's middle; ``speed``/``accel`` (m, 2) |v| px per slot, |a| px
+    per slot².
+
+    A shift d(t) turns G_w by α(t) = 2π·w·d(t)/N; the cos slot reads Re(G·e^{iα_c}), the sin
+    slot Im(G·e^{iα_s}), so |G|² reads cos²(ψ + α_c) + sin²(ψ + α_s) times it, within
+    |sin(α_s − α_c)| of 1: |δq_w| <= −½·ln(1 − Δ_w) with Δ_w = min(1, 2π·|w|·|d(t_s) −
+    d(t_c)|/N) (the modulus is shift-invariant only when the two slots see the same shift),
+    |d(t_s) − d(t_c)| <= |v|·|t_s − t_c| + |a|·|t_s² − t_c²|/2 per axis. Then |δ(wᵀΣw)| <=
+    N²/(2π²)·|δq_w| (du/dq <= 2), and |δσ| <= |M⁻¹|·|δ(wᵀΣw)|, every sign taken at its
+    worst: B = sqrt(((|δσxx| + |δσyy|)/2)² + |δσxy|²), as ``motion_anisotropy``'s."""
+    w = np.asarray(waves, dtype=np.float64).reshape(3, 2)
+    v = np.abs(np.asarray(speed, dtype=np.float64).reshape(-1, 2))
+    a = np.abs(np.asarray(accel, dtype=np.float64).reshape(-1, 2))
+    t = np.asarray(slot_times, dtype=np.float64).reshape(3, 2)
+    gap = np.abs(t[:, 1] - t[:, 0])
+    square_gap = np.abs(t[:, 1] ** 2 - t[:, 0] ** 2) / 2
+    shift = v[:, None, :] * gap[None, :, None] + a[:, None, :] * square_gap[None, :, None]
+    delta = np.minimum(1.0, 2 * np.pi * np.einsum("mja,ja->mj", shift, np.abs(w)) / n)
+    with np.errstate(divide="ignore"):
+        dq = np.where(delta < 1.0, -0.5 * np.log1p(-delta), np.inf)
+    return _fourier2_anisotropy(n**2 / (2 * np.pi**2) * dq, w)
+
+
+def fourier2_light(visibility: np.ndarray, change: np.ndarray, waves, n: int) -> np.ndarray:
+    """(m,) the most a change of the object's light between a ``fourier2`` pass's slots can
+    add to the anisotropy (px²). ``change`` (m, 3, 2): |ℓ/ℓ1 − 1| of each wave's cos and sin
+    slots (ℓ the field's light a slot saw, ℓ1 S1's slot's; known to the controller).
+
+    A cos slot whose light is (1 + ε)·ℓ1 reads 2·I − I_S1 = Re G + ε·(m00 + Re G): |δG| <=
+    (ε_c + ε_s)·(m00 + |G|), so |δq_w| <= −ln(1 − (ε_c + ε_s)·(1 + V)/V) (V the visibility,
+    the bracket taken as 1 at most), and the covariance as ``fourier2_motion``'s."""
+    w = np.asarray(waves, dtype=np.float64).reshape(3, 2)
+    vis = np.asarray(visibility, dtype=np.float64).reshape(-1, 3)
+    eps = np.abs(np.asarray(change, dtype=np.float64).reshape(-1, 3, 2)).sum(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(vis > 0, eps * (1 + vis) / vis, np.inf)
+        dq = np.where(rel < 1.0, -np.log1p(-np.minimum(rel, 1.0)), np.inf)
+    return _fourier2_anisotropy(n**2 / (2 * np.pi**2) * dq, w)
+
+
+def _fourier2_anisotropy(dquad: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(m,) the anisotropy bound from (m, 3) bounds on |δ(wᵀΣw)|: |δσ_i| <= Σ_w |M⁻¹_iw|·
+    |δ(wᵀΣw)| (a zero coefficient takes nothing, an infinite bound gives inf), then
+    sqrt(((|δσxx| + |δσyy|)/2)² + |δσxy|²)."""
+    rows = np.column_stack([w[:, 0] ** 2, w[:, 1] ** 2, 2 * w[:, 0] * w[:, 1]])
+    coef = np.abs(np.linalg.inv(rows))  # (i, w)
+    with np.errstate(invalid="ignore"):
+        terms = np.where(coef[None] > 0, dquad[:, None, :] * coef[None], 0.0)
+    dsig = terms.sum(axis=2)
+    return np.hypot((dsig[:, 0] + dsig[:, 1]) / 2, dsig[:, 2])
+
+
 ANISOTROPY_MIN = 0.02
 """Orientation is reported only where (λ1 − λ2)/(λ1 + λ2) > ANISOTROPY_MIN: below it the
 object is round to within the dithering and noise, and its long axis is undefined."""
@@ -326,10 +469,10 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     (anisotropy <= ANISOTROPY_MIN) keeps its axes, orientation NaN, orientation_valid False.
 
     ``dither_px2`` (binary patterns: h², the error one mirror of dithering makes in a second
-    moment times the object's mirror count) sets the resolution: σ = dither_px2 / n, n the
-    mirrors of the equivalent ellipse (9π·4·sqrt(λ1·λ2)). The axes then need λ2 > σ and the
-    orientation λ1 − λ2 > DITHER_SIGMAS·σ, so a small round object whose dithering makes it
-    look elongated gets NaN, not an angle.
+    moment times the object's mirror count; a scalar or one per pass) sets the resolution:
+    σ = dither_px2 / n, n the mirrors of the equivalent ellipse (9π·4·sqrt(λ1·λ2)). The axes
+    then need λ2 > σ and the orientation λ1 − λ2 > DITHER_SIGMAS·σ, so a small round object
+    whose dithering makes it look elongated gets NaN, not an angle.
 
     ``motion_px2`` (m,) (None: 0) is B, the anisotropy the object's motion within the pass can
     put in (``motion_anisotropy``): the orientation then needs λ1 − λ2 > DITHER_SIGMAS·σ + 2·B
@@ -347,8 +490,10 @@ def second_moments(moments: np.ndarray, cents: Centroids, centre: float,
     root = np.hypot((cov[:, 0] - cov[:, 1]) / 2, cov[:, 2])
     lam1, lam2 = half_sum + root, half_sum - root
     mirrors = 9 * np.pi * 4 * np.sqrt(np.clip(lam1 * lam2, 0.0, None))
-    sigma = float(dither_px2) / np.where(mirrors > 0, mirrors, np.inf) if dither_px2 else 0.0
-    sigma = np.where((mirrors > 0) | (not dither_px2), sigma, np.inf)
+    scale = np.broadcast_to(np.asarray(dither_px2, dtype=np.float64), lam1.shape)
+    with np.errstate(invalid="ignore"):
+        sigma = np.where(scale > 0, scale / np.where(mirrors > 0, mirrors, np.inf), 0.0)
+    sigma = np.where((mirrors > 0) | ~(scale > 0), sigma, np.inf)
     axes_ok = ok & (lam2 > MIN_VARIANCE_PX2) & (lam2 > sigma)
     motion = 0.0 if motion_px2 is None else np.asarray(motion_px2, dtype=np.float64)
     shape_round = 2 * root <= ANISOTROPY_MIN * np.where(axes_ok, 2 * half_sum, 1.0)

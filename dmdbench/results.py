@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dmdbench.contracts.patterns.strategies import ORIENTATION_STRATEGIES
 from dmdbench.metrics import error_summary, orientation_errors
 
 
@@ -258,7 +259,7 @@ def read_run(path, sequence=None) -> Run:
     streams = f.streams
     truth = np.where(streams.get("truth_valid", np.ones(len(f.valid), bool))[:, None],
                      streams["truth"], np.nan)
-    second = _second_order(streams) if strategy == "moments2" else None
+    second = _second_order(streams) if strategy in ORIENTATION_STRATEGIES else None
     if sequence is None:
         sequence = load_sequence(config["sequence"]["source"])
     errors = run_errors(sequence, f.schedule, f.centroid, f.centroid_filtered, f.valid, truth,

@@ -66,6 +66,15 @@ Notes
   The ``combine`` rows are over the pass's 2S readings, on then off: (on S2, on S3, off S2,
   off S3), with g = 1 (the DSP divides the off readings by g first). 11.1 kHz at 45 µs.
 
+- ``fourier2``: S1 and three Fourier fringes w ∈ FOURIER2_WAVES (cycles across the field),
+  each as (1 + cos θ_w)/2 and (1 + sin θ_w)/2, θ_w = 2π·w·(r − ½)/N (Floyd–Steinberg, as
+  ``fourier``), shown c₁ s₁ c₂ S1 s₂ c₃ s₃: 7 slots. G_w = (2·I_cos − I_S1) + i·(2·I_sin −
+  I_S1) = Σ f·e^{iθ_w}. The phases give the position (the waves span Z², so one position on
+  the field); the moduli, which do not depend on where the object is, give the central
+  second moments: −ln(|G_w|/m00) = u/2 + γ·u²/24, u = (2π/N)²·wᵀΣw
+  (``controller.dsp.fourier2_moments``). Its orientation's precision does not grow with the
+  distance from the field's centre, as ``moments2``'s does.
+
 Each strategy is shown by the encoding ``dithered`` (Floyd–Steinberg, one binary plane per
 pattern) or ``grey`` (exact integer weights; the emulator's ideal reference). ``moments1``
 also takes the bit-plane encodings (contracts.patterns.bitplanes).
@@ -83,7 +92,10 @@ from dmdbench.contracts import geometry as geo
 from dmdbench.contracts.patterns.bitplanes import PlaneEncoding, encoding_for, parse_encoding
 from dmdbench.contracts.patterns.moments import place_on_dmd, stucki_serpentine
 
-STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier", "dual")
+STRATEGY_NAMES = ("moments1", "moments2", "complementary", "fourier", "dual", "fourier2")
+ORIENTATION_STRATEGIES = ("moments2", "fourier2")
+"""Strategies whose passes give the second moments: /orientation_deg, /axes_px,
+/orientation_valid beside the centroid."""
 TWO_CHANNEL_STRATEGIES = ("dual",)
 """Strategies that read a two-channel detector (contracts.ports.Detector.channels)."""
 DEFAULT_STRATEGY = "moments1"
@@ -166,15 +178,20 @@ def plan_for(name: str) -> PlaneEncoding:
         return _fourier(base)
     if strategy == "dual":
         return _dual(base)
+    if strategy == "fourier2":
+        return _fourier2(base)
     return encoding_for(base)
 
 
 def dither_px2_of(name: str) -> float:
     """The second moments' dithering scale (controller.dsp.second_moments): h² for the binary
     second-order patterns of ``moments2+dithered`` (one mirror of dithering error moves a
-    moment by h²/n px² for an object of n mirrors), 0 for the exact grey ones and the other
-    strategies."""
-    return float(HALF**2) if str(name) == "moments2+dithered" else 0.0
+    moment by h²/n px² for an object of n mirrors), ``fourier2_dither_px2()`` for
+    ``fourier2+dithered`` (the same per mirror, before the fringes' visibility), 0 for the
+    exact grey ones and the other strategies."""
+    if str(name) == "moments2+dithered":
+        return float(HALF**2)
+    return fourier2_dither_px2() if str(name) == "fourier2+dithered" else 0.0
 
 
 CENTROID_DITHERED = ("dithered", "moments2+dithered", "complementary+dithered",
@@ -330,6 +347,78 @@ def _fourier(base: str) -> PlaneEncoding:
     layout = tuple(((p, 1, 1),) for p in range(6))
     return PlaneEncoding(f"fourier+{base}", _frozen(planes), layout,
                          _frozen(np.full(5, per_unit)), combine_matrix=_frozen(combine))
+
+
+FOURIER2_WAVES = ((2, 0), (2, 1), (1, 2))
+"""``fourier2``: the fringes' wave vectors w (cycles across the field; k = w/N). Three
+directions give the covariance; the lattice they span is all of Z² (b = φ₂ − φ₁, a = 2φ₁ − 2φ₂
++ φ₃), so the phases give one position on the field, where |w| = 2 alone would give two."""
+FOURIER2_GAMMA = 1.0
+"""``fourier2``: the fourth cumulant taken as κ4 = −γ·κ2² along every fringe: γ = 1 is exact
+for a uniform ellipse (its projection on any direction is a semicircle law), the shape the
+axes are reported as (controller.dsp.fourier2_moments)."""
+FOURIER2_ORDER = (1, 2, 3, 0, 4, 5, 6)
+"""``fourier2``'s program, planes by slot: c₁ s₁ c₂ S1 s₂ c₃ s₃ (planes: S1, then cos and sin
+of each fringe). Each fringe's cos and sin slots are adjacent (the middle one about S1), since
+a motion between them mixes their phases (controller.dsp.fourier2_motion)."""
+
+
+def fourier2_patterns() -> np.ndarray:
+    """(6, 768, 768) float64 grey (1 + cos θ_w)/2 and (1 + sin θ_w)/2 on the field for each
+    w of FOURIER2_WAVES, θ_w = w_x·θ_x + w_y·θ_y (``fourier_phases``: 2π·w·(r − ½)/N)."""
+    theta_x, theta_y = fourier_phases()
+    out = []
+    for wx, wy in FOURIER2_WAVES:
+        theta = wx * theta_x[None, :] + wy * theta_y[:, None]
+        out.extend([(1 + np.cos(theta)) / 2, (1 + np.sin(theta)) / 2])
+    return np.stack(out)
+
+
+def fourier2_wave_matrix() -> np.ndarray:
+    """(3, 3) rows (w_x², w_y², 2·w_x·w_y): wᵀΣw = row · (σxx, σyy, σxy)."""
+    w = np.asarray(FOURIER2_WAVES, dtype=np.float64)
+    return np.column_stack([w[:, 0] ** 2, w[:, 1] ** 2, 2 * w[:, 0] * w[:, 1]])
+
+
+def fourier2_dither_px2() -> float:
+    """The scale of one mirror of dithering error in ``fourier2``'s covariance (px² times the
+    object's mirrors n, at visibility 1): a mirror miscounted in a cos or sin plane moves
+    Re G or Im G by 2, −ln|G/m00| by up to 2/|G|, wᵀΣw by N²/(2π²) times that, and σ by
+    the largest row sum of |M⁻¹| (M: ``fourier2_wave_matrix``) times that again. The
+    controller divides it by the pass's smallest fringe visibility |G|/m00."""
+    inverse = np.abs(np.linalg.inv(fourier2_wave_matrix())).sum(axis=1).max()
+    return float(2 * geo.GRID_N**2 / (2 * np.pi**2) * inverse)
+
+
+@functools.cache
+def _fourier2(base: str) -> PlaneEncoding:
+    """S1 and the cos and sin planes of FOURIER2_WAVES shown by ``base`` (dithered:
+    Floyd–Steinberg, one binary plane each, as ``fourier``; grey: integer weights W·P, S1 W
+    on the field), in the order FOURIER2_ORDER. combine (7, 7): m00, then Re G_w = 2·I_cos −
+    I_S1 and Im G_w = 2·I_sin − I_S1 for each w (G_w = Σ f·e^{iθ_w})."""
+    from dmdbench.contracts.patterns.moments import floyd_steinberg
+
+    grey = fourier2_patterns()
+    ones = np.ones((geo.FIELD_ROWS, geo.FIELD_COLS))
+    if base == "grey":
+        planes = np.stack([place_on_dmd(np.rint(FOURIER_GREY_LEVELS * g).astype(np.int32))
+                           for g in (ones, *grey)])
+        per_unit = 1.0 / FOURIER_GREY_LEVELS
+    elif base == "dithered":
+        planes = np.stack([place_on_dmd(ones.astype(np.uint8))]
+                          + [place_on_dmd(floyd_steinberg(g), np.uint8) for g in grey])
+        per_unit = 1.0
+    else:
+        raise ValueError(f"fourier2 is shown dithered or grey, not {base!r}")
+    combine = np.zeros((7, 7))
+    slot = {plane: s for s, plane in enumerate(FOURIER2_ORDER)}
+    combine[0, slot[0]] = 1.0
+    for row in range(1, 7):  # row p reads plane p: 2·I_p − I_S1
+        combine[row, slot[row]] = 2.0
+        combine[row, slot[0]] = -1.0
+    layout = tuple(((p, 1, 1),) for p in FOURIER2_ORDER)
+    return PlaneEncoding(f"fourier2+{base}", _frozen(planes), layout,
+                         _frozen(np.full(7, per_unit)), combine_matrix=_frozen(combine))
 
 
 def readings_per_pass(plan) -> int:

@@ -25,12 +25,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from dmdbench.contracts.geometry import GRID_N
+from dmdbench.contracts.patterns.strategies import (
+    CENTRE,
+    FOURIER2_GAMMA,
+    FOURIER2_ORDER,
+    FOURIER2_WAVES,
+)
 from dmdbench.contracts.timeline import Clock, overlap_weights, time_average
 from dmdbench.controller.dsp import (
     DualGain,
     StreamingMedian,
     central_from_origin,
     dual_centroids,
+    fourier2_light,
+    fourier2_moments,
+    fourier2_motion,
     fourier_centroids,
     light_anisotropy,
     motion_anisotropy,
@@ -39,6 +48,7 @@ from dmdbench.controller.dsp import (
     pass_times,
     second_moments,
     triple_centroids,
+    wave_inverse,
 )
 from dmdbench.controller.firmware.schedule import SlotSchedule
 from dmdbench.controller.firmware.triples import Triples
@@ -180,13 +190,17 @@ class BlockDSP:
             if background is not None:
                 readings = readings - np.asarray(background, dtype=np.float64)
             readings, background = readings @ self.combine.T, None
-        fringe = None
+        fringe = f2 = None
         if self.strategy == "dual":
             cents = self._dual_centroids(readings)
         elif self.strategy == "fourier":
             fringe = fourier_centroids(np.asarray(readings) * self.scale, GRID_N,
                                        min_m00=self.min_m00)
             cents = fringe.centroids
+        elif self.strategy == "fourier2":
+            f2 = fourier2_moments(np.asarray(readings) * self.scale, GRID_N, FOURIER2_WAVES,
+                                  FOURIER2_GAMMA, min_m00=self.min_m00)
+            cents = f2.centroids
         else:
             cents = triple_centroids(readings, self.scale, min_m00=self.min_m00,
                                      background=background)
@@ -195,6 +209,11 @@ class BlockDSP:
         if fringe is not None:
             reason = fringe_reasons(reason, cents.xy, fringe.modulus,
                                     self._fringe_sigma(triples.corrected))
+        if f2 is not None:  # the weakest fringe; σ through the coarse phases' sums C·φ
+            weakest = np.repeat(f2.modulus.min(axis=1, keepdims=True), 2, axis=1)
+            sigma = self._fringe_sigma(triples.corrected).max(axis=1, keepdims=True)
+            reason = fringe_reasons(reason, cents.xy, weakest, sigma * np.abs(
+                wave_inverse(np.asarray(FOURIER2_WAVES, dtype=np.float64))).sum(axis=1))
         valid = reason == 0
         xy = np.where(valid[:, None], cents.xy, 0.0)
         rows = np.stack([triples.start_ns.ravel(), triples.end_ns.ravel(),
@@ -228,7 +247,54 @@ class BlockDSP:
             out.orientation_reason = sm.orientation_reason
             out.truth_orientation_deg = self.truth.window_orientation(
                 triples.start_ns[:, 0], triples.end_ns[:, -1], self.centre)
+        if f2 is not None:
+            self._fourier2_orientation(out, f2, valid, triples)
         return out
+
+    def _fourier2_orientation(self, out: BlockOutput, f2, valid: np.ndarray,
+                              triples: Triples) -> None:
+        """``fourier2``'s second-order streams: the covariance from the fringes' moduli
+        (controller.dsp.fourier2_moments) through ``second_moments``' guards, with the
+        dithering's σ over the weakest fringe's visibility and the motion (and, where the
+        scene's light is known, light) bound of controller.dsp.fourier2_motion."""
+        cents = f2.centroids
+        speed, accel = self._motion(cents.xy, valid, triples)
+        slot = {plane: s for s, plane in enumerate(FOURIER2_ORDER)}
+        middle = (len(FOURIER2_ORDER) - 1) / 2
+        times = np.array([[slot[1 + 2 * j] - middle, slot[2 + 2 * j] - middle]
+                          for j in range(3)])
+        bound = fourier2_motion(speed, accel, FOURIER2_WAVES, times, GRID_N)
+        if self.light is not None:
+            bound = bound + fourier2_light(f2.visibility, self._fourier2_light_change(triples),
+                                           FOURIER2_WAVES, GRID_N)
+        vis = f2.visibility.min(axis=1)
+        with np.errstate(divide="ignore"):
+            dither = np.where(vis > 0, self.dither_px2 / vis, np.inf) if self.dither_px2 \
+                else 0.0
+        sm = second_moments(f2.about(CENTRE), cents, CENTRE, valid, dither, bound)
+        out.orientation_deg, out.axes_px = sm.orientation_deg, sm.axes_px
+        out.orientation_valid = sm.orientation_valid
+        out.orientation_reason = sm.orientation_reason
+        out.truth_orientation_deg = self.truth.window_orientation(
+            triples.start_ns[:, 0], triples.end_ns[:, -1], CENTRE)
+
+    def _fourier2_light_change(self, triples: Triples) -> np.ndarray:
+        """(k, 3, 2) |ℓ/ℓ1 − 1| of each fringe's cos and sin slots (ℓ the field's light a
+        slot saw, from DMD 1's frames and the slots' exact ns overlaps; ℓ1 S1's slot's); 0
+        where S1 saw none."""
+        s, e = np.asarray(triples.start_ns), np.asarray(triples.end_ns)
+        if s.size == 0:
+            return np.zeros((len(s), 3, 2))
+        frames = self.light.per_frame
+        w = overlap_weights(s.ravel(), e.ravel(), Clock(self.light.frame_period_ns),
+                            len(frames))
+        mean = (w @ frames / (e - s).ravel()).reshape(s.shape)
+        slot = {plane: k for k, plane in enumerate(FOURIER2_ORDER)}
+        s1 = mean[:, slot[0]]
+        lit = s1 > 0
+        cols = [[slot[1 + 2 * j], slot[2 + 2 * j]] for j in range(3)]
+        ratio = mean[:, cols] / np.where(lit, s1, 1.0)[:, None, None]
+        return np.where(lit[:, None, None], np.abs(ratio - 1.0), 0.0)
 
     def _motion(self, xy: np.ndarray, valid: np.ndarray, triples: Triples):
         """(k, 2) |v| px per slot and (k, 2) |a| px per slot² of each valid pass from its
@@ -298,9 +364,10 @@ class BlockDSP:
         return dual_centroids(on, off, self.scale, tops, gain, min_m00=self.min_m00)
 
     def _fringe_sigma(self, slots: np.ndarray) -> np.ndarray:
-        """(k, 2) ``fourier``: the standard deviation of each fringe's components (the larger
-        of Re C and Im C) from the dark level's spread per slot and the light's shot noise
-        (c_s per count: variance c_s·(I_s − μ_s)); 0 where the dark level is not known."""
+        """(k, 2) ``fourier`` (``fourier2``: (k, 3)): the standard deviation of each fringe's
+        components (the larger of Re C and Im C) from the dark level's spread per slot and the
+        light's shot noise (c_s per count: variance c_s·(I_s − μ_s)); 0 where the dark level
+        is not known."""
         values = np.asarray(slots, dtype=np.float64).reshape(-1, self.combine.shape[1])
         if self.dark_level is None:
             return np.zeros((len(values), 2))

@@ -276,7 +276,9 @@ def add_strategy(parser, *, several: bool = False) -> None:
           "orientation and axes), complementary (each pattern with its complement: background "
           "cancels, half the rate), fourier (six phase-shifted Fourier patterns, Zhang et al. "
           "2019), dual (two patterns with a second detector on the off-state path, Zha et al. "
-          "2022: a bench config with [pmt_off])")
+          "2022: a bench config with [pmt_off]), fourier2 (S1 and three Fourier fringes: the "
+          "centroid from their phases, orientation and axes from their moduli, wherever the "
+          "object is)")
 
 
 def strategy(text: str) -> str:

@@ -35,6 +35,7 @@ from dmdbench.contracts.files import (
     refuse_existing,
     refuse_non_folder,
 )
+from dmdbench.contracts.patterns.strategies import ORIENTATION_STRATEGIES
 from dmdbench.metrics import figure_text, is_figure
 from dmdbench.output_files import json_safe, write_json
 
@@ -54,7 +55,7 @@ def output_paths(out, pattern_times_us, strategy: str = "moments1") -> list[Path
     """Every file a comparison writes into ``out``."""
     out = Path(out)
     runs = [out / run_file_name(t) for t in pattern_times_us]
-    figures = FIGURES + ((ORIENTATION_FIGURE,) if strategy == "moments2" else ())
+    figures = FIGURES + ((ORIENTATION_FIGURE,) if strategy in ORIENTATION_STRATEGIES else ())
     return runs + [out / SUMMARY] + [out / name for name in figures]
 
 
@@ -397,7 +398,8 @@ def background_bias_px(result) -> list:
 def method_row(strategy: str, result, slots_per_pass: int) -> dict:
     """One row of the comparison of methods, from the strategy's own RunResult."""
     summary_ = result.summary()
-    orientation = result.errors.get("orientation_rmse_deg") if strategy == "moments2" else None
+    orientation = (result.errors.get("orientation_rmse_deg")
+                   if strategy in ORIENTATION_STRATEGIES else None)
     return {"strategy": strategy, "pattern_time_us": result.pattern_time_us,
             "patterns_per_position": int(slots_per_pass),
             "centroid_rate_hz": float(result.frame_rate_hz),

@@ -21,7 +21,11 @@ from dmdbench.bench.config import check_run_timing, given_config
 from dmdbench.config_text import to_toml
 from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.contracts.patterns.bitplanes import PlaneEncoding
-from dmdbench.contracts.patterns.strategies import as_encoding, strategy_encoding
+from dmdbench.contracts.patterns.strategies import (
+    ORIENTATION_STRATEGIES,
+    as_encoding,
+    strategy_encoding,
+)
 from dmdbench.contracts.units import us_to_ns
 from dmdbench.controller.firmware import Controller
 from dmdbench.controller.firmware.pipeline import SECOND_ORDER_STREAMS
@@ -229,7 +233,7 @@ def run_with_controller(sequence, plane_time_us: float, out: str | Path | None =
             hw.close()
     streams = {k: np.concatenate(v) for k, v in collected.items()}
     second = ({k: streams[k] for k in SECOND_ORDER_STREAMS}
-              if run_config.strategy == "moments2" else None)
+              if run_config.strategy in ORIENTATION_STRATEGIES else None)
     return _result(sequence, out, (period_ns, pattern_units(patterns) * period_ns,
                                    period_ns * run_config.pass_units, t0),
                    streams, strategy=run_config.strategy, second_order=second,
