@@ -1,49 +1,23 @@
 """The firmware-style controller: configure the three devices, arm, run, drain.
 
-One code path for emulated and real hardware (DESIGN.md): the controller holds a ``hardware``
-object with ``projector``, ``pattern_dmd`` and ``detector`` (contracts.ports ports) and never asks
-which implementation it has. Data flow of a run:
+One code path for emulated and real hardware: the controller holds a ``hardware`` object with
+``projector``, ``pattern_dmd`` and ``detector`` (contracts.ports ports) and never asks which
+implementation it has. Why it numbers slots by the observed clock, what is a FAULT, how the
+corrections and the dual calibration enter and what the run file keeps: docs/DESIGN.md, "The
+controller's run, and the clock it observes"; where ``min_m00`` comes from: docs/validity.md,
+"The dark level".
+
+Notes
+-----
+Data flow of a run:
 
     detector.fetch ─► sample ring ─► segmentation (markers) ─► slot clock (observed times)
                   ─► slot ring ─► triples (S1-aligned)
                   ─► DSP (centroids, streaming median, truth) ─► on_block / RunWriter.append
 
-Slots are numbered by the clock the controller observes, never by the configured one: DMD 2's
-crystal drifts against DMD 1's and its triggers jitter, so ``SlotClock`` tracks the period and
-phase of the reported slot starts (schedule.py) and the run file's ``/schedule`` holds the slot
-times as they happened. A clock more than 1 % off the configured period is FAULT "pattern
-clock mismatch" with the measured ppm.
-
-Both rings are fixed-size; anything that would not fit is FAULT "ring buffer overflow", never
-silent loss. A device error or a detector silent for ``timeout_ns`` (injected clock) is FAULT
-with its cause; the run file keeps every block processed before it and is marked aborted with
-the reason.
-
-Corrections a scientist applies at the bench are configuration of the controller, never
-knowledge of what is behind the ports: ``detector_tau_ns`` undoes the detector's first-order
-response slot by slot (controller.dsp.StreamingDeconvolution, state carried across blocks), and
-``background`` — given as (b1, b2, b3), or ``"measure"``: a dark run of the same timing first
-(``measure_background``) — is subtracted from every triple before the centroid. The run file's
-``/intensities`` are the values as measured; the centroids are made of the corrected ones.
-``dual`` (two detectors) also calibrates the off detector's gain against the on one before its
-run (``calibrate_dual``: two runs of the sequence with DMD 2's field all on, then all off;
-controller.firmware.calibration) and uses that gain for the whole run.
-
-A triple is valid when m00 = a1·(I1 − b1) > ``min_m00``. Given (a number), it is used as it is;
-left None it is 0, except with a measured background, or a dark level the bench's
-configuration gives (controller.plausibility.DarkLevel: min_m00 is then its derived bound). With
-a measured background it is
+A triple is valid when m00 = a1·(I1 − b1) > ``min_m00``; with a measured background
 
     min_m00 = 5 · a1 · σ_dark(S1)        (σ_dark: standard deviation of S1 over the dark run)
-
-so that a dark triple, whose m00 is noise about 0 once the background is subtracted, is invalid
-(P(noise > 5σ) ≈ 3e-7 for Gaussian noise) instead of a random centroid. RunConfig and RunReport
-record the threshold and where it came from (``min_m00_source``: given | default | dark |
-dark level).
-
-The run file holds the slots of whole triples only (``/schedule`` and ``/intensities`` are
-3 × ``/centroid`` rows): a slot whose triple was broken (missed marker, mid-triple start) is
-counted in the report, not written. A triple with a saturated slot is written, valid = False.
 """
 
 from __future__ import annotations

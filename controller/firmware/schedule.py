@@ -1,43 +1,22 @@
-"""The pattern clock: as configured, and as the detector observes it (``SlotClock``).
+"""The pattern clock: as configured (``SlotSchedule``), and as the detector observes it
+(``SlotClock``).
 
-``SlotSchedule`` is what the controller configured: DMD 2's period, phase and pattern count.
-Real crystals drift (tens to hundreds of ppm) and triggers jitter, so the configured clock is
-never used to predict where slots fall over a run: it is only the starting estimate of the
-period and the plausibility bound on it.
+``SlotSchedule`` is DMD 2's period, phase and pattern count as configured: the starting
+estimate of the period and the plausibility bound on it, never a prediction of where slots
+fall. ``SlotClock`` numbers the slots the detector reports from their observed start times;
+a clock off the configured period by more than ``MAX_PPM`` is ``ClockMismatch``. Why, and how
+the start, the chunks, collisions and missed triggers are handled: docs/DESIGN.md, "The
+controller's run, and the clock it observes".
 
-``SlotClock`` follows the clock it observes. It numbers the slots the detector reports (n, int64,
-0 for the first one) from their observed start times against a tracked line
+Notes
+-----
+Slot n (int64, 0 for the first one) is the nearest predicted start on the tracked line
 
     start(n) ≈ t_ref + period · (n − n_ref)
 
-fitted to the recent slots (least squares over the last ``HISTORY`` slots that arrived on time,
-the period shrunk towards the configured one by its prior of ±``MAX_PPM``). Each slot gets the
-index of the nearest predicted start, so the number of slots between two reported slots is
-round(Δt / tracked period). A slot whose index collides with a neighbour's while the index on
-its other side is free takes the free one (its trigger was more than half a period off, less than
-``RESCUE``): so a slot is misnumbered only when its trigger is off by more than that, or by
-more than half a period next to another fault (at a tenth of a slot rms jitter, 7.5σ or 5σ).
-The first ``START_SLOTS`` slots are held until they are all in and give the first line
-together — the period their span over the number of periods from their rounded steps or
-their rounded span, or their median step, whichever puts them in phase (circular mean
-resultant), and the phase from that circular mean — so no single jittered slot anchors the
-run (not even the last, on which every span ends) and a grossly wrong clock is measured, not
-aliased. After that the slots are numbered in chunks, each with the line fitted before it; a
-chunk is as long as the line can be extrapolated within ``PREDICTION`` of a period (a few slots
-at the start under heavy jitter, ``MAX_CHUNK`` once the fit is good), and the line is refitted
-after it. Chunks are counted in slots, so the indices never depend on how the stream was cut
-into blocks. A slot is numbered once the next slot's start is known (sampled: its end, the next
-marker; per slot the next sample), so per slot the last slot of a block waits for the next one.
-
-A clock whose measured rate is off the configured period by more than ``MAX_PPM`` (1 %, by four
-standard errors of a fit over at least ``CHECK_SLOTS`` slots) is not DMD 2 running as
-configured: ``ClockMismatch``, which the controller turns into FAULT naming the measured ppm.
-The bench config's drift is bounded by the same ±1 % (bench.config, clocks.drift_ppm).
-
-A slot that swallowed a missed trigger (a sampled run of twice the length, or a gap before the
-next per-slot sample) shows as an index step of two to the next slot, on the tracked clock
-(TripleAssembler breaks it); the run's last sampled slot, with no next slot, is judged by the
-index of its own end. The tracked length decides, never the configured one.
+fitted by least squares over the last ``HISTORY`` slots that arrived on time, the period shrunk
+towards the configured one by its prior of ±``MAX_PPM``; so the number of slots between two
+reported slots is round(Δt / tracked period).
 """
 
 from __future__ import annotations
