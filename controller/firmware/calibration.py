@@ -1,58 +1,31 @@
 """``dual``'s gain calibration: the off detector's gain against the on one, from two short
-runs over the scene before the acquisition, as a scientist does at the bench.
+runs over the scene before the acquisition (DMD 2's field all on, then all off, on the run's
+own timing). Why it works, its precision as measured and what it leaves: docs/calibration.md,
+"dual's gain calibration".
 
+Notes
+-----
 ``dual`` reads each slot twice: A = <f, w> + b on DMD 2's on-state path and
-B = g·<f, top − w> + b' on its off-state path (contracts.patterns.strategies). Its centroid
-x = N·A/(A + B/g) needs g, the off detector's gain, collection and digitizer against the on
-one's, and a relative error δ in g moves the centroid by N·u·(1 − u)·δ (u = x/N): 64·δ px
-mid-field on the 256-px grid, so 0.1 px needs δ within 0.16 %.
-
-The runs play the sequence on the run's own timing with DMD 2's field all on (each plane at its
-top), then all off:
+B = g·<f, top − w> + b' on its off-state path (contracts.patterns.strategies); its centroid
+x = N·A/(A + B/g) needs g. The two runs read
 
     all on:   A_on  = F + b,         B_on  = b'            (no light on the off path)
     all off:  A_off = b + ε·F,       B_off = g·(1 − ε)·F + b'
 
-F the field's light (the scene's and DMD 1's leakage alike: light that goes through DMD 2),
-ε DMD 2's leakage into its on path (1/contrast). So each run gives the other channel's
-background, and
+(F the field's light, the scene's and DMD 1's leakage alike: light that goes through DMD 2;
+ε DMD 2's leakage into its on path, 1/contrast), so over every whole pass of each run
 
     g = (mean B_off − mean B_on) / (mean A_on − mean A_off)
 
-over every whole pass of each run: F·(1 − ε) above and below, so the leakage cancels; the
-stray light and the dark counts (b, b', whatever reaches a detector without going through DMD 2)
-cancel; a detector's bandwidth does not matter (a constant pattern: each slot's light stays in
-the run's sums, DMD 2 never changes); both runs see the same frames on the same clock.
-
-Its precision: slot i of the two runs sees the same frames, so the scene's own changes, which
-are in both of g's means, leave the paired differences d_i = B_off,i − g·A_on,i and
-d'_i = B_on,i − g·A_off,i, and
+Its standard error, from the paired differences d_i = B_off,i − g·A_on,i and
+d'_i = B_on,i − g·A_off,i (s² from batch means of consecutive slots):
 
     σ_g² = (s²(d) + s²(d'))/(n·F²)
 
-with s² from the spread of batch means of consecutive slots (a detector's bandwidth carries a
-slot's noise into the next ones). With g ≈ 1, lit readings (A_on, B_off) of variance v_lit and
-background readings (A_off, B_on) of variance v_dark, (σ_g/g)² ≈ 2·(v_lit + v_dark)/(n·F²)
-(``calibration_slots_needed``). In photoelectrons, v_lit ≈ F_PMT·(F + b), v_dark ≈ F_PMT·b
-(shot and gain noise, excess noise factor F_PMT).
-
-Measured, fig5 under the paper's light with 4 pe/µs of stray light at each PMT
-(docs/dual/paper-dual-stray.toml, 45 µs; docs/dual/bias.py): F ≈ 750 codes a slot (the disk's
-~140 pe and DMD 1's leakage through the field, ~60 pe) over ~660 codes of background; runs as
-long as the sequence (1608 slots each) give σ_g/g = 0.44 % (reported; the spread over 1000
-seeds 0.44 %), 0.28 px a run mid-field; 0.16 % would take about 12 000 slots a run. The
-estimate is unbiased (to (σ/F)², ~1e-5 there): the calibrated g's mean over those seeds is
-1.00002 ± 0.00014 (the truth 1), so a mean over runs, seeds or repeats converges to the truth;
-one run's offset is of its σ_g.
-
-What it leaves: DMD 2's leakage into its on path, ε·(1 − w) of the light (ε = 1/contrast),
-pulls the centroid to x + ε·(N − x) (bench.effects.contrast), +0.064 px mid-field at a
-contrast of 2000. Correcting it needs ε, and runs as long as these (with a third, DMD 1 dark,
-for the on detector's own background) would measure it only to ~±0.002 (εF is ~0.4 codes a
-slot under ~50 codes of noise); it is left.
-
-Nothing here knows what is behind the instruments: the calibration runs are ordinary runs with
-other planes, so the same code calibrates the emulated bench and the real one.
+With g ≈ 1, lit readings (A_on, B_off) of variance v_lit and background readings (A_off, B_on)
+of variance v_dark, (σ_g/g)² ≈ 2·(v_lit + v_dark)/(n·F²) (``calibration_slots_needed``); in
+photoelectrons v_lit ≈ F_PMT·(F + b), v_dark ≈ F_PMT·b (shot and gain noise, excess noise
+factor F_PMT).
 """
 
 from __future__ import annotations
