@@ -3,41 +3,22 @@ on Dask's distributed scheduler (a LocalCluster here, or any scheduler by addres
 
 A point is what ``dmdbench tradeoff`` runs for one (encoding, plane time, budget): a fresh
 EmulatedWorld with its own seeded Generator (``tradeoff.point_hardware``), then
-``run_with_controller``. Its parameters:
+``run_with_controller``. Where it runs, why its answers do not depend on the workers, what is
+never lost (the journal, ``--resume``, one writer per folder, the rows' digests and checks) and
+the outputs (points.jsonl, results.h5, summary.json and .png, spec.toml): docs/sweep.md.
+
+Notes
+-----
+A point's parameters:
 
     sequence, plane_time_us, config, photons, encoding, seed, median
 
-Seeding: the one rule of every grid (dmdbench.workflows.points): the point's Generator is
-``default_rng(point_seed(...))`` of what names its noise (``noise_seed``: the sequence, the
-config, the encoding, the plane time, the budget and the seed, as ``tradeoff`` names the same
-point), so a point gives the same numbers whatever the number of workers, the scheduler and
-the order, and the same as ``dmdbench tradeoff`` gives it; the row records ``point_seed``,
-and ``dmdbench run --config C --seed <point_seed>`` (budget ``none``) reproduces it.
-Sequences are rendered or loaded once per worker process (``_sequence``, cached by path),
-never shipped with a task; bench configs are loaded once on the client (they are small).
-
-Outputs in DIR:
-
-- ``points.jsonl``: one JSON line per finished point, appended and flushed as each
-  arrives: an interrupted sweep (Ctrl-C, a killed client or worker) keeps every finished
-  point, and ``--resume`` computes only the points of the spec without a good row there (a torn
-  last line is ignored). Failed points are recorded with their error and retried on resume.
-- ``results.h5`` (h5py, already a dependency: no pyarrow), written atomically from the
-  journal every few seconds and at the end: group ``/points``, one column per field (n,),
-  rows in the spec's product order (see ``COLUMNS``).
-- ``summary.json`` and ``summary.png``: mean and spread over seeds, error against rate per
-  scene and config with ±1 std bands.
-- ``spec.toml``: the spec the sweep ran.
-
-One writer at a time: the sweep holds the folder's claim (``contracts.files.claim_folder``, the
-lock ``.dmdbench-writer.lock`` inside it) from before the first check to the end, so a second
-sweep (``--resume`` and ``--force`` too) or a compare/tradeoff into the same folder is refused
-at once, naming the holder's pid; every file inside is opened as a regular file only (no
-symbolic link followed, no FIFO waited on). A sweep that fails before its first point (a bad
-scheduler, a config refused) leaves the folder as it found it. Every row records the SHA-256 of
-its sequence and bench config (``sequence_sha256``, ``config_sha256``): ``--resume`` computes a
-point again when either changed since its row was made, and a row read back is checked field by
-field (``check_row``; a bad one is reported with its line and computed again).
+Its Generator is ``default_rng(point_seed(...))`` of what names its noise (``noise_seed``: the
+sequence, the config, the encoding, the plane time, the budget and the seed, as ``tradeoff``
+names the same point; dmdbench.workflows.points); the row records ``point_seed``, and
+``dmdbench run --config C --seed <point_seed>`` (budget ``none``) reproduces it. Sequences are
+rendered or loaded once per worker process (``_sequence``, cached by path), never shipped with a
+task; bench configs are loaded once on the client (they are small).
 """
 
 from __future__ import annotations
