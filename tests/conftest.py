@@ -1,6 +1,8 @@
-"""Suite-wide set-up, active only in mutmut's stats run (MUTANT_UNDER_TEST is "stats"):
-a result computed once and shared, by a memoised function or a fixture of session or module
-scope, is credited to every test that uses it (tests/memo_stats.py says why)."""
+"""Suite-wide set-up: the fixtures tests of several packages take (the hard cases' ``hc`` and
+``patterns``, ``ideal_config``, ``g_builds``), and, active only in mutmut's stats run
+(MUTANT_UNDER_TEST is "stats"), a result computed once and shared, by a memoised function or a
+fixture of session or module scope, credited to every test that uses it (tests/memo_stats.py
+says why)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import os
 
 import pytest
 
-from tests import memo_stats
+from tests import memo_stats, scenes
 from tests.hard_cases_helpers import hc, patterns  # noqa: F401 (fixtures of the hard cases)
 
 
@@ -23,6 +25,21 @@ def _mutmut_hits() -> set:
 
 
 _FIXTURES = memo_stats.FixtureCredit(_mutmut_hits)
+
+
+@pytest.fixture
+def ideal_config():
+    """The ``ideal`` bench config (bench/configs/ideal.toml): every effect off."""
+    from dmdbench.bench.config import load_config
+
+    return load_config("ideal")
+
+
+@pytest.fixture
+def g_builds(monkeypatch):
+    """The shape (P, H, W) of each G built during the test, in order (tests/scenes.py's
+    count_g_builds patches the builders)."""
+    return scenes.count_g_builds(monkeypatch)
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -42,7 +42,7 @@ from dmdbench.workflows.sweep import (
     run_sweep,
     tasks_for,
 )
-from tests.sweep_helpers import configs_of, threads_client, write_spec
+from tests.sweep_helpers import configs_of, write_spec
 
 # -- the sweep-size bound -----------------------------------------------------------------------
 
@@ -450,28 +450,27 @@ def test_a_journal_of_good_and_bad_lines_keeps_exactly_the_good(good_row, data):
     assert (said_torn is not None) == torn and after == b"".join(lines)
 
 
-def test_resume_recomputes_the_points_of_bad_rows_and_says_where(tmp_path):
+def test_resume_recomputes_the_points_of_bad_rows_and_says_where(tmp_path, sweep_client):
     """The issue's rows: one missing a field ("error: 'sequence'"), one whose rmse_px is a
     number (an AttributeError traceback), and one not UTF-8: each named with its file, line
     and field, its point computed again, the results those of a clean sweep."""
     spec = load_spec(write_spec(tmp_path, "[sweep]\nsequences = [\"disk.toml\"]\n"
                                           "plane_times_us = [45, 90]\nseeds = [0, 1]\n"))
     out, said = tmp_path / "out", []
-    with threads_client() as client:
-        def sweep(**how):
-            return run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
-                             cluster=Cluster(client=client), progress=said.append, **how)
+    def sweep(**how):
+        return run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
+                         cluster=Cluster(client=sweep_client), progress=said.append, **how)
 
-        clean = sweep()
-        lines = (out / JOURNAL).read_bytes().splitlines(keepends=True)
-        rows = [json.loads(line) for line in lines]
-        missing = {k: v for k, v in rows[0].items() if k != "sequence"}
-        lines[0] = _line(missing)
-        lines[1] = _line({**rows[1], "rmse_px": 1.5})
-        lines[2] = lines[2].replace(b'"disk.toml"', b'"disk\xff.toml"')
-        (out / JOURNAL).write_bytes(b"".join(lines))
-        said.clear()
-        resumed = sweep(resume=True)
+    clean = sweep()
+    lines = (out / JOURNAL).read_bytes().splitlines(keepends=True)
+    rows = [json.loads(line) for line in lines]
+    missing = {k: v for k, v in rows[0].items() if k != "sequence"}
+    lines[0] = _line(missing)
+    lines[1] = _line({**rows[1], "rmse_px": 1.5})
+    lines[2] = lines[2].replace(b'"disk.toml"', b'"disk\xff.toml"')
+    (out / JOURNAL).write_bytes(b"".join(lines))
+    said.clear()
+    resumed = sweep(resume=True)
     assert resumed["computed"] == 3
     path = out / JOURNAL
     assert any(line.startswith(f"{path} line 1: sequence: missing") for line in said)

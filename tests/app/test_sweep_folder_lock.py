@@ -42,18 +42,10 @@ from dmdbench.workflows.sweep import (
     run_sweep,
 )
 from tests.paths import REPO_ROOT
-from tests.sweep_helpers import configs_of, no_hang, threads_client, write_spec
+from tests.sweep_helpers import configs_of, no_hang, write_spec
 
 LOCK = f".{FOLDER_WRITER}.lock"
 WAIT_S = 120  # bounded waits on a shared machine
-
-
-@pytest.fixture
-def client():
-    """Per test: its scheduler's threads use the random module, which hypothesis forbids
-    while it draws (a module-wide cluster would run through the generated tests)."""
-    with threads_client() as c:
-        yield c
 
 
 def _one_line(capsys) -> str:
@@ -135,7 +127,8 @@ def test_a_planted_lock_that_is_a_link_is_refused_and_left(tmp_path, capsys):
 # -- two sweeps into one folder -----------------------------------------------------------------
 
 
-def test_two_sweeps_into_one_folder_the_second_is_refused_the_first_finishes(tmp_path, client):
+def test_two_sweeps_into_one_folder_the_second_is_refused_the_first_finishes(tmp_path,
+                                                                             sweep_client):
     """Sweep A runs in this process and stops after its first row; B (another process) with
     --force, --resume and neither is refused naming A's pid, and A then completes with every
     point (the issue: B --force unlinked A's journal and A lost 83 points)."""
@@ -150,7 +143,7 @@ def test_two_sweeps_into_one_folder_the_second_is_refused_the_first_finishes(tmp
 
     def sweep_a() -> None:
         result["a"] = run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
-                                cluster=Cluster(client=client), progress=progress)
+                                cluster=Cluster(client=sweep_client), progress=progress)
 
     a = threading.Thread(target=sweep_a)
     a.start()
@@ -267,7 +260,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, client):
+def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, sweep_client):
     from dmdbench.bench.config import load_config
 
     (tmp_path / "cfg.toml").write_text(load_config("paper").to_toml())
@@ -280,7 +273,7 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
     def again():
         said.clear()
         return run_sweep(spec, out, configs=configs_of(spec), backend="numpy",
-                         cluster=Cluster(client=client), resume=True, progress=said.append)
+                         cluster=Cluster(client=sweep_client), resume=True, progress=said.append)
 
     first = again()
     assert first["computed"] == 4
@@ -301,7 +294,7 @@ def test_resume_recomputes_the_rows_whose_sequence_or_config_changed(tmp_path, c
     moved = again()
     assert moved["computed"] == 4 and any("4 rows of sequence 'disk.toml'" in x for x in said)
     fresh = run_sweep(spec, tmp_path / "fresh", configs=configs_of(spec), backend="numpy",
-                      cluster=Cluster(client=client), progress=said.append)
+                      cluster=Cluster(client=sweep_client), progress=said.append)
     assert [reproducible(r) for r in moved["points"]] == [reproducible(r)
                                                           for r in fresh["points"]]
 

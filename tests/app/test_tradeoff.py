@@ -17,7 +17,6 @@ from dmdbench.workflows import tradeoff
 from dmdbench.workflows.fidelity import effects_report, fidelity_report
 from tests import oracle
 from tests.oracle import direct_run
-from tests.scenes import count_g_builds
 
 # The documented budget: 1000 pe per 45-µs S1 slot. Noise favours long patterns, fig5's motion
 # short ones, so the dithered curve's best plane time lies strictly inside the default sweep.
@@ -85,13 +84,12 @@ def test_noise_is_seeded_and_costs_accuracy(fig5):
     assert a["rmse_px"]["r"] > 2 * ideal["rmse_px"]["r"]
 
 
-def test_g_is_computed_once_per_encoding(monkeypatch):
+def test_g_is_computed_once_per_encoding(g_builds):
     seq = load_sequence("static-disk")
     fresh = replace(seq)  # a new object: its own G cache
-    built = count_g_builds(monkeypatch)
     report = tradeoff.sweep(fresh, tradeoff.Grid((44.0, 90.0, 166.0), ("dithered", "bitplanes:2"),
                                                  (None, 1e4)))
-    assert [shape[0] for shape in built] == [3, 5]  # dithered S1–S3, then S1 + 2 × 2 planes
+    assert [shape[0] for shape in g_builds] == [3, 5]  # dithered S1–S3, then S1 + 2 × 2 planes
     assert len(report["points"]) == 12
 
 

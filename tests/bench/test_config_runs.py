@@ -118,10 +118,10 @@ def test_over_ptys_the_served_config_equals_the_direct_bench(fig5_head):
     np.testing.assert_array_equal(ctrl.centroid, local.centroid)
 
 
-def test_ideal_config_is_no_config_bit_for_bit(fig5_head):
+def test_ideal_config_is_no_config_bit_for_bit(fig5_head, ideal_config):
     plain = run_with_controller(fig5_head, 45, settings=RunSettings(median=5), hardware=NUMPY)
     ideal = run_with_controller(fig5_head, 45, settings=RunSettings(median=5), hardware=NUMPY,
-                                config=load_config("ideal"), seed=7)
+                                config=ideal_config, seed=7)
     for name in ("intensities", "centroid", "centroid_filtered", "valid", "truth", "schedule"):
         a, b = getattr(ideal, name), getattr(plain, name)
         assert a.dtype == b.dtype

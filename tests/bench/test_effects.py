@@ -106,9 +106,9 @@ def _pipeline(seq, weights, cfg, static=None, rows=True):
 
 
 @pytest.mark.parametrize("cfg", ["ideal", "blurred"])
-def test_static_collapse_equals_the_full_temporal_integration(patterns, cfg):
+def test_static_collapse_equals_the_full_temporal_integration(patterns, cfg, ideal_config):
     seq = _static(40)
-    config = load_config("ideal")
+    config = ideal_config
     if cfg == "blurred":
         config = config.with_changes(optics=dict(blur_sigma_mirrors=1.0),
                                      pattern_dmd=dict(transition_ns=3000))
@@ -125,9 +125,9 @@ def test_static_collapse_equals_the_full_temporal_integration(patterns, cfg):
 
 
 @pytest.mark.parametrize("cfg", ["ideal", "leaky-blurred"])
-def test_lit_row_inner_products_equal_the_full_frames(patterns, cfg):
+def test_lit_row_inner_products_equal_the_full_frames(patterns, cfg, ideal_config):
     seq = _fig5(120)
-    config = load_config("ideal")
+    config = ideal_config
     if cfg != "ideal":
         config = config.with_changes(optics=dict(blur_sigma_mirrors=1.2),
                                      projector=dict(contrast_ratio=500.0))

@@ -37,11 +37,12 @@ def test_the_paper_config_has_the_transition_these_cases_straddle():
 
 
 @pytest.mark.parametrize("delay_ns", DELAYS_NS)
-def test_a_transition_only_bench_integrates_what_the_gate_sees(short_fig5, delay_ns):
+def test_a_transition_only_bench_integrates_what_the_gate_sees(short_fig5, delay_ns,
+                                                                ideal_config):
     """No detector stage: the gate's value is the light of [max(s + D, s + t_tr), e), exactly:
     a gate inside the transition keeps the whole slot's light, one past it loses what it
     skips."""
-    cfg = load_config("ideal").with_changes(pattern_dmd={"transition_ns": TRANSITION_NS})
+    cfg = ideal_config.with_changes(pattern_dmd={"transition_ns": TRANSITION_NS})
     bench = _bench(short_fig5, cfg)
     clock = Clock(SLOT_NS, 0)
     whole = bench.acquire(clock, np.random.default_rng(0), truth=False)

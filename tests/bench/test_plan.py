@@ -34,11 +34,11 @@ def test_fig5_harsh_plans_every_stage_in_order_each_with_its_reason():
     assert "10000 Hz" in reasons["detector_bandwidth"] and p.random
 
 
-def test_paper_plan_skips_the_identity_mapping_and_no_flux_skips_shot_noise():
+def test_paper_plan_skips_the_identity_mapping_and_no_flux_skips_shot_noise(ideal_config):
     p = plan("fig5", "paper")
     assert not p.runs("optics_mapping") and p.runs("optics_blur") and p.runs("shot_noise")
     assert "one to one" in dict(p.skipped)["optics_mapping"]
-    dark = load_config("ideal").with_changes(projector=dict(contrast_ratio=100.0))
+    dark = ideal_config.with_changes(projector=dict(contrast_ratio=100.0))
     q = plan("fig5", dark)
     assert q.runs("contrast_leakage") and not q.runs("shot_noise")
     assert "no photon budget" in dict(q.skipped)["shot_noise"]
@@ -147,10 +147,8 @@ def test_cli_plan_text_prints_no_empty_heading(capsys):
     assert "runs:\n  " in text and "skipped:\n  " in text
 
 
-def test_format_plan_says_none_under_an_empty_heading():
-    from dmdbench.bench.config import load_config
-
+def test_format_plan_says_none_under_an_empty_heading(ideal_config):
     from dmdbench.workflows.plan import format_plan
 
-    text = format_plan({"stages": [], "skipped": []}, "x", load_config("ideal"))
+    text = format_plan({"stages": [], "skipped": []}, "x", ideal_config)
     assert text.splitlines()[1:] == ["runs: none", "skipped: none, every stage runs"]

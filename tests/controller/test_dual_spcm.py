@@ -12,7 +12,7 @@ import pytest
 from dmdbench.contracts.ports import MARK_FIRST, MARK_SLOT
 from dmdbench.controller.drivers.spcm import open_spcm, parse_spcm_url
 
-from tests.fakes_spcm import FakeCard, fake_spcm_module
+from tests.fakes_spcm import FakeCard
 
 FRAME, SLOT, FRAMES, RATE_HZ = 100, 25, 6, 1_000_000  # samples; 1 µs a sample
 RUN = FRAME * FRAMES
@@ -49,10 +49,10 @@ class TwoPMTs:
         return self._off
 
 
-def _detector(monkeypatch, query="off=ch1", clip_at=None):
+def _detector(fake_spcm, monkeypatch, query="off=ch1", clip_at=None):
     source = TwoPMTs(clip_at)
     card = FakeCard(source=source)
-    module = fake_spcm_module({"/dev/spcm0": card})
+    module = fake_spcm({"/dev/spcm0": card})
     monkeypatch.setattr(module.Card, "_ladder", source.channel_1)
     det = open_spcm("detector", f"spcm:///dev/spcm0?rate_hz={RATE_HZ}&{query}", module=module)
     return det, card
@@ -67,8 +67,8 @@ def _all(det):
     return blocks
 
 
-def test_a_second_pmt_on_channel_1_is_summed_per_slot_like_channel_0(monkeypatch):
-    det, card = _detector(monkeypatch)
+def test_a_second_pmt_on_channel_1_is_summed_per_slot_like_channel_0(fake_spcm, monkeypatch):
+    det, card = _detector(fake_spcm, monkeypatch)
     try:
         assert det.channels() == 2
         blocks = _all(det)
@@ -87,14 +87,14 @@ def test_a_second_pmt_on_channel_1_is_summed_per_slot_like_channel_0(monkeypatch
         det.close()
 
 
-def test_channel_1_clipping_saturates_its_slot_and_sampled_mode_keeps_both(monkeypatch):
-    det, _ = _detector(monkeypatch, clip_at=3 * SLOT + 4)
+def test_channel_1_clipping_saturates_its_slot_and_sampled_mode_keeps_both(fake_spcm, monkeypatch):
+    det, _ = _detector(fake_spcm, monkeypatch, clip_at=3 * SLOT + 4)
     try:
         saturated = np.concatenate([b.saturated for b in _all(det)])
         assert np.flatnonzero(saturated).tolist() == [3]
     finally:
         det.close()
-    det, _ = _detector(monkeypatch, "off=ch1&off_range_mv=1000")
+    det, _ = _detector(fake_spcm, monkeypatch, "off=ch1&off_range_mv=1000")
     try:
         det.configure(gain=1.0, sample_period_ns=1000)
         det.arm()
@@ -116,8 +116,8 @@ def test_one_channel_by_default_and_channel_1_cannot_be_both():
         parse_spcm_url("spcm:///dev/spcm0?off=ch2")
 
 
-def test_without_off_the_card_records_one_channel(monkeypatch):
-    det, card = _detector(monkeypatch, "range_mv=500")
+def test_without_off_the_card_records_one_channel(fake_spcm, monkeypatch):
+    det, card = _detector(fake_spcm, monkeypatch, "range_mv=500")
     try:
         assert det.channels() == 1
         blocks = _all(det)

@@ -19,8 +19,6 @@ from dmdbench.controller.run_file import STREAMS, RunWriter, read_run
 from dmdbench.controller.settings import RunSettings
 
 from tests.fakes import FakeClock, FakeSequence, TinyPatterns, stream_hardware, triple_values
-from tests.fakes import left_running as _left_running
-from tests.fakes import small_run_writer as _small
 
 pytestmark = pytest.mark.oracle
 
@@ -121,13 +119,14 @@ def test_the_writer_keeps_every_appended_row(tmp_path, sizes):
 # -- the file's contract (controller/run_file.py's docstring and DESIGN.md "Run") ---------------
 
 
-def test_a_file_records_its_writer_and_times(tmp_path):
+def test_a_file_records_its_writer_and_times(tmp_path, small_run_writer):
     import os
     import socket
     import time
 
     t0 = time.time()
-    with _small(tmp_path / "sub" / "dir" / "run.h5", attrs={"detector_url": "x://"}) as w:
+    with small_run_writer(tmp_path / "sub" / "dir" / "run.h5",
+                          attrs={"detector_url": "x://"}) as w:
         w.append(intensities=[1.0])
     t1 = time.time()
     run = read_run(tmp_path / "sub" / "dir" / "run.h5")
@@ -145,22 +144,22 @@ def test_a_file_records_its_writer_and_times(tmp_path):
     assert not list((tmp_path / "sub" / "dir").glob("*.creating"))
 
 
-def test_reasons_of_an_aborted_file(tmp_path):
+def test_reasons_of_an_aborted_file(tmp_path, small_run_writer):
     for exc, reason in ((KeyboardInterrupt(), "interrupted (Ctrl-C)"),
                         (RuntimeError(), "RuntimeError"),
                         (RuntimeError("detector gone"), "RuntimeError: detector gone"),
                         (KeyboardInterrupt("twice"), "interrupted (Ctrl-C): twice")):
         path = tmp_path / f"{reason[:5]}{len(reason)}.h5"
         with pytest.raises(type(exc)):
-            with _small(path) as w:
+            with small_run_writer(path) as w:
                 w.append(intensities=[1.0])
                 raise exc
         assert (read_run(path).status, read_run(path).attrs["status_reason"]) == \
             ("aborted", reason)
 
 
-def test_close_is_final_and_a_long_reason_is_cut_to_fit(tmp_path):
-    w = _small(tmp_path / "run.h5")
+def test_close_is_final_and_a_long_reason_is_cut_to_fit(tmp_path, small_run_writer):
+    w = small_run_writer(tmp_path / "run.h5")
     w.append(intensities=[1.0])
     w.close("aborted", "x" * 2000)
     w.close("complete", "later")  # a second close changes nothing
@@ -168,8 +167,8 @@ def test_close_is_final_and_a_long_reason_is_cut_to_fit(tmp_path):
     assert run.status == "aborted" and run.attrs["status_reason"] == "x" * 511
 
 
-def test_truth_without_light_is_stored_as_zeros_flagged_invalid(tmp_path):
-    with _small(tmp_path / "a.h5") as w:
+def test_truth_without_light_is_stored_as_zeros_flagged_invalid(tmp_path, small_run_writer):
+    with small_run_writer(tmp_path / "a.h5") as w:
         w.append(truth=[[1.0, 2.0], [np.nan, np.nan], [3.0, np.inf]])
         w.append(truth=[[5.0, 6.0]], truth_valid=[False])  # an explicit flag is kept
     run = read_run(tmp_path / "a.h5")
@@ -177,28 +176,29 @@ def test_truth_without_light_is_stored_as_zeros_flagged_invalid(tmp_path):
     assert run.truth_valid.tolist() == [True, False, False, False]
 
 
-def test_an_unknown_stream_is_refused_and_nothing_is_written(tmp_path):
-    with _small(tmp_path / "a.h5") as w:
+def test_an_unknown_stream_is_refused_and_nothing_is_written(tmp_path, small_run_writer):
+    with small_run_writer(tmp_path / "a.h5") as w:
         with pytest.raises(KeyError, match="bogus"):
             w.append(intensities=[1.0], bogus=[1])
     assert len(read_run(tmp_path / "a.h5").intensities) == 0
 
 
-def test_force_replaces_a_file_and_without_it_nothing_is_touched(tmp_path):
+def test_force_replaces_a_file_and_without_it_nothing_is_touched(tmp_path, small_run_writer):
     path = tmp_path / "run.h5"
-    with _small(path) as w:
+    with small_run_writer(path) as w:
         w.append(intensities=[1.0, 2.0])
     with pytest.raises(FileExistsError):
-        _small(path)
+        small_run_writer(path)
     assert read_run(path).intensities.tolist() == [1.0, 2.0]
-    with _small(path, force=True) as w:
+    with small_run_writer(path, force=True) as w:
         w.append(intensities=[3.0])
     assert read_run(path).intensities.tolist() == [3.0]
 
 
-def test_a_file_being_written_reads_as_running_with_every_flushed_block(tmp_path):
+def test_a_file_being_written_reads_as_running_with_every_flushed_block(tmp_path,
+                                                                         small_run_writer):
     path = tmp_path / "run.h5"
-    with _small(path) as w:
+    with small_run_writer(path) as w:
         w.append(intensities=[1.0, 2.0])
         live = read_run(path)
         assert live.status == "running" and live.intensities.tolist() == [1.0, 2.0]
@@ -207,22 +207,22 @@ def test_a_file_being_written_reads_as_running_with_every_flushed_block(tmp_path
     assert read_run(path).status == "complete"
 
 
-def test_a_running_file_is_aborted_only_when_its_writer_is_known_dead(tmp_path):
+def test_a_running_file_is_aborted_only_when_its_writer_is_known_dead(tmp_path, left_running):
     import socket
 
-    _left_running(tmp_path / "dead.h5", writer_pid=2**22 + 12345)
+    left_running(tmp_path / "dead.h5", writer_pid=2**22 + 12345)
     run = read_run(tmp_path / "dead.h5")
     assert run.status == "aborted"
     assert str(2**22 + 12345) in run.attrs["status_reason"]
-    _left_running(tmp_path / "elsewhere.h5", writer_host=socket.gethostname() + "-other",
-                  writer_pid=2**22 + 12345)
+    left_running(tmp_path / "elsewhere.h5", writer_host=socket.gethostname() + "-other",
+                 writer_pid=2**22 + 12345)
     assert read_run(tmp_path / "elsewhere.h5").status == "running"  # cannot tell: trusted
-    _left_running(tmp_path / "init.h5", writer_pid=1)  # alive, another user's: kept
+    left_running(tmp_path / "init.h5", writer_pid=1)  # alive, another user's: kept
     assert read_run(tmp_path / "init.h5").status == "running"
 
 
-def test_a_missing_stream_attribute_is_an_attribute_error(tmp_path):
-    with _small(tmp_path / "a.h5"):
+def test_a_missing_stream_attribute_is_an_attribute_error(tmp_path, small_run_writer):
+    with small_run_writer(tmp_path / "a.h5"):
         pass
     run = read_run(tmp_path / "a.h5")
     assert run.intensities.shape == (0,) and run.schedule.shape == (0, 3)
@@ -230,17 +230,23 @@ def test_a_missing_stream_attribute_is_an_attribute_error(tmp_path):
         run.no_such_stream  # noqa: B018
 
 
-def _edited(tmp_path, name, edit):
+@pytest.fixture
+def edited_run(tmp_path, small_run_writer):
+    """A factory: ``edited_run(name, edit)`` is the path of a small run file with one row of
+    each stream, ``edit`` applied to it (an h5py.File open for writing)."""
     import h5py
 
-    path = tmp_path / f"{name}.h5"
-    with _small(path) as w:
-        w.append(schedule=[[0, 45, 0]], intensities=[1.0], saturated=[False],
-                 centroid=[[1.0, 2.0]], centroid_filtered=[[1.0, 2.0]], valid=[True],
-                 truth=[[1.0, 2.0]])
-    with h5py.File(path, "r+") as f:
-        edit(f)
-    return path
+    def make(name, edit):
+        path = tmp_path / f"{name}.h5"
+        with small_run_writer(path) as w:
+            w.append(schedule=[[0, 45, 0]], intensities=[1.0], saturated=[False],
+                     centroid=[[1.0, 2.0]], centroid_filtered=[[1.0, 2.0]], valid=[True],
+                     truth=[[1.0, 2.0]])
+        with h5py.File(path, "r+") as f:
+            edit(f)
+        return path
+
+    return make
 
 
 def _replace(name, data):
@@ -275,22 +281,22 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_a_damaged_file_names_the_field(tmp_path, case):
+def test_a_damaged_file_names_the_field(edited_run, case):
     from dmdbench.controller.run_file import RunFileError
 
     edit, field, words = BAD[case]
-    path = _edited(tmp_path, case.replace(" ", "_"), edit)
+    path = edited_run(case.replace(" ", "_"), edit)
     with pytest.raises(RunFileError) as info:
         read_run(path)
     assert info.value.field == field and words in str(info.value), str(info.value)
 
 
-def test_ragged_streams_are_fine_in_a_file_that_did_not_complete(tmp_path):
+def test_ragged_streams_are_fine_in_a_file_that_did_not_complete(edited_run):
     import h5py
 
-    path = _edited(tmp_path, "aborted", _replace("saturated", np.zeros(2, bool)))
+    path = edited_run("aborted", _replace("saturated", np.zeros(2, bool)))
     with h5py.File(path, "r+") as f:
         f.attrs["status"] = "aborted"
     assert read_run(path).status == "aborted"
-    empty_ok = _edited(tmp_path, "empty", _replace("saturated", np.zeros(0, bool)))
+    empty_ok = edited_run("empty", _replace("saturated", np.zeros(0, bool)))
     assert read_run(empty_ok).status == "complete"  # an empty stream was not written

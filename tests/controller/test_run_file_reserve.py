@@ -22,8 +22,6 @@ import numpy as np
 import pytest
 from dmdbench.controller.run_file import RunWriter, read_run
 
-from tests.fakes import left_running as _left_running
-
 KIB = 1 << 10
 CLOSE = 256 * KIB
 #            rows' shape, bytes per value (controller/run_file.py's STREAMS, as the file stores)
@@ -85,13 +83,13 @@ for sig in signal.valid_signals():
 """
 
 
-def test_reading_a_running_file_leaves_its_writer_alone(tmp_path):
+def test_reading_a_running_file_leaves_its_writer_alone(tmp_path, left_running):
     # whether the writer lives is asked of the system (signal 0), never told to it; the writer
     # takes every signal's default action, even where this test runs with some ignored (under
     # nohup, SIGHUP is, and a child inherits that)
     writer = subprocess.Popen([sys.executable, "-c", _DEFAULT_SIGNALS + "time.sleep(60)"])
     try:
-        _left_running(tmp_path / "run.h5", writer_pid=writer.pid)
+        left_running(tmp_path / "run.h5", writer_pid=writer.pid)
         assert read_run(tmp_path / "run.h5").status == "running"
         with pytest.raises(subprocess.TimeoutExpired):
             writer.wait(timeout=0.5)

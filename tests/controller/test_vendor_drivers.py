@@ -26,8 +26,8 @@ from dmdbench.sequences.sequence_file import Sequence
 from dmdbench.cli import main
 from dmdbench.hardware import open_hardware, parse_hardware_spec
 from tests import fakes_alp, fakes_spcm
-from tests.fakes_alp import FakeBoard, fake_alp4_module
-from tests.fakes_spcm import FakeCard, fake_spcm_module
+from tests.fakes_alp import FakeBoard
+from tests.fakes_spcm import FakeCard
 from tests.port_contract import (
     acquire_blocks,
     check_bad_arguments_refused_before_any_io,
@@ -141,13 +141,13 @@ def codes(light: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(params=list(CARDS))
-def fakes(monkeypatch, request):
+def fakes(monkeypatch, request, fake_alp, fake_spcm):
     """The wired fakes, once with each card (CARDS); the bench's ``spec`` names it."""
     boards = {7001: FakeBoard(serial=7001), 7002: FakeBoard(serial=7002)}
     card_options, url_options, codes_per_mirror = CARDS[request.param]
     card = FakeCard(**card_options)
-    monkeypatch.setitem(sys.modules, "ALP4", fake_alp4_module(boards))
-    monkeypatch.setitem(sys.modules, "spcm", fake_spcm_module({"/dev/spcm0": card}))
+    fake_alp(boards)
+    fake_spcm({"/dev/spcm0": card})
     monkeypatch.setattr(spcm_driver, "NOTIFY_SAMPLES", 4096)
     monkeypatch.setattr(spcm_driver, "BUFFER_SAMPLES", 4 * 4096)
     return boards, card, Bench(boards, card, SPEC + url_options, codes_per_mirror)
