@@ -73,7 +73,8 @@ def test_a_file_read_back_is_cropped_from_its_words(tmp_path, packing):
     index_drawn, crops_drawn = measure.distinct_lit_crops(frames, packing, seq.bbox)
     assert np.array_equal(index, index_drawn) and (index >= 0).any() and (index < 0).any()
     assert len(crops) == len(crops_drawn) and all(
-        a.dtype == np.uint8 and np.array_equal(a, b) for a, b in zip(crops, crops_drawn))
+        a.dtype == np.uint8 and np.array_equal(a, b)
+        for a, b in zip(crops, crops_drawn, strict=True))
 
 
 @pytest.mark.parametrize("scene", ["fig5", "turning-bar", "static-disk"])
