@@ -474,7 +474,8 @@ def format_methods_table(report: dict) -> str:
                      f"{figure_text(m['orientation_rmse_deg'], '.2f', width=8)} "
                      f"{m['wall_s']:>6.2f}")
     lines.append("RMSE r: tracking error (a), raw centroids and filtered; bias: mean centroid − "
-                 "truth over the valid passes; orient.: moments2's orientation RMSE (— where "
+                 "truth over the valid passes; orient.: the orientation RMSE of moments2 and "
+                 "fourier2 (— where "
                  "the strategy measures none)")
     lines.append(methods_filter_line(report))
     return "\n".join(lines)

@@ -185,7 +185,7 @@ def run_with_controller(sequence, plane_time_us: float, out: str | Path | None =
     times takes U of them: ``pattern_units``; the front door and the command line take the
     pattern time and divide it, ``plane_time_of``). ``settings`` (a
     RunSettings; None: its defaults, the same as the command line's and ``dmdbench.run``'s)
-    holds the strategy (moments1, moments2, complementary, fourier, dual:
+    holds the strategy (moments1, moments2, complementary, fourier, dual, fourier2:
     contracts.patterns.strategies) and its encoding (dithered, grey — emulated instruments
     only, a real DMD shows binary planes —, bitplanes:k, bitplanes-equal:k), the median
     filter, the gate, the sampling and the corrections (dmdbench.corrections): a background
