@@ -1,35 +1,12 @@
 """The controller as an instrument: a firmware-style console on a serial line.
 
 Same conventions and framing as the instruments' protocol (contracts.protocol.spec and
-.framing, docs/protocol.md: SCPI-99 / IEEE 488.2): commands are silent, queries answer, errors
-go on the error queue (``SYST:ERR?``) and the event status register, the common commands
-(``*OPC?``, ``*ESR?``, ``*STB?`` ...) are there, and binary replies are definite-length blocks
-with nothing after them. So the host's ``contracts.protocol.client.ProtocolClient`` (and
-pyvisa) drive this console too. Settings are checked by the same functions as the command
-line's (``CONF:PAT:TIME`` by contracts.patterns.bitplanes.check_plane_time: >= 44 µs;
-``CONF:MED`` by contracts.limits.check_median: 1 ... MAX_MEDIAN, and at ARM at most the run's
-centroids), with the same messages. A run runs in a thread: whatever it raises goes on the
-error queue (-240 for a fault, -222 for a value out of range), never a thread traceback.
-
-    *IDN?                 dmdbench,controller-firmware,<serial>,<version> protocol=2
-    *RST                  abort any run, reset the devices, forget the configuration
-    *CLS                  clear the error queue
-    STAT?                 state name: IDLE | CONFIGURED | ARMED | RUNNING | DRAINING | FAULT
-    SYST:ERR?             oldest error, 0,"No error" when none
-    CONF:SEQ <name|path>  the sequence (a preset name, a scene .toml or a sequence .h5;
-                          a path may be quoted, "..." or '...')
-    CONF:PAT:TIME <ns>    DMD 2 pattern period (integer ns, >= 44000); CONF:PAT:TIME? reads it
-    CONF:MED <n>          median filter length (1: off; until sent, the run's default
-                          filter: controller.settings.RunSettings, a span of 400 µs, as the
-                          command line and dmdbench.run); CONF:SAMP <ns> detector sampling
-    ARM                   configure the devices (upload, timings, read-back) and arm
-    INIT                  start the run (in the background; STAT? follows it)
-    FETC:CENT? <max>      up to max queued centroids: ASCII "<n>,x,y,valid,…" (at most 128
-                          a reply) or, after FORM REAL, a block #<d><len><payload> of n×3
-                          float64 little-endian (x, y, valid)
-    FETC:COUN?            <produced>,<queued>,<resyncs>,<discarded triples>
-    FORM ASC|REAL         reply format of FETC:CENT? (FORM? reads it)
-    ABOR                  stop a run at the next block
+.framing: SCPI-99 / IEEE 488.2), so the host's ``contracts.protocol.client.ProtocolClient``
+(and pyvisa) drive it too; its settings are checked by the command line's own functions, with
+the same messages, and a run runs in a thread whose errors go on the error queue. The
+conventions and the command table (``*IDN?``, ``CONF:SEQ``, ``CONF:PAT:TIME``, ``CONF:MED``,
+``ARM``, ``INIT``, ``FETC:CENT?``, ``FORM``, ``ABOR``, ...): docs/protocol.md, "The
+controller's console".
 
 ``ControllerConsole.handle_line`` is pure I/O-free logic (bytes in, bytes out), and
 ``ConsoleEndpoint`` the same over a byte stream: both are the instruments' line-protocol server
