@@ -30,9 +30,12 @@ class RunSettings:
     Parameters
     ----------
     strategy : str
-        The pattern strategy: ``"moments1"`` (the paper's S1-S3, default), ``"moments2"``
-        (also the second moments: orientation and axes) or ``"complementary"`` (each
-        pattern followed by its complement).
+        The pattern strategy (contracts.patterns.strategies.STRATEGY_NAMES):
+        ``"moments1"`` (the paper's S1-S3, default), ``"moments2"`` (also the second
+        moments: orientation and axes), ``"complementary"`` (each pattern followed by its
+        complement), ``"fourier"`` (phase-shift fringes), ``"dual"`` (two detectors: needs
+        a bench with ``[pmt_off]``) or ``"fourier2"`` (fringes of three waves: the centroid,
+        orientation and axes).
     encoding : str
         How DMD 2 shows the patterns: ``"dithered"`` (binary, default), ``"grey"`` (ideal,
         emulator only), ``"bitplanes:k"`` or ``"bitplanes-equal:k"`` (k = 1..8).

@@ -14,10 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts import geometry
-from dmdbench.contracts.limits import PACKINGS as FRAME_PACKINGS
 from dmdbench.sequences.frames import ChunkedFrames, RowRuns
 
-PACKINGS = tuple(FRAME_PACKINGS)  # the frame packings of contracts.limits, in their order
 _CHUNK_BYTES = 16 << 20
 
 

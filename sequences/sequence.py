@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts import geometry
+from dmdbench.contracts.limits import PACKINGS
 from dmdbench.sequences import measure
 
 TRUTH_OF = ("field light", "whole object")
@@ -16,8 +17,8 @@ TRUTH_OF = ("field light", "whole object")
 
 def frames_shape_error(frames, packing: str) -> str | None:
     """Why ``frames`` does not fit ``packing``, or None when it does."""
-    if packing not in measure.PACKINGS:
-        return f"packing must be one of {', '.join(measure.PACKINGS)}, got {packing!r}"
+    if packing not in PACKINGS:
+        return f"packing must be one of {', '.join(PACKINGS)}, got {packing!r}"
     want = (geometry.DMD_ROWS, measure.frame_width(packing))
     if frames.dtype != np.uint8:
         return f"frames must be uint8, got {frames.dtype}"

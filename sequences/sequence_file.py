@@ -43,7 +43,12 @@ from dmdbench.contracts.hdf5_inputs import (
     open_failure,
     read_text,
 )
-from dmdbench.contracts.limits import MAX_PERIOD_NS, MAX_SCENE_FRAMES, STREAM_CHUNK_FRAMES
+from dmdbench.contracts.limits import (
+    MAX_PERIOD_NS,
+    MAX_SCENE_FRAMES,
+    PACKINGS,
+    STREAM_CHUNK_FRAMES,
+)
 from dmdbench.sequences import measure
 from dmdbench.sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from dmdbench.sequences.frames import ChunkedFrames
@@ -238,9 +243,9 @@ def _read_frames(path: Path, f: h5py.File) -> tuple[h5py.Dataset, str]:
         raise SequenceFileError(path, "/frames", "required dataset is missing: (F, 768, 128) "
                                 "packed binary or (F, 768, 1024) uint8")
     packing = _text_attr(path, ds, "packing", "/frames attr packing")
-    if packing not in measure.PACKINGS:
+    if packing not in PACKINGS:
         raise SequenceFileError(path, "/frames attr packing", "must be one of "
-                                f"{', '.join(measure.PACKINGS)}, got {packing!r}")
+                                f"{', '.join(PACKINGS)}, got {packing!r}")
     problem = frames_shape_error(ds, packing)
     if problem:
         raise SequenceFileError(path, "/frames", f"{problem}; convert the frames to uint8 "

@@ -74,12 +74,6 @@ class PlaneEncoding:
         return tuple((index, units) for planes in self.layout for index, units, _ in planes)
 
     @property
-    def steps(self) -> tuple[tuple[int, int], ...]:
-        """The old name of ``program``, kept only while contracts/patterns/strategies.py (being
-        edited by another developer now) still reads it; drop it once that says ``program``."""
-        return self.program
-
-    @property
     def combine(self) -> np.ndarray:
         """(P, S) float64, the controller's reconstruction: M_p = Σ_j combine[p, j]·I_j over
         the S steps of one pass (the digital gains d on the steps of pattern p, 0 elsewhere,

@@ -86,6 +86,7 @@ the others are ``<strategy>+<encoding>``, e.g. ``moments2+dithered``.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts import geometry as geo
@@ -218,6 +219,70 @@ def _centroid_dither_errors() -> np.ndarray:
     return _frozen(errors.astype(np.float32))
 
 
+FRINGE_DITHERED = ("fourier+dithered", "fourier2+dithered")
+"""The encodings whose centroid comes from the phases of dithered fringes
+(``centroid_resolution_model``)."""
+
+
+@dataclass(frozen=True)
+class ResolutionModel:
+    """What controller.plausibility needs to give a fringe encoding's frames a dithering
+    error (its module docstring, "The dithering's resolution"): ``errors`` (A, 768, 768)
+    float32, reading errors on the field, each a combination of the planes' b − w, such that
+    the dithering moves wave k's G_k = Σ f·e^{iθ_k} by δG_k = Σ_(a in groups[k]) <f, errors_a>
+    (its real and imaginary parts); ``waves`` (K, 2) the waves w (cycles across the field,
+    θ_k = 2π·w·(r − ½)/N); ``bounds`` (A,) the sum of |coefficients| of each error over the
+    planes' b − w (|<f, errors_a>| <= bounds_a·½·Σ|g|, plausibility.edge_sum); ``solve``
+    "axes" (a = ½ + N·(−arg)/(2π), one wave per axis: ``fourier``) or "weighted" (the
+    phases' least squares weighted by |G_k|²: ``fourier2``, controller.dsp.fourier2_moments)."""
+
+    errors: np.ndarray
+    waves: np.ndarray
+    groups: tuple
+    bounds: np.ndarray
+    solve: str
+
+
+def centroid_resolution_model(name: str) -> ResolutionModel | None:
+    """The ResolutionModel of a fringe encoding shown dithered (FRINGE_DITHERED); None for
+    the exact grey ones and for CENTROID_DITHERED, whose x and y are ratios of S2 and S3 to
+    S1 (``centroid_dither_errors``)."""
+    text = str(name)
+    if text not in FRINGE_DITHERED:
+        return None
+    return _fourier_model() if text == "fourier+dithered" else _fourier2_model()
+
+
+def _plane_errors(plan: PlaneEncoding, grey: np.ndarray, planes) -> np.ndarray:
+    """(len(planes), 768, 768) float64 b − w on the field of ``plan``'s binary planes."""
+    return np.stack([np.asarray(plan.planes[p])[geo.FIELD].astype(np.float64) - g
+                     for p, g in zip(planes, grey, strict=True)])
+
+
+@functools.cache
+def _fourier_model() -> ResolutionModel:
+    # C = (2I0 − I1 − I2) + i·√3·(I1 − I2) = (3/2)·conj(G): δG's parts are 2/3 of δC's
+    e = _plane_errors(_fourier("dithered"), fourier_patterns(), range(6))
+    root3 = np.sqrt(3.0)
+    errors, bounds = [], []
+    for s in (0, 3):
+        errors.append(2 / 3 * (2 * e[s] - e[s + 1] - e[s + 2]))
+        errors.append(2 / 3 * root3 * (e[s + 1] - e[s + 2]))
+        bounds.extend([2 / 3 * 4, 2 / 3 * 2 * root3])
+    return ResolutionModel(_frozen(np.stack(errors).astype(np.float32)),
+                           _frozen(np.array([[1, 0], [0, 1]])), ((0, 1), (2, 3)),
+                           _frozen(np.array(bounds)), "axes")
+
+
+@functools.cache
+def _fourier2_model() -> ResolutionModel:
+    # G_w = (2·I_cos − I_S1) + i·(2·I_sin − I_S1), S1 exact: δG_w = 2·<f, e_cos> + 2i·<f, e_sin>
+    e = _plane_errors(_fourier2("dithered"), fourier2_patterns(), range(1, 7))
+    return ResolutionModel(_frozen((2 * e).astype(np.float32)),
+                           _frozen(np.asarray(FOURIER2_WAVES)), ((0, 1), (2, 3), (4, 5)),
+                           _frozen(np.full(6, 2.0)), "weighted")
+
+
 def strategy_of(plan) -> str:
     """The strategy of a PlaneEncoding (by its name)."""
     return split_encoding_name(getattr(plan, "name", "dithered"))[0]
@@ -230,7 +295,7 @@ def _moments2(base: str) -> PlaneEncoding:
     so a steady motion or turn does not bias the central moments (they mix slots of
     different frames); the controller averages each pair."""
     first = encoding_for(base)
-    if len(first.planes) != 3 or len(first.steps) != 3:
+    if len(first.planes) != 3 or len(first.program) != 3:
         raise ValueError(f"moments2 is shown dithered or grey, not {base!r}")
     weights, alpha = second_order_patterns(base)
     planes = np.concatenate([np.asarray(first.planes, dtype=weights.dtype), weights])
@@ -432,7 +497,7 @@ def _dual(base: str) -> PlaneEncoding:
     """Zha 2022's two patterns a position, S2 and S3 of ``base``, read by two detectors (the
     module docstring): combine (3, 4) over (on S2, on S3, off S2, off S3) with g = 1."""
     first = encoding_for(base)
-    if len(first.planes) != 3 or len(first.steps) != 3:
+    if len(first.planes) != 3 or len(first.program) != 3:
         raise ValueError(f"dual is shown dithered or grey, not {base!r}")
     planes = np.asarray(first.planes)[1:3].copy()
     top = planes.reshape(2, -1).max(axis=1).astype(np.float64)
