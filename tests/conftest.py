@@ -1,5 +1,5 @@
 """Suite-wide set-up: the fixtures tests of several packages take (the hard cases' ``hc`` and
-``patterns``, ``ideal_config``, ``g_builds``), and, active only in mutmut's stats run
+``patterns``, ``fig5``, ``ideal_config``, ``g_builds``), and, active only in mutmut's stats run
 (MUTANT_UNDER_TEST is "stats"), a result computed once and shared, by a memoised function or a
 fixture of session or module scope, credited to every test that uses it (tests/memo_stats.py
 says why)."""
@@ -25,6 +25,14 @@ def _mutmut_hits() -> set:
 
 
 _FIXTURES = memo_stats.FixtureCredit(_mutmut_hits)
+
+
+@pytest.fixture(scope="module")
+def fig5():
+    """The fig5 preset, loaded once per test module."""
+    from dmdbench.sequences import load_sequence
+
+    return load_sequence("fig5")
 
 
 @pytest.fixture

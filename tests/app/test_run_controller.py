@@ -6,7 +6,6 @@ from dmdbench.bench.config import load_config
 from dmdbench.contracts.patterns import moment_patterns
 from dmdbench.controller.run_file import read_run
 from dmdbench.controller.settings import RunSettings
-from dmdbench.sequences.sequence_file import load_sequence
 
 from dmdbench.workflows.run import RunOptions, run_with_controller
 from tests.fakes import world_hardware
@@ -23,11 +22,6 @@ SUMMARY_KEYS = {"pattern_time_us", "plane_time_us", "frame_rate_hz", "centroids"
                 "wall_s", "run_file",
                 "rmse_raw_px", "rmse_mid_raw_px", "rmse_window_raw_px", "max_error_raw_px",
                 "filter", "gate_delay_us", "truth_outside_field"}
-
-
-@pytest.fixture(scope="module")
-def fig5():
-    return load_sequence("fig5")
 
 
 def _assert_same_results(a, b):

@@ -23,11 +23,6 @@ from tests.oracle import direct_run
 BUDGET_PE = 1e3
 
 
-@pytest.fixture(scope="module")
-def fig5():
-    return load_sequence("fig5")
-
-
 def cli(argv):
     args = build_parser().parse_args(["tradeoff", *argv])
     return args.func(args)

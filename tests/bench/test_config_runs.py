@@ -34,11 +34,6 @@ OFF_CENTRE_DISK = static_disk(400, 10, (60.5, 190.5))
 
 
 @pytest.fixture(scope="module")
-def fig5():
-    return load_sequence("fig5")
-
-
-@pytest.fixture(scope="module")
 def fig5_head(fig5):
     """The first 150 frames of fig5 (moving), small enough for the ptys."""
     n = 150

@@ -13,7 +13,7 @@ from tests.oracle import direct_run
 
 
 @pytest.fixture(scope="module")
-def fig5():
+def fig5_400():
     """The first 400 frames of fig5 (18 ms: every encoding fits two passes or more)."""
     from dataclasses import replace
 
@@ -25,10 +25,10 @@ def fig5():
 @pytest.mark.parametrize("encoding, median", [
     ("dithered", 3), ("grey", 3), ("bitplanes:2", 3), ("bitplanes:4", 3),
     ("bitplanes-equal:3", 3), ("bitplanes:6", 1)])  # bitplanes:6: 2 passes, a filter of at most 2
-def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding, median):
-    ctrl = run_with_controller(fig5, 44, settings=RunSettings(encoding=encoding, median=median),
+def test_the_controller_equals_the_oracle_for_every_encoding(fig5_400, encoding, median):
+    ctrl = run_with_controller(fig5_400, 44, settings=RunSettings(encoding=encoding, median=median),
                                hardware="emulated://")
-    ref = direct_run(fig5, 44, encoding=encoding, median=median)
+    ref = direct_run(fig5_400, 44, encoding=encoding, median=median)
     assert len(ctrl.valid) == len(ref.valid) > 0
     np.testing.assert_array_equal(ctrl.schedule, ref.schedule)
     np.testing.assert_array_equal(ctrl.intensities, ref.intensities)
@@ -39,11 +39,11 @@ def test_the_controller_equals_the_oracle_for_every_encoding(fig5, encoding, med
     assert ctrl.frame_rate_hz == pytest.approx(ref.frame_rate_hz)
 
 
-def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
+def test_a_bitplane_run_records_its_display_program(fig5_400, tmp_path):
     from dmdbench.controller.run_file import read_run
 
     out = tmp_path / "run.h5"
-    result = run_with_controller(fig5, 44, out,
+    result = run_with_controller(fig5_400, 44, out,
                                  settings=RunSettings(median=5, encoding="bitplanes:2"),
                                  hardware="emulated://")
     run = read_run(out)
@@ -56,7 +56,7 @@ def test_a_bitplane_run_records_its_display_program(fig5, tmp_path):
 
 
 @pytest.mark.parametrize("config", [None, "paper", "harsh"])
-def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
+def test_tradeoff_and_compare_agree_on_the_same_point(fig5_400, config):
     """One chain: a tradeoff point (dithered, 45 µs, the config's own flux) is the run that
     compare makes at 45 µs on the same bench config with the point's seed (its row's
     point_seed: one seeding rule), figure for figure."""
@@ -69,11 +69,11 @@ def test_tradeoff_and_compare_agree_on_the_same_point(fig5, config):
 
     cfg = None if config is None else load_config(config)
     enc = encoding_for("dithered")
-    point = tradeoff.run_point(fig5, enc, tradeoff.Point("dithered", 45.0, None, seed=3),
-                               tradeoff.inner_for(fig5, enc), settings=RunSettings(median=5),
+    point = tradeoff.run_point(fig5_400, enc, tradeoff.Point("dithered", 45.0, None, seed=3),
+                               tradeoff.inner_for(fig5_400, enc), settings=RunSettings(median=5),
                                config=cfg)
     # the row's point_seed is what `dmdbench run --seed` takes to repeat it (one seeding rule)
-    (ran,) = run_rates(fig5, [45.0], config=cfg, seed=point["point_seed"],
+    (ran,) = run_rates(fig5_400, [45.0], config=cfg, seed=point["point_seed"],
                        settings=RunSettings(median=5))
     assert point["centroids"] == len(ran.valid) and point["valid_centroids"] == ran.valid.sum()
     assert point["rmse_px"] == ran.errors["rmse_px"]
