@@ -2,8 +2,8 @@
 
     python benchmarks/mutation.py --json [--modules dmdbench.contracts.geometry,controller.dsp]
                                          [--max-minutes 60] [--max-children 2] [--no-run]
-                                         [--record] [--again]
-    python benchmarks/mutation.py --carry-over OLD NEW [--stats FILE]
+                                         [--record] [--again] [--changed]
+    python benchmarks/mutation.py --carry-over OLD NEW [--stats FILE] [--old-stats FILE]
 
 The modules, the tests run against each mutant and the worker set-up are mutmut's
 ``[tool.mutmut]`` table in pyproject.toml, at the checkout's paths (``only_mutate``: the core
@@ -37,12 +37,25 @@ run cut off did not reach. So runs add up: a module at a time is fine, and a run
 ``--max-minutes`` (the rest stays "not checked") goes on where it stopped next time.
 ``--again`` re-tests every mutant of the modules.
 
+A record's tests digest is of what the tests are, not where they sit (tests_digest_of: each
+test node's id inside its file and its file's content, imports by module name, with the
+helpers it imports and the conftest fixtures it asks for): moving or renaming a test file
+keeps it, editing a test changes it.
+
+``--changed`` re-tests what a change touched: a run in which the mutants of functions whose
+source or tests digest differs from the committed record, or that have none, are tested (the
+rest take the committed verdicts), scored alone: exit 1 below 90 %, what ``--max-minutes``
+left unchecked reported, not failed. ``--changed --no-run`` lists those functions.
+
 ``--carry-over OLD NEW`` runs nothing: it rewrites to NEW's digests each committed record that
 was current at commit OLD (its source digest and its tests digest are OLD's; the tests that
-ran a function come from mutmut's stats, ``--stats``, by default the stage's) where NEW is the
-same program modulo a rename (the function's digest context, its tests' files and tests/'s
-helpers compare equal after ``canonical_tree``), and marks it ``carried_over``; it prints how
-many it carried and why it did not carry the rest. For a commit that only renamed imports.
+ran a function come from mutmut's stats: NEW's, ``--stats``, by default the stage's, and
+OLD's, ``--old-stats``, or else NEW's followed back to OLD's files by content and git's rename
+detection) where NEW is the same program (the function's digest context equal after
+``canonical_tree``, every test it was measured with at NEW with the same content, wherever it
+sits), and marks it ``carried_over`` (killed verdicts only where NEW has tests more); it
+prints how many it carried and why it did not carry the rest. For a commit that renamed
+imports or moved tests.
 
 Output (``--json``): ``{"modules": {name: {"killed", "survived", "equivalent", "score", ...}},
 "killed", "survived", "equivalent", "score", "survivors": [...]}``, every surviving mutant with
@@ -88,6 +101,7 @@ STAGED_BESIDE = ("tests", "benchmarks", "docs", "README.md")  # what the tests r
 EQUIVALENT_FILE = ROOT / "benchmarks" / "mutation_equivalent.toml"
 RESULTS_FILE = ROOT / "benchmarks" / "mutation_results.jsonl"
 MEASURED_AT = "measured-at"  # in mutants/: the commit the last run started at
+TO_TEST = "to-test.json"  # in mutants/: the mutants the last run set out to test (--changed)
 DIGEST_HEX = 16  # 64 bits of sha256: a collision among a few thousand functions is ~1e-12
 GOAL = 0.90
 FAILED = {1, 3, 37}  # a test failed, pytest's internal error, caught by a type check
@@ -323,19 +337,337 @@ def _test_file(test_name: str) -> str:
     return test_name.split("::")[0]
 
 
+# --- the tests digest: what the tests are, not where they sit ---------------------------------
+# A record's tests digest covers, for each test node that ran the function (mutmut's stats give
+# the node ids), the node's id inside its file (``test_f[3]``, ``TestX::test_f``) and its file's
+# content digest (file_tests_digest): the file's syntax tree with docstrings dropped and imports
+# canonicalised, the same of every module of tests/ it imports (transitively), and of the
+# conftest.py files pytest applies to it (its folder's and those above, within tests/): their
+# hooks and set-up, and of their fixtures only those the file's functions ask for by name.
+# Every part is named by its module name, never by its path. So moving or renaming a test
+# file or a helper, re-sorting or re-writing its imports (``from tests.fakes import X`` for
+# ``from fakes import X``), its comments, layout, docstrings and the markers pyproject
+# registers (``pytestmark = pytest.mark.oracle``: where a test came from, or a selection, which
+# the node list already is) change no digest; a change to a test's code, its parameters, a
+# fixture it uses, a conftest hook, a helper it imports, the set of tests that ran the
+# function, or a test's name does. Not covered: data files the tests read (as before), and
+# tests/'s __init__.py files.
+
+TESTS_DIGEST_VERSION = "tests-v2"  # in every digest: never equal to a digest of the old kind
+
+
+class FolderTree:
+    """The test files of a folder as tests_digest reads them (the stage, a checkout)."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root).resolve()
+
+    def read(self, path: str) -> bytes | None:
+        try:
+            return (self.root / path).read_bytes()
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+            return None
+
+    @functools.cached_property
+    def test_files(self) -> list[str]:
+        return sorted(p.relative_to(self.root).as_posix()
+                      for p in (self.root / "tests").rglob("*.py"))
+
+
+def _strip_docstrings(tree: ast.AST) -> None:
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if (body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+
+
+def _module_name(path: str) -> str:
+    """A module's name without its folder: tests/app/fakes.py -> fakes."""
+    p = Path(path)
+    return p.parent.name if p.name == "__init__.py" else p.stem
+
+
+def _resolve_test_import(module: str | None, level: int, here: str,
+                         files: set[str]) -> str | None:
+    """The file of tests/ an import names from the file ``here`` (None: not one of them)."""
+    dotted = (module or "").replace(".", "/")
+    if level:
+        base = Path(here).parent
+        for _ in range(level - 1):
+            base = base.parent
+        roots = [base.as_posix()]
+    else:
+        roots = ["", "tests", Path(here).parent.as_posix()]  # rootdir, tests/ on sys.path, beside
+    for folder in roots:
+        stem = f"{folder}/{dotted}".strip("/") if dotted else folder
+        for candidate in (f"{stem}.py", f"{stem}/__init__.py"):
+            if candidate in files and candidate != here and not candidate.endswith("/__init__.py"):
+                return candidate
+    return None
+
+
+class _TestImports(ast.NodeTransformer):
+    """Imports of tests/'s modules by module name alone (``from tests.app.fakes import X``,
+    ``from ..fakes import X``, ``from fakes import X`` -> ``from fakes import X``; ``from tests
+    import fakes`` -> ``import fakes``); the files they name are collected in ``found``."""
+
+    def __init__(self, here: str, files: set[str]):
+        self.here, self.files, self.found = here, files, set()
+
+    def _file(self, module, level=0):
+        path = _resolve_test_import(module, level, self.here, self.files)
+        if path is not None:
+            self.found.add(path)
+        return path
+
+    def visit_Import(self, node):
+        names = []
+        for a in node.names:
+            path = self._file(a.name)
+            names.append(ast.alias(_module_name(path) if path else a.name, a.asname))
+        return ast.Import(names)
+
+    def visit_ImportFrom(self, node):
+        path = self._file(node.module, node.level)
+        if path is not None:
+            return ast.ImportFrom(_module_name(path), node.names, 0)
+        out = []
+        for a in node.names:  # from tests import fakes: the module is the name imported
+            sub = self._file(f"{node.module}.{a.name}" if node.module else a.name, node.level)
+            out.append(ast.Import([ast.alias(_module_name(sub), a.asname or a.name)]) if sub
+                       else ast.ImportFrom(node.module, [a], node.level))
+        return out
+
+
+def selection_markers(tree) -> frozenset[str]:
+    """The markers the tree's pyproject.toml registers (oracle, slow, not_under_mutants, ...):
+    they say where a test came from or select it; which tests ran is the node list itself,
+    so tests_digest leaves them out of a test file (pytest's own marks, parametrize, skipif,
+    usefixtures, ..., count)."""
+    cache = tree.__dict__
+    if "_markers" not in cache:
+        data = tree.read("pyproject.toml")
+        cfg = tomllib.loads(data.decode("utf-8")) if data is not None else {}
+        listed = cfg.get("tool", {}).get("pytest", {}).get("ini_options", {}).get("markers", [])
+        cache["_markers"] = frozenset(m.split(":")[0].split("(")[0].strip() for m in listed)
+    return cache["_markers"]
+
+
+def _is_selection_mark(node: ast.AST, markers) -> bool:
+    """``pytest.mark.X`` or ``pytest.mark.X(...)`` for X a registered marker."""
+    if isinstance(node, ast.Call):
+        node = node.func
+    return (isinstance(node, ast.Attribute) and node.attr in markers
+            and isinstance(node.value, ast.Attribute) and node.value.attr == "mark"
+            and isinstance(node.value.value, ast.Name) and node.value.value.id == "pytest")
+
+
+def _strip_selection_marks(tree: ast.Module, markers) -> None:
+    """Drop the registered markers from decorators and from the module's ``pytestmark``."""
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            node.decorator_list = [d for d in node.decorator_list
+                                   if not _is_selection_mark(d, markers)]
+    body = []
+    for stmt in tree.body:
+        if (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1
+                and isinstance(stmt.targets[0], ast.Name) and stmt.targets[0].id == "pytestmark"):
+            if _is_selection_mark(stmt.value, markers):
+                continue
+            if isinstance(stmt.value, (ast.List, ast.Tuple)):
+                stmt.value.elts = [e for e in stmt.value.elts
+                                   if not _is_selection_mark(e, markers)]
+                if not stmt.value.elts:
+                    continue
+        body.append(stmt)
+    tree.body = body
+
+
+def _canonical_test_stmts(tree, path: str) -> list[tuple[ast.stmt, set[str]]] | None:
+    """One file of tests/ as canonical statements (docstrings and registered markers dropped,
+    imports of tests/'s modules by module name, canonical_tree), each with the files of
+    tests/ it imports; None for no such file (a cache per tree object)."""
+    cache = tree.__dict__.setdefault("_test_stmts", {})
+    if path not in cache:
+        data = tree.read(path)
+        if data is None:
+            cache[path] = None
+            return None
+        parsed = ast.parse(data)
+        _strip_docstrings(parsed)
+        _strip_selection_marks(parsed, selection_markers(tree))
+        parsed = canonical_tree(parsed)  # the rename, one name an import, sorted runs
+        files, out = set(tree.test_files), []
+        for stmt in parsed.body:
+            imports = _TestImports(path, files)
+            done = imports.visit(stmt)
+            out += [(node, imports.found) for node in (done if isinstance(done, list)
+                                                       else [done])]
+        cache[path] = out
+    return cache[path]
+
+
+def _test_tree(tree, path: str) -> tuple[str, set[str]] | None:
+    """(the canonical dump of one file of tests/, the files of tests/ it imports) or None."""
+    stmts = _canonical_test_stmts(tree, path)
+    if stmts is None:
+        return None
+    module = ast.Module([node for node, _ in stmts], [])
+    _sorted_imports(module)
+    return ast.dump(module), set().union(*(found for _, found in stmts))
+
+
+def _is_fixture(node: ast.AST) -> bool:
+    if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        return False
+    for d in node.decorator_list:
+        d = d.func if isinstance(d, ast.Call) else d
+        if (isinstance(d, ast.Attribute) and d.attr == "fixture") or (
+                isinstance(d, ast.Name) and d.id == "fixture"):
+            return True
+    return False
+
+
+def _words(nodes) -> set[str]:
+    """The fixtures ``nodes`` may ask for: their functions' argument names, and the strings
+    given to ``usefixtures`` and ``getfixturevalue``."""
+    out = set()
+    for node in nodes:
+        for sub in ast.walk(node):
+            if isinstance(sub, ast.arg):
+                out.add(sub.arg)
+            elif (isinstance(sub, ast.Call) and isinstance(sub.func, ast.Attribute)
+                  and sub.func.attr in ("usefixtures", "getfixturevalue")):
+                out.update(a.value for a in sub.args
+                           if isinstance(a, ast.Constant) and isinstance(a.value, str))
+    return out
+
+
+def _conftest_parts(tree, path: str):
+    """(its set-up: hooks, helpers, constants, plain imports; {fixture name: [(its dump, the
+    files it imports)]}) of one conftest.py; a name imported from a module of tests/ into
+    it (``from tests.hard_cases_helpers import hc``) is a fixture of that name."""
+    base, fixtures = [], {}
+    for node, found in _canonical_test_stmts(tree, path) or []:
+        if _is_fixture(node):
+            fixtures.setdefault(node.name, []).append((ast.dump(node), found, node))
+        elif isinstance(node, ast.ImportFrom) and found:
+            for a in node.names:
+                one = ast.ImportFrom(node.module, [a], node.level)
+                fixtures.setdefault(a.asname or a.name, []).append((ast.dump(one), found, one))
+        else:
+            base.append((ast.dump(node), found))
+    return base, fixtures
+
+
+def _conftests_of(tree, path: str) -> list[str]:
+    """The conftest.py files pytest applies to ``path``: its folder's and those above it,
+    within tests/."""
+    files, out = set(tree.test_files), []
+    folder = Path(path).parent
+    while folder.parts and folder.parts[0] == "tests":
+        candidate = (folder / "conftest.py").as_posix()
+        if candidate in files and candidate != path:
+            out.append(candidate)
+        folder = folder.parent
+    return out
+
+
+def file_tests_digest(tree, path: str) -> str:
+    """Digest of one test file as it runs: its canonical tree (_test_tree); of the conftest.py
+    files pytest applies to it, their set-up and the fixtures its functions name
+    (transitively); and the canonical trees of the modules of tests/ these import
+    (transitively). Each part by module name, so a file or helper that moved keeps its
+    digest. 'absent' for no such file."""
+    cache = tree.__dict__.setdefault("_test_digests", {})
+    if path in cache:
+        return cache[path]
+    own = _test_tree(tree, path)
+    if own is None:
+        cache[path] = "absent"
+        return "absent"
+    parts, helpers = [], set(own[1])
+    fixtures: dict[str, list] = {}
+    for conftest in _conftests_of(tree, path):
+        base, defined = _conftest_parts(tree, conftest)
+        for dump, found in base:
+            parts.append(f"conftest:{dump}")
+            helpers |= found
+        for name, units in defined.items():
+            fixtures.setdefault(name, []).extend(units)
+    words = _words(node for node, _ in _canonical_test_stmts(tree, path))
+    used: set[str] = set()
+    todo = sorted(words & set(fixtures))
+    while todo:
+        name = todo.pop()
+        if name in used:
+            continue
+        used.add(name)
+        for dump, found, node in fixtures[name]:
+            parts.append(f"fixture {name}:{dump}")
+            helpers |= found
+            todo += sorted((_words([node]) & set(fixtures)) - used)
+    seen, stack = set(helpers), sorted(helpers)
+    while stack:
+        for dep in sorted(_test_tree(tree, stack.pop())[1] - seen):
+            seen.add(dep)
+            stack.append(dep)
+    parts += [f"{_module_name(f)}:{_test_tree(tree, f)[0]}" for f in seen - {path}]
+    cache[path] = _sha([TESTS_DIGEST_VERSION, own[0], "|", *sorted(parts)])
+    return cache[path]
+
+
+def tests_digest_of(test_names, tree) -> str:
+    """tests_digest over ``tree`` (FolderTree, GitTree or the like: ``read(path)`` and
+    ``test_files``): each node's id inside its file and its file's file_tests_digest."""
+    nodes = sorted({f"{n.partition('::')[2]}@{file_tests_digest(tree, _test_file(n))}"
+                    for n in set(test_names)})
+    return _sha([TESTS_DIGEST_VERSION, *nodes])
+
+
+@functools.cache
+def _folder_tree(root: Path, stamp: tuple) -> FolderTree:
+    return FolderTree(root)
+
+
+def _tests_stamp(root: Path) -> tuple:
+    """The modification times and sizes of tests/'s files: a new version of one is a new tree."""
+    out = []
+    for p in sorted((root / "tests").rglob("*.py")):
+        st = p.stat()
+        out.append((p.as_posix(), st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
 def tests_digest(test_names, tests_root: Path) -> str:
-    """Digest of the tests that ran a function: their names, the content of the files they
-    live in, and every helper module of tests/ (conftest.py, shared fixtures and data makers,
-    which any test may use). A missing file counts as its absence."""
+    """Digest of the tests that ran a function, read from the folder ``tests_root`` (whose
+    tests/ they are): tests_digest_of. The folder's files are read and digested once per
+    version of them."""
     root = Path(tests_root).resolve()
-    helpers = [p.relative_to(root).as_posix() for p in (root / "tests").rglob("*.py")
-               if not p.name.startswith("test_")]
-    return _tests_digest(test_names, helpers, lambda f: _file_sha(root / f))
+    return tests_digest_of(test_names, _folder_tree(root, _tests_stamp(root)))
+
+
+class DigestsOfTests:
+    """tests_digest of many functions over one folder, its files read once (a report)."""
+
+    def __init__(self, tests_by_function: dict, tests_root: Path):
+        self.tests_by_function, self.tree = tests_by_function, FolderTree(tests_root)
+        self._done: dict[str, str] = {}
+
+    def __call__(self, function: str) -> str:
+        if function not in self._done:
+            self._done[function] = tests_digest_of(self.tests_by_function.get(function, ()),
+                                                   self.tree)
+        return self._done[function]
 
 
 def _tests_digest(test_names, helpers, file_sha) -> str:
-    """tests_digest from the helper files' paths and ``file_sha(path)`` (sha256 of a file's
-    bytes, 'absent' for none): of a folder, or of a commit (``carry_over``)."""
+    """The first kind of tests digest, which records measured before the tests moved have:
+    the tests' names (their paths), the bytes of their files and of every helper module of
+    tests/ (``file_sha(path)``: sha256 of a file's bytes, 'absent' for none). Kept to check
+    that such a record was current before carrying it (carry_record)."""
     names = sorted(set(test_names))
     files = sorted({_test_file(n) for n in names})
     return _sha([*names, "|", *(f"{f}={file_sha(f)}" for f in files),
@@ -343,23 +675,9 @@ def _tests_digest(test_names, helpers, file_sha) -> str:
 
 
 def is_test_helper(path: str) -> bool:
-    """A file of tests/ that tests_digest counts for every test (not a test_*.py)."""
+    """A file of tests/ that the first kind of tests digest counts for every test."""
     p = Path(path)
     return p.parts[:1] == ("tests",) and p.suffix == ".py" and not p.name.startswith("test_")
-
-
-@functools.cache
-def _file_sha_cached(path: Path, mtime_ns: int, size: int) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _file_sha(path: Path) -> str:
-    """sha256 of a file's bytes ('absent' for none), read once per version of the file."""
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        return "absent"
-    return _file_sha_cached(path, st.st_mtime_ns, st.st_size)
 
 
 def mutant_number(mutant: str) -> str:
@@ -460,6 +778,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
         return 0
     tests_by_function = json.loads(stats_file.read_text())["tests_by_mangled_function_name"]
     records = load_results(results_path)
+    tests_of = DigestsOfTests(tests_by_function, mutants_dir)
     written = 0
     for name, path in modules.items():
         meta_file = _meta_file(mutants_dir, path)
@@ -479,7 +798,7 @@ def record_results(modules: dict[str, Path], mutants_dir: Path | None = None,
                 continue  # changed since it was measured: its verdicts are of older code
             new = {"function": function, "module": name, "commit": commit,
                    "source": digests[short],
-                   "tests": tests_digest(tests_by_function.get(function, []), mutants_dir),
+                   "tests": tests_of(function),
                    "mutants": {mutant_number(m): c for m, c in sorted(codes.items())},
                    "survivors": {mutant_number(m): mutant_diff(m, path)
                                  for m, c in codes.items() if c in SURVIVED}}
@@ -613,9 +932,13 @@ class GitTree:
         return self._files[path]
 
     @functools.cached_property
-    def helpers(self) -> list[str]:
+    def test_files(self) -> list[str]:
         listed = self._git("ls-tree", "-r", "--name-only", self.commit, "--", "tests") or b""
-        return [p for p in listed.decode().splitlines() if is_test_helper(p)]
+        return [p for p in listed.decode().splitlines() if p.endswith(".py")]
+
+    @functools.cached_property
+    def helpers(self) -> list[str]:
+        return [p for p in self.test_files if is_test_helper(p)]
 
     def sha(self, path: str) -> str:
         data = self.read(path)
@@ -635,78 +958,158 @@ def _differing(paths, a, b) -> list[str]:
     return sorted(p for p in set(paths) if a.sha(p) != b.sha(p))
 
 
-def carry_record(rec: dict, old, new, names: list[str] | None, then=None) -> list[str]:
+def _renames(old, new) -> dict[str, str]:
+    """{NEW's path: OLD's} of the files of tests/ git sees renamed (or copied) between the two
+    commits (``git diff -M``); {} where either is not a commit of a checkout."""
+    if not (getattr(old, "commit", None) and getattr(new, "commit", None)
+            and hasattr(old, "_git")):
+        return {}
+    listed = old._git("diff", "-M", "-C", "--name-status", old.commit, new.commit, "--",
+                      "tests") or b""
+    out = {}
+    for line in listed.decode().splitlines():
+        parts = line.split("\t")
+        if parts[0][:1] in "RC" and len(parts) == 3:
+            out[parts[2]] = parts[1]
+    return out
+
+
+def follow_moves(new_names, old, new) -> tuple[list[str], dict[str, str], list[str]]:
+    """Follow the test nodes ``new_names`` of commit NEW back to OLD by content: a file stays
+    where OLD has it with the same content (file_tests_digest), else it is OLD's file of the
+    same content that git sees renamed to it, else OLD's one file of the same content.
+    Returns (OLD's names of the nodes so found, {NEW's file: OLD's} of those that moved,
+    NEW's files that OLD has in none of these ways: new, or changed)."""
+    renames = _renames(old, new)
+    by_content: dict[str, list[str]] = {}
+    for f in old.test_files:
+        if Path(f).name.startswith("test_"):
+            by_content.setdefault(file_tests_digest(old, f), []).append(f)
+    moved, lost = {}, []
+    for f in sorted({_test_file(n) for n in new_names}):
+        digest = file_tests_digest(new, f)
+        same = by_content.get(digest, [])
+        if f in same:
+            continue
+        if renames.get(f) in same:
+            moved[f] = renames[f]
+        elif len(same) == 1:
+            moved[f] = same[0]
+        else:
+            lost.append(f)
+    names = []
+    for n in new_names:
+        f, sep, rest = n.partition("::")
+        if f not in lost:
+            names.append(f"{moved.get(f, f)}{sep}{rest}")
+    return names, moved, lost
+
+
+def carry_record(rec: dict, old, new, names: list[str] | None, then=None,
+                 old_names: list[str] | None = None) -> list[str]:
     """Carry one committed record from commit ``old`` to ``new`` (GitTree or the like):
     returns the reasons it is not carried (then ``rec`` is as it was), or [] after rewriting
-    its digests to ``new``'s and adding ``carried_over``. ``names`` are the tests that ran the
-    function (mutmut's stats), None where unknown; ``then`` is the commit it was measured at,
-    to say what changed when its tests digest is not ``old``'s."""
+    its digests to ``new``'s and adding ``carried_over``. ``names`` are the test nodes that
+    ran the function at NEW (mutmut's stats), None where unknown; ``old_names`` those at OLD
+    (stats of OLD), else NEW's followed back to OLD by content (follow_moves); ``then`` is
+    the commit it was measured at, to say what changed when its tests digest is not
+    ``old``'s.
+
+    Carried when (a) the record is current at OLD (its source digest OLD's, its tests digest
+    OLD's of either kind over ``old_names``: so these are the tests it was measured with) and
+    (b) its function's digest context is the same at NEW after canonical_tree, and every
+    test of OLD is at NEW with the same content, wherever it sits. Where NEW also has tests
+    OLD did not run on it (added, or changed), only the killed verdicts are carried (the
+    test that failed is still there, unchanged); its survivors become not checked, for a run
+    to re-test against the new tests (``carried_over`` says ``killed_only``)."""
     reasons = []
     short = rec["function"].rpartition(".")[2]
     old_path, new_path = _module_path(rec["module"], old), _module_path(rec["module"], new)
     if old_path is None or new_path is None or old_path != new_path:
         return [f"its module's file is not at the same path in {old.short()} and {new.short()}"]
+    if names is None:
+        return ["tests digest not verifiable: no list of the tests that ran it "
+                "(mutmut's stats, --stats)"]
     old_src, new_src = old.read(old_path), new.read(new_path)
+    found, moved, lost = follow_moves(names, old, new)
+    derived = old_names is None
+    old_names = found if derived else old_names
     # (a) current at OLD: its source digest, and its tests digest over OLD's tests
     if function_digests(old_src).get(short) != rec["source"]:
         reasons.append(f"source digest not {old.short()}'s (its code changed before it)")
-    if then is not None and then.commit and _differing(set(then.helpers) | set(old.helpers),
-                                                       then, old):
-        changed = _differing(set(then.helpers) | set(old.helpers), then, old)
-        reasons.append(f"tests digest not {old.short()}'s: tests/'s helpers changed between "
-                       f"{then.short()} and {old.short()} ({', '.join(changed)})")
-    elif names is None:
-        reasons.append("tests digest not verifiable: no list of the tests that ran it "
-                       "(mutmut's stats, --stats)")
-    elif _tests_digest(names, old.helpers, old.sha) != rec["tests"]:
-        files = sorted({_test_file(n) for n in names})
-        changed = _differing(files, then, old) if then is not None and then.commit else []
-        reasons.append(f"tests digest not {old.short()}'s"
-                       + (f" ({', '.join(changed)} changed since {then.short()})" if changed
-                          else ""))
-    # (b) the same program at OLD and NEW, modulo the rename
+    if rec["tests"] not in (_tests_digest(old_names, old.helpers, old.sha),
+                            tests_digest_of(old_names, old)):
+        changed = []
+        if then is not None and getattr(then, "commit", None):
+            files = sorted({_test_file(n) for n in old_names} | set(then.helpers)
+                           | set(old.helpers))
+            changed = _differing(files, then, old)
+        if derived and lost:  # the tests followed back are not those it was measured with
+            reasons.append(f"tests differ between {old.short()} and {new.short()}: "
+                           f"{', '.join(lost)} changed or new since {old.short()}")
+        else:
+            reasons.append(f"tests digest not {old.short()}'s"
+                           + (f" ({', '.join(changed)} changed since {then.short()})"
+                              if changed else ""))
+    # (b) the same program at OLD and NEW, modulo the rename and the tests' places
     if canonical_digests(old_src).get(short) != canonical_digests(new_src).get(short):
         reasons.append(f"its code differs between {old.short()} and {new.short()} beyond "
                        "the rename")
-    files = sorted({_test_file(n) for n in names or ()} | set(old.helpers) | set(new.helpers))
-    differ = [f for f in files if _canonical_file(old, f) != _canonical_file(new, f)]
-    if differ:
-        reasons.append(f"tests differ between {old.short()} and {new.short()} beyond the "
-                       f"rename: {', '.join(differ)}")
+    missing = sorted({_test_file(n) for n in set(old_names) - set(found)})
+    if missing:
+        reasons.append(f"tests differ between {old.short()} and {new.short()}: "
+                       f"{', '.join(missing)} not at {new.short()} with the same content")
     if reasons:
         return reasons
+    back = {n: f"{moved.get(_test_file(n), _test_file(n))}::{n.partition('::')[2]}"
+            for n in names if _test_file(n) not in lost}
+    added = sorted(n for n in names if n not in back or back[n] not in set(old_names))
     # (c) NEW's digests
     rec["source"] = function_digests(new_src)[short]
-    rec["tests"] = _tests_digest(names, new.helpers, new.sha)
+    rec["tests"] = tests_digest_of(names, new)
     rec["carried_over"] = {
-        "from": old.short(), "to": new.short(),
-        "why": f"current at {old.short()}, and {new.short()} is the same program modulo the "
-               "rename: the function's digest context and its tests' files and tests/'s "
-               "helpers compare equal after benchmarks/mutation.py's canonical_tree"}
+        "from": old.short(), "to": new.short(), "moved_test_files": len(moved),
+        "why": f"current at {old.short()}, and {new.short()} is the same program: the "
+               "function's digest context equal after benchmarks/mutation.py's "
+               "canonical_tree, its tests at OLD all at NEW with the same content wherever "
+               "they sit (tests_digest_of)"}
+    if added:
+        rec["mutants"] = {k: c if c is not None and is_killed(c) else None
+                          for k, c in rec["mutants"].items()}
+        rec["survivors"] = {}
+        rec["carried_over"]["killed_only"] = (
+            f"{len(added)} test nodes at {new.short()} ran it that it was not measured with "
+            f"({', '.join(sorted({_test_file(n) for n in added})[:6])}"
+            + (", ..." if len({_test_file(n) for n in added}) > 6 else "")
+            + "): its killed verdicts carried, the rest not checked")
     return []
 
 
-def _canonical_file(tree, path: str) -> str | None:
-    cache = tree.__dict__.setdefault("_canonical", {})
-    if path not in cache:
-        data = tree.read(path)
-        cache[path] = None if data is None else canonical_dump(data)
-    return cache[path]
+def _stats(path: Path | None) -> dict:
+    """mutmut's {function: test nodes} from its stats file ({} for none)."""
+    if path is None or not Path(path).exists():
+        return {}
+    return json.loads(Path(path).read_text())["tests_by_mangled_function_name"]
+
+
+def _named(stats: dict, function: str):
+    return stats.get(function, stats.get(_unprefixed(function)))
 
 
 def carry_over(old: str, new: str, stats_file: Path | None = None,
-               results_path: Path = RESULTS_FILE, root: Path = ROOT) -> dict:
+               results_path: Path = RESULTS_FILE, root: Path = ROOT,
+               old_stats: Path | None = None) -> dict:
     """Carry every committed record from commit ``old`` to ``new`` of the git checkout
     ``root`` (carry_record) and write the results; returns the summary: how many were
-    carried, how many not and why."""
+    carried, how many not and why. ``stats_file``: mutmut's stats at NEW (which tests ran
+    each function; default the stage's); ``old_stats``: at OLD (default: found by following
+    the test files back, follow_moves)."""
     old_tree, new_tree = GitTree(old, root), GitTree(new, root)
     for given, tree in ((old, old_tree), (new, new_tree)):
         if tree.commit is None:
             raise SystemExit(f"mutation.py: --carry-over: {given!r} is no commit")
     stats_file = stats_file or STAGE / "mutants" / "mutmut-stats.json"
-    tests_by_function = (json.loads(Path(stats_file).read_text())
-                         ["tests_by_mangled_function_name"] if Path(stats_file).exists()
-                         else {})
+    tests_by_function, tests_at_old = _stats(stats_file), _stats(old_stats)
     records = load_results(results_path)
     measured = {}
     reasons: dict[str, int] = {}
@@ -719,24 +1122,102 @@ def carry_over(old: str, new: str, stats_file: Path | None = None,
         if rec.get("carried_over", {}).get("to") == new_tree.short():
             carried += 1  # carried before: its digests are new's already
             continue
-        names = tests_by_function.get(function, tests_by_function.get(_unprefixed(function)))
         at = rec.get("commit", "").rstrip("+")
         if at not in measured:
             measured[at] = GitTree(at, root) if at else None
-        why = carry_record(rec, old_tree, new_tree, names, measured[at])
+        why = carry_record(rec, old_tree, new_tree, _named(tests_by_function, function),
+                           measured[at],
+                           _named(tests_at_old, function) if old_stats else None)
         carried += not why
         for reason in why:
             reasons[reason] = reasons.get(reason, 0) + 1
-        if not any(r.startswith("its module's file") for r in why):
+        if not any(r.startswith(("its module's file", "tests digest not verifiable"))
+                   for r in why):
             for prefix, check in checks.items():
                 passed[check] += not any(r.startswith(prefix) for r in why)
     save_results(records, results_path)
     return {"from": old_tree.short(), "to": new_tree.short(), "records": len(records),
             "carried": carried, "not_carried": len(records) - carried,
             "stats": str(stats_file) if tests_by_function else None,
+            "old_stats": str(old_stats) if tests_at_old else None,
             "passed": {check.replace("OLD", old_tree.short()).replace("NEW", new_tree.short()):
                        n for check, n in passed.items()},
             "why_not": dict(sorted(reasons.items(), key=lambda kv: -kv[1]))}
+
+
+# --- what a change touched (benchmarks/mutation.py --changed) ---------------------------------
+
+
+def save_to_test(mutants_dir: Path, names: list[str]) -> None:
+    """Note the mutants a run is about to test (mutmut_unchecked.py): those without a verdict
+    in mutants/ and none committed with matching digests."""
+    Path(mutants_dir, TO_TEST).write_text(json.dumps(sorted(names), indent=0) + "\n")
+
+
+def changed_functions(modules: dict[str, Path], mutants_dir: Path | None = None,
+                      results_path: Path = RESULTS_FILE) -> dict[str, str]:
+    """{function: why it is re-tested} of the functions of ``modules`` whose committed record
+    does not match: no record, its source digest or (where the stage has mutmut's stats) its
+    tests digest not today's. Functions are those the committed records and mutants/ know;
+    one mutmut has not made yet (a new function, a fresh clone) shows after a run."""
+    mutants_dir = mutants_dir or STAGE / "mutants"
+    records = load_results(results_path)
+    stats_file = mutants_dir / "mutmut-stats.json"
+    tests_of = _stage_digests(stats_file, mutants_dir) if stats_file.exists() else None
+    out = {}
+    for name, path in modules.items():
+        digests = module_digests(path)
+        known = {fn for fn, rec in records.items() if rec["module"] == name}
+        meta_file = _meta_file(mutants_dir, path)
+        if meta_file.exists():
+            known |= {function_of(m) for m in json.loads(meta_file.read_text())
+                      ["exit_code_by_key"]}
+        for function in sorted(known):
+            short, rec = function.rpartition(".")[2], records.get(function)
+            if short not in digests:
+                continue  # gone from the source
+            if rec is None:
+                out[function] = "no committed record"
+            elif rec["source"] != digests[short]:
+                out[function] = "source changed"
+            elif tests_of is not None and rec["tests"] != tests_of(function):
+                out[function] = "tests changed"
+    return out
+
+
+def changed_report(result: dict, mutants_dir: Path | None = None,
+                   results_path: Path = RESULTS_FILE) -> dict:
+    """The score of the mutants the last run set out to test (mutants/to-test.json): killed,
+    survived (less the argued equivalents), and not checked where the time cap stopped it
+    (reported, not failed). ``result`` is report()'s table, for the survivors' diffs."""
+    mutants_dir = mutants_dir or STAGE / "mutants"
+    to_test_file = mutants_dir / TO_TEST
+    names = json.loads(to_test_file.read_text()) if to_test_file.exists() else []
+    equivalents = load_equivalents()
+    codes: dict[str, int | None] = {}
+    for meta_file in mutants_dir.rglob("*.py.meta"):
+        codes.update(json.loads(meta_file.read_text())["exit_code_by_key"])
+    survivors = {s["mutant"]: s for s in result.get("survivors", [])}
+    row = dict.fromkeys(("mutants", "killed", "survived", "equivalent", "not_checked"), 0)
+    left, failed = [], []
+    for name in names:
+        row["mutants"] += 1
+        code = codes.get(name)
+        if code is None or not (is_killed(code) or code in SURVIVED):
+            row["not_checked"] += 1
+            left.append(name)
+        elif is_killed(code):
+            row["killed"] += 1
+        elif name in equivalents and name not in survivors:
+            row["equivalent"] += 1
+        else:
+            row["survived"] += 1
+            failed.append(survivors.get(name, {"mutant": name}))
+    checked = row["killed"] + row["survived"]
+    row["score"] = round(row["killed"] / checked, 4) if checked else None
+    row["survivors"] = failed
+    row["not_checked_mutants"] = left
+    return row
 
 
 def load_equivalents() -> dict[str, dict]:
@@ -782,8 +1263,9 @@ def mutant_verdicts(name: str, path: Path, records: dict[str, dict],
     stats say which tests run each function)."""
     digests = module_digests(path)
     stats_file = mutants_dir / "mutmut-stats.json"
-    tests_by_function = (json.loads(stats_file.read_text())["tests_by_mangled_function_name"]
-                         if stats_file.exists() else None)
+    tests_of = None
+    if stats_file.exists():
+        tests_of = _stage_digests(stats_file, mutants_dir)
     meta_file = _meta_file(mutants_dir, path)
     if meta_file.exists():
         universe = json.loads(meta_file.read_text())["exit_code_by_key"]
@@ -800,12 +1282,19 @@ def mutant_verdicts(name: str, path: Path, records: dict[str, dict],
                          and rec["mutants"].get(mutant_number(mutant)) == code)
             out[mutant] = (code, rec["commit"] if committed else "mutants/")
             continue
-        tests_dig = (None if tests_by_function is None
-                     else tests_digest(tests_by_function.get(function, []), mutants_dir))
+        tests_dig = None if tests_of is None else tests_of(function)
         verdict = (None if short not in digests
                    else matching_verdict(rec, mutant, digests[short], tests_dig))
         out[mutant] = (verdict, rec["commit"] if verdict is not None else None)
     return out
+
+
+@functools.cache
+def _stage_digests(stats_file: Path, mutants_dir: Path) -> DigestsOfTests:
+    """The tests digests of the functions mutmut's stats name, over the stage's tests, each
+    computed once per report (a digest per mutant read every test file each time: --no-run
+    took minutes)."""
+    return DigestsOfTests(_stats(stats_file), mutants_dir)
 
 
 def survivor_diff(mutant: str, path: Path, records: dict[str, dict]) -> str:
@@ -892,18 +1381,35 @@ def main(argv=None) -> int:
     parser.add_argument("--again", action="store_true",
                         help="re-test every mutant of the modules, not only those without a "
                              "result")
+    parser.add_argument("--changed", action="store_true",
+                        help="re-test what the change touched: the mutants of the functions "
+                             "whose source or tests digest differs from the committed record "
+                             "or that have none (within --max-minutes); exit 1 when those "
+                             "re-tested score below 90 %%; what the cap left is reported")
     parser.add_argument("--carry-over", nargs=2, metavar=("OLD", "NEW"),
                         help="run nothing: rewrite the committed records current at commit OLD "
                              "to NEW's digests where NEW is the same program modulo the rename")
     parser.add_argument("--stats", type=Path,
-                        help="with --carry-over: mutmut's stats (which tests ran each function; "
-                             "default: the stage's mutants/mutmut-stats.json)")
+                        help="with --carry-over: mutmut's stats at NEW (which tests ran each "
+                             "function; default: the stage's mutants/mutmut-stats.json)")
+    parser.add_argument("--old-stats", type=Path,
+                        help="with --carry-over: mutmut's stats at OLD (default: the tests "
+                             "that ran at NEW, followed back to OLD's files)")
     args = parser.parse_args(argv)
     if args.carry_over:
-        summary = carry_over(*args.carry_over, stats_file=args.stats)
+        summary = carry_over(*args.carry_over, stats_file=args.stats,
+                             old_stats=args.old_stats)
         print(json.dumps(summary, indent=2))
         return 0
     modules = select(module_files(), args.modules)
+    if args.changed and args.no_run:  # what a run would re-test, from what is here
+        touched = changed_functions(modules)
+        print(json.dumps({"functions": len(touched), "changed": touched,
+                          "tests_compared": (STAGE / "mutants" / "mutmut-stats.json").exists()},
+                         indent=2, ensure_ascii=False))
+        return 0
+    if args.changed:
+        (STAGE / "mutants" / TO_TEST).unlink(missing_ok=True)
     run = None if args.no_run else run_mutmut(modules, args.max_minutes, args.max_children,
                                                   args.again)
     if run or args.record:
@@ -913,6 +1419,8 @@ def main(argv=None) -> int:
         result["run"] = run
     if run or args.record:
         result["recorded_functions"] = result_lines
+    if args.changed:
+        result["changed"] = changed_report(result)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -926,6 +1434,14 @@ def main(argv=None) -> int:
               f"  equivalent {result['equivalent']}  not checked {result['not_checked']}")
         for s in result["survivors"]:
             print(f"\n{s['mutant']} ({s['status']}):\n{s['diff']}")
+    if args.changed:
+        row = result["changed"]
+        if not args.json:
+            score = "-" if row["score"] is None else f"{100 * row['score']:.1f}%"
+            print(f"\nre-tested (--changed): {row['mutants']} mutants, killed {row['killed']}, "
+                  f"survived {row['survived']}, equivalent {row['equivalent']}, not checked "
+                  f"{row['not_checked']} (the time cap; not a failure): {score}")
+        return 0 if row["score"] is None or row["score"] >= GOAL else 1
     complete = all(r["not_checked"] == 0 for r in result["modules"].values())
     good = all(r["score"] is not None and r["score"] >= GOAL
                for r in result["modules"].values())

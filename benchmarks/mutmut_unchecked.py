@@ -16,7 +16,8 @@ the mutants of changed code, the survivors a new test file may kill, and those a
 did not reach. Of those, a mutant whose function's source and tests have the digests of its
 line in the committed results (benchmarks/mutation_results.jsonl) takes the committed verdict
 instead of being run: so a fresh clone runs only what changed since the results were measured.
-mutation.py's ``--again`` re-tests every mutant of the modules instead.
+mutation.py's ``--again`` re-tests every mutant of the modules instead. The mutants left to
+run are noted in mutants/to-test.json, which mutation.py ``--changed`` scores.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ def seed_from_committed(mutants, records, tests_by_function, tests_root) -> list
     returns the mutants still without a result. The seeded verdicts are saved in mutmut's
     store (the module's .meta), so mutmut's own report shows them."""
     digests_by_path, left, dirty = {}, [], {}
+    tests_of = mutation.DigestsOfTests(tests_by_function, tests_root)
     for data, name, result in mutants:
         if result is not None:
             continue
@@ -49,7 +51,7 @@ def seed_from_committed(mutants, records, tests_by_function, tests_root) -> list
             digests_by_path[path] = mutation.function_digests(
                 Path(path).read_text(encoding="utf-8"))
         source = digests_by_path[path].get(function.rpartition(".")[2])
-        tests = mutation.tests_digest(tests_by_function.get(function, ()), tests_root)
+        tests = tests_of(function)
         code = (None if source is None
                 else mutation.matching_verdict(records.get(function), name, source, tests))
         if code is None:
@@ -73,6 +75,8 @@ def _only_unchecked(collect):
                                    state().tests_by_mangled_function_name, get_mutants_dir())
         print(f"    {len(unchecked) - len(left)} of {len(unchecked)} mutants without a result "
               f"take the committed verdict (digests unchanged); {len(left)} to run")
+        # the mutants this run tests, for mutation.py --changed to score (mutants/to-test.json)
+        mutation.save_to_test(Path(get_mutants_dir()), [name for _, name, _ in left])
         return left, by_path
     return collect_unchecked
 

@@ -124,23 +124,121 @@ def write_tests(root: Path, files: dict[str, str]) -> None:
 
 
 def test_the_tests_digest_follows_the_tests_that_ran(tmp_path):
-    write_tests(tmp_path, {"tests/test_a.py": "def test_1(): pass\n",
+    write_tests(tmp_path, {"tests/test_a.py": "from tests.shared import Y\n\n\n"
+                                              "def test_1(): assert Y\n",
                            "tests/test_b.py": "def test_2(): pass\n",
+                           "tests/shared.py": "Y = 2\n",
+                           "tests/other.py": "Z = 3\n",
                            "tests/conftest.py": "\n"})
     names = ["tests/test_a.py::test_1"]
     first = mutation.tests_digest(names, tmp_path)
     assert mutation.tests_digest(list(reversed(names + names)), tmp_path) == first
     write_tests(tmp_path, {"tests/test_b.py": "def test_2(): assert 1\n"})  # not run by it
     assert mutation.tests_digest(names, tmp_path) == first
-    write_tests(tmp_path, {"tests/test_a.py": "def test_1(): assert 1\n"})
+    write_tests(tmp_path, {"tests/other.py": "Z = 4\n"})  # a helper it does not import
+    assert mutation.tests_digest(names, tmp_path) == first
+    write_tests(tmp_path, {"tests/test_a.py": "from tests.shared import Y\n\n\n"
+                                              "def test_1(): assert Y == 2\n"})
     second = mutation.tests_digest(names, tmp_path)
     assert second != first
     assert mutation.tests_digest(names + ["tests/test_b.py::test_2"], tmp_path) != second
-    write_tests(tmp_path, {"tests/conftest.py": "X = 1\n"})  # a helper any test may use
-    assert mutation.tests_digest(names, tmp_path) != second
-    write_tests(tmp_path, {"tests/shared_data.py": "Y = 2\n"})
-    assert mutation.tests_digest(names, tmp_path) != second
+    write_tests(tmp_path, {"tests/conftest.py": "X = 1\n"})  # set-up every test runs under
+    third = mutation.tests_digest(names, tmp_path)
+    assert third != second
+    write_tests(tmp_path, {"tests/shared.py": "Y = 3\n"})  # a helper it imports
+    assert mutation.tests_digest(names, tmp_path) != third
     assert mutation.tests_digest([], tmp_path) != mutation.tests_digest(names, tmp_path)
+
+
+PYPROJECT = '[tool.pytest.ini_options]\nmarkers = ["oracle: from elsewhere", "hard: edges"]\n'
+
+TEST_BEFORE = '''"""The test before the move."""
+import pytest
+from tests.fakes import Fake
+from dmdbench.contracts.limits import check_size
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_small(n, tmp_path):
+    assert check_size(n) == Fake().echo(n)
+'''
+
+# moved to tests/contracts/, its helper to tests/helpers/: the imports follow, a registered
+# marker, a docstring and a comment are new; the code is the same
+TEST_AFTER = '''"""The test after the move: another docstring."""
+from dmdbench.contracts.limits import check_size
+
+import pytest
+from tests.helpers.fakes import Fake
+
+pytestmark = pytest.mark.oracle
+
+
+@pytest.mark.hard
+@pytest.mark.parametrize("n", [1, 2])
+def test_small(n, tmp_path):
+    # a comment
+    assert check_size(n) == Fake().echo(n)
+'''
+
+FAKES = "class Fake:\n    def echo(self, n):\n        return n\n"
+CONFTEST = ("import pytest\n\n\n@pytest.fixture\ndef used(tmp_path):\n    return 1\n\n\n"
+            "@pytest.fixture\ndef unused():\n    return 2\n")
+
+
+def moved_case(root: Path, after: bool, test: str | None = None, conftest: str = CONFTEST,
+               fakes: str = FAKES) -> list[str]:
+    """The tests before or after the move under ``root``; returns the node ids."""
+    for rel in ("tests/test_small.py", "tests/fakes.py", "tests/contracts/test_limits_small.py",
+                "tests/helpers/fakes.py"):
+        (root / rel).unlink(missing_ok=True)
+    where = "tests/contracts/test_limits_small.py" if after else "tests/test_small.py"
+    write_tests(root, {"pyproject.toml": PYPROJECT, "tests/conftest.py": conftest,
+                       where: test or (TEST_AFTER if after else TEST_BEFORE),
+                       ("tests/helpers/fakes.py" if after else "tests/fakes.py"): fakes})
+    return [f"{where}::test_small[1]", f"{where}::test_small[2]"]
+
+
+def test_a_moved_but_unchanged_test_file_keeps_its_tests_digest(tmp_path):
+    before = mutation.tests_digest(moved_case(tmp_path, after=False), tmp_path)
+    assert mutation.tests_digest(moved_case(tmp_path, after=True), tmp_path) == before
+    # a fixture the test does not ask for, and a helper moved with it, change nothing either
+    names = moved_case(tmp_path, after=True,
+                       conftest=CONFTEST.replace("return 2", "return 3"))
+    assert mutation.tests_digest(names, tmp_path) == before
+
+
+@pytest.mark.parametrize("change", [
+    {"test": TEST_AFTER.replace("== Fake()", "!= Fake()")},             # the test's body
+    {"test": TEST_AFTER.replace("[1, 2]", "[1, 3]")},                    # its parameters
+    {"test": TEST_AFTER.replace("n, tmp_path", "n, used")},              # a fixture it asks for
+    {"test": TEST_AFTER.replace("pytest.mark.oracle", "pytest.mark.skip")},  # pytest's own mark
+    {"fakes": FAKES.replace("return n", "return n + 0")},                # a helper it imports
+    {"conftest": CONFTEST + "\n\ndef pytest_runtest_setup(item):\n    pass\n"},  # a hook
+])
+def test_an_edited_test_changes_its_tests_digest(tmp_path, change):
+    before = mutation.tests_digest(moved_case(tmp_path, after=True), tmp_path)
+    assert mutation.tests_digest(moved_case(tmp_path, after=True, **change), tmp_path) != before
+
+
+def test_a_fixture_the_test_uses_counts_where_it_is_defined(tmp_path):
+    test = TEST_AFTER.replace("n, tmp_path", "n, used")
+    before = mutation.tests_digest(moved_case(tmp_path, after=True, test=test), tmp_path)
+    names = moved_case(tmp_path, after=True, test=test,
+                       conftest=CONFTEST.replace("return 1", "return 4"))
+    assert mutation.tests_digest(names, tmp_path) != before
+
+
+def test_the_report_digests_each_functions_tests_once(tmp_path, monkeypatch):
+    """--no-run took minutes: a tests digest per mutant, each reading every test file."""
+    names = moved_case(tmp_path, after=True)
+    calls = []
+    real = mutation.tests_digest_of
+    monkeypatch.setattr(mutation, "tests_digest_of",
+                        lambda n, tree: calls.append(1) or real(n, tree))
+    digests = mutation.DigestsOfTests({"m.x_f": names}, tmp_path)
+    assert len({digests("m.x_f") for _ in range(50)}) == 1 and len(calls) == 1
+    assert digests("m.x_f") == mutation.tests_digest(names, tmp_path)
 
 
 class FakeMeta:
@@ -532,6 +630,8 @@ class FakeTree:
         self.commit = commit
         self.files = {k: v.encode() for k, v in files.items() if v is not None}
         self.helpers = [p for p in self.files if mutation.is_test_helper(p)]
+        self.test_files = sorted(p for p in self.files
+                                 if p.startswith("tests/") and p.endswith(".py"))
 
     def short(self):
         return self.commit
@@ -572,7 +672,7 @@ def test_a_record_current_at_old_is_carried_to_new_digests():
     rec = record_at(old)
     assert mutation.carry_record(rec, old, new, NAMES, then=old) == []
     assert rec["source"] == mutation.function_digests(NEW_MODULE)["x_f"]
-    assert rec["tests"] == mutation._tests_digest(NAMES, new.helpers, new.sha)
+    assert rec["tests"] == mutation.tests_digest_of(NAMES, new)
     assert rec["carried_over"]["from"] == "old1234" and rec["carried_over"]["to"] == "new5678"
     assert rec["mutants"] == {"1": 1, "2": 0} and rec["commit"] == "old1234"
 
@@ -581,8 +681,9 @@ def test_a_record_current_at_old_is_carried_to_new_digests():
     ({"bench/mod.py": NEW_MODULE.replace("g(x) < LIMIT", "g(x) <= LIMIT")}, NAMES,
      "its code differs"),
     ({"tests/test_mod.py": NEW_TEST.replace("== 3", "!= 3")}, NAMES,
-     "tests differ between old1234 and new5678 beyond the rename: tests/test_mod.py"),
-    ({"tests/conftest.py": "X = 2\n"}, NAMES, "tests/conftest.py"),
+     "tests differ between old1234 and new5678: tests/test_mod.py changed or new since "
+     "old1234"),
+    ({"tests/conftest.py": "X = 2\n"}, NAMES, "tests/test_mod.py changed or new"),
     ({"tests/test_mod.py": NEW_TEST + "\ndef test_new():\n    pass\n"}, NAMES,
      "tests differ"),
     ({"bench/mod.py": None, "bench/mod/__init__.py": NEW_MODULE}, NAMES,
@@ -606,13 +707,13 @@ def test_a_record_stale_at_old_is_not_carried():
                      new={"bench/mod.py": NEW_MODULE.replace("LIMIT = 10", "LIMIT = 9")})
     assert any("source digest not old1234's" in r
                for r in mutation.carry_record(dict(rec), old, new, NAMES, then=measured))
-    # a helper of tests/ changed between the measurement and OLD: stale, whatever the names
+    # a helper of tests/ changed between the measurement and OLD: stale
     then = FakeTree("then999", {**{k: v.decode() for k, v in measured.files.items()},
                                 "tests/conftest.py": "X = 0\n"})
+    rec = record_at(then)
     old, new = trees()
-    why = mutation.carry_record(dict(rec), old, new, None, then=then)
-    assert why == ["tests digest not old1234's: tests/'s helpers changed between then999 and "
-                   "old1234 (tests/conftest.py)"]
+    why = mutation.carry_record(dict(rec), old, new, NAMES, then=then)
+    assert why == ["tests digest not old1234's (tests/conftest.py changed since then999)"]
 
 
 def git(root: Path, *args) -> str:
@@ -632,8 +733,9 @@ def test_carry_over_reads_the_commits_with_git_and_writes_the_results(tmp_path):
     old = git(repo, "rev-parse", "--short=7", "HEAD")
     # the tests digest a commit's files give is the one its checkout gives
     tree = mutation.GitTree(old, repo)
-    assert mutation._tests_digest(NAMES, tree.helpers, tree.sha) == \
-        mutation.tests_digest(NAMES, repo)
+    assert mutation.tests_digest_of(NAMES, tree) == mutation.tests_digest(NAMES, repo)
+    assert mutation._tests_digest(NAMES, tree.helpers, tree.sha) != \
+        mutation.tests_digest(NAMES, repo)  # the first kind is another digest
     records = {}
     for function in ("x_f", "x_lazy"):
         rec = record_at(FakeTree(old, {p: (repo / p).read_text() for p in
@@ -664,3 +766,155 @@ def test_carry_over_reads_the_commits_with_git_and_writes_the_results(tmp_path):
     # run again: the carried one is counted, nothing else changes
     assert mutation.carry_over(old, new, stats, results, root=repo)["carried"] == 1
     assert mutation.load_results(results) == after
+
+
+# --- carrying a record over a move of its tests ---
+
+
+def moved_repo(tmp_path):
+    """A checkout whose commit OLD has the test at tests/test_small.py and NEW has it moved
+    to tests/contracts/ with its helper moved to tests/helpers/ (TEST_BEFORE, TEST_AFTER):
+    (repo, OLD, NEW, NEW's node ids, the record of x_f measured at OLD)."""
+    repo = tmp_path / "repo"
+    names = moved_case(repo, after=False)
+    write_tests(repo, {"bench/mod.py": NEW_MODULE})
+    git(repo, "init", "-q")
+    git(repo, "add", ".")
+    git(repo, "commit", "-qm", "old")
+    old = git(repo, "rev-parse", "--short=7", "HEAD")
+    tree = mutation.GitTree(old, repo)
+    rec = {"function": "dmdbench.bench.mod.x_f", "module": "dmdbench.bench.mod",
+           "commit": old, "source": mutation.function_digests(NEW_MODULE)["x_f"],
+           "tests": mutation._tests_digest(names, tree.helpers, tree.sha),  # the first kind
+           "mutants": {"1": 1, "2": 0, "3": 24}, "survivors": {"2": "+ x"}}
+    git(repo, "rm", "-q", "tests/test_small.py", "tests/fakes.py")
+    new_names = moved_case(repo, after=True)
+    git(repo, "add", ".")
+    git(repo, "commit", "-qm", "the move")
+    return repo, old, git(repo, "rev-parse", "--short=7", "HEAD"), new_names, rec
+
+
+def carry_moved(tmp_path, repo, old, new, names, rec):
+    results, stats = tmp_path / "results.jsonl", tmp_path / "stats.json"
+    mutation.save_results({rec["function"]: rec}, results)
+    stats.write_text(json.dumps({"tests_by_mangled_function_name": {rec["function"]: names}}))
+    summary = mutation.carry_over(old, new, stats, results, root=repo)
+    return summary, mutation.load_results(results)[rec["function"]]
+
+
+def test_a_record_carried_over_a_move_is_marked_carried_over(tmp_path):
+    repo, old, new, names, rec = moved_repo(tmp_path)
+    summary, after = carry_moved(tmp_path, repo, old, new, names, rec)
+    assert summary["carried"] == 1, summary
+    assert after["carried_over"]["from"] == old and after["carried_over"]["to"] == new
+    assert after["carried_over"]["moved_test_files"] == 1
+    assert "killed_only" not in after["carried_over"]
+    assert after["tests"] == mutation.tests_digest(names, repo)  # today's kind, NEW's files
+    assert after["mutants"] == rec["mutants"] and after["survivors"] == rec["survivors"]
+
+
+def test_a_record_whose_moved_test_was_edited_is_not_carried(tmp_path):
+    repo, old, new, names, rec = moved_repo(tmp_path)
+    moved_case(repo, after=True, test=TEST_AFTER.replace("== Fake()", "!= Fake()"))
+    git(repo, "commit", "-qam", "an edit")
+    edited = git(repo, "rev-parse", "--short=7", "HEAD")
+    summary, after = carry_moved(tmp_path, repo, old, edited, names, rec)
+    assert summary["carried"] == 0 and after == rec
+    assert list(summary["why_not"]) == [
+        f"tests differ between {old} and {edited}: tests/contracts/test_limits_small.py "
+        f"changed or new since {old}"]
+
+
+def test_a_test_added_since_carries_only_the_killed_verdicts(tmp_path):
+    repo, old, new, names, rec = moved_repo(tmp_path)
+    write_tests(repo, {"tests/app/test_more.py": "def test_more():\n    assert True\n"})
+    git(repo, "add", ".")
+    git(repo, "commit", "-qm", "a test more")
+    more = git(repo, "rev-parse", "--short=7", "HEAD")
+    names = names + ["tests/app/test_more.py::test_more"]
+    summary, after = carry_moved(tmp_path, repo, old, more, names, rec)
+    assert summary["carried"] == 1
+    assert after["mutants"] == {"1": 1, "2": None, "3": 24} and after["survivors"] == {}
+    assert "tests/app/test_more.py" in after["carried_over"]["killed_only"]
+    assert after["tests"] == mutation.tests_digest(names, repo)
+
+
+# --- re-testing what a change touched (--changed) ---
+
+
+def test_changed_functions_are_those_whose_digests_differ_or_have_no_record(tmp_path):
+    shorts = sorted(mutation.module_digests(PATH))  # contracts/limits.py has three
+    digests = mutation.module_digests(PATH)
+    mutants_dir = tmp_path / "mutants"
+    write_tests(mutants_dir, {"tests/test_x.py": "def test_x():\n    pass\n"})
+    names = ["tests/test_x.py::test_x"]
+    functions = [f"{MODULE}.{s}" for s in shorts]
+    (mutants_dir / "mutmut-stats.json").write_text(json.dumps(
+        {"tests_by_mangled_function_name": dict.fromkeys(functions, names)}))
+    staged = mutation.staging.staged_path(str(PATH))
+    (mutants_dir / staged).parent.mkdir(parents=True, exist_ok=True)
+    (mutants_dir / f"{staged}.meta").write_text(json.dumps(
+        {"exit_code_by_key": {f"{f}__mutmut_1": None for f in functions}}))
+    t = mutation.tests_digest(names, mutants_dir)
+    results = tmp_path / "results.jsonl"
+
+    def changed(records):
+        mutation.save_results(records, results)
+        mutation._stage_digests.cache_clear()
+        return mutation.changed_functions({MODULE: PATH}, mutants_dir, results)
+
+    assert changed({functions[0]: committed_line(functions[0], MODULE, digests[shorts[0]], t,
+                                                 {}),
+                    functions[1]: committed_line(functions[1], MODULE, "0" * 16, t, {})}) == {
+        functions[1]: "source changed", functions[2]: "no committed record"}
+    stale_tests = {f: committed_line(f, MODULE, digests[s], "t", {})
+                   for f, s in zip(functions, shorts, strict=True)}
+    assert changed(stale_tests) == dict.fromkeys(functions, "tests changed")
+
+
+def test_changed_scores_only_the_mutants_the_run_set_out_to_test(tmp_path, monkeypatch):
+    mutants_dir = tmp_path / "mutants"
+    (mutants_dir / "pkg").mkdir(parents=True)
+    codes = {f"pkg.m.x_f__mutmut_{i}": c for i, c in enumerate([1, 1, 0, 0, None, 0, 1], 1)}
+    (mutants_dir / "pkg" / "m.py.meta").write_text(json.dumps({"exit_code_by_key": codes}))
+    mutation.save_to_test(mutants_dir, [f"pkg.m.x_f__mutmut_{i}" for i in (1, 2, 3, 4, 5)])
+    eq = tmp_path / "equivalent.toml"
+    eq.write_text('[[equivalent]]\nmutant = "pkg.m.x_f__mutmut_4"\nchange = "c"\nreason = "r"\n')
+    monkeypatch.setattr(mutation, "EQUIVALENT_FILE", eq)
+    table = {"survivors": [{"mutant": "pkg.m.x_f__mutmut_3", "diff": "+ y"}]}
+    row = mutation.changed_report(table, mutants_dir)
+    # 6 and 7 were not re-tested (their committed verdicts stood); 5 the cap did not reach
+    assert {k: row[k] for k in ("mutants", "killed", "survived", "equivalent", "not_checked")} \
+        == {"mutants": 5, "killed": 2, "survived": 1, "equivalent": 1, "not_checked": 1}
+    assert row["score"] == round(2 / 3, 4) and row["not_checked_mutants"] == [
+        "pkg.m.x_f__mutmut_5"]
+    assert [s["mutant"] for s in row["survivors"]] == ["pkg.m.x_f__mutmut_3"]
+
+
+@pytest.mark.parametrize("codes, status", [([1, 1, 1, 1, 1, 1, 1, 1, 1, 0], 0),
+                                           ([1, 1, 1, 1, 1, 1, 1, 1, 0, 0], 1),
+                                           ([1, None, None], 0)])  # the cap: reported only
+def test_changed_exits_1_only_when_the_retested_mutants_score_below_90(tmp_path, monkeypatch,
+                                                                      capsys, codes, status):
+    stage = tmp_path / "stage"
+    monkeypatch.setattr(mutation, "STAGE", stage)
+    monkeypatch.setattr(mutation, "RESULTS_FILE", tmp_path / "results.jsonl")
+    function = f"{MODULE}.{sorted(mutation.module_digests(PATH))[0]}"
+    names = [f"{function}__mutmut_{i}" for i in range(1, len(codes) + 1)]
+
+    def fake_run(modules, *args):
+        mutants = stage / "mutants"
+        meta = mutants / f"{mutation.staging.staged_path(str(PATH))}.meta"
+        meta.parent.mkdir(parents=True, exist_ok=True)
+        meta.write_text(json.dumps({"exit_code_by_key": dict(zip(names, codes, strict=True)),
+                                    "hash_by_function_name": {}}))
+        mutation.save_to_test(mutants, names)
+        return {"command": "fake", "minutes": 0.0, "stopped_at_time_limit": None in codes}
+
+    monkeypatch.setattr(mutation, "run_mutmut", fake_run)
+    monkeypatch.setattr(mutation, "module_files", lambda: {MODULE: PATH})
+    monkeypatch.setattr(mutation, "record_results", lambda modules: 0)
+    monkeypatch.setattr(mutation, "mutant_diff", lambda name, path: "+ mutated")
+    assert mutation.main(["--changed", "--json", "--modules", "contracts.limits"]) == status
+    row = json.loads(capsys.readouterr().out)["changed"]
+    assert row["not_checked"] == codes.count(None) and row["mutants"] == len(codes)
