@@ -31,7 +31,7 @@ from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
 from dmdbench.controller.firmware import Controller, ControllerFault, IllegalTransition, State
 from dmdbench.controller.settings import RunSettings
 
-FIRMWARE_VERSION = "1.0"
+CONSOLE_FIRMWARE_VERSION = "1.0"
 ASCII_FETCH_MAX = 128  # centroids per ASCII reply (~30 bytes each); FORM REAL has no limit
 REFUSALS = ((IllegalTransition, -221),
             ((ControllerFault, HardwareError, TimeoutError, OSError), -240),
@@ -90,7 +90,7 @@ class ControllerConsole:
     # -- commands ------------------------------------------------------------------------------
 
     def _idn(self, arg):
-        return (f"dmdbench,controller-firmware,{self.serial},{FIRMWARE_VERSION} "
+        return (f"dmdbench,controller-firmware,{self.serial},{CONSOLE_FIRMWARE_VERSION} "
                 f"protocol={PROTOCOL_VERSION}")
 
     def _rst(self, arg):

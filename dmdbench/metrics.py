@@ -26,7 +26,7 @@ from dmdbench.contracts.geometry import in_moment_field
 MISSING = "—"
 """What text shows for a figure that is missing (never "nan" or "inf")."""
 _WORDS = {1: "one", 2: "two"}
-ROUND = "no orientation (round)"
+ROUND_TEXT = "no orientation (round)"
 """The reason an orientation is missing when the object's second moments are isotropic."""
 
 
@@ -166,7 +166,7 @@ def orientation_reason(second_order: dict) -> str:
     truth = np.asarray(second_order["truth_orientation_deg"], dtype=np.float64)
     valid = np.asarray(second_order["orientation_valid"], bool)
     if truth.size and not np.isfinite(truth).any():
-        return ROUND
+        return ROUND_TEXT
     if not valid.any():
         return "no pass with an orientation"
     return "no truth orientation where the passes have one"

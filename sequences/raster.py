@@ -36,7 +36,7 @@ MAX_SS = 16
 LAUNCH_FRAMES = 4096
 """Frames per launch (each launch's host arrays are a few per frame)."""
 LOCAL_FRAMES = 8
-SHAPES = {"Disk": 0, "Rectangle": 1, "Ellipse": 2}
+KERNEL_SHAPES = {"Disk": 0, "Rectangle": 1, "Ellipse": 2}
 BIG = 32767
 
 _LOCK = threading.Lock()
@@ -74,7 +74,7 @@ def use_device(on: bool) -> bool:
 def available(obj=None, supersample: int = 4) -> bool:
     """Whether the device can sum this object's frames (a convex shape, supersample <= MAX_SS,
     an OpenCL device with double precision, not turned off by ``use_device``)."""
-    if _STATE.get("off") or (obj is not None and type(obj.shape).__name__ not in SHAPES):
+    if _STATE.get("off") or (obj is not None and type(obj.shape).__name__ not in KERNEL_SHAPES):
         return False
     return supersample <= MAX_SS and _context() is not None
 
@@ -181,7 +181,7 @@ def lit_sums(plan, k0: int, k1: int, ss: int, maps: WeightMaps, offsets: np.ndar
     n_rows, n_cols = plan.size_rc
     if truth and (maps.count != 3 or maps.rows != 1):
         raise ValueError("truth sums take the three column maps 1, 3x, 9x²")
-    prg = _program(SHAPES[type(plan.obj.shape).__name__], ss, maps, truth)
+    prg = _program(KERNEL_SHAPES[type(plan.obj.shape).__name__], ss, maps, truth)
     flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
     padded = np.zeros((n_rows, lanes(ss)))
     padded[:, :ss] = np.asarray(offsets).reshape(n_rows, ss)

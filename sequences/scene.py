@@ -62,8 +62,8 @@ from dmdbench.sequences.trajectory import SpinNoise, Trajectory, Vibration
 
 DEFAULT_FRAME_PERIOD_US = 45
 ENCODINGS = ("binary", "uint8")
-SHAPES = ("disk", "rectangle", "ellipse", "sprite")
-KINDS = ("static", "linear", "circle", "lissajous", "polyline", "spline", "random_walk")
+SHAPE_NAMES = ("disk", "rectangle", "ellipse", "sprite")
+TRAJECTORY_KINDS = ("static", "linear", "circle", "lissajous", "polyline", "spline", "random_walk")
 SPLINE_BC = ("not-a-knot", "natural", "clamped", "periodic")
 __all__ = ["MAX_SIZE_PX", "SceneError", "SCENE", "Scene", "SceneObject", "parse_scene",
            "load_scene"]
@@ -232,7 +232,7 @@ def _parse_random_walk(t: Table, frame_period_us: float) -> trajectory.RandomWal
 
 def _parse_trajectory(t: Table, frame_period_us: float) -> Trajectory:
     """One [objects.trajectory] table, by kind."""
-    kind = t.choice("kind", KINDS)
+    kind = t.choice("kind", TRAJECTORY_KINDS)
     simple = {"static": trajectory.Static, "linear": trajectory.Linear,
               "circle": trajectory.Circle, "lissajous": trajectory.Lissajous}
     if kind in simple:
@@ -279,7 +279,7 @@ def _load_sprite_image(path: Path) -> np.ndarray:
 
 def _parse_shape(t: Table, base_dir: Path) -> Shape:
     """The shape keys of one [[objects]] table."""
-    kind = t.choice("shape", SHAPES)
+    kind = t.choice("shape", SHAPE_NAMES)
     convex = {"disk": shapes.Disk, "rectangle": shapes.Rectangle, "ellipse": shapes.Ellipse}
     if kind in convex:
         return from_table(t, convex[kind])

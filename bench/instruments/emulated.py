@@ -32,7 +32,7 @@ from dmdbench.contracts.ports import (
 )
 from dmdbench.contracts.protocol.client import identity_line, parse_identity
 
-FIRMWARE_VERSION = "0.1.0"
+EMULATOR_FIRMWARE_VERSION = "0.1.0"
 
 
 class _Emulated:
@@ -71,7 +71,8 @@ class _Emulated:
             raise
 
     def _identify_hw(self) -> Identity:
-        return parse_identity(identity_line(self.kind, self.world.serial, FIRMWARE_VERSION))
+        return parse_identity(identity_line(self.kind, self.world.serial,
+                                            EMULATOR_FIRMWARE_VERSION))
 
     def _refuse(self, command: str, ok: bool, why: str) -> None:
         self.world.require(self.kind, command, ok, why)

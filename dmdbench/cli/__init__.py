@@ -20,7 +20,7 @@ import sys
 import warnings
 
 EXIT_USAGE = 2
-COMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "importing", "sequence",
+SUBCOMMANDS = ("compare", "run", "tradeoff", "sweep", "plan", "author", "importing", "sequence",
             "patterns", "presets", "serve", "console", "selftest")
 """The sub-commands, in the order ``dmdbench --help`` lists them; each is dmdbench.cli.<name>."""
 
@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=functools.partial(
         argparse.ArgumentParser, formatter_class=DefaultsHelpFormatter))
-    for name in COMMANDS:
+    for name in SUBCOMMANDS:
         importlib.import_module(f"{__name__}.{name}").add_parser(sub)
     return parser
 

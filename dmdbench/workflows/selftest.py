@@ -25,11 +25,10 @@ import numpy as np
 
 from dmdbench.contracts.ports import pattern_crc
 from dmdbench.contracts.protocol.client import identity_kind, protocol_version
-from dmdbench.contracts.protocol.spec import PROTOCOL_VERSION
+from dmdbench.contracts.protocol.spec import KINDS, PROTOCOL_VERSION
 from dmdbench.controller.firmware import Controller
 from dmdbench.controller.settings import RunSettings
 
-KINDS = ("projector", "pattern_dmd", "detector")
 SCENE = "static-disk"
 SCENE_FRAMES = 60
 PATTERN_PERIOD_NS = 45_000

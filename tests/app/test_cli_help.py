@@ -7,7 +7,7 @@ import argparse
 
 import pytest
 
-from dmdbench.cli import COMMANDS, build_parser, main
+from dmdbench.cli import SUBCOMMANDS, build_parser, main
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
@@ -27,7 +27,7 @@ def _options(parser):
             yield a
 
 
-@pytest.mark.parametrize("command", COMMANDS)
+@pytest.mark.parametrize("command", SUBCOMMANDS)
 def test_every_option_of_every_command_shows_its_default(command):
     parser = _subparsers()[command]
     formatter = parser._get_formatter()

@@ -81,12 +81,12 @@ def test_missing_reason_names_the_controller_reasons():
 
 
 def test_a_round_object_has_no_orientation():
-    from dmdbench.metrics import ROUND, orientation_errors
+    from dmdbench.metrics import ROUND_TEXT, orientation_errors
 
     nan = np.full(4, np.nan)
     out = orientation_errors({"orientation_deg": nan, "truth_orientation_deg": nan,
                               "orientation_valid": np.zeros(4, bool)})
-    assert np.isnan(out["orientation_rmse_deg"]) and out["orientation_reason"] == ROUND
+    assert np.isnan(out["orientation_rmse_deg"]) and out["orientation_reason"] == ROUND_TEXT
     turned = orientation_errors({"orientation_deg": nan, "truth_orientation_deg": np.zeros(4),
                                  "orientation_valid": np.zeros(4, bool)})
     assert turned["orientation_reason"] == "no pass with an orientation"
