@@ -149,7 +149,7 @@ def run(sequence, pattern_time_us: float = DEFAULT_PATTERN_TIME_US, *,
     settings = settings or RunSettings()
     return run_with_controller(
         sequence, plane_time_of(pattern_time_us, settings), out, settings=settings,
-        hardware=hardware, config=_config(config, hardware), seed=int(seed),
+        hardware=hardware, config=_config(config, hardware), seed=_seed(seed),
         options=RunOptions(on_block=on_block))
 
 
@@ -192,11 +192,11 @@ def compare(sequence="fig5", pattern_times_us=(45.0, 166.0), *,
         from dmdbench.workflows import compare as workflow
 
         workflow.compare(sequence, tuple(pattern_times_us), out, settings=settings,
-                         hardware=hardware, config=_config(config, hardware), seed=int(seed))
+                         hardware=hardware, config=_config(config, hardware), seed=_seed(seed))
         return Comparison.read(out, sequence)
     runs = [run(sequence, t, settings=settings, hardware=hardware, config=config, seed=seed)
             for t in pattern_times_us]
-    return Comparison(sequence, runs, settings, _config_name(config), int(seed))
+    return Comparison(sequence, runs, settings, _config_name(config), _seed(seed))
 
 
 def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=None,
@@ -240,7 +240,7 @@ def tradeoff(sequence="fig5", *, plane_times_us=None, encodings=None, photons=No
                                       ("encodings", encodings), ("photons", photons))
             if v is not None}
     grid = workflow.Grid(**axes, gate_delays_us=(settings.gate_delay_us,),
-                         strategies=(settings.strategy,), seeds=tuple(int(s) for s in seeds))
+                         strategies=(settings.strategy,), seeds=tuple(_seed(s) for s in seeds))
     report = workflow.sweep(_sequence(sequence), grid, settings,
                             config=_config(config, "emulated://"))
     return Tradeoff(report)
@@ -346,7 +346,7 @@ def open_hardware(spec: str = "emulated://", *, config="ideal", seed: int = 0):
     """
     from dmdbench.hardware import open_hardware as open_spec
 
-    return open_spec(spec, config=_config(config, spec), seed=int(seed))
+    return open_spec(spec, config=_config(config, spec), seed=_seed(seed))
 
 
 def selftest(hardware: str = "emulated://"):
@@ -401,6 +401,14 @@ def _sequence(sequence):
     from dmdbench.sequences.protocol import SequenceLike
 
     return sequence if isinstance(sequence, SequenceLike) else load_sequence(sequence)
+
+
+def _seed(seed) -> int:
+    """A seed as the CLI's ``--seed`` takes it: an integer >= 0 (not a bool, not a float)."""
+    from dmdbench.contracts.checks import check_int
+
+    return check_int("seed", seed, 0, error=ValueError,
+                     message="seed must be an integer >= 0, got {value!r}")
 
 
 def _config(config, hardware):

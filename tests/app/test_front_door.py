@@ -129,6 +129,20 @@ def test_settings_are_one_validated_object(fig5):
     assert db.RunSettings().median_filter() == {"median_us": 400.0}
 
 
+@pytest.mark.parametrize("seed", [True, False, 1.0, 2.5, -1, "3", None])
+def test_a_seed_is_an_integer_at_least_zero_as_the_cli_takes_it(fig5, seed):
+    """The front door's seed is --seed's: an integer >= 0; a bool, a float, a negative number
+    or a text is refused (before, int(seed) ran True as seed 1 and 2.5 as 2)."""
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        db.run(fig5, 45, seed=seed)
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        db.open_hardware("emulated://", seed=seed)
+
+
+def test_a_numpy_integer_seed_is_taken(fig5):
+    assert db.run(fig5, 45, seed=np.int64(0)).rmse_px == db.run(fig5, 45, seed=0).rmse_px
+
+
 def test_docstrings_have_numpydoc_sections():
     for fn in (db.run, db.compare, db.tradeoff, db.read_run, db.load_sequence,
                db.open_hardware):
