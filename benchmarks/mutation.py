@@ -206,6 +206,23 @@ def select(modules: dict[str, Path], wanted: str | None) -> dict[str, Path]:
     return out
 
 
+def _interrupted(signum, frame):
+    """SIGTERM as a Ctrl-C: run_mutmut stops mutmut's session, then the script ends."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Stop mutmut and its workers (its session): SIGINT, then SIGKILL after a minute."""
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children: int,
                again: bool = False) -> dict:
     """``mutmut run`` on the modules' mutants that have no result (``again``: on all of
@@ -228,17 +245,21 @@ def run_mutmut(modules: dict[str, Path], max_minutes: float | None, max_children
     with open(log, "w") as out:
         proc = subprocess.Popen(cmd, cwd=stage, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
+        # mutmut runs in its own session (its workers are killed as a group), so a Ctrl-C or
+        # a SIGTERM (``timeout``, a CI's cancel) to this script must stop it too: never left
+        # running on its own, testing mutants for hours
+        previous = signal.signal(signal.SIGTERM, _interrupted)
         try:
             proc.wait(timeout=None if max_minutes is None else max_minutes * 60)
             stopped = False
         except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+            _stop_group(proc)
             stopped = True
+        except KeyboardInterrupt:
+            _stop_group(proc)
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     if proc.returncode not in (0, None) and not stopped:
         tail = log.read_text(errors="replace").replace("\r", "\n").splitlines()
         sys.stderr.write("\n".join(line for line in tail[-60:] if line.strip()) + "\n")

@@ -90,9 +90,21 @@ def lint_imports() -> int:
                               env=env).returncode
 
 
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("dest", nargs="?", type=Path, help="the folder to write DEST/dmdbench in")
+    what.add_argument("--lint-imports", action="store_true",
+                      help="import-linter's contracts on a staged copy")
+    args = parser.parse_args(argv)
+    if args.lint_imports:
+        return lint_imports()
+    print(stage(args.dest) / "dmdbench")
+    return 0
+
+
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--lint-imports"]:
-        sys.exit(lint_imports())
-    if len(sys.argv) != 2:
-        sys.exit(__doc__)
-    print(stage(Path(sys.argv[1])) / "dmdbench")
+    sys.exit(main())

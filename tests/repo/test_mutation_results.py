@@ -16,6 +16,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -918,3 +919,31 @@ def test_changed_exits_1_only_when_the_retested_mutants_score_below_90(tmp_path,
     assert mutation.main(["--changed", "--json", "--modules", "contracts.limits"]) == status
     row = json.loads(capsys.readouterr().out)["changed"]
     assert row["not_checked"] == codes.count(None) and row["mutants"] == len(codes)
+
+
+def test_stopping_mutmut_stops_its_whole_session(tmp_path):
+    """run_mutmut starts mutmut in a session of its own; _stop_group ends it and the workers
+    it forked (a SIGTERM to mutation.py once left two mutmut runs testing mutants alone for
+    half an hour)."""
+    pid_file = tmp_path / "worker.pid"
+    code = ("import os, subprocess, sys, time\n"
+            "w = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
+            f"open({str(pid_file)!r}, 'w').write(str(w.pid))\n"
+            "time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    for _ in range(200):
+        if pid_file.exists() and pid_file.read_text():
+            break
+        time.sleep(0.05)
+    worker = int(pid_file.read_text())
+    mutation._stop_group(proc)
+    assert proc.returncode is not None
+    for _ in range(100):  # the worker, a child of the session, gets the SIGINT too
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"worker {worker} still runs")
+    mutation._stop_group(proc)  # a stopped one: nothing to do
