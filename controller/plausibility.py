@@ -16,9 +16,9 @@
                          the field's edge, where the phase wraps: it may belong to the other
                          side
     8     unresolved     the object is below the dithering's resolution: the error the
-                         dithered S2 and S3 planes alone give its centroid (standard deviation,
-                         either axis) exceeds RESOLUTION_PX (below: "The dithering's
-                         resolution")
+                         dithered S2 and S3 planes (``fourier``, ``fourier2``: fringes) alone
+                         give its centroid (standard deviation, either axis) exceeds
+                         RESOLUTION_PX (below: "The dithering's resolution")
 
 The first that applies is recorded. Four of them are physical bounds, not tuned thresholds;
 their derivations are in docs/validity.md.
@@ -48,7 +48,12 @@ N·½·Σ|g_i|/Σf_i <= RESOLUTION_PX (``edge_sum``); else its error is the RMS 
 a lattice of placements t of its lit box against the planes' own error e = b − w
 (``placed_error_px``, ``dither_resolution``: a coarse lattice first, ``SCREEN_PX``). A pass
 takes its frames' errors weighted by light and overlap, and is ``unresolved`` above
-RESOLUTION_PX on either axis.
+RESOLUTION_PX on either axis. Fringes (``fourier``, ``fourier2``; ``fringe_resolution``): the
+dithering moves wave k's G_k = Σ f·e^{iθ_k} by δG_k = Σ_a <f, e_a> (e_a the readings' errors,
+contracts.patterns.strategies ``centroid_resolution_model``), its phase by δθ_k = |δG_k|/|G_k|
+(|G_k| the frame's own, exact), and the position, the phases' least squares weighted by |G_k|²,
+by σ_i² = (N/2π)²·Σ_k (M·w_k)_i²·|G_k|²·|δG_k|², M = (Σ_k |G_k|²·w_k·w_kᵀ)⁻¹, with |δG_k|²
+the mean over the same lattice (``FringeSigma``; docs/validity.md).
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from dmdbench.contracts.geometry import GRID_N
+from dmdbench.contracts.geometry import GRID_N, SUPER
 from dmdbench.contracts.limits import MAX_RUN_SAMPLES
 from dmdbench.contracts.timeline import Clock, overlap_weights
 
@@ -236,7 +241,8 @@ LATTICE_BYTES = 64 << 20
 class PlacedErrors:
     """``placed_error_px`` for many crops: the error's row sums at each crop width's lattice of
     columns are kept, laid out (axis, row, column offset, placement), so a crop's look-ups read
-    whole placement rows at once (the same values as one crop's, to the bit)."""
+    whole placement rows at once (the same values as one crop's, to the bit). The prefix holds
+    A error arrays (S2 and S3: 2, ``px``; a fringe encoding's readings: ``rms``)."""
 
     def __init__(self, prefix: np.ndarray):
         self.prefix = np.asarray(prefix, dtype=np.float64)
@@ -247,7 +253,7 @@ class PlacedErrors:
         return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
 
     def _columns_at(self, w: int, c0: np.ndarray, placements: int) -> np.ndarray | None:
-        """(2, rows, w + 1, len(c0)) the row sums at columns c0 + j, kept while they fit in
+        """(A, rows, w + 1, len(c0)) the row sums at columns c0 + j, kept while they fit in
         LATTICE_BYTES (oldest dropped first); None for a width too wide to keep."""
         key = (w, placements)
         size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
@@ -267,13 +273,19 @@ class PlacedErrors:
     def px(self, crop: np.ndarray, placements: int = PLACEMENTS, n: int = GRID_N) -> np.ndarray:
         """(2,) the RMS centroid error (px) of ``crop`` over up to placements² placements."""
         f = np.asarray(crop, dtype=np.float64)
+        return n * self.rms(f, placements) / f.sum()
+
+    def rms(self, crop: np.ndarray, placements: int = PLACEMENTS) -> np.ndarray:
+        """(A,) sqrt(mean_t <f_t, e_a>²) of ``crop`` for each of the A error arrays, over up
+        to placements² placements (``px`` before its scale N/Σf)."""
+        f = np.asarray(crop, dtype=np.float64)
         h, w = f.shape
         r0, c0 = self._lattice(h, w, placements)
         run_row, start, stop, level = _level_runs(f)
         columns = self._columns_at(w, c0, placements)
         at = r0[:, None] + run_row[None, :]  # (A, runs): each placement row's rows
-        out = np.empty(2)
-        for axis in (0, 1):
+        out = np.empty(self.prefix.shape[0])
+        for axis in range(len(out)):
             if columns is None:  # gathered one placement at a time: (A·B, runs)
                 width = self.prefix.shape[2]
                 base = ((r0[:, None] * width + c0[None, :]).reshape(-1, 1)
@@ -289,8 +301,7 @@ class PlacedErrors:
                 spans = np.ascontiguousarray(spans).reshape(-1, len(level))
             sums = spans @ level
             out[axis] = np.sqrt(np.mean(sums**2))
-        return n * out / f.sum()
-
+        return out
 
     def coarse(self, crops: np.ndarray, placements: int = SCREEN_PLACEMENTS,
                n: int = GRID_N) -> np.ndarray:
@@ -299,6 +310,13 @@ class PlacedErrors:
         sums, f beyond the crop 0) as one product of the crops' coefficients and the
         lattice's row sums (the same estimate as px's, not its bits)."""
         f = np.asarray(crops, dtype=np.float64)
+        return n * self.coarse_rms(f, placements) / f.reshape(len(f), -1).sum(axis=1)[:, None]
+
+    def coarse_rms(self, crops: np.ndarray, placements: int = SCREEN_PLACEMENTS
+                   ) -> np.ndarray:
+        """(m, A) ``rms`` of each of the m crops (m, h, w) of one shape at once (``coarse``
+        before its scale N/Σf)."""
+        f = np.asarray(crops, dtype=np.float64)
         m, h, w = f.shape
         r0, c0 = self._lattice(h, w, placements)
         coefficients = np.zeros((m, h, w + 1))
@@ -306,13 +324,14 @@ class PlacedErrors:
         coefficients[:, :, :w] -= f
         rows = r0[:, None, None, None] + np.arange(h)[None, :, None, None]
         cols = c0[None, None, None, :] + np.arange(w + 1)[None, None, :, None]
-        out = np.empty((m, 2))
-        for axis in (0, 1):
+        out = np.empty((m, self.prefix.shape[0]))
+        for axis in range(out.shape[1]):
             window = self.prefix[axis][rows, cols]  # (A, h, w + 1, B)
             window = window.transpose(1, 2, 0, 3).reshape(h * (w + 1), -1)
             sums = coefficients.reshape(m, -1) @ window
             out[:, axis] = np.sqrt(np.mean(sums**2, axis=1))
-        return n * out / f.reshape(m, -1).sum(axis=1)[:, None]
+        return out
+
 
 @functools.lru_cache(maxsize=256)
 def _lattice(rows: int, cols: int, h: int, w: int, placements: int
@@ -362,16 +381,83 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
     return out
 
 
+def fringe_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray, model
+                      ) -> np.ndarray:
+    """(F, 2) ``dither_resolution`` for an encoding whose centroid is the phases of dithered
+    fringes (``model``: contracts.patterns.strategies.ResolutionModel): each frame's
+    centroid error on x and y (px, RMS; 0 where dark in the field, or where the hard bound is
+    within RESOLUTION_PX), from its waves' phase errors (``FringeSigma``), on the same lattice
+    of placements, screens and threads."""
+    from dmdbench.sequences.measure import distinct_lit_crops
+
+    index, crops = distinct_lit_crops(frames, packing, bbox)
+    values = _crop_resolutions(crops, PlacedErrors(error_prefix(model.errors)),
+                               FringeSigma(model))
+    out = np.zeros((len(bbox), 2))
+    lit = index >= 0
+    out[lit] = values[index[lit]]
+    return out
+
+
+class FringeSigma:
+    """A fringe encoding's centroid error from its readings' errors (the module docstring):
+    wave k's phase errs δθ_k = |δG_k|/|G_k|, |δG_k|² = Σ_(a in group k) <f, e_a>², and the
+    position, the phases' least squares weighted by |G_k|² (``fourier``: one wave an axis,
+    the same), errs σ_i² = (N/2π)²·Σ_k (M·w_k)_i²·|G_k|²·|δG_k|², M = (Σ_k |G_k|²·w_k·w_kᵀ)⁻¹.
+    Where a wave's |G_k| is 0, σ is GRID_N (nothing known of the position)."""
+
+    def __init__(self, model):
+        self.waves = np.asarray(model.waves, dtype=np.float64)
+        self.groups = tuple(tuple(g) for g in model.groups)
+        self.bounds = np.asarray(model.bounds, dtype=np.float64)
+
+    def moduli(self, crops: np.ndarray) -> np.ndarray:
+        """(m, K) |G_k| = |Σ f·e^{iθ_k}| of each crop (m, h, w): exact, and the same wherever
+        the crop lies (moving it turns G_k's phase only)."""
+        f = np.asarray(crops, dtype=np.float64)
+        _, h, w = f.shape
+        out = np.empty((len(f), len(self.waves)))
+        for k, (wx, wy) in enumerate(self.waves):
+            across = np.exp(2j * np.pi * wx * np.arange(w) / (SUPER * GRID_N))
+            down = np.exp(2j * np.pi * wy * np.arange(h) / (SUPER * GRID_N))
+            out[:, k] = np.abs(np.einsum("mhw,h,w->m", f, down, across))
+        return out
+
+    def px(self, rms: np.ndarray, moduli: np.ndarray, n: int = GRID_N) -> np.ndarray:
+        """(m, 2) σ on x and y (px) from the readings' RMS errors ``rms`` (m, A) and the
+        crops' ``moduli`` (m, K)."""
+        rms = np.asarray(rms, dtype=np.float64)
+        moduli = np.asarray(moduli, dtype=np.float64)
+        delta2 = np.stack([np.sum(rms[:, list(g)] ** 2, axis=1) for g in self.groups], axis=1)
+        out = np.full((len(rms), 2), float(n))
+        ok = np.all(moduli > 0, axis=1)
+        if ok.any():
+            g2 = moduli[ok] ** 2
+            normal = np.einsum("mk,ka,kb->mab", g2, self.waves, self.waves)
+            lever = np.einsum("mab,kb->mka", np.linalg.inv(normal), self.waves)  # (M·w_k)
+            var = np.einsum("mka,mk,mk->ma", lever**2, g2, delta2[ok])
+            out[ok] = np.minimum(n / (2 * np.pi) * np.sqrt(var), n)
+        return out
+
+    def bound(self, edge: np.ndarray, moduli: np.ndarray) -> np.ndarray:
+        """(m, 2) the most σ can be, wherever the crop lies: |<f, e_a>| <= bounds_a·½·Σ|g|
+        (``edge_sum``) in place of the RMS."""
+        half = 0.5 * np.asarray(edge, dtype=np.float64)
+        return self.px(half[:, None] * self.bounds[None, :], moduli)
+
+
 BATCH_CROPS = 256
 """Crops of one shape measured together (``_crop_resolutions``)."""
 RESOLUTION_THREADS = min(2, os.cpu_count() or 1)
 """Threads measuring batches of crops at once (numpy's array work releases the GIL)."""
 
 
-def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors) -> np.ndarray:
+def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
+                      fringe: FringeSigma | None = None) -> np.ndarray:
     """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps,
     the first two for the crops of one shape at once, batches on RESOLUTION_THREADS threads
-    (each batch writes its own rows: the values do not depend on the threads)."""
+    (each batch writes its own rows: the values do not depend on the threads); ``fringe``:
+    a fringe encoding's (``fringe_resolution``), None: S2 and S3's ratio to S1."""
     out = np.zeros((len(crops), 2))
     by_shape: dict = {}
     for i, crop in enumerate(crops):
@@ -380,17 +466,21 @@ def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors) -> np.ndarr
                for start in range(0, len(ids), BATCH_CROPS)]
     if RESOLUTION_THREADS > 1 and len(batches) > 1:
         with ThreadPoolExecutor(RESOLUTION_THREADS) as pool:
-            list(pool.map(lambda batch: _batch_resolutions(crops, batch, placed, out), batches))
+            list(pool.map(lambda batch: _batch_resolutions(crops, batch, placed, out, fringe),
+                          batches))
     else:
         for batch in batches:
-            _batch_resolutions(crops, batch, placed, out)
+            _batch_resolutions(crops, batch, placed, out, fringe)
     return out
 
 
 def _batch_resolutions(crops: list[np.ndarray], batch: np.ndarray, placed: PlacedErrors,
-                       out: np.ndarray) -> None:
+                       out: np.ndarray, fringe: FringeSigma | None = None) -> None:
     """``_crop_resolutions``' steps for the crops ``batch`` (one shape), into out[batch]."""
     f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
+    if fringe is not None:
+        _batch_fringe(f, batch, placed, out, fringe)
+        return
     total = f.reshape(len(f), -1).sum(axis=1, dtype=np.int64)
     measured = batch[GRID_N * 0.5 * edge_sums(f) / total > RESOLUTION_PX]
     if not len(measured):
@@ -404,6 +494,26 @@ def _batch_resolutions(crops: list[np.ndarray], batch: np.ndarray, placed: Place
     for i, estimate in zip(measured, coarse, strict=True):
         if not np.all(estimate <= SCREEN_PX):
             out[i] = placed.px(crops[i])
+
+
+def _batch_fringe(f: np.ndarray, batch: np.ndarray, placed: PlacedErrors, out: np.ndarray,
+                  fringe: FringeSigma) -> None:
+    """``_batch_resolutions``' three steps for a fringe encoding (``FringeSigma``)."""
+    moduli = fringe.moduli(f)
+    hard = fringe.bound(edge_sums(f), moduli)
+    measured = np.flatnonzero(~np.all(hard <= RESOLUTION_PX, axis=1))
+    if not len(measured):
+        return
+    h, w = f.shape[1:]
+    if len(measured) >= max(8, h * (w + 1) // 200):
+        rms = placed.coarse_rms(f[measured])
+    else:
+        rms = np.array([placed.rms(f[i], SCREEN_PLACEMENTS) for i in measured])
+    coarse = fringe.px(rms, moduli[measured])
+    out[batch[measured]] = coarse
+    for j, estimate in zip(measured, coarse, strict=True):
+        if not np.all(estimate <= SCREEN_PX):
+            out[batch[j]] = fringe.px(placed.rms(f[j])[None], moduli[j][None])[0]
 
 
 FALSE_VALID_PER_RUN = 0.01

@@ -198,7 +198,7 @@ def dither_px2_of(name: str) -> float:
 CENTROID_DITHERED = ("dithered", "moments2+dithered", "complementary+dithered",
                      "dual+dithered")
 """The encodings whose centroid comes from S1–S3's Floyd–Steinberg planes (the others: exact
-grey weights, bit-plane sums, or fourier's fringes, which have their own validity)."""
+grey weights, bit-plane sums, or the fringes of FRINGE_DITHERED, ``centroid_resolution_model``)."""
 
 
 def centroid_dither_errors(name: str) -> np.ndarray | None:
@@ -232,15 +232,14 @@ class ResolutionModel:
     the dithering moves wave k's G_k = Σ f·e^{iθ_k} by δG_k = Σ_(a in groups[k]) <f, errors_a>
     (its real and imaginary parts); ``waves`` (K, 2) the waves w (cycles across the field,
     θ_k = 2π·w·(r − ½)/N); ``bounds`` (A,) the sum of |coefficients| of each error over the
-    planes' b − w (|<f, errors_a>| <= bounds_a·½·Σ|g|, plausibility.edge_sum); ``solve``
-    "axes" (a = ½ + N·(−arg)/(2π), one wave per axis: ``fourier``) or "weighted" (the
-    phases' least squares weighted by |G_k|²: ``fourier2``, controller.dsp.fourier2_moments)."""
+    planes' b − w (|<f, errors_a>| <= bounds_a·½·Σ|g|, plausibility.edge_sum). The position
+    is the phases' least squares weighted by |G_k|² (controller.dsp.fourier2_moments;
+    ``fourier``'s one wave an axis, a = ½ + N·(−arg C_a)/(2π), is the same solve)."""
 
     errors: np.ndarray
     waves: np.ndarray
     groups: tuple
     bounds: np.ndarray
-    solve: str
 
 
 def centroid_resolution_model(name: str) -> ResolutionModel | None:
@@ -271,7 +270,7 @@ def _fourier_model() -> ResolutionModel:
         bounds.extend([2 / 3 * 4, 2 / 3 * 2 * root3])
     return ResolutionModel(_frozen(np.stack(errors).astype(np.float32)),
                            _frozen(np.array([[1, 0], [0, 1]])), ((0, 1), (2, 3)),
-                           _frozen(np.array(bounds)), "axes")
+                           _frozen(np.array(bounds)))
 
 
 @functools.cache
@@ -280,7 +279,7 @@ def _fourier2_model() -> ResolutionModel:
     e = _plane_errors(_fourier2("dithered"), fourier2_patterns(), range(1, 7))
     return ResolutionModel(_frozen((2 * e).astype(np.float32)),
                            _frozen(np.asarray(FOURIER2_WAVES)), ((0, 1), (2, 3), (4, 5)),
-                           _frozen(np.full(6, 2.0)), "weighted")
+                           _frozen(np.full(6, 2.0)))
 
 
 def strategy_of(plan) -> str:

@@ -36,6 +36,7 @@ from dmdbench.contracts.patterns.strategies import (
     TWO_CHANNEL_STRATEGIES,
     as_encoding,
     centroid_dither_errors,
+    centroid_resolution_model,
     dither_px2_of,
     readings_per_pass,
     strategy_of,
@@ -77,7 +78,7 @@ from dmdbench.controller.firmware.states import (
     StateMachine,
 )
 from dmdbench.controller.firmware.triples import TripleAssembler
-from dmdbench.controller.plausibility import SceneLight, dither_resolution
+from dmdbench.controller.plausibility import SceneLight, dither_resolution, fringe_resolution
 from dmdbench.controller.settings import RunSettings
 from dmdbench.sequences.measure import field_light, lit_bbox
 from dmdbench.sequences.protocol import SequenceLike, SequenceTruth
@@ -775,9 +776,11 @@ def scene_light(sequence, encoding: str | None = None) -> SceneLight | None:
     """What DMD 1 shows inside the moment field, frame by frame (None for a sequence without
     frames: the light-change check is then off): the sequence's own ``field_light`` where its
     renderer measured it, else measured here from the frames; for an encoding whose centroid
-    comes from dithered planes (``centroid_dither_errors``), each frame's resolution too
-    (controller.plausibility.dither_resolution), measured once per sequence object and
-    encoding: every rate of a comparison and every point of a trade-off share it."""
+    comes from dithered planes (``centroid_dither_errors``; the phases of dithered fringes:
+    ``centroid_resolution_model``), each frame's resolution too
+    (controller.plausibility.dither_resolution, fringe_resolution), measured once per
+    sequence object and encoding: every rate of a comparison and every point of a trade-off
+    share it."""
     if not isinstance(sequence, SequenceLike):  # the clock and the truth only: no frames
         return None
     frames, bbox = sequence.frames, sequence.bbox
@@ -786,12 +789,15 @@ def scene_light(sequence, encoding: str | None = None) -> SceneLight | None:
         light = field_light(frames, sequence.packing, bbox)
     resolution = None
     errors = None if encoding is None else centroid_dither_errors(encoding)
-    if errors is not None:
+    model = None if encoding is None else centroid_resolution_model(encoding)
+    if errors is not None or model is not None:
         # kept with the sequence object, as its G is (a sequence without a __dict__: not kept)
         kept = getattr(sequence, "__dict__", {}).setdefault("_dither_resolution", {})
         if encoding not in kept:
             bbox = lit_bbox(frames, sequence.packing) if bbox is None else bbox
-            kept[encoding] = dither_resolution(frames, sequence.packing, bbox, errors)
+            kept[encoding] = (dither_resolution(frames, sequence.packing, bbox, errors)
+                              if errors is not None
+                              else fringe_resolution(frames, sequence.packing, bbox, model))
         resolution = kept[encoding]
     return SceneLight.of(light, int(sequence.frame_period_ns), resolution)
 
