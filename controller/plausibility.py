@@ -60,9 +60,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -247,7 +244,6 @@ class PlacedErrors:
     def __init__(self, prefix: np.ndarray):
         self.prefix = np.asarray(prefix, dtype=np.float64)
         self._columns: dict = {}
-        self._lock = threading.Lock()  # the lattices are shared by _crop_resolutions' threads
 
     def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
         return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
@@ -259,15 +255,14 @@ class PlacedErrors:
         size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
         if size > LATTICE_BYTES:
             return None
-        with self._lock:
-            got = self._columns.get(key)
-            if got is None:
-                while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
-                        > LATTICE_BYTES:
-                    self._columns.pop(next(iter(self._columns)))
-                got = np.ascontiguousarray(
-                    self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
-                self._columns[key] = got
+        got = self._columns.get(key)
+        if got is None:
+            while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
+                    > LATTICE_BYTES:
+                self._columns.pop(next(iter(self._columns)))
+            got = np.ascontiguousarray(
+                self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
+            self._columns[key] = got
         return got
 
     def px(self, crop: np.ndarray, placements: int = PLACEMENTS, n: int = GRID_N) -> np.ndarray:
@@ -387,7 +382,7 @@ def fringe_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray, model
     fringes (``model``: contracts.patterns.strategies.ResolutionModel): each frame's
     centroid error on x and y (px, RMS; 0 where dark in the field, or where the hard bound is
     within RESOLUTION_PX), from its waves' phase errors (``FringeSigma``), on the same lattice
-    of placements, screens and threads."""
+    of placements and screens."""
     from dmdbench.sequences.measure import distinct_lit_crops
 
     index, crops = distinct_lit_crops(frames, packing, bbox)
@@ -448,29 +443,22 @@ class FringeSigma:
 
 BATCH_CROPS = 256
 """Crops of one shape measured together (``_crop_resolutions``)."""
-RESOLUTION_THREADS = min(2, os.cpu_count() or 1)
-"""Threads measuring batches of crops at once (numpy's array work releases the GIL)."""
 
 
 def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
                       fringe: FringeSigma | None = None) -> np.ndarray:
     """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps,
-    the first two for the crops of one shape at once, batches on RESOLUTION_THREADS threads
-    (each batch writes its own rows: the values do not depend on the threads); ``fringe``:
+    the first two for up to BATCH_CROPS crops of one shape at once (their matrix products
+    run on numpy's BLAS threads); ``fringe``:
     a fringe encoding's (``fringe_resolution``), None: S2 and S3's ratio to S1."""
     out = np.zeros((len(crops), 2))
     by_shape: dict = {}
     for i, crop in enumerate(crops):
         by_shape.setdefault(crop.shape, []).append(i)
-    batches = [np.asarray(ids[start:start + BATCH_CROPS]) for ids in by_shape.values()
-               for start in range(0, len(ids), BATCH_CROPS)]
-    if RESOLUTION_THREADS > 1 and len(batches) > 1:
-        with ThreadPoolExecutor(RESOLUTION_THREADS) as pool:
-            list(pool.map(lambda batch: _batch_resolutions(crops, batch, placed, out, fringe),
-                          batches))
-    else:
-        for batch in batches:
-            _batch_resolutions(crops, batch, placed, out, fringe)
+    for ids in by_shape.values():
+        for start in range(0, len(ids), BATCH_CROPS):
+            _batch_resolutions(crops, np.asarray(ids[start:start + BATCH_CROPS]), placed, out,
+                               fringe)
     return out
 
 

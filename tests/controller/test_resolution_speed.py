@@ -161,21 +161,3 @@ def test_the_integer_edge_sums_are_the_float_ones_to_the_bit(grey):
         f[0] = top - 1  # a crop all at the top level: the largest |g| at its edge
         assert np.array_equal(plausibility.edge_sums(f),
                               plausibility.edge_sums(f.astype(np.float64)))
-
-
-def test_the_threads_do_not_change_the_resolutions(prefix, monkeypatch):
-    """_crop_resolutions on one thread and on two: the same values, over crops of several
-    shapes (many of one, so the batched path runs; a few of others, one by one; lines the
-    screen sends to the full lattice)."""
-    rng = np.random.default_rng(3)
-    crops = ([disk(30, rng.random(), rng.random()).astype(np.uint8) for _ in range(48)]
-             + [line(12, t, d).astype(np.uint8) for t in (1, 2) for d in ("horizontal",
-                                                                         "vertical")]
-             + [disk(3.2, 0.3, 0.1).astype(np.uint8)])
-    values = {}
-    for threads in (1, 2):
-        monkeypatch.setattr(plausibility, "RESOLUTION_THREADS", threads)
-        monkeypatch.setattr(plausibility, "BATCH_CROPS", 24)  # two batches of the disks
-        values[threads] = plausibility._crop_resolutions(crops, PlacedErrors(prefix))
-    assert np.array_equal(values[1], values[2])
-    assert (values[1] > SCREEN_PX).any() and (values[1] <= SCREEN_PX).any()
