@@ -36,48 +36,14 @@ from dmdbench.controller.plausibility import (
     fringe_resolution,
 )
 from dmdbench.controller.settings import RunSettings
-from dmdbench.sequences import Sequence, load_sequence, measure
+from dmdbench.sequences import load_sequence
 
 from dmdbench.workflows.run import run_with_controller
+from tests.small_objects import frames_sequence, placed, shape
 
-ROW0, COL0 = geo.FIELD[0].start, geo.FIELD[1].start
 STRATEGIES = ("fourier", "fourier2")
 SHAPES = [("one", 1), ("2x2", 2), ("horizontal", 20), ("horizontal", 300),
           ("vertical", 100), ("diagonal", 300), ("antidiagonal", 40)]
-
-
-def shape(kind: str, length: int) -> np.ndarray:
-    """The lit mirrors of ``kind`` in a box of their own: one-mirror-thick lines of
-    ``length`` mirrors."""
-    if kind in ("one", "2x2"):
-        return np.ones((length, length))
-    if kind == "horizontal":
-        return np.ones((1, length))
-    if kind == "vertical":
-        return np.ones((length, 1))
-    k = np.arange(length)
-    out = np.zeros((length, length))
-    out[k, k if kind == "diagonal" else length - 1 - k] = 1
-    return out
-
-
-def frames_sequence(frames: np.ndarray, period_ns: int = 45_000) -> Sequence:
-    frames = np.ascontiguousarray(frames, dtype=np.uint8)
-    bbox = measure.lit_bbox(frames, "uint8")
-    truth = measure.truth_centroids(frames, "uint8", bbox)
-    return Sequence(frames, "uint8", period_ns, truth, bbox, None, "frames")
-
-
-def placed(crop: np.ndarray, rng, count: int) -> np.ndarray:
-    """(count, 768, 1024) frames with ``crop`` at random places inside the field, at least
-    three moment-grid px from its edges (an outside-field centroid is another reason)."""
-    h, w = crop.shape
-    frames = np.zeros((count, geo.DMD_ROWS, geo.DMD_COLS), np.uint8)
-    for f in frames:
-        r = rng.integers(9, geo.FIELD_ROWS - h - 8)
-        c = rng.integers(9, geo.FIELD_COLS - w - 8)
-        f[ROW0 + r:ROW0 + r + h, COL0 + c:COL0 + c + w] = (crop * 255).astype(np.uint8)
-    return frames
 
 
 def run(frames: np.ndarray, strategy: str, encoding: str = "dithered"):
