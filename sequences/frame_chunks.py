@@ -95,6 +95,14 @@ class FrameChunks:
                             if self.mode == "contiguous" else None)
         self.name = name
         self.chunk_bytes = 0 if self.chunks is None else int(np.prod(self.chunks))
+        if self.index is not None:  # as Python ints: read per chunk, in a loop
+            self._addresses = self.index.address.tolist()
+            self._sizes = self.index.size.tolist()
+            self._masks = self.index.mask.tolist()
+        self._deflate_only = self.filters == [_DEFLATE]
+        # a stored chunk inflated in one call when even deflate's largest ratio (1032:1)
+        # keeps its output bounded; a longer one is inflated up to the chunk's size only
+        self._short_stream = max(4 * self.chunk_bytes, 1 << 24) // 1032
         self._fd: int | None = None
         self._lock = threading.Lock()
         self._h5: h5py.File | None = None
@@ -148,6 +156,14 @@ class FrameChunks:
                 self._h5.close()
                 self._h5 = None
 
+    def __getstate__(self) -> dict:
+        """The layout and index (a worker process reads the file itself: no open file)."""
+        return {**self.__dict__, "_fd": None, "_lock": None, "_h5": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     def __del__(self):
         try:
             self.close()
@@ -172,15 +188,20 @@ class FrameChunks:
 
     def _read_chunks(self, out: np.ndarray, k0: int, k1: int) -> None:
         first, last = self._chunk_span(k0, k1)
-        fd = self._file()
-        for i in range(first, last):
-            self._place(out, k0, k1, self.index.offset[i],
-                        self._decode(os.pread(fd, int(self.index.size[i]),
-                                              int(self.index.address[i])),
-                                     int(self.index.mask[i])))
+        for i, data in zip(range(first, last), self._decoded(first, last), strict=True):
+            self._place(out, k0, k1, self.index.offset[i], data)
 
-    def _decode(self, raw: bytes, mask: int) -> bytes:
+    def _decode(self, raw, mask: int) -> bytes:
         """Undo the filter pipeline on one chunk's stored bytes (last filter first)."""
+        if mask == 0 and self._deflate_only and len(raw) <= self._short_stream:
+            try:  # one call: the output allocated at the chunk's size, grown only if longer
+                data = _inflate_lib.decompress(raw, bufsize=self.chunk_bytes)
+            except _inflate_lib.error as exc:
+                raise ChunkDecodeError(f"a /frames chunk does not inflate: {exc}") from None
+            if len(data) != self.chunk_bytes:
+                raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not "
+                                       f"{self.chunk_bytes}")
+            return data
         data = raw
         for position in range(len(self.filters) - 1, -1, -1):
             if mask & (1 << position):
@@ -191,6 +212,7 @@ class FrameChunks:
             elif code == _FLETCHER32:
                 data = self._checked_fletcher32(data)
             # shuffle on 1-byte elements is the identity
+        data = bytes(data)  # a view of the stored bytes when no filter ran
         want = self.chunk_bytes
         if len(data) != want:
             raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
@@ -203,7 +225,10 @@ class FrameChunks:
         chunk, or cut short) is a damaged chunk."""
         limit = self.chunk_bytes + 4 * self.filters.count(_FLETCHER32)  # checksums inside
         inflate = _inflate_lib.decompressobj()
-        data = inflate.decompress(data, limit)
+        try:
+            data = inflate.decompress(data, limit)
+        except _inflate_lib.error as exc:
+            raise ChunkDecodeError(f"a /frames chunk does not inflate: {exc}") from None
         if not inflate.eof:
             raise ChunkDecodeError(f"a /frames chunk's deflate stream does not end within "
                                    f"{limit} bytes (longer than the chunk, or cut short)")
@@ -239,17 +264,43 @@ class FrameChunks:
                 or self.shape[2] % 8):
             return measure.lit_words(self.read(k0, k1))
         first, last = self._chunk_span(k0, k1)
-        fd = self._file()
         pieces, where = [], []  # (chunk, first word) of each piece
-        a = b = 0
-        for i in range(first, last):
-            data = self._decode(os.pread(fd, int(self.index.size[i]),
-                                         int(self.index.address[i])), int(self.index.mask[i]))
-            a, b = _lit_span(data, (a, b) if a < b else None)  # the chunk before's, if any
+        a = b = n = 0
+        head = tail = _zeros(0)
+        for i, data in zip(range(first, last), self._decoded(first, last), strict=True):
+            if a < b and len(data) == n and data.startswith(head) and data.endswith(tail):
+                pass  # the chunk before's span holds this one's light too (a slow object)
+            else:
+                a, b = _lit_span(data)
+                n = len(data)
+                head, tail = _zeros(a), _zeros(n - b)
             if a < b:
                 pieces.append(data[a:b])
                 where.append((i, a // 8))
         return self._words_of_pieces(pieces, where, k0, k1)
+
+    def _decoded(self, first: int, last: int):
+        """The decoded bytes of stored chunks [first, last), in order: their stored bytes read
+        with one ``pread`` when they lie together in the file (as HDF5 writes them), one
+        ``pread`` each otherwise."""
+        address = self._addresses[first:last]
+        size = self._sizes[first:last]
+        mask = self._masks[first:last]
+        if not address:
+            return
+        lo, hi = address[0], address[-1] + size[-1]
+        together = hi - lo <= 2 * sum(size) + (1 << 16) and all(
+            address[j] < address[j + 1] for j in range(len(address) - 1))
+        fd = self._file()
+        if together:
+            stored = memoryview(os.pread(fd, hi - lo, lo))
+            if len(stored) != hi - lo:
+                raise ChunkDecodeError(f"/frames chunks at {lo}-{hi} are cut short in the file")
+            for at, n, m in zip(address, size, mask, strict=True):
+                yield self._decode(stored[at - lo:at - lo + n], m)
+        else:
+            for at, n, m in zip(address, size, mask, strict=True):
+                yield self._decode(os.pread(fd, n, at), m)
 
     def _words_of_pieces(self, pieces: list, where: list, k0: int, k1: int) -> LitWords:
         """LitWords of frames [k0, k1) from pieces of decoded chunks (bytes, whole words),
@@ -314,18 +365,13 @@ def _zeros(n: int) -> memoryview:
 _ZERO_VIEW = memoryview(bytes(1 << 17))
 
 
-def _lit_span(data: bytes, hint: tuple[int, int] | None = None) -> tuple[int, int]:
+def _lit_span(data: bytes) -> tuple[int, int]:
     """[a, b) of ``data`` outside which it is zeros, found by whole bands of DARK_BANDS from
-    either end (memcmp); a and b are multiples of 8 when len(data) is (and the hint's are);
-    a == b when dark. ``hint``, the span of the chunk before, is taken when the bytes outside
-    it are zeros too (two comparisons: an object that moved little keeps its rows; the span
-    need not be the narrowest, only hold every non-zero byte)."""
+    either end (memcmp); a and b are multiples of 8 when len(data) is; a == b when dark.
+    (lit_words first tries the span of the chunk before: two comparisons, since an object that
+    moved little keeps its rows; a span need not be the narrowest, only hold every non-zero
+    byte.)"""
     n = len(data)
-    if hint is not None:
-        a, b = hint
-        if (0 <= a < b <= n and data.startswith(_zeros(a))
-                and data.endswith(_zeros(n - b))):
-            return a, b
     a = 0
     for band in DARK_BANDS:
         zeros = _ZEROS[:band]

@@ -150,14 +150,22 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
         return index, crops
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
         box = np.asarray(bbox, dtype=np.int64)
-        chunk = frames.chunk
-        crops_of = ((k0 + k, crop) for k0 in range(0, len(frames), chunk)
-                    for k, crop, _box in _word_crop_values(frames.lit_words(k0 // chunk),
-                                                           packing, box[k0:k0 + chunk]))
-    else:
-        crops_of = ((k, crop) for k, crop, _box, _total in lit_field_crops(frames, packing,
-                                                                          bbox))
-    for k, crop in crops_of:
+        step = frames.chunk * _CROP_BATCH
+        for k0 in range(0, len(frames), step):  # a few chunks at once: fewer numpy calls
+            first = k0 // frames.chunk
+            last = min(first + _CROP_BATCH, -(-len(frames) // frames.chunk))
+            lit = LitWords.joined([frames.lit_words(i) for i in range(first, last)], packing)
+            aligned = AlignedCrops.of(lit, packing, box[k0:k0 + step])
+            raw, starts = aligned.words.tobytes(), (8 * aligned.starts).tolist()
+            for k, h, w in zip(*aligned.lit_frames(), strict=True):
+                key = (h, w, raw[starts[k]:starts[k + 1]])  # equal crops, equal words
+                u = by_values.get(key)
+                if u is None:
+                    u = by_values[key] = len(crops)
+                    crops.append(aligned.crop(k))
+                index[k0 + k] = u
+        return index, crops
+    for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
         index[k] = place(crop)
         if index[k] == len(crops):
             crops.append(crop.astype(np.uint8))
@@ -262,6 +270,79 @@ def _word_crop_values(lit: LitWords, packing: str, bbox: np.ndarray):
             yield k, crop, (fr0, fr1, fc0, fc1)
 
 
+@dataclass
+class AlignedCrops:
+    """The field crops of the n frames a LitWords holds (word_crops' crops), each as rows of
+    words aligned on its own first column: frame k's crop, ``shape[k]`` (rows, mirrors) and
+    (0, 0) where its box misses the field, is the words ``words[starts[k]:starts[k + 1]]``,
+    ``per_row[k]`` of them a row, the crop's first mirror in the top bits of a row's first
+    word (mirror j of a word in bits [64 - B(j + 1), 64 - Bj), B the mirror's bits: 1 for
+    binary, 8 for grey), mirrors past the crop's last column zero. Two crops of the same shape
+    are equal exactly when their words are, whatever their alignment on the DMD's words; the
+    words of all n frames are computed at once."""
+
+    packing: str
+    shape: np.ndarray
+    per_row: np.ndarray
+    starts: np.ndarray
+    words: np.ndarray
+
+    @classmethod
+    def of(cls, lit: LitWords, packing: str, bbox: np.ndarray) -> AlignedCrops:
+        mirrors = _WORD_MIRRORS[packing]
+        bits = 64 // mirrors
+        per_dmd_row = geometry.DMD_COLS // mirrors
+        frame, cell = np.divmod(lit.position.astype(np.int64), geometry.DMD_ROWS * per_dmd_row)
+        row, column = np.divmod(cell, per_dmd_row)
+        rows, cols = geometry.FIELD
+        box = np.asarray(bbox, dtype=np.int64).reshape(-1, 4)
+        r0, r1 = np.maximum(box[:, 0], rows.start), np.minimum(box[:, 1], rows.stop)
+        c0, c1 = np.maximum(box[:, 2], cols.start), np.minimum(box[:, 3], cols.stop)
+        meets = (r0 < r1) & (c0 < c1)
+        h, w = np.where(meets, r1 - r0, 0), np.where(meets, c1 - c0, 0)
+        per_row = -(-w // mirrors)  # the crop's words a row
+        w0 = c0 // mirrors
+        grid_w = per_row + 1  # the words a row's crop is shifted out of
+        grid_at = np.r_[0, np.cumsum(h * grid_w)]
+        f = frame
+        inside = (meets[f] & (row >= r0[f]) & (row < r1[f]) & (column >= w0[f])
+                  & (column < w0[f] + grid_w[f]))
+        f = f[inside]
+        grid = np.zeros(int(grid_at[-1]) + 1, np.uint64)  # + 1: a zero past the last row
+        grid[grid_at[f] + (row[inside] - r0[f]) * grid_w[f] + column[inside] - w0[f]] = \
+            lit.word[inside].byteswap()  # mirror j of the word in bits 64 - B(j + 1)..
+        starts = np.r_[0, np.cumsum(h * per_row)]
+        of = np.repeat(np.arange(len(box)), h * per_row)  # each aligned word's frame
+        local = np.arange(int(starts[-1])) - starts[of]
+        r, q = np.divmod(local, np.maximum(per_row[of], 1))
+        at = grid_at[of] + r * grid_w[of] + q
+        shift = ((c0 - w0 * mirrors) * bits)[of].astype(np.uint64)
+        words = (grid[at] << shift) | (grid[at + 1] >> (np.uint64(64) - shift))
+        kept = (w - (per_row - 1) * mirrors) * bits  # the bits of a row's last word
+        last = q == per_row[of] - 1
+        words[last] &= ~np.uint64(0) << (np.uint64(64) - kept[of[last]].astype(np.uint64))
+        return cls(packing, np.stack([h, w], axis=1), per_row, starts, words)
+
+    def lit_frames(self) -> tuple[list, list, list]:
+        """(k, rows, mirrors) of each frame with light in its crop, as lists."""
+        lit = np.zeros(len(self.shape), bool)
+        some = self.starts[1:] > self.starts[:-1]
+        nonzero = self.words != 0
+        if nonzero.any():
+            lit[some] = np.logical_or.reduceat(nonzero, self.starts[:-1][some])
+        k = np.flatnonzero(lit)
+        return k.tolist(), self.shape[k, 0].tolist(), self.shape[k, 1].tolist()
+
+    def crop(self, k: int) -> np.ndarray:
+        """Frame k's crop, (rows, mirrors) uint8 levels (0/1 binary), as word_crops cuts it."""
+        h, w = (int(v) for v in self.shape[k])
+        rows = self.words[self.starts[k]:self.starts[k + 1]].byteswap().view(np.uint8)
+        rows = rows.reshape(h, -1)  # the words' bytes in mirror order
+        if self.packing == "alp_binary_topdown":
+            rows = np.unpackbits(rows, axis=1)
+        return np.ascontiguousarray(rows[:, :w])
+
+
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:
     """(F, 3) float64 central second moments (var_x, var_y, cov_xy) of each frame over the
     moment field, in moment-grid px², from the mirror centres' moment coordinates (as the
@@ -298,6 +379,8 @@ def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> 
 # (contracts.geometry.moment_axes_thirds) over the moment field's words.
 
 _WORD_MIRRORS = {"alp_binary_topdown": 64, "uint8": 8}
+_CROP_BATCH = 8
+"""Chunks of lit words whose crops are aligned at once (distinct_lit_crops)."""
 
 
 def _bit_of_mirror(j: np.ndarray) -> np.ndarray:
@@ -351,6 +434,18 @@ class LitWords:
     @property
     def nbytes(self) -> int:
         return int(self.position.nbytes + self.word.nbytes)
+
+    @classmethod
+    def joined(cls, parts: list[LitWords], packing: str) -> LitWords:
+        """The words of consecutive ranges of frames as those of one range."""
+        if len(parts) == 1:
+            return parts[0]
+        frame_words = geometry.DMD_ROWS * (geometry.DMD_COLS // _WORD_MIRRORS[packing])
+        before = np.cumsum([0] + [p.n for p in parts[:-1]])
+        position = np.concatenate([p.position.astype(np.int64) + b * frame_words
+                                   for p, b in zip(parts, before.tolist(), strict=True)])
+        return cls(int(before[-1] + parts[-1].n), position,
+                   np.concatenate([p.word for p in parts]))
 
     def frames(self, width: int) -> np.ndarray:
         out = np.zeros((self.n, geometry.DMD_ROWS, width), np.uint8)

@@ -49,7 +49,7 @@ from dmdbench.contracts.limits import (
     PACKINGS,
     STREAM_CHUNK_FRAMES,
 )
-from dmdbench.sequences import measure
+from dmdbench.sequences import measure, scan_workers
 from dmdbench.sequences.frame_chunks import FrameChunks, aligned_ranges, in_order
 from dmdbench.sequences.frames import ChunkedFrames
 from dmdbench.sequences.protocol import SequenceLike, SequenceTruth
@@ -371,19 +371,31 @@ def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan
     ranges = aligned_ranges(count, STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
     step = ranges[0][1] - ranges[0][0]
     scan = FileScan(np.zeros((count, 4), np.int32), np.zeros(count, np.int64),
-                    np.zeros((count, 5), np.int64), step, [])
+                    np.zeros((count, 5), np.int64), step, None)
+    kept: dict[int, measure.LitWords] = {}
     held = 0
+
+    def take(i: int, facts: measure.ChunkFacts) -> None:  # range i's facts, in any order
+        nonlocal held, kept
+        k0, k1 = ranges[i]
+        scan.bbox[k0:k1], scan.light[k0:k1], scan.sums[k0:k1] = (facts.bbox, facts.light,
+                                                                 facts.sums)
+        if kept is not None:
+            held += facts.lit.nbytes
+            kept = kept if held <= KEEP_LIT_BYTES else None
+            if kept is not None:
+                kept[i] = facts.lit
+        if progress is not None:
+            progress(k1 - k0)
+
     try:
-        for (k0, k1), facts in zip(ranges, in_order(
-                ranges, lambda a, b: measure.facts_of(chunks.lit_words(a, b), packing)),
-                strict=True):
-            scan.bbox[k0:k1], scan.light[k0:k1], scan.sums[k0:k1] = (facts.bbox, facts.light,
-                                                                     facts.sums)
-            if scan.kept is not None:
-                held += facts.lit.nbytes
-                scan.kept = scan.kept + [facts.lit] if held <= KEEP_LIT_BYTES else None
-            if progress is not None:
-                progress(k1 - k0)
+        if count >= scan_workers.PROCESS_FRAMES and scan_workers.WORKERS:
+            scan_workers.scan_in_processes(chunks, packing, ranges, take)
+        else:
+            for i, facts in enumerate(in_order(ranges, lambda a, b: measure.facts_of(
+                    chunks.lit_words(a, b), packing))):
+                take(i, facts)
+        scan.kept = None if kept is None else [kept[i] for i in range(len(ranges))]
     except (OSError, ValueError) as exc:
         raise SequenceFileError(path, "/frames", f"cannot be decoded (truncated or damaged?): "
                                 f"{exc}; write it again") from None

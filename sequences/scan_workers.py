@@ -1,0 +1,183 @@
+"""A long sequence file's reading pass shared with worker processes.
+
+The pass (sequence_file.scan_frames: inflate each chunk, find its lit words, sum them) is
+Python and numpy calls a few microseconds each, so on threads it holds the interpreter's lock
+most of the time: two threads ran it in 2.7 s where one took 3.0 s (66 600 one-frame gzip
+chunks). A worker process has its own interpreter. ``scan_in_processes`` starts up to
+``WORKERS`` of them (``python -m dmdbench.sequences.scan_workers``, so nothing of the caller's
+own script runs again in them), sends each the file's chunk index once, and hands out batches
+of ranges: the workers take batches from the end of the file, this process from the start,
+until none is left (work is shared however fast each side runs, and the workers' start-up
+overlaps this process's own work). A batch comes back as the ChunkFacts of its ranges,
+pickled. A worker that cannot start or stops early costs nothing but time: its batches are
+done here. A damaged chunk in a worker is reported as it would be here (ChunkDecodeError).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
+from collections import deque
+from pathlib import Path
+
+from dmdbench.sequences import measure
+from dmdbench.sequences.frame_chunks import ChunkDecodeError, FrameChunks
+
+WORKERS = max(0, min(7, (os.cpu_count() or 1) - 1))
+"""Worker processes beside this one (one per further core, at most 7)."""
+PROCESS_FRAMES = 16_384
+"""Frames from which a reading pass is shared with worker processes (a shorter file is read
+in well under a second: starting a process would cost more than it saves)."""
+BATCH_RANGES = 4
+"""Ranges (of STREAM_CHUNK_FRAMES frames) handed out at once."""
+
+
+def _root() -> str:
+    """The folder the dmdbench package was imported from (put first on the workers' path,
+    so that they run this same code: a checkout, an install, a staged copy)."""
+    top = sys.modules[__name__.split(".")[0]]  # imported already: this module is inside it
+    return str(Path(top.__file__).resolve().parent.parent)
+
+
+class _Worker:
+    """One worker process and the thread that feeds it batches."""
+
+    def __init__(self, chunks: FrameChunks, packing: str):
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [_root()] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+        self.proc = subprocess.Popen([sys.executable, "-m", "dmdbench.sequences.scan_workers"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, env=env)
+        self.job: tuple | None = (chunks, packing)  # sent with the first batch
+
+
+    def ask(self, batch: list) -> list | None:
+        """The ChunkFacts of ``batch``'s ranges; None when the worker has stopped."""
+        try:
+            if self.job is not None:  # (written here: the pipe waits for the worker's start)
+                pickle.dump(self.job, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                self.job = None
+            pickle.dump(batch, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self.proc.stdin.flush()
+            kind, value = pickle.load(self.proc.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            return None
+        if kind == "error":
+            raise ChunkDecodeError(value)
+        return value
+
+    def close(self) -> None:
+        try:
+            self.proc.stdin.close()  # the worker ends at the end of its input
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc.stdout.close()
+
+
+def _facts(chunks: FrameChunks, packing: str, batch: list) -> list:
+    return [measure.facts_of(chunks.lit_words(k0, k1), packing) for k0, k1 in batch]
+
+
+def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
+                      workers: int | None = None) -> None:
+    """``take(i, facts)``, in this thread, with the ChunkFacts of each range i of
+    ``ranges`` ((k0, k1) pairs), in no set order, each computed here or in one of up to
+    ``workers`` worker processes (WORKERS when None)."""
+    workers = WORKERS if workers is None else workers
+    batches = deque((i, ranges[i:i + BATCH_RANGES]) for i in range(0, len(ranges),
+                                                                   BATCH_RANGES))
+    done: queue.Queue = queue.Queue()
+    lock = threading.Lock()
+    failures: list[BaseException] = []
+
+    def next_batch(end: str):
+        with lock:
+            if not batches or failures:
+                return None
+            return batches.pop() if end == "back" else batches.popleft()
+
+    def serve(worker: _Worker) -> None:
+        try:
+            while (item := next_batch("back")) is not None:
+                facts = worker.ask(item[1])
+                if facts is None:  # stopped: its batch goes back, this process does it
+                    with lock:
+                        batches.append(item)
+                    return
+                done.put((item[0], facts))
+        except BaseException as exc:  # a damaged chunk: raised in the caller's thread
+            failures.append(exc)
+
+    def hand_over() -> None:
+        while True:
+            try:
+                first, facts = done.get_nowait()
+            except queue.Empty:
+                return
+            for j, f in enumerate(facts):
+                take(first + j, f)
+
+    started, threads = [], []
+    try:
+        for _ in range(workers):
+            try:
+                started.append(_Worker(chunks, packing))
+            except OSError:  # no interpreter to start (a frozen application): work here
+                break
+        threads = [threading.Thread(target=serve, args=(w,), daemon=True) for w in started]
+        for t in threads:
+            t.start()
+        while True:
+            while (item := next_batch("front")) is not None:
+                done.put((item[0], _facts(chunks, packing, item[1])))
+                hand_over()
+            for t in threads:
+                t.join()
+            if failures:
+                raise failures[0]
+            if not batches:  # else a stopped worker's batch is left: done here
+                break
+        hand_over()
+    finally:
+        with lock:
+            batches.clear()  # the feeding threads stop after the batch in hand
+        for w in started:
+            w.close()
+        for t in threads:
+            t.join()
+
+
+def main() -> int:
+    """A worker: the FrameChunks and packing, then batches of ranges until the input ends;
+    for each, ("facts", [ChunkFacts, ...]) or ("error", message) back."""
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    try:
+        chunks, packing = pickle.load(stdin)
+    except EOFError:
+        return 0
+    while True:
+        try:
+            batch = pickle.load(stdin)
+        except EOFError:
+            return 0
+        try:
+            reply = ("facts", _facts(chunks, packing, batch))
+        except (OSError, ValueError) as exc:
+            reply = ("error", str(exc))
+        pickle.dump(reply, stdout, protocol=pickle.HIGHEST_PROTOCOL)
+        stdout.flush()
+        if reply[0] == "error":
+            return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""issue 26: a long file's reading pass shared with worker processes
+(sequences.scan_workers) measures what one process measures, whatever happens to the workers.
+
+What it expects: read_sequence with the pass forced into worker processes (a short file, batches
+of one range) gives the bbox, truth, second moments, field light and lit words of the same pass
+in one process, value for value, with 0, 1 and 2 workers; a worker killed at its start, or one
+that cannot be started, leaves its batches to this process (the same values); a damaged chunk
+a worker decodes is the same SequenceFileError naming /frames; no worker process outlives the
+read. The expectation is the one-process pass (sequences.frame_chunks, tested against the
+drawn frames in test_sequence_layout.py).
+"""
+
+from __future__ import annotations
+
+import time
+
+import h5py
+import numpy as np
+import pytest
+from dmdbench.sequences import scan_workers
+from dmdbench.sequences.renderer import render
+from dmdbench.sequences.scene import parse_scene
+from dmdbench.sequences.sequence_file import SequenceFileError, read_sequence
+
+SCENE = """
+[sequence]
+frames = 1000
+frame_period_us = 45
+encoding = "binary"
+
+[[objects]]
+shape = "disk"
+radius_px = 9
+
+[objects.trajectory]
+kind = "circle"
+center_px = [128.5, 128.5]
+radius_px = 50
+period_us = 20000
+"""
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """A 1000-frame file as plain h5py writes it: one gzip chunk a frame (8 ranges)."""
+    seq = render(parse_scene(SCENE, "circle.toml"))
+    path = tmp_path_factory.mktemp("scan") / "plain.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
+        f.attrs["frame_period_ns"] = seq.frame_period_ns
+        ds = f.create_dataset("frames", data=np.asarray(seq.frames),
+                              chunks=(1, *seq.frames.shape[1:]), compression="gzip",
+                              fletcher32=True)
+        ds.attrs["packing"] = seq.packing
+    return path
+
+
+@pytest.fixture(scope="module")
+def one_process(plain):
+    return read_sequence(plain)
+
+
+def _in_workers(monkeypatch, workers: int) -> dict:
+    """The pass forced into ``workers`` worker processes, this process slowed down (0.2 s a
+    batch) so that the workers, which take a few tenths of a second to start, get batches;
+    counts of the batches each side did."""
+    monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
+    monkeypatch.setattr(scan_workers, "WORKERS", workers)
+    monkeypatch.setattr(scan_workers, "BATCH_RANGES", 1)
+    counts = {"here": 0, "workers": 0}
+    here, ask = scan_workers._facts, scan_workers._Worker.ask
+
+    def slow_here(*args):
+        counts["here"] += 1
+        time.sleep(0.2)
+        return here(*args)
+
+    def counted(self, batch):
+        facts = ask(self, batch)
+        counts["workers"] += facts is not None
+        return facts
+
+    monkeypatch.setattr(scan_workers, "_facts", slow_here)
+    monkeypatch.setattr(scan_workers._Worker, "ask", counted)
+    return counts
+
+
+def _same(a, b) -> None:
+    for name in ("bbox", "truth_centroid_grid", "truth_second_moments", "field_light"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert len(a.frames) == len(b.frames)
+    for i in range(-(-len(a.frames) // a.frames.chunk)):
+        wa, wb = a.frames.lit_words(i), b.frames.lit_words(i)
+        assert wa.n == wb.n
+        np.testing.assert_array_equal(wa.position, wb.position)
+        np.testing.assert_array_equal(wa.word, wb.word)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_workers_measure_what_one_process_measures(plain, one_process, monkeypatch, workers):
+    counts = _in_workers(monkeypatch, workers)
+    started = []
+    real = scan_workers._Worker.__init__
+
+    def spy(self, *args):
+        real(self, *args)
+        started.append(self.proc)
+
+    monkeypatch.setattr(scan_workers._Worker, "__init__", spy)
+    _same(read_sequence(plain), one_process)
+    assert len(started) == workers
+    assert counts["workers"] >= 1 and counts["here"] >= 1
+    assert counts["workers"] + counts["here"] == 8  # each of the 8 ranges once
+    assert all(p.poll() is not None for p in started)  # none outlives the read
+
+
+def test_a_machine_of_one_core_reads_in_one_process(plain, one_process, monkeypatch):
+    counts = _in_workers(monkeypatch, 0)  # WORKERS is 0 on one core
+    _same(read_sequence(plain), one_process)
+    assert counts == {"here": 0, "workers": 0}  # the threads' pass, no batches
+
+
+def test_a_worker_killed_at_its_start_leaves_its_batches_here(plain, one_process,
+                                                             monkeypatch):
+    counts = _in_workers(monkeypatch, 1)
+    real = scan_workers._Worker.__init__
+
+    def killed(self, *args):
+        real(self, *args)
+        self.proc.kill()
+        self.proc.wait()
+
+    monkeypatch.setattr(scan_workers._Worker, "__init__", killed)
+    _same(read_sequence(plain), one_process)
+    assert counts == {"here": 8, "workers": 0}
+
+
+def test_a_worker_that_cannot_start_leaves_the_work_here(plain, one_process, monkeypatch):
+    counts = _in_workers(monkeypatch, 2)
+
+    def no_interpreter(*args, **kwargs):
+        raise FileNotFoundError("no python here")
+
+    monkeypatch.setattr(scan_workers.subprocess, "Popen", no_interpreter)
+    _same(read_sequence(plain), one_process)
+    assert counts == {"here": 8, "workers": 0}
+
+
+def test_a_damaged_chunk_in_a_worker_is_named(plain, tmp_path, monkeypatch):
+    damaged = tmp_path / "damaged.h5"
+    damaged.write_bytes(plain.read_bytes())
+    with h5py.File(damaged) as f:
+        info = f["frames"].id.get_chunk_info(990)  # the last range: a worker's first batch
+    with open(damaged, "r+b") as fh:
+        fh.seek(info.byte_offset + info.size // 2)
+        byte = fh.read(1)
+        fh.seek(info.byte_offset + info.size // 2)
+        fh.write(bytes([byte[0] ^ 0x55]))
+    counts = _in_workers(monkeypatch, 1)
+    with pytest.raises(SequenceFileError, match="/frames: cannot be decoded.*Fletcher-32"):
+        read_sequence(damaged)
+    assert counts["workers"] == 0 and counts["here"] < 8  # the worker found it, not here
