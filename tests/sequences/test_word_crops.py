@@ -150,3 +150,34 @@ def test_distinct_crops_name_each_frames_crop(scene, monkeypatch):
     again, crops_drawn = measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox)
     assert np.array_equal(again, index) and all(
         np.array_equal(a, b) for a, b in zip(crops, crops_drawn, strict=True))
+
+
+@pytest.mark.parametrize("packing", ["alp_binary_topdown", "uint8"])
+def test_aligned_crops_are_the_crops_at_every_word_alignment(packing):
+    """measure.AlignedCrops: one random pattern of each width across a word's edges (1, 7, 8,
+    9, 63, 64, 65, 128, 129 mirrors) placed at column offsets 0, 1, 7, 31, 63 past a word's
+    start: each frame's crop from its aligned words is word_crops' crop, and the words of one
+    pattern are the same at every offset (what distinct_lit_crops keys on)."""
+    rng = np.random.default_rng(5)
+    widths, offsets = [1, 7, 8, 9, 63, 64, 65, 128, 129], [0, 1, 7, 31, 63]
+    grey = np.zeros((len(widths) * len(offsets), geo.DMD_ROWS, geo.DMD_COLS), np.uint8)
+    patterns = {w: rng.integers(1, 256, (5, w)) * (rng.random((5, w)) < 0.6) for w in widths}
+    for w in widths:
+        patterns[w][:, 0] = patterns[w][:, -1] = 255  # the box spans the whole width
+    for i, w in enumerate(widths):
+        for j, o in enumerate(offsets):
+            c = geo.COL0 + 64 * (1 + j) + o
+            grey[i * len(offsets) + j, geo.ROW0 + 40:geo.ROW0 + 45, c:c + w] = patterns[w]
+    frames = geo.pack_binary(grey > 127) if packing == "alp_binary_topdown" else grey
+    bbox = measure.lit_bbox(frames, packing)
+    aligned = measure.AlignedCrops.of(measure.lit_words(frames), packing, bbox)
+    cut = {k: crop for k, crop, _box, _total in measure.word_crops(measure.lit_words(frames),
+                                                                   packing, bbox)}
+    lit_k, _, _ = aligned.lit_frames()
+    assert lit_k == sorted(cut) == list(range(len(frames)))
+    for k in lit_k:
+        assert np.array_equal(aligned.crop(k), cut[k]) and aligned.crop(k).dtype == np.uint8
+    for i in range(len(widths)):
+        same = {aligned.words[aligned.starts[k]:aligned.starts[k + 1]].tobytes()
+                for k in range(i * len(offsets), (i + 1) * len(offsets))}
+        assert len(same) == 1
