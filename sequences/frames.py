@@ -49,6 +49,9 @@ class ChunkedFrames:
         # i -> the lit words of chunk i (sequences.measure.LitWords), or None, when the
         # producer holds them: crops are then cut from the words (measure.lit_field_crops)
         self.lit_words = lit_words
+        # the reading pass's measure.CropKeys of each chunk, and the lit boxes they are of
+        self.crop_keys: list | None = None
+        self.crop_keys_bbox: np.ndarray | None = None
         self._lock = threading.Lock()
         self._held: dict[int, np.ndarray] = {}
         self._ahead: dict[int, Future] = {}

@@ -150,20 +150,18 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
         return index, crops
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
         box = np.asarray(bbox, dtype=np.int64)
-        step = frames.chunk * _CROP_BATCH
-        for k0 in range(0, len(frames), step):  # a few chunks at once: fewer numpy calls
-            first = k0 // frames.chunk
-            last = min(first + _CROP_BATCH, -(-len(frames) // frames.chunk))
-            lit = LitWords.joined([frames.lit_words(i) for i in range(first, last)], packing)
-            aligned = AlignedCrops.of(lit, packing, box[k0:k0 + step])
-            raw, starts = aligned.words.tobytes(), (8 * aligned.starts).tolist()
-            for k, h, w in zip(*aligned.lit_frames(), strict=True):
-                key = (h, w, raw[starts[k]:starts[k + 1]])  # equal crops, equal words
-                u = by_values.get(key)
-                if u is None:
-                    u = by_values[key] = len(crops)
-                    crops.append(aligned.crop(k))
-                index[k0 + k] = u
+        keys = frames.crop_keys if frames.crop_keys is not None and np.array_equal(
+            box, frames.crop_keys_bbox) else None  # the reading pass's, for this bbox
+        for i, k0 in enumerate(range(0, len(frames), frames.chunk)):
+            part = keys[i] if keys is not None else CropKeys.of(
+                frames.lit_words(i), packing, box[k0:k0 + frames.chunk])
+            merged = np.array([by_values.setdefault(key, len(by_values))
+                               for key in part.keys], np.int64)
+            for key, u in zip(part.keys, merged.tolist(), strict=True):
+                if u == len(crops):
+                    crops.append(_crop_of_key(key, packing))
+            lit = part.index >= 0
+            index[k0:k0 + len(part.index)][lit] = merged[part.index[lit]]
         return index, crops
     for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
         index[k] = place(crop)
@@ -271,6 +269,37 @@ def _word_crop_values(lit: LitWords, packing: str, bbox: np.ndarray):
 
 
 @dataclass
+class CropKeys:
+    """The distinct field crops of n frames, as keys: ``index`` (n,) int64, each frame's
+    place in ``keys`` (−1: dark in the field), ``keys`` in the order first seen, each
+    (rows, mirrors, the crop's aligned words as bytes: AlignedCrops): two frames have the
+    same key exactly when their crops are equal. Small (a key a distinct crop), so a worker
+    process of the reading pass sends them with its sums (sequences.scan_workers)."""
+
+    index: np.ndarray
+    keys: list
+
+    @classmethod
+    def of(cls, lit: LitWords, packing: str, bbox: np.ndarray) -> CropKeys:
+        aligned = AlignedCrops.of(lit, packing, bbox)
+        raw, starts = aligned.words.tobytes(), (8 * aligned.starts).tolist()
+        index = np.full(len(aligned.shape), -1, np.int64)
+        seen: dict = {}
+        for k, h, w in zip(*aligned.lit_frames(), strict=True):
+            index[k] = seen.setdefault((h, w, raw[starts[k]:starts[k + 1]]), len(seen))
+        return cls(index, list(seen))
+
+
+def _crop_of_key(key: tuple, packing: str) -> np.ndarray:
+    """The (rows, mirrors) uint8 crop a CropKeys key stands for."""
+    h, w, raw = key
+    rows = np.frombuffer(raw, np.uint64).byteswap().view(np.uint8).reshape(h, -1)
+    if packing == "alp_binary_topdown":
+        rows = np.unpackbits(rows, axis=1)
+    return np.ascontiguousarray(rows[:, :w])
+
+
+@dataclass
 class AlignedCrops:
     """The field crops of the n frames a LitWords holds (word_crops' crops), each as rows of
     words aligned on its own first column: frame k's crop, ``shape[k]`` (rows, mirrors) and
@@ -336,11 +365,8 @@ class AlignedCrops:
     def crop(self, k: int) -> np.ndarray:
         """Frame k's crop, (rows, mirrors) uint8 levels (0/1 binary), as word_crops cuts it."""
         h, w = (int(v) for v in self.shape[k])
-        rows = self.words[self.starts[k]:self.starts[k + 1]].byteswap().view(np.uint8)
-        rows = rows.reshape(h, -1)  # the words' bytes in mirror order
-        if self.packing == "alp_binary_topdown":
-            rows = np.unpackbits(rows, axis=1)
-        return np.ascontiguousarray(rows[:, :w])
+        return _crop_of_key((h, w, self.words[self.starts[k]:self.starts[k + 1]].tobytes()),
+                            self.packing)
 
 
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:
@@ -379,8 +405,6 @@ def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> 
 # (contracts.geometry.moment_axes_thirds) over the moment field's words.
 
 _WORD_MIRRORS = {"alp_binary_topdown": 64, "uint8": 8}
-_CROP_BATCH = 8
-"""Chunks of lit words whose crops are aligned at once (distinct_lit_crops)."""
 
 
 def _bit_of_mirror(j: np.ndarray) -> np.ndarray:
@@ -463,6 +487,7 @@ class ChunkFacts:
     light: np.ndarray
     sums: np.ndarray
     lit: LitWords
+    crops: CropKeys | None = None  # when asked for (facts_of(..., crops=True))
 
 
 def lit_words_of_rows(words: np.ndarray, locate, n: int) -> LitWords:
@@ -502,8 +527,9 @@ def chunk_facts(frames: np.ndarray, packing: str) -> ChunkFacts:
     return facts_of(lit_words(frames), packing)
 
 
-def facts_of(lit: LitWords, packing: str) -> ChunkFacts:
-    """Every fact of the frames ``lit`` holds (see above)."""
+def facts_of(lit: LitWords, packing: str, crops: bool = False) -> ChunkFacts:
+    """Every fact of the frames ``lit`` holds (see above); with ``crops``, their CropKeys
+    for their own lit boxes too."""
     n = lit.n
     facts = ChunkFacts(np.zeros((n, 4), np.int32), np.zeros(n, np.int64),
                        np.zeros((n, 5), np.int64), lit)
@@ -513,6 +539,8 @@ def facts_of(lit: LitWords, packing: str) -> ChunkFacts:
         flat_row = position // per_row
         _fill_facts(facts, packing, flat_row // geometry.DMD_ROWS,
                     flat_row % geometry.DMD_ROWS, position % per_row, lit.word)
+    if crops:
+        facts.crops = CropKeys.of(lit, packing, facts.bbox)
     return facts
 
 

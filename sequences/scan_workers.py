@@ -44,15 +44,16 @@ def _root() -> str:
 
 
 class _Worker:
-    """One worker process and the thread that feeds it batches."""
+    """One worker process (started at once: its interpreter and imports take a few tenths
+    of a second, while this process reads the file's chunk index) and what it is to read."""
 
-    def __init__(self, chunks: FrameChunks, packing: str):
+    def __init__(self):
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [_root()] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         self.proc = subprocess.Popen([sys.executable, "-m", "dmdbench.sequences.scan_workers"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, env=env)
-        self.job: tuple | None = (chunks, packing)  # sent with the first batch
+        self.job: tuple | None = None  # (chunks, packing), sent with the first batch
 
 
     def ask(self, batch: list) -> list | None:
@@ -84,15 +85,33 @@ class _Worker:
 
 
 def _facts(chunks: FrameChunks, packing: str, batch: list) -> list:
-    return [measure.facts_of(chunks.lit_words(k0, k1), packing) for k0, k1 in batch]
+    return [measure.facts_of(chunks.lit_words(k0, k1), packing, crops=True)
+            for k0, k1 in batch]
+
+
+def start_workers(count: int | None = None) -> list:
+    """Up to ``count`` (WORKERS when None) worker processes, started now, for
+    scan_in_processes; fewer when an interpreter cannot be started (a frozen application)."""
+    started = []
+    for _ in range(WORKERS if count is None else count):
+        try:
+            started.append(_Worker())
+        except OSError:
+            break
+    return started
+
+
+def stop_workers(started: list) -> None:
+    """Stop workers from start_workers (each ends at the end of its input)."""
+    for w in started:
+        w.close()
 
 
 def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
-                      workers: int | None = None) -> None:
+                      started: list) -> None:
     """``take(i, facts)``, in this thread, with the ChunkFacts of each range i of
-    ``ranges`` ((k0, k1) pairs), in no set order, each computed here or in one of up to
-    ``workers`` worker processes (WORKERS when None)."""
-    workers = WORKERS if workers is None else workers
+    ``ranges`` ((k0, k1) pairs), in no set order, each computed here or in one of the
+    workers ``started`` (start_workers); they are stopped on return."""
     batches = deque((i, ranges[i:i + BATCH_RANGES]) for i in range(0, len(ranges),
                                                                    BATCH_RANGES))
     done: queue.Queue = queue.Queue()
@@ -126,13 +145,10 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
             for j, f in enumerate(facts):
                 take(first + j, f)
 
-    started, threads = [], []
+    threads: list = []
     try:
-        for _ in range(workers):
-            try:
-                started.append(_Worker(chunks, packing))
-            except OSError:  # no interpreter to start (a frozen application): work here
-                break
+        for w in started:
+            w.job = (chunks, packing)
         threads = [threading.Thread(target=serve, args=(w,), daemon=True) for w in started]
         for t in threads:
             t.start()
@@ -150,8 +166,7 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
     finally:
         with lock:
             batches.clear()  # the feeding threads stop after the batch in hand
-        for w in started:
-            w.close()
+        stop_workers(started)
         for t in threads:
             t.join()
 

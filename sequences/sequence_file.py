@@ -355,24 +355,32 @@ def _check_truth(path: Path, truth: np.ndarray, light: np.ndarray) -> None:
 class FileScan:
     """What one pass over a file's frames measured: ``bbox`` (F, 4), ``light`` (F,) int64
     (in the moment field), ``sums`` (F, 5) int64 (sequences.measure.chunk_facts), and the lit
-    words of each range of ``step`` frames (None when they outgrew KEEP_LIT_BYTES)."""
+    words of each range of ``step`` frames (None when they outgrew KEEP_LIT_BYTES) with their
+    crop keys (measure.CropKeys: the resolution check's distinct crops)."""
 
     bbox: np.ndarray
     light: np.ndarray
     sums: np.ndarray
     step: int
     kept: list | None
+    crops: list | None = None  # each range's measure.CropKeys, when ``kept``
 
 
 def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan:
     """Decode every frame of ``path`` once, on several threads (sequences.frame_chunks), and
     measure everything from it; ``progress(frames)`` after each range."""
-    chunks = FrameChunks(path)
+    workers = (scan_workers.start_workers() if count >= scan_workers.PROCESS_FRAMES
+               else [])  # started first: they start while the chunk index is read here
+    try:
+        chunks = FrameChunks(path)
+    except BaseException:
+        scan_workers.stop_workers(workers)
+        raise
     ranges = aligned_ranges(count, STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
     step = ranges[0][1] - ranges[0][0]
     scan = FileScan(np.zeros((count, 4), np.int32), np.zeros(count, np.int64),
                     np.zeros((count, 5), np.int64), step, None)
-    kept: dict[int, measure.LitWords] = {}
+    kept: dict[int, tuple] = {}  # range: (LitWords, CropKeys)
     held = 0
 
     def take(i: int, facts: measure.ChunkFacts) -> None:  # range i's facts, in any order
@@ -384,18 +392,20 @@ def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan
             held += facts.lit.nbytes
             kept = kept if held <= KEEP_LIT_BYTES else None
             if kept is not None:
-                kept[i] = facts.lit
+                kept[i] = facts.lit, facts.crops
         if progress is not None:
             progress(k1 - k0)
 
     try:
-        if count >= scan_workers.PROCESS_FRAMES and scan_workers.WORKERS:
-            scan_workers.scan_in_processes(chunks, packing, ranges, take)
+        if workers:
+            scan_workers.scan_in_processes(chunks, packing, ranges, take, workers)
         else:
             for i, facts in enumerate(in_order(ranges, lambda a, b: measure.facts_of(
-                    chunks.lit_words(a, b), packing))):
+                    chunks.lit_words(a, b), packing, crops=True))):
                 take(i, facts)
-        scan.kept = None if kept is None else [kept[i] for i in range(len(ranges))]
+        if kept is not None:
+            scan.kept = [kept[i][0] for i in range(len(ranges))]
+            scan.crops = [kept[i][1] for i in range(len(ranges))]
     except (OSError, ValueError) as exc:
         raise SequenceFileError(path, "/frames", f"cannot be decoded (truncated or damaged?): "
                                 f"{exc}; write it again") from None
@@ -470,6 +480,8 @@ def read_sequence(path, progress=None) -> Sequence:
     frames = ChunkedFrames(n, width, producer, chunk=scan.step,
                            word_sums=producer.word_sums if scan.kept is not None else None,
                            lit_words=scan.kept.__getitem__ if scan.kept is not None else None)
+    if scan.crops is not None:  # the resolution check's distinct crops: keyed already
+        frames.crop_keys, frames.crop_keys_bbox = scan.crops, scan.bbox
     return Sequence(frames, packing, period_ns, truth, bbox, scene, str(path), second,
                     field_light=scan.light.astype(np.float64), truth_of=truth_of,
                     whole_truth=whole)

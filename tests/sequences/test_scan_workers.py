@@ -1,10 +1,11 @@
 """issue 26: a long file's reading pass shared with worker processes
 (sequences.scan_workers) measures what one process measures, whatever happens to the workers.
 
-What it expects: read_sequence with the pass forced into worker processes (a short file, batches
-of one range) gives the bbox, truth, second moments, field light and lit words of the same pass
-in one process, value for value, with 0, 1 and 2 workers; a worker killed at its start, or one
-that cannot be started, leaves its batches to this process (the same values); a damaged chunk
+What it expects: read_sequence with the pass forced into worker processes (a short file,
+batches of one range) gives the bbox, truth, second moments, field light, lit words and crop
+keys of the same pass in one process, value for value, with 0, 1 and 2 workers; a worker
+killed at its start, or one that cannot be started, leaves its batches to this process (the
+same values); a damaged chunk
 a worker decodes is the same SequenceFileError naming /frames; no worker process outlives the
 read. The expectation is the one-process pass (sequences.frame_chunks, tested against the
 drawn frames in test_sequence_layout.py).
@@ -94,6 +95,9 @@ def _same(a, b) -> None:
         assert wa.n == wb.n
         np.testing.assert_array_equal(wa.position, wb.position)
         np.testing.assert_array_equal(wa.word, wb.word)
+        ka, kb = a.frames.crop_keys[i], b.frames.crop_keys[i]  # the resolution check's keys
+        np.testing.assert_array_equal(ka.index, kb.index)
+        assert ka.keys == kb.keys and (ka.index >= 0).any()
 
 
 @pytest.mark.parametrize("workers", [1, 2])
