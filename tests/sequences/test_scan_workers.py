@@ -4,8 +4,8 @@
 What it expects: read_sequence with the pass forced into worker processes (a short file,
 batches of one range) gives the bbox, truth, second moments, field light, lit words and crop
 keys of the same pass in one process, value for value, with 0, 1 and 2 workers; a worker
-killed at its start, or one that cannot be started, leaves its batches to this process (the
-same values); a damaged chunk
+killed at its start leaves its batches to this process, and where none can be started the
+pass is the one-process one (the same values); a damaged chunk
 a worker decodes is the same SequenceFileError naming /frames; no worker process outlives the
 read. The expectation is the one-process pass (sequences.frame_chunks, tested against the
 drawn frames in test_sequence_layout.py).
@@ -139,7 +139,7 @@ def test_a_worker_killed_at_its_start_leaves_its_batches_here(plain, one_process
     assert counts == {"here": 8, "workers": 0}
 
 
-def test_a_worker_that_cannot_start_leaves_the_work_here(plain, one_process, monkeypatch):
+def test_no_worker_that_can_start_is_the_one_process_pass(plain, one_process, monkeypatch):
     counts = _in_workers(monkeypatch, 2)
 
     def no_interpreter(*args, **kwargs):
@@ -147,7 +147,7 @@ def test_a_worker_that_cannot_start_leaves_the_work_here(plain, one_process, mon
 
     monkeypatch.setattr(scan_workers.subprocess, "Popen", no_interpreter)
     _same(read_sequence(plain), one_process)
-    assert counts == {"here": 8, "workers": 0}
+    assert counts == {"here": 0, "workers": 0}  # the threads' pass, no batches
 
 
 def test_a_damaged_chunk_in_a_worker_is_named(plain, tmp_path, monkeypatch):
