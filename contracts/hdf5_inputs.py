@@ -170,7 +170,8 @@ def read_text(node, name: str, error: Refuse, *, field: str | None = None,
         return None
     attr = node.attrs.get_id(name)
     raw = _read_string(attr.get_type(), attr.shape, node.file, field, error, max_bytes,
-                       lambda out, mtype: attr.read(out, mtype=mtype), name, list(node.attrs))
+                       lambda out, mtype: attr.read(out, mtype=mtype), name, list(node.attrs),
+                       node=node)
     return decode_text(raw, field, error)
 
 
@@ -184,13 +185,17 @@ def read_text_dataset(ds: h5py.Dataset, field: str, error: Refuse, *,
 
 
 def _read_string(htype, shape, f: h5py.File, field: str, error: Refuse, max_bytes: int,
-                 read, name: str | None = None, names=()) -> bytes:
-    """The bytes of one string (shape () or (1,)), fixed or variable length, bounded first."""
+                 read, name: str | None = None, names=(), node=None) -> bytes:
+    """The bytes of one string (shape () or (1,)), fixed or variable length, bounded first
+    (an attribute ``name`` of ``node`` from its own header, where it is found there)."""
     if not isinstance(htype, h5py.h5t.TypeStringID) or tuple(shape) not in ((), (1,)):
         raise error(field, f"must be one text string, got {_describe(htype, shape)}; write it "
                            "as a string")
     variable = htype.is_variable_str()
-    size = vlen_bound(f, name, names, max_bytes) if variable else htype.get_size()
+    size = htype.get_size()
+    if variable:
+        size = _header_string_size(node, name) if node is not None else None
+        size = vlen_bound(f, name, names, max_bytes) if size is None else size
     if size > max_bytes:
         what = "holds a variable-length string of" if variable else "declares"
         raise error(field, f"{what} {size:,} bytes, more than the limit of {max_bytes:,} for "
@@ -234,6 +239,52 @@ def vlen_bound(f: h5py.File, name: str | None, names=(), max_bytes: int = MAX_TE
         return bound
     except (OSError, ValueError):
         return size  # not a plain file on disk (a file object): the size bounds it
+
+
+_HEAP_ID = struct.Struct("<IQI")  # a variable-length value: length, collection, index
+_HEADER_BYTES = 1 << 16  # of an object header searched for an attribute's name
+_AFTER_NAME = 512  # bytes after an attribute's name in which its value lies
+
+
+def _header_string_size(node, name: str) -> int | None:
+    """The length of the variable-length string attribute ``name`` of ``node``, read from
+    the object's own header without reading the string: after the attribute's name (its
+    datatype and dataspace between) its value is a heap id, (length, collection, index),
+    taken only when that collection's object ``index`` has exactly that length (a chance
+    match of 16 arbitrary bytes with a real collection's object and size is negligible).
+    None where it is not found so (attributes in dense storage, a header continued
+    elsewhere in the file, a file object): vlen_bound then bounds it from the whole heap.
+    Cost: one read of the header's first 64 KiB, not a scan of the file (which took 5.8 s for
+    a 6.5 GB uncompressed sequence file)."""
+    try:
+        f = node.file
+        header = h5py.h5g.get_objinfo(f.id, (node.name or "/").encode()).objno[0]
+        base, size = int(f.userblock_size), int(f.id.get_filesize())
+        with open(f.filename, "rb", buffering=0) as fh:
+            fd = fh.fileno()
+            window = os.pread(fd, _HEADER_BYTES, base + int(header))
+            needle = name.encode() + b"\0"
+            at = window.find(needle)
+            while at >= 0:
+                start = at + len(needle)
+                for p in range(start, min(start + _AFTER_NAME, len(window) - _HEAP_ID.size)):
+                    length, collection, index = _HEAP_ID.unpack_from(window, p)
+                    if (index and 0 < collection < size - _GCOL.size
+                            and (length, index) in _heap_sizes(fd, base + collection, size)):
+                        return length
+                at = window.find(needle, at + 1)
+    except (OSError, ValueError, TypeError, KeyError, struct.error):
+        pass
+    return None
+
+
+def _heap_sizes(fd: int, at: int, file_size: int) -> set:
+    """{(size, index)} of the objects of the global heap collection at ``at`` (empty when
+    there is none)."""
+    if os.pread(fd, 4, at) != b"GCOL":
+        return set()
+    return {(object_size, index) for index, object_size in _collection_objects(fd, at,
+                                                                                file_size)}
 
 
 _GCOL = struct.Struct("<4sB3sQ")  # signature, version 1, reserved, collection size

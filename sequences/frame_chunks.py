@@ -188,8 +188,10 @@ class FrameChunks:
 
     def _read_chunks(self, out: np.ndarray, k0: int, k1: int) -> None:
         first, last = self._chunk_span(k0, k1)
-        for i, data in zip(range(first, last), self._decoded(first, last), strict=True):
-            self._place(out, k0, k1, self.index.offset[i], data)
+        for i, (buf, start, end) in zip(range(first, last), self._decoded(first, last),
+                                        strict=True):
+            self._place(out, k0, k1, self.index.offset[i],
+                        np.frombuffer(buf, np.uint8, end - start, start))
 
     def _decode(self, raw, mask: int) -> bytes:
         """Undo the filter pipeline on one chunk's stored bytes (last filter first)."""
@@ -212,7 +214,7 @@ class FrameChunks:
             elif code == _FLETCHER32:
                 data = self._checked_fletcher32(data)
             # shuffle on 1-byte elements is the identity
-        data = bytes(data)  # a view of the stored bytes when no filter ran
+        data = bytes(data)  # a view of the stored bytes when every filter was skipped
         want = self.chunk_bytes
         if len(data) != want:
             raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
@@ -242,9 +244,9 @@ class FrameChunks:
         return body
 
     def _place(self, out: np.ndarray, k0: int, k1: int, offset: np.ndarray,
-               data: bytes) -> None:
+               data: np.ndarray) -> None:
         """Copy the part of one decoded chunk at ``offset`` that falls in frames [k0, k1)."""
-        block = np.frombuffer(data, np.uint8).reshape(self.chunks)
+        block = data.reshape(self.chunks)
         f0, r0, c0 = (int(v) for v in offset)
         a, b = max(k0, f0), min(k1, f0 + self.chunks[0], self.shape[0])
         r1 = min(r0 + self.chunks[1], self.shape[1])
@@ -267,22 +269,25 @@ class FrameChunks:
         pieces, where = [], []  # (chunk, first word) of each piece
         a = b = n = 0
         head = tail = _zeros(0)
-        for i, data in zip(range(first, last), self._decoded(first, last), strict=True):
-            if a < b and len(data) == n and data.startswith(head) and data.endswith(tail):
+        for i, (data, start, end) in zip(range(first, last), self._decoded(first, last),
+                                         strict=True):
+            if (a < b and end - start == n and data.startswith(head, start)
+                    and data.endswith(tail, start, end)):
                 pass  # the chunk before's span holds this one's light too (a slow object)
             else:
-                a, b = _lit_span(data)
-                n = len(data)
+                a, b = _lit_span(data, start, end)
+                n = end - start
                 head, tail = _zeros(a), _zeros(n - b)
             if a < b:
-                pieces.append(data[a:b])
+                pieces.append(data[start + a:start + b])
                 where.append((i, a // 8))
         return self._words_of_pieces(pieces, where, k0, k1)
 
     def _decoded(self, first: int, last: int):
-        """The decoded bytes of stored chunks [first, last), in order: their stored bytes read
-        with one ``pread`` when they lie together in the file (as HDF5 writes them), one
-        ``pread`` each otherwise."""
+        """The decoded bytes of stored chunks [first, last), in order, each as (bytes, start,
+        end): their stored bytes read with one ``pread`` when they lie together in the file
+        (as HDF5 writes them), one ``pread`` each otherwise; a chunk stored without filters
+        is its place in the bytes read (not copied)."""
         address = self._addresses[first:last]
         size = self._sizes[first:last]
         mask = self._masks[first:last]
@@ -293,14 +298,28 @@ class FrameChunks:
             address[j] < address[j + 1] for j in range(len(address) - 1))
         fd = self._file()
         if together:
-            stored = memoryview(os.pread(fd, hi - lo, lo))
+            stored = os.pread(fd, hi - lo, lo)
+            view = memoryview(stored)
             if len(stored) != hi - lo:
                 raise ChunkDecodeError(f"/frames chunks at {lo}-{hi} are cut short in the file")
             for at, n, m in zip(address, size, mask, strict=True):
-                yield self._decode(stored[at - lo:at - lo + n], m)
+                yield self._unfiltered(stored, at - lo, n) if not self.filters else (
+                    self._whole(self._decode(view[at - lo:at - lo + n], m)))
         else:
             for at, n, m in zip(address, size, mask, strict=True):
-                yield self._decode(os.pread(fd, n, at), m)
+                raw = os.pread(fd, n, at)
+                yield self._unfiltered(raw, 0, len(raw)) if not self.filters else (
+                    self._whole(self._decode(raw, m)))
+
+    def _unfiltered(self, stored: bytes, start: int, n: int) -> tuple[bytes, int, int]:
+        if n != self.chunk_bytes or start + n > len(stored):
+            raise ChunkDecodeError(f"a /frames chunk is stored as {n} bytes, not "
+                                   f"{self.chunk_bytes}")
+        return stored, start, start + n
+
+    @staticmethod
+    def _whole(data: bytes) -> tuple[bytes, int, int]:
+        return data, 0, len(data)
 
     def _words_of_pieces(self, pieces: list, where: list, k0: int, k1: int) -> LitWords:
         """LitWords of frames [k0, k1) from pieces of decoded chunks (bytes, whole words),
@@ -365,26 +384,27 @@ def _zeros(n: int) -> memoryview:
 _ZERO_VIEW = memoryview(bytes(1 << 17))
 
 
-def _lit_span(data: bytes) -> tuple[int, int]:
-    """[a, b) of ``data`` outside which it is zeros, found by whole bands of DARK_BANDS from
-    either end (memcmp); a and b are multiples of 8 when len(data) is; a == b when dark.
+def _lit_span(data: bytes, start: int = 0, end: int | None = None) -> tuple[int, int]:
+    """[a, b) of ``data[start:end]`` (not copied) outside which it is zeros, found by whole
+    bands of DARK_BANDS from either end (memcmp); a and b are multiples of 8 when the length
+    is; a == b when dark.
     (lit_words first tries the span of the chunk before: two comparisons, since an object that
     moved little keeps its rows; a span need not be the narrowest, only hold every non-zero
     byte.)"""
-    n = len(data)
-    a = 0
+    end = len(data) if end is None else end
+    a = start
     for band in DARK_BANDS:
         zeros = _ZEROS[:band]
-        while a + band <= n and data.startswith(zeros, a):
+        while a + band <= end and data.startswith(zeros, a):
             a += band
-    if n - a < DARK_BANDS[-1] and data.endswith(_ZEROS[:n - a]):  # else light at a
-        return n, n
-    b = n
+    if end - a < DARK_BANDS[-1] and data.endswith(_ZEROS[:end - a], start, end):  # else lit
+        return end - start, end - start
+    b = end
     for band in DARK_BANDS:
         zeros = _ZEROS[:band]
-        while b - band >= a and data.endswith(zeros, 0, b):
+        while b - band >= a and data.endswith(zeros, start, b):
             b -= band
-    return a, b
+    return a - start, b - start
 
 
 def in_order(ranges, work, threads: int = THREADS):

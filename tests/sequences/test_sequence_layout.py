@@ -160,3 +160,26 @@ velocity_px_per_ms = [1.5, 0]
     assert np.all(truth[outside, 0] > 256.5)  # kept as the file's truth, flagged
     assert f"{int(outside.sum())} with truth outside the field" in line
     assert "RMSE r = none" not in line
+
+
+def test_a_lit_span_inside_a_larger_buffer_is_the_span_of_its_copy():
+    """frame_chunks._lit_span(data, start, end), as an unfiltered chunk's place in the bytes
+    read for a range, ignores the light around it: the same span as the copied chunk's, which
+    holds every non-zero byte and only zeros outside it (dark, one byte, bands' edges)."""
+    from dmdbench.sequences.frame_chunks import DARK_BANDS, _lit_span
+
+    rng = np.random.default_rng(3)
+    n = 768 * 128
+    cases = [[], [0], [n - 1], [DARK_BANDS[0] - 1, DARK_BANDS[0]], [DARK_BANDS[1] * 7 + 3],
+             list(rng.integers(0, n, 5))]
+    for lit in cases:
+        chunk = np.zeros(n, np.uint8)
+        chunk[lit] = rng.integers(1, 256, len(lit))
+        around = rng.integers(1, 256, 3 * n).astype(np.uint8)  # light outside the chunk
+        around[n:2 * n] = chunk
+        a, b = _lit_span(around.tobytes(), n, 2 * n)
+        assert (a, b) == _lit_span(chunk.tobytes())
+        assert a % 8 == 0 and b % 8 == 0 and not chunk[:a].any() and not chunk[b:].any()
+        assert (a == b) == (len(lit) == 0)
+        if lit:
+            assert a <= min(lit) and max(lit) < b
