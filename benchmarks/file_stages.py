@@ -8,8 +8,10 @@ times (medians of wall and CPU time, which counts every thread):
 
 - ``inflate``: every chunk's stored bytes inflated by zlib-ng alone (the floor of any reading
   pass: h5py's ``read_direct_chunk`` reads them first, untimed);
-- ``read``: ``load_sequence``, the one reading pass (inflate, lit words, sums, on threads);
-- ``distinct_crops``: ``sequences.measure.distinct_lit_crops``, the resolution check's crops;
+- ``read``: ``load_sequence``, the one reading pass (inflate, lit words, sums and the crops'
+  keys; shared with worker processes from 16 384 frames: their CPU is ``children_cpu_s``);
+- ``distinct_crops``: ``sequences.measure.distinct_lit_crops``, the resolution check's crops
+  (merged from the pass's keys, a crop cut once per distinct key);
 - ``resolution``: ``controller.plausibility``'s measure of those crops (dithered S2 and S3).
 
 ``dmdbench run`` on the same file (imports, these stages, the run, the run file) is timed by
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -34,16 +37,24 @@ sys.path.insert(0, str(BENCHMARKS))
 import scale  # noqa: E402  (benchmarks/scale.py: the scene and the plain writer)
 
 
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _timed(call, repeat: int) -> tuple[dict, object]:
-    """Medians of wall and CPU seconds of ``call()`` over ``repeat`` runs, and its last value."""
-    walls, cpus, value = [], [], None
+    """Medians of wall, CPU and worker processes' CPU seconds of ``call()`` over ``repeat``
+    runs, and its last value."""
+    walls, cpus, children, value = [], [], [], None
     for _ in range(repeat):
-        w, c = time.perf_counter(), time.process_time()
+        w, c, k = time.perf_counter(), time.process_time(), _children_cpu()
         value = call()
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
+        children.append(_children_cpu() - k)
     return {"wall_s": round(statistics.median(walls), 3),
-            "cpu_s": round(statistics.median(cpus), 3)}, value
+            "cpu_s": round(statistics.median(cpus), 3),
+            "children_cpu_s": round(statistics.median(children), 3)}, value
 
 
 def _inflate_all(path: Path):

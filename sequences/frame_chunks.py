@@ -267,20 +267,24 @@ class FrameChunks:
             return measure.lit_words(self.read(k0, k1))
         first, last = self._chunk_span(k0, k1)
         pieces, where = [], []  # (chunk, first word) of each piece
-        a = b = n = 0
+        a = b = 0
         head = tail = _zeros(0)
+        # a chunk of whole frames is looked at frame by frame (the dark between one frame's
+        # light and the next's is never looked at word by word), another as one piece
+        part = self.chunk_bytes // self.chunks[0] if self.chunks[1] == self.shape[1] else \
+            self.chunk_bytes
         for i, (data, start, end) in zip(range(first, last), self._decoded(first, last),
                                          strict=True):
-            if (a < b and end - start == n and data.startswith(head, start)
-                    and data.endswith(tail, start, end)):
-                pass  # the chunk before's span holds this one's light too (a slow object)
-            else:
-                a, b = _lit_span(data, start, end)
-                n = end - start
-                head, tail = _zeros(a), _zeros(n - b)
-            if a < b:
-                pieces.append(data[start + a:start + b])
-                where.append((i, a // 8))
+            for s0 in range(start, end, part):
+                e0 = s0 + part
+                if (a < b and data.startswith(head, s0) and data.endswith(tail, s0, e0)):
+                    pass  # the frame before's span holds this one's light too (slow motion)
+                else:
+                    a, b = _lit_span(data, s0, e0)
+                    head, tail = _zeros(a), _zeros(part - b)
+                if a < b:
+                    pieces.append(data[s0 + a:s0 + b])
+                    where.append((i, (s0 - start + a) // 8))
         return self._words_of_pieces(pieces, where, k0, k1)
 
     def _decoded(self, first: int, last: int):
