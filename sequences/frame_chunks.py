@@ -1,15 +1,17 @@
-"""A sequence file's /frames decoded on several threads, whatever its chunk layout.
+"""A sequence file's /frames decoded by this code, whatever its chunk layout.
 
 HDF5 decodes one chunk at a time under h5py's global lock, so a file read through h5py uses one
 core and pays the library's overhead per chunk (a 3 s file of 66 600 one-frame gzip chunks:
 ~20 s a pass). ``FrameChunks`` reads the chunk index once (``chunk_iter``: each stored chunk's
-offset, filter mask, file address and size), then reads each chunk's raw bytes with
-``os.pread`` and undoes the filter pipeline itself, in a thread pool: deflate (zlib-ng when it
-is installed, else zlib; both release the GIL; inflated into an output of the chunk's size at
-once), shuffle (the identity for uint8), fletcher32 (its checksum checked and dropped). Chunks
-never written read as the dataset's fill value. For the lit words (``lit_words``) each decoded
-chunk's dark head and tail are found by comparing its bytes with zeros, and only the bytes
-between are looked at word by word.
+offset, filter mask, file address and size), then reads a range's stored chunks with one
+``os.pread`` (where they lie together) and undoes the filter pipeline itself: deflate (zlib-ng
+when it is installed, else zlib; inflated into an output of the chunk's size at once), shuffle
+(the identity for uint8), fletcher32 (its checksum checked and dropped); an unfiltered chunk is
+not copied. Chunks never written read as the dataset's fill value. For the lit words
+(``lit_words``) each decoded frame's dark head and tail are found by comparing its bytes with
+zeros, and only the bytes between are looked at word by word. Ranges run on a thread pool
+(``in_order``) or, for a long file, in worker processes too (sequences.scan_workers: the
+per-chunk work is Python and numpy calls, which threads cannot run at once).
 Any chunk shape runs: one frame per chunk, row bands, several frames per chunk, partial edge
 chunks.
 
