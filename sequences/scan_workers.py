@@ -71,11 +71,15 @@ class _Worker:
             raise ChunkDecodeError(value)
         return value
 
-    def close(self) -> None:
+    def end_input(self) -> None:
+        """No more batches: the worker ends after the one in hand."""
         try:
-            self.proc.stdin.close()  # the worker ends at the end of its input
+            self.proc.stdin.close()
         except OSError:
             pass
+
+    def close(self) -> None:
+        self.end_input()
         try:
             self.proc.wait(timeout=5)
         except subprocess.TimeoutExpired:
@@ -166,9 +170,11 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
     finally:
         with lock:
             batches.clear()  # the feeding threads stop after the batch in hand
-        stop_workers(started)
+        for w in started:
+            w.end_input()
         for t in threads:
-            t.join()
+            t.join(timeout=60)  # its reply read (a worker stuck past that is killed)
+        stop_workers(started)
 
 
 def main() -> int:
