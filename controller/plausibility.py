@@ -368,8 +368,9 @@ def dither_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray,
     same lit box measured once). ``errors`` (2, rows, cols) as placed_error_px's."""
     from dmdbench.sequences.measure import distinct_lit_crops
 
-    index, crops = distinct_lit_crops(frames, packing, bbox)
-    values = _crop_resolutions(crops, PlacedErrors(error_prefix(errors)))
+    placed = PlacedErrors(error_prefix(errors))
+    index, values = distinct_lit_crops(frames, packing, bbox,
+                                       measure=lambda crops: _crop_resolutions(crops, placed))
     out = np.zeros((len(bbox), 2))
     lit = index >= 0
     out[lit] = values[index[lit]]
@@ -385,9 +386,9 @@ def fringe_resolution(frames: np.ndarray, packing: str, bbox: np.ndarray, model
     of placements and screens."""
     from dmdbench.sequences.measure import distinct_lit_crops
 
-    index, crops = distinct_lit_crops(frames, packing, bbox)
-    values = _crop_resolutions(crops, PlacedErrors(error_prefix(model.errors)),
-                               FringeSigma(model))
+    placed, fringe = PlacedErrors(error_prefix(model.errors)), FringeSigma(model)
+    index, values = distinct_lit_crops(
+        frames, packing, bbox, measure=lambda crops: _crop_resolutions(crops, placed, fringe))
     out = np.zeros((len(bbox), 2))
     lit = index >= 0
     out[lit] = values[index[lit]]

@@ -10,6 +10,7 @@ geometry.moment_axes_thirds, then the same division, so the result is identical 
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,19 +116,78 @@ def _field_boxes(bbox: np.ndarray):
         yield k, tuple(clipped[k].tolist())
 
 
-def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
-                       ) -> tuple[np.ndarray, list[np.ndarray]]:
+CROP_BYTES_IN_HAND = 128 << 20
+"""The most bytes of distinct crops (128 MiB) distinct_lit_crops holds before it hands them
+to its ``measure``: exp2's turning bar is a new crop in 65 966 of its 66 600 frames (1.5 GB
+of crops held at once before)."""
+
+
+class _Distinct:
+    """distinct_lit_crops' crops, numbered as first seen: all kept, or (``measure``) handed
+    over CROP_BYTES_IN_HAND at a time and their values kept, the keys then digests."""
+
+    def __init__(self, measure=None):
+        self.measure, self.count, self.held = measure, 0, 0
+        self.crops: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+        self._keys: dict = {}
+
+    def key(self, *parts) -> tuple:
+        """A key of ``parts`` (numbers, then bytes): itself, or with ``measure`` the numbers
+        and one 128-bit digest of the bytes, each with its length (a collision among a run's
+        crops has odds of about count²/2¹²⁹)."""
+        if self.measure is None:
+            return parts
+        numbers = tuple(p for p in parts if not isinstance(p, bytes))
+        digest = hashlib.blake2b(digest_size=16)
+        for p in parts:
+            if isinstance(p, bytes):
+                digest.update(len(p).to_bytes(8, "little") + p)
+        return (*numbers, digest.digest())
+
+    def number(self, key: tuple, crop_of) -> int:
+        """The number of the crop ``key`` names, ``crop_of()`` (uint8; None: dark, −1) cut
+        only when it is new."""
+        u = self._keys.get(key)
+        if u is None:
+            crop = crop_of()
+            u = self._keys[key] = -1 if crop is None else self._add(crop)
+        return u
+
+    def _add(self, crop: np.ndarray) -> int:
+        self.crops.append(crop)
+        self.count += 1
+        self.held += crop.nbytes
+        if self.measure is not None and self.held >= CROP_BYTES_IN_HAND:
+            self._hand_over()
+        return self.count - 1
+
+    def _hand_over(self) -> None:
+        if self.crops:
+            self.values.append(np.asarray(self.measure(self.crops)))
+        self.crops, self.held = [], 0
+
+    def result(self, index: np.ndarray):
+        if self.measure is None:
+            return index, self.crops
+        self._hand_over()
+        return index, (np.concatenate(self.values) if self.values else np.zeros((0, 2)))
+
+
+def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
     """(index (F,) int64, crops): every distinct crop of lit_field_crops, as uint8 (0/1 or
     grey levels), and for each frame the place of its crop in that list (−1: dark in the
     field). Binary frames a renderer knows as row runs are told apart by their runs relative
-    to their lit box before any crop is cut, so a crop is cut once per distinct set of runs."""
+    to their lit box before any crop is cut, so a crop is cut once per distinct set of runs.
+    With ``measure`` (a list of crops -> (len, ...) values, in order): (index, values), the
+    crops handed to it CROP_BYTES_IN_HAND at a time and none kept (memory bounded whatever
+    the count of distinct crops)."""
     index = np.full(len(bbox), -1, np.int64)
-    crops: list[np.ndarray] = []
-    by_values: dict = {}
+    distinct = _Distinct(measure)
 
     def place(crop: np.ndarray) -> int:
         small = crop.astype(np.uint8)  # 0/1 or grey levels: exact, and a small key
-        return by_values.setdefault((small.shape, small.tobytes()), len(crops))
+        return distinct.number(distinct.key(small.shape, small.tobytes()), lambda: small)
 
     if (isinstance(frames, ChunkedFrames) and frames.lit_words is None
             and frames.row_runs is not None and packing == "alp_binary_topdown"):
@@ -137,17 +197,13 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
             k1 = min(k0 + frames.chunk, len(frames))
             runs = frames.row_runs(k0, k1)
             for k, key, crop_of in _run_keys(runs, box[k0:k1]):
+                key = distinct.key(*key)
                 u = by_runs.get(key)
                 if u is None:
                     crop = crop_of()
-                    if crop is None:
-                        by_runs[key] = u = -1
-                    else:
-                        u = by_runs[key] = place(crop)
-                        if u == len(crops):
-                            crops.append(crop.astype(np.uint8))
+                    u = by_runs[key] = -1 if crop is None else place(crop)
                 index[k0 + k] = u
-        return index, crops
+        return distinct.result(index)
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
         box = np.asarray(bbox, dtype=np.int64)
         keys = frames.crop_keys if frames.crop_keys is not None and np.array_equal(
@@ -155,19 +211,15 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray
         for i, k0 in enumerate(range(0, len(frames), frames.chunk)):
             part = keys[i] if keys is not None else CropKeys.of(
                 frames.lit_words(i), packing, box[k0:k0 + frames.chunk])
-            merged = np.array([by_values.setdefault(key, len(by_values))
+            merged = np.array([distinct.number(distinct.key(*key),
+                                               lambda key=key: _crop_of_key(key, packing))
                                for key in part.keys], np.int64)
-            for key, u in zip(part.keys, merged.tolist(), strict=True):
-                if u == len(crops):
-                    crops.append(_crop_of_key(key, packing))
             lit = part.index >= 0
             index[k0:k0 + len(part.index)][lit] = merged[part.index[lit]]
-        return index, crops
+        return distinct.result(index)
     for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
         index[k] = place(crop)
-        if index[k] == len(crops):
-            crops.append(crop.astype(np.uint8))
-    return index, crops
+    return distinct.result(index)
 
 
 def _run_keys(runs: RowRuns, bbox: np.ndarray):

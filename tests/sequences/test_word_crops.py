@@ -181,3 +181,52 @@ def test_aligned_crops_are_the_crops_at_every_word_alignment(packing):
         same = {aligned.words[aligned.starts[k]:aligned.starts[k + 1]].tobytes()
                 for k in range(i * len(offsets), (i + 1) * len(offsets))}
         assert len(same) == 1
+
+
+def _crop_values(crops):
+    """An exact value of each crop (its light, its shape, a weighted sum of its levels)."""
+    return np.array([[int(c.sum(dtype=np.int64)), c.shape[0] * 10_000 + c.shape[1],
+                      int((c.astype(np.int64) * np.arange(c.size).reshape(c.shape)).sum())]
+                     for c in crops])
+
+
+@pytest.mark.parametrize("source", ["row runs", "drawn frames", "lit words"])
+def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkeypatch,
+                                                                  tmp_path):
+    """distinct_lit_crops(..., measure=): with the bytes in hand cut to a few crops' worth, the
+    index is the one of the crops kept whole, each crop's value is its own, each crop is
+    handed over once, in order, and no hand-over holds more than the bound plus one crop;
+    from a rendered scene's row runs, its drawn frames and a file's lit words (turning-bar)."""
+    from dmdbench.sequences.sequence_file import load_sequence, read_sequence
+
+    seq = load_sequence("turning-bar")
+    frames, bbox = seq.frames, seq.bbox
+    if source == "drawn frames":
+        monkeypatch.setattr(seq.frames, "row_runs", None)
+    elif source == "lit words":
+        path = tmp_path / "bar.h5"
+        with h5py.File(path, "w") as f:
+            f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
+            f.attrs["frame_period_ns"] = seq.frame_period_ns
+            ds = f.create_dataset("frames", data=np.asarray(seq.frames),
+                                  chunks=(1, *seq.frames.shape[1:]), compression="gzip")
+            ds.attrs["packing"] = seq.packing
+        read = read_sequence(path)
+        frames, bbox = read.frames, read.bbox
+        assert frames.lit_words is not None and frames.crop_keys is not None
+    index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
+    assert len(crops) > 20
+    monkeypatch.setattr(measure, "CROP_BYTES_IN_HAND", 4 * max(c.nbytes for c in crops))
+    handed = []
+
+    def counted(batch):
+        handed.append(list(batch))
+        return _crop_values(batch)
+
+    again, values = measure.distinct_lit_crops(frames, seq.packing, bbox, measure=counted)
+    np.testing.assert_array_equal(again, index)
+    np.testing.assert_array_equal(values, _crop_values(crops))
+    assert len(handed) > 3 and sum(len(b) for b in handed) == len(crops)
+    largest = max(c.nbytes for c in crops)
+    assert all(sum(c.nbytes for c in b) <= measure.CROP_BYTES_IN_HAND + largest
+               for b in handed)
