@@ -80,9 +80,12 @@ def test_dense_attribute_storage_is_bounded_by_the_scan(tmp_path, monkeypatch):
     assert scanned
 
 
-def test_a_heap_id_not_confirmed_by_its_collection_is_not_taken(tmp_path, monkeypatch):
+@pytest.mark.parametrize("held", [set(), {(999, 1), (5, 7)}])
+def test_a_heap_id_not_confirmed_by_its_collection_is_not_taken(tmp_path, monkeypatch, held):
+    """A collection holding no object, or only objects of other lengths or indices than
+    the heap id's (5 bytes at index 7, 999 at 1, for "uint8" at index 1): not taken."""
     path = _large(tmp_path / "f.h5", {"packing": "uint8"})
-    monkeypatch.setattr(hdf5_inputs, "_heap_sizes", lambda fd, at, size: set())
+    monkeypatch.setattr(hdf5_inputs, "_heap_sizes", lambda fd, at, size: held)
     with h5py.File(path) as f:
         assert hdf5_inputs._header_string_size(f["frames"], "packing") is None
         assert read_text(f["frames"], "packing", Refused) == "uint8"  # through the scan
