@@ -356,15 +356,13 @@ class AlignedCrops:
     """The field crops of the n frames a LitWords holds (word_crops' crops), each as rows of
     words aligned on its own first column: frame k's crop, ``shape[k]`` (rows, mirrors) and
     (0, 0) where its box misses the field, is the words ``words[starts[k]:starts[k + 1]]``,
-    ``per_row[k]`` of them a row, the crop's first mirror in the top bits of a row's first
-    word (mirror j of a word in bits [64 - B(j + 1), 64 - Bj), B the mirror's bits: 1 for
-    binary, 8 for grey), mirrors past the crop's last column zero. Two crops of the same shape
-    are equal exactly when their words are, whatever their alignment on the DMD's words; the
-    words of all n frames are computed at once."""
+    ceil(mirrors / a word's mirrors) of them a row, the crop's first mirror in the top bits
+    of a row's first word (mirror j of a word in bits [64 - B(j + 1), 64 - Bj), B the
+    mirror's bits: 1 for binary, 8 for grey), mirrors past the crop's last column zero. Two
+    crops of the same shape are equal exactly when their words are, whatever their alignment
+    on the DMD's words; the words of all n frames are computed at once."""
 
-    packing: str
     shape: np.ndarray
-    per_row: np.ndarray
     starts: np.ndarray
     words: np.ndarray
 
@@ -402,7 +400,7 @@ class AlignedCrops:
         kept = (w - (per_row - 1) * mirrors) * bits  # the bits of a row's last word
         last = q == per_row[of] - 1
         words[last] &= ~np.uint64(0) << (np.uint64(64) - kept[of[last]].astype(np.uint64))
-        return cls(packing, np.stack([h, w], axis=1), per_row, starts, words)
+        return cls(np.stack([h, w], axis=1), starts, words)
 
     def lit_frames(self) -> tuple[list, list, list]:
         """(k, rows, mirrors) of each frame with light in its crop, as lists."""
@@ -414,11 +412,6 @@ class AlignedCrops:
         k = np.flatnonzero(lit)
         return k.tolist(), self.shape[k, 0].tolist(), self.shape[k, 1].tolist()
 
-    def crop(self, k: int) -> np.ndarray:
-        """Frame k's crop, (rows, mirrors) uint8 levels (0/1 binary), as word_crops cuts it."""
-        h, w = (int(v) for v in self.shape[k])
-        return _crop_of_key((h, w, self.words[self.starts[k]:self.starts[k + 1]].tobytes()),
-                            self.packing)
 
 
 def truth_second_moments(frames: np.ndarray, packing: str, bbox: np.ndarray) -> np.ndarray:
@@ -510,18 +503,6 @@ class LitWords:
     @property
     def nbytes(self) -> int:
         return int(self.position.nbytes + self.word.nbytes)
-
-    @classmethod
-    def joined(cls, parts: list[LitWords], packing: str) -> LitWords:
-        """The words of consecutive ranges of frames as those of one range."""
-        if len(parts) == 1:
-            return parts[0]
-        frame_words = geometry.DMD_ROWS * (geometry.DMD_COLS // _WORD_MIRRORS[packing])
-        before = np.cumsum([0] + [p.n for p in parts[:-1]])
-        position = np.concatenate([p.position.astype(np.int64) + b * frame_words
-                                   for p, b in zip(parts, before.tolist(), strict=True)])
-        return cls(int(before[-1] + parts[-1].n), position,
-                   np.concatenate([p.word for p in parts]))
 
     def frames(self, width: int) -> np.ndarray:
         out = np.zeros((self.n, geometry.DMD_ROWS, width), np.uint8)

@@ -23,6 +23,8 @@ from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
 from dmdbench.sequences.sequence_file import SequenceFileError, read_sequence
 
+from tests.plain_files import write_plain
+
 SCENE = """
 [sequence]
 frames = 1000
@@ -45,15 +47,9 @@ period_us = 20000
 def plain(tmp_path_factory):
     """A 1000-frame file as plain h5py writes it: one gzip chunk a frame (8 ranges)."""
     seq = render(parse_scene(SCENE, "circle.toml"))
-    path = tmp_path_factory.mktemp("scan") / "plain.h5"
-    with h5py.File(path, "w") as f:
-        f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
-        f.attrs["frame_period_ns"] = seq.frame_period_ns
-        ds = f.create_dataset("frames", data=np.asarray(seq.frames),
-                              chunks=(1, *seq.frames.shape[1:]), compression="gzip",
-                              fletcher32=True)
-        ds.attrs["packing"] = seq.packing
-    return path
+    return write_plain(tmp_path_factory.mktemp("scan") / "plain.h5", seq.frames, seq.packing,
+                       seq.frame_period_ns, chunks=(1, *seq.frames.shape[1:]),
+                       compression="gzip", fletcher32=True)
 
 
 @pytest.fixture(scope="module")

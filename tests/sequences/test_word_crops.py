@@ -10,12 +10,13 @@ boxes and runs past the field).
 
 from __future__ import annotations
 
-import h5py
 import numpy as np
 import pytest
 from dmdbench.contracts import geometry as geo
 from dmdbench.sequences import measure
 from dmdbench.sequences.sequence_file import read_sequence
+
+from tests.plain_files import write_plain
 
 
 def frames_of(rng, n: int) -> np.ndarray:
@@ -56,13 +57,8 @@ def test_crops_from_words_equal_crops_from_frames(packing, seed):
 def test_a_file_read_back_is_cropped_from_its_words(tmp_path, packing):
     grey = frames_of(np.random.default_rng(7), 300)
     frames = geo.pack_binary(grey > 127) if packing == "alp_binary_topdown" else grey
-    path = tmp_path / "plain.h5"
-    with h5py.File(path, "w") as f:  # as a plain h5py user writes it: one frame per chunk
-        f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
-        f.attrs["frame_period_ns"] = 45_000
-        ds = f.create_dataset("frames", data=frames, chunks=(1, *frames.shape[1:]),
-                              compression="gzip")
-        ds.attrs["packing"] = packing
+    path = write_plain(tmp_path / "plain.h5", frames, packing, 45_000,  # one frame a chunk
+                       chunks=(1, *frames.shape[1:]), compression="gzip")
     seq = read_sequence(path)
     assert seq.frames.lit_words is not None
     words = list(measure.lit_field_crops(seq.frames, packing, seq.bbox))
@@ -171,12 +167,14 @@ def test_aligned_crops_are_the_crops_at_every_word_alignment(packing):
     frames = geo.pack_binary(grey > 127) if packing == "alp_binary_topdown" else grey
     bbox = measure.lit_bbox(frames, packing)
     aligned = measure.AlignedCrops.of(measure.lit_words(frames), packing, bbox)
+    keys = measure.CropKeys.of(measure.lit_words(frames), packing, bbox)
     cut = {k: crop for k, crop, _box, _total in measure.word_crops(measure.lit_words(frames),
                                                                    packing, bbox)}
     lit_k, _, _ = aligned.lit_frames()
     assert lit_k == sorted(cut) == list(range(len(frames)))
-    for k in lit_k:
-        assert np.array_equal(aligned.crop(k), cut[k]) and aligned.crop(k).dtype == np.uint8
+    for k in lit_k:  # the crop a key stands for (what distinct_lit_crops cuts)
+        crop = measure._crop_of_key(keys.keys[keys.index[k]], packing)
+        assert np.array_equal(crop, cut[k]) and crop.dtype == np.uint8
     for i in range(len(widths)):
         same = {aligned.words[aligned.starts[k]:aligned.starts[k + 1]].tobytes()
                 for k in range(i * len(offsets), (i + 1) * len(offsets))}
@@ -204,14 +202,9 @@ def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkey
     if source == "drawn frames":
         monkeypatch.setattr(seq.frames, "row_runs", None)
     elif source == "lit words":
-        path = tmp_path / "bar.h5"
-        with h5py.File(path, "w") as f:
-            f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
-            f.attrs["frame_period_ns"] = seq.frame_period_ns
-            ds = f.create_dataset("frames", data=np.asarray(seq.frames),
-                                  chunks=(1, *seq.frames.shape[1:]), compression="gzip")
-            ds.attrs["packing"] = seq.packing
-        read = read_sequence(path)
+        read = read_sequence(write_plain(tmp_path / "bar.h5", seq.frames, seq.packing,
+                                         seq.frame_period_ns,
+                                         chunks=(1, *seq.frames.shape[1:]), compression="gzip"))
         frames, bbox = read.frames, read.bbox
         assert frames.lit_words is not None and frames.crop_keys is not None
     index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
