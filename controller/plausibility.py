@@ -66,6 +66,7 @@ import numpy as np
 from dmdbench.contracts.geometry import GRID_N, SUPER
 from dmdbench.contracts.limits import MAX_RUN_SAMPLES
 from dmdbench.contracts.timeline import Clock, overlap_weights
+from scipy import sparse
 
 VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD = range(6)
 WEAK_FRINGE, PHASE_WRAP, UNRESOLVED = 6, 7, 8
@@ -231,6 +232,10 @@ SCREEN_PX = RESOLUTION_PX / 2
 over disks, rectangles, lines and random blobs the coarse estimate was at least 0.49 of the
 full one (tests/controller/test_resolution_validity.py), so such a frame is resolved on the
 full lattice too."""
+RUN_MIRRORS = 1 << 22
+"""The most mirrors (4 Mi, 32 MiB as float64) whose runs PlacedErrors.rms_many finds at once."""
+RUN_LOOKUPS = 1 << 21
+"""The most look-ups (2 Mi, 16 MiB of indices) PlacedErrors.rms_many gathers at once."""
 LATTICE_BYTES = 64 << 20
 """The most memory (64 MiB) PlacedErrors keeps for its by-width column lattices."""
 
@@ -244,6 +249,7 @@ class PlacedErrors:
     def __init__(self, prefix: np.ndarray):
         self.prefix = np.asarray(prefix, dtype=np.float64)
         self._columns: dict = {}
+        self._by_place: np.ndarray | None = None
 
     def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
         return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
@@ -326,6 +332,84 @@ class PlacedErrors:
             sums = coefficients.reshape(m, -1) @ window
             out[:, axis] = np.sqrt(np.mean(sums**2, axis=1))
         return out
+
+
+    def rms_many(self, crops: list[np.ndarray], placements: int = SCREEN_PLACEMENTS
+                 ) -> np.ndarray:
+        """(m, A) ``rms`` of each of the m crops (2-D, of any shapes), on up to placements²
+        placements: the runs of equal levels of RUN_MIRRORS of the crops' mirrors found at
+        once, then each run's two look-ups at every placement of its crop's lattice as one
+        gather, RUN_LOOKUPS at a time (the same estimate as rms crop by crop, not its
+        bits)."""
+        out = np.zeros((len(crops), self.prefix.shape[0]))
+        start = 0
+        while start < len(crops):
+            stop, held = start + 1, crops[start].size
+            while stop < len(crops) and held + crops[stop].size <= RUN_MIRRORS:
+                held += crops[stop].size
+                stop += 1
+            out[start:stop] = self._rms_of_runs(crops[start:stop], placements)
+            start = stop
+        return out
+
+    def _interleaved(self) -> np.ndarray:
+        """The error arrays' prefixes place by place, S2's and S3's as one complex value (a
+        look-up reads both; the fringes' readings, A of them, in pairs, the last with 0)."""
+        if self._by_place is None:
+            a_count = self.prefix.shape[0]
+            table = np.zeros((self.prefix[0].size, a_count + a_count % 2))
+            table[:, :a_count] = self.prefix.reshape(a_count, -1).T
+            self._by_place = table.view(np.complex128)
+        return self._by_place
+
+    def _rms_of_runs(self, crops: list[np.ndarray], placements: int) -> np.ndarray:
+        """rms_many of a few crops at once."""
+        m, (a_count, rows, width) = len(crops), self.prefix.shape
+        shapes = np.array([c.shape for c in crops], np.int64).reshape(m, 2)
+        w = shapes[:, 1]
+        r0 = np.zeros((m, placements), np.int64)
+        c0 = np.zeros((m, placements), np.int64)
+        used = np.zeros((m, placements, placements), bool)
+        for k, (hk, wk) in enumerate(shapes.tolist()):
+            rk, ck = _lattice(rows, width - 1, hk, wk, placements)
+            r0[k, :len(rk)], c0[k, :len(ck)] = rk, ck
+            used[k, :len(rk), :len(ck)] = True
+        # the crops' rows one after another, each closed by a 0, so a run ends with its row
+        flat = np.zeros(int(np.sum(shapes[:, 0] * (w + 1))),
+                        np.result_type(*(c.dtype for c in crops)))  # uint8: an eighth of it
+        base = np.concatenate([[0], np.cumsum(shapes[:, 0] * (w + 1))])
+        for k, c in enumerate(crops):
+            flat[base[k]:base[k + 1]].reshape(c.shape[0], -1)[:, :-1] = c
+        change = np.ones(len(flat), bool)
+        change[1:] = flat[1:] != flat[:-1]
+        at = np.flatnonzero(change)
+        length = np.diff(np.append(at, len(flat)))
+        lit = flat[at] != 0  # the closing 0s and the dark runs add nothing
+        at, length = at[lit], length[lit]
+        level = flat[at].astype(np.float64)
+        crop = np.searchsorted(base, at, side="right") - 1
+        row, col = np.divmod(at - base[crop], w[crop] + 1)
+        pairs = a_count + a_count % 2
+        sums = np.zeros((m, placements * placements * pairs))
+        interleaved = self._interleaved()  # a look-up reads every array
+        if interleaved.shape[1] == 1:
+            interleaved = interleaved[:, 0]  # one pair: take's fast path
+        step = max(1, RUN_LOOKUPS // placements**2)
+        for s0 in range(0, len(crop), step):
+            k, piece = crop[s0:s0 + step], slice(s0, s0 + step)
+            # (runs, a, b): each run's first look-up, at its row of placement a, column b
+            first = (((r0[k] + row[piece, None]) * width)[:, :, None]
+                     + (c0[k] + col[piece, None])[:, None, :]).reshape(len(k), -1)
+            spans = (interleaved.take(first + length[piece, None], axis=0)
+                     - interleaved.take(first, axis=0)).view(np.float64).reshape(len(k), -1)
+            # each crop's runs summed, weighted by their levels: one sparse product
+            runs_of = sparse.csr_matrix((level[piece], (k, np.arange(len(k)))),
+                                        shape=(m, len(k)))
+            sums += runs_of @ spans
+        sums = sums.reshape(m, placements, placements, pairs)[..., :a_count]
+        sums = sums.transpose(0, 3, 1, 2)
+        squares = (sums**2 * used[:, None]).reshape(m, a_count, -1).sum(axis=2)
+        return np.sqrt(squares / used.reshape(m, -1).sum(axis=1)[:, None])
 
 
 @functools.lru_cache(maxsize=256)
@@ -448,61 +532,77 @@ BATCH_CROPS = 256
 
 def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
                       fringe: FringeSigma | None = None) -> np.ndarray:
-    """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps,
-    the first two for up to BATCH_CROPS crops of one shape at once (their matrix products
-    run on numpy's BLAS threads); ``fringe``:
-    a fringe encoding's (``fringe_resolution``), None: S2 and S3's ratio to S1."""
+    """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps:
+    the hard bound for up to BATCH_CROPS crops of one shape at once; the coarse estimate as
+    one matrix product for a shape with enough crops to pay for its lattice's reads (run on
+    numpy's BLAS threads), for the crops of every other shape together
+    (PlacedErrors.rms_many); the full lattice crop by crop where the coarse estimate is over
+    SCREEN_PX. ``fringe``: a fringe encoding's (``fringe_resolution``), None: S2 and S3's
+    ratio to S1."""
     out = np.zeros((len(crops), 2))
     by_shape: dict = {}
     for i, crop in enumerate(crops):
         by_shape.setdefault(crop.shape, []).append(i)
+    pooled = _Measured(fringe)
     for ids in by_shape.values():
         for start in range(0, len(ids), BATCH_CROPS):
-            _batch_resolutions(crops, np.asarray(ids[start:start + BATCH_CROPS]), placed, out,
-                               fringe)
+            batch = np.asarray(ids[start:start + BATCH_CROPS])
+            f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
+            measured = _Measured(fringe).of_hard_screen(f, batch)
+            if not len(measured.ids):
+                continue
+            h, w = f.shape[1:]
+            if len(measured.ids) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay
+                rows = np.searchsorted(batch, measured.ids)
+                measured.keep(out, placed.coarse_rms(f[rows]), crops, placed)
+            else:
+                pooled.join(measured)
+    if len(pooled.ids):
+        pooled.keep(out, placed.rms_many([crops[i] for i in pooled.ids]), crops, placed)
     return out
 
 
-def _batch_resolutions(crops: list[np.ndarray], batch: np.ndarray, placed: PlacedErrors,
-                       out: np.ndarray, fringe: FringeSigma | None = None) -> None:
-    """``_crop_resolutions``' steps for the crops ``batch`` (one shape), into out[batch]."""
-    f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
-    if fringe is not None:
-        _batch_fringe(f, batch, placed, out, fringe)
-        return
-    total = f.reshape(len(f), -1).sum(axis=1, dtype=np.int64)
-    measured = batch[GRID_N * 0.5 * edge_sums(f) / total > RESOLUTION_PX]
-    if not len(measured):
-        return
-    h, w = crops[measured[0]].shape
-    if len(measured) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay off
-        coarse = placed.coarse(np.stack([crops[i] for i in measured]))
-    else:
-        coarse = np.array([placed.px(crops[i], SCREEN_PLACEMENTS) for i in measured])
-    out[measured] = coarse
-    for i, estimate in zip(measured, coarse, strict=True):
-        if not np.all(estimate <= SCREEN_PX):
-            out[i] = placed.px(crops[i])
+class _Measured:
+    """Crops the hard bound leaves to be measured: their numbers (``ids``) and what turns
+    their readings' RMS errors into px on x and y: their light (S2 and S3's ratio to S1:
+    N·rms/Σf) or, for a fringe encoding, their waves' moduli (FringeSigma.px)."""
 
+    def __init__(self, fringe: FringeSigma | None):
+        self.fringe = fringe
+        self.ids = np.zeros(0, np.int64)
+        self.scale = np.zeros((0, 0 if fringe is None else len(fringe.waves)))
 
-def _batch_fringe(f: np.ndarray, batch: np.ndarray, placed: PlacedErrors, out: np.ndarray,
-                  fringe: FringeSigma) -> None:
-    """``_batch_resolutions``' three steps for a fringe encoding (``FringeSigma``)."""
-    moduli = fringe.moduli(f)
-    hard = fringe.bound(edge_sums(f), moduli)
-    measured = np.flatnonzero(~np.all(hard <= RESOLUTION_PX, axis=1))
-    if not len(measured):
-        return
-    h, w = f.shape[1:]
-    if len(measured) >= max(8, h * (w + 1) // 200):
-        rms = placed.coarse_rms(f[measured])
-    else:
-        rms = np.array([placed.rms(f[i], SCREEN_PLACEMENTS) for i in measured])
-    coarse = fringe.px(rms, moduli[measured])
-    out[batch[measured]] = coarse
-    for j, estimate in zip(measured, coarse, strict=True):
-        if not np.all(estimate <= SCREEN_PX):
-            out[batch[j]] = fringe.px(placed.rms(f[j])[None], moduli[j][None])[0]
+    def of_hard_screen(self, f: np.ndarray, batch: np.ndarray) -> _Measured:
+        """The crops ``f`` (numbered ``batch``) whose hard bound is over RESOLUTION_PX."""
+        edge = edge_sums(f)
+        if self.fringe is None:
+            total = f.reshape(len(f), -1).sum(axis=1, dtype=np.int64)
+            over = GRID_N * 0.5 * edge / total > RESOLUTION_PX
+            scale = total[:, None]
+        else:
+            scale = self.fringe.moduli(f)
+            over = ~np.all(self.fringe.bound(edge, scale) <= RESOLUTION_PX, axis=1)
+        self.ids, self.scale = batch[over], scale[over]
+        return self
+
+    def join(self, other: _Measured) -> None:
+        self.ids = np.concatenate([self.ids, other.ids])
+        self.scale = np.concatenate([self.scale, other.scale]) if len(self.scale) \
+            else other.scale
+
+    def px(self, rms: np.ndarray, rows) -> np.ndarray:
+        if self.fringe is None:
+            return GRID_N * rms / self.scale[rows]
+        return self.fringe.px(rms, self.scale[rows])
+
+    def keep(self, out: np.ndarray, coarse_rms: np.ndarray, crops: list[np.ndarray],
+             placed: PlacedErrors) -> None:
+        """out[ids]: the coarse estimate from ``coarse_rms``, or the full lattice's where it
+        is over SCREEN_PX on either axis."""
+        coarse = self.px(coarse_rms, slice(None))
+        out[self.ids] = coarse
+        for j in np.flatnonzero(~np.all(coarse <= SCREEN_PX, axis=1)):
+            out[self.ids[j]] = self.px(placed.rms(crops[self.ids[j]])[None], [j])[0]
 
 
 FALSE_VALID_PER_RUN = 0.01

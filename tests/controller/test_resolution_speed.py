@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from dmdbench.contracts.geometry import GRID_N
 from dmdbench.contracts.patterns.strategies import centroid_dither_errors
 from dmdbench.controller import plausibility
 from dmdbench.controller.plausibility import (
@@ -114,7 +115,8 @@ def test_a_screened_frame_carries_its_coarse_estimate(prefix):
     r0, r1, c0, c1 = bbox[0]
     crop0 = frames[0, r0:r1, c0:c1].astype(float)
     want0 = placed.px(crop0, SCREEN_PLACEMENTS)
-    assert np.all(want0 <= SCREEN_PX) and np.array_equal(got[0], want0)
+    assert np.all(want0 <= SCREEN_PX)
+    np.testing.assert_allclose(got[0], want0, rtol=1e-12)  # the same estimate, not its bits
     assert np.array_equal(got[1], placed.px(np.ones((1, 1)))) and np.all(got[1] > 50)
 
 
@@ -161,3 +163,66 @@ def test_the_integer_edge_sums_are_the_float_ones_to_the_bit(grey):
         f[0] = top - 1  # a crop all at the top level: the largest |g| at its edge
         assert np.array_equal(plausibility.edge_sums(f),
                               plausibility.edge_sums(f.astype(np.float64)))
+
+
+def _rms_cases(rng) -> list[np.ndarray]:
+    """Crops of many shapes at once: the family's, one mirror, full-width and nearly
+    full-field boxes (lattices of fewer than 8 placements), binary uint8 and grey levels."""
+    crops = [crop for _, crop in family(rng)]
+    crops += [np.ones((1, 1)), np.ones((3, 768)), np.ones((766, 2)), np.ones((768, 768))]
+    crops += [(rng.random((h, w)) < 0.5).astype(np.uint8) for h, w in [(5, 7), (40, 3), (2, 90)]]
+    crops += [rng.integers(0, 256, (9, 13)).astype(np.uint8)]
+    for crop in crops:
+        crop.flat[0] = max(crop.flat[0], 1)  # lit, as every lit box is
+    return crops
+
+
+@pytest.mark.parametrize("placements", [SCREEN_PLACEMENTS, 3, PLACEMENTS])
+def test_many_crops_of_any_shapes_give_rms_crop_by_crop(prefix, placements):
+    """PlacedErrors.rms_many (the runs of all the crops at once) = rms crop by crop."""
+    crops = _rms_cases(np.random.default_rng(21))
+    placed = PlacedErrors(prefix)
+    got = placed.rms_many(crops, placements)
+    want = np.array([placed.rms(c.astype(float), placements) for c in crops])
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_rms_many_in_small_pieces_is_rms_many_in_one(prefix, monkeypatch):
+    """The bounds on mirrors and look-ups held at once cut between crops and inside a crop's
+    runs; the values are the same."""
+    crops = _rms_cases(np.random.default_rng(22))
+    whole = PlacedErrors(prefix).rms_many(crops)
+    monkeypatch.setattr(plausibility, "RUN_MIRRORS", 500)  # a crop or a few at a time
+    monkeypatch.setattr(plausibility, "RUN_LOOKUPS", 7 * SCREEN_PLACEMENTS**2)  # 7 runs
+    np.testing.assert_allclose(PlacedErrors(prefix).rms_many(crops), whole, rtol=1e-10)
+
+
+@pytest.mark.parametrize("arrays", [1, 3, 4])
+def test_rms_many_reads_every_error_array(arrays):
+    """An odd or even count of error arrays (a fringe encoding's readings): each one's rms."""
+    rng = np.random.default_rng(23)
+    prefix = error_prefix(rng.normal(size=(arrays, 60, 70)))
+    crops = [rng.integers(0, 3, (h, w)).astype(np.uint8) for h, w in [(4, 5), (30, 2), (1, 70)]]
+    placed = PlacedErrors(prefix)
+    want = np.array([placed.rms(c.astype(float), SCREEN_PLACEMENTS) for c in crops])
+    assert want.shape == (3, arrays) and np.all(want > 0)
+    np.testing.assert_allclose(placed.rms_many(crops), want, rtol=1e-10)
+
+
+def test_crops_of_few_to_a_shape_are_measured_together(prefix):
+    """dither_resolution's pooled path (shapes with too few crops for the lattice's product)
+    gives each crop's own three steps: hard bound, coarse estimate, full lattice."""
+    rng = np.random.default_rng(24)
+    crops = [crop.astype(np.uint8) for _, crop in family(rng)]
+    crops += [disk(r, *rng.random(2)).astype(np.uint8) for r in (60, 250)]  # 250: within the bound
+    placed = PlacedErrors(prefix)
+    got = plausibility._crop_resolutions(crops, placed)
+    for crop, value in zip(crops, got, strict=True):
+        f = crop.astype(float)
+        if GRID_N * 0.5 * plausibility.edge_sum(f) / f.sum() <= RESOLUTION_PX:
+            assert np.all(value == 0)
+            continue
+        coarse = placed.px(f, SCREEN_PLACEMENTS)
+        want = coarse if np.all(coarse <= SCREEN_PX) else placed.px(f)
+        np.testing.assert_allclose(value, want, rtol=1e-10)
+    assert np.any(got == 0) and np.any(got > SCREEN_PX) and np.any((got > 0) & (got <= SCREEN_PX))
