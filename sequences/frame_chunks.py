@@ -275,8 +275,16 @@ class FrameChunks:
         # light and the next's is never looked at word by word), another as one piece
         part = self.chunk_bytes // self.chunks[0] if self.chunks[1] == self.shape[1] else \
             self.chunk_bytes
-        for i, (data, start, end) in zip(range(first, last), self._decoded(first, last),
-                                         strict=True):
+        before, spans = None, []  # the chunk before (decoded), the spans of its parts
+        for i, decoded in zip(range(first, last), self._decoded(first, last), strict=True):
+            data, start, end = decoded
+            if decoded is before:  # stored as the chunk before: the same spans
+                for s0, (a, b) in zip(range(start, end, part), spans, strict=True):
+                    if a < b:
+                        pieces.append(data[s0 + a:s0 + b])
+                        where.append((i, (s0 - start + a) // 8))
+                continue
+            before, spans = decoded, []
             for s0 in range(start, end, part):
                 e0 = s0 + part
                 if (a < b and data.startswith(head, s0) and data.endswith(tail, s0, e0)):
@@ -284,6 +292,7 @@ class FrameChunks:
                 else:
                     a, b = _lit_span(data, s0, e0)
                     head, tail = _zeros(a), _zeros(part - b)
+                spans.append((a, b))
                 if a < b:
                     pieces.append(data[s0 + a:s0 + b])
                     where.append((i, (s0 - start + a) // 8))
@@ -303,19 +312,28 @@ class FrameChunks:
         together = hi - lo <= 2 * sum(size) + (1 << 16) and all(
             address[j] < address[j + 1] for j in range(len(address) - 1))
         fd = self._file()
+        last = None  # (stored bytes, mask, decoded) of the chunk before
         if together:
             stored = os.pread(fd, hi - lo, lo)
-            view = memoryview(stored)
             if len(stored) != hi - lo:
                 raise ChunkDecodeError(f"/frames chunks at {lo}-{hi} are cut short in the file")
             for at, n, m in zip(address, size, mask, strict=True):
-                yield self._unfiltered(stored, at - lo, n) if not self.filters else (
-                    self._whole(self._decode(view[at - lo:at - lo + n], m)))
+                if not self.filters:
+                    yield self._unfiltered(stored, at - lo, n)
+                    continue
+                raw = stored[at - lo:at - lo + n]
+                if last is None or last[1] != m or last[0] != raw:
+                    last = raw, m, self._whole(self._decode(raw, m))
+                yield last[2]  # a chunk stored as the one before (a still object): not decoded
         else:
             for at, n, m in zip(address, size, mask, strict=True):
                 raw = os.pread(fd, n, at)
-                yield self._unfiltered(raw, 0, len(raw)) if not self.filters else (
-                    self._whole(self._decode(raw, m)))
+                if not self.filters:
+                    yield self._unfiltered(raw, 0, len(raw))
+                    continue
+                if last is None or last[1] != m or last[0] != raw:
+                    last = raw, m, self._whole(self._decode(raw, m))
+                yield last[2]
 
     def _unfiltered(self, stored: bytes, start: int, n: int) -> tuple[bytes, int, int]:
         if n != self.chunk_bytes or start + n > len(stored):

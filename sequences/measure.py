@@ -122,21 +122,35 @@ to its ``measure``: exp2's turning bar is a new crop in 65 966 of its 66 600 fra
 of crops held at once before)."""
 
 
+KEY_BYTES_IN_HAND = 64 << 20
+"""The most bytes of crop keys (64 MiB) distinct_lit_crops keeps as they are, with a
+``measure``; beyond it every key is a digest (a key a distinct crop: exp2's turning bar has
+65 966, each of its runs' 1–2 KB)."""
+
+
 class _Distinct:
     """distinct_lit_crops' crops, numbered as first seen: all kept, or (``measure``) handed
-    over CROP_BYTES_IN_HAND at a time and their values kept, the keys then digests."""
+    over CROP_BYTES_IN_HAND at a time and their values kept, their keys kept as they are up
+    to KEY_BYTES_IN_HAND, then all of them digests."""
 
     def __init__(self, measure=None):
         self.measure, self.count, self.held = measure, 0, 0
         self.crops: list[np.ndarray] = []
         self.values: list[np.ndarray] = []
-        self._keys: dict = {}
+        self._tables: list[dict] = [{}]  # [0]: the crops' numbers; others: table()'s
+        self._key_bytes, self._digests = 0, False
+
+    def table(self) -> dict:
+        """A dict of this one's keys (the caller's), re-keyed with them when they become
+        digests."""
+        self._tables.append({})
+        return self._tables[-1]
 
     def key(self, *parts) -> tuple:
-        """A key of ``parts`` (numbers, then bytes): itself, or with ``measure`` the numbers
-        and one 128-bit digest of the bytes, each with its length (a collision among a run's
-        crops has odds of about count²/2¹²⁹)."""
-        if self.measure is None:
+        """A key of ``parts`` (numbers, then bytes): itself, or once keys are digests the
+        numbers and one 128-bit digest of the bytes, each with its length (a collision among
+        a run's crops has odds of about count²/2¹²⁹)."""
+        if not self._digests:
             return parts
         numbers = tuple(p for p in parts if not isinstance(p, bytes))
         digest = hashlib.blake2b(digest_size=16)
@@ -145,13 +159,27 @@ class _Distinct:
                 digest.update(len(p).to_bytes(8, "little") + p)
         return (*numbers, digest.digest())
 
+    def remember(self, table: dict, key: tuple, value: int) -> None:
+        """table[key] = value, counting the key's bytes held."""
+        table[key] = value
+        if self._digests or self.measure is None:
+            return
+        self._key_bytes += sum(len(p) for p in key if isinstance(p, bytes))
+        if self._key_bytes > KEY_BYTES_IN_HAND:
+            self._digests = True
+            for t in self._tables:
+                kept = list(t.items())
+                t.clear()
+                t.update((self.key(*k), v) for k, v in kept)
+
     def number(self, key: tuple, crop_of) -> int:
         """The number of the crop ``key`` names, ``crop_of()`` (uint8; None: dark, −1) cut
         only when it is new."""
-        u = self._keys.get(key)
+        u = self._tables[0].get(key)
         if u is None:
             crop = crop_of()
-            u = self._keys[key] = -1 if crop is None else self._add(crop)
+            u = -1 if crop is None else self._add(crop)
+            self.remember(self._tables[0], key, u)
         return u
 
     def _add(self, crop: np.ndarray) -> int:
@@ -192,7 +220,7 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
     if (isinstance(frames, ChunkedFrames) and frames.lit_words is None
             and frames.row_runs is not None and packing == "alp_binary_topdown"):
         box = np.asarray(bbox, dtype=np.int64)
-        by_runs: dict = {}
+        by_runs = distinct.table()
         for k0 in range(0, len(frames), frames.chunk):
             k1 = min(k0 + frames.chunk, len(frames))
             runs = frames.row_runs(k0, k1)
@@ -201,7 +229,8 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
                 u = by_runs.get(key)
                 if u is None:
                     crop = crop_of()
-                    u = by_runs[key] = -1 if crop is None else place(crop)
+                    u = -1 if crop is None else place(crop)
+                    distinct.remember(by_runs, key, u)
                 index[k0 + k] = u
         return distinct.result(index)
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:

@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 from dmdbench.controller.settings import RunSettings
-from dmdbench.sequences.frame_chunks import FrameChunks
+from dmdbench.sequences.frame_chunks import ChunkDecodeError, FrameChunks
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
 from dmdbench.sequences.sequence_file import (
@@ -183,3 +183,59 @@ def test_a_lit_span_inside_a_larger_buffer_is_the_span_of_its_copy():
         assert (a == b) == (len(lit) == 0)
         if lit:
             assert a <= min(lit) and max(lit) < b
+
+
+@pytest.mark.parametrize("frames_per_chunk", [1, 3])
+def test_a_chunk_stored_as_the_one_before_is_decoded_once(tmp_path, monkeypatch,
+                                                          frames_per_chunk):
+    """Still frames (an object at rest: chunks stored byte for byte alike) are inflated once
+    a run of them; their words, facts and frames are those of a plain read."""
+    frames = np.zeros((24, 768, 128), np.uint8)
+    for k in range(24):  # still for runs of 1, 2, 3, 6 frames, then moved by one row
+        row = 300 + int(np.searchsorted([1, 3, 6, 12, 24], k, side="right"))
+        frames[k, row:row + 9, 40:44] = 0x3C
+    path = _still(tmp_path, frames, frames_per_chunk)
+    chunks = FrameChunks(path)
+    calls = []
+    decode = chunks._decode
+    monkeypatch.setattr(chunks, "_decode", lambda raw, mask: calls.append(mask) or
+                        decode(raw, mask))
+    np.testing.assert_array_equal(chunks.read(0, 24), frames)
+    distinct = 1 + sum(not np.array_equal(frames[k:k + frames_per_chunk],
+                                          frames[k - frames_per_chunk:k])
+                       for k in range(frames_per_chunk, 24, frames_per_chunk))
+    assert len(calls) == distinct < 24 // frames_per_chunk
+    lit = chunks.lit_words(0, 24)
+    np.testing.assert_array_equal(lit.frames(128), frames)
+    from dmdbench.sequences import measure
+
+    want, got = measure.chunk_facts(frames, "alp_binary_topdown"), measure.facts_of(
+        lit, "alp_binary_topdown")
+    for name in ("bbox", "light", "sums"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+    chunks.close()
+
+
+def test_the_same_stored_bytes_under_another_filter_mask_are_decoded_again(tmp_path):
+    """A chunk is taken for the one before only with the same filter mask too: the same
+    bytes with the deflate filter skipped are not a frame (they are too short), and say so."""
+    frames = np.zeros((4, 768, 128), np.uint8)
+    frames[:, 300:310, 40:44] = 0x3C
+    chunks = FrameChunks(_still(tmp_path, frames, 1))
+    chunks._addresses[3], chunks._sizes[3] = chunks._addresses[2], chunks._sizes[2]
+    np.testing.assert_array_equal(chunks.read(0, 4), frames)  # chunk 3 read as chunk 2
+    chunks._masks[3] = 1  # the deflate filter skipped: the stored bytes taken as the frame
+    with pytest.raises(ChunkDecodeError, match="decoded to 133 bytes|decoded to .* bytes"):
+        chunks.read(0, 4)
+    chunks.close()
+
+
+def _still(tmp_path, frames, frames_per_chunk):
+    path = tmp_path / "still.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
+        f.attrs["frame_period_ns"] = 45_000
+        ds = f.create_dataset("frames", data=frames, chunks=(frames_per_chunk, 768, 128),
+                              compression="gzip")
+        ds.attrs["packing"] = "alp_binary_topdown"
+    return path
