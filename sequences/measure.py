@@ -11,6 +11,7 @@ geometry.moment_axes_thirds, then the same division, so the result is identical 
 from __future__ import annotations
 
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,10 +117,11 @@ def _field_boxes(bbox: np.ndarray):
         yield k, tuple(clipped[k].tolist())
 
 
-CROP_BYTES_IN_HAND = 128 << 20
-"""The most bytes of distinct crops (128 MiB) distinct_lit_crops holds before it hands them
-to its ``measure``: exp2's turning bar is a new crop in 65 966 of its 66 600 frames (1.5 GB
-of crops held at once before)."""
+CROP_BYTES_IN_HAND = 64 << 20
+"""The most bytes of distinct crops (64 MiB) distinct_lit_crops holds before it hands them
+to its ``measure`` (one hand-over measured while the next is cut: twice that at most): exp2's
+turning bar is a new crop in 65 966 of its 66 600 frames (1.5 GB of crops held at once
+before)."""
 
 
 KEY_BYTES_IN_HAND = 64 << 20
@@ -139,6 +141,8 @@ class _Distinct:
         self.values: list[np.ndarray] = []
         self._tables: list[dict] = [{}]  # [0]: the crops' numbers; others: table()'s
         self._key_bytes, self._digests = 0, False
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending = None  # the hand-over being measured
 
     def table(self) -> dict:
         """A dict of this one's keys (the caller's), re-keyed with them when they become
@@ -191,14 +195,31 @@ class _Distinct:
         return self.count - 1
 
     def _hand_over(self) -> None:
+        """The crops held to ``measure``, on a thread of its own while the next are cut (its
+        numpy work runs without the interpreter's lock): one hand-over measured at a time."""
         if self.crops:
-            self.values.append(np.asarray(self.measure(self.crops)))
+            self._collect()
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(1, thread_name_prefix="measure")
+            self._pending = self._pool.submit(self.measure, self.crops)
         self.crops, self.held = [], 0
+
+    def _collect(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self.values.append(np.asarray(pending.result()))
+
+    def close(self) -> None:
+        """The measuring thread ended (its hand-over finished, or left when one failed)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     def result(self, index: np.ndarray):
         if self.measure is None:
             return index, self.crops
         self._hand_over()
+        self._collect()
         return index, (np.concatenate(self.values) if self.values else np.zeros((0, 2)))
 
 
@@ -212,9 +233,19 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
     the count of distinct crops)."""
     index = np.full(len(bbox), -1, np.int64)
     distinct = _Distinct(measure)
+    try:
+        _number_crops(frames, packing, bbox, distinct, index)
+        return distinct.result(index)
+    finally:
+        distinct.close()
+
+
+def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
+                  index: np.ndarray) -> None:
+    """distinct_lit_crops' work: each frame's crop numbered by ``distinct`` into ``index``."""
 
     def place(crop: np.ndarray) -> int:
-        small = crop.astype(np.uint8)  # 0/1 or grey levels: exact, and a small key
+        small = crop.astype(np.uint8, copy=False)  # 0/1 or grey levels: exact, a small key
         return distinct.number(distinct.key(small.shape, small.tobytes()), lambda: small)
 
     if (isinstance(frames, ChunkedFrames) and frames.lit_words is None
@@ -232,7 +263,7 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
                     u = -1 if crop is None else place(crop)
                     distinct.remember(by_runs, key, u)
                 index[k0 + k] = u
-        return distinct.result(index)
+        return
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
         box = np.asarray(bbox, dtype=np.int64)
         keys = frames.crop_keys if frames.crop_keys is not None and np.array_equal(
@@ -245,10 +276,9 @@ def distinct_lit_crops(frames, packing: str, bbox: np.ndarray, measure=None):
                                for key in part.keys], np.int64)
             lit = part.index >= 0
             index[k0:k0 + len(part.index)][lit] = merged[part.index[lit]]
-        return distinct.result(index)
+        return
     for k, crop, _box, _total in lit_field_crops(frames, packing, bbox):
         index[k] = place(crop)
-    return distinct.result(index)
 
 
 def _run_keys(runs: RowRuns, bbox: np.ndarray):
@@ -281,9 +311,10 @@ def _run_keys(runs: RowRuns, bbox: np.ndarray):
 
 
 def _run_crop(runs: RowRuns, k: int, box: tuple, bounds: np.ndarray) -> np.ndarray | None:
-    """Frame k's crop of ``box`` from its runs (run_crops' values), None when it is dark."""
+    """Frame k's crop of ``box`` from its runs (run_crops' values, as uint8), None when it
+    is dark."""
     r0, r1, c0, c1 = box
-    crop = np.zeros((r1 - r0, c1 - c0), np.int64)
+    crop = np.zeros((r1 - r0, c1 - c0), np.uint8)
     rows = runs.rows[k]
     inside = (rows >= r0) & (rows < r1)
     cols = np.arange(c0, c1)[None, :]
@@ -304,6 +335,7 @@ def run_crops(runs: RowRuns, bbox: np.ndarray):
     for k, box in _field_boxes(bbox):
         crop = _run_crop(runs, k, box, bounds)
         if crop is not None:
+            crop = crop.astype(np.int64)
             yield k, crop, box, crop.sum()
 
 

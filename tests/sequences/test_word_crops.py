@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from dmdbench.contracts import geometry as geo
 from dmdbench.sequences import measure
-from dmdbench.sequences.sequence_file import read_sequence
+from dmdbench.sequences.sequence_file import load_sequence, read_sequence
 
 from tests.plain_files import write_plain
 
@@ -223,3 +223,26 @@ def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkey
     largest = max(c.nbytes for c in crops)
     assert all(sum(c.nbytes for c in b) <= measure.CROP_BYTES_IN_HAND + largest
                for b in handed)
+
+
+def test_a_measure_that_fails_stops_the_crops_and_leaves_no_thread(monkeypatch):
+    """A hand-over is measured on a thread while the next is cut: a measure that fails on
+    its third hand-over raises that error from distinct_lit_crops, nothing is measured
+    after it, and its thread is gone."""
+    import threading
+
+    seq = load_sequence("turning-bar")
+    _, crops = measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox)
+    monkeypatch.setattr(measure, "CROP_BYTES_IN_HAND", 4 * max(c.nbytes for c in crops))
+    handed = []
+
+    def failing(batch):
+        handed.append(len(batch))
+        if len(handed) == 3:
+            raise RuntimeError("measure failed")
+        return _crop_values(batch)
+
+    with pytest.raises(RuntimeError, match="measure failed"):
+        measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox, measure=failing)
+    assert len(handed) == 3
+    assert not [t for t in threading.enumerate() if t.name.startswith("measure")]
