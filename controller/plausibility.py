@@ -526,16 +526,19 @@ class FringeSigma:
         return self.px(half[:, None] * self.bounds[None, :], moduli)
 
 
-BATCH_CROPS = 256
-"""Crops of one shape measured together (``_crop_resolutions``)."""
+BATCH_CROPS = 4096
+"""The most crops of one shape measured together (``_crop_resolutions``)."""
+BATCH_BYTES = 32 << 20
+"""The most bytes (32 MiB) of one batch's coefficients, float64 (m, h, w + 1): fewer crops of
+a large shape a batch."""
 
 
 def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
                       fringe: FringeSigma | None = None) -> np.ndarray:
     """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps:
-    the hard bound for up to BATCH_CROPS crops of one shape at once; the coarse estimate as
-    one matrix product for a shape with enough crops to pay for its lattice's reads (run on
-    numpy's BLAS threads), for the crops of every other shape together
+    the hard bound for a batch of crops of one shape at once (BATCH_CROPS, BATCH_BYTES); the
+    coarse estimate as one matrix product for a batch with enough crops to pay for its
+    lattice's reads (run on numpy's BLAS threads), for the crops of every other batch together
     (PlacedErrors.rms_many); the full lattice crop by crop where the coarse estimate is over
     SCREEN_PX. ``fringe``: a fringe encoding's (``fringe_resolution``), None: S2 and S3's
     ratio to S1."""
@@ -545,13 +548,14 @@ def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
         by_shape.setdefault(crop.shape, []).append(i)
     pooled = _Measured(fringe)
     for ids in by_shape.values():
-        for start in range(0, len(ids), BATCH_CROPS):
-            batch = np.asarray(ids[start:start + BATCH_CROPS])
+        h, w = crops[ids[0]].shape
+        step = max(1, min(BATCH_CROPS, BATCH_BYTES // (8 * h * (w + 1))))
+        for start in range(0, len(ids), step):
+            batch = np.asarray(ids[start:start + step])
             f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
             measured = _Measured(fringe).of_hard_screen(f, batch)
             if not len(measured.ids):
                 continue
-            h, w = f.shape[1:]
             if len(measured.ids) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay
                 rows = np.searchsorted(batch, measured.ids)
                 measured.keep(out, placed.coarse_rms(f[rows]), crops, placed)
