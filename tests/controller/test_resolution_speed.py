@@ -226,3 +226,19 @@ def test_crops_of_few_to_a_shape_are_measured_together(prefix):
         want = coarse if np.all(coarse <= SCREEN_PX) else placed.px(f)
         np.testing.assert_allclose(value, want, rtol=1e-10)
     assert np.any(got == 0) and np.any(got > SCREEN_PX) and np.any((got > 0) & (got <= SCREEN_PX))
+
+
+def test_a_shape_s_batches_hold_their_bytes_bound(prefix, monkeypatch):
+    """Many crops of one shape go to the lattice's product in batches whose coefficients stay
+    within BATCH_BYTES (the values those of one batch)."""
+    rng = np.random.default_rng(25)
+    crops = [disk(20, *rng.random(2))[:41, :41].astype(np.uint8) for _ in range(300)]
+    whole = plausibility._crop_resolutions(crops, PlacedErrors(prefix))
+    seen = []
+    coarse_rms = PlacedErrors.coarse_rms
+    monkeypatch.setattr(PlacedErrors, "coarse_rms",
+                        lambda self, f, *a: seen.append(f.shape) or coarse_rms(self, f, *a))
+    monkeypatch.setattr(plausibility, "BATCH_BYTES", 50 * 41 * 42 * 8)  # 50 crops a batch
+    np.testing.assert_allclose(plausibility._crop_resolutions(crops, PlacedErrors(prefix)),
+                               whole, rtol=1e-12)
+    assert len(seen) == 6 and all(m <= 50 for m, _, _ in seen)
