@@ -151,9 +151,10 @@ class _Distinct:
         return self._tables[-1]
 
     def key(self, *parts) -> tuple:
-        """A key of ``parts`` (numbers, then bytes): itself, or once keys are digests the
-        numbers and one 128-bit digest of the bytes, each with its length (a collision among
-        a run's crops has odds of about count²/2¹²⁹)."""
+        """The key of ``parts`` (numbers, then bytes) in this one's tables: itself, or once
+        keys are digests the numbers and one 128-bit digest of the bytes, each with its
+        length (a collision among a run's crops has odds of about count²/2¹²⁹). Callers give
+        the parts (lookup, remember, number), never a key: the kind may change between."""
         if not self._digests:
             return parts
         numbers = tuple(p for p in parts if not isinstance(p, bytes))
@@ -163,12 +164,15 @@ class _Distinct:
                 digest.update(len(p).to_bytes(8, "little") + p)
         return (*numbers, digest.digest())
 
-    def remember(self, table: dict, key: tuple, value: int) -> None:
-        """table[key] = value, counting the key's bytes held."""
-        table[key] = value
+    def lookup(self, table: dict, parts: tuple) -> int | None:
+        return table.get(self.key(*parts))
+
+    def remember(self, table: dict, parts: tuple, value: int) -> None:
+        """table[key of parts] = value, counting the key's bytes held."""
+        table[self.key(*parts)] = value
         if self._digests or self.measure is None:
             return
-        self._key_bytes += sum(len(p) for p in key if isinstance(p, bytes))
+        self._key_bytes += sum(len(p) for p in parts if isinstance(p, bytes))
         if self._key_bytes > KEY_BYTES_IN_HAND:
             self._digests = True
             for t in self._tables:
@@ -176,14 +180,14 @@ class _Distinct:
                 t.clear()
                 t.update((self.key(*k), v) for k, v in kept)
 
-    def number(self, key: tuple, crop_of) -> int:
-        """The number of the crop ``key`` names, ``crop_of()`` (uint8; None: dark, −1) cut
+    def number(self, parts: tuple, crop_of) -> int:
+        """The number of the crop ``parts`` name, ``crop_of()`` (uint8; None: dark, −1) cut
         only when it is new."""
-        u = self._tables[0].get(key)
+        u = self.lookup(self._tables[0], parts)
         if u is None:
             crop = crop_of()
             u = -1 if crop is None else self._add(crop)
-            self.remember(self._tables[0], key, u)
+            self.remember(self._tables[0], parts, u)
         return u
 
     def _add(self, crop: np.ndarray) -> int:
@@ -246,7 +250,7 @@ def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
 
     def place(crop: np.ndarray) -> int:
         small = crop.astype(np.uint8, copy=False)  # 0/1 or grey levels: exact, a small key
-        return distinct.number(distinct.key(small.shape, small.tobytes()), lambda: small)
+        return distinct.number((small.shape, small.tobytes()), lambda: small)
 
     if (isinstance(frames, ChunkedFrames) and frames.lit_words is None
             and frames.row_runs is not None and packing == "alp_binary_topdown"):
@@ -255,14 +259,22 @@ def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
         for k0 in range(0, len(frames), frames.chunk):
             k1 = min(k0 + frames.chunk, len(frames))
             runs = frames.row_runs(k0, k1)
-            for k, key, crop_of in _run_keys(runs, box[k0:k1]):
-                key = distinct.key(*key)
-                u = by_runs.get(key)
-                if u is None:
-                    crop = crop_of()
-                    u = -1 if crop is None else place(crop)
-                    distinct.remember(by_runs, key, u)
-                index[k0 + k] = u
+            keyed = list(_run_keys(runs, box[k0:k1]))
+            number: dict = {}  # the chunk's sets of runs (raw): their crops' numbers
+            new: dict = {}  # those not seen before: their first frame and box
+            for k, parts, crop_box in keyed:
+                if parts not in number and parts not in new:
+                    u = distinct.lookup(by_runs, parts)
+                    if u is None:
+                        new[parts] = (k, crop_box)
+                    else:
+                        number[parts] = u
+            cut = _run_crops_of(runs, list(new.values()))  # the new ones' crops at once
+            for parts, crop in zip(new, cut, strict=True):
+                number[parts] = -1 if crop is None else place(crop)
+                distinct.remember(by_runs, parts, number[parts])
+            for k, parts, _ in keyed:
+                index[k0 + k] = number[parts]
         return
     if isinstance(frames, ChunkedFrames) and frames.lit_words is not None:
         box = np.asarray(bbox, dtype=np.int64)
@@ -271,8 +283,7 @@ def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
         for i, k0 in enumerate(range(0, len(frames), frames.chunk)):
             part = keys[i] if keys is not None else CropKeys.of(
                 frames.lit_words(i), packing, box[k0:k0 + frames.chunk])
-            merged = np.array([distinct.number(distinct.key(*key),
-                                               lambda key=key: _crop_of_key(key, packing))
+            merged = np.array([distinct.number(key, lambda key=key: _crop_of_key(key, packing))
                                for key in part.keys], np.int64)
             lit = part.index >= 0
             index[k0:k0 + len(part.index)][lit] = merged[part.index[lit]]
@@ -282,10 +293,9 @@ def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
 
 
 def _run_keys(runs: RowRuns, bbox: np.ndarray):
-    """(k, key, crop_of) of every frame whose lit box meets the field: its runs relative to
-    its field-clipped box (rows, core spans clipped to it, lit flags, edge mirrors; reckoned
-    for the whole chunk at once), and a function cutting its crop (None when nothing is lit
-    in the field)."""
+    """(k, key, box) of every frame whose lit box meets the field: its runs relative to its
+    field-clipped box (rows, core spans clipped to it, lit flags, edge mirrors; reckoned for
+    the whole chunk at once), and that box."""
     rows, cols = geometry.FIELD
     box = np.asarray(bbox, dtype=np.int64).reshape(-1, 4)
     r0 = np.maximum(box[:, 0], rows.start)[:, None]
@@ -303,11 +313,54 @@ def _run_keys(runs: RowRuns, bbox: np.ndarray):
     keep = (er >= 0) & (er < (r1 - r0)[f, 0]) & (ec >= 0) & (ec < w[f, 0])
     edges = np.stack([er[keep], ec[keep]], axis=1).astype(np.int32)
     kept = np.searchsorted(f[keep], np.arange(runs.n + 1))
-    bounds = np.searchsorted(f, np.arange(runs.n + 1))
     for k, crop_box in _field_boxes(box):
         key = (crop_box[1] - crop_box[0], crop_box[3] - crop_box[2],
                spans[k][:, inside[k]].tobytes(), edges[kept[k]:kept[k + 1]].tobytes())
-        yield k, key, (lambda k=k, cb=crop_box: _run_crop(runs, k, cb, bounds))
+        yield k, key, crop_box
+
+
+def _run_crops_of(runs: RowRuns, frames: list) -> list:
+    """_run_crop of each (k, box) of ``frames`` (uint8, or None when dark), cut at once: each
+    row's core run as +1 at its start and −1 at its stop in one buffer of all the crops, one
+    running sum, then the edge mirrors set (a frame whose rows are not each listed once is
+    cut alone, as RowRuns.frames draws it: its last listing of a row holds)."""
+    if not frames:
+        return []
+    bounds = np.searchsorted(runs.edge_frame, np.arange(runs.n + 1))
+    k = np.array([f for f, _ in frames], np.int64)
+    r0, r1, c0, c1 = np.array([b for _, b in frames], np.int64).T
+    h, w = r1 - r0, c1 - c0
+    base = np.concatenate([[0], np.cumsum(h * w)])
+    rows = runs.rows[k]  # (m, R)
+    inside = (rows >= r0[:, None]) & (rows < r1[:, None])
+    ordered = np.all(np.where(inside[:, 1:] & inside[:, :-1], rows[:, 1:] > rows[:, :-1], True),
+                     axis=1)
+    a = np.clip(runs.core_a[k] - c0[:, None], 0, w[:, None])
+    b = np.clip(runs.core_b[k] - c0[:, None], 0, w[:, None])
+    on = inside & runs.core_lit[k] & (a < b) & ordered[:, None]
+    row_at = base[:-1, None] + (rows - r0[:, None]) * w[:, None]
+    steps = np.zeros(base[-1] + 1, np.int8)
+    steps[(row_at + a)[on]] = 1  # each row's start once, each stop once
+    stops = (row_at + b)[on]
+    steps[stops] -= 1  # a row's stop may be the next row's start
+    flat = np.cumsum(steps[:-1], dtype=np.int8).view(np.uint8)
+    # the edge mirrors (disjoint from the cores), of every frame at once
+    count = bounds[k + 1] - bounds[k]
+    j = np.repeat(np.arange(len(k)), count)
+    at = np.arange(int(count.sum())) + np.repeat(bounds[k] - (np.cumsum(count) - count), count)
+    er, ec = runs.edge_row[at] - r0[j], runs.edge_col[at] - c0[j]
+    keep = (er >= 0) & (er < h[j]) & (ec >= 0) & (ec < w[j])
+    flat[(base[j] + er * w[j] + ec)[keep]] = 1
+    lit = np.maximum.reduceat(flat, base[:-1]) if len(flat) else np.zeros(len(k), np.uint8)
+    out = []
+    for j, (kj, box) in enumerate(frames):
+        if not ordered[j]:
+            out.append(_run_crop(runs, kj, box, bounds))
+        elif lit[j] and h[j] * w[j]:
+            out.append(flat[base[j]:base[j + 1]].reshape(h[j], w[j]))
+        else:
+            out.append(None)
+    return out
 
 
 def _run_crop(runs: RowRuns, k: int, box: tuple, bounds: np.ndarray) -> np.ndarray | None:

@@ -210,7 +210,8 @@ def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkey
     index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
     assert len(crops) > 20
     monkeypatch.setattr(measure, "CROP_BYTES_IN_HAND", 4 * max(c.nbytes for c in crops))
-    handed = []
+    monkeypatch.setattr(measure, "KEY_BYTES_IN_HAND", 3 * max(c.nbytes for c in crops))
+    handed = []  # (the keys become digests after a few crops, within a chunk)
 
     def counted(batch):
         handed.append(list(batch))
@@ -246,3 +247,79 @@ def test_a_measure_that_fails_stops_the_crops_and_leaves_no_thread(monkeypatch):
         measure.distinct_lit_crops(seq.frames, seq.packing, seq.bbox, measure=failing)
     assert len(handed) == 3
     assert not [t for t in threading.enumerate() if t.name.startswith("measure")]
+
+
+@pytest.mark.parametrize("source", ["row runs", "drawn frames", "lit words"])
+@pytest.mark.parametrize("scene", ["static-disk", "turning-bar"])
+def test_keys_that_become_digests_mid_run_find_the_crops_numbered_before(
+        source, scene, monkeypatch, tmp_path):
+    """With KEY_BYTES_IN_HAND at one byte the keys become digests after the first crop: every
+    crop seen before is still found (a still scene is one crop, measured once), and the
+    index and values are those of keys kept as they are."""
+    seq = load_sequence(scene)
+    frames, bbox = seq.frames, seq.bbox
+    if source == "drawn frames":
+        monkeypatch.setattr(seq.frames, "row_runs", None)
+    elif source == "lit words":
+        read = read_sequence(write_plain(tmp_path / "s.h5", seq.frames, seq.packing,
+                                         seq.frame_period_ns,
+                                         chunks=(1, *seq.frames.shape[1:]), compression="gzip"))
+        frames, bbox = read.frames, read.bbox
+    index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
+    handed = []
+
+    def counted(batch):
+        handed.extend(batch)
+        return _crop_values(batch)
+
+    monkeypatch.setattr(measure, "KEY_BYTES_IN_HAND", 1)
+    again, values = measure.distinct_lit_crops(frames, seq.packing, bbox, measure=counted)
+    np.testing.assert_array_equal(again, index)
+    np.testing.assert_array_equal(values, _crop_values(crops))
+    assert len(handed) == len(crops) and (scene != "static-disk" or len(crops) == 1)
+
+
+def _row_runs(rows, a, b, lit, edges):
+    """A RowRuns of len(rows) frames from per-frame lists (edges: (frame, row, col))."""
+    from dmdbench.sequences.frames import RowRuns
+
+    e = np.array(edges, np.int64).reshape(-1, 3)
+    return RowRuns(len(rows), np.array(rows, np.int64), np.array(a, np.int64),
+                   np.array(b, np.int64), np.array(lit, bool), e[:, 0].astype(np.int32),
+                   e[:, 1], e[:, 2])
+
+
+def test_crops_cut_at_once_are_those_cut_one_by_one():
+    """measure._run_crops_of (every new frame's crop from one running sum) = _run_crop frame
+    by frame, on the presets' runs and on hand-made runs: a run ending at the box's right
+    edge before one starting at its left, runs clipped by the box, a dark frame, edge mirrors
+    only, and a frame listing one row twice (cut alone: the row's last listing holds)."""
+    for scene in ("exp2", "turning-bar", "fig5", "static-disk"):
+        seq = load_sequence(scene)
+        runs = seq.frames.row_runs(0, min(len(seq), 2 * seq.frames.chunk))
+        boxes = list(measure._field_boxes(np.asarray(seq.bbox[:runs.n], np.int64)))
+        _same_crops(runs, boxes)
+    runs = _row_runs(rows=[[300, 301, 302], [300, 301, 302], [300, 301, 302], [300, 300, 301],
+                           [300, 301, 302]],
+                     a=[[400, 390, 405], [0, 0, 0], [400, 400, 400], [400, 410, 402],
+                        [400, 401, 402]],
+                     b=[[410, 420, 409], [0, 0, 0], [401, 401, 401], [405, 415, 404],
+                        [403, 403, 403]],
+                     lit=[[1, 1, 1], [0, 0, 0], [0, 0, 0], [1, 1, 1], [1, 0, 1]],
+                     edges=[(2, 301, 405), (2, 302, 398), (4, 300, 399)])
+    boxes = [(0, (300, 303, 395, 410)), (1, (300, 303, 395, 410)), (2, (300, 303, 398, 406)),
+             (3, (300, 302, 400, 416)), (4, (300, 303, 399, 403))]
+    got = _same_crops(runs, boxes)
+    assert got[1] is None and got[0][1].tolist() == [1] * 15 and got[0][0, -1] == 1
+    assert got[3][0].tolist() == [0] * 10 + [1] * 5 + [0]  # row 300's second listing holds
+
+
+def _same_crops(runs, boxes):
+    bounds = np.searchsorted(runs.edge_frame, np.arange(runs.n + 1))
+    got = measure._run_crops_of(runs, boxes)
+    for (k, box), crop in zip(boxes, got, strict=True):
+        want = measure._run_crop(runs, k, box, bounds)
+        assert (crop is None) == (want is None), (k, box)
+        if want is not None:
+            assert crop.dtype == want.dtype and np.array_equal(crop, want), (k, box)
+    return got
