@@ -188,6 +188,21 @@ def _crop_values(crops):
                      for c in crops])
 
 
+def _sequence_from(scene: str, source: str, monkeypatch, tmp_path):
+    """(the preset, its frames, their bbox) as distinct_lit_crops meets them: the renderer's
+    row runs, its drawn frames, or a plain h5py file's lit words."""
+    seq = load_sequence(scene)
+    if source == "drawn frames":
+        monkeypatch.setattr(seq.frames, "row_runs", None)
+    elif source == "lit words":
+        read = read_sequence(write_plain(tmp_path / "s.h5", seq.frames, seq.packing,
+                                         seq.frame_period_ns,
+                                         chunks=(1, *seq.frames.shape[1:]), compression="gzip"))
+        assert read.frames.lit_words is not None and read.frames.crop_keys is not None
+        return seq, read.frames, read.bbox
+    return seq, seq.frames, seq.bbox
+
+
 @pytest.mark.parametrize("source", ["row runs", "drawn frames", "lit words"])
 def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkeypatch,
                                                                   tmp_path):
@@ -195,18 +210,7 @@ def test_crops_handed_to_a_measure_are_those_kept_in_hand_bounded(source, monkey
     index is the one of the crops kept whole, each crop's value is its own, each crop is
     handed over once, in order, and no hand-over holds more than the bound plus one crop;
     from a rendered scene's row runs, its drawn frames and a file's lit words (turning-bar)."""
-    from dmdbench.sequences.sequence_file import load_sequence, read_sequence
-
-    seq = load_sequence("turning-bar")
-    frames, bbox = seq.frames, seq.bbox
-    if source == "drawn frames":
-        monkeypatch.setattr(seq.frames, "row_runs", None)
-    elif source == "lit words":
-        read = read_sequence(write_plain(tmp_path / "bar.h5", seq.frames, seq.packing,
-                                         seq.frame_period_ns,
-                                         chunks=(1, *seq.frames.shape[1:]), compression="gzip"))
-        frames, bbox = read.frames, read.bbox
-        assert frames.lit_words is not None and frames.crop_keys is not None
+    seq, frames, bbox = _sequence_from("turning-bar", source, monkeypatch, tmp_path)
     index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
     assert len(crops) > 20
     monkeypatch.setattr(measure, "CROP_BYTES_IN_HAND", 4 * max(c.nbytes for c in crops))
@@ -256,15 +260,7 @@ def test_keys_that_become_digests_mid_run_find_the_crops_numbered_before(
     """With KEY_BYTES_IN_HAND at one byte the keys become digests after the first crop: every
     crop seen before is still found (a still scene is one crop, measured once), and the
     index and values are those of keys kept as they are."""
-    seq = load_sequence(scene)
-    frames, bbox = seq.frames, seq.bbox
-    if source == "drawn frames":
-        monkeypatch.setattr(seq.frames, "row_runs", None)
-    elif source == "lit words":
-        read = read_sequence(write_plain(tmp_path / "s.h5", seq.frames, seq.packing,
-                                         seq.frame_period_ns,
-                                         chunks=(1, *seq.frames.shape[1:]), compression="gzip"))
-        frames, bbox = read.frames, read.bbox
+    seq, frames, bbox = _sequence_from(scene, source, monkeypatch, tmp_path)
     index, crops = measure.distinct_lit_crops(frames, seq.packing, bbox)
     handed = []
 
