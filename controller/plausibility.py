@@ -304,19 +304,12 @@ class PlacedErrors:
             out[axis] = np.sqrt(np.mean(sums**2))
         return out
 
-    def coarse(self, crops: np.ndarray, placements: int = SCREEN_PLACEMENTS,
-               n: int = GRID_N) -> np.ndarray:
-        """(m, 2) ``px`` of each of the m crops (m, h, w) of one shape at once, on up to
-        placements² placements: <f_t, e> = Σ_j P_j·(f_(j−1) − f_j) along each row (P the row
-        sums, f beyond the crop 0) as one product of the crops' coefficients and the
-        lattice's row sums (the same estimate as px's, not its bits)."""
-        f = np.asarray(crops, dtype=np.float64)
-        return n * self.coarse_rms(f, placements) / f.reshape(len(f), -1).sum(axis=1)[:, None]
-
     def coarse_rms(self, crops: np.ndarray, placements: int = SCREEN_PLACEMENTS
                    ) -> np.ndarray:
-        """(m, A) ``rms`` of each of the m crops (m, h, w) of one shape at once (``coarse``
-        before its scale N/Σf)."""
+        """(m, A) ``rms`` of each of the m crops (m, h, w) of one shape at once, on up to
+        placements² placements: <f_t, e> = Σ_j P_j·(f_(j−1) − f_j) along each row (P the row
+        sums, f beyond the crop 0) as one product of the crops' coefficients and the
+        lattice's row sums (the same estimate as rms', not its bits)."""
         f = np.asarray(crops, dtype=np.float64)
         m, h, w = f.shape
         r0, c0 = self._lattice(h, w, placements)

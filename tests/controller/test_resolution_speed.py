@@ -120,16 +120,17 @@ def test_a_screened_frame_carries_its_coarse_estimate(prefix):
     assert np.array_equal(got[1], placed.px(np.ones((1, 1)))) and np.all(got[1] > 50)
 
 
-def test_the_batched_coarse_estimate_is_px_on_each_crop(prefix):
-    """PlacedErrors.coarse (one product for crops of one shape) against px crop by crop."""
+def test_the_batched_coarse_estimate_is_rms_on_each_crop(prefix):
+    """PlacedErrors.coarse_rms (one product for crops of one shape) against rms crop by
+    crop."""
     rng = np.random.default_rng(4)
     placed = PlacedErrors(prefix)
     for h, w in [(1, 1), (3, 40), (31, 30), (60, 61)]:
         crops = (rng.random((9, h, w)) < 0.6) * rng.integers(1, 256, (9, h, w))
         crops[:, 0, 0] = 7  # lit, as every lit box is
         crops[0] = 1  # a full box: one run a row
-        got = placed.coarse(crops.astype(float))
-        want = np.array([placed.px(c, SCREEN_PLACEMENTS) for c in crops])
+        got = placed.coarse_rms(crops.astype(float))
+        want = np.array([placed.rms(c.astype(float), SCREEN_PLACEMENTS) for c in crops])
         np.testing.assert_allclose(got, want, rtol=1e-10)
 
 
