@@ -120,14 +120,14 @@ def _field_boxes(bbox: np.ndarray):
 CROP_BYTES_IN_HAND = 64 << 20
 """The most bytes of distinct crops (64 MiB) distinct_lit_crops holds before it hands them
 to its ``measure`` (one hand-over measured while the next is cut: twice that at most): exp2's
-turning bar is a new crop in 65 966 of its 66 600 frames (1.5 GB of crops held at once
+turning bar has 64 931 distinct crops in its 66 600 frames (1.5 GB of crops held at once
 before)."""
 
 
 KEY_BYTES_IN_HAND = 64 << 20
 """The most bytes of crop keys (64 MiB) distinct_lit_crops keeps as they are, with a
-``measure``; beyond it every key is a digest (a key a distinct crop: exp2's turning bar has
-65 966, each of its runs' 1–2 KB)."""
+``measure``; beyond it every key is a digest (a key a distinct set of runs and one a distinct
+crop: exp2's turning bar has 65 966 and 64 931, of 1–2 KB and ~14 KB)."""
 
 
 class _Distinct:
