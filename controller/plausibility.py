@@ -60,12 +60,15 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from dmdbench.contracts.geometry import GRID_N, SUPER
 from dmdbench.contracts.limits import MAX_RUN_SAMPLES
 from dmdbench.contracts.timeline import Clock, overlap_weights
+from dmdbench.sequences.measure import THREADS
 from scipy import sparse
 
 VALID, NOT_FINITE, NO_LIGHT, SATURATED, LIGHT_CHANGED, OUTSIDE_FIELD = range(6)
@@ -236,6 +239,10 @@ RUN_MIRRORS = 1 << 22
 """The most mirrors (4 Mi, 32 MiB as float64) whose runs PlacedErrors.rms_many finds at once."""
 RUN_LOOKUPS = 1 << 21
 """The most look-ups (2 Mi, 16 MiB of indices) PlacedErrors.rms_many gathers at once."""
+SPARSE_SHARE = 1 / 16
+"""PlacedErrors.coarse_rms multiplies the crops' level steps as a sparse matrix when at most
+this share of them is non-zero (a binary shape's: its edges, a few per cent), as a dense one
+otherwise."""
 LATTICE_BYTES = 64 << 20
 """The most memory (64 MiB) PlacedErrors keeps for its by-width column lattices."""
 
@@ -250,6 +257,7 @@ class PlacedErrors:
         self.prefix = np.asarray(prefix, dtype=np.float64)
         self._columns: dict = {}
         self._by_place: np.ndarray | None = None
+        self._lock = threading.Lock()  # the caches, for crops measured on threads
 
     def _lattice(self, h: int, w: int, placements: int) -> tuple[np.ndarray, np.ndarray]:
         return _lattice(self.prefix.shape[1], self.prefix.shape[2] - 1, h, w, placements)
@@ -261,15 +269,16 @@ class PlacedErrors:
         size = self.prefix.shape[0] * self.prefix.shape[1] * (w + 1) * len(c0) * 8
         if size > LATTICE_BYTES:
             return None
-        got = self._columns.get(key)
-        if got is None:
-            while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
-                    > LATTICE_BYTES:
-                self._columns.pop(next(iter(self._columns)))
-            got = np.ascontiguousarray(
-                self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
-            self._columns[key] = got
-        return got
+        with self._lock:
+            got = self._columns.get(key)
+            if got is None:
+                while self._columns and size + sum(a.nbytes for a in self._columns.values()) \
+                        > LATTICE_BYTES:
+                    self._columns.pop(next(iter(self._columns)))
+                got = np.ascontiguousarray(
+                    self.prefix[:, :, np.arange(w + 1)[:, None] + c0[None, :]])
+                self._columns[key] = got
+            return got
 
     def px(self, crop: np.ndarray, placements: int = PLACEMENTS, n: int = GRID_N) -> np.ndarray:
         """(2,) the RMS centroid error (px) of ``crop`` over up to placements² placements."""
@@ -310,21 +319,25 @@ class PlacedErrors:
         placements² placements: <f_t, e> = Σ_j P_j·(f_(j−1) − f_j) along each row (P the row
         sums, f beyond the crop 0) as one product of the crops' coefficients and the
         lattice's row sums (the same estimate as rms', not its bits)."""
-        f = np.asarray(crops, dtype=np.float64)
+        f = np.asarray(crops)
         m, h, w = f.shape
         r0, c0 = self._lattice(h, w, placements)
-        coefficients = np.zeros((m, h, w + 1))
+        # uint8 levels: their steps exact in int16 (an eighth of float64's memory)
+        dtype = np.int16 if f.dtype == np.uint8 else np.float64
+        coefficients = np.zeros((m, h, w + 1), dtype)
         coefficients[:, :, 1:] += f
         coefficients[:, :, :w] -= f
+        coefficients = coefficients.reshape(m, -1)
         rows = r0[:, None, None, None] + np.arange(h)[None, :, None, None]
         cols = c0[None, None, None, :] + np.arange(w + 1)[None, None, :, None]
-        out = np.empty((m, self.prefix.shape[0]))
-        for axis in range(out.shape[1]):
-            window = self.prefix[axis][rows, cols]  # (A, h, w + 1, B)
-            window = window.transpose(1, 2, 0, 3).reshape(h * (w + 1), -1)
-            sums = coefficients.reshape(m, -1) @ window
-            out[:, axis] = np.sqrt(np.mean(sums**2, axis=1))
-        return out
+        a_count = self.prefix.shape[0]
+        window = self.prefix[:, rows, cols]  # (axes, A, h, w + 1, B): every axis at once
+        window = window.transpose(2, 3, 0, 1, 4).reshape(h * (w + 1), -1)
+        if np.count_nonzero(coefficients) <= SPARSE_SHARE * coefficients.size:
+            sums = sparse.csr_matrix(coefficients) @ window  # a shape's edges: few steps
+        else:
+            sums = coefficients.astype(np.float64, copy=False) @ window
+        return np.sqrt(np.mean(sums.reshape(m, a_count, -1) ** 2, axis=2))
 
 
     def rms_many(self, crops: list[np.ndarray], placements: int = SCREEN_PLACEMENTS
@@ -348,12 +361,13 @@ class PlacedErrors:
     def _interleaved(self) -> np.ndarray:
         """The error arrays' prefixes place by place, S2's and S3's as one complex value (a
         look-up reads both; the fringes' readings, A of them, in pairs, the last with 0)."""
-        if self._by_place is None:
-            a_count = self.prefix.shape[0]
-            table = np.zeros((self.prefix[0].size, a_count + a_count % 2))
-            table[:, :a_count] = self.prefix.reshape(a_count, -1).T
-            self._by_place = table.view(np.complex128)
-        return self._by_place
+        with self._lock:
+            if self._by_place is None:
+                a_count = self.prefix.shape[0]
+                table = np.zeros((self.prefix[0].size, a_count + a_count % 2))
+                table[:, :a_count] = self.prefix.reshape(a_count, -1).T
+                self._by_place = table.view(np.complex128)
+            return self._by_place
 
     def _rms_of_runs(self, crops: list[np.ndarray], placements: int) -> np.ndarray:
         """rms_many of a few crops at once."""
@@ -531,31 +545,42 @@ def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
     """(U, 2) each distinct lit box's dithering error, ``dither_resolution``'s three steps:
     the hard bound for a batch of crops of one shape at once (BATCH_CROPS, BATCH_BYTES); the
     coarse estimate as one matrix product for a batch with enough crops to pay for its
-    lattice's reads (run on numpy's BLAS threads), for the crops of every other batch together
-    (PlacedErrors.rms_many); the full lattice crop by crop where the coarse estimate is over
-    SCREEN_PX. ``fringe``: a fringe encoding's (``fringe_resolution``), None: S2 and S3's
-    ratio to S1."""
+    lattice's reads, for the crops of every other batch together (PlacedErrors.rms_many); the
+    full lattice crop by crop where the coarse estimate is over SCREEN_PX. The batches, then
+    the pooled crops in THREADS parts, are measured on THREADS threads (their numpy and
+    sparse products run without the interpreter's lock). ``fringe``: a fringe encoding's
+    (``fringe_resolution``), None: S2 and S3's ratio to S1."""
     out = np.zeros((len(crops), 2))
     by_shape: dict = {}
     for i, crop in enumerate(crops):
         by_shape.setdefault(crop.shape, []).append(i)
-    pooled = _Measured(fringe)
+    batches = []
     for ids in by_shape.values():
         h, w = crops[ids[0]].shape
         step = max(1, min(BATCH_CROPS, BATCH_BYTES // (8 * h * (w + 1))))
-        for start in range(0, len(ids), step):
-            batch = np.asarray(ids[start:start + step])
-            f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
-            measured = _Measured(fringe).of_hard_screen(f, batch)
-            if not len(measured.ids):
-                continue
-            if len(measured.ids) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay
-                rows = np.searchsorted(batch, measured.ids)
-                measured.keep(out, placed.coarse_rms(f[rows]), crops, placed)
-            else:
-                pooled.join(measured)
-    if len(pooled.ids):
-        pooled.keep(out, placed.rms_many([crops[i] for i in pooled.ids]), crops, placed)
+        batches += [np.asarray(ids[start:start + step]) for start in range(0, len(ids), step)]
+
+    def screened(batch: np.ndarray) -> _Measured:
+        """A batch's hard bound, and its coarse estimate kept where the product pays (what
+        is left to pool returned)."""
+        h, w = crops[batch[0]].shape
+        f = np.stack([crops[i] for i in batch])  # uint8 (distinct_lit_crops)
+        measured = _Measured(fringe).of_hard_screen(f, batch)
+        if len(measured.ids) >= max(8, h * (w + 1) // 200):  # the lattice's reads pay
+            rows = np.searchsorted(batch, measured.ids)
+            measured.keep(out, placed.coarse_rms(f[rows]), crops, placed)
+            return _Measured(fringe)
+        return measured
+
+    def pooled_part(part: _Measured) -> None:
+        part.keep(out, placed.rms_many([crops[i] for i in part.ids]), crops, placed)
+
+    with ThreadPoolExecutor(min(THREADS, max(1, len(batches))),
+                            thread_name_prefix="resolution") as pool:
+        pooled = _Measured(fringe)
+        for measured in pool.map(screened, batches):
+            pooled.join(measured)
+        list(pool.map(pooled_part, pooled.parts(crops, THREADS)))
     return out
 
 
@@ -583,9 +608,25 @@ class _Measured:
         return self
 
     def join(self, other: _Measured) -> None:
+        if not len(other.ids):
+            return
         self.ids = np.concatenate([self.ids, other.ids])
         self.scale = np.concatenate([self.scale, other.scale]) if len(self.scale) \
             else other.scale
+
+    def parts(self, crops: list[np.ndarray], count: int) -> list[_Measured]:
+        """These crops in up to ``count`` runs of about equal mirrors (none when empty)."""
+        if not len(self.ids):
+            return []
+        mirrors = np.cumsum([crops[i].size for i in self.ids])
+        cuts = np.searchsorted(mirrors, mirrors[-1] * np.arange(1, count) / count, "right")
+        out = []
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(self.ids)], strict=True):
+            if a < b:
+                part = _Measured(self.fringe)
+                part.ids, part.scale = self.ids[a:b], self.scale[a:b]
+                out.append(part)
+        return out
 
     def px(self, rms: np.ndarray, rows) -> np.ndarray:
         if self.fringe is None:

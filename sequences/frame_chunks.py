@@ -32,7 +32,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 from dmdbench.sequences import measure
-from dmdbench.sequences.measure import LitWords
+from dmdbench.sequences.measure import THREADS, LitWords
 
 try:  # zlib-ng inflates runs of zeros ~10x faster than zlib 1.2 (README, "Dependencies")
     from zlib_ng import zlib_ng as _inflate_lib
@@ -42,8 +42,6 @@ except ImportError:  # pragma: no cover - zlib-ng is a dependency; zlib is the s
 _DEFLATE, _SHUFFLE, _FLETCHER32 = h5py.h5z.FILTER_DEFLATE, h5py.h5z.FILTER_SHUFFLE, \
     h5py.h5z.FILTER_FLETCHER32
 _DIRECT_FILTERS = {_DEFLATE, _SHUFFLE, _FLETCHER32}
-THREADS = max(1, min(8, os.cpu_count() or 1))
-"""Threads that decode chunks (the machine's cores, at most 8)."""
 
 
 class ChunkDecodeError(OSError):
@@ -354,17 +352,24 @@ class FrameChunks:
         if not pieces:
             return LitWords(n, np.zeros(0, dtype), np.zeros(0, np.uint64))
         words = np.frombuffer(b"".join(pieces), np.uint64)
-        at = np.flatnonzero(words)
+        at = np.flatnonzero(words != 0)  # (on flags: a third faster than on the words)
         chunk, word0 = np.asarray(where, np.int64).T
         sizes = np.array([len(p) // 8 for p in pieces], np.int64)
         ends = np.cumsum(sizes)
         piece = np.searchsorted(ends, at, side="right")
-        local = at - ends[piece] + sizes[piece] + word0[piece]  # the word in its chunk
-        offset = self.index.offset[chunk[piece]]
-        frame = offset[:, 0] - k0 + local // per_row // cr
-        row = offset[:, 1] + local // per_row % cr
-        keep = (frame >= 0) & (frame < n) & (row < rows)
-        position = ((frame * rows + row) * per_row + local % per_row)[keep].astype(dtype)
+        if cr == rows:  # chunks of whole frames: a word's place in the frames is linear in
+            # its place in the pieces (a constant a piece)
+            delta = (self.index.offset[chunk, 0] - k0) * (rows * per_row) + word0 - ends + sizes
+            position = at + delta[piece]
+            keep = (position >= 0) & (position < n * rows * per_row)
+            position = position[keep].astype(dtype)
+        else:
+            local = at - ends[piece] + sizes[piece] + word0[piece]  # the word in its chunk
+            offset = self.index.offset[chunk[piece]]
+            frame = offset[:, 0] - k0 + local // per_row // cr
+            row = offset[:, 1] + local // per_row % cr
+            keep = (frame >= 0) & (frame < n) & (row < rows)
+            position = ((frame * rows + row) * per_row + local % per_row)[keep].astype(dtype)
         word = words[at[keep]]
         if len(position) > 1 and np.any(position[1:] < position[:-1]):  # chunks across frames
             order = np.argsort(position, kind="stable")

@@ -11,6 +11,7 @@ geometry.moment_axes_thirds, then the same division, so the result is identical 
 from __future__ import annotations
 
 import hashlib
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -117,6 +118,10 @@ def _field_boxes(bbox: np.ndarray):
         yield k, tuple(clipped[k].tolist())
 
 
+THREADS = max(1, min(8, os.cpu_count() or 1))
+"""Threads that decode chunks, sum G and measure crops (the machine's cores, at most 8)."""
+
+
 CROP_BYTES_IN_HAND = 64 << 20
 """The most bytes of distinct crops (64 MiB) distinct_lit_crops holds before it hands them
 to its ``measure`` (one hand-over measured while the next is cut: twice that at most): exp2's
@@ -189,6 +194,23 @@ class _Distinct:
             u = -1 if crop is None else self._add(crop)
             self.remember(self._tables[0], parts, u)
         return u
+
+    def numbers(self, keys: list, crops_of) -> np.ndarray:
+        """``number`` of each of ``keys`` (parts), in order, the new ones' crops cut at once:
+        ``crops_of(parts list)`` -> their crops (uint8; None: dark, −1), in that order."""
+        table, out, new = self._tables[0], np.empty(len(keys), np.int64), {}
+        for i, parts in enumerate(keys):
+            u = table.get(self.key(*parts) if self._digests else parts)
+            if u is None:
+                new.setdefault(parts, []).append(i)
+            else:
+                out[i] = u
+        if new:
+            for (parts, at), crop in zip(new.items(), crops_of(list(new)), strict=True):
+                u = -1 if crop is None else self._add(crop)
+                self.remember(table, parts, u)
+                out[at] = u
+        return out
 
     def _add(self, crop: np.ndarray) -> int:
         self.crops.append(crop)
@@ -283,8 +305,7 @@ def _number_crops(frames, packing: str, bbox: np.ndarray, distinct: _Distinct,
         for i, k0 in enumerate(range(0, len(frames), frames.chunk)):
             part = keys[i] if keys is not None else CropKeys.of(
                 frames.lit_words(i), packing, box[k0:k0 + frames.chunk])
-            merged = np.array([distinct.number(key, lambda key=key: _crop_of_key(key, packing))
-                               for key in part.keys], np.int64)
+            merged = distinct.numbers(part.keys, lambda keys: _crops_of_keys(keys, packing))
             lit = part.index >= 0
             index[k0:k0 + len(part.index)][lit] = merged[part.index[lit]]
         return
@@ -458,11 +479,25 @@ class CropKeys:
 
 def _crop_of_key(key: tuple, packing: str) -> np.ndarray:
     """The (rows, mirrors) uint8 crop a CropKeys key stands for."""
-    h, w, raw = key
-    rows = np.frombuffer(raw, np.uint64).byteswap().view(np.uint8).reshape(h, -1)
-    if packing == "alp_binary_topdown":
-        rows = np.unpackbits(rows, axis=1)
-    return np.ascontiguousarray(rows[:, :w])
+    return _crops_of_keys([key], packing)[0]
+
+
+def _crops_of_keys(keys: list, packing: str) -> list[np.ndarray]:
+    """``_crop_of_key`` of each of ``keys``, those of one shape cut at once (each crop a
+    contiguous part of its shape's array)."""
+    out: list = [None] * len(keys)
+    by_shape: dict = {}
+    for i, (h, w, _raw) in enumerate(keys):
+        by_shape.setdefault((h, w), []).append(i)
+    for (h, w), ids in by_shape.items():
+        raw = b"".join([keys[i][2] for i in ids])
+        rows = np.frombuffer(raw, np.uint64).byteswap().view(np.uint8).reshape(len(ids), h, -1)
+        if packing == "alp_binary_topdown":
+            rows = np.unpackbits(rows, axis=2)
+        crops = np.ascontiguousarray(rows[:, :, :w])
+        for j, i in enumerate(ids):
+            out[i] = crops[j]
+    return out
 
 
 @dataclass
@@ -798,17 +833,29 @@ def word_sums(kept: list[LitWords], packing: str, weights: np.ndarray) -> np.nda
     if not zero_one_planes(w):
         return None
     planes = _plane_words(w.astype(bool), packing)
-    total = sum(lit.n for lit in kept)
-    out = np.zeros((total, len(planes)), np.int64)
-    k0 = 0
+    starts = np.cumsum([0] + [lit.n for lit in kept])
+    out = np.zeros((int(starts[-1]), len(planes)), np.int64)
     per_frame = planes.shape[1]
-    for lit in kept:
-        position = lit.position.astype(np.int64)
-        frame, at = position // per_frame, position % per_frame
-        for p, plane in enumerate(planes):
-            hit = _hits(lit.word, plane[at], packing)
-            out[k0:k0 + lit.n, p] = np.bincount(frame, weights=hit, minlength=lit.n)
-        k0 += lit.n
+
+    def sums_of(part: range) -> None:  # kept[i] for i in part, into their rows of out
+        for i in part:
+            lit, k0 = kept[i], int(starts[i])
+            position = lit.position.astype(np.int64)
+            frame, at = position // per_frame, position % per_frame
+            for p, plane in enumerate(planes):
+                hit = _hits(lit.word, plane[at], packing)
+                out[k0:k0 + lit.n, p] = np.bincount(frame, weights=hit, minlength=lit.n)
+
+    # on THREADS threads, a run of ranges each (numpy's work on a range's words runs without
+    # the interpreter's lock: 0.22 s -> 0.14 s on 2 cores for 66 600 frames)
+    cuts = np.linspace(0, len(kept), min(THREADS, max(1, len(kept))) + 1).round().astype(int)
+    parts = [range(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if a < b]
+    if len(parts) > 1:
+        with ThreadPoolExecutor(len(parts), thread_name_prefix="word-sums") as pool:
+            list(pool.map(sums_of, parts))
+    else:
+        for part in parts:
+            sums_of(part)
     return out
 
 

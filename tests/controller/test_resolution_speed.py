@@ -243,3 +243,59 @@ def test_a_shape_s_batches_hold_their_bytes_bound(prefix, monkeypatch):
     np.testing.assert_allclose(plausibility._crop_resolutions(crops, PlacedErrors(prefix)),
                                whole, rtol=1e-12)
     assert len(seen) == 6 and all(m <= 50 for m, _, _ in seen)
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_the_batched_estimate_is_the_same_sparse_or_dense(prefix, monkeypatch, share):
+    """coarse_rms through a sparse product of the level steps (SPARSE_SHARE 1: always) and
+    a dense one (0: never) against rms crop by crop, on binary shapes (a few steps a row)
+    and grey noise (a step at nearly every mirror), uint8 as distinct_lit_crops gives them
+    and float."""
+    monkeypatch.setattr(plausibility, "SPARSE_SHARE", share)
+    rng = np.random.default_rng(26)
+    placed = PlacedErrors(prefix)
+    shapes = [np.stack([disk(9, *rng.random(2)) for _ in range(12)]).astype(np.uint8),
+              rng.integers(0, 256, (10, 7, 33)).astype(np.uint8),
+              np.ones((9, 1, 1), np.uint8)]
+    for crops in shapes:
+        want = np.array([placed.rms(c.astype(float), SCREEN_PLACEMENTS) for c in crops])
+        for given in (crops, crops.astype(float)):
+            np.testing.assert_allclose(placed.coarse_rms(given), want, rtol=1e-10)
+
+
+def test_crops_measured_on_threads_are_those_of_one_thread(prefix, monkeypatch):
+    """_crop_resolutions on THREADS threads (batches of one shape, then the pooled crops in
+    parts) gives the values of one thread to the bit; every crop is measured once (its
+    value is there, the pooled parts cover each crop once, in order)."""
+    rng = np.random.default_rng(27)
+    crops = [crop.astype(np.uint8) for _, crop in family(rng)]
+    crops += [disk(11, *rng.random(2))[:23, :23].astype(np.uint8) for _ in range(40)]
+    rng.shuffle(crops)
+    monkeypatch.setattr(plausibility, "THREADS", 1)
+    one = plausibility._crop_resolutions(crops, PlacedErrors(prefix))
+    for threads in (2, 3, 8):
+        monkeypatch.setattr(plausibility, "THREADS", threads)
+        np.testing.assert_array_equal(plausibility._crop_resolutions(crops, PlacedErrors(prefix)),
+                                      one)
+    assert np.count_nonzero(np.any(one > 0, axis=1)) > 40
+
+
+@pytest.mark.parametrize("count", [1, 2, 3, 7])
+def test_pooled_crops_split_into_runs_of_about_equal_mirrors(count):
+    """_Measured.parts: runs of the pooled crops, in order, each crop in one run, their
+    mirrors within one crop's of an equal share, no run empty."""
+    rng = np.random.default_rng(28)
+    sizes = rng.integers(1, 40, (25, 2))
+    crops = [np.ones(tuple(s), np.uint8) for s in sizes]
+    pooled = plausibility._Measured(None)
+    pooled.ids = np.arange(3, 3 + 20)
+    pooled.scale = pooled.ids[:, None] * 10
+    parts = pooled.parts(crops, count)
+    assert 1 <= len(parts) <= count and all(len(p.ids) for p in parts)
+    np.testing.assert_array_equal(np.concatenate([p.ids for p in parts]), pooled.ids)
+    np.testing.assert_array_equal(np.concatenate([p.scale for p in parts]), pooled.scale)
+    mirrors = [sum(crops[i].size for i in p.ids) for p in parts]
+    share, largest = sum(mirrors) / count, max(crops[i].size for i in pooled.ids)
+    assert all(m <= share + largest for m in mirrors)
+    assert count == 1 or len(parts) > 1
+    assert plausibility._Measured(None).parts(crops, count) == []

@@ -239,3 +239,47 @@ def _still(tmp_path, frames, frames_per_chunk):
                               compression="gzip")
         ds.attrs["packing"] = "alp_binary_topdown"
     return path
+
+
+@pytest.mark.parametrize("threads", [1, 2, 8])
+def test_g_from_the_kept_words_is_the_frames_inner_products(rendered, tmp_path, monkeypatch,
+                                                           threads):
+    """G summed from the reading pass's kept lit words (sequences.measure.word_sums, its
+    ranges shared among THREADS threads) = Σ frame · plane over the drawn frames, for 0/1
+    planes; None for other weights."""
+    from dmdbench.contracts import geometry as geo
+    from dmdbench.sequences import measure
+
+    monkeypatch.setattr(measure, "THREADS", threads)
+    seq = read_sequence(_plain(tmp_path / "p.h5", rendered, LAYOUTS["one frame per chunk, "
+                                                                    "gzip"]))
+    rng = np.random.default_rng(3)
+    planes = np.stack([np.ones((768, 1024), bool), rng.random((768, 1024)) < 0.5,
+                       np.zeros((768, 1024), bool)])
+    frames = np.asarray(rendered.frames)
+    light = (geo.unpack_binary(frames) if rendered.packing == "alp_binary_topdown"
+             else frames).astype(np.int64)
+    want = np.einsum("kij,pij->kp", light, planes.astype(np.int64))
+    got = seq.frames.word_sums(planes)
+    assert got.dtype == np.int64 and np.all(want[:, 0] > 0)
+    np.testing.assert_array_equal(got, want)
+    assert seq.frames.word_sums(planes * 0.5) is None
+
+
+@pytest.mark.parametrize("layout", ["one frame per chunk, gzip",
+                                    "several frames per chunk, gzip + shuffle + fletcher32",
+                                    "row bands of several frames"])
+def test_lit_words_of_any_frames_are_those_of_the_frames_read(rendered, tmp_path, layout):
+    """FrameChunks.lit_words(k0, k1) for ranges that start and end inside a chunk of several
+    frames (its words placed by the linear rule for chunks of whole frames, by frame and row
+    otherwise) = the lit words of the frames read [k0, k1), the file's last partial chunk
+    included."""
+    from dmdbench.sequences import measure
+
+    chunks = FrameChunks(_plain(tmp_path / "p.h5", rendered, LAYOUTS[layout]))
+    frames = np.asarray(rendered.frames)
+    for k0, k1 in [(0, 300), (3, 10), (6, 8), (150, 151), (293, 300), (296, 299)]:
+        got, want = chunks.lit_words(k0, k1), measure.lit_words(frames[k0:k1])
+        assert got.n == want.n == k1 - k0 and len(want.word)
+        np.testing.assert_array_equal(got.position, want.position)
+        np.testing.assert_array_equal(got.word, want.word)

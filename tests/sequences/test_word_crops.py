@@ -175,6 +175,10 @@ def test_aligned_crops_are_the_crops_at_every_word_alignment(packing):
     for k in lit_k:  # the crop a key stands for (what distinct_lit_crops cuts)
         crop = measure._crop_of_key(keys.keys[keys.index[k]], packing)
         assert np.array_equal(crop, cut[k]) and crop.dtype == np.uint8
+    backwards = lit_k[::-1]  # every shape at once, in another order: cut by shape together
+    for k, crop in zip(backwards, measure._crops_of_keys(
+            [keys.keys[keys.index[k]] for k in backwards], packing), strict=True):
+        assert np.array_equal(crop, cut[k]) and crop.dtype == np.uint8
     for i in range(len(widths)):
         same = {aligned.words[aligned.starts[k]:aligned.starts[k + 1]].tobytes()
                 for k in range(i * len(offsets), (i + 1) * len(offsets))}
@@ -319,3 +323,32 @@ def _same_crops(runs, boxes):
         if want is not None:
             assert crop.dtype == want.dtype and np.array_equal(crop, want), (k, box)
     return got
+
+
+@pytest.mark.parametrize("digest_after", [None, 1])
+def test_keys_numbered_at_once_are_numbered_as_one_by_one(monkeypatch, digest_after):
+    """_Distinct.numbers (a range's keys looked up at once, the new ones' crops cut together)
+    = number key by key: the same numbers and crops in the same order, a key listed twice
+    numbered once, a dark crop (None) -1, keys seen in an earlier call found, the new crops
+    asked for once each and in order; also with keys turning to digests after the first."""
+    if digest_after is not None:
+        monkeypatch.setattr(measure, "KEY_BYTES_IN_HAND", digest_after)
+    crop_of = {f"k{i}".encode(): (None if i == 4 else np.full((1, i + 1), i, np.uint8))
+               for i in range(9)}
+    calls = [[b"k0", b"k1", b"k0", b"k2"], [b"k3", b"k1", b"k4", b"k5", b"k5"],
+             [b"k6", b"k4", b"k0", b"k7", b"k8", b"k7"]]
+    one = measure._Distinct(measure=lambda crops: _crop_values(crops))
+    want = [np.array([one.number((7, key), lambda key=key: crop_of[key]) for key in keys])
+            for keys in calls]
+    many, asked = measure._Distinct(measure=lambda crops: _crop_values(crops)), []
+
+    def cut(parts):
+        asked.append([key for _, key in parts])
+        return [crop_of[key] for _, key in parts]
+
+    got = [many.numbers([(7, key) for key in keys], cut) for keys in calls]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    assert asked == [[b"k0", b"k1", b"k2"], [b"k3", b"k4", b"k5"], [b"k6", b"k7", b"k8"]]
+    assert got[1][2] == -1 and got[2][1] == -1
+    np.testing.assert_array_equal(many.result(np.zeros(0))[1], one.result(np.zeros(0))[1])
