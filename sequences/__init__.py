@@ -6,32 +6,38 @@
     seq = load_sequence("fig5")            # a preset, a .toml or a sequence file
 """
 
-from dmdbench.sequences.preview import write_preview
-from dmdbench.sequences.renderer import render
-from dmdbench.sequences.scene import Scene, SceneError, SceneObject, load_scene, parse_scene
-from dmdbench.sequences.sequence_file import (
-    Sequence,
-    SequenceFileError,
-    UnknownPresetError,
-    list_presets,
-    load_sequence,
-    read_sequence,
-    write_sequence,
-)
+import importlib
 
-__all__ = [
-    "Scene",
-    "SceneError",
-    "SceneObject",
-    "Sequence",
-    "SequenceFileError",
-    "UnknownPresetError",
-    "list_presets",
-    "load_scene",
-    "load_sequence",
-    "parse_scene",
-    "read_sequence",
-    "render",
-    "write_preview",
-    "write_sequence",
-]
+_WHERE = {
+    "Scene": "scene",
+    "SceneError": "scene",
+    "SceneObject": "scene",
+    "Sequence": "sequence_file",
+    "SequenceFileError": "sequence_file",
+    "UnknownPresetError": "sequence_file",
+    "list_presets": "sequence_file",
+    "load_scene": "scene",
+    "load_sequence": "sequence_file",
+    "parse_scene": "scene",
+    "read_sequence": "sequence_file",
+    "render": "renderer",
+    "write_preview": "preview",
+    "write_sequence": "sequence_file",
+}
+"""Each name of the package and its module: imported on first use, so that a process that
+runs one module (a reading pass's worker: sequences.scan_workers) imports only that one's."""
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{where}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

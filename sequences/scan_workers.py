@@ -11,6 +11,10 @@ until none is left (work is shared however fast each side runs, and the workers'
 overlaps this process's own work). A batch comes back as the ChunkFacts of its ranges,
 pickled. A worker that cannot start or stops early costs nothing but time: its batches are
 done here. A damaged chunk in a worker is reported as it would be here (ChunkDecodeError).
+
+``prefetch(path)`` starts one worker sooner, on a command's first line: it reads the file's
+chunk index (a quarter of a second for 66 600 chunks) while this process imports the bench and
+checks the options, and the reading pass of that same unchanged file takes the index from it.
 """
 
 from __future__ import annotations
@@ -22,10 +26,15 @@ import subprocess
 import sys
 import threading
 from collections import deque
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from dmdbench.sequences import measure
-from dmdbench.sequences.frame_chunks import ChunkDecodeError, FrameChunks
+if TYPE_CHECKING:
+    from dmdbench.sequences.frame_chunks import FrameChunks
+
+# (measure and frame_chunks, numpy and h5py, are imported where they are used: prefetch
+# starts its worker before the command has imported anything heavy)
 
 WORKERS = max(0, min(7, (os.cpu_count() or 1) - 1))
 """Worker processes beside this one (one per further core, at most 7)."""
@@ -54,6 +63,23 @@ class _Worker:
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, env=env)
         self.job: tuple | None = None  # (chunks, packing), sent with the first batch
+        self.reading: tuple | None = None  # the file whose index it reads (prefetch)
+
+    def read_index(self, path: Path) -> None:
+        """Ask for ``path``'s chunk index now (the worker reads it while this process goes
+        on; ``index`` takes it)."""
+        self.reading = _identity(path)
+        pickle.dump(("read", str(path)), self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+        self.proc.stdin.flush()
+
+    def index(self) -> FrameChunks | None:
+        """The FrameChunks the worker read (read_index); None when it could not (it has
+        stopped then)."""
+        try:
+            kind, value = pickle.load(self.proc.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            return None
+        return value if kind == "chunks" else None
 
 
     def ask(self, batch: list) -> list | None:
@@ -68,6 +94,8 @@ class _Worker:
         except (OSError, EOFError, pickle.UnpicklingError):
             return None
         if kind == "error":
+            from dmdbench.sequences.frame_chunks import ChunkDecodeError
+
             raise ChunkDecodeError(value)
         return value
 
@@ -78,10 +106,12 @@ class _Worker:
         except OSError:
             pass
 
-    def close(self) -> None:
+    def close(self, wait: float = 5) -> None:
+        """Ended: at the end of its input, or killed after ``wait`` s (0: at once, for one
+        whose work nobody will read)."""
         self.end_input()
         try:
-            self.proc.wait(timeout=5)
+            self.proc.wait(timeout=wait)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
@@ -89,20 +119,79 @@ class _Worker:
 
 
 def _facts(chunks: FrameChunks, packing: str, batch: list) -> list:
+    from dmdbench.sequences import measure
+
     return [measure.facts_of(chunks.lit_words(k0, k1), packing, crops=True)
             for k0, k1 in batch]
 
 
-def start_workers(count: int | None = None) -> list:
+def _identity(path: Path) -> tuple:
+    """What tells a file apart from a later one at its path (rewritten, replaced)."""
+    st = Path(path).stat()
+    return str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns
+
+
+_PREFETCHED: list[_Worker] = []
+"""Workers reading a file's chunk index since ``prefetch``, not yet taken by start_workers."""
+
+
+@contextmanager
+def prefetch(spec):
+    """Within the block, a long sequence file's reading pass starts sooner: where ``spec``
+    names an HDF5 file (.h5, .hdf5) and a worker can run, one worker starts now and reads its
+    chunk index, for the first start_workers(path=) of that same unchanged file in the block
+    (a file shorter than PROCESS_FRAMES takes none); at the block's end a worker nobody took
+    is ended. Anything else (a preset, a scene, a missing file) starts nothing; a file that
+    is not a sequence file is reported by its reading, as without."""
+    worker = None
+    path = Path(str(spec))
+    if WORKERS and path.suffix.lower() in (".h5", ".hdf5") and path.is_file():
+        try:
+            worker = _Worker()
+            worker.read_index(path)
+            _PREFETCHED.append(worker)
+        except OSError:  # no worker: read as without
+            worker = None
+    try:
+        yield
+    finally:
+        if worker is not None and worker in _PREFETCHED:
+            _PREFETCHED.remove(worker)
+            worker.close(wait=0)
+
+
+def start_workers(count: int | None = None, path: Path | None = None) -> list:
     """Up to ``count`` (WORKERS when None) worker processes, started now, for
-    scan_in_processes; fewer when an interpreter cannot be started (a frozen application)."""
+    scan_in_processes; fewer when an interpreter cannot be started (a frozen application).
+    With ``path``, the first is the one ``prefetch`` started for that unchanged file (its
+    index then comes from it: ``index_from``)."""
     started = []
-    for _ in range(WORKERS if count is None else count):
+    if path is not None:
+        identity = _identity(path)
+        for worker in list(_PREFETCHED):
+            if worker.reading == identity:
+                _PREFETCHED.remove(worker)
+                started.append(worker)
+                break
+    for _ in range((WORKERS if count is None else count) - len(started)):
         try:
             started.append(_Worker())
         except OSError:
             break
     return started
+
+
+def index_from(started: list) -> FrameChunks | None:
+    """The FrameChunks a prefetched worker among ``started`` read (None: there is none, or it
+    could not read it; it is then ended and left out of ``started``)."""
+    for worker in started:
+        if worker.reading is not None:
+            chunks = worker.index()
+            if chunks is None:
+                started.remove(worker)
+                worker.close(wait=0)
+            return chunks
+    return None
 
 
 def stop_workers(started: list) -> None:
@@ -151,8 +240,8 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
 
     threads: list = []
     try:
-        for w in started:
-            w.job = (chunks, packing)
+        for w in started:  # (one that read the index itself has it)
+            w.job = (None if w.reading is not None else chunks, packing)
         threads = [threading.Thread(target=serve, args=(w,), daemon=True) for w in started]
         for t in threads:
             t.start()
@@ -178,11 +267,26 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
 
 
 def main() -> int:
-    """A worker: the FrameChunks and packing, then batches of ranges until the input ends;
-    for each, ("facts", [ChunkFacts, ...]) or ("error", message) back."""
+    """A worker: the FrameChunks and packing (or, from prefetch, ("read", path): the index is
+    read here and sent back, then (None, packing)), then batches of ranges until the input
+    ends; for each, ("facts", [ChunkFacts, ...]) or ("error", message) back."""
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     try:
-        chunks, packing = pickle.load(stdin)
+        message = pickle.load(stdin)
+        if isinstance(message[0], str):  # ("read", path) from prefetch: the index first
+            from dmdbench.sequences.frame_chunks import FrameChunks
+
+            try:
+                chunks = FrameChunks(message[1])
+            except Exception as exc:  # not a sequence file: its reading there says so
+                pickle.dump(("error", str(exc)), stdout, protocol=pickle.HIGHEST_PROTOCOL)
+                stdout.flush()
+                return 1
+            pickle.dump(("chunks", chunks), stdout, protocol=pickle.HIGHEST_PROTOCOL)
+            stdout.flush()
+            _, packing = pickle.load(stdin)  # (None, packing): the index is this one's
+        else:
+            chunks, packing = message
     except EOFError:
         return 0
     while True:

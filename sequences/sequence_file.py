@@ -370,7 +370,7 @@ def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan
     """Decode every frame of ``path`` once (sequences.frame_chunks: on threads, and for a
     long file in worker processes too, sequences.scan_workers) and measure everything from
     it; ``progress(frames)`` after each range."""
-    workers = (scan_workers.start_workers() if count >= scan_workers.PROCESS_FRAMES
+    workers = (scan_workers.start_workers(path=path) if count >= scan_workers.PROCESS_FRAMES
                else [])  # started first: they start while the chunk index is read here
     try:
         return _scan(path, packing, count, progress, workers)
@@ -379,7 +379,7 @@ def scan_frames(path: Path, packing: str, count: int, progress=None) -> FileScan
 
 
 def _scan(path: Path, packing: str, count: int, progress, workers: list) -> FileScan:
-    chunks = FrameChunks(path)
+    chunks = scan_workers.index_from(workers) or FrameChunks(path)  # read by a prefetch
     ranges = aligned_ranges(count, STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
     step = ranges[0][1] - ranges[0][0]
     scan = FileScan(np.zeros((count, 4), np.int32), np.zeros(count, np.int64),

@@ -14,6 +14,7 @@ the field and the fix, and exit with status 2; ``--debug`` shows the traceback i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import importlib
 import sys
@@ -62,6 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    with _prefetched(argv):
+        return _parsed(argv)
+
+
+def _parsed(argv: list[str]) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "backend", None) != "numpy":  # optional: not every command has --backend
@@ -73,6 +80,24 @@ def main(argv: list[str] | None = None) -> int:
         return _main(args)
     finally:
         raster.use_device(was)  # main called in-process (tests, scripts) leaves it as it was
+
+
+def _prefetched(argv: list[str]):
+    """A command given ``--sequence FILE``: a long sequence file's chunk index read by a
+    worker while the parser and the command import the bench and check the options
+    (dmdbench.sequences.scan_workers.prefetch: taken by the file's reading, or ended); started
+    before anything else, from the option's last ``--sequence X`` or ``--sequence=X``."""
+    spec = None
+    for i, token in enumerate(argv):
+        if token == "--sequence" and i + 1 < len(argv):
+            spec = argv[i + 1]
+        elif token.startswith("--sequence="):
+            spec = token.partition("=")[2]
+    if spec is None:
+        return contextlib.nullcontext()
+    from dmdbench.sequences.scan_workers import prefetch
+
+    return prefetch(spec)
 
 
 def _main(args) -> int:

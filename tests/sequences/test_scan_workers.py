@@ -160,3 +160,146 @@ def test_a_damaged_chunk_in_a_worker_is_named(plain, tmp_path, monkeypatch):
     with pytest.raises(SequenceFileError, match="/frames: cannot be decoded.*Fletcher-32"):
         read_sequence(damaged)
     assert counts["workers"] == 0 and counts["here"] < 8  # the worker found it, not here
+
+
+def _spied(monkeypatch) -> list:
+    """The processes of the workers started from now on."""
+    started = []
+    real = scan_workers._Worker.__init__
+
+    def spy(self, *args):
+        real(self, *args)
+        started.append(self.proc)
+
+    monkeypatch.setattr(scan_workers._Worker, "__init__", spy)
+    return started
+
+
+def _index_taken(monkeypatch) -> list:
+    """What each index_from of the reading pass gave (a FrameChunks, or None)."""
+    taken = []
+    real = scan_workers.index_from
+
+    def spy(started):
+        taken.append(real(started))
+        return taken[-1]
+
+    monkeypatch.setattr(scan_workers, "index_from", spy)
+    return taken
+
+
+def test_a_prefetched_index_is_the_one_read_here(plain, one_process, monkeypatch):
+    """prefetch: the worker started at once reads the chunk index, the reading pass of the
+    same file takes it (equal to the index read here) and that worker, and measures what one
+    process measures; no worker outlives the block."""
+    from dmdbench.sequences.frame_chunks import FrameChunks
+
+    counts = _in_workers(monkeypatch, 1)
+    started, taken = _spied(monkeypatch), _index_taken(monkeypatch)
+    with scan_workers.prefetch(str(plain)):
+        assert len(started) == 1
+        _same(read_sequence(plain), one_process)
+    assert len(started) == 1 and counts["workers"] >= 1  # the prefetched one, no other
+    here = FrameChunks(plain)
+    assert len(taken) == 1 and taken[0] is not None
+    for name in ("offset", "address", "size", "mask"):
+        np.testing.assert_array_equal(getattr(taken[0].index, name), getattr(here.index, name))
+    assert all(p.poll() is not None for p in started)
+
+
+def test_a_prefetch_of_a_file_rewritten_since_is_not_taken(plain, one_process, tmp_path,
+                                                           monkeypatch):
+    """A file replaced between prefetch and its reading (another inode, size or time) is read
+    here, with a worker of its own; the prefetched one is ended at the block's end."""
+    counts = _in_workers(monkeypatch, 1)
+    copy = tmp_path / "copy.h5"
+    copy.write_bytes(plain.read_bytes())
+    started, taken = _spied(monkeypatch), _index_taken(monkeypatch)
+    with scan_workers.prefetch(copy):
+        copy.unlink()
+        copy.write_bytes(plain.read_bytes())  # the same bytes, a new file
+        _same(read_sequence(copy), one_process)
+        assert len(started) == 2 and started[0].poll() is None  # still waiting for its taker
+    assert taken == [None] and counts["workers"] >= 1
+    assert all(p.poll() is not None for p in started)
+
+
+def test_a_prefetch_nobody_takes_is_ended_at_once(plain, monkeypatch):
+    """A block left early (a bad option, an error before the reading) ends its worker at
+    once, not after the usual wait for a worker's last reply."""
+    monkeypatch.setattr(scan_workers, "WORKERS", 1)
+    started = _spied(monkeypatch)
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="before the reading"):
+        with scan_workers.prefetch(plain):
+            raise RuntimeError("an error before the reading")
+    assert len(started) == 1 and started[0].poll() is not None
+    assert time.monotonic() - t0 < 3
+
+
+def test_a_prefetch_starts_nothing_for_what_is_not_an_hdf5_file(tmp_path, monkeypatch):
+    """A preset, a scene, a missing file, another suffix, a machine of one core: no worker."""
+    monkeypatch.setattr(scan_workers, "WORKERS", 1)
+    started = _spied(monkeypatch)
+    text = tmp_path / "frames.txt"
+    text.write_text("not a sequence")
+    for spec in ("fig5", "scene.toml", tmp_path / "missing.h5", text, tmp_path):
+        with scan_workers.prefetch(spec):
+            pass
+    monkeypatch.setattr(scan_workers, "WORKERS", 0)
+    with scan_workers.prefetch(text.with_suffix(".h5")):
+        pass
+    assert started == []
+
+
+def test_a_prefetched_file_that_is_no_sequence_file_is_reported_as_without(tmp_path,
+                                                                          monkeypatch):
+    """An HDF5 file without /frames: its worker cannot read an index (and says so), and the
+    reading reports the file's own error; no worker is left."""
+    monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
+    monkeypatch.setattr(scan_workers, "WORKERS", 1)
+    bad = tmp_path / "no_frames.h5"
+    with h5py.File(bad, "w") as f:
+        f["other"] = np.zeros(3)
+    started = _spied(monkeypatch)
+    with scan_workers.prefetch(bad):
+        worker = scan_workers._PREFETCHED[0]
+        assert worker.index() is None  # what the pass would be given: read it here
+        with pytest.raises(SequenceFileError, match="frames"):
+            read_sequence(bad)
+    assert len(started) == 1 and all(p.poll() is not None for p in started)
+
+
+def test_a_prefetched_worker_that_dies_leaves_the_index_to_this_process(plain, one_process,
+                                                                         monkeypatch):
+    """The prefetched worker killed before it sends the index: the reading reads the index
+    here and measures what one process measures."""
+    _in_workers(monkeypatch, 1)
+    started, taken = _spied(monkeypatch), _index_taken(monkeypatch)
+    with scan_workers.prefetch(plain):
+        started[0].kill()
+        started[0].wait()
+        _same(read_sequence(plain), one_process)
+    assert taken == [None]
+    assert all(p.poll() is not None for p in started)
+
+
+@pytest.mark.parametrize("argv, spec", [
+    (["run", "--sequence", "a.h5", "--pattern-time-us", "45"], "a.h5"),
+    (["--debug", "compare", "--sequence=b.h5"], "b.h5"),
+    (["run", "--sequence", "a.h5", "--sequence", "c.h5"], "c.h5"),
+    (["run", "--pattern-time-us", "45"], None),
+    (["run", "--sequence"], None),
+])
+def test_the_command_line_prefetches_the_sequence_it_names(monkeypatch, argv, spec):
+    """dmdbench's main starts the prefetch of the --sequence its arguments name (the last
+    one, as argparse takes it), before building its parser."""
+    import contextlib
+
+    from dmdbench import cli
+
+    seen = []
+    monkeypatch.setattr(scan_workers, "prefetch",
+                        lambda given: seen.append(given) or contextlib.nullcontext())
+    cli._prefetched(argv)
+    assert seen == ([] if spec is None else [spec])
