@@ -43,6 +43,9 @@ PROCESS_FRAMES = 16_384
 in well under a second: starting a process would cost more than it saves)."""
 BATCH_RANGES = 4
 """Ranges (of STREAM_CHUNK_FRAMES frames) handed out at once."""
+AHEAD_FRAMES = 4096
+"""Frames a prefetched worker reads from the file's end, at most (and at most half its
+batches), while it waits for the command to reach the file (about the time its imports take)."""
 
 
 def _root() -> str:
@@ -98,6 +101,21 @@ class _Worker:
 
             raise ChunkDecodeError(value)
         return value
+
+    def ahead(self) -> list | None:
+        """A prefetched worker's batches read ahead (``_read_ahead``) of the packing in its
+        job, as (first range, its ranges, ChunkFacts list), the job sent first; [] for a
+        worker that was not prefetched; None when it has stopped."""
+        if self.reading is None:
+            return []
+        try:
+            pickle.dump(self.job, self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self.job = None
+            self.proc.stdin.flush()
+            kind, value = pickle.load(self.proc.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            return None
+        return value if kind == "ahead" else None
 
     def end_input(self) -> None:
         """No more batches: the worker ends after the one in hand."""
@@ -219,6 +237,16 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
 
     def serve(worker: _Worker) -> None:
         try:
+            ahead = worker.ahead()
+            if ahead is None:  # stopped
+                return
+            for first, batch, facts in ahead:  # taken where that batch is still to be done
+                with lock:
+                    taken = (first, batch) in batches
+                    if taken:
+                        batches.remove((first, batch))
+                if taken:
+                    done.put((first, facts))
             while (item := next_batch("back")) is not None:
                 facts = worker.ask(item[1])
                 if facts is None:  # stopped: its batch goes back, this process does it
@@ -266,6 +294,39 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
         stop_workers(started)
 
 
+def _read_ahead(chunks: FrameChunks, path: str) -> list:
+    """A prefetched worker's work while it waits for its job: the batches scan_in_processes
+    hands out from the file's end (the ranges of STREAM_CHUNK_FRAMES, BATCH_RANGES a batch),
+    up to AHEAD_FRAMES and half of them, read with the packing the file names, as (first
+    range, its ranges, packing, ChunkFacts list); none where that is not a packing, and none
+    from a damaged chunk on (the pass meets it again and reports it)."""
+    import h5py
+    from dmdbench.contracts.limits import PACKINGS, STREAM_CHUNK_FRAMES
+    from dmdbench.sequences.frame_chunks import aligned_ranges
+
+    try:
+        with h5py.File(path, "r") as f:
+            packing = f["frames"].attrs.get("packing")
+    except (OSError, KeyError):
+        return []
+    packing = packing.decode() if isinstance(packing, bytes) else str(packing)
+    if packing not in PACKINGS:  # the reading refuses the file: nothing to read ahead
+        return []
+    ranges = aligned_ranges(chunks.shape[0], STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
+    firsts = list(range(0, len(ranges), BATCH_RANGES))
+    out, frames = [], 0
+    for first in reversed(firsts[len(firsts) - len(firsts) // 2:]):
+        if frames >= AHEAD_FRAMES:
+            break
+        batch = ranges[first:first + BATCH_RANGES]
+        try:
+            out.append((first, batch, packing, _facts(chunks, packing, batch)))
+        except (OSError, ValueError):
+            break
+        frames += batch[-1][1] - batch[0][0]
+    return out
+
+
 def main() -> int:
     """A worker: the FrameChunks and packing (or, from prefetch, ("read", path): the index is
     read here and sent back, then (None, packing)), then batches of ranges until the input
@@ -284,7 +345,11 @@ def main() -> int:
                 return 1
             pickle.dump(("chunks", chunks), stdout, protocol=pickle.HIGHEST_PROTOCOL)
             stdout.flush()
+            ahead = _read_ahead(chunks, message[1])
             _, packing = pickle.load(stdin)  # (None, packing): the index is this one's
+            pickle.dump(("ahead", [(first, batch, facts) for first, batch, of, facts in ahead
+                                   if of == packing]), stdout, protocol=pickle.HIGHEST_PROTOCOL)
+            stdout.flush()
         else:
             chunks, packing = message
     except EOFError:

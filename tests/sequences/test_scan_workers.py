@@ -200,6 +200,8 @@ def test_a_prefetched_index_is_the_one_read_here(plain, one_process, monkeypatch
         assert len(started) == 1
         _same(read_sequence(plain), one_process)
     assert len(started) == 1 and counts["workers"] >= 1  # the prefetched one, no other
+    # its batches read ahead (four ranges each) are not this pass's (one each): each range once
+    assert counts["workers"] + counts["here"] == 8
     here = FrameChunks(plain)
     assert len(taken) == 1 and taken[0] is not None
     for name in ("offset", "address", "size", "mask"):
@@ -303,3 +305,32 @@ def test_the_command_line_prefetches_the_sequence_it_names(monkeypatch, argv, sp
                         lambda given: seen.append(given) or contextlib.nullcontext())
     cli._prefetched(argv)
     assert seen == ([] if spec is None else [spec])
+
+
+def test_a_prefetched_worker_reads_ahead_from_the_end(plain, one_process, monkeypatch):
+    """While the command has not reached the file, the prefetched worker reads the batches
+    from the file's end (up to half): the pass takes them, does the others here and measures
+    what one process measures, each range once."""
+    monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
+    monkeypatch.setattr(scan_workers, "WORKERS", 1)
+    here, real_ahead = scan_workers._facts, scan_workers._Worker.ahead
+    done_here, read_ahead = [], []
+
+    def slow_here(chunks, packing, batch):  # (so that the worker's reply comes first)
+        done_here.append(batch)
+        time.sleep(0.2)
+        return here(chunks, packing, batch)
+
+    def spy(self):
+        got = real_ahead(self)
+        read_ahead.append(got)
+        return got
+
+    monkeypatch.setattr(scan_workers, "_facts", slow_here)
+    monkeypatch.setattr(scan_workers._Worker, "ahead", spy)
+    with scan_workers.prefetch(plain):
+        _same(read_sequence(plain), one_process)
+    (ahead,) = read_ahead
+    assert [(first, batch) for first, batch, _ in ahead] == [
+        (4, [(512, 640), (640, 768), (768, 896), (896, 1000)])]
+    assert done_here == [[(0, 128), (128, 256), (256, 384), (384, 512)]]
