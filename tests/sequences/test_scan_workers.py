@@ -96,9 +96,8 @@ def _same(a, b) -> None:
         assert ka.keys == kb.keys and (ka.index >= 0).any()
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_workers_measure_what_one_process_measures(plain, one_process, monkeypatch, workers):
-    counts = _in_workers(monkeypatch, workers)
+def _spied(monkeypatch) -> list:
+    """The processes of the workers started from now on."""
     started = []
     real = scan_workers._Worker.__init__
 
@@ -107,6 +106,26 @@ def test_workers_measure_what_one_process_measures(plain, one_process, monkeypat
         started.append(self.proc)
 
     monkeypatch.setattr(scan_workers._Worker, "__init__", spy)
+    return started
+
+
+def _index_taken(monkeypatch) -> list:
+    """What each index_from of the reading pass gave (a FrameChunks, or None)."""
+    taken = []
+    real = scan_workers.index_from
+
+    def spy(started):
+        taken.append(real(started))
+        return taken[-1]
+
+    monkeypatch.setattr(scan_workers, "index_from", spy)
+    return taken
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_workers_measure_what_one_process_measures(plain, one_process, monkeypatch, workers):
+    counts = _in_workers(monkeypatch, workers)
+    started = _spied(monkeypatch)
     _same(read_sequence(plain), one_process)
     assert len(started) == workers
     assert counts["workers"] >= 1 and counts["here"] >= 1
@@ -160,32 +179,6 @@ def test_a_damaged_chunk_in_a_worker_is_named(plain, tmp_path, monkeypatch):
     with pytest.raises(SequenceFileError, match="/frames: cannot be decoded.*Fletcher-32"):
         read_sequence(damaged)
     assert counts["workers"] == 0 and counts["here"] < 8  # the worker found it, not here
-
-
-def _spied(monkeypatch) -> list:
-    """The processes of the workers started from now on."""
-    started = []
-    real = scan_workers._Worker.__init__
-
-    def spy(self, *args):
-        real(self, *args)
-        started.append(self.proc)
-
-    monkeypatch.setattr(scan_workers._Worker, "__init__", spy)
-    return started
-
-
-def _index_taken(monkeypatch) -> list:
-    """What each index_from of the reading pass gave (a FrameChunks, or None)."""
-    taken = []
-    real = scan_workers.index_from
-
-    def spy(started):
-        taken.append(real(started))
-        return taken[-1]
-
-    monkeypatch.setattr(scan_workers, "index_from", spy)
-    return taken
 
 
 def test_a_prefetched_index_is_the_one_read_here(plain, one_process, monkeypatch):
