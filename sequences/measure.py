@@ -477,14 +477,9 @@ class CropKeys:
         return cls(index, list(seen))
 
 
-def _crop_of_key(key: tuple, packing: str) -> np.ndarray:
-    """The (rows, mirrors) uint8 crop a CropKeys key stands for."""
-    return _crops_of_keys([key], packing)[0]
-
-
 def _crops_of_keys(keys: list, packing: str) -> list[np.ndarray]:
-    """``_crop_of_key`` of each of ``keys``, those of one shape cut at once (each crop a
-    contiguous part of its shape's array)."""
+    """The (rows, mirrors) uint8 crop each CropKeys key of ``keys`` stands for, those of one
+    shape cut at once (each crop a contiguous part of its shape's array)."""
     out: list = [None] * len(keys)
     by_shape: dict = {}
     for i, (h, w, _raw) in enumerate(keys):

@@ -173,7 +173,7 @@ def test_aligned_crops_are_the_crops_at_every_word_alignment(packing):
     lit_k, _, _ = aligned.lit_frames()
     assert lit_k == sorted(cut) == list(range(len(frames)))
     for k in lit_k:  # the crop a key stands for (what distinct_lit_crops cuts)
-        crop = measure._crop_of_key(keys.keys[keys.index[k]], packing)
+        (crop,) = measure._crops_of_keys([keys.keys[keys.index[k]]], packing)
         assert np.array_equal(crop, cut[k]) and crop.dtype == np.uint8
     backwards = lit_k[::-1]  # every shape at once, in another order: cut by shape together
     for k, crop in zip(backwards, measure._crops_of_keys(
