@@ -199,10 +199,12 @@ def edge_sums(light: np.ndarray, kernel=FLOYD_STEINBERG) -> np.ndarray:
     """(n,) ``edge_sum`` of each of the n crops of ``light`` (n, h, w)."""
     f = np.asarray(light)
     n, h, w = f.shape
-    # uint8 levels under a kernel of sixteenths (Floyd–Steinberg's): 16·g in int16, exact,
-    # and the same sums as in float64 (multiples of 1/16), with an eighth of the memory
+    # uint8 levels under a kernel of sixteenths (Floyd–Steinberg's): 16·g in int16, exact
+    # (|16·g| <= 255·32 while the sixteenths' sizes add up to 16 at most), and the same sums
+    # as in float64 (multiples of 1/16), with an eighth of the memory
     sixteenths = [16 * weight for _, _, weight in kernel]
-    exact = (f.dtype == np.uint8 and all(float(v).is_integer() for v in sixteenths))
+    exact = (f.dtype == np.uint8 and all(float(v).is_integer() for v in sixteenths)
+             and sum(abs(v) for v in sixteenths) <= 16)
     dtype, scale = (np.int16, 16) if exact else (np.float64, 1)
     weights = [int(v) for v in sixteenths] if exact else [weight for _, _, weight in kernel]
     reach = max(max(abs(dr), abs(dc)) for dr, dc, _ in kernel)
@@ -210,12 +212,20 @@ def edge_sums(light: np.ndarray, kernel=FLOYD_STEINBERG) -> np.ndarray:
     padded[:, 2 * reach:2 * reach + h, 2 * reach:2 * reach + w] = f
     rows, cols = h + 2 * reach, w + 2 * reach  # every i with a g_i ≠ 0
     core = padded[:, reach:reach + rows, reach:reach + cols]
+
+    def shifted(dr: int, dc: int) -> np.ndarray:
+        return padded[:, reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
+
+    if exact:  # integers: 16·g = Σ_j 16c_j·f_j − (Σ_j 16c_j)·f_i, the same sums, in place
+        g = np.multiply(core, -sum(weights), dtype=dtype)
+        term = np.empty_like(g)
+        for (dr, dc, _), weight in zip(kernel, weights, strict=True):
+            g += np.multiply(shifted(dr, dc), weight, out=term)
+        return np.abs(g, out=g).reshape(n, -1).sum(axis=1, dtype=np.int64) / scale
     g = np.zeros((n, rows, cols), dtype)
     for (dr, dc, _), weight in zip(kernel, weights, strict=True):
-        g += weight * (padded[:, reach + dr:reach + dr + rows, reach + dc:reach + dc + cols]
-                       - core)
-    return np.abs(g).reshape(n, -1).sum(axis=1, dtype=np.float64 if scale == 1 else np.int64
-                                        ) / scale
+        g += weight * (shifted(dr, dc) - core)
+    return np.abs(g).reshape(n, -1).sum(axis=1, dtype=np.float64)
 
 
 def placed_error_px(crop: np.ndarray, prefix: np.ndarray, n: int = GRID_N) -> np.ndarray:
@@ -334,7 +344,7 @@ class PlacedErrors:
         window = self.prefix[:, rows, cols]  # (axes, A, h, w + 1, B): every axis at once
         window = window.transpose(2, 3, 0, 1, 4).reshape(h * (w + 1), -1)
         if np.count_nonzero(coefficients) <= SPARSE_SHARE * coefficients.size:
-            sums = sparse.csr_matrix(coefficients) @ window  # a shape's edges: few steps
+            sums = _rows_as_csr(coefficients) @ window  # a shape's edges: few steps
         else:
             sums = coefficients.astype(np.float64, copy=False) @ window
         return np.sqrt(np.mean(sums.reshape(m, a_count, -1) ** 2, axis=2))
@@ -582,6 +592,16 @@ def _crop_resolutions(crops: list[np.ndarray], placed: PlacedErrors,
             pooled.join(measured)
         list(pool.map(pooled_part, pooled.parts(crops, THREADS)))
     return out
+
+
+def _rows_as_csr(dense: np.ndarray) -> sparse.csr_matrix:
+    """``dense`` (m, K) as a CSR matrix, its non-zero entries found in one pass over the flat
+    array (csr_matrix(dense) finds them as (row, column) pairs: 1.7 times as long)."""
+    m, k = dense.shape
+    flat = dense.reshape(-1)
+    at = np.flatnonzero(flat)
+    return sparse.csr_matrix((flat[at], at % k, np.searchsorted(at, np.arange(m + 1) * k)),
+                             shape=(m, k))
 
 
 class _Measured:

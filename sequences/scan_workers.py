@@ -370,4 +370,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    sys.stdout.flush()
+    # no interpreter teardown (its modules' 20-30 ms, which the reading pass waits for): a
+    # worker writes no file, and its replies are flushed
+    os._exit(status)

@@ -166,6 +166,44 @@ def test_the_integer_edge_sums_are_the_float_ones_to_the_bit(grey):
                               plausibility.edge_sums(f.astype(np.float64)))
 
 
+def test_a_kernel_of_larger_sixteenths_is_summed_in_float_not_in_int16():
+    """The int16 path holds 16·g while the kernel's sixteenths add up to 16 at most; a
+    kernel whose weights add up to more (16: 16·g up to 255·512) is summed in float64,
+    not wrapped around in int16: a crop of top levels gives its exact edge sum."""
+    f = np.full((2, 3, 4), 255, np.uint8)
+    f[1, 1, 2] = 0
+    for kernel in [((0, 1, 16.0),), ((0, 1, 8.0), (1, 0, 8.0)), ((1, -1, -16.0),)]:
+        got = plausibility.edge_sums(f, kernel)
+        assert np.array_equal(got, plausibility.edge_sums(f.astype(np.float64), kernel))
+        for crop, value in zip(f, got, strict=True):  # Σ_i |Σ_j c_ij·(f_j − f_i)|, i by i
+            light = np.pad(crop.astype(float), 2)
+            g = [sum(w * (light[r + dr, c + dc] - light[r, c]) for dr, dc, w in kernel)
+                 for r in range(1, light.shape[0] - 1) for c in range(1, light.shape[1] - 1)]
+            assert value == sum(abs(v) for v in g) > 0
+
+
+def test_rows_as_csr_is_scipys_csr_of_the_dense_rows():
+    """The coarse screen's sparse steps (_rows_as_csr): the entries, columns and row
+    pointers of scipy's csr_matrix of the same rows, with empty rows first, inside and last,
+    a single row, and none lit."""
+    from scipy import sparse
+
+    rng = np.random.default_rng(3)
+    cases = [rng.integers(-2, 3, (6, 11)) * (rng.random((6, 11)) < 0.2),
+             np.zeros((4, 5), np.int16), np.eye(1, 7, 6, dtype=np.int16)]
+    dense = np.zeros((5, 9), np.int16)
+    dense[[1, 3], [0, 8]] = [4, -7]  # rows 0, 2 and 4 empty
+    cases.append(dense)
+    for case in cases:
+        case = case.astype(np.int16)
+        got, want = plausibility._rows_as_csr(case), sparse.csr_matrix(case)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert np.array_equal(got.indptr, want.indptr)
+        assert np.array_equal(got.indices, want.indices)
+        assert np.array_equal(got.data, want.data)
+        assert np.array_equal(got.toarray(), case)
+
+
 def _rms_cases(rng) -> list[np.ndarray]:
     """Crops of many shapes at once: the family's, one mirror, full-width and nearly
     full-field boxes (lattices of fewer than 8 placements), binary uint8 and grey levels."""
