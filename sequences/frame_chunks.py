@@ -103,6 +103,15 @@ class FrameChunks:
         # a stored chunk inflated in one call when even deflate's largest ratio (1032:1)
         # keeps its output bounded; a longer one is inflated up to the chunk's size only
         self._short_stream = max(4 * self.chunk_bytes, 1 << 24) // 1032
+        # chunks of one whole frame each, all inflated in one call, stored in frame order
+        # one after the other (as h5py writes them): lit_words' one loop (_frame_pieces)
+        self._one_call_frames = bool(
+            self.index is not None and self._deflate_only and len(self.index.size)
+            and self.chunks[0] == 1 and self.chunks[1:] == self.shape[1:]
+            and not self.index.mask.any() and self.index.size.max() <= self._short_stream
+            and np.all(np.diff(self.index.address) >= self.index.size[:-1])
+            and self.index.address[-1] + self.index.size[-1] - self.index.address[0]
+            <= 2 * int(self.index.size.sum()) + (1 << 16))
         self._fd: int | None = None
         self._lock = threading.Lock()
         self._h5: h5py.File | None = None
@@ -196,14 +205,7 @@ class FrameChunks:
     def _decode(self, raw, mask: int) -> bytes:
         """Undo the filter pipeline on one chunk's stored bytes (last filter first)."""
         if mask == 0 and self._deflate_only and len(raw) <= self._short_stream:
-            try:  # one call: the output allocated at the chunk's size, grown only if longer
-                data = _inflate_lib.decompress(raw, bufsize=self.chunk_bytes)
-            except _inflate_lib.error as exc:
-                raise ChunkDecodeError(f"a /frames chunk does not inflate: {exc}") from None
-            if len(data) != self.chunk_bytes:
-                raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not "
-                                       f"{self.chunk_bytes}")
-            return data
+            return _inflated_whole(raw, self.chunk_bytes)
         data = raw
         for position in range(len(self.filters) - 1, -1, -1):
             if mask & (1 << position):
@@ -266,6 +268,8 @@ class FrameChunks:
                 or self.shape[2] % 8):
             return measure.lit_words(self.read(k0, k1))
         first, last = self._chunk_span(k0, k1)
+        if self._one_call_frames:
+            return self._words_of_pieces(*self._frame_pieces(first, last), k0, k1)
         pieces, where = [], []  # (chunk, first word) of each piece
         a = b = 0
         head = tail = _zeros(0)
@@ -296,6 +300,34 @@ class FrameChunks:
                     where.append((i, (s0 - start + a) // 8))
         return self._words_of_pieces(pieces, where, k0, k1)
 
+    def _frame_pieces(self, first: int, last: int) -> tuple[list, list]:
+        """lit_words' pieces and their places for chunks [first, last) of one whole frame
+        each, every one inflated in one call (``_one_call_frames``), in one loop: the same as
+        the general loop gives (the span of the frame before tried first; a chunk stored as
+        the one before not inflated again), without its generator and tuples, 3 µs a frame
+        less of a 3 s file's ~40 µs."""
+        address, size = self._addresses[first:last], self._sizes[first:last]
+        pieces, where = [], []  # (chunk, first word) of each piece
+        if not address:
+            return pieces, where
+        lo, hi = address[0], address[-1] + size[-1]
+        stored, want = _stored(self._file(), lo, hi), self.chunk_bytes
+        a = b = w0 = 0
+        head = tail = _zeros(0)
+        raw_before = piece = None
+        for i, at, n in zip(range(first, last), address, size, strict=True):
+            raw = stored[at - lo:at - lo + n]
+            if raw != raw_before:  # (else stored as the chunk before: the same piece)
+                raw_before, data = raw, _inflated_whole(raw, want)
+                if not (a < b and data.startswith(head) and data.endswith(tail)):
+                    a, b = _lit_span(data)
+                    head, tail = _zeros(a), _zeros(want - b)
+                piece, w0 = (data[a:b] if a < b else None), a // 8
+            if piece is not None:
+                pieces.append(piece)
+                where.append((i, w0))
+        return pieces, where
+
     def _decoded(self, first: int, last: int):
         """The decoded bytes of stored chunks [first, last), in order, each as (bytes, start,
         end): their stored bytes read with one ``pread`` when they lie together in the file
@@ -312,9 +344,7 @@ class FrameChunks:
         fd = self._file()
         last = None  # (stored bytes, mask, decoded) of the chunk before
         if together:
-            stored = os.pread(fd, hi - lo, lo)
-            if len(stored) != hi - lo:
-                raise ChunkDecodeError(f"/frames chunks at {lo}-{hi} are cut short in the file")
+            stored = _stored(fd, lo, hi)
             for at, n, m in zip(address, size, mask, strict=True):
                 if not self.filters:
                     yield self._unfiltered(stored, at - lo, n)
@@ -394,6 +424,27 @@ class FrameChunks:
             if self._h5 is None:
                 self._h5 = h5py.File(self.path, "r")
             self._h5[self.name].read_direct(out, np.s_[k0:k1])
+
+
+def _inflated_whole(raw: bytes, want: int) -> bytes:
+    """One deflate stream inflated in one call, its output allocated at the chunk's size
+    ``want`` (grown only if longer); a stream that does not inflate to ``want`` bytes is a
+    damaged chunk."""
+    try:
+        data = _inflate_lib.decompress(raw, bufsize=want)
+    except _inflate_lib.error as exc:
+        raise ChunkDecodeError(f"a /frames chunk does not inflate: {exc}") from None
+    if len(data) != want:
+        raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
+    return data
+
+
+def _stored(fd: int, lo: int, hi: int) -> bytes:
+    """The file's bytes [lo, hi) (chunks stored together), read with one ``pread``."""
+    stored = os.pread(fd, hi - lo, lo)
+    if len(stored) != hi - lo:
+        raise ChunkDecodeError(f"/frames chunks at {lo}-{hi} are cut short in the file")
+    return stored
 
 
 DARK_BANDS = (16384, 2048)

@@ -7,6 +7,7 @@ import h5py
 import numpy as np
 import pytest
 from dmdbench.controller.settings import RunSettings
+from dmdbench.sequences import frame_chunks
 from dmdbench.sequences.frame_chunks import ChunkDecodeError, FrameChunks
 from dmdbench.sequences.renderer import render
 from dmdbench.sequences.scene import parse_scene
@@ -197,15 +198,18 @@ def test_a_chunk_stored_as_the_one_before_is_decoded_once(tmp_path, monkeypatch,
     path = _still(tmp_path, frames, frames_per_chunk)
     chunks = FrameChunks(path)
     calls = []
-    decode = chunks._decode
-    monkeypatch.setattr(chunks, "_decode", lambda raw, mask: calls.append(mask) or
-                        decode(raw, mask))
+    inflate = frame_chunks._inflated_whole
+    monkeypatch.setattr(frame_chunks, "_inflated_whole", lambda raw, want: calls.append(want)
+                        or inflate(raw, want))
     np.testing.assert_array_equal(chunks.read(0, 24), frames)
     distinct = 1 + sum(not np.array_equal(frames[k:k + frames_per_chunk],
                                           frames[k - frames_per_chunk:k])
                        for k in range(frames_per_chunk, 24, frames_per_chunk))
     assert len(calls) == distinct < 24 // frames_per_chunk
-    lit = chunks.lit_words(0, 24)
+    calls.clear()
+    lit = chunks.lit_words(0, 24)  # (one frame a chunk: lit_words' own loop, _frame_pieces)
+    assert chunks._one_call_frames == (frames_per_chunk == 1)
+    assert len(calls) == distinct
     np.testing.assert_array_equal(lit.frames(128), frames)
     from dmdbench.sequences import measure
 
@@ -283,3 +287,153 @@ def test_lit_words_of_any_frames_are_those_of_the_frames_read(rendered, tmp_path
         assert got.n == want.n == k1 - k0 and len(want.word)
         np.testing.assert_array_equal(got.position, want.position)
         np.testing.assert_array_equal(got.word, want.word)
+
+
+def _frames_of_edges() -> np.ndarray:
+    """Binary frames (as packed bytes) for the one-loop path's cases: dark frames, light in a
+    frame's first and last byte, runs of still frames, a frame lit all over."""
+    frames = np.zeros((40, 768, 128), np.uint8)
+    frames[1, 0, 0] = 0x80  # the first mirror
+    frames[2, 767, 127] = 0x01  # the last
+    frames[3] = frames[4] = frames[5] = 0  # dark between light
+    for k in range(6, 30):  # a bar moving a row every third frame: still runs of three
+        frames[k, 200 + k // 3:230 + k // 3, 50:53] = 0xF0
+    frames[30, 0, 0] = frames[30, 767, 127] = 0xFF  # first and last byte at once
+    frames[31] = 0xA5
+    frames[32] = frames[31]  # all over, twice
+    return frames
+
+
+def _one_frame_chunks(path, frames, order=None):
+    """``frames`` with h5py, one gzip chunk a frame, written in ``order`` (None: 0, 1, ...)."""
+    with h5py.File(path, "w") as f:
+        f.attrs["format"], f.attrs["format_version"] = "dmdbench.sequence", 1
+        f.attrs["frame_period_ns"] = 45_000
+        ds = f.create_dataset("frames", shape=frames.shape, dtype=np.uint8,
+                              chunks=(1, 768, 128), compression="gzip")
+        for k in (range(len(frames)) if order is None else order):
+            ds[k] = frames[k]
+        ds.attrs["packing"] = "alp_binary_topdown"
+    return path
+
+
+def test_lit_words_of_one_frame_chunks_in_one_loop_equal_the_general_loop(tmp_path):
+    """One-frame deflate chunks stored in frame order take lit_words' one loop
+    (_frame_pieces): its words equal the general loop's and the frames' own, for every range
+    over dark frames, light at a frame's first and last byte, still runs and full frames."""
+    from dmdbench.sequences import measure
+
+    frames = _frames_of_edges()
+    chunks = FrameChunks(_one_frame_chunks(tmp_path / "e.h5", frames))
+    assert chunks._one_call_frames
+    general = FrameChunks(tmp_path / "e.h5")
+    general._one_call_frames = False
+    for k0, k1 in [(0, 40), (0, 1), (1, 3), (2, 6), (3, 6), (5, 17), (29, 33), (31, 33),
+                   (33, 40), (39, 40)]:
+        got, loop = chunks.lit_words(k0, k1), general.lit_words(k0, k1)
+        want = measure.lit_words(frames[k0:k1])
+        for other in (loop, want):
+            assert got.n == other.n == k1 - k0
+            assert got.position.dtype == other.position.dtype
+            np.testing.assert_array_equal(got.position, other.position)
+            np.testing.assert_array_equal(got.word, other.word)
+    chunks.close()
+    general.close()
+
+
+def test_other_layouts_take_the_general_loop(tmp_path):
+    """The one loop is only for one-frame chunks, deflate alone, in frame order: chunks
+    written in another order, of several frames, with shuffle or fletcher32, or unfiltered
+    take the general loop, and read the same words."""
+    from dmdbench.sequences import measure
+
+    frames = _frames_of_edges()
+    cases = {"backwards": None, "several frames": dict(chunks=(3, 768, 128),
+                                                      compression="gzip"),
+             "fletcher32": dict(chunks=(1, 768, 128), compression="gzip", fletcher32=True),
+             "shuffle": dict(chunks=(1, 768, 128), compression="gzip", shuffle=True),
+             "unfiltered": dict(chunks=(1, 768, 128))}
+    for name, opts in cases.items():
+        path = tmp_path / f"{name}.h5"
+        if opts is None:
+            _one_frame_chunks(path, frames, order=range(len(frames) - 1, -1, -1))
+        else:
+            with h5py.File(path, "w") as f:
+                f.create_dataset("frames", data=frames, **opts)
+        chunks = FrameChunks(path)
+        assert not chunks._one_call_frames, name
+        got, want = chunks.lit_words(0, 40), measure.lit_words(frames)
+        np.testing.assert_array_equal(got.position, want.position)
+        np.testing.assert_array_equal(got.word, want.word)
+        chunks.close()
+
+
+def test_a_damaged_one_frame_chunk_is_named_in_the_one_loop(tmp_path):
+    """A one-frame chunk whose stream is damaged, or whose file is cut short, is reported by
+    the one loop as by the general one (ChunkDecodeError; read_sequence: SequenceFileError)."""
+    frames = _frames_of_edges()
+    path = _one_frame_chunks(tmp_path / "d.h5", frames)
+    with h5py.File(path) as f:
+        info = f["frames"].id.get_chunk_info(31)
+    with open(path, "r+b") as fh:  # a stored chunk's bytes replaced by others
+        fh.seek(info.byte_offset)
+        fh.write(bytes(range(7, 7 + min(info.size, 200))))
+    chunks = FrameChunks(path)
+    assert chunks._one_call_frames
+    with pytest.raises(ChunkDecodeError, match="does not inflate|decoded to"):
+        chunks.lit_words(28, 36)
+    chunks.lit_words(0, 28)  # the chunks before it read
+    chunks.close()
+    short = tmp_path / "short.h5"
+    short.write_bytes(path.read_bytes()[:info.byte_offset + 5])
+    chunks = FrameChunks(path)
+    chunks.path = short  # the index of the whole file, the file cut inside chunk 31
+    with pytest.raises(ChunkDecodeError, match="cut short"):
+        chunks.lit_words(30, 32)
+    chunks.close()
+
+
+def test_a_skipped_filter_or_a_long_stream_takes_the_general_loop(tmp_path):
+    """A chunk stored with its deflate filter skipped (filter mask 1), or a stream too long
+    to inflate in one call (here random light: ~98 KiB stored), sends the file to the general
+    loop, which reads them as they are; a long stream that inflates past its chunk is named
+    there, its output never let grow beyond the chunk."""
+    import zlib
+
+    from dmdbench.sequences import measure
+
+    frames = _frames_of_edges()
+    skipped = _one_frame_chunks(tmp_path / "skipped.h5", frames)
+    with h5py.File(skipped, "r+") as f:  # chunk 7 stored raw, its deflate skipped
+        f["frames"].id.write_direct_chunk((7, 0, 0), frames[7].tobytes(), filter_mask=1)
+    noisy = frames.copy()
+    noisy[20] = np.random.default_rng(5).integers(0, 256, (768, 128), dtype=np.uint8)
+    for path in (skipped, _one_frame_chunks(tmp_path / "noisy.h5", noisy)):
+        chunks = FrameChunks(path)
+        assert not chunks._one_call_frames and chunks._deflate_only
+        want = measure.lit_words(np.asarray(h5py.File(path)["frames"]))
+        got = chunks.lit_words(0, 40)
+        np.testing.assert_array_equal(got.position, want.position)
+        np.testing.assert_array_equal(got.word, want.word)
+        chunks.close()
+    small = tmp_path / "small.h5"  # chunks short enough stored raw: the mask alone tells
+    with h5py.File(small, "w") as f:  # (in frame order, the last stored raw)
+        ds = f.create_dataset("frames", shape=(6, 4, 8), dtype=np.uint8, chunks=(1, 4, 8),
+                              compression="gzip")
+        for k in range(5):
+            ds.id.write_direct_chunk((k, 0, 0), zlib.compress(bytes([k + 1]) * 32))
+        ds.id.write_direct_chunk((5, 0, 0), bytes(range(32)), filter_mask=1)
+    chunks = FrameChunks(small)
+    assert list(chunks.index.mask) == [0] * 5 + [1]
+    assert np.all(np.diff(chunks.index.address) >= chunks.index.size[:-1])
+    assert chunks._deflate_only and not chunks._one_call_frames
+    np.testing.assert_array_equal(chunks.read(4, 6).reshape(2, -1), [[5] * 32, range(32)])
+    chunks.close()
+    long = _one_frame_chunks(tmp_path / "long.h5", noisy)
+    with h5py.File(long, "r+") as f:  # a stream of twice the chunk, past the one-call size
+        more = np.random.default_rng(6).integers(0, 256, 2 * 768 * 128, dtype=np.uint8)
+        f["frames"].id.write_direct_chunk((20, 0, 0), zlib.compress(more.tobytes()))
+    chunks = FrameChunks(long)
+    with pytest.raises(ChunkDecodeError, match="does not end within"):
+        chunks.lit_words(16, 24)
+    chunks.close()
