@@ -437,3 +437,34 @@ def test_a_skipped_filter_or_a_long_stream_takes_the_general_loop(tmp_path):
     with pytest.raises(ChunkDecodeError, match="does not end within"):
         chunks.lit_words(16, 24)
     chunks.close()
+
+
+@pytest.mark.parametrize("packing", ["alp_binary_topdown", "uint8"])
+def test_the_facts_of_lit_words_are_those_of_the_frames_crops(packing):
+    """measure.facts_of (every frame's box, light and integer sums from its lit words: a
+    word's frame, row and place by shift and mask, the weighted popcounts in int32) = the
+    crop-by-crop references lit_bbox, field_light, truth_centroids and truth_second_moments,
+    to the bit: random light, a word lit in all its mirrors at the field's right and left
+    edges and at the DMD's last column, a frame lit all over, a dark one."""
+    from dmdbench.sequences import measure
+
+    rng = np.random.default_rng(11)
+    width = 128 if packing == "alp_binary_topdown" else 1024
+    top = 256
+    frames = np.zeros((9, 768, width), np.uint8)
+    frames[0, 100:180, width // 4:width // 4 + 10] = rng.integers(0, top, (80, 10))
+    frames[1, 5:700, :] = rng.integers(0, top, (695, width)) * (rng.random((695, width)) < 0.1)
+    frames[2, 300:310, width - 8:] = 255  # the DMD's last words, all mirrors lit
+    frames[3, :, :] = 255  # all over
+    frames[4, 383, width // 8 + 1] = 255  # one full word / byte inside the field
+    frames[5, 0, 0] = frames[5, 767, width - 1] = 255  # the DMD's corners only
+    frames[7, 128:640, width // 8:width * 7 // 8] = 255 if width == 128 else 200
+    facts = measure.facts_of(measure.lit_words(frames), packing)
+    bbox = measure.lit_bbox(frames, packing)
+    np.testing.assert_array_equal(facts.bbox, bbox)
+    np.testing.assert_array_equal(facts.light, measure.field_light(frames, packing, bbox))
+    np.testing.assert_array_equal(measure.centroids_of_sums(facts.light, facts.sums),
+                                  measure.truth_centroids(frames, packing, bbox))
+    np.testing.assert_array_equal(measure.second_moments_of_sums(facts.light, facts.sums),
+                                  measure.truth_second_moments(frames, packing, bbox))
+    assert facts.light[6] == 0 and np.all(facts.light[[0, 1, 3, 7]] > 0)
