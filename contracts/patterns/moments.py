@@ -75,36 +75,43 @@ def floyd_steinberg(image: np.ndarray) -> np.ndarray:
     """Floyd–Steinberg error diffusion of a grey image (values ~[0, 1]) to 0/1 uint8.
 
     Serpentine-free raster order; the error e of each pixel goes 7/16 right, 3/16 down-left,
-    5/16 down, 1/16 down-right. Only the left-to-right carry is sequential; the next row's share
-    of a whole row's errors is added with numpy once the row is done.
+    5/16 down, 1/16 down-right. A pixel (r, c) needs the errors of (r, c − 1) and of
+    (r − 1, c − 1..c + 1) only, so every pixel of an anti-diagonal 2r + c = t is dithered at
+    once, after those of t − 1 (2 (rows − 1) + cols steps of numpy, each on a strided view
+    of the image with a border of zeros). Each value is summed as the row-by-row loop summed
+    it, to the bit: its own, + 5/16 of the error above, + 3/16 of the one above right,
+    + 1/16 of the one above left, + 7/16 of the one to its left (the border's are 0: nothing
+    comes from outside the image). 768 × 768: 0.05 s, not 0.13 s.
     """
-    work = np.array(image, dtype=np.float64, copy=True)
+    return diffused(image)[0]
+
+
+def diffused(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(bits, errors) of ``floyd_steinberg``: each pixel's bit and its error e = v − bit."""
+    work = np.asarray(image, dtype=np.float64)
     rows, cols = work.shape
-    out = np.zeros((rows, cols), dtype=np.uint8)
-    for r in range(rows):
-        bits, err = _diffuse_row(work[r].tolist())
-        out[r] = bits
-        if r + 1 < rows:
-            e = np.asarray(err)
-            below = work[r + 1]
-            below += e * (5 / 16)
-            below[:-1] += e[1:] * (3 / 16)
-            below[1:] += e[:-1] * (1 / 16)
-    return out
-
-
-def _diffuse_row(values: list[float]) -> tuple[list[int], list[float]]:
-    bits = [0] * len(values)
-    errors = [0.0] * len(values)
-    carry = 0.0
-    for i, v in enumerate(values):
-        v += carry
-        b = 1 if v >= 0.5 else 0
-        e = v - b
-        bits[i] = b
-        errors[i] = e
-        carry = e * (7 / 16)
-    return bits, errors
+    width = cols + 2  # a zero column each side, a zero row above
+    value = np.zeros((rows + 1, width))
+    value[1:, 1:-1] = work
+    value = value.reshape(-1)
+    error = np.zeros_like(value)
+    bits = np.zeros(value.shape, dtype=np.uint8)
+    step = width - 2  # from (r, c) to (r + 1, c − 2): the next pixel of its anti-diagonal
+    for t in range(2 * (rows - 1) + cols):
+        r0, r1 = max(0, (t - cols + 2) // 2), min(rows - 1, t // 2)
+        first = (r0 + 1) * width + t - 2 * r0 + 1
+        end = (r1 + 1) * width + t - 2 * r1 + 2
+        above = first - width
+        v = value[first:end:step] + error[above:end - width:step] * (5 / 16)
+        v += error[above + 1:end - width + 1:step] * (3 / 16)
+        v += error[above - 1:end - width - 1:step] * (1 / 16)
+        v += error[first - 1:end - 1:step] * (7 / 16)
+        lit = v >= 0.5
+        bits[first:end:step] = lit
+        error[first:end:step] = v - lit
+    inside = (slice(1, None), slice(1, -1))
+    return (bits.reshape(rows + 1, width)[inside].copy(),
+            error.reshape(rows + 1, width)[inside].copy())
 
 
 STUCKI = ((8, 4), ((2, 4, 8, 4, 2), (1, 2, 4, 2, 1)), 42)

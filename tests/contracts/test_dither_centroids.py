@@ -164,6 +164,48 @@ def reference_floyd_steinberg(image: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return bits, errors
 
 
+def row_by_row_floyd_steinberg(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Floyd–Steinberg one row at a time (the form floyd_steinberg had until 2026-12-24):
+    each row's carry left to right, then its errors added to the next row, 5/16 below, 3/16
+    down-left, 1/16 down-right, in that order: (bits, errors), the sums floyd_steinberg must
+    give to the bit."""
+    work = np.array(image, dtype=np.float64, copy=True)
+    rows, cols = work.shape
+    out, errors = np.zeros((rows, cols), np.uint8), np.zeros((rows, cols))
+    for r in range(rows):
+        carry = 0.0
+        for c, v in enumerate(work[r].tolist()):
+            v += carry
+            out[r, c] = b = 1 if v >= 0.5 else 0
+            errors[r, c] = v - b
+            carry = (v - b) * (7 / 16)
+        if r + 1 < rows:
+            e, below = errors[r], work[r + 1]
+            below += e * (5 / 16)
+            below[:-1] += e[1:] * (3 / 16)
+            below[1:] += e[:-1] * (1 / 16)
+    return out, errors
+
+
+def test_floyd_steinberg_by_anti_diagonals_is_the_row_by_row_loop_to_the_bit():
+    """The wavefront (every pixel of 2r + c = t at once) sums each value as the row loop
+    does: the same bits on images of one pixel, one row, one column, wide, tall, values
+    beyond [0, 1] and exact ties, and on the three moment ramps as upsampled (768 × 768)."""
+    from dmdbench.contracts.patterns.moments import diffused, floyd_steinberg
+
+    rng = np.random.default_rng(9)
+    images = [rng.random(shape) for shape in [(1, 1), (1, 9), (9, 1), (2, 2), (31, 5), (5, 31)]]
+    images += [rng.random((40, 40)) * 3 - 1, np.full((16, 16), 0.5), np.zeros((3, 4)),
+               np.ones((4, 3))]
+    images += [upsample(grid) for grid in grid_patterns()]
+    for image in images:
+        bits, errors = row_by_row_floyd_steinberg(image)
+        got = diffused(image)
+        np.testing.assert_array_equal(got[0], bits)
+        np.testing.assert_array_equal(got[1], errors)  # every sum, not only its bit
+        np.testing.assert_array_equal(floyd_steinberg(image), bits)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_floyd_steinberg_equals_the_reference_loop(seed):
     from dmdbench.contracts.patterns.moments import floyd_steinberg
