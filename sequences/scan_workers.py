@@ -13,8 +13,11 @@ pickled. A worker that cannot start or stops early costs nothing but time: its b
 done here. A damaged chunk in a worker is reported as it would be here (ChunkDecodeError).
 
 ``prefetch(path)`` starts one worker sooner, on a command's first line: it reads the file's
-chunk index (a quarter of a second for 66 600 chunks) while this process imports the bench and
-checks the options, and the reading pass of that same unchanged file takes the index from it.
+chunk index (a fifth of a second for 66 600 chunks) while this process imports the bench and
+checks the options (and on a first run dithers the patterns), sends it on a thread (megabytes:
+the pipe holds them until this process reads them) and reads batches from the file's end until
+the pass sends its job; the reading pass of that same unchanged file takes the index, those
+batches and the worker.
 """
 
 from __future__ import annotations
@@ -43,9 +46,6 @@ PROCESS_FRAMES = 16_384
 in well under a second: starting a process would cost more than it saves)."""
 BATCH_RANGES = 4
 """Ranges (of STREAM_CHUNK_FRAMES frames) handed out at once."""
-AHEAD_FRAMES = 4096
-"""Frames a prefetched worker reads from the file's end, at most (and at most half its
-batches), while it waits for the command to reach the file (about the time its imports take)."""
 
 
 def _root() -> str:
@@ -294,12 +294,13 @@ def scan_in_processes(chunks: FrameChunks, packing: str, ranges: list, take,
         stop_workers(started)
 
 
-def _read_ahead(chunks: FrameChunks, path: str) -> list:
+def _read_ahead(chunks: FrameChunks, path: str, until: threading.Event) -> list:
     """A prefetched worker's work while it waits for its job: the batches scan_in_processes
     hands out from the file's end (the ranges of STREAM_CHUNK_FRAMES, BATCH_RANGES a batch),
-    up to AHEAD_FRAMES and half of them, read with the packing the file names, as (first
-    range, its ranges, packing, ChunkFacts list); none where that is not a packing, and none
-    from a damaged chunk on (the pass meets it again and reports it)."""
+    until ``until`` is set (the job has come: the command reached the file) and at most half
+    of them, read with the packing the file names, as (first range, its ranges, packing,
+    ChunkFacts list); none where that is not a packing, and none from a damaged chunk on
+    (the pass meets it again and reports it)."""
     import h5py
     from dmdbench.contracts.limits import PACKINGS, STREAM_CHUNK_FRAMES
     from dmdbench.sequences.frame_chunks import aligned_ranges
@@ -314,17 +315,42 @@ def _read_ahead(chunks: FrameChunks, path: str) -> list:
         return []
     ranges = aligned_ranges(chunks.shape[0], STREAM_CHUNK_FRAMES, chunks.frames_per_chunk)
     firsts = list(range(0, len(ranges), BATCH_RANGES))
-    out, frames = [], 0
+    out = []
     for first in reversed(firsts[len(firsts) - len(firsts) // 2:]):
-        if frames >= AHEAD_FRAMES:
+        if until.is_set():
             break
         batch = ranges[first:first + BATCH_RANGES]
         try:
             out.append((first, batch, packing, _facts(chunks, packing, batch)))
         except (OSError, ValueError):
             break
-        frames += batch[-1][1] - batch[0][0]
     return out
+
+
+def _send(stdout, message) -> None:
+    """``message`` pickled to ``stdout`` and flushed (a pipe nobody reads any more: dropped,
+    the worker's next write ends it)."""
+    try:
+        pickle.dump(message, stdout, protocol=pickle.HIGHEST_PROTOCOL)
+        stdout.flush()
+    except OSError:
+        pass
+
+
+def _job_when_it_comes(stdin) -> tuple[threading.Event, list]:
+    """(set when it has come, [the job or None at the end of the input]): the next message
+    of ``stdin``, read on a thread of its own (blocked in the read, it holds no lock)."""
+    came, job = threading.Event(), []
+
+    def read() -> None:
+        try:
+            job.append(pickle.load(stdin))
+        except (EOFError, OSError, pickle.UnpicklingError):
+            job.append(None)
+        came.set()
+
+    threading.Thread(target=read, daemon=True, name="job").start()
+    return came, job
 
 
 def main() -> int:
@@ -343,10 +369,18 @@ def main() -> int:
                 pickle.dump(("error", str(exc)), stdout, protocol=pickle.HIGHEST_PROTOCOL)
                 stdout.flush()
                 return 1
-            pickle.dump(("chunks", chunks), stdout, protocol=pickle.HIGHEST_PROTOCOL)
-            stdout.flush()
-            ahead = _read_ahead(chunks, message[1])
-            _, packing = pickle.load(stdin)  # (None, packing): the index is this one's
+            # sent on a thread: the index (megabytes) fills the pipe until the command
+            # reaches the file and reads it, and meanwhile this one reads ahead
+            sent = threading.Thread(target=_send, args=(stdout, ("chunks", chunks)),
+                                    daemon=True, name="index")
+            sent.start()
+            came, job = _job_when_it_comes(stdin)
+            ahead = _read_ahead(chunks, message[1], came)
+            came.wait()
+            sent.join()
+            if job[0] is None:  # the input ended: nobody took this worker
+                return 0
+            _, packing = job[0]  # (None, packing): the index is this one's
             pickle.dump(("ahead", [(first, batch, facts) for first, batch, of, facts in ahead
                                    if of == packing]), stdout, protocol=pickle.HIGHEST_PROTOCOL)
             stdout.flush()

@@ -61,6 +61,7 @@ def _run(args) -> int:
     from dmdbench.workflows.run import (
         RunOptions,
         emulated_spec,
+        patterns_for,
         plane_time_of,
         run_with_controller,
     )
@@ -72,13 +73,16 @@ def _run(args) -> int:
     plane_us = plane_time_of(args.pattern_time_us, settings, "--pattern-time-us")
     check_plane_time(us_to_ns(plane_us, "--pattern-time-us"), args.pattern_time_us)
     config = arguments.bench_config(args)
+    patterns = patterns_for(settings)  # made now (dithered on a first run: ~0.6 s), while
+    # a file's prefetched worker reads it (sequences.scan_workers.prefetch)
     seq = load_sequence(args.sequence)
     try:
         with progress.bar(progress.run_slots(seq, plane_us), "run", "slot") as bar:
             result = run_with_controller(
                 seq, plane_us, args.output, settings=settings,
                 hardware=emulated_spec(args.hardware, args.backend), config=config,
-                seed=args.seed, options=RunOptions(force=args.force, progress=bar.update))
+                seed=args.seed, options=RunOptions(patterns=patterns, force=args.force,
+                                                   progress=bar.update))
     except (ControllerFault, HardwareError) as exc:
         if args.debug:
             raise

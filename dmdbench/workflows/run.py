@@ -203,10 +203,7 @@ def run_with_controller(sequence, plane_time_us: float, out: str | Path | None =
     settings = RunSettings() if settings is None else settings
     options = RunOptions() if options is None else options
     period_ns = us_to_ns(plane_time_us, "plane_time_us")
-    patterns = options.patterns
-    if settings.strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
-        patterns = strategy_encoding(settings.strategy, settings.encoding)
-    patterns = as_encoding(patterns or moment_patterns(), settings.encoding)
+    patterns = patterns_for(settings, options.patterns)
     cfg = given_config(config)
     asked_tau = settings.deconvolve_tau_ns()
     if asked_tau == "auto" and _real_spec(hardware):
@@ -418,6 +415,17 @@ def _compute_device(hw) -> str:
 
     info = opencl_device_info()
     return f"{info['platform']} / {info['device']}"
+
+
+def patterns_for(settings: RunSettings, patterns=None):
+    """The patterns a run of ``settings`` shows: ``patterns`` (a PatternSet or PlaneEncoding
+    of one's own) or the strategy's (the moment patterns for moments1), in its encoding;
+    made once a process (and kept in dmdbench's cache, "Files it keeps"), so a command may
+    make them before it reads its sequence (dmdbench run: while a prefetched worker reads
+    the file)."""
+    if settings.strategy != "moments1" and not isinstance(patterns, PlaneEncoding):
+        patterns = strategy_encoding(settings.strategy, settings.encoding)
+    return as_encoding(patterns or moment_patterns(), settings.encoding)
 
 
 def _open_hardware(hardware, config=None, seed: int | None = None):

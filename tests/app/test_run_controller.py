@@ -85,6 +85,37 @@ def test_cli_run_goes_through_the_controller(tmp_path, capsys):
     assert len(run.valid) == 100 and "centroids" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("strategy", ["moments1", "moments2"])
+def test_cli_run_makes_its_patterns_before_reading_the_sequence(tmp_path, monkeypatch,
+                                                                strategy):
+    """`dmdbench run` makes the run's patterns (workflows.run.patterns_for: dithered on a
+    first run) before it loads the sequence, so a prefetched worker reads the file
+    meanwhile, and the run shows those very patterns (they are not made again)."""
+    from dmdbench.sequences import sequence_file
+
+    from dmdbench.cli import main
+    from dmdbench.workflows import run as workflow
+
+    order, made = [], []
+    patterns_for, load = workflow.patterns_for, sequence_file.load_sequence
+
+    def spy_patterns(settings, patterns=None):
+        order.append("patterns" if patterns is None else "given")
+        made.append(patterns_for(settings, patterns))
+        return made[-1]
+
+    monkeypatch.setattr(workflow, "patterns_for", spy_patterns)
+    monkeypatch.setattr(sequence_file, "load_sequence",
+                        lambda spec: order.append("sequence") or load(spec))
+    out = tmp_path / "run.h5"
+    assert main(["run", "--sequence", "static-disk", "--strategy", strategy,
+                 "-o", str(out)]) == 0
+    assert order == ["patterns", "sequence", "given"]
+    assert made[1] is made[0]
+    np.testing.assert_array_equal(read_run(out).patterns_binary,
+                                  np.asarray(made[0].planes).astype(bool))
+
+
 def test_cli_refuses_a_bad_hardware_spec(tmp_path, capsys):
     from dmdbench.cli import main
 

@@ -301,9 +301,9 @@ def test_the_command_line_prefetches_the_sequence_it_names(monkeypatch, argv, sp
 
 
 def test_a_prefetched_worker_reads_ahead_from_the_end(plain, one_process, monkeypatch):
-    """While the command has not reached the file, the prefetched worker reads the batches
-    from the file's end (up to half): the pass takes them, does the others here and measures
-    what one process measures, each range once."""
+    """While the command has not reached the file (here: 1.5 s after the prefetch), the
+    prefetched worker reads the batches from the file's end (up to half): the pass takes
+    them, does the others here and measures what one process measures, each range once."""
     monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
     monkeypatch.setattr(scan_workers, "WORKERS", 1)
     here, real_ahead = scan_workers._facts, scan_workers._Worker.ahead
@@ -322,8 +322,72 @@ def test_a_prefetched_worker_reads_ahead_from_the_end(plain, one_process, monkey
     monkeypatch.setattr(scan_workers, "_facts", slow_here)
     monkeypatch.setattr(scan_workers._Worker, "ahead", spy)
     with scan_workers.prefetch(plain):
+        time.sleep(1.5)  # the command reaches the file late (a first run's dithering)
         _same(read_sequence(plain), one_process)
     (ahead,) = read_ahead
     assert [(first, batch) for first, batch, _ in ahead] == [
         (4, [(512, 640), (640, 768), (768, 896), (896, 1000)])]
     assert done_here == [[(0, 128), (128, 256), (256, 384), (384, 512)]]
+
+
+def test_the_read_ahead_stops_when_the_job_comes(plain):
+    """_read_ahead reads batches from the end until its job has come (checked before each
+    batch), at most half of them: none when the job is there already, every one of the
+    later half when it never comes; their facts are the pass's."""
+    import threading
+
+    from dmdbench.sequences.frame_chunks import FrameChunks
+
+    chunks = FrameChunks(plain)
+    came = threading.Event()
+    came.set()
+    assert scan_workers._read_ahead(chunks, str(plain), came) == []
+    never = threading.Event()
+    got = scan_workers._read_ahead(chunks, str(plain), never)
+    assert [(first, batch) for first, batch, _, _ in got] == [
+        (4, [(512, 640), (640, 768), (768, 896), (896, 1000)])]
+    want = scan_workers._facts(chunks, "alp_binary_topdown", got[0][1])
+    for a, b in zip(got[0][3], want, strict=True):
+        np.testing.assert_array_equal(a.bbox, b.bbox)
+        np.testing.assert_array_equal(a.sums, b.sums)
+
+    class Later(threading.Event):  # the job comes while the first batch is read
+        def __init__(self):
+            super().__init__()
+            self.asked = 0
+
+        def is_set(self):
+            self.asked += 1
+            return self.asked > 1
+
+    monkey = scan_workers.BATCH_RANGES
+    try:
+        scan_workers.BATCH_RANGES = 1  # eight batches, the later four read ahead at most
+        later = Later()
+        got = scan_workers._read_ahead(chunks, str(plain), later)
+        assert [first for first, *_ in got] == [7] and later.asked == 2
+        assert len(scan_workers._read_ahead(chunks, str(plain), threading.Event())) == 4
+    finally:
+        scan_workers.BATCH_RANGES = monkey
+    chunks.close()
+
+
+def test_a_long_index_does_not_hold_the_read_ahead(tmp_path, monkeypatch):
+    """A prefetched worker sends the chunk index (here 6 000 chunks: more than a pipe holds)
+    on a thread of its own, so it reads ahead while the command has not yet read the index:
+    by the time the command reaches the file, every batch of the later half is read."""
+    seq = render(parse_scene(SCENE.replace("frames = 1000", "frames = 6000"), "c.toml"))
+    path = write_plain(tmp_path / "long.h5", seq.frames, seq.packing, seq.frame_period_ns,
+                       chunks=(1, *seq.frames.shape[1:]), compression="gzip")
+    monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
+    monkeypatch.setattr(scan_workers, "WORKERS", 1)
+    real_ahead, read_ahead = scan_workers._Worker.ahead, []
+    monkeypatch.setattr(scan_workers._Worker, "ahead",
+                        lambda self: read_ahead.append(real_ahead(self)) or read_ahead[-1])
+    with scan_workers.prefetch(path):
+        time.sleep(2.0)  # the command's imports (and a first run's dithering)
+        got = read_sequence(path)
+    np.testing.assert_array_equal(got.bbox, seq.bbox)
+    (ahead,) = read_ahead
+    # 47 ranges of 128 frames, 12 batches of four: the later 6 read ahead, the last first
+    assert [first for first, _, _ in ahead] == [44, 40, 36, 32, 28, 24]
