@@ -104,14 +104,12 @@ class FrameChunks:
         # keeps its output bounded; a longer one is inflated up to the chunk's size only
         self._short_stream = max(4 * self.chunk_bytes, 1 << 24) // 1032
         # chunks of one whole frame each, all inflated in one call, stored in frame order
-        # one after the other (as h5py writes them): lit_words' one loop (_frame_pieces)
+        # (as h5py writes them): lit_words' one loop (_frame_pieces)
         self._one_call_frames = bool(
             self.index is not None and self._deflate_only and len(self.index.size)
             and self.chunks[0] == 1 and self.chunks[1:] == self.shape[1:]
             and not self.index.mask.any() and self.index.size.max() <= self._short_stream
-            and np.all(np.diff(self.index.address) >= self.index.size[:-1])
-            and self.index.address[-1] + self.index.size[-1] - self.index.address[0]
-            <= 2 * int(self.index.size.sum()) + (1 << 16))
+            and np.all(np.diff(self.index.address) >= self.index.size[:-1]))
         self._fd: int | None = None
         self._lock = threading.Lock()
         self._h5: h5py.File | None = None
@@ -268,8 +266,8 @@ class FrameChunks:
                 or self.shape[2] % 8):
             return measure.lit_words(self.read(k0, k1))
         first, last = self._chunk_span(k0, k1)
-        if self._one_call_frames:
-            return self._words_of_pieces(*self._frame_pieces(first, last), k0, k1)
+        if self._one_call_frames and (got := self._frame_pieces(first, last)) is not None:
+            return self._words_of_pieces(*got, k0, k1)
         pieces, where = [], []  # (chunk, first word) of each piece
         a = b = 0
         head = tail = _zeros(0)
@@ -300,17 +298,20 @@ class FrameChunks:
                     where.append((i, (s0 - start + a) // 8))
         return self._words_of_pieces(pieces, where, k0, k1)
 
-    def _frame_pieces(self, first: int, last: int) -> tuple[list, list]:
+    def _frame_pieces(self, first: int, last: int) -> tuple[list, list] | None:
         """lit_words' pieces and their places for chunks [first, last) of one whole frame
         each, every one inflated in one call (``_one_call_frames``), in one loop: the same as
         the general loop gives (the span of the frame before tried first; a chunk stored as
         the one before not inflated again), without its generator and tuples, 3 µs a frame
-        less of a 3 s file's ~40 µs."""
+        less of a 3 s file's ~40 µs. None where the chunks do not lie together in the file
+        (``_together``: the general loop reads them one by one)."""
         address, size = self._addresses[first:last], self._sizes[first:last]
         pieces, where = [], []  # (chunk, first word) of each piece
         if not address:
             return pieces, where
         lo, hi = address[0], address[-1] + size[-1]
+        if not _together(lo, hi, size):
+            return None
         stored, want = _stored(self._file(), lo, hi), self.chunk_bytes
         a = b = w0 = 0
         head = tail = _zeros(0)
@@ -339,7 +340,7 @@ class FrameChunks:
         if not address:
             return
         lo, hi = address[0], address[-1] + size[-1]
-        together = hi - lo <= 2 * sum(size) + (1 << 16) and all(
+        together = _together(lo, hi, size) and all(
             address[j] < address[j + 1] for j in range(len(address) - 1))
         fd = self._file()
         last = None  # (stored bytes, mask, decoded) of the chunk before
@@ -437,6 +438,12 @@ def _inflated_whole(raw: bytes, want: int) -> bytes:
     if len(data) != want:
         raise ChunkDecodeError(f"a /frames chunk decoded to {len(data)} bytes, not {want}")
     return data
+
+
+def _together(lo: int, hi: int, size: list) -> bool:
+    """Whether chunks of stored ``size`` whose bytes span [lo, hi) of the file are read
+    with one ``pread`` (what lies between them at most as much again, and 64 KiB)."""
+    return hi - lo <= 2 * sum(size) + (1 << 16)
 
 
 def _stored(fd: int, lo: int, hi: int) -> bytes:

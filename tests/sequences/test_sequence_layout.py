@@ -468,3 +468,34 @@ def test_the_facts_of_lit_words_are_those_of_the_frames_crops(packing):
     np.testing.assert_array_equal(measure.second_moments_of_sums(facts.light, facts.sums),
                                   measure.truth_second_moments(frames, packing, bbox))
     assert facts.light[6] == 0 and np.all(facts.light[[0, 1, 3, 7]] > 0)
+
+
+def test_one_frame_chunks_apart_in_the_file_are_not_read_with_the_gap(tmp_path, monkeypatch):
+    """One-frame chunks in frame order but with 2 MiB of another dataset between frames 19
+    and 20: the range over the gap is read chunk by chunk (the general loop), never with one
+    read of the gap; every range reads the frames' own words."""
+    from dmdbench.sequences import measure
+
+    frames = _frames_of_edges()
+    path = tmp_path / "gap.h5"
+    with h5py.File(path, "w") as f:
+        ds = f.create_dataset("frames", shape=frames.shape, dtype=np.uint8,
+                              chunks=(1, 768, 128), compression="gzip")
+        for k in range(20):
+            ds[k] = frames[k]
+        f.flush()  # (the chunk cache written out: their places taken before the other's)
+        f["other"] = np.random.default_rng(2).integers(0, 256, 2 << 20, dtype=np.uint8)
+        f.flush()
+        for k in range(20, 40):
+            ds[k] = frames[k]
+    chunks = FrameChunks(path)
+    assert chunks._one_call_frames and chunks.index.address[20] - chunks.index.address[19] > 2e6
+    spans, stored = [], frame_chunks._stored
+    monkeypatch.setattr(frame_chunks, "_stored",
+                        lambda fd, lo, hi: spans.append(hi - lo) or stored(fd, lo, hi))
+    for k0, k1 in [(0, 40), (0, 20), (20, 40), (18, 22)]:
+        got, want = chunks.lit_words(k0, k1), measure.lit_words(frames[k0:k1])
+        np.testing.assert_array_equal(got.position, want.position)
+        np.testing.assert_array_equal(got.word, want.word)
+    assert spans and max(spans) < 1 << 20  # (0, 20) and (20, 40) in one read each
+    chunks.close()
