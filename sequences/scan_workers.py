@@ -377,9 +377,9 @@ def main() -> int:
             came, job = _job_when_it_comes(stdin)
             ahead = _read_ahead(chunks, message[1], came)
             came.wait()
-            sent.join()
-            if job[0] is None:  # the input ended: nobody took this worker
+            if job[0] is None:  # the input ended: nobody took this worker (nor its index)
                 return 0
+            sent.join()  # (read by then: the job comes after the index)
             _, packing = job[0]  # (None, packing): the index is this one's
             pickle.dump(("ahead", [(first, batch, facts) for first, batch, of, facts in ahead
                                    if of == packing]), stdout, protocol=pickle.HIGHEST_PROTOCOL)

@@ -372,13 +372,21 @@ def test_the_read_ahead_stops_when_the_job_comes(plain):
     chunks.close()
 
 
-def test_a_long_index_does_not_hold_the_read_ahead(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def long_plain(tmp_path_factory):
+    """(path, sequence): 6 000 one-frame gzip chunks, an index longer than a pipe holds."""
+    seq = render(parse_scene(SCENE.replace("frames = 1000", "frames = 6000"), "c.toml"))
+    path = write_plain(tmp_path_factory.mktemp("long") / "long.h5", seq.frames, seq.packing,
+                       seq.frame_period_ns, chunks=(1, *seq.frames.shape[1:]),
+                       compression="gzip")
+    return path, seq
+
+
+def test_a_long_index_does_not_hold_the_read_ahead(long_plain, monkeypatch):
     """A prefetched worker sends the chunk index (here 6 000 chunks: more than a pipe holds)
     on a thread of its own, so it reads ahead while the command has not yet read the index:
     by the time the command reaches the file, every batch of the later half is read."""
-    seq = render(parse_scene(SCENE.replace("frames = 1000", "frames = 6000"), "c.toml"))
-    path = write_plain(tmp_path / "long.h5", seq.frames, seq.packing, seq.frame_period_ns,
-                       chunks=(1, *seq.frames.shape[1:]), compression="gzip")
+    path, seq = long_plain
     monkeypatch.setattr(scan_workers, "PROCESS_FRAMES", 1)
     monkeypatch.setattr(scan_workers, "WORKERS", 1)
     real_ahead, read_ahead = scan_workers._Worker.ahead, []
@@ -391,3 +399,15 @@ def test_a_long_index_does_not_hold_the_read_ahead(tmp_path, monkeypatch):
     (ahead,) = read_ahead
     # 47 ranges of 128 frames, 12 batches of four: the later 6 read ahead, the last first
     assert [first for first, _, _ in ahead] == [44, 40, 36, 32, 28, 24]
+
+
+def test_a_worker_whose_index_nobody_reads_ends_with_its_input(long_plain):
+    """A prefetched worker whose command ends before reading the index (its input closed,
+    the index still in the pipe) ends at once, not when it is killed."""
+    path, _ = long_plain
+    worker = scan_workers._Worker()
+    worker.read_index(path)
+    time.sleep(1.5)  # started, the index read and waiting in the pipe, reading ahead
+    worker.end_input()
+    assert worker.proc.wait(timeout=5) == 0
+    worker.close(wait=0)
