@@ -302,9 +302,9 @@ class FrameChunks:
         """lit_words' pieces and their places for chunks [first, last) of one whole frame
         each, every one inflated in one call (``_one_call_frames``), in one loop: the same as
         the general loop gives (the span of the frame before tried first; a chunk stored as
-        the one before not inflated again), without its generator and tuples, 3 µs a frame
-        less of a 3 s file's ~40 µs. None where the chunks do not lie together in the file
-        (``_together``: the general loop reads them one by one)."""
+        the one before not inflated again), without its generator and tuples: 1.5–4 µs a
+        frame less of a 3 s file's ~40 µs (two measurements). None where the chunks do not
+        lie together in the file (``_together``: the general loop reads them one by one)."""
         address, size = self._addresses[first:last], self._sizes[first:last]
         pieces, where = [], []  # (chunk, first word) of each piece
         if not address:
